@@ -1,0 +1,32 @@
+# gaitsync — set-up, build, tests, demo. Every target works on a fresh clone.
+PY ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: setup build test demo bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml setup.py
+	$(PY) -m venv $(VENV)
+	$(VPY) -m pip install --quiet --upgrade pip "setuptools>=77" wheel
+	$(VPY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+# Rebuild the C extension in place after editing csrc/ (setup does it once).
+build: setup
+	$(VPY) setup.py --quiet build_ext --inplace
+
+test: build
+	$(VPY) -m pytest -q
+
+demo: build
+	$(VENV)/bin/gaitsync demo --out demo-out
+
+bench: build
+	$(VENV)/bin/gaitsync bench estimator
+	$(VENV)/bin/gaitsync bench accuracy
+
+clean:
+	rm -rf build $(VENV) daemon/_core*.so daemon/_core.c daemon/_core.o *.egg-info

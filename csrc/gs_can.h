@@ -1,0 +1,78 @@
+/* The CAN hardware contract: open a bus by URL, read and write
+ * `struct can_frame` without blocking, with receive timestamps, drop counters and
+ * latched error flags. One file per transport implements it:
+ *   gs_can_socketcan.c  "socketcan:IFNAME"  (can0, vcan0; raw socket)
+ *   gs_can_unix.c       "unix:PATH"         (the userspace hub, SOCK_SEQPACKET)
+ * gs_can.c parses the URL and dispatches. The frame path (read/write) is the same
+ * `struct can_frame` bytes on both, so callers cannot tell them apart.
+ */
+#ifndef GS_CAN_H
+#define GS_CAN_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include <linux/can.h>
+
+#include "gs_error.h"
+#include "gs_limits.h"
+
+#define GS_CAN_KIND_SOCKETCAN 1
+#define GS_CAN_KIND_UNIX 2
+
+/* Latched error flags (gs_can_bus_t.err_flags); the caller clears them. */
+#define GS_CAN_ERR_BUSOFF 1       /* controller went bus-off (error frame) */
+#define GS_CAN_ERR_CONTROLLER 2   /* controller problem: error passive/warning, overflow */
+#define GS_CAN_ERR_RESTARTED 4    /* controller restarted after bus-off */
+#define GS_CAN_ERR_OTHER 8        /* any other error frame class */
+#define GS_CAN_ERR_PEER_GONE 16   /* the hub closed the connection */
+
+/* One receive filter, SocketCAN semantics: match when (id & mask) == (can_id & mask). */
+typedef struct {
+    uint32_t can_id;               /* identifier to match (CAN_EFF_FLAG etc. allowed) */
+    uint32_t can_mask;             /* bits that must match */
+} gs_can_filter_t;
+
+/* A received frame and when it arrived. */
+typedef struct {
+    struct can_frame frame;        /* exact SocketCAN frame bytes */
+    uint64_t t_ns;                 /* receive time, CLOCK_MONOTONIC, ns */
+} gs_can_rx_t;
+
+/* An open bus. Caller-owned; gs_can_open fills it. */
+typedef struct {
+    int fd;                        /* non-blocking socket, -1 when closed */
+    int kind;                      /* GS_CAN_KIND_* */
+    int own_echo;                  /* 1: own frames are received back (vcan loopback) */
+    char url[128];                 /* the URL it was opened with */
+    uint64_t rx_frames;            /* frames delivered to the caller */
+    uint64_t tx_frames;            /* frames accepted by the transport */
+    uint64_t rx_dropped;           /* frames lost before the caller saw them (kernel overflow / hub) */
+    uint64_t tx_dropped;           /* writes refused because the transport was full */
+    uint64_t rx_error_frames;      /* error frames seen (SocketCAN) */
+    uint64_t rx_malformed;         /* reads that were not a whole struct can_frame */
+    uint32_t err_flags;            /* GS_CAN_ERR_* latched since last clear */
+} gs_can_bus_t;
+
+/* Open the bus named by url ("socketcan:can0", "unix:/run/gaitsync/can0.sock").
+ * filters may be NULL (receive everything); n_filters <= GS_MAX_CAN_FILTERS.
+ * own_echo: 1 to receive own frames back. Returns GS_OK, GS_E_URL, GS_E_RANGE or GS_E_IO. */
+int gs_can_open(gs_can_bus_t *bus, const char *url, const gs_can_filter_t *filters,
+                size_t n_filters, int own_echo);
+
+/* Read one frame if one is pending. Returns 1 (frame in *out), 0 (nothing pending),
+ * GS_E_CLOSED (peer gone; err_flags has GS_CAN_ERR_PEER_GONE) or GS_E_IO.
+ * Error frames are not returned: they update err_flags and rx_error_frames. */
+int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out);
+
+/* Write one frame without blocking. GS_OK, GS_E_AGAIN (full: dropped and counted
+ * in tx_dropped), GS_E_FRAME (len > 8), GS_E_CLOSED or GS_E_IO. */
+int gs_can_write(gs_can_bus_t *bus, const struct can_frame *frame);
+
+/* Wait up to timeout_ns for a frame to be readable (for tools and tests, never the
+ * RT loop). Returns 1 readable, 0 timeout, GS_E_IO. */
+int gs_can_wait(gs_can_bus_t *bus, int64_t timeout_ns);
+
+/* Close the bus (idempotent). */
+void gs_can_close(gs_can_bus_t *bus);
+
+#endif

@@ -1,0 +1,11 @@
+/* GS_CDEF — all compile-time maxima of the C core, in one place. */
+#ifndef GS_LIMITS_H
+#define GS_LIMITS_H
+
+#define GS_MAX_HARMONICS 16     /* adaptive-oscillator harmonics K */
+#define GS_MAX_KERNELS 256      /* kernel-filter kernels N */
+#define GS_MAX_CAN_FILTERS 32   /* kernel / hub receive filters per bus */
+#define GS_MAX_NODES 16         /* CAN nodes the controller supervises */
+#define GS_MAX_JOINTS 2         /* assisted joints (one per leg) */
+
+#endif

@@ -1,0 +1,1 @@
+"""The CAN side of gaitsync: protocol (DBC), bus URLs, the userspace hub, python-can plugin."""

@@ -1,0 +1,1 @@
+"""The emulated orthosis: wearer model, pneumatics and CAN nodes."""

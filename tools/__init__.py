@@ -1,0 +1,1 @@
+"""Log inspection, replay and tuning tools."""
