@@ -1,0 +1,84 @@
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from gaitsync.mcaplog import McapLog, NotMcapError, ReadResult, read_messages
+
+SCHEMA = {"type": "object", "properties": {"x": {"type": ["number", "null"]}}}
+
+
+def test_round_trip_exact_floats_and_nan(tmp_path):
+    path = tmp_path / "a.mcap"
+    values = [0.1, 1 / 3, -2.5e-300, math.pi, float("nan")]
+    with McapLog(path, metadata={"config": {"hash": "abc"}}) as log:
+        ch = log.channel("/t", "gs.T", SCHEMA)
+        for i, v in enumerate(values):
+            log.write(ch, 1000 + i, {"x": v})
+    res = ReadResult()
+    got = list(read_messages(path, result=res))
+    assert res.complete and res.warning is None
+    assert res.metadata["config"] == {"hash": "abc"}
+    assert [t for _, t, _ in got] == [1000, 1001, 1002, 1003, 1004]
+    xs = [m["x"] for _, _, m in got]
+    assert xs[:4] == values[:4]
+    assert xs[4] is None
+
+
+def test_not_mcap(tmp_path):
+    p = tmp_path / "x.mcap"
+    p.write_bytes(b"hello world, not a log")
+    with pytest.raises(NotMcapError):
+        list(read_messages(p))
+
+
+def test_rotation_by_size_repeats_channels_and_metadata(tmp_path):
+    path = tmp_path / "r.mcap"
+    with McapLog(path, chunk_ms=0.001, rotate_bytes=4000, metadata={"m": {"k": "v"}}) as log:
+        ch = log.channel("/t", "gs.T", SCHEMA)
+        for i in range(2000):
+            log.write(ch, i, {"x": float(i)})
+    assert len(log.files) > 2
+    total = 0
+    for f in log.files:
+        res = ReadResult()
+        n = len(list(read_messages(f, result=res)))
+        assert res.complete and res.metadata == {"m": {"k": "v"}}
+        total += n
+    assert total == 2000
+
+
+WRITER = r"""
+import sys, time
+from gaitsync.mcaplog import McapLog
+log = McapLog(sys.argv[1], chunk_ms=50)
+ch = log.channel("/t", "gs.T", {"type": "object"})
+i = 0
+while True:
+    log.write(ch, time.monotonic_ns(), {"i": i})
+    i += 1
+    if i == 200:
+        print("started", flush=True)
+    time.sleep(0.001)
+"""
+
+
+def test_sigkill_loses_at_most_chunk_time(tmp_path):
+    path = tmp_path / "k.mcap"
+    p = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE)
+    assert p.stdout.readline().strip() == b"started"
+    time.sleep(0.5)
+    killed_at = time.monotonic_ns()
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    res = ReadResult()
+    got = list(read_messages(path, result=res))
+    assert not res.complete and "truncated" in res.warning
+    assert len(got) > 200
+    lost_ms = (killed_at - got[-1][1]) / 1e6
+    # 50 ms chunk bound plus scheduling slack on a loaded 2-core machine
+    assert lost_ms <= 100, lost_ms
