@@ -1,0 +1,236 @@
+/* Adaptive-oscillator pool: Ronsse 2013 eqs 1-6, Yan 2017 eqs 1-5 and 12-16. */
+#include "gs_ao.h"
+
+#include <math.h>
+
+#include "gs_math.h"
+
+static void preset_common(gs_ao_params_t *p)
+{
+    p->amp_floor = 1e-3;
+    p->omega0 = GS_TWO_PI / 1.1;
+    p->omega_min = GS_TWO_PI / 4.0;
+    p->omega_max = GS_TWO_PI / 0.4;
+    p->dt_max = 0.05;
+}
+
+void gs_ao_params_ronsse(gs_ao_params_t *p)
+{
+    preset_common(p);
+    p->harmonics = 6; p->nu_phi = 6.0; p->nu_omega = 6.0; p->eta = 0.25; p->normalize = 0;
+}
+
+void gs_ao_params_lintzen(gs_ao_params_t *p)
+{
+    preset_common(p);
+    p->harmonics = 10; p->nu_phi = 17.0; p->nu_omega = 17.0; p->eta = 0.25; p->normalize = 0;
+}
+
+void gs_ao_params_yan_hip(gs_ao_params_t *p)
+{
+    preset_common(p);
+    p->harmonics = 3; p->nu_phi = 1.0; p->nu_omega = 1.0; p->eta = 0.4; p->normalize = 1;
+}
+
+void gs_ao_params_yan_vgrf(gs_ao_params_t *p)
+{
+    preset_common(p);
+    p->harmonics = 5; p->nu_phi = 4.0; p->nu_omega = 4.0; p->eta = 1.6; p->normalize = 1;
+    p->amp_floor = 1.0;
+}
+
+static int finite_pos(double x) { return isfinite(x) && x > 0.0; }
+
+int gs_ao_init(gs_ao_t *s, const gs_ao_params_t *p)
+{
+    if (p->harmonics < 1 || p->harmonics > GS_MAX_HARMONICS) return GS_E_RANGE;
+    if (!isfinite(p->nu_phi) || p->nu_phi < 0.0 || !isfinite(p->nu_omega) || p->nu_omega < 0.0
+        || !isfinite(p->eta) || p->eta < 0.0 || !finite_pos(p->amp_floor)
+        || !finite_pos(p->omega_min) || !finite_pos(p->omega_max) || p->omega_max < p->omega_min
+        || !isfinite(p->omega0) || p->omega0 < p->omega_min || p->omega0 > p->omega_max
+        || !finite_pos(p->dt_max))
+        return GS_E_PARAM;
+    s->p = *p;
+    gs_ao_reset(s);
+    return GS_OK;
+}
+
+void gs_ao_reset(gs_ao_t *s)
+{
+    for (int i = 0; i < GS_MAX_HARMONICS; i++) {
+        s->phi[i] = 0.0; s->sphi[i] = 0.0; s->cphi[i] = 1.0; s->alpha[i] = 0.0;
+    }
+    s->alpha0 = 0.0;
+    s->omega = s->p.omega0;
+    s->domega = 0.0;
+    s->err = 0.0;
+    s->resync = 0;
+    s->clamps = 0;
+}
+
+void gs_ao_output(const gs_ao_t *s, gs_ao_out_t *out)
+{
+    const int K = s->p.harmonics;
+    double th = s->alpha0, dth = 0.0, ddth = 0.0, asum = 0.0;
+    for (int i = 0; i < K; i++) {
+        double iw = (double)(i + 1) * s->omega;
+        th += s->alpha[i] * s->sphi[i];                   /* eq 5 */
+        dth += s->alpha[i] * iw * s->cphi[i];             /* Ronsse eq 6, velocity */
+        ddth -= s->alpha[i] * iw * iw * s->sphi[i];       /* Ronsse eq 6, acceleration */
+        asum += fabs(s->alpha[i]);
+    }
+    out->theta_hat = th;
+    out->dtheta_hat = dth;
+    out->ddtheta_hat = ddth;
+    out->phi1 = s->phi[0];
+    out->omega = s->omega;
+    out->alpha0 = s->alpha0;
+    out->alpha1 = s->alpha[0];
+    out->amp_sum = asum;
+    out->err = s->err;
+}
+
+/* Advance phase i by d (rad): angle, and its cached sin/cos by rotation (no libm call
+ * for |d| <= 0.25; larger steps and one harmonic per step in turn are recomputed exactly). */
+static inline void advance(gs_ao_t *s, int i, double d, int exact)
+{
+    double a = s->phi[i] + d;
+    if (a >= GS_TWO_PI) a -= GS_TWO_PI;
+    else if (a < 0.0) a += GS_TWO_PI;
+    if (!(a >= 0.0 && a < GS_TWO_PI)) a = gs_wrap_2pi(a);
+    s->phi[i] = a;
+    if (exact || !(fabs(d) <= 0.25)) {
+        s->sphi[i] = sin(a);
+        s->cphi[i] = cos(a);
+        return;
+    }
+    double sd, cd;
+    gs_sincos_small(d, &sd, &cd);
+    double so = s->sphi[i], co = s->cphi[i];
+    s->sphi[i] = so * cd + co * sd;
+    s->cphi[i] = co * cd - so * sd;
+}
+
+static inline void clamp_omega(gs_ao_t *s)
+{
+    if (s->omega < s->p.omega_min) { s->omega = s->p.omega_min; s->clamps++; }
+    else if (s->omega > s->p.omega_max) { s->omega = s->p.omega_max; s->clamps++; }
+    else if (!isfinite(s->omega)) { s->omega = s->p.omega0; s->clamps++; }
+}
+
+/* Any non-finite state (cannot happen with finite inputs and validated parameters,
+ * kept as a last line of defence) resets the pool. */
+static inline void guard(gs_ao_t *s)
+{
+    double acc = s->alpha0 + s->omega;
+    for (int i = 0; i < s->p.harmonics; i++) acc += s->alpha[i] + s->phi[i];
+    if (!isfinite(acc)) gs_ao_reset(s);
+}
+
+static inline double normaliser(const gs_ao_t *s)
+{
+    double asum = 0.0;
+    for (int i = 0; i < s->p.harmonics; i++) asum += fabs(s->alpha[i]);
+    return asum > s->p.amp_floor ? asum : s->p.amp_floor;
+}
+
+void gs_ao_step(gs_ao_t *s, double theta, double dt, gs_ao_out_t *out)
+{
+    const int K = s->p.harmonics;
+    const unsigned rs = s->resync;
+    s->resync = (rs + 1 >= (unsigned)K) ? 0 : rs + 1;
+    if (!(dt > 0.0) || !isfinite(dt)) {        /* not a step: outputs of the current state */
+        if (out) gs_ao_output(s, out);
+        return;
+    }
+    if (!isfinite(theta) || dt > s->p.dt_max) { /* free-run: F = 0 */
+        s->err = 0.0;
+        s->domega = 0.0;
+        for (int i = 0; i < K; i++) advance(s, i, dt * (double)(i + 1) * s->omega, (unsigned)i == rs);
+        if (out) gs_ao_output(s, out);
+        return;
+    }
+    double th = s->alpha0;
+    for (int i = 0; i < K; i++) th += s->alpha[i] * s->sphi[i];     /* eq 5 */
+    const double F = theta - th;
+    const double Fn = s->p.normalize ? F / normaliser(s) : F;        /* Yan eqs 1-2 */
+    const double w = s->omega;
+    const double eF = dt * s->p.eta * F;
+    const double pF = dt * s->p.nu_phi * Fn;
+    s->domega = s->p.nu_omega * Fn * s->cphi[0];                     /* eq 2 */
+    s->omega = w + dt * s->domega;
+    s->alpha0 += eF;                                                 /* eq 4 */
+    for (int i = 0; i < K; i++) {
+        double c = s->cphi[i];
+        s->alpha[i] += eF * s->sphi[i];                              /* eq 3 */
+        advance(s, i, dt * (double)(i + 1) * w + pF * c, (unsigned)i == rs); /* eq 1 */
+    }
+    s->err = F;
+    clamp_omega(s);
+    guard(s);
+    if (out) gs_ao_output(s, out);
+}
+
+void gs_ao_step_bilateral(gs_ao_t *s, double theta_l, double theta_r, double dt,
+                          gs_ao_out_t *out_l, gs_ao_out_t *out_r)
+{
+    const int K = s->p.harmonics;
+    const unsigned rs = s->resync;
+    s->resync = (rs + 1 >= (unsigned)K) ? 0 : rs + 1;
+    int ok = dt > 0.0 && isfinite(dt);
+    if (ok) {
+        double fl = 0.0, fr = 0.0;
+        int vl = isfinite(theta_l) && dt <= s->p.dt_max;
+        int vr = isfinite(theta_r) && dt <= s->p.dt_max;
+        double thl = s->alpha0, thr = s->alpha0;
+        for (int i = 0; i < K; i++) {
+            double sg = (i % 2 == 0) ? -1.0 : 1.0;                   /* sin(phi + i*pi) */
+            thl += s->alpha[i] * s->sphi[i];                         /* eq 12 */
+            thr += sg * s->alpha[i] * s->sphi[i];                    /* eq 13 */
+        }
+        if (vl) fl = theta_l - thl;
+        if (vr) fr = theta_r - thr;
+        const double nrm = s->p.normalize ? normaliser(s) : 1.0;
+        const double w = s->omega;
+        s->domega = s->p.nu_omega / nrm * (fl * s->cphi[0] - fr * s->cphi[0]); /* eq 14 */
+        s->omega = w + dt * s->domega;
+        s->alpha0 += dt * s->p.eta * (fl + fr);                                  /* eq 16 */
+        const double pF = dt * s->p.nu_phi * fl / nrm;
+        for (int i = 0; i < K; i++) {
+            double sg = (i % 2 == 0) ? -1.0 : 1.0;
+            double c = s->cphi[i];
+            s->alpha[i] += dt * s->p.eta * (fl + sg * fr) * s->sphi[i];          /* eq 15 */
+            advance(s, i, dt * (double)(i + 1) * w + pF * c, (unsigned)i == rs); /* eq 1 */
+        }
+        s->err = fl;
+        clamp_omega(s);
+        guard(s);
+    }
+    if (out_l) gs_ao_output(s, out_l);
+    if (out_r) {
+        gs_ao_output(s, out_r);
+        double thr = s->alpha0, dthr = 0.0, ddthr = 0.0;
+        for (int i = 0; i < K; i++) {
+            double sg = (i % 2 == 0) ? -1.0 : 1.0;
+            double iw = (double)(i + 1) * s->omega;
+            thr += sg * s->alpha[i] * s->sphi[i];
+            dthr += sg * s->alpha[i] * iw * s->cphi[i];
+            ddthr -= sg * s->alpha[i] * iw * iw * s->sphi[i];
+        }
+        out_r->theta_hat = thr;
+        out_r->dtheta_hat = dthr;
+        out_r->ddtheta_hat = ddthr;
+        out_r->phi1 = gs_wrap_2pi(s->phi[0] + GS_PI);
+    }
+}
+
+int gs_ao_run(gs_ao_t *s, const double *theta, const double *dt_arr, double dt, size_t n,
+              gs_ao_out_t *out)
+{
+    if (!theta) return GS_E_PARAM;
+    for (size_t k = 0; k < n; k++)
+        gs_ao_step(s, theta[k], dt_arr ? dt_arr[k] : dt, out ? &out[k] : NULL);
+    return GS_OK;
+}
+
+double gs_math_exp(double x) { return gs_expd(x); }

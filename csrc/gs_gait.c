@@ -1,0 +1,171 @@
+/* The per-joint gait estimator pipeline (AO + kernel + phase + baselines + Kalman). */
+#include "gs_gait.h"
+
+#include <math.h>
+#include <string.h>
+
+static void common(gs_gait_params_t *p)
+{
+    gs_kernel_params_lintzen(&p->kernel);
+    gs_phase_params_yan(&p->phase);
+    gs_kalman_params_default(&p->kalman);
+    p->use_kernel = 1;
+    p->input_max = 1e6;
+    p->amp_min = 0.02;
+    p->conv_err_ratio = 0.3;
+    p->conv_tau_s = 1.0;
+    p->invalid_max = 50;
+}
+
+void gs_gait_params_default(gs_gait_params_t *p)
+{
+    memset(p, 0, sizeof *p);
+    gs_ao_params_yan_hip(&p->ao);
+    common(p);
+}
+
+void gs_gait_params_full(gs_gait_params_t *p)
+{
+    memset(p, 0, sizeof *p);
+    gs_ao_params_lintzen(&p->ao);
+    common(p);
+}
+
+int gs_gait_init(gs_gait_t *s, const gs_gait_params_t *p)
+{
+    int rc;
+    if (!(isfinite(p->input_max) && p->input_max > 0.0) || !(p->amp_min >= 0.0)
+        || !isfinite(p->amp_min) || !(p->conv_err_ratio > 0.0) || !isfinite(p->conv_err_ratio)
+        || !(p->conv_tau_s > 0.0) || !isfinite(p->conv_tau_s)
+        || (p->use_kernel != 0 && p->use_kernel != 1))
+        return GS_E_PARAM;
+    if ((rc = gs_ao_init(&s->ao, &p->ao)) != GS_OK) return rc;
+    if (p->use_kernel && (rc = gs_kernel_init(&s->kernel, &p->kernel)) != GS_OK) return rc;
+    if ((rc = gs_phase_init(&s->phase, &p->phase)) != GS_OK) return rc;
+    if ((rc = gs_kalman_init(&s->kalman, &p->kalman)) != GS_OK) return rc;
+    gs_baseline_init(&s->base);
+    s->p = *p;
+    gs_gait_reset(s);
+    return GS_OK;
+}
+
+void gs_gait_reset(gs_gait_t *s)
+{
+    gs_ao_reset(&s->ao);
+    if (s->p.use_kernel) gs_kernel_reset(&s->kernel);
+    gs_phase_reset(&s->phase);
+    gs_kalman_reset(&s->kalman);
+    gs_baseline_reset(&s->base);
+    s->err2 = 0.0;
+    s->invalid_run = 0;
+    memset(&s->last, 0, sizeof s->last);
+    s->last.theta = NAN;
+    s->last.ev = NAN;
+    s->last.t_event = -1.0;
+}
+
+int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t *out)
+{
+    gs_gait_out_t *o = &s->last;
+    if (!(dt > 0.0) || !isfinite(dt)) {
+        o->status = GS_GAIT_ST_BAD_DT;
+        o->event = 0;
+        if (out) *out = *o;
+        return GS_E_PARAM;
+    }
+    unsigned st = 0;
+    const int valid = isfinite(theta) && fabs(theta) <= s->p.input_max;
+    const double th = valid ? theta : NAN;
+    if (!valid) { st |= GS_GAIT_ST_INVALID; s->invalid_run++; } else s->invalid_run = 0;
+    if (dt > s->ao.p.dt_max) st |= GS_GAIT_ST_DT_GAP;
+
+    gs_ao_out_t a;
+    gs_ao_step(&s->ao, th, dt, &a);                                   /* Yan eqs 1-5 */
+    const int ao_learnt = valid && !(st & GS_GAIT_ST_DT_GAP);
+    if (ao_learnt) {                                                  /* err_rms */
+        double k = dt / s->p.conv_tau_s;
+        if (k > 1.0) k = 1.0;
+        s->err2 += k * (a.err * a.err - s->err2);
+    }
+    o->t = s->phase.t + dt;
+    o->theta = theta;
+    o->ev = ev;
+    o->ao_theta_hat = a.theta_hat;
+    o->ao_dtheta = a.dtheta_hat;
+    o->ao_ddtheta = a.ddtheta_hat;
+    if (s->p.use_kernel) {
+        gs_kernel_out_t kf;
+        gs_kernel_step(&s->kernel, ao_learnt ? th : NAN, a.phi1, s->ao.sphi[0], s->ao.cphi[0],
+                       a.omega, &kf);                                  /* Ronsse eqs 7-13 */
+        o->kf_value = kf.value;
+        o->kf_dvalue = kf.dvalue;
+        o->kf_ddvalue = kf.ddvalue;
+        o->q_ref = kf.q_ref;
+        o->dq_ref = kf.dq_ref;
+        o->theta_hat = kf.value;
+        o->dtheta = kf.dvalue;
+        o->ddtheta = kf.ddvalue;
+    } else {
+        o->kf_value = o->kf_dvalue = o->kf_ddvalue = 0.0;
+        o->q_ref = a.theta_hat;
+        o->dq_ref = a.dtheta_hat;
+        o->theta_hat = a.theta_hat;
+        o->dtheta = a.dtheta_hat;
+        o->ddtheta = a.ddtheta_hat;
+    }
+    o->omega = a.omega;
+    o->phi1 = a.phi1;
+    o->alpha0 = a.alpha0;
+    o->alpha1 = a.alpha1;
+    o->amp_sum = a.amp_sum;
+    o->err = a.err;
+    o->err_rms = sqrt(s->err2);
+
+    gs_phase_out_t ph;
+    gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, a.alpha1, th, ev, dt, &ph); /* Yan 6-11 */
+    o->phase = ph.phase;
+    o->phi_e = ph.phi_e;
+    o->pe_tilde = ph.pe_tilde;
+    o->residual = ph.residual;
+    o->t_event = ph.t_k;
+    o->event = ph.event;
+    o->locked = ph.locked;
+    o->events = ph.events;
+
+    gs_baseline_out_t b;
+    gs_baseline_step(&s->base, ph.t, ph.event, ph.t_k, a.omega, &b);  /* Yan 2.2.3 */
+    o->phase_lenzi = b.lenzi;
+    o->phase_ferris = b.ferris;
+
+    gs_kalman_out_t kl;
+    gs_kalman_step(&s->kalman, th, dt, &kl);                          /* Ronsse II */
+    o->kalman_pos = kl.pos;
+    o->kalman_vel = kl.vel;
+    o->kalman_acc = kl.acc;
+
+    const int at_clamp = !(a.omega > s->ao.p.omega_min && a.omega < s->ao.p.omega_max);
+    if (at_clamp) st |= GS_GAIT_ST_OMEGA_CLAMP;
+    const int amp_low = !(fabs(a.alpha1) >= s->p.amp_min);
+    if (amp_low) st |= GS_GAIT_ST_AMP_LOW;
+    o->input_valid = valid;
+    o->invalid_run = s->invalid_run;
+    o->status = st;
+    o->converged = s->invalid_run < s->p.invalid_max && !at_clamp && !amp_low
+                   && o->err_rms <= s->p.conv_err_ratio * a.amp_sum
+                   && (s->p.phase.event_mode == GS_EVENT_NONE || ph.locked);
+    if (out) *out = *o;
+    return GS_OK;
+}
+
+int gs_gait_run(gs_gait_t *s, const double *theta, const double *ev, const double *dt_arr,
+                double dt, size_t n, gs_gait_out_t *out)
+{
+    if (!theta) return GS_E_PARAM;
+    int bad = 0;
+    for (size_t k = 0; k < n; k++) {
+        if (gs_gait_step(s, theta[k], ev ? ev[k] : NAN, dt_arr ? dt_arr[k] : dt,
+                         out ? &out[k] : NULL) != GS_OK)
+            bad++;
+    }
+    return bad;
+}

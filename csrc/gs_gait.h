@@ -1,0 +1,118 @@
+/* GS_CDEF — the per-joint gait estimator: AO pool + kernel filter + gait phase + baselines +
+ * Kalman baseline, behind one params struct and one output struct (DESIGN.md section 3).
+ *
+ * Step input is exactly what the daemon logs: theta (signal unit, rad for joint angles;
+ * NaN/inf or |theta| > input_max = dropout), ev (event signal such as insole force in N,
+ * NaN = none), dt (s). Replaying the logged (theta, ev, dt) through gs_gait_step from a fresh
+ * gs_gait_init reproduces every output bit for bit.
+ *
+ * converged == 1 when ALL hold: fewer than invalid_max samples in a row were invalid (a
+ * short dropout keeps it); omega_min < omega < omega_max (not at a clamp); |alpha1| >= amp_min;
+ * err_rms <= conv_err_ratio * amp_sum (RMS of F = theta - theta_hat, exponential average
+ * with time constant conv_tau_s); and, when an event mode is set, the phase is locked
+ * (|phase at the last two events| < phase.lock_tol_rad and the next event is not overdue by
+ * phase.miss_periods stride periods).
+ */
+#ifndef GS_GAIT_H
+#define GS_GAIT_H
+
+#include <stddef.h>
+#include "gs_error.h"
+#include "gs_ao.h"
+#include "gs_kernel.h"
+#include "gs_phase.h"
+#include "gs_kalman.h"
+#include "gs_baseline.h"
+
+/* status bits of gs_gait_out_t.status (this tick) */
+#define GS_GAIT_ST_INVALID 1      /* the input sample was invalid and skipped */
+#define GS_GAIT_ST_OMEGA_CLAMP 2  /* omega sits at omega_min or omega_max */
+#define GS_GAIT_ST_AMP_LOW 4      /* |alpha1| < amp_min (amplitude collapse, e.g. standing) */
+#define GS_GAIT_ST_DT_GAP 8       /* dt > ao.dt_max: a gap, oscillators free-ran */
+#define GS_GAIT_ST_BAD_DT 16      /* dt not finite or <= 0: nothing was stepped */
+
+typedef struct {
+    gs_ao_params_t ao;            /* adaptive oscillators */
+    gs_kernel_params_t kernel;    /* kernel filter (used when use_kernel) */
+    gs_phase_params_t phase;      /* event detector and phase error learning */
+    gs_kalman_params_t kalman;    /* Kalman baseline */
+    int use_kernel;               /* 1: run the kernel filter; theta_hat/dtheta/ddtheta from it, 1 */
+    double input_max;             /* |theta| above this is a dropout, signal unit */
+    double amp_min;               /* |alpha1| below this: amplitude collapse, signal unit */
+    double conv_err_ratio;        /* converged needs err_rms <= this * amp_sum, 1 */
+    double conv_tau_s;            /* time constant of err_rms, s */
+    unsigned invalid_max;         /* converged needs fewer invalid samples in a row, samples */
+} gs_gait_params_t;
+
+typedef struct {
+    double t;                     /* time since init (sum of dt), s */
+    double theta;                 /* input sample as given, signal unit */
+    double ev;                    /* event signal as given, signal unit */
+    double theta_hat;             /* estimate: kernel value if use_kernel else AO eq 5, signal unit */
+    double dtheta;                /* its velocity, signal unit / s */
+    double ddtheta;               /* its acceleration, signal unit / s^2 */
+    double ao_theta_hat;          /* AO reconstruction (eq 5), signal unit */
+    double ao_dtheta;             /* AO velocity (Ronsse eq 6), signal unit / s */
+    double ao_ddtheta;            /* AO acceleration (Ronsse eq 6), signal unit / s^2 */
+    double kf_value;              /* kernel filter value (Ronsse eq 7), signal unit */
+    double kf_dvalue;             /* kernel filter velocity (exact eq 9), signal unit / s */
+    double kf_ddvalue;            /* kernel filter acceleration (exact), signal unit / s^2 */
+    double q_ref;                 /* phase-shifted reference (Lintzen eq 11), signal unit */
+    double dq_ref;                /* its velocity, signal unit / s */
+    double omega;                 /* fundamental frequency, rad/s */
+    double phi1;                  /* oscillator fundamental phase in [0, 2pi), rad */
+    double alpha0;                /* offset, signal unit */
+    double alpha1;                /* fundamental amplitude, signal unit */
+    double amp_sum;               /* sum |alpha_i|, signal unit */
+    double err;                   /* tracking error F = theta - theta_hat (AO), signal unit */
+    double err_rms;               /* exponential RMS of F, signal unit */
+    double phase;                 /* gait phase in [0, 2pi), 0 at events (Yan eq 11), rad */
+    double phase_lenzi;           /* Lenzi baseline phase, rad */
+    double phase_ferris;          /* Ferris baseline phase, rad */
+    double phi_e;                 /* learnt phase error (Yan eq 10), rad */
+    double pe_tilde;              /* re-wrapped phase error at the last event (eq 9), rad */
+    double residual;              /* phase at the last event, (-pi, pi], rad */
+    double t_event;               /* time of the last event (-1: none), s */
+    double kalman_pos;            /* Kalman position, signal unit */
+    double kalman_vel;            /* Kalman velocity, signal unit / s */
+    double kalman_acc;            /* Kalman acceleration, signal unit / s^2 */
+    int event;                    /* 1 on the tick a gait event was accepted, 1 */
+    int locked;                   /* phase locked to events (see header), 1 */
+    int converged;                /* the criterion in the header comment, 1 */
+    int input_valid;              /* this tick's theta was used, 1 */
+    unsigned events;              /* events accepted so far, 1 */
+    unsigned invalid_run;         /* invalid samples in a row, samples */
+    unsigned status;              /* GS_GAIT_ST_* bits of this tick */
+} gs_gait_out_t;
+
+typedef struct {
+    gs_gait_params_t p;           /* parameters (validated by init) */
+    gs_ao_t ao;                   /* oscillator pool state */
+    gs_kernel_t kernel;           /* kernel filter state */
+    gs_phase_t phase;             /* phase estimator state */
+    gs_kalman_t kalman;           /* Kalman baseline state */
+    gs_baseline_t base;           /* Lenzi / Ferris state */
+    double err2;                  /* exponential mean of F^2, signal unit^2 */
+    unsigned invalid_run;         /* invalid samples in a row, samples */
+    gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
+} gs_gait_t;
+
+/* Defaults: Yan hip AO (K=3) with Lintzen kernel filter (N=90 h=144), Yan phase (peaks). */
+void gs_gait_params_default(gs_gait_params_t *p);
+/* The full hip pipeline of the benchmarks: Lintzen AO (K=10, nu=17) + kernel N=90 h=144. */
+void gs_gait_params_full(gs_gait_params_t *p);
+/* Validate every sub-parameter set and clear the state. */
+int gs_gait_init(gs_gait_t *s, const gs_gait_params_t *p);
+/* Clear the state, keep parameters. */
+void gs_gait_reset(gs_gait_t *s);
+/* One tick: AO (Yan eqs 1-5 / Ronsse 1-6), kernel filter (Ronsse 7-13), phase (Yan 6-11),
+ * baselines, Kalman. Returns GS_OK, or GS_E_PARAM for a non-finite / non-positive dt (then
+ * nothing is stepped and out repeats the last outputs with GS_GAIT_ST_BAD_DT). */
+int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t *out);
+/* Batch over n ticks in C. ev may be NULL (no event signal), dt_arr NULL (constant dt),
+ * out NULL (only the final state is kept; last outputs in s->last). Returns the number of
+ * ticks with a bad dt (0 normally). */
+int gs_gait_run(gs_gait_t *s, const double *theta, const double *ev, const double *dt_arr,
+                double dt, size_t n, gs_gait_out_t *out);
+
+#endif

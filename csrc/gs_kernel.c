@@ -1,0 +1,198 @@
+/* Kernel filter in the phase domain: Ronsse 2013 eqs 7-13, Lintzen eqs 8-11. */
+#include "gs_kernel.h"
+
+#include <math.h>
+
+#include "gs_math.h"
+
+void gs_kernel_params_ronsse(gs_kernel_params_t *p)
+{
+    p->n_kernels = 90; p->width_h = 36.0; p->lambda = 0.9995;
+    p->p0 = 1.0; p->p_max = 1.0; p->skip_eps = 1e-12; p->shift_rad = 0.0;
+}
+
+void gs_kernel_params_lintzen(gs_kernel_params_t *p)
+{
+    gs_kernel_params_ronsse(p);
+    p->width_h = 144.0;
+}
+
+int gs_kernel_init(gs_kernel_t *s, const gs_kernel_params_t *p)
+{
+    if (p->n_kernels < 1 || p->n_kernels > GS_MAX_KERNELS) return GS_E_RANGE;
+    if (!isfinite(p->width_h) || p->width_h <= 0.0 || p->width_h > 1e4
+        || !(p->lambda > 0.0 && p->lambda <= 1.0)
+        || !isfinite(p->p0) || p->p0 <= 0.0 || !isfinite(p->p_max) || p->p_max <= 0.0
+        || !(p->skip_eps >= 0.0 && p->skip_eps <= 1e-6) || !isfinite(p->shift_rad))
+        return GS_E_PARAM;
+    s->p = *p;
+    const int N = p->n_kernels;
+    const double dc = GS_TWO_PI / (double)N;
+    for (int i = 0; i < N; i++) {
+        s->cc[i] = cos(dc * (double)i);
+        s->sc[i] = sin(dc * (double)i);
+    }
+    s->cshift = cos(p->shift_rad);
+    s->sshift = sin(p->shift_rad);
+    s->log_inv_lambda = -log(p->lambda);
+    /* Kernel at index distance k from the nearest centre is at least (k - 1/2) dc away, so
+     * Psi < eps for all k > m once h (1 - cos((m + 1/2) dc)) >= -ln eps. */
+    s->half_window = N;
+    if (p->skip_eps > 0.0) {
+        double x = 1.0 + log(p->skip_eps) / p->width_h;
+        if (x > -1.0) {
+            double dstar = acos(x);
+            int m = (int)ceil(dstar / dc - 0.5);
+            if (m < 0) m = 0;
+            if (2 * m + 1 < N) s->half_window = m;
+        }
+    }
+    gs_kernel_reset(s);
+    return GS_OK;
+}
+
+void gs_kernel_reset(gs_kernel_t *s)
+{
+    for (int i = 0; i < GS_MAX_KERNELS; i++) {
+        s->w[i] = 0.0; s->P[i] = s->p.p0; s->last[i] = 0;
+    }
+    s->tick = 0;
+    s->initialised = 0;
+}
+
+typedef struct { double s0, s1, a0, a1, b0, b1, c0, c1; } sums_t;
+
+static inline void finish(const sums_t *z, double h, double omega, double *v, double *dv,
+                          double *ddv)
+{
+    if (!(z->s0 > 0.0)) { *v = 0.0; *dv = 0.0; *ddv = 0.0; return; }
+    const double hw = h * omega, hw2 = h * omega * omega;
+    const double ds0 = -hw * z->a0, ds1 = -hw * z->a1;                   /* eq 10 summed */
+    const double dds0 = hw2 * (h * z->b0 - z->c0), dds1 = hw2 * (h * z->b1 - z->c1); /* eq 13 */
+    const double val = z->s1 / z->s0;                                   /* eq 7 */
+    const double d1 = (ds1 - val * ds0) / z->s0;                        /* eq 9, exact */
+    *v = val;
+    *dv = d1;
+    *ddv = (dds1 - 2.0 * d1 * ds0 - val * dds0) / z->s0;                /* quotient rule, 2nd */
+}
+
+/* Index of the centre nearest to phi in [0, N). */
+static inline int nearest(double phi, int N)
+{
+    double x = phi * ((double)N / GS_TWO_PI) + 0.5;
+    int j = (int)x;
+    if (x < 0.0) j -= 1;
+    j %= N;
+    if (j < 0) j += N;
+    return j;
+}
+
+void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, double cos_phi,
+                    double omega, gs_kernel_out_t *out)
+{
+    const int N = s->p.n_kernels;
+    const double h = s->p.width_h, lam = s->p.lambda, pmax = s->p.p_max;
+    const int valid = isfinite(theta) && isfinite(phi);
+    if (!isfinite(phi)) { phi = 0.0; sin_phi = 0.0; cos_phi = 1.0; }
+    if (valid && !s->initialised) {              /* seed the weights with the first sample */
+        for (int i = 0; i < N; i++) s->w[i] = theta;
+        s->initialised = 1;
+    }
+    if (valid) s->tick++;
+    const int64_t tick = s->tick;
+    const int m = s->half_window;
+    int lo, cnt;
+    if (m >= N) { lo = 0; cnt = N; } else { lo = nearest(phi, N) - m; cnt = 2 * m + 1; }
+    if (lo < 0) lo += N;
+    sums_t z = {0, 0, 0, 0, 0, 0, 0, 0};
+    int j = lo;
+    for (int k = 0; k < cnt; k++) {
+        const double cd = cos_phi * s->cc[j] + sin_phi * s->sc[j];   /* cos(phi - c_j) */
+        const double sd = sin_phi * s->cc[j] - cos_phi * s->sc[j];   /* sin(phi - c_j) */
+        const double psi = gs_expd(h * (cd - 1.0));                  /* Psi_j, eq 7 */
+        double w = s->w[j];
+        if (valid) {
+            double P = s->P[j];
+            const int64_t missed = tick - 1 - s->last[j];
+            if (missed > 0) {                    /* forgetting while skipped (Psi ~ 0) */
+                double g = s->log_inv_lambda * (double)missed;
+                P = (P >= pmax || g > 700.0) ? pmax : P * gs_expd(g);
+                if (P > pmax) P = pmax;
+            }
+            P = P / (lam + psi * P);             /* eq 8: (P - P^2/(lam/psi + P)) / lam */
+            if (P > pmax) P = pmax;
+            w += psi * P * (theta - w);          /* eq 8, weight */
+            s->P[j] = P;
+            s->w[j] = w;
+            s->last[j] = tick;
+        }
+        const double pw = psi * w, ps = psi * sd, pws = pw * sd;
+        z.s0 += psi; z.s1 += pw;
+        z.a0 += ps; z.a1 += pws;
+        z.b0 += ps * sd; z.b1 += pws * sd;
+        z.c0 += psi * cd; z.c1 += pw * cd;
+        if (++j == N) j = 0;
+    }
+    finish(&z, h, omega, &out->value, &out->dvalue, &out->ddvalue);
+    out->psi_sum = z.s0;
+    out->n_eval = cnt;
+    if (s->p.shift_rad == 0.0) {
+        out->q_ref = out->value;
+        out->dq_ref = out->dvalue;
+        return;
+    }
+    /* Lintzen eq 11: the same sums at phi + shift (no learning). */
+    const double sp = sin_phi * s->cshift + cos_phi * s->sshift;
+    const double cp = cos_phi * s->cshift - sin_phi * s->sshift;
+    if (m < N) {
+        lo = nearest(gs_wrap_2pi(phi + s->p.shift_rad), N) - m;
+        if (lo < 0) lo += N;
+    }
+    sums_t y = {0, 0, 0, 0, 0, 0, 0, 0};
+    j = lo;
+    for (int k = 0; k < cnt; k++) {
+        const double cd = cp * s->cc[j] + sp * s->sc[j];
+        const double sd = sp * s->cc[j] - cp * s->sc[j];
+        const double psi = gs_expd(h * (cd - 1.0));
+        const double pw = psi * s->w[j];
+        y.s0 += psi; y.s1 += pw;
+        y.a0 += psi * sd; y.a1 += pw * sd;
+        if (++j == N) j = 0;
+    }
+    double dd;
+    finish(&y, h, omega, &out->q_ref, &out->dq_ref, &dd);
+}
+
+void gs_kernel_eval(const gs_kernel_t *s, double phi, double omega, double *value,
+                    double *dvalue, double *ddvalue)
+{
+    const double h = s->p.width_h;
+    sums_t z = {0, 0, 0, 0, 0, 0, 0, 0};
+    const double sp = sin(phi), cp = cos(phi);
+    for (int j = 0; j < s->p.n_kernels; j++) {
+        const double cd = cp * s->cc[j] + sp * s->sc[j];
+        const double sd = sp * s->cc[j] - cp * s->sc[j];
+        const double psi = exp(h * (cd - 1.0));
+        const double pw = psi * s->w[j];
+        z.s0 += psi; z.s1 += pw;
+        z.a0 += psi * sd; z.a1 += pw * sd;
+        z.b0 += psi * sd * sd; z.b1 += pw * sd * sd;
+        z.c0 += psi * cd; z.c1 += pw * cd;
+    }
+    double v, dv, ddv;
+    finish(&z, h, omega, &v, &dv, &ddv);
+    if (value) *value = v;
+    if (dvalue) *dvalue = dv;
+    if (ddvalue) *ddvalue = ddv;
+}
+
+int gs_kernel_run(gs_kernel_t *s, const double *theta, const double *phi, const double *omega,
+                  size_t n, gs_kernel_out_t *out)
+{
+    if (!theta || !phi || !omega) return GS_E_PARAM;
+    gs_kernel_out_t tmp;
+    for (size_t k = 0; k < n; k++)
+        gs_kernel_step(s, theta[k], phi[k], sin(phi[k]), cos(phi[k]), omega[k],
+                       out ? &out[k] : &tmp);
+    return GS_OK;
+}

@@ -1,0 +1,75 @@
+/* GS_CDEF — kernel-based filter in the phase domain (locally weighted regression).
+ * Ronsse 2013 eqs 7-13, Lintzen eqs 8-11: N kernels Psi_i = exp(h (cos(phi - c_i) - 1)),
+ * c_i = i 2pi/N, weights by per-kernel RLS with forgetting lambda (eq 8 / Lintzen eq 10),
+ * value (eq 7), first and second time derivative by the exact quotient rule (eq 9 without
+ * the sum(dPsi) ~ 0 shortcut; dPsi from eq 10, ddPsi from eq 13 without the d omega term),
+ * and the phase-shifted look-up q_ref (Lintzen eq 11) with its derivative.
+ *
+ * Skipping: kernels with Psi < skip_eps are not evaluated. Their contribution to each
+ * of the sums is < N * skip_eps * (1 + max|w|) * (1 + h omega)^2, and their RLS update is
+ * replaced by the exact closed form of "no update but forgetting" (P / lambda^n, clamped),
+ * which is what the full update does when Psi underflows. skip_eps = 0 evaluates all.
+ */
+#ifndef GS_KERNEL_H
+#define GS_KERNEL_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include "gs_limits.h"
+#include "gs_error.h"
+
+typedef struct {
+    int n_kernels;        /* N, 1..GS_MAX_KERNELS (0 disables the filter in gs_gait) */
+    double width_h;       /* kernel width h, 1 (36 Ronsse, 144 Lintzen) */
+    double lambda;        /* RLS forgetting factor, (0, 1] */
+    double p0;            /* initial RLS inverse covariance P_i, 1/(signal unit^2) scale, > 0 */
+    double p_max;         /* upper clamp of P_i (keeps unvisited kernels finite), > 0 */
+    double skip_eps;      /* kernels with Psi below this are skipped (0: none), [0, 1e-6] */
+    double shift_rad;     /* phase shift a_phi of the reference look-up (Lintzen eq 12), rad */
+} gs_kernel_params_t;
+
+typedef struct {
+    gs_kernel_params_t p;                 /* parameters (validated by init) */
+    double cc[GS_MAX_KERNELS];            /* cos(c_i), precomputed, 1 */
+    double sc[GS_MAX_KERNELS];            /* sin(c_i), precomputed, 1 */
+    double w[GS_MAX_KERNELS];             /* kernel weights w_i, signal unit */
+    double P[GS_MAX_KERNELS];             /* RLS inverse covariance P_i, 1 */
+    int64_t last[GS_MAX_KERNELS];         /* RLS tick of the last update of P_i, ticks */
+    int64_t tick;                         /* RLS ticks (valid samples) so far, ticks */
+    double cshift;                        /* cos(shift_rad), 1 */
+    double sshift;                        /* sin(shift_rad), 1 */
+    double log_inv_lambda;                /* -ln(lambda), 1 */
+    int half_window;                      /* kernels evaluated each side of the nearest, 1 */
+    int initialised;                      /* 1 once a first sample has seeded the weights, 1 */
+} gs_kernel_t;
+
+typedef struct {
+    double value;         /* learnt signal at phi (eq 7), signal unit */
+    double dvalue;        /* time derivative (exact quotient rule), signal unit / s */
+    double ddvalue;       /* second time derivative (exact quotient rule), signal unit / s^2 */
+    double q_ref;         /* look-up at phi + shift_rad (Lintzen eq 11), signal unit */
+    double dq_ref;        /* its time derivative, signal unit / s */
+    double psi_sum;       /* sum Psi_i at phi (evaluated kernels), 1 */
+    int n_eval;           /* kernels evaluated this step, 1 */
+} gs_kernel_out_t;
+
+void gs_kernel_params_ronsse(gs_kernel_params_t *p);   /* N=90 h=36 lambda=0.9995 */
+void gs_kernel_params_lintzen(gs_kernel_params_t *p);  /* N=90 h=144 lambda=0.9995 */
+
+/* Validate parameters, precompute centre cos/sin and the skip window, clear state. */
+int gs_kernel_init(gs_kernel_t *s, const gs_kernel_params_t *p);
+/* Clear weights and covariances, keep parameters. */
+void gs_kernel_reset(gs_kernel_t *s);
+/* One step at phase phi (rad) given as sin_phi/cos_phi too (from the oscillator), frequency
+ * omega (rad/s) for the derivatives: learn theta by RLS (Ronsse eq 8) unless theta is
+ * non-finite, then evaluate value and derivatives (eqs 7, 9, 10, 13) with the updated weights. */
+void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, double cos_phi,
+                    double omega, gs_kernel_out_t *out);
+/* Evaluate value and derivatives at any phase without learning (all kernels, no skip). */
+void gs_kernel_eval(const gs_kernel_t *s, double phi, double omega, double *value,
+                    double *dvalue, double *ddvalue);
+/* Batch: n steps with phases, sines/cosines and omegas given per tick; out may be NULL. */
+int gs_kernel_run(gs_kernel_t *s, const double *theta, const double *phi, const double *omega,
+                  size_t n, gs_kernel_out_t *out);
+
+#endif
