@@ -39,6 +39,8 @@ void gs_ao_params_yan_vgrf(gs_ao_params_t *p)
     p->amp_floor = 1.0;
 }
 
+static void refresh(gs_ao_t *s);
+
 static int finite_pos(double x) { return isfinite(x) && x > 0.0; }
 
 int gs_ao_init(gs_ao_t *s, const gs_ao_params_t *p)
@@ -66,9 +68,11 @@ void gs_ao_reset(gs_ao_t *s)
     s->err = 0.0;
     s->resync = 0;
     s->clamps = 0;
+    refresh(s);
 }
 
-void gs_ao_output(const gs_ao_t *s, gs_ao_out_t *out)
+/* Recompute the cached outputs (eq 5, Ronsse eq 6) from the state. */
+static void refresh(gs_ao_t *s)
 {
     const int K = s->p.harmonics;
     double th = s->alpha0, dth = 0.0, ddth = 0.0, asum = 0.0;
@@ -79,36 +83,62 @@ void gs_ao_output(const gs_ao_t *s, gs_ao_out_t *out)
         ddth -= s->alpha[i] * iw * iw * s->sphi[i];       /* Ronsse eq 6, acceleration */
         asum += fabs(s->alpha[i]);
     }
-    out->theta_hat = th;
-    out->dtheta_hat = dth;
-    out->ddtheta_hat = ddth;
+    s->theta_hat = th; s->dtheta_hat = dth; s->ddtheta_hat = ddth; s->amp_sum = asum;
+}
+
+void gs_ao_output(const gs_ao_t *s, gs_ao_out_t *out)
+{
+    out->theta_hat = s->theta_hat;
+    out->dtheta_hat = s->dtheta_hat;
+    out->ddtheta_hat = s->ddtheta_hat;
     out->phi1 = s->phi[0];
     out->omega = s->omega;
     out->alpha0 = s->alpha0;
     out->alpha1 = s->alpha[0];
-    out->amp_sum = asum;
+    out->amp_sum = s->amp_sum;
     out->err = s->err;
 }
 
-/* Advance phase i by d (rad): angle, and its cached sin/cos by rotation (no libm call
- * for |d| <= 0.25; larger steps and one harmonic per step in turn are recomputed exactly). */
-static inline void advance(gs_ao_t *s, int i, double d, int exact)
+/* Advance phase i by d (rad): the angle, and its cached sin/cos by rotation with a
+ * polynomial sin/cos of d (no libm call for |d| <= 0.25). Steps of more than 0.25 rad and,
+ * every GS_AO_RESYNC steps, one harmonic in turn are recomputed exactly with libm, so the
+ * rounding drift of the rotation stays below ~1e-13. */
+#define GS_AO_RESYNC 256u
+
+static inline __attribute__((always_inline)) void advance(gs_ao_t *s, int i, double d, int exact)
 {
     double a = s->phi[i] + d;
     if (a >= GS_TWO_PI) a -= GS_TWO_PI;
     else if (a < 0.0) a += GS_TWO_PI;
     if (!(a >= 0.0 && a < GS_TWO_PI)) a = gs_wrap_2pi(a);
     s->phi[i] = a;
-    if (exact || !(fabs(d) <= 0.25)) {
+    double sd, cd;
+    const double ad = fabs(d);
+    if (ad <= 0.07) {                       /* Taylor to d^7 / d^8: error < 2e-16 */
+        const double d2 = d * d;
+        sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))));
+        cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))));
+    } else if (ad <= 0.25 && !exact) {
+        gs_sincos_small(d, &sd, &cd);
+    } else {
+        exact = 1;
+    }
+    if (exact) {
         s->sphi[i] = sin(a);
         s->cphi[i] = cos(a);
         return;
     }
-    double sd, cd;
-    gs_sincos_small(d, &sd, &cd);
-    double so = s->sphi[i], co = s->cphi[i];
+    const double so = s->sphi[i], co = s->cphi[i];
     s->sphi[i] = so * cd + co * sd;
     s->cphi[i] = co * cd - so * sd;
+}
+
+/* Index of the harmonic to recompute exactly this step, or an index >= K for none. */
+static inline unsigned next_resync(gs_ao_t *s)
+{
+    const unsigned r = s->resync;
+    s->resync = (r + 1 >= GS_AO_RESYNC * (unsigned)s->p.harmonics) ? 0 : r + 1;
+    return (r % GS_AO_RESYNC == 0) ? r / GS_AO_RESYNC : (unsigned)GS_MAX_HARMONICS;
 }
 
 static inline void clamp_omega(gs_ao_t *s)
@@ -116,15 +146,6 @@ static inline void clamp_omega(gs_ao_t *s)
     if (s->omega < s->p.omega_min) { s->omega = s->p.omega_min; s->clamps++; }
     else if (s->omega > s->p.omega_max) { s->omega = s->p.omega_max; s->clamps++; }
     else if (!isfinite(s->omega)) { s->omega = s->p.omega0; s->clamps++; }
-}
-
-/* Any non-finite state (cannot happen with finite inputs and validated parameters,
- * kept as a last line of defence) resets the pool. */
-static inline void guard(gs_ao_t *s)
-{
-    double acc = s->alpha0 + s->omega;
-    for (int i = 0; i < s->p.harmonics; i++) acc += s->alpha[i] + s->phi[i];
-    if (!isfinite(acc)) gs_ao_reset(s);
 }
 
 static inline double normaliser(const gs_ao_t *s)
@@ -137,37 +158,39 @@ static inline double normaliser(const gs_ao_t *s)
 void gs_ao_step(gs_ao_t *s, double theta, double dt, gs_ao_out_t *out)
 {
     const int K = s->p.harmonics;
-    const unsigned rs = s->resync;
-    s->resync = (rs + 1 >= (unsigned)K) ? 0 : rs + 1;
+    const unsigned rs = next_resync(s);
     if (!(dt > 0.0) || !isfinite(dt)) {        /* not a step: outputs of the current state */
         if (out) gs_ao_output(s, out);
         return;
     }
-    if (!isfinite(theta) || dt > s->p.dt_max) { /* free-run: F = 0 */
-        s->err = 0.0;
-        s->domega = 0.0;
-        for (int i = 0; i < K; i++) advance(s, i, dt * (double)(i + 1) * s->omega, (unsigned)i == rs);
-        if (out) gs_ao_output(s, out);
-        return;
-    }
-    double th = s->alpha0;
-    for (int i = 0; i < K; i++) th += s->alpha[i] * s->sphi[i];     /* eq 5 */
-    const double F = theta - th;
-    const double Fn = s->p.normalize ? F / normaliser(s) : F;        /* Yan eqs 1-2 */
+    const int learn = isfinite(theta) && dt <= s->p.dt_max;   /* else free-run: F = 0 */
+    const double F = learn ? theta - s->theta_hat : 0.0;      /* eq 5 of the current state */
+    const double nrm = s->amp_sum > s->p.amp_floor ? s->amp_sum : s->p.amp_floor;
+    const double Fn = s->p.normalize ? F / nrm : F;           /* Yan eqs 1-2 */
     const double w = s->omega;
     const double eF = dt * s->p.eta * F;
     const double pF = dt * s->p.nu_phi * Fn;
-    s->domega = s->p.nu_omega * Fn * s->cphi[0];                     /* eq 2 */
+    s->domega = s->p.nu_omega * Fn * s->cphi[0];              /* eq 2 */
     s->omega = w + dt * s->domega;
-    s->alpha0 += eF;                                                 /* eq 4 */
-    for (int i = 0; i < K; i++) {
-        double c = s->cphi[i];
-        s->alpha[i] += eF * s->sphi[i];                              /* eq 3 */
-        advance(s, i, dt * (double)(i + 1) * w + pF * c, (unsigned)i == rs); /* eq 1 */
-    }
+    s->alpha0 += eF;                                          /* eq 4 */
     s->err = F;
     clamp_omega(s);
-    guard(s);
+    const double wn = s->omega;
+    double th = s->alpha0, dth = 0.0, ddth = 0.0, asum = 0.0;
+    for (int i = 0; i < K; i++) {
+        const double c = s->cphi[i];
+        const double al = s->alpha[i] + eF * s->sphi[i];      /* eq 3 */
+        s->alpha[i] = al;
+        advance(s, i, dt * (double)(i + 1) * w + pF * c, (unsigned)i == rs); /* eq 1 */
+        const double iw = (double)(i + 1) * wn;
+        const double as = al * s->sphi[i];
+        th += as;                                             /* eq 5 */
+        dth += al * iw * s->cphi[i];                          /* Ronsse eq 6 */
+        ddth -= iw * iw * as;
+        asum += fabs(al);
+    }
+    s->theta_hat = th; s->dtheta_hat = dth; s->ddtheta_hat = ddth; s->amp_sum = asum;
+    if (!isfinite(th + dth + ddth + wn)) gs_ao_reset(s);      /* last line of defence */
     if (out) gs_ao_output(s, out);
 }
 
@@ -175,8 +198,7 @@ void gs_ao_step_bilateral(gs_ao_t *s, double theta_l, double theta_r, double dt,
                           gs_ao_out_t *out_l, gs_ao_out_t *out_r)
 {
     const int K = s->p.harmonics;
-    const unsigned rs = s->resync;
-    s->resync = (rs + 1 >= (unsigned)K) ? 0 : rs + 1;
+    const unsigned rs = next_resync(s);
     int ok = dt > 0.0 && isfinite(dt);
     if (ok) {
         double fl = 0.0, fr = 0.0;
@@ -204,7 +226,8 @@ void gs_ao_step_bilateral(gs_ao_t *s, double theta_l, double theta_r, double dt,
         }
         s->err = fl;
         clamp_omega(s);
-        guard(s);
+        refresh(s);
+        if (!isfinite(s->theta_hat + s->dtheta_hat + s->ddtheta_hat + s->omega)) gs_ao_reset(s);
     }
     if (out_l) gs_ao_output(s, out_l);
     if (out_r) {

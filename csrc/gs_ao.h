@@ -33,7 +33,11 @@ typedef struct {
     double omega;                           /* fundamental frequency, rad/s */
     double domega;                          /* d omega / dt of the last step, rad/s^2 */
     double err;                             /* tracking error F = theta - theta_hat of the last step, signal unit */
-    unsigned resync;                        /* round-robin index of the next exact sin/cos resync, 1 */
+    double theta_hat;                       /* eq 5 of the current state (cached), signal unit */
+    double dtheta_hat;                      /* Ronsse eq 6 velocity of the current state, unit/s */
+    double ddtheta_hat;                     /* Ronsse eq 6 acceleration of the current state, unit/s^2 */
+    double amp_sum;                         /* sum |alpha_i| of the current state, signal unit */
+    unsigned resync;                        /* schedule of the exact sin/cos resync, steps */
     unsigned clamps;                        /* count of steps where omega hit a clamp, 1 */
 } gs_ao_t;
 

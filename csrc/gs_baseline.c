@@ -17,6 +17,7 @@ void gs_baseline_reset(gs_baseline_t *s)
     s->n_strides = 0;
     s->head = 0;
     s->t_k = -1.0;
+    s->mean = 0.0;
 }
 
 void gs_baseline_step(gs_baseline_t *s, double t, int event, double t_k, double omega,
@@ -28,15 +29,13 @@ void gs_baseline_step(gs_baseline_t *s, double t, int event, double t_k, double 
             s->strides[s->head] = t_k - s->t_k;
             s->head = (s->head + 1) % GS_FERRIS_STRIDES;
             if (s->n_strides < GS_FERRIS_STRIDES) s->n_strides++;
+            double acc = 0.0;                 /* mean of the last strides, once per event */
+            for (int i = 0; i < s->n_strides; i++) acc += s->strides[i];
+            s->mean = acc / (double)s->n_strides;
         }
         s->t_k = t_k;
     }
-    double mean = GS_TWO_PI / omega;
-    if (s->n_strides > 0) {
-        double acc = 0.0;
-        for (int i = 0; i < s->n_strides; i++) acc += s->strides[i];
-        mean = acc / (double)s->n_strides;
-    }
+    const double mean = s->n_strides > 0 ? s->mean : GS_TWO_PI / omega;
     const double el = s->t_k >= 0.0 ? t - s->t_k : t;
     if (out) {
         out->lenzi = gs_wrap_2pi(omega * el);

@@ -15,6 +15,7 @@ typedef struct {
     int n_strides;                     /* valid entries in strides, 1 */
     int head;                          /* next ring slot, 1 */
     double t_k;                        /* time of the last event, s (-1: none) */
+    double mean;                       /* mean of the ring, s */
 } gs_baseline_t;
 
 typedef struct {

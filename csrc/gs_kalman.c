@@ -28,6 +28,7 @@ void gs_kalman_reset(gs_kalman_t *s)
         for (int j = 0; j < 3; j++) s->P[i][j] = (i == j) ? s->p.p0 : 0.0;
     }
     s->initialised = 0;
+    s->q_dt = -1.0;
 }
 
 void gs_kalman_step(gs_kalman_t *s, double z, double dt, gs_kalman_out_t *out)
@@ -38,44 +39,43 @@ void gs_kalman_step(gs_kalman_t *s, double z, double dt, gs_kalman_out_t *out)
         s->initialised = 1;
     }
     if (dt > 0.0 && isfinite(dt)) {
-        const double d2 = dt * dt / 2.0;
         double (*P)[3] = s->P;
         double *x = s->x;
+        if (dt != s->q_dt) {                 /* white-jerk Q for this dt (cached) */
+            const double q = s->p.q, t2 = dt * dt, t3 = t2 * dt, t4 = t3 * dt, t5 = t4 * dt;
+            s->Q[0] = q * t5 / 20.0; s->Q[1] = q * t4 / 8.0; s->Q[2] = q * t3 / 6.0;
+            s->Q[3] = q * t3 / 3.0;  s->Q[4] = q * t2 / 2.0; s->Q[5] = q * dt;
+            s->q_dt = dt;
+        }
+        const double d2 = dt * dt / 2.0;
         /* x = F x */
         x[0] += dt * x[1] + d2 * x[2];
         x[1] += dt * x[2];
-        /* P = F P F^T + Q */
-        double FP[3][3];
-        for (int j = 0; j < 3; j++) {
-            FP[0][j] = P[0][j] + dt * P[1][j] + d2 * P[2][j];
-            FP[1][j] = P[1][j] + dt * P[2][j];
-            FP[2][j] = P[2][j];
-        }
-        double N[3][3];
-        for (int i = 0; i < 3; i++) {
-            N[i][0] = FP[i][0] + dt * FP[i][1] + d2 * FP[i][2];
-            N[i][1] = FP[i][1] + dt * FP[i][2];
-            N[i][2] = FP[i][2];
-        }
-        const double q = s->p.q, t2 = dt * dt, t3 = t2 * dt, t4 = t3 * dt, t5 = t4 * dt;
-        N[0][0] += q * t5 / 20.0; N[0][1] += q * t4 / 8.0; N[0][2] += q * t3 / 6.0;
-        N[1][0] += q * t4 / 8.0;  N[1][1] += q * t3 / 3.0; N[1][2] += q * t2 / 2.0;
-        N[2][0] += q * t3 / 6.0;  N[2][1] += q * t2 / 2.0; N[2][2] += q * dt;
-        for (int i = 0; i < 3; i++)
-            for (int j = 0; j < 3; j++) P[i][j] = 0.5 * (N[i][j] + N[j][i]);
+        /* P = F P F^T + Q on the 6 distinct entries of the symmetric P */
+        const double p00 = P[0][0], p01 = P[0][1], p02 = P[0][2];
+        const double p11 = P[1][1], p12 = P[1][2], p22 = P[2][2];
+        const double f00 = p00 + dt * p01 + d2 * p02;       /* (F P) row 0 */
+        const double f01 = p01 + dt * p11 + d2 * p12;
+        const double f02 = p02 + dt * p12 + d2 * p22;
+        const double f11 = p11 + dt * p12;                  /* (F P) row 1 */
+        const double f12 = p12 + dt * p22;
+        double n00 = f00 + dt * f01 + d2 * f02 + s->Q[0];
+        double n01 = f01 + dt * f02 + s->Q[1];
+        double n02 = f02 + s->Q[2];
+        double n11 = f11 + dt * f12 + s->Q[3];
+        double n12 = f12 + s->Q[4];
+        double n22 = p22 + s->Q[5];
         if (valid) {
-            /* K = P H^T / (H P H^T + r), H = [1 0 0] */
-            const double S = P[0][0] + s->p.r;
-            const double K0 = P[0][0] / S, K1 = P[1][0] / S, K2 = P[2][0] / S;
+            /* K = P H^T / (H P H^T + r), H = [1 0 0]; P -= K H P */
+            const double S = n00 + s->p.r;
+            const double K0 = n00 / S, K1 = n01 / S, K2 = n02 / S;
             const double y = z - x[0];
             x[0] += K0 * y; x[1] += K1 * y; x[2] += K2 * y;
-            const double r0[3] = {P[0][0], P[0][1], P[0][2]};
-            for (int j = 0; j < 3; j++) {
-                P[0][j] -= K0 * r0[j];
-                P[1][j] -= K1 * r0[j];
-                P[2][j] -= K2 * r0[j];
-            }
+            n11 -= K1 * n01; n12 -= K1 * n02; n22 -= K2 * n02;
+            n01 -= K0 * n01; n02 -= K0 * n02; n00 -= K0 * n00;
         }
+        P[0][0] = n00; P[0][1] = P[1][0] = n01; P[0][2] = P[2][0] = n02;
+        P[1][1] = n11; P[1][2] = P[2][1] = n12; P[2][2] = n22;
         if (!isfinite(x[0] + x[1] + x[2] + P[0][0] + P[1][1] + P[2][2])) gs_kalman_reset(s);
     }
     if (out) { out->pos = s->x[0]; out->vel = s->x[1]; out->acc = s->x[2]; }

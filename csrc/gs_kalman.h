@@ -19,6 +19,8 @@ typedef struct {
     gs_kalman_params_t p; /* parameters (validated by init) */
     double x[3];          /* state: position (unit), velocity (unit/s), acceleration (unit/s^2) */
     double P[3][3];       /* state covariance, matching units */
+    double Q[6];          /* process noise Q for q_dt: 00 01 02 11 12 22, matching units */
+    double q_dt;          /* dt of the cached Q, s (-1: none) */
     int initialised;      /* 1 once the first sample has set the position, 1 */
 } gs_kalman_t;
 

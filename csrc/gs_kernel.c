@@ -2,6 +2,7 @@
 #include "gs_kernel.h"
 
 #include <math.h>
+#include <string.h>
 
 #include "gs_math.h"
 
@@ -104,12 +105,27 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
     int lo, cnt;
     if (m >= N) { lo = 0; cnt = N; } else { lo = nearest(phi, N) - m; cnt = 2 * m + 1; }
     if (lo < 0) lo += N;
-    sums_t z = {0, 0, 0, 0, 0, 0, 0, 0};
-    int j = lo;
+    /* pass 1: cos/sin of phi - c_j from the precomputed centre cos/sin, and Psi_j (eq 7),
+     * over at most two contiguous runs of centres (the window may wrap past c_{N-1}) */
+    double cdv[GS_MAX_KERNELS + 1], sdv[GS_MAX_KERNELS + 1], psv[GS_MAX_KERNELS + 1];
+    const int run1 = (lo + cnt <= N) ? cnt : N - lo;
     for (int k = 0; k < cnt; k++) {
-        const double cd = cos_phi * s->cc[j] + sin_phi * s->sc[j];   /* cos(phi - c_j) */
-        const double sd = sin_phi * s->cc[j] - cos_phi * s->sc[j];   /* sin(phi - c_j) */
-        const double psi = gs_expd(h * (cd - 1.0));                  /* Psi_j, eq 7 */
+        const int j = k < run1 ? lo + k : k - run1;
+        cdv[k] = cos_phi * s->cc[j] + sin_phi * s->sc[j];   /* cos(phi - c_j) */
+        sdv[k] = sin_phi * s->cc[j] - cos_phi * s->sc[j];   /* sin(phi - c_j) */
+    }
+    cdv[cnt] = 1.0;                                         /* pad to an even count */
+    for (int k = 0; k < cnt; k += 2) {
+        gs_v2d c2;
+        memcpy(&c2, &cdv[k], sizeof c2);
+        const gs_v2d e2 = gs_expd_neg2(h * (c2 - 1.0));     /* Psi_j, eq 7 */
+        memcpy(&psv[k], &e2, sizeof e2);
+    }
+    /* pass 2: RLS (eq 8) and the sums of eqs 7, 9, 10, 13 with the updated weights */
+    sums_t z = {0, 0, 0, 0, 0, 0, 0, 0};
+    for (int k = 0; k < cnt; k++) {
+        const int j = k < run1 ? lo + k : k - run1;
+        const double cd = cdv[k], sd = sdv[k], psi = psv[k];
         double w = s->w[j];
         if (valid) {
             double P = s->P[j];
@@ -131,7 +147,6 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
         z.a0 += ps; z.a1 += pws;
         z.b0 += ps * sd; z.b1 += pws * sd;
         z.c0 += psi * cd; z.c1 += pw * cd;
-        if (++j == N) j = 0;
     }
     finish(&z, h, omega, &out->value, &out->dvalue, &out->ddvalue);
     out->psi_sum = z.s0;
@@ -149,11 +164,11 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
         if (lo < 0) lo += N;
     }
     sums_t y = {0, 0, 0, 0, 0, 0, 0, 0};
-    j = lo;
+    int j = lo;
     for (int k = 0; k < cnt; k++) {
         const double cd = cp * s->cc[j] + sp * s->sc[j];
         const double sd = sp * s->cc[j] - cp * s->sc[j];
-        const double psi = gs_expd(h * (cd - 1.0));
+        const double psi = gs_expd_neg(h * (cd - 1.0));
         const double pw = psi * s->w[j];
         y.s0 += psi; y.s1 += pw;
         y.a0 += psi * sd; y.a1 += pw * sd;

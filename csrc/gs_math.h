@@ -1,6 +1,7 @@
 /* Private inline maths of the estimators (not exposed to cffi: no marker on purpose).
  *
- * gs_expd: exp(x) by table + polynomial, relative error < 4e-16 on [-700, 700]
+ * gs_expd: exp(x) by a 64-entry 2^(j/64) table and a degree-5 polynomial on |r| <= ln2/128,
+ *   relative error < 5e-16 on [-700, 700]
  *   (tested against libm in tests/estimator/test_math.py through gs_math_exp()).
  * gs_rot_small: sin/cos of a small angle |d| <= 0.25 rad by Taylor series (error < 1e-17),
  *   used to advance cached sin/cos of oscillator phases without libm calls.
@@ -47,15 +48,63 @@ static inline double gs_expd(double x)
     double kd = (x * inv + shifter) - shifter;
     long n = (long)kd;
     double r = (x - kd * ln2_64_hi) - kd * ln2_64_lo;
-    /* degree-6 Taylor: |r| <= 0.00542, r^7/7! < 3.2e-20 */
-    double p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0
-               + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    const double r2 = r * r;              /* degree 5 (Estrin): r^6/720 < 4e-17 */
+    double p = (1.0 + r) + r2 * ((0.5 + r * (1.0 / 6.0)) + r2 * (1.0 / 24.0 + r * (1.0 / 120.0)));
     long j = n & 63;
     long m = (n - j) / 64;
     uint64_t bits = (uint64_t)(m + 1023) << 52;
     double scale;
     memcpy(&scale, &bits, sizeof scale);
     return gs_exp2_tab64[j] * p * scale;
+}
+
+/* exp(x) for x in [-700, 0] (kernel exponents h (cos d - 1)): gs_expd without the clamps. */
+static inline double gs_expd_neg(double x)
+{
+    const double inv = 92.332482616893656877;
+    const double shifter = 0x1.8p52;
+    double t = x * inv + shifter;
+    double kd = t - shifter;
+    double r = (x - kd * 0x1.62e42fef00000p-7) - kd * 1.162596423439437e-12;
+    const double r2 = r * r;              /* degree 5 (Estrin): r^6/720 < 4e-17 */
+    double p = (1.0 + r) + r2 * ((0.5 + r * (1.0 / 6.0)) + r2 * (1.0 / 24.0 + r * (1.0 / 120.0)));
+    uint64_t tb;
+    memcpy(&tb, &t, sizeof tb);
+    /* low bits of t hold n = round(x * 64/ln2) in two's complement */
+    int64_t n = (int64_t)(tb << 12) >> 12;
+    uint64_t bits = (uint64_t)((n >> 6) + 1023) << 52;
+    double scale;
+    memcpy(&scale, &bits, sizeof scale);
+    return gs_exp2_tab64[n & 63] * p * scale;
+}
+
+/* Two lanes of gs_expd_neg with SSE2 vector arithmetic (GCC/Clang vector extensions, no
+ * -march flag needed); the table look-up is two scalar loads. Same result bit for bit as
+ * gs_expd_neg on each lane. */
+typedef double gs_v2d __attribute__((vector_size(16)));
+typedef uint64_t gs_v2u __attribute__((vector_size(16)));
+
+static inline gs_v2d gs_expd_neg2(gs_v2d x)
+{
+    const gs_v2d inv = {92.332482616893656877, 92.332482616893656877};
+    const gs_v2d shifter = {0x1.8p52, 0x1.8p52};
+    const gs_v2d hi = {0x1.62e42fef00000p-7, 0x1.62e42fef00000p-7};
+    const gs_v2d lo = {1.162596423439437e-12, 1.162596423439437e-12};
+    gs_v2d t = x * inv + shifter;
+    gs_v2d kd = t - shifter;
+    gs_v2d r = (x - kd * hi) - kd * lo;
+    gs_v2d r2 = r * r;
+    gs_v2d p = (1.0 + r) + r2 * ((0.5 + r * (1.0 / 6.0)) + r2 * (1.0 / 24.0 + r * (1.0 / 120.0)));
+    gs_v2u tb;
+    memcpy(&tb, &t, sizeof tb);
+    const gs_v2u m52 = {0xFFFFFFFFFFFFFull, 0xFFFFFFFFFFFFFull};
+    const gs_v2u low = tb & m52;                  /* 2^51 + n, n = round(x 64/ln2) */
+    const gs_v2u bias = {(1ull << 45) - 1023ull, (1ull << 45) - 1023ull};
+    gs_v2u e = ((low >> 6) - bias) << 52;          /* 2^floor(n/64) */
+    gs_v2d scale;
+    memcpy(&scale, &e, sizeof scale);
+    gs_v2d tab = {gs_exp2_tab64[low[0] & 63], gs_exp2_tab64[low[1] & 63]};
+    return tab * p * scale;
 }
 
 /* sin and cos of a small angle d (|d| <= 0.25): Taylor to d^11 / d^12. */

@@ -88,7 +88,7 @@ void gs_phase_step(gs_phase_t *s, double phi1, double omega, double alpha0, doub
     if (dt > 0.0 && isfinite(dt)) {
         s->t += dt;
         if (s->events > 0) {                          /* eq 10, exact over the step */
-            const double nd = s->decay * gs_expd(-omega * dt);
+            const double nd = s->decay * gs_expd_neg(-omega * dt);
             s->phi_e += s->eps * (s->decay - nd);
             s->decay = nd;
         }
