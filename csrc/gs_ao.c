@@ -7,7 +7,7 @@
 
 static void preset_common(gs_ao_params_t *p)
 {
-    p->amp_floor = 1e-3;
+    p->amp_floor = 0.05;
     p->omega0 = GS_TWO_PI / 1.1;
     p->omega_min = GS_TWO_PI / 4.0;
     p->omega_max = GS_TWO_PI / 0.4;
@@ -36,7 +36,7 @@ void gs_ao_params_yan_vgrf(gs_ao_params_t *p)
 {
     preset_common(p);
     p->harmonics = 5; p->nu_phi = 4.0; p->nu_omega = 4.0; p->eta = 1.6; p->normalize = 1;
-    p->amp_floor = 1.0;
+    p->amp_floor = 50.0;
 }
 
 static void refresh(gs_ao_t *s);

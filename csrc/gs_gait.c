@@ -10,6 +10,7 @@ static void common(gs_gait_params_t *p)
     gs_phase_params_yan(&p->phase);
     gs_kalman_params_default(&p->kalman);
     p->use_kernel = 1;
+    p->estimate_from_kernel = 0;
     p->input_max = 1e6;
     p->amp_min = 0.02;
     p->conv_err_ratio = 0.3;
@@ -37,7 +38,8 @@ int gs_gait_init(gs_gait_t *s, const gs_gait_params_t *p)
     if (!(isfinite(p->input_max) && p->input_max > 0.0) || !(p->amp_min >= 0.0)
         || !isfinite(p->amp_min) || !(p->conv_err_ratio > 0.0) || !isfinite(p->conv_err_ratio)
         || !(p->conv_tau_s > 0.0) || !isfinite(p->conv_tau_s)
-        || (p->use_kernel != 0 && p->use_kernel != 1))
+        || (p->use_kernel != 0 && p->use_kernel != 1)
+        || (p->estimate_from_kernel != 0 && p->estimate_from_kernel != 1))
         return GS_E_PARAM;
     if ((rc = gs_ao_init(&s->ao, &p->ao)) != GS_OK) return rc;
     if (p->use_kernel && (rc = gs_kernel_init(&s->kernel, &p->kernel)) != GS_OK) return rc;
@@ -102,13 +104,16 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         o->kf_ddvalue = kf.ddvalue;
         o->q_ref = kf.q_ref;
         o->dq_ref = kf.dq_ref;
-        o->theta_hat = kf.value;
-        o->dtheta = kf.dvalue;
-        o->ddtheta = kf.ddvalue;
     } else {
         o->kf_value = o->kf_dvalue = o->kf_ddvalue = 0.0;
         o->q_ref = a.theta_hat;
         o->dq_ref = a.dtheta_hat;
+    }
+    if (s->p.use_kernel && s->p.estimate_from_kernel) {
+        o->theta_hat = o->kf_value;
+        o->dtheta = o->kf_dvalue;
+        o->ddtheta = o->kf_ddvalue;
+    } else {
         o->theta_hat = a.theta_hat;
         o->dtheta = a.dtheta_hat;
         o->ddtheta = a.ddtheta_hat;

@@ -36,7 +36,8 @@ typedef struct {
     gs_kernel_params_t kernel;    /* kernel filter (used when use_kernel) */
     gs_phase_params_t phase;      /* event detector and phase error learning */
     gs_kalman_params_t kalman;    /* Kalman baseline */
-    int use_kernel;               /* 1: run the kernel filter; theta_hat/dtheta/ddtheta from it, 1 */
+    int use_kernel;               /* 1: run the kernel filter (kf_*, q_ref), 1 */
+    int estimate_from_kernel;     /* 1: theta_hat/dtheta/ddtheta from the kernel filter, 0: AO, 1 */
     double input_max;             /* |theta| above this is a dropout, signal unit */
     double amp_min;               /* |alpha1| below this: amplitude collapse, signal unit */
     double conv_err_ratio;        /* converged needs err_rms <= this * amp_sum, 1 */
@@ -48,7 +49,7 @@ typedef struct {
     double t;                     /* time since init (sum of dt), s */
     double theta;                 /* input sample as given, signal unit */
     double ev;                    /* event signal as given, signal unit */
-    double theta_hat;             /* estimate: kernel value if use_kernel else AO eq 5, signal unit */
+    double theta_hat;             /* estimate: kernel value if estimate_from_kernel else AO eq 5, signal unit */
     double dtheta;                /* its velocity, signal unit / s */
     double ddtheta;               /* its acceleration, signal unit / s^2 */
     double ao_theta_hat;          /* AO reconstruction (eq 5), signal unit */

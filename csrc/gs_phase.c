@@ -10,7 +10,7 @@ void gs_phase_params_yan(gs_phase_params_t *p)
     p->event_mode = GS_EVENT_PEAK;
     p->rho = 0.7;
     p->beta = 0.5;
-    p->peak_hyst = 0.0;
+    p->peak_hyst = 0.003;
     p->kp = 0.5;
     p->hs_on = 40.0;
     p->hs_off = 20.0;

@@ -1,0 +1,322 @@
+"""Estimator parameters as TOML: one schema, paper defaults, validation, C struct conversion.
+
+The TOML has the sections ``[ao] [kernel] [phase] [kalman] [gait]``; every key is listed in
+``SCHEMA`` with its type, range and meaning, and ``config/estimator.example.toml`` is rendered
+from it (``render_example``; a test keeps the file in sync). Defaults come from the C presets
+(``gs_gait_params_default``: Yan 2017 hip oscillators, Lintzen kernel filter, Yan phase), so
+the papers' values live in one place. A ``preset`` key in [ao] or [kernel] loads another
+paper's set first; explicit keys then override it.
+
+Errors (``ParamError``) name the key: ``ao.nu_phi: expected a number, got 'fast'``.
+The daemon config embeds the same tables under a prefix (``from_dict(d, where="estimator")``)
+and ``gaitsync tune`` writes them back with ``to_toml``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import tomllib
+from typing import Any
+
+from gaitsync._ffi import ffi, lib
+
+
+class ParamError(ValueError):
+    """A bad estimator parameter; the message names the key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Key:
+    kind: str                 # "float", "int", "bool", "choice"
+    doc: str
+    lo: float | None = None   # inclusive lower bound
+    hi: float | None = None   # inclusive upper bound
+    lo_open: bool = False     # lower bound exclusive
+    choices: tuple[str, ...] = ()
+    cname: str | None = None  # C field when it differs from the key
+
+
+EVENT_MODES = {"none": 0, "peak": 1, "heel-strike": 2}
+AO_PRESETS = ("yan_hip", "yan_vgrf", "ronsse", "lintzen")
+KERNEL_PRESETS = ("lintzen", "ronsse")
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "ao": {
+        "preset": Key("choice", "paper parameter set applied before the keys below: yan_hip "
+                      "(K=3 nu=1 eta=0.4, normalised), yan_vgrf (K=5 nu=4 eta=1.6), ronsse "
+                      "(K=6 nu=6 eta=0.25), lintzen (K=10 nu=17 eta=0.25)", choices=AO_PRESETS),
+        "harmonics": Key("int", "number of harmonics K", 1, int(lib.GS_MAX_HARMONICS)),
+        "nu_phi": Key("float", "phase learning gain nu_phi (Yan eq 1)", 0.0, 1e4),
+        "nu_omega": Key("float", "frequency learning gain nu_omega (Yan eq 2)", 0.0, 1e4),
+        "eta": Key("float", "amplitude/offset learning gain eta, 1/s (Yan eqs 3-4)", 0.0, 1e3),
+        "normalize": Key("bool", "divide the error by sum |alpha_i| in the phase and frequency "
+                         "equations (Yan 2017); false = Ronsse 2013"),
+        "amp_floor": Key("float", "lower bound of that divisor, signal unit", 0.0, 1e6,
+                         lo_open=True),
+        "omega0": Key("float", "initial frequency, rad/s", 0.0, 100.0, lo_open=True),
+        "omega_min": Key("float", "frequency lower clamp, rad/s", 0.0, 100.0, lo_open=True),
+        "omega_max": Key("float", "frequency upper clamp, rad/s", 0.0, 100.0, lo_open=True),
+        "dt_max": Key("float", "longer sample gaps free-run the oscillators without learning, s",
+                      0.0, 10.0, lo_open=True),
+    },
+    "kernel": {
+        "enabled": Key("bool", "run the kernel filter (kf_* outputs and the reference q_ref)",
+                       cname="use_kernel"),
+        "estimate": Key("bool", "theta_hat/dtheta/ddtheta from the kernel filter (Ronsse eqs "
+                        "7-13) instead of the oscillators (eq 5, Ronsse eq 6)",
+                        cname="estimate_from_kernel"),
+        "preset": Key("choice", "paper parameter set applied first: lintzen (N=90 h=144) or "
+                      "ronsse (N=90 h=36), both lambda=0.9995", choices=KERNEL_PRESETS),
+        "n_kernels": Key("int", "number of kernels N", 1, int(lib.GS_MAX_KERNELS)),
+        "width_h": Key("float", "kernel width h (Ronsse eq 7)", 0.0, 1e4, lo_open=True),
+        "lambda": Key("float", "RLS forgetting factor (Ronsse eq 8)", 0.0, 1.0, lo_open=True),
+        "p0": Key("float", "initial RLS inverse covariance", 0.0, 1e6, lo_open=True),
+        "p_max": Key("float", "upper clamp of the RLS inverse covariance (keeps kernels that "
+                     "are not visited, e.g. while standing, finite)", 0.0, 1e6, lo_open=True),
+        "skip_eps": Key("float", "kernels with Psi below this are not evaluated (0: all); the "
+                        "error bound is in csrc/gs_kernel.h", 0.0, 1e-6),
+        "shift_rad": Key("float", "phase shift of the reference look-up q_ref (Lintzen eq 12), "
+                         "rad", -2 * math.pi, 2 * math.pi),
+    },
+    "phase": {
+        "event": Key("choice", "gait event: peak (maximum of the signal, hip flexion), "
+                     "heel-strike (event signal rising through hs_on) or none",
+                     choices=tuple(EVENT_MODES), cname="event_mode"),
+        "rho": Key("float", "events closer than rho * T are discarded (Yan eq 6)", 0.0, 1.0,
+                   lo_open=True),
+        "beta": Key("float", "peaks count only above alpha0 + beta |alpha1| (Yan 2.2.1)", 0.0,
+                    1.0),
+        "peak_hyst": Key("float", "a peak is taken once the signal fell this far below its "
+                         "running maximum, signal unit (0: first decrease, as in the paper)",
+                         0.0, 1e6),
+        "kp": Key("float", "phase error learning gain k_p (Yan eq 10)", 0.0, 2.0, lo_open=True),
+        "hs_on": Key("float", "heel strike: contact when the event signal reaches this, "
+                     "signal unit (N for insoles)", -1e9, 1e9),
+        "hs_off": Key("float", "heel strike: contact ends below this (<= hs_on)", -1e9, 1e9),
+        "miss_periods": Key("float", "no event for this many periods: not locked", 1.0, 100.0),
+        "lock_tol_rad": Key("float", "|phase at an event| below this counts as locked, rad",
+                            0.0, math.pi, lo_open=True),
+    },
+    "kalman": {
+        "q": Key("float", "Kalman baseline jerk noise density, unit^2/s^5", 0.0, 1e15,
+                 lo_open=True),
+        "r": Key("float", "Kalman baseline measurement variance, unit^2", 0.0, 1e9, lo_open=True),
+        "p0": Key("float", "Kalman baseline initial state variance", 0.0, 1e12, lo_open=True),
+    },
+    "gait": {
+        "input_max": Key("float", "|theta| above this is treated as a dropout, signal unit",
+                         0.0, 1e12, lo_open=True),
+        "amp_min": Key("float", "|alpha1| below this is an amplitude collapse (not converged), "
+                       "signal unit", 0.0, 1e9),
+        "conv_err_ratio": Key("float", "converged needs RMS(theta - theta_hat) <= this * "
+                              "sum |alpha_i|", 0.0, 10.0, lo_open=True),
+        "conv_tau_s": Key("float", "time constant of that RMS, s", 0.0, 1e3, lo_open=True),
+        "invalid_max": Key("int", "converged needs fewer invalid samples in a row", 0, 10**9),
+    },
+}
+
+_SUB = {"ao": "ao", "kernel": "kernel", "phase": "phase", "kalman": "kalman", "gait": None}
+_TOP_LEVEL = {"use_kernel", "estimate_from_kernel"}  # C fields of gs_gait_params_t itself listed in other sections
+
+
+def _cfield(section: str, key: str) -> tuple[str | None, str]:
+    spec = SCHEMA[section][key]
+    name = spec.cname or key
+    if name in _TOP_LEVEL:
+        return None, name
+    return _SUB[section], name
+
+
+def _read(p, section: str, key: str) -> Any:
+    sub, name = _cfield(section, key)
+    spec = SCHEMA[section][key]
+    v = getattr(getattr(p, sub) if sub else p, name)
+    if spec.kind == "bool":
+        return bool(v)
+    if spec.kind == "int":
+        return int(v)
+    if spec.kind == "choice" and section == "phase":
+        return {c: n for n, c in EVENT_MODES.items()}[int(v)]
+    return float(v)
+
+
+def _write(p, section: str, key: str, value: Any) -> None:
+    sub, name = _cfield(section, key)
+    spec = SCHEMA[section][key]
+    if spec.kind == "choice":
+        value = EVENT_MODES[value]
+    elif spec.kind == "bool":
+        value = int(value)
+    setattr(getattr(p, sub) if sub else p, name, value)
+
+
+def _check_value(where: str, spec: Key, v: Any) -> Any:
+    if spec.kind == "bool":
+        if not isinstance(v, bool):
+            raise ParamError(f"{where}: expected true or false, got {v!r}")
+        return v
+    if spec.kind == "choice":
+        if not isinstance(v, str) or v not in spec.choices:
+            raise ParamError(f"{where}: expected one of {', '.join(spec.choices)}, got {v!r}")
+        return v
+    if spec.kind == "int":
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ParamError(f"{where}: expected an integer, got {v!r}")
+    else:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ParamError(f"{where}: expected a number, got {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise ParamError(f"{where}: must be finite, got {v!r}")
+    if spec.lo is not None and (v < spec.lo or (spec.lo_open and v == spec.lo)):
+        op = ">" if spec.lo_open else ">="
+        raise ParamError(f"{where}: must be {op} {spec.lo:g}, got {v!r}")
+    if spec.hi is not None and v > spec.hi:
+        raise ParamError(f"{where}: must be <= {spec.hi:g}, got {v!r}")
+    return v
+
+
+class EstimatorParams:
+    """A complete, validated parameter set. ``values[section][key]`` holds every key."""
+
+    def __init__(self, overrides: dict[str, Any] | None = None, where: str = ""):
+        p = ffi.new("gs_gait_params_t *")
+        lib.gs_gait_params_default(p)
+        overrides = overrides or {}
+        prefix = f"{where}." if where else ""
+        if not isinstance(overrides, dict):
+            raise ParamError(f"{where or 'parameters'}: expected a table")
+        checked: dict[str, dict[str, Any]] = {}
+        for section, table in overrides.items():
+            if section not in SCHEMA:
+                raise ParamError(f"{prefix}{section}: unknown section (known: "
+                                 f"{', '.join(SCHEMA)})")
+            if not isinstance(table, dict):
+                raise ParamError(f"{prefix}{section}: expected a table, got {table!r}")
+            checked[section] = {}
+            for key, v in table.items():
+                if key not in SCHEMA[section]:
+                    raise ParamError(f"{prefix}{section}.{key}: unknown key (known: "
+                                     f"{', '.join(SCHEMA[section])})")
+                checked[section][key] = _check_value(f"{prefix}{section}.{key}",
+                                                     SCHEMA[section][key], v)
+        ao = checked.get("ao", {})
+        if "preset" in ao:
+            getattr(lib, f"gs_ao_params_{ao['preset']}")(ffi.addressof(p[0], "ao"))
+        kn = checked.get("kernel", {})
+        if "preset" in kn:
+            getattr(lib, f"gs_kernel_params_{kn['preset']}")(ffi.addressof(p[0], "kernel"))
+        for section, table in checked.items():
+            for key, v in table.items():
+                if key != "preset":
+                    _write(p, section, key, v)
+        self.presets = {"ao": ao.get("preset", "yan_hip"), "kernel": kn.get("preset", "lintzen")}
+        self._p = p
+        self._cross_check(prefix)
+
+    def _cross_check(self, prefix: str) -> None:
+        a = self._p.ao
+        if not a.omega_min < a.omega_max:
+            raise ParamError(f"{prefix}ao.omega_min must be < ao.omega_max "
+                             f"({a.omega_min:g} >= {a.omega_max:g})")
+        if not a.omega_min <= a.omega0 <= a.omega_max:
+            raise ParamError(f"{prefix}ao.omega0 must lie in [omega_min, omega_max], got "
+                             f"{a.omega0:g}")
+        if self._p.phase.hs_off > self._p.phase.hs_on:
+            raise ParamError(f"{prefix}phase.hs_off must be <= phase.hs_on")
+        s = ffi.new("gs_gait_t *")
+        rc = lib.gs_gait_init(s, self._p)
+        if rc != 0:
+            raise ParamError(f"{prefix}estimator parameters rejected by gs_gait_init ({rc})")
+
+    # construction -------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], where: str = "") -> "EstimatorParams":
+        return cls(d, where)
+
+    @classmethod
+    def from_toml(cls, path: str | pathlib.Path) -> "EstimatorParams":
+        path = pathlib.Path(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ParamError(f"{path}: cannot read ({exc.strerror})") from None
+        try:
+            d = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ParamError(f"{path}: not valid TOML ({exc})") from None
+        try:
+            return cls(d)
+        except ParamError as exc:
+            raise ParamError(f"{path}: {exc}") from None
+
+    # views ----------------------------------------------------------------------------------
+    @property
+    def values(self) -> dict[str, dict[str, Any]]:
+        out: dict[str, dict[str, Any]] = {}
+        for section, keys in SCHEMA.items():
+            out[section] = {}
+            for key in keys:
+                if key == "preset":
+                    out[section][key] = self.presets[section]
+                else:
+                    out[section][key] = _read(self._p, section, key)
+        return out
+
+    def __getitem__(self, dotted: str) -> Any:
+        section, key = dotted.split(".", 1)
+        return self.values[section][key]
+
+    def replace(self, **dotted: Any) -> "EstimatorParams":
+        """A copy with keys changed, e.g. ``replace(**{"ao.nu_phi": 4.0})``."""
+        d = self.values
+        for sec in d:
+            d[sec].pop("preset", None)
+        for k, v in dotted.items():
+            section, key = k.split(".", 1)
+            d.setdefault(section, {})[key] = v
+        return EstimatorParams(d)
+
+    def to_cdata(self):
+        """A fresh ``gs_gait_params_t *`` owned by the caller (kept alive by the reference)."""
+        p = ffi.new("gs_gait_params_t *")
+        ffi.memmove(p, self._p, ffi.sizeof("gs_gait_params_t"))
+        return p
+
+    def to_toml(self) -> str:
+        return render_example(self.values, comments=False)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def render_example(values: dict[str, dict[str, Any]] | None = None, comments: bool = True) -> str:
+    """The documented example file (every key, defaults), or a plain dump of ``values``."""
+    if values is None:
+        values = EstimatorParams().values
+    lines: list[str] = []
+    if comments:
+        lines += ["# gaitsync estimator parameters (gaitsync estimate --params FILE, the daemon's",
+                  "# [estimator] table, gaitsync tune). Every key is optional; the values shown",
+                  "# are the defaults (Yan 2017 hip oscillators, Lintzen kernel filter, Yan",
+                  "# phase). Generated from gaitsync.params.SCHEMA.", ""]
+    for section, keys in SCHEMA.items():
+        lines.append(f"[{section}]")
+        for key, spec in keys.items():
+            if comments:
+                rng = ""
+                if spec.kind in ("int", "float") and spec.lo is not None:
+                    lo_b = "(" if spec.lo_open else "["
+                    rng = f" Range {lo_b}{spec.lo:g}, {spec.hi:g}]."
+                lines.append(f"# {spec.doc}.{rng}")
+            lines.append(f"{key} = {_fmt(values[section][key])}")
+        lines.append("")
+    return "\n".join(lines)
