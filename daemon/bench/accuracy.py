@@ -5,7 +5,8 @@ noisy, quantised periodic signal. The metric functions are used by the tests as 
 Phase errors are measured against the generator's TRUE phase at the TRUE events (not the
 estimator's own events); the first ``warmup`` strides after walking starts are left out of
 the RMSE (cold start; Ferris needs 10 strides of history) and reported separately through
-the frequency convergence figure.
+the frequency convergence figure; so are the strides of the last 2.5 s before the wearer
+stops (the amplitude fades out there).
 """
 from __future__ import annotations
 
@@ -29,7 +30,9 @@ def phase_metrics(sig, out, warmup: int = 20) -> dict:
     a true event; strides until the stride-mean omega stays within 2 % of the truth."""
     dt = sig.dt
     idx = np.round(sig.events_t / dt).astype(int)
-    idx = idx[(idx > 0) & (idx < len(sig.t) - 61)]
+    walk_end = np.where(sig.walking)[0][-1]
+    stop = walk_end - int(round(2.5 / dt))     # the wearer stops: amplitude fades out
+    idx = idx[(idx > 0) & (idx < stop)]
     keep = idx[warmup:]
     tr = sig.transition[keep]
     res: dict = {"events_used": int(len(keep)), "events_transition": int(tr.sum())}

@@ -1,0 +1,123 @@
+"""Gait phase (Yan eqs 6-11) and the accuracy properties of issue 2 on synthetic signals."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gaitsync._ffi import ffi, lib
+from gaitsync.bench.accuracy import TUNED, derivative_study, phase_metrics, wrap_pi
+from gaitsync.estimator import GaitEstimator
+from gaitsync.params import EstimatorParams
+from gaitsync.signals import hip_treadmill
+
+
+def phase_obj(**kw):
+    p = ffi.new("gs_phase_params_t *")
+    lib.gs_phase_params_yan(p)
+    for k, v in kw.items():
+        setattr(p, k, v)
+    s = ffi.new("gs_phase_t *")
+    assert lib.gs_phase_init(s, p) == 0
+    return s
+
+
+def test_eq9_rewrap_keeps_the_phase_error_continuous():
+    """Events arrive with phi_n just below then just above pi: P_e flips from -pi to +pi,
+    eq 9 keeps P~_e on the same side (near -pi), and the output phase at events -> 0."""
+    s = phase_obj(event_mode=lib.GS_EVENT_HEEL_STRIKE, hs_on=1.0, hs_off=0.5)
+    o = ffi.new("gs_phase_out_t *")
+    w = 2 * math.pi
+    dt = 1e-3
+    pe, resid = [], []
+    offset = math.pi - 0.02
+    for k in range(20000):
+        t = (k + 1) * dt
+        phi1 = (w * t + offset + 0.03 * math.sin(0.5 * t)) % (2 * math.pi)  # drifts across pi
+        ev = 1.0 if (t % 1.0) < 0.3 else 0.0          # contact at every whole second
+        lib.gs_phase_step(s, phi1, w, 0.0, 1.0, math.nan, ev, dt, o)
+        if o.event:
+            pe.append(o.pe_tilde)
+            resid.append(o.residual)
+    pe = np.array(pe)
+    assert np.all(np.abs(np.diff(pe)) < 0.2), "P~_e jumped by 2pi: eq 9 re-wrapping missing"
+    assert np.max(np.abs(resid[-5:])) < 0.03
+
+
+def test_rho_gate_rejects_early_detections():
+    s = phase_obj(event_mode=lib.GS_EVENT_HEEL_STRIKE, hs_on=1.0, hs_off=0.5, rho=0.7)
+    o = ffi.new("gs_phase_out_t *")
+    times = []
+    for k in range(5000):
+        t = (k + 1) * 1e-3
+        # contacts at 0.5, 1.0 (accepted), 1.3 (< 0.7 T after 1.0: rejected), 2.0
+        ev = 1.0 if any(a <= t < a + 0.05 for a in (0.5, 1.5, 1.8, 2.5)) else 0.0
+        lib.gs_phase_step(s, (2 * math.pi * t) % (2 * math.pi), 2 * math.pi, 0, 1, math.nan, ev,
+                          1e-3, o)
+        if o.event:
+            times.append(round(o.t_k, 3))
+    assert times == [0.5, 1.5, 2.5]
+    assert s.rejected == 1
+
+
+def test_phase_is_zero_at_detected_events_and_continuous():
+    sig = hip_treadmill(segment_s=30.0, seed=4)
+    out = GaitEstimator(EstimatorParams(TUNED)).run(sig.theta, dt=sig.dt)
+    ev = np.where(out["event"] == 1)[0]
+    assert len(ev) >= len(sig.events_t) - 3
+    resid = out["residual"][ev][15:]
+    assert np.sqrt(np.mean(resid ** 2)) < 0.03
+    walk = sig.walking[1:] & sig.walking[:-1]
+    walk[: int(sig.events_t[10] / sig.dt)] = False        # after the cold start
+    walk[int(sig.events_t[-2] / sig.dt):] = False         # and before the stop
+    dphi = wrap_pi(np.diff(out["phase"]))[walk]
+    dtrue = wrap_pi(np.diff(sig.phase_true))[walk]
+    assert np.max(np.abs(dphi - dtrue)) < 0.005           # no jumps anywhere while walking
+    assert out["converged"][sig.walking][-20000:].mean() > 0.95
+
+
+@pytest.fixture(scope="module")
+def treadmill_runs():
+    """Shortened Yan protocol (40 s segments), two seeds, tuned and paper parameters."""
+    runs = {}
+    for seed in (1, 2):
+        sig = hip_treadmill(segment_s=40.0, seed=seed)
+        runs[seed] = (sig, GaitEstimator(EstimatorParams(TUNED)).run(sig.theta, dt=sig.dt))
+    return runs
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_phase_accuracy_against_true_phase(treadmill_runs, seed):
+    sig, out = treadmill_runs[seed]
+    m = phase_metrics(sig, out)
+    ao, lz, fe = m["phase"], m["phase_lenzi"], m["phase_ferris"]
+    assert m["events_transition"] >= 10
+    assert ao["rmse_constant_rad"] <= 0.05
+    assert ao["rmse_transition_rad"] <= 0.07
+    for base in (lz, fe):
+        assert ao["rmse_constant_rad"] < base["rmse_constant_rad"]
+        assert ao["rmse_transition_rad"] < base["rmse_transition_rad"]
+    assert m["max_jump_at_stride_rad"] <= 0.005
+    assert 1 <= m["strides_to_2pct_omega"] <= 4
+
+
+def test_paper_defaults_reproduce_the_paper_accuracy_range():
+    """Yan's own gains (nu=1, eta=0.4) give stride-level accuracy close to Yan's reported
+    0.067 rad, i.e. no better than the 2 pi CV bound: the tuned gains are what beats it."""
+    sig = hip_treadmill(segment_s=40.0, seed=1)
+    out = GaitEstimator(EstimatorParams()).run(sig.theta, dt=sig.dt)
+    m = phase_metrics(sig, out)
+    assert 0.03 < m["phase"]["rmse_constant_rad"] < 0.15
+
+
+def test_derivatives_beat_the_kalman_sweep():
+    d = derivative_study(duration_s=30.0, skip_s=15.0)
+    ao = d["ao"]
+    assert abs(ao["vel_lag_ms"]) <= 5 and abs(ao["acc_lag_ms"]) <= 5
+    assert ao["acc_mae"] <= 0.5 * d["kalman_best_acc_mae_lag_le_10ms"]
+    assert ao["acc_mae"] <= d["kalman_best_acc_mae"]
+    assert ao["vel_mae"] <= d["kalman_best_vel_mae"]
+    # the Kalman trade-off the oscillators remove: least-error setting lags, fast one is noisy
+    best = min(d["kalman"].values(), key=lambda m: m["acc_mae"])
+    assert best["acc_lag_ms"] > 10
