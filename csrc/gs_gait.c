@@ -16,6 +16,7 @@ static void common(gs_gait_params_t *p)
     p->conv_err_ratio = 0.3;
     p->conv_tau_s = 1.0;
     p->invalid_max = 50;
+    p->clamp_reset_s = 2.0;
 }
 
 void gs_gait_params_default(gs_gait_params_t *p)
@@ -38,6 +39,7 @@ int gs_gait_init(gs_gait_t *s, const gs_gait_params_t *p)
     if (!(isfinite(p->input_max) && p->input_max > 0.0) || !(p->amp_min >= 0.0)
         || !isfinite(p->amp_min) || !(p->conv_err_ratio > 0.0) || !isfinite(p->conv_err_ratio)
         || !(p->conv_tau_s > 0.0) || !isfinite(p->conv_tau_s)
+        || !(p->clamp_reset_s >= 0.0) || !isfinite(p->clamp_reset_s)
         || (p->use_kernel != 0 && p->use_kernel != 1)
         || (p->estimate_from_kernel != 0 && p->estimate_from_kernel != 1))
         return GS_E_PARAM;
@@ -60,6 +62,8 @@ void gs_gait_reset(gs_gait_t *s)
     gs_baseline_reset(&s->base);
     s->err2 = 0.0;
     s->invalid_run = 0;
+    s->clamp_s = 0.0;
+    s->ao_resets = 0;
     memset(&s->last, 0, sizeof s->last);
     s->last.theta = NAN;
     s->last.ev = NAN;
@@ -150,11 +154,22 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
 
     const int at_clamp = !(a.omega > s->ao.p.omega_min && a.omega < s->ao.p.omega_max);
     if (at_clamp) st |= GS_GAIT_ST_OMEGA_CLAMP;
+    s->clamp_s = at_clamp ? s->clamp_s + dt : (s->clamp_s > dt ? s->clamp_s - dt : 0.0);
+    if (s->p.clamp_reset_s > 0.0 && s->clamp_s >= s->p.clamp_reset_s) {   /* re-seed */
+        const double off = s->ao.alpha0;
+        gs_ao_reset(&s->ao);
+        s->ao.alpha0 = off;
+        s->ao.theta_hat = off;
+        s->clamp_s = 0.0;
+        s->ao_resets++;
+        st |= GS_GAIT_ST_AO_RESET;
+    }
     const int amp_low = !(fabs(a.alpha1) >= s->p.amp_min);
     if (amp_low) st |= GS_GAIT_ST_AMP_LOW;
     o->input_valid = valid;
     o->invalid_run = s->invalid_run;
     o->status = st;
+    o->ao_resets = s->ao_resets;
     o->converged = s->invalid_run < s->p.invalid_max && !at_clamp && !amp_low
                    && o->err_rms <= s->p.conv_err_ratio * a.amp_sum
                    && (s->p.phase.event_mode == GS_EVENT_NONE || ph.locked);

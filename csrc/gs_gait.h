@@ -12,6 +12,10 @@
  * with time constant conv_tau_s); and, when an event mode is set, the phase is locked
  * (|phase at the last two events| < phase.lock_tol_rad and the next event is not overdue by
  * phase.miss_periods stride periods).
+ *
+ * Recovery: an oscillator pool whose omega sits at omega_min or omega_max for clamp_reset_s
+ * (time at a clamp counts up, time off it counts down; locked to a sub-harmonic after a disturbance, or drifting while the wearer stands) is
+ * re-seeded: phases, amplitudes and omega back to init, the offset alpha0 kept.
  */
 #ifndef GS_GAIT_H
 #define GS_GAIT_H
@@ -30,6 +34,7 @@
 #define GS_GAIT_ST_AMP_LOW 4      /* |alpha1| < amp_min (amplitude collapse, e.g. standing) */
 #define GS_GAIT_ST_DT_GAP 8       /* dt > ao.dt_max: a gap, oscillators free-ran */
 #define GS_GAIT_ST_BAD_DT 16      /* dt not finite or <= 0: nothing was stepped */
+#define GS_GAIT_ST_AO_RESET 32    /* omega sat at a clamp for clamp_reset_s: oscillators re-seeded */
 
 typedef struct {
     gs_ao_params_t ao;            /* adaptive oscillators */
@@ -43,6 +48,7 @@ typedef struct {
     double conv_err_ratio;        /* converged needs err_rms <= this * amp_sum, 1 */
     double conv_tau_s;            /* time constant of err_rms, s */
     unsigned invalid_max;         /* converged needs fewer invalid samples in a row, samples */
+    double clamp_reset_s;         /* omega at a clamp this long re-seeds the oscillators (keeps the offset), s (0: never) */
 } gs_gait_params_t;
 
 typedef struct {
@@ -84,6 +90,7 @@ typedef struct {
     unsigned events;              /* events accepted so far, 1 */
     unsigned invalid_run;         /* invalid samples in a row, samples */
     unsigned status;              /* GS_GAIT_ST_* bits of this tick */
+    unsigned ao_resets;           /* oscillator re-seeds so far (divergence recoveries), 1 */
 } gs_gait_out_t;
 
 typedef struct {
@@ -95,6 +102,8 @@ typedef struct {
     gs_baseline_t base;           /* Lenzi / Ferris state */
     double err2;                  /* exponential mean of F^2, signal unit^2 */
     unsigned invalid_run;         /* invalid samples in a row, samples */
+    double clamp_s;               /* leaky time omega has been sitting at a clamp, s */
+    unsigned ao_resets;           /* oscillator re-seeds so far, 1 */
     gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
 } gs_gait_t;
 

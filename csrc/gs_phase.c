@@ -11,6 +11,7 @@ void gs_phase_params_yan(gs_phase_params_t *p)
     p->rho = 0.7;
     p->beta = 0.5;
     p->peak_hyst = 0.003;
+    p->peak_min_amp = 0.02;
     p->kp = 0.5;
     p->hs_on = 40.0;
     p->hs_off = 20.0;
@@ -22,7 +23,8 @@ int gs_phase_init(gs_phase_t *s, const gs_phase_params_t *p)
 {
     if (p->event_mode < GS_EVENT_NONE || p->event_mode > GS_EVENT_HEEL_STRIKE) return GS_E_PARAM;
     if (!(p->rho > 0.0 && p->rho <= 1.0) || !(p->beta >= 0.0 && p->beta <= 1.0)
-        || !(p->peak_hyst >= 0.0 && isfinite(p->peak_hyst)) || !(p->kp > 0.0 && p->kp <= 2.0)
+        || !(p->peak_hyst >= 0.0 && isfinite(p->peak_hyst))
+        || !(p->peak_min_amp >= 0.0 && isfinite(p->peak_min_amp)) || !(p->kp > 0.0 && p->kp <= 2.0)
         || !isfinite(p->hs_on) || !isfinite(p->hs_off) || p->hs_off > p->hs_on
         || !(p->miss_periods >= 1.0 && isfinite(p->miss_periods))
         || !(p->lock_tol_rad > 0.0 && p->lock_tol_rad <= GS_PI))
@@ -92,7 +94,8 @@ void gs_phase_step(gs_phase_t *s, double phi1, double omega, double alpha0, doub
             s->phi_e += s->eps * (s->decay - nd);
             s->decay = nd;
         }
-        if (s->p.event_mode == GS_EVENT_PEAK && isfinite(theta)) {
+        if (s->p.event_mode == GS_EVENT_PEAK && isfinite(theta)
+            && !(fabs(alpha1) < s->p.peak_min_amp)) {
             const double thr = alpha0 + s->p.beta * fabs(alpha1);
             int fire = 0;
             if (theta >= thr) {

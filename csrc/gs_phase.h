@@ -20,6 +20,7 @@ typedef struct {
     int event_mode;        /* GS_EVENT_NONE, GS_EVENT_PEAK (hip angle), GS_EVENT_HEEL_STRIKE */
     double rho;            /* gating: events closer than rho*T are discarded (eq 6), (0, 1] */
     double beta;           /* peak window theta >= alpha0 + beta*|alpha1|, [0, 1] */
+    double peak_min_amp;   /* peaks count only while |alpha1| >= this (no events from noise when the amplitude collapsed, e.g. standing), signal unit */
     double peak_hyst;      /* a peak fires once theta fell this far below the running max, signal unit (0: first decrease, as the paper) */
     double kp;             /* phase-error learning gain k_p (eq 10), (0, 2] */
     double hs_on;          /* heel strike: contact when the event signal rises to this, signal unit (e.g. N) */

@@ -87,6 +87,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                    lo_open=True),
         "beta": Key("float", "peaks count only above alpha0 + beta |alpha1| (Yan 2.2.1)", 0.0,
                     1.0),
+        "peak_min_amp": Key("float", "peaks count only while |alpha1| is at least this (no "
+                            "events from noise while standing), signal unit", 0.0, 1e9),
         "peak_hyst": Key("float", "a peak is taken once the signal fell this far below its "
                          "running maximum, signal unit (0: first decrease, as in the paper)",
                          0.0, 1e6),
@@ -113,6 +115,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "sum |alpha_i|", 0.0, 10.0, lo_open=True),
         "conv_tau_s": Key("float", "time constant of that RMS, s", 0.0, 1e3, lo_open=True),
         "invalid_max": Key("int", "converged needs fewer invalid samples in a row", 0, 10**9),
+        "clamp_reset_s": Key("float", "omega sitting at omega_min/omega_max this long re-seeds "
+                             "the oscillators (recovery from a sub-harmonic lock), s; 0 = never",
+                             0.0, 1e4),
     },
 }
 

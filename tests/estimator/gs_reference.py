@@ -172,8 +172,9 @@ class RefKernel:
 class RefPhase:
     """Yan eqs 6-11 with the documented detector (running max, hysteresis, beta window)."""
 
-    def __init__(self, mode, rho, beta, hyst, kp, hs_on, hs_off, miss, tol):
+    def __init__(self, mode, rho, beta, hyst, kp, hs_on, hs_off, miss, tol, min_amp=0.0):
         self.mode, self.rho, self.beta, self.hyst, self.kp = mode, rho, beta, hyst, kp
+        self.min_amp = min_amp
         self.hs_on, self.hs_off, self.miss, self.tol = hs_on, hs_off, miss, tol
         self.t, self.t_k, self.pe_t, self.phi_e, self.eps, self.decay = 0.0, -1.0, 0.0, 0.0, 0.0, 0.0
         self.res, self.prev_res = math.pi, math.pi
@@ -183,7 +184,7 @@ class RefPhase:
     @classmethod
     def from_c(cls, p):
         return cls(p.event_mode, p.rho, p.beta, p.peak_hyst, p.kp, p.hs_on, p.hs_off,
-                   p.miss_periods, p.lock_tol_rad)
+                   p.miss_periods, p.lock_tol_rad, p.peak_min_amp)
 
     def _candidate(self, te, phin, phie, omega):
         T = TWO_PI / omega
@@ -218,7 +219,7 @@ class RefPhase:
                 nd = self.decay * math.exp(-omega * dt)      # eq 10: phi_e' = eps w e^{-w(t-tk)}
                 self.phi_e += self.eps * (self.decay - nd)
                 self.decay = nd
-            if self.mode == 1 and math.isfinite(theta):
+            if self.mode == 1 and math.isfinite(theta) and not abs(alpha1) < self.min_amp:
                 thr = alpha0 + self.beta * abs(alpha1)
                 fire = False
                 if theta >= thr:
@@ -310,6 +311,7 @@ class RefGait:
         self.kalman = RefKalman(p.kalman.q, p.kalman.r, p.kalman.p0)
         self.err2 = 0.0
         self.invalid_run = 0
+        self.clamp_s = 0.0
 
     def step(self, theta, ev, dt):
         p = self.p
@@ -343,6 +345,13 @@ class RefGait:
         o.update(self.base.step(ph["t"], ph["event"], ph["t_event"], a["omega"]))
         o.update(self.kalman.step(th, dt))
         at_clamp = not (p.ao.omega_min < a["omega"] < p.ao.omega_max)
+        self.clamp_s = self.clamp_s + dt if at_clamp else (self.clamp_s - dt if self.clamp_s > dt
+                                                              else 0.0)
+        if p.clamp_reset_s > 0 and self.clamp_s >= p.clamp_reset_s:   # re-seed, keep offset
+            off = self.ao.alpha0
+            self.ao.reset()
+            self.ao.alpha0 = off
+            self.clamp_s = 0.0
         amp_low = not (abs(a["alpha1"]) >= p.amp_min)
         o["converged"] = int(self.invalid_run < p.invalid_max and not at_clamp and not amp_low
                              and o["err_rms"] <= p.conv_err_ratio * a["amp_sum"]

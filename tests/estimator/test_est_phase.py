@@ -65,7 +65,7 @@ def test_phase_is_zero_at_detected_events_and_continuous():
     sig = hip_treadmill(segment_s=30.0, seed=4)
     out = GaitEstimator(EstimatorParams(TUNED)).run(sig.theta, dt=sig.dt)
     ev = np.where(out["event"] == 1)[0]
-    assert len(ev) >= len(sig.events_t) - 3
+    assert abs(len(ev) - len(sig.events_t)) <= 2
     resid = out["residual"][ev][15:]
     assert np.sqrt(np.mean(resid ** 2)) < 0.03
     walk = sig.walking[1:] & sig.walking[:-1]
