@@ -164,15 +164,24 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
         if (lo < 0) lo += N;
     }
     sums_t y = {0, 0, 0, 0, 0, 0, 0, 0};
-    int j = lo;
+    const int run2 = (lo + cnt <= N) ? cnt : N - lo;
     for (int k = 0; k < cnt; k++) {
-        const double cd = cp * s->cc[j] + sp * s->sc[j];
-        const double sd = sp * s->cc[j] - cp * s->sc[j];
-        const double psi = gs_expd_neg(h * (cd - 1.0));
-        const double pw = psi * s->w[j];
+        const int j = k < run2 ? lo + k : k - run2;
+        cdv[k] = cp * s->cc[j] + sp * s->sc[j];
+        sdv[k] = sp * s->cc[j] - cp * s->sc[j];
+    }
+    cdv[cnt] = 1.0;
+    for (int k = 0; k < cnt; k += 2) {
+        gs_v2d c2;
+        memcpy(&c2, &cdv[k], sizeof c2);
+        const gs_v2d e2 = gs_expd_neg2(h * (c2 - 1.0));
+        memcpy(&psv[k], &e2, sizeof e2);
+    }
+    for (int k = 0; k < cnt; k++) {
+        const int j = k < run2 ? lo + k : k - run2;
+        const double psi = psv[k], pw = psi * s->w[j];
         y.s0 += psi; y.s1 += pw;
-        y.a0 += psi * sd; y.a1 += pw * sd;
-        if (++j == N) j = 0;
+        y.a0 += psi * sdv[k]; y.a1 += pw * sdv[k];
     }
     double dd;
     finish(&y, h, omega, &out->q_ref, &out->dq_ref, &dd);

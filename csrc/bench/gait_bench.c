@@ -1,6 +1,6 @@
 /* Standalone timing harness for the estimator (not part of the extension):
  *   cc -std=c11 -O2 -D_GNU_SOURCE -I.. gait_bench.c ../gs_*.c -lm -o /tmp/gait_bench
- * Prints min and median ns/step over repeated runs of the full hip pipeline. */
+ * Prints min and median CPU ns/step over repeated runs of the full hip pipeline. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -11,7 +11,7 @@
 static double now(void)
 {
     struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);   /* CPU time: robust to a shared machine */
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
@@ -33,7 +33,7 @@ int main(int argc, char **argv)
     }
     for (int cfg = 0; cfg < 3; cfg++) {
         gs_gait_params_t p;
-        if (cfg == 0) gs_gait_params_full(&p);
+        if (cfg == 0) { gs_gait_params_full(&p); p.kernel.shift_rad = 0.2; }
         else gs_gait_params_default(&p);
         if (cfg == 2) p.use_kernel = 0;
         static gs_gait_t s;
