@@ -36,6 +36,16 @@ int gs_kernel_init(gs_kernel_t *s, const gs_kernel_params_t *p)
     s->cshift = cos(p->shift_rad);
     s->sshift = sin(p->shift_rad);
     s->log_inv_lambda = -log(p->lambda);
+    {
+        const double m = p->shift_rad / dc;
+        const double mr = floor(m + 0.5);
+        s->shift_kernels = -1;
+        if (fabs(m - mr) <= 1e-9 * (1.0 + fabs(m))) {
+            int mi = (int)fmod(mr, (double)N);
+            if (mi < 0) mi += N;
+            s->shift_kernels = mi;
+        }
+    }
     /* Kernel at index distance k from the nearest centre is at least (k - 1/2) dc away, so
      * Psi < eps for all k > m once h (1 - cos((m + 1/2) dc)) >= -ln eps. */
     s->half_window = N;
@@ -121,26 +131,70 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
         const gs_v2d e2 = gs_expd_neg2(h * (c2 - 1.0));     /* Psi_j, eq 7 */
         memcpy(&psv[k], &e2, sizeof e2);
     }
-    /* pass 2: RLS (eq 8) and the sums of eqs 7, 9, 10, 13 with the updated weights */
-    sums_t z = {0, 0, 0, 0, 0, 0, 0, 0};
-    for (int k = 0; k < cnt; k++) {
+    /* pass 2a: forgetting owed by kernels entering the window (Psi was ~0 while they were
+     * skipped; the full update would have divided P by lambda on each of those ticks) */
+    if (valid) {
+        for (int k = 0; k < cnt; k++) {
+            const int j = k < run1 ? lo + k : k - run1;
+            const int64_t missed = tick - 1 - s->last[j];
+            if (missed > 0) {
+                const double g = s->log_inv_lambda * (double)missed;
+                double P = s->P[j];
+                P = (P >= pmax || g > 700.0) ? pmax : P * gs_expd(g);
+                s->P[j] = P > pmax ? pmax : P;
+            }
+            s->last[j] = tick;
+        }
+    }
+    /* pass 2b: RLS (eq 8) and the sums of eqs 7, 9, 10, 13 with the updated weights; two
+     * kernels per step while the window does not wrap, then one by one */
+    const int msh = s->shift_kernels;
+    double qs1 = 0.0, qa1 = 0.0;        /* sum Psi_k w_{k+m}, sum Psi_k sin(d_k) w_{k+m} */
+    int k = 0;
+    gs_v2d v_s0 = {0, 0}, v_s1 = {0, 0}, v_a0 = {0, 0}, v_a1 = {0, 0};
+    gs_v2d v_b0 = {0, 0}, v_b1 = {0, 0}, v_c0 = {0, 0}, v_c1 = {0, 0};
+    if (run1 == cnt) {
+        const gs_v2d lam2 = {lam, lam}, pmax2 = {pmax, pmax}, th2 = {theta, theta};
+        for (; k + 1 < cnt; k += 2) {
+            const int j = lo + k;
+            gs_v2d psi2, cd2, sd2, w2, P2;
+            memcpy(&psi2, &psv[k], sizeof psi2);
+            memcpy(&cd2, &cdv[k], sizeof cd2);
+            memcpy(&sd2, &sdv[k], sizeof sd2);
+            memcpy(&w2, &s->w[j], sizeof w2);
+            if (valid) {
+                memcpy(&P2, &s->P[j], sizeof P2);
+                P2 = P2 / (lam2 + psi2 * P2);                  /* eq 8 */
+                const gs_v2u over = (gs_v2u)(P2 > pmax2);
+                gs_v2u pb, mb;
+                memcpy(&pb, &P2, sizeof pb);
+                memcpy(&mb, &pmax2, sizeof mb);
+                pb = (pb & ~over) | (mb & over);                 /* min(P, p_max) */
+                memcpy(&P2, &pb, sizeof P2);
+                w2 += psi2 * P2 * (th2 - w2);                    /* eq 8, weight */
+                memcpy(&s->P[j], &P2, sizeof P2);
+                memcpy(&s->w[j], &w2, sizeof w2);
+            }
+            const gs_v2d pw = psi2 * w2, ps = psi2 * sd2, pws = pw * sd2;
+            v_s0 += psi2; v_s1 += pw;
+            v_a0 += ps; v_a1 += pws;
+            v_b0 += ps * sd2; v_b1 += pws * sd2;
+            v_c0 += psi2 * cd2; v_c1 += pw * cd2;
+        }
+    }
+    sums_t z = {v_s0[0] + v_s0[1], v_s1[0] + v_s1[1], v_a0[0] + v_a0[1], v_a1[0] + v_a1[1],
+                v_b0[0] + v_b0[1], v_b1[0] + v_b1[1], v_c0[0] + v_c0[1], v_c1[0] + v_c1[1]};
+    for (; k < cnt; k++) {
         const int j = k < run1 ? lo + k : k - run1;
         const double cd = cdv[k], sd = sdv[k], psi = psv[k];
         double w = s->w[j];
         if (valid) {
             double P = s->P[j];
-            const int64_t missed = tick - 1 - s->last[j];
-            if (missed > 0) {                    /* forgetting while skipped (Psi ~ 0) */
-                double g = s->log_inv_lambda * (double)missed;
-                P = (P >= pmax || g > 700.0) ? pmax : P * gs_expd(g);
-                if (P > pmax) P = pmax;
-            }
             P = P / (lam + psi * P);             /* eq 8: (P - P^2/(lam/psi + P)) / lam */
             if (P > pmax) P = pmax;
             w += psi * P * (theta - w);          /* eq 8, weight */
             s->P[j] = P;
             s->w[j] = w;
-            s->last[j] = tick;
         }
         const double pw = psi * w, ps = psi * sd, pws = pw * sd;
         z.s0 += psi; z.s1 += pw;
@@ -148,12 +202,26 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
         z.b0 += ps * sd; z.b1 += pws * sd;
         z.c0 += psi * cd; z.c1 += pw * cd;
     }
+    if (msh > 0) {                     /* after the RLS pass: with the updated weights */
+        for (k = 0; k < cnt; k++) {
+            int jm = (k < run1 ? lo + k : k - run1) + msh;
+            if (jm >= N) jm -= N;
+            const double pwm = psv[k] * s->w[jm];
+            qs1 += pwm; qa1 += pwm * sdv[k];
+        }
+    }
     finish(&z, h, omega, &out->value, &out->dvalue, &out->ddvalue);
     out->psi_sum = z.s0;
     out->n_eval = cnt;
-    if (s->p.shift_rad == 0.0) {
+    if (msh == 0) {
         out->q_ref = out->value;
         out->dq_ref = out->dvalue;
+        return;
+    }
+    if (msh > 0) {                                /* whole-kernel shift: reuse the Psi */
+        sums_t y = {z.s0, qs1, z.a0, qa1, 0, 0, 0, 0};
+        double dd;
+        finish(&y, h, omega, &out->q_ref, &out->dq_ref, &dd);
         return;
     }
     /* Lintzen eq 11: the same sums at phi + shift (no learning). */

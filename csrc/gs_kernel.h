@@ -9,6 +9,11 @@
  * of the sums is < N * skip_eps * (1 + max|w|) * (1 + h omega)^2, and their RLS update is
  * replaced by the exact closed form of "no update but forgetting" (P / lambda^n, clamped),
  * which is what the full update does when Psi underflows. skip_eps = 0 evaluates all.
+ *
+ * Reference look-up: when shift_rad is a whole number m of kernel spacings 2pi/N, the
+ * kernels at phi + shift are the kernels at phi moved by m (Psi_i(phi + m 2pi/N) =
+ * Psi_{i-m}(phi)), so q_ref = sum Psi_k(phi) w_{k+m} / sum Psi_k(phi) exactly, at no extra
+ * exp; any other shift evaluates the kernels a second time.
  */
 #ifndef GS_KERNEL_H
 #define GS_KERNEL_H
@@ -40,6 +45,7 @@ typedef struct {
     double sshift;                        /* sin(shift_rad), 1 */
     double log_inv_lambda;                /* -ln(lambda), 1 */
     int half_window;                      /* kernels evaluated each side of the nearest, 1 */
+    int shift_kernels;                    /* shift_rad / (2pi/N) when that is an integer, else -1, 1 */
     int initialised;                      /* 1 once a first sample has seeded the weights, 1 */
 } gs_kernel_t;
 

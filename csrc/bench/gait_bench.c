@@ -33,7 +33,7 @@ int main(int argc, char **argv)
     }
     for (int cfg = 0; cfg < 3; cfg++) {
         gs_gait_params_t p;
-        if (cfg == 0) { gs_gait_params_full(&p); p.kernel.shift_rad = 0.2; }
+        if (cfg == 0) { gs_gait_params_full(&p); p.kernel.shift_rad = 3 * 6.283185307179586 / 90; }
         else gs_gait_params_default(&p);
         if (cfg == 2) p.use_kernel = 0;
         static gs_gait_t s;

@@ -51,13 +51,18 @@ def hip_input(n, dropouts=True, seed=3):
     return th
 
 
-@pytest.mark.parametrize("preset,kernel", [("lintzen", True), ("yan_hip", True),
-                                           ("ronsse", False), ("yan_vgrf", False)])
-def test_gait_pipeline_matches_reference(preset, kernel):
+WHOLE_KERNEL_SHIFT = 3 * 2 * math.pi / 90     # q_ref reuses the Psi of phi (gs_kernel.h)
+
+
+@pytest.mark.parametrize("preset,kernel,shift", [("lintzen", True, WHOLE_KERNEL_SHIFT),
+                                                 ("yan_hip", True, 0.3),
+                                                 ("ronsse", False, 0.3),
+                                                 ("yan_vgrf", False, 0.0)])
+def test_gait_pipeline_matches_reference(preset, kernel, shift):
     n = 9000
     params = EstimatorParams({"ao": {"preset": preset, "amp_floor": 0.05},
                               "kernel": {"enabled": kernel, "skip_eps": 0.0,
-                                         "shift_rad": 0.3, "estimate": kernel}})
+                                         "shift_rad": shift, "estimate": kernel}})
     th = hip_input(n)
     dt = np.full(n, 1e-3)
     dt[7000] = 0.2                                      # a gap longer than dt_max
@@ -65,6 +70,22 @@ def test_gait_pipeline_matches_reference(preset, kernel):
     ref = RefGait(params.to_cdata()).run(th, dt=dt)
     assert c_out["events"][-1] >= 4, "the signal must produce events for this test to bite"
     compare(c_out, ref)
+
+
+@pytest.mark.parametrize("shift", [WHOLE_KERNEL_SHIFT, 0.3])
+def test_skipping_pipeline_stays_within_the_bound_of_the_reference(shift):
+    """Default skip_eps: same pipeline, kernels far from phi skipped (error bound in gs_kernel.h)."""
+    n = 9000
+    params = EstimatorParams({"ao": {"preset": "lintzen"},
+                              "kernel": {"shift_rad": shift, "estimate": True}})
+    th = hip_input(n)
+    c_out = GaitEstimator(params).run(th, dt=1e-3)
+    ref = RefGait(params.to_cdata()).run(th, dt=1e-3)
+    h, eps = 144.0, params["kernel.skip_eps"]
+    bound = 90 * eps * (1 + np.max(np.abs(th[np.isfinite(th) & (np.abs(th) < 1e6)]))) * \
+        (1 + h * np.max(ref["omega"])) ** 2
+    for f in ("kf_value", "kf_dvalue", "kf_ddvalue", "q_ref", "dq_ref"):
+        assert np.max(np.abs(c_out[f] - ref[f])) <= bound + 1e-9, f
 
 
 def test_heel_strike_pipeline_matches_reference():
