@@ -2,6 +2,7 @@
 #include "gs_ao.h"
 
 #include <math.h>
+#include <string.h>
 
 #include "gs_math.h"
 
@@ -176,8 +177,67 @@ void gs_ao_step(gs_ao_t *s, double theta, double dt, gs_ao_out_t *out)
     s->err = F;
     clamp_omega(s);
     const double wn = s->omega;
-    double th = s->alpha0, dth = 0.0, ddth = 0.0, asum = 0.0;
-    for (int i = 0; i < K; i++) {
+    int i = 0;
+    /* two harmonics at a time (SSE2 lanes) while their phase steps are small and neither is
+     * due for its exact resync; the same arithmetic as advance() */
+    gs_v2d v_th = {0, 0}, v_dth = {0, 0}, v_ddth = {0, 0}, v_as = {0, 0};
+    const gs_v2d two_pi = {GS_TWO_PI, GS_TWO_PI}, zero = {0, 0};
+    const gs_v2u absmask = {0x7FFFFFFFFFFFFFFFull, 0x7FFFFFFFFFFFFFFFull};
+    for (; i + 1 < K; i += 2) {
+        gs_v2d c2, s2, al2, ph2;
+        memcpy(&c2, &s->cphi[i], sizeof c2);
+        memcpy(&s2, &s->sphi[i], sizeof s2);
+        memcpy(&al2, &s->alpha[i], sizeof al2);
+        memcpy(&ph2, &s->phi[i], sizeof ph2);
+        const gs_v2d ii = {(double)(i + 1), (double)(i + 2)};
+        al2 += eF * s2;                                           /* eq 3 */
+        const gs_v2d d = dt * ii * w + pF * c2;                   /* eq 1 */
+        if (fabs(d[0]) > 0.07 || fabs(d[1]) > 0.07 || rs == (unsigned)i || rs == (unsigned)i + 1) {
+            memcpy(&s->alpha[i], &al2, sizeof al2);
+            advance(s, i, d[0], (unsigned)i == rs);
+            advance(s, i + 1, d[1], (unsigned)i + 1 == rs);
+            memcpy(&s2, &s->sphi[i], sizeof s2);
+            memcpy(&c2, &s->cphi[i], sizeof c2);
+        } else {
+            gs_v2d a = ph2 + d;
+            gs_v2u hi, lo, ab, tb;
+            const gs_v2d up = a - two_pi, dn = a + two_pi;
+            hi = (gs_v2u)(a >= two_pi);
+            lo = (gs_v2u)(a < zero);
+            memcpy(&ab, &a, sizeof ab);
+            gs_v2u ub, db;
+            memcpy(&ub, &up, sizeof ub);
+            memcpy(&db, &dn, sizeof db);
+            tb = (ab & ~(hi | lo)) | (ub & hi) | (db & lo);
+            memcpy(&a, &tb, sizeof a);
+            if (a[0] >= GS_TWO_PI) a[0] = 0.0;     /* -tiny + 2pi rounds to 2pi */
+            if (a[1] >= GS_TWO_PI) a[1] = 0.0;
+            memcpy(&s->phi[i], &a, sizeof a);
+            const gs_v2d d2 = d * d;                              /* Taylor to d^7 / d^8 */
+            const gs_v2d sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))));
+            const gs_v2d cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0
+                              - d2 * (1.0 / 40320.0))));
+            const gs_v2d sn = s2 * cd + c2 * sd, cn = c2 * cd - s2 * sd;
+            memcpy(&s->sphi[i], &sn, sizeof sn);
+            memcpy(&s->cphi[i], &cn, sizeof cn);
+            memcpy(&s->alpha[i], &al2, sizeof al2);
+            s2 = sn;
+            c2 = cn;
+        }
+        const gs_v2d iw = ii * wn, as = al2 * s2;
+        gs_v2u alb;
+        memcpy(&alb, &al2, sizeof alb);
+        alb &= absmask;
+        gs_v2d aal;
+        memcpy(&aal, &alb, sizeof aal);
+        v_th += as;                                               /* eq 5 */
+        v_dth += al2 * iw * c2;                                   /* Ronsse eq 6 */
+        v_ddth -= iw * iw * as;
+        v_as += aal;
+    }
+    double th = s->alpha0 + (v_th[0] + v_th[1]), dth = v_dth[0] + v_dth[1];
+    double ddth = v_ddth[0] + v_ddth[1], asum = v_as[0] + v_as[1];
+    for (; i < K; i++) {
         const double c = s->cphi[i];
         const double al = s->alpha[i] + eF * s->sphi[i];      /* eq 3 */
         s->alpha[i] = al;
