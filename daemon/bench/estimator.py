@@ -21,14 +21,20 @@ import numpy as np
 
 REFERENCE = pathlib.Path(__file__).resolve().parents[2] / "tests" / "estimator" / "gs_reference.py"
 
+SHIFT = 3 * 2 * 3.141592653589793 / 90   # 3 kernel spacings, 0.209 rad
+
 CONFIGS = {
     # name: (description, dict of EstimatorParams overrides)
     "full_pipeline": ("AO K=10 nu=17 (Lintzen) + kernel N=90 h=144 + gait phase + AO and kernel "
-                      "derivatives + q_ref + Lenzi/Ferris + Kalman",
-                      {"ao": {"preset": "lintzen"}, "kernel": {"shift_rad": 0.2}}),
-    "full_pipeline_no_skip": ("the same with every kernel evaluated (skip_eps = 0)",
+                      "derivatives + q_ref 3 kernels ahead + Lenzi/Ferris + Kalman",
+                      {"ao": {"preset": "lintzen"}, "kernel": {"shift_rad": SHIFT}}),
+    "full_pipeline_any_shift": ("the same with q_ref at 0.2 rad (not a whole number of kernel "
+                                "spacings: second kernel evaluation)",
+                                {"ao": {"preset": "lintzen"}, "kernel": {"shift_rad": 0.2}}),
+    "full_pipeline_no_skip": ("the same as full_pipeline with every kernel evaluated "
+                              "(skip_eps = 0)",
                               {"ao": {"preset": "lintzen"},
-                               "kernel": {"shift_rad": 0.2, "skip_eps": 0.0}}),
+                               "kernel": {"shift_rad": SHIFT, "skip_eps": 0.0}}),
     "ronsse2013": ("AO K=6 nu=6 + kernel N=90 h=36 (Ronsse 2013)",
                    {"ao": {"preset": "ronsse"}, "kernel": {"preset": "ronsse"}}),
     "yan2017_hip": ("AO K=3 normalised + gait phase, no kernel filter (Yan 2017 hip)",
@@ -109,7 +115,7 @@ def run(args) -> int:
         res[f"{name}_batch_ns_per_tick"] = float(np.median(batch))
         res[f"{name}_batch_ticks_per_s"] = 1e9 / float(np.median(batch))
         r_ns = None
-        if ref is not None and name != "full_pipeline_no_skip":
+        if ref is not None and name not in ("full_pipeline_no_skip", "full_pipeline_any_shift"):
             r = time_reference(ref, p, theta[: args.ref_ticks], args.ref_repeats)
             r_ns = float(np.median(r))
             res[f"{name}_numpy_ns_per_step"] = r_ns
