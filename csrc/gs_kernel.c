@@ -33,6 +33,7 @@ int gs_kernel_init(gs_kernel_t *s, const gs_kernel_params_t *p)
         s->cc[i] = cos(dc * (double)i);
         s->sc[i] = sin(dc * (double)i);
     }
+    for (int i = N; i <= GS_MAX_KERNELS; i++) { s->cc[i] = 1.0; s->sc[i] = 0.0; } /* padding */
     s->cshift = cos(p->shift_rad);
     s->sshift = sin(p->shift_rad);
     s->log_inv_lambda = -log(p->lambda);
@@ -119,17 +120,32 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
      * over at most two contiguous runs of centres (the window may wrap past c_{N-1}) */
     double cdv[GS_MAX_KERNELS + 1], sdv[GS_MAX_KERNELS + 1], psv[GS_MAX_KERNELS + 1];
     const int run1 = (lo + cnt <= N) ? cnt : N - lo;
-    for (int k = 0; k < cnt; k++) {
-        const int j = k < run1 ? lo + k : k - run1;
-        cdv[k] = cos_phi * s->cc[j] + sin_phi * s->sc[j];   /* cos(phi - c_j) */
-        sdv[k] = sin_phi * s->cc[j] - cos_phi * s->sc[j];   /* sin(phi - c_j) */
-    }
-    cdv[cnt] = 1.0;                                         /* pad to an even count */
-    for (int k = 0; k < cnt; k += 2) {
-        gs_v2d c2;
-        memcpy(&c2, &cdv[k], sizeof c2);
-        const gs_v2d e2 = gs_expd_neg2(h * (c2 - 1.0));     /* Psi_j, eq 7 */
-        memcpy(&psv[k], &e2, sizeof e2);
+    const gs_v2d c_phi = {cos_phi, cos_phi}, s_phi = {sin_phi, sin_phi}, h2 = {h, h};
+    if (run1 == cnt) {                 /* contiguous: two centres per step (cc/sc padded) */
+        for (int k = 0; k < cnt; k += 2) {
+            gs_v2d cc2, sc2;
+            memcpy(&cc2, &s->cc[lo + k], sizeof cc2);
+            memcpy(&sc2, &s->sc[lo + k], sizeof sc2);
+            const gs_v2d cd2 = c_phi * cc2 + s_phi * sc2;      /* cos(phi - c_j) */
+            const gs_v2d sd2 = s_phi * cc2 - c_phi * sc2;      /* sin(phi - c_j) */
+            const gs_v2d e2 = gs_expd_neg2(h2 * (cd2 - 1.0));  /* Psi_j, eq 7 */
+            memcpy(&cdv[k], &cd2, sizeof cd2);
+            memcpy(&sdv[k], &sd2, sizeof sd2);
+            memcpy(&psv[k], &e2, sizeof e2);
+        }
+    } else {
+        for (int k = 0; k < cnt; k++) {
+            const int j = k < run1 ? lo + k : k - run1;
+            cdv[k] = cos_phi * s->cc[j] + sin_phi * s->sc[j];
+            sdv[k] = sin_phi * s->cc[j] - cos_phi * s->sc[j];
+        }
+        cdv[cnt] = 1.0;                                     /* pad to an even count */
+        for (int k = 0; k < cnt; k += 2) {
+            gs_v2d c2;
+            memcpy(&c2, &cdv[k], sizeof c2);
+            const gs_v2d e2 = gs_expd_neg2(h2 * (c2 - 1.0));
+            memcpy(&psv[k], &e2, sizeof e2);
+        }
     }
     /* pass 2a: forgetting owed by kernels entering the window (Psi was ~0 while they were
      * skipped; the full update would have divided P by lambda on each of those ticks) */

@@ -35,8 +35,8 @@ typedef struct {
 
 typedef struct {
     gs_kernel_params_t p;                 /* parameters (validated by init) */
-    double cc[GS_MAX_KERNELS];            /* cos(c_i), precomputed, 1 */
-    double sc[GS_MAX_KERNELS];            /* sin(c_i), precomputed, 1 */
+    double cc[GS_MAX_KERNELS + 1];        /* cos(c_i), precomputed (+1 padding for pairs), 1 */
+    double sc[GS_MAX_KERNELS + 1];        /* sin(c_i), precomputed (+1 padding), 1 */
     double w[GS_MAX_KERNELS];             /* kernel weights w_i, signal unit */
     double P[GS_MAX_KERNELS];             /* RLS inverse covariance P_i, 1 */
     int64_t last[GS_MAX_KERNELS];         /* RLS tick of the last update of P_i, ticks */
