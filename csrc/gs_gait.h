@@ -14,8 +14,11 @@
  * phase.miss_periods stride periods).
  *
  * Recovery: an oscillator pool whose omega sits at omega_min or omega_max for clamp_reset_s
- * (time at a clamp counts up, time off it counts down; locked to a sub-harmonic after a disturbance, or drifting while the wearer stands) is
- * re-seeded: phases, amplitudes and omega back to init, the offset alpha0 kept.
+ * (time at a clamp counts up, time off it counts down) -- locked to a sub-harmonic after a
+ * disturbance, or drifting while the wearer stands -- is re-seeded: phases, amplitudes and
+ * omega back to init, the offset alpha0 kept (status GS_GAIT_ST_AO_RESET, ao_resets).
+ *
+ * Supervisor signals: omega (band), alpha1 / amp_sum (collapse), status bits, converged.
  */
 #ifndef GS_GAIT_H
 #define GS_GAIT_H
