@@ -82,11 +82,11 @@ typedef struct {
     double phi_e;                 /* learnt phase error (Yan eq 10), rad */
     double pe_tilde;              /* re-wrapped phase error at the last event (eq 9), rad */
     double residual;              /* phase at the last event, (-pi, pi], rad */
-    double t_event;               /* time of the last event (-1: none), s */
+    double t_event;               /* time of the last event (-1: none); for peaks the time of the maximum, which is accepted once theta fell peak_hyst below it (a few ms later), s */
     double kalman_pos;            /* Kalman position, signal unit */
     double kalman_vel;            /* Kalman velocity, signal unit / s */
     double kalman_acc;            /* Kalman acceleration, signal unit / s^2 */
-    int event;                    /* 1 on the tick a gait event was accepted, 1 */
+    int event;                    /* 1 on the tick a gait event was accepted (see t_event), 1 */
     int locked;                   /* phase locked to events (see header), 1 */
     int converged;                /* the criterion in the header comment, 1 */
     int input_valid;              /* this tick's theta was used, 1 */
