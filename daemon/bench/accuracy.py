@@ -105,8 +105,10 @@ def derivative_study(params=None, duration_s: float = 40.0, skip_s: float = 20.0
     res = {"ao": derivative_metrics(sig, out["ao_dtheta"], out["ao_ddtheta"], skip),
            "kernel": derivative_metrics(sig, out["kf_dvalue"], out["kf_ddvalue"], skip),
            "kalman": {}}
+    from gaitsync.signals import LSB_14BIT
+    r = 2e-4 ** 2 + LSB_14BIT ** 2 / 12           # the generator's true measurement variance
     for q in KALMAN_Q:
-        k = KalmanFilter(q).run(sig.theta, sig.dt)
+        k = KalmanFilter(q, r=r).run(sig.theta, sig.dt)
         res["kalman"][f"{q:g}"] = derivative_metrics(sig, k["vel"], k["acc"], skip)
     kal = res["kalman"].values()
     res["kalman_best_acc_mae"] = min(m["acc_mae"] for m in kal)
@@ -161,7 +163,8 @@ def run(args) -> int:
     result["ao_strides_to_2pct_omega"] = med(lambda r: r["strides_to_2pct_omega"])
     d = derivative_study(params.replace(**{"phase.event": "none"}))
     result["derivatives_workload"] = ("periodic 3-harmonic signal, period 1.1 s, noise 2e-4 "
-                                      "rad, 14-bit quantisation, 40 s, first 20 s skipped")
+                                      "rad, 14-bit quantisation, 40 s, first 20 s skipped; "
+                                      "Kalman r = true noise + quantisation variance")
     for src in ("ao", "kernel"):
         for k, v in d[src].items():
             result[f"{src}_{k}"] = v
