@@ -9,7 +9,7 @@
 void gs_kernel_params_ronsse(gs_kernel_params_t *p)
 {
     p->n_kernels = 90; p->width_h = 36.0; p->lambda = 0.9995;
-    p->p0 = 1.0; p->p_max = 1.0; p->skip_eps = 1e-12; p->shift_rad = 0.0;
+    p->p0 = 1.0; p->p_max = 1.0; p->skip_eps = 1e-12; p->shift_rad = 0.0; p->settled = 1;
 }
 
 void gs_kernel_params_lintzen(gs_kernel_params_t *p)
@@ -24,7 +24,8 @@ int gs_kernel_init(gs_kernel_t *s, const gs_kernel_params_t *p)
     if (!isfinite(p->width_h) || p->width_h <= 0.0 || p->width_h > 1e4
         || !(p->lambda > 0.0 && p->lambda <= 1.0)
         || !isfinite(p->p0) || p->p0 <= 0.0 || !isfinite(p->p_max) || p->p_max <= 0.0
-        || !(p->skip_eps >= 0.0 && p->skip_eps <= 1e-6) || !isfinite(p->shift_rad))
+        || !(p->skip_eps >= 0.0 && p->skip_eps <= 1e-6) || !isfinite(p->shift_rad)
+        || (p->settled != 0 && p->settled != 1))
         return GS_E_PARAM;
     s->p = *p;
     const int N = p->n_kernels;
@@ -66,10 +67,11 @@ int gs_kernel_init(gs_kernel_t *s, const gs_kernel_params_t *p)
 void gs_kernel_reset(gs_kernel_t *s)
 {
     for (int i = 0; i < GS_MAX_KERNELS; i++) {
-        s->w[i] = 0.0; s->P[i] = s->p.p0; s->last[i] = 0;
+        s->w[i] = 0.0; s->we[i] = 0.0; s->P[i] = s->p.p0; s->last[i] = 0;
     }
     s->tick = 0;
     s->initialised = 0;
+    s->settle_last = -1;
 }
 
 typedef struct { double s0, s1, a0, a1, b0, b1, c0, c1; } sums_t;
@@ -99,15 +101,15 @@ static inline int nearest(double phi, int N)
     return j;
 }
 
-void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, double cos_phi,
-                    double omega, gs_kernel_out_t *out)
+static void step_core(gs_kernel_t *s, double theta, double phi, double sin_phi, double cos_phi,
+                      double omega, gs_kernel_out_t *out)
 {
     const int N = s->p.n_kernels;
     const double h = s->p.width_h, lam = s->p.lambda, pmax = s->p.p_max;
     const int valid = isfinite(theta) && isfinite(phi);
     if (!isfinite(phi)) { phi = 0.0; sin_phi = 0.0; cos_phi = 1.0; }
     if (valid && !s->initialised) {              /* seed the weights with the first sample */
-        for (int i = 0; i < N; i++) s->w[i] = theta;
+        for (int i = 0; i < N; i++) { s->w[i] = theta; s->we[i] = theta; }
         s->initialised = 1;
     }
     if (valid) s->tick++;
@@ -147,6 +149,8 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
             memcpy(&psv[k], &e2, sizeof e2);
         }
     }
+    /* evaluation weights: the learning weights (paper) or the settled copy (see header) */
+    const double *we = s->p.settled ? s->we : s->w;
     /* pass 2a: forgetting owed by kernels entering the window (Psi was ~0 while they were
      * skipped; the full update would have divided P by lambda on each of those ticks) */
     if (valid) {
@@ -191,6 +195,7 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
                 memcpy(&s->P[j], &P2, sizeof P2);
                 memcpy(&s->w[j], &w2, sizeof w2);
             }
+            if (s->p.settled) memcpy(&w2, &we[j], sizeof w2);
             const gs_v2d pw = psi2 * w2, ps = psi2 * sd2, pws = pw * sd2;
             v_s0 += psi2; v_s1 += pw;
             v_a0 += ps; v_a1 += pws;
@@ -212,6 +217,7 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
             s->P[j] = P;
             s->w[j] = w;
         }
+        if (s->p.settled) w = we[j];
         const double pw = psi * w, ps = psi * sd, pws = pw * sd;
         z.s0 += psi; z.s1 += pw;
         z.a0 += ps; z.a1 += pws;
@@ -222,7 +228,7 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
         for (k = 0; k < cnt; k++) {
             int jm = (k < run1 ? lo + k : k - run1) + msh;
             if (jm >= N) jm -= N;
-            const double pwm = psv[k] * s->w[jm];
+            const double pwm = psv[k] * we[jm];
             qs1 += pwm; qa1 += pwm * sdv[k];
         }
     }
@@ -263,12 +269,38 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
     }
     for (int k = 0; k < cnt; k++) {
         const int j = k < run2 ? lo + k : k - run2;
-        const double psi = psv[k], pw = psi * s->w[j];
+        const double psi = psv[k], pw = psi * we[j];
         y.s0 += psi; y.s1 += pw;
         y.a0 += psi * sdv[k]; y.a1 += pw * sdv[k];
     }
     double dd;
     finish(&y, h, omega, &out->q_ref, &out->dq_ref, &dd);
+}
+
+/* Settled weights: copy w -> we for the kernels opposite the phase (their last pass is
+ * complete), walking forward from the last copied one (at most 8 per tick; a backward or
+ * larger jump copies just the opposite kernel). */
+static void settle(gs_kernel_t *s, double phi)
+{
+    const int N = s->p.n_kernels;
+    int j = nearest(isfinite(phi) ? phi : 0.0, N) + N / 2;
+    if (j >= N) j -= N;
+    int d = s->settle_last < 0 ? 1 : j - s->settle_last;
+    if (d < 0) d += N;
+    if (d > 8) d = 1;
+    for (int k = d - 1; k >= 0; k--) {
+        int i = j - k;
+        if (i < 0) i += N;
+        s->we[i] = s->w[i];
+    }
+    s->settle_last = j;
+}
+
+void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, double cos_phi,
+                    double omega, gs_kernel_out_t *out)
+{
+    step_core(s, theta, phi, sin_phi, cos_phi, omega, out);
+    if (s->p.settled) settle(s, phi);
 }
 
 void gs_kernel_eval(const gs_kernel_t *s, double phi, double omega, double *value,
@@ -281,7 +313,7 @@ void gs_kernel_eval(const gs_kernel_t *s, double phi, double omega, double *valu
         const double cd = cp * s->cc[j] + sp * s->sc[j];
         const double sd = sp * s->cc[j] - cp * s->sc[j];
         const double psi = exp(h * (cd - 1.0));
-        const double pw = psi * s->w[j];
+        const double pw = psi * (s->p.settled ? s->we[j] : s->w[j]);
         z.s0 += psi; z.s1 += pw;
         z.a0 += psi * sd; z.a1 += pw * sd;
         z.b0 += psi * sd * sd; z.b1 += pw * sd * sd;

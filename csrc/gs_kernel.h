@@ -10,6 +10,13 @@
  * replaced by the exact closed form of "no update but forgetting" (P / lambda^n, clamped),
  * which is what the full update does when Psi underflows. skip_eps = 0 evaluates all.
  *
+ * Settled weights (settled = 1): the RLS update of the kernels the phase is passing through
+ * uses the current pass's samples only up to now, so evaluating with those weights biases
+ * the value toward the past and the derivatives much more (measured: acceleration error
+ * 7x larger than with complete passes). With settled = 1 the value and derivatives use a
+ * copy of each weight taken when the phase is opposite that kernel (its last pass complete);
+ * learning itself is unchanged (Ronsse eq 8). settled = 0 evaluates as the paper does.
+ *
  * Reference look-up: when shift_rad is a whole number m of kernel spacings 2pi/N, the
  * kernels at phi + shift are the kernels at phi moved by m (Psi_i(phi + m 2pi/N) =
  * Psi_{i-m}(phi)), so q_ref = sum Psi_k(phi) w_{k+m} / sum Psi_k(phi) exactly, at no extra
@@ -31,13 +38,16 @@ typedef struct {
     double p_max;         /* upper clamp of P_i (keeps unvisited kernels finite), > 0 */
     double skip_eps;      /* kernels with Psi below this are skipped (0: none), [0, 1e-6] */
     double shift_rad;     /* phase shift a_phi of the reference look-up (Lintzen eq 12), rad */
+    int settled;          /* 1: evaluate with settled weights (see above), 0: with the learning weights (paper), 1 */
 } gs_kernel_params_t;
 
 typedef struct {
     gs_kernel_params_t p;                 /* parameters (validated by init) */
     double cc[GS_MAX_KERNELS + 1];        /* cos(c_i), precomputed (+1 padding for pairs), 1 */
     double sc[GS_MAX_KERNELS + 1];        /* sin(c_i), precomputed (+1 padding), 1 */
-    double w[GS_MAX_KERNELS];             /* kernel weights w_i, signal unit */
+    double w[GS_MAX_KERNELS];             /* kernel weights w_i (learning), signal unit */
+    double we[GS_MAX_KERNELS];            /* settled weights used for evaluation, signal unit */
+    int settle_last;                      /* last kernel copied w -> we (-1: none), 1 */
     double P[GS_MAX_KERNELS];             /* RLS inverse covariance P_i, 1 */
     int64_t last[GS_MAX_KERNELS];         /* RLS tick of the last update of P_i, ticks */
     int64_t tick;                         /* RLS ticks (valid samples) so far, ticks */

@@ -78,6 +78,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "error bound is in csrc/gs_kernel.h", 0.0, 1e-6),
         "shift_rad": Key("float", "phase shift of the reference look-up q_ref (Lintzen eq 12), "
                          "rad", -2 * math.pi, 2 * math.pi),
+        "settled": Key("bool", "evaluate value, derivatives and q_ref with each kernel's weight "
+                       "from its last complete pass (false: the learning weights, as the "
+                       "papers; their in-pass update biases the derivatives, csrc/gs_kernel.h)"),
     },
     "phase": {
         "event": Key("choice", "gait event: peak (maximum of the signal, hip flexion), "

@@ -121,30 +121,35 @@ class RefAO:
 class RefKernel:
     """Ronsse eqs 7-13 / Lintzen eqs 8-11, all kernels, exact quotient rule."""
 
-    def __init__(self, N, h, lam, p0, p_max, shift):
+    def __init__(self, N, h, lam, p0, p_max, shift, settled=False):
         self.N, self.h, self.lam, self.p0, self.p_max, self.shift = N, h, lam, p0, p_max, shift
+        self.settled = settled
         self.c = TWO_PI * np.arange(N) / N
         self.reset()
 
     @classmethod
     def from_c(cls, p):
-        return cls(p.n_kernels, p.width_h, getattr(p, "lambda"), p.p0, p.p_max, p.shift_rad)
+        return cls(p.n_kernels, p.width_h, getattr(p, "lambda"), p.p0, p.p_max, p.shift_rad,
+                   bool(p.settled))
 
     def reset(self):
         self.w = np.zeros(self.N)
+        self.we = np.zeros(self.N)      # settled weights: copied when the phase is opposite
         self.P = np.full(self.N, self.p0)
         self.init = False
+        self.settle_last = -1
 
     def _sums(self, phi, omega):
         d = phi - self.c
         psi = np.exp(self.h * (np.cos(d) - 1.0))                                      # eq 7
         dpsi = -psi * self.h * np.sin(d) * omega                                      # eq 10
         ddpsi = -dpsi * self.h * np.sin(d) * omega - psi * self.h * np.cos(d) * omega ** 2  # 13
-        s0, s1 = psi.sum(), (psi * self.w).sum()
+        w = self.we if self.settled else self.w
+        s0, s1 = psi.sum(), (psi * w).sum()
         if not s0 > 0:
             return 0.0, 0.0, 0.0
-        ds0, ds1 = dpsi.sum(), (dpsi * self.w).sum()
-        dds0, dds1 = ddpsi.sum(), (ddpsi * self.w).sum()
+        ds0, ds1 = dpsi.sum(), (dpsi * w).sum()
+        dds0, dds1 = ddpsi.sum(), (ddpsi * w).sum()
         v = s1 / s0
         dv = (ds1 * s0 - s1 * ds0) / s0 ** 2                                          # eq 9
         ddv = (dds1 - 2 * dv * ds0 - v * dds0) / s0
@@ -156,6 +161,7 @@ class RefKernel:
             phi = 0.0
         if valid and not self.init:
             self.w[:] = theta
+            self.we[:] = theta
             self.init = True
         if valid:
             psi = np.exp(self.h * (np.cos(phi - self.c) - 1.0))
@@ -166,6 +172,16 @@ class RefKernel:
             self.P = P
         v, dv, ddv = self._sums(phi, omega)
         q, dq, _ = self._sums(phi + self.shift, omega) if self.shift != 0 else (v, dv, ddv)
+        if self.settled:
+            # the kernel opposite the phase (and any skipped since the last tick, up to 8)
+            j = int(phi * (self.N / TWO_PI) + 0.5) % self.N
+            j = (j + self.N // 2) % self.N
+            d = 1 if self.settle_last < 0 else (j - self.settle_last) % self.N
+            if d > 8:
+                d = 1
+            for k in range(d):
+                self.we[(j - k) % self.N] = self.w[(j - k) % self.N]
+            self.settle_last = j
         return {"value": v, "dvalue": dv, "ddvalue": ddv, "q_ref": q, "dq_ref": dq}
 
 

@@ -126,3 +126,18 @@ def test_invalid_parameters_are_rejected():
     lib.gs_kernel_params_lintzen(k)
     setattr(k, "lambda", 1.5)
     assert lib.gs_kernel_init(ffi.new("gs_kernel_t *"), k) == lib.GS_E_PARAM
+
+
+def test_settled_weights_remove_the_in_pass_bias_of_the_derivatives():
+    """With the learning weights (papers) the kernels ahead of the phase hold only the past
+    half of the current pass; evaluating with settled weights removes that bias."""
+    w = 2 * math.pi / 1.1
+    t = np.arange(0, 30, 1e-3)
+    ph = np.mod(w * t, 2 * math.pi)
+    th = 0.35 * np.sin(ph) + 0.08 * np.sin(2 * ph + 0.6) + 0.05
+    dd = -0.35 * w * w * np.sin(ph) - 0.32 * w * w * np.sin(2 * ph + 0.6)
+    err = {}
+    for settled in (0, 1):
+        out = KernelFilter("lintzen", settled=settled).run(th, ph, np.full(len(t), w))
+        err[settled] = np.mean(np.abs(out["ddvalue"][-10000:] - dd[-10000:]))
+    assert err[1] < 0.5 and err[0] > 5 * err[1]

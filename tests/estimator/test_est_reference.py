@@ -54,14 +54,14 @@ def hip_input(n, dropouts=True, seed=3):
 WHOLE_KERNEL_SHIFT = 3 * 2 * math.pi / 90     # q_ref reuses the Psi of phi (gs_kernel.h)
 
 
-@pytest.mark.parametrize("preset,kernel,shift", [("lintzen", True, WHOLE_KERNEL_SHIFT),
-                                                 ("yan_hip", True, 0.3),
-                                                 ("ronsse", False, 0.3),
-                                                 ("yan_vgrf", False, 0.0)])
-def test_gait_pipeline_matches_reference(preset, kernel, shift):
+@pytest.mark.parametrize("preset,kernel,shift,settled", [
+    ("lintzen", True, WHOLE_KERNEL_SHIFT, True), ("lintzen", True, WHOLE_KERNEL_SHIFT, False),
+    ("yan_hip", True, 0.3, True), ("yan_hip", True, 0.3, False), ("ronsse", False, 0.3, True),
+    ("yan_vgrf", False, 0.0, True)])
+def test_gait_pipeline_matches_reference(preset, kernel, shift, settled):
     n = 9000
     params = EstimatorParams({"ao": {"preset": preset, "amp_floor": 0.05},
-                              "kernel": {"enabled": kernel, "skip_eps": 0.0,
+                              "kernel": {"enabled": kernel, "skip_eps": 0.0, "settled": settled,
                                          "shift_rad": shift, "estimate": kernel}})
     th = hip_input(n)
     dt = np.full(n, 1e-3)
