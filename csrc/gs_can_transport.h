@@ -1,0 +1,42 @@
+/* The transport side of the gs_can.h contract: one open function per transport.
+ * Internal to the C core (not exposed through cffi): gs_can_open() parses the URL
+ * and calls one of these with the part after the scheme.
+ *
+ * Each open function fills *bus completely: fd (non-blocking, close-on-exec), kind,
+ * own_echo, url left as gs_can_open set it, all counters zero. Reading, writing,
+ * waiting and closing are shared code in gs_can.c working on bus->fd, because both
+ * transports carry exactly one `struct can_frame` (sizeof == CAN_MTU) per datagram:
+ *   - gs_can_read  uses recvmsg(); a SO_RXQ_OVFL control message (SocketCAN) updates
+ *     rx_dropped; a datagram whose size is not CAN_MTU counts in rx_malformed;
+ *     a frame with CAN_ERR_FLAG updates err_flags / rx_error_frames (linux/can/error.h
+ *     classes), the hub sends the same error frames (CAN_ERR_CRTL_RX_OVERFLOW when it
+ *     dropped frames for this member); recvmsg() == 0 means the peer is gone.
+ *   - gs_can_write uses send(..., MSG_DONTWAIT | MSG_NOSIGNAL); EAGAIN/ENOBUFS count
+ *     in tx_dropped; EPIPE/ECONNRESET/ENOTCONN mean the peer is gone.
+ * A transport that needs something else must say so here.
+ */
+#ifndef GS_CAN_TRANSPORT_H
+#define GS_CAN_TRANSPORT_H
+
+#include <stddef.h>
+
+#include "gs_can.h"
+
+/* SocketCAN raw socket on interface ifname ("can0", "vcan0"): CAN_RAW_FILTER from
+ * filters (NULL / 0 = receive everything), CAN_RAW_ERR_FILTER for bus-off,
+ * controller problems and restarts, SO_RXQ_OVFL for drop counting,
+ * CAN_RAW_RECV_OWN_MSGS = own_echo. Returns GS_OK, GS_E_URL (empty or too long
+ * name), GS_E_RANGE (n_filters > GS_MAX_CAN_FILTERS) or GS_E_IO (errno set:
+ * no AF_CAN, no such interface). Implemented in gs_can_socketcan.c. */
+int gs_can_socketcan_open(gs_can_bus_t *bus, const char *ifname,
+                          const gs_can_filter_t *filters, size_t n_filters, int own_echo);
+
+/* Member of the userspace hub (gs_hub.h) listening on the AF_UNIX SOCK_SEQPACKET
+ * socket at path. Sends one gs_hub_hello_t first (filters and own_echo are applied
+ * by the hub, like kernel filters), then only struct can_frame datagrams.
+ * Returns GS_OK, GS_E_URL (empty or too long path), GS_E_RANGE or GS_E_IO (errno:
+ * ENOENT / ECONNREFUSED when no hub runs there). Implemented in gs_can_unix.c. */
+int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
+                     const gs_can_filter_t *filters, size_t n_filters, int own_echo);
+
+#endif
