@@ -39,4 +39,17 @@ int gs_can_socketcan_open(gs_can_bus_t *bus, const char *ifname,
 int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
                      const gs_can_filter_t *filters, size_t n_filters, int own_echo);
 
+/* SocketCAN read (implemented in gs_can_socketcan.c): the shared read rules above,
+ * plus the kernel's receive timestamp (SO_TIMESTAMPNS, CLOCK_REALTIME converted to
+ * CLOCK_MONOTONIC). The control buffer is sized for the timestamp and the
+ * SO_RXQ_OVFL count together, so gs_can_read must call this for
+ * GS_CAN_KIND_SOCKETCAN. Skips at most 16 error/malformed datagrams per call, then
+ * returns 0. Same returns as gs_can_read; GS_E_STATE when the bus is closed. */
+int gs_can_socketcan_read(gs_can_bus_t *bus, gs_can_rx_t *out);
+
+/* GS_CAN_ERR_* flags of one error frame (can_id & CAN_ERR_FLAG set), from its
+ * linux/can/error.h class bits; GS_CAN_ERR_OTHER for any class not named there.
+ * Shared by both transports (the hub sends the same error frames). */
+uint32_t gs_can_err_flags_of(const struct can_frame *frame);
+
 #endif
