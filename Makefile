@@ -4,7 +4,7 @@ VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup build test demo bench clean
+.PHONY: setup build test demo bench clean codec
 
 setup: $(STAMP)
 
@@ -17,6 +17,11 @@ $(STAMP): pyproject.toml setup.py
 # Rebuild the C extension in place after editing csrc/ (setup does it once).
 build: setup
 	$(VPY) setup.py --quiet build_ext --inplace
+
+# Regenerate the C codec from the DBC (the one command; tests/bus/test_codegen.py
+# checks that the committed files are what it produces).
+codec: setup
+	$(VENV)/bin/cantools generate_c_source --database-name gs_orthosis -o csrc config/orthosis.dbc
 
 test: build
 	$(VPY) -m pytest -q
