@@ -1,4 +1,4 @@
-/* The CAN hardware contract: open a bus by URL, read and write
+/* GS_CDEF — the CAN hardware contract: open a bus by URL, read and write
  * `struct can_frame` without blocking, with receive timestamps, drop counters and
  * latched error flags. One file per transport implements it:
  *   gs_can_socketcan.c  "socketcan:IFNAME"  (can0, vcan0; raw socket)
@@ -74,5 +74,8 @@ int gs_can_wait(gs_can_bus_t *bus, int64_t timeout_ns);
 
 /* Close the bus (idempotent). */
 void gs_can_close(gs_can_bus_t *bus);
+
+/* CLOCK_MONOTONIC now, ns (the clock of gs_can_rx_t.t_ns). */
+uint64_t gs_can_now_ns(void);
 
 #endif

@@ -7,5 +7,7 @@
 #define GS_MAX_CAN_FILTERS 32   /* kernel / hub receive filters per bus */
 #define GS_MAX_NODES 16         /* CAN nodes the controller supervises */
 #define GS_MAX_JOINTS 2         /* assisted joints (one per leg) */
+#define GS_MAX_HUB_MEMBERS 64   /* members of one userspace CAN hub */
+#define GS_HUB_QUEUE 64         /* wire mode: frames queued per member before drops */
 
 #endif

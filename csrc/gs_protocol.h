@@ -1,4 +1,4 @@
-/* (cffi marker added once implemented) process-data codec of the orthosis CAN protocol (config/orthosis.dbc).
+/* GS_CDEF — process-data codec of the orthosis CAN protocol (config/orthosis.dbc).
  * Built on the cantools-generated gs_orthosis codec; node ids come from config.
  * Identifiers are CANopen function code + node id: NMT 0x000, SYNC 0x080,
  * EMCY 0x080+n, TPDO 0x180+n, RPDO 0x200+n, heartbeat 0x700+n.

@@ -1,0 +1,172 @@
+/* gs_can.h: URL parsing and dispatch, and the frame path shared by the transports
+ * (non-blocking read/write of exact struct can_frame datagrams on bus->fd, receive
+ * timestamps, drop counters, error frames). SocketCAN has its own read
+ * (gs_can_socketcan_read: kernel stamps + SO_RXQ_OVFL); everything else is here. */
+#include "gs_can.h"
+
+#include <errno.h>
+#include <poll.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <linux/can/error.h>
+
+#include "gs_can_transport.h"
+
+/* Non-frame datagrams (error frames, malformed) one read skips before returning 0,
+ * so a flood cannot hold the caller's cycle (same bound as the SocketCAN read). */
+#define GS_CAN_SKIP_MAX 16
+
+uint64_t gs_can_now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+static void bus_clear(gs_can_bus_t *bus)
+{
+    memset(bus, 0, sizeof(*bus));
+    bus->fd = -1;
+}
+
+int gs_can_open(gs_can_bus_t *bus, const char *url, const gs_can_filter_t *filters,
+                size_t n_filters, int own_echo)
+{
+    bus_clear(bus);
+    if (url == NULL || strlen(url) >= sizeof(bus->url))
+        return GS_E_URL;
+    if (n_filters > GS_MAX_CAN_FILTERS)
+        return GS_E_RANGE;
+    if (n_filters > 0 && filters == NULL)
+        return GS_E_PARAM;
+    static const char sc[] = "socketcan:", ux[] = "unix:";
+    int rc;
+    if (strncmp(url, sc, sizeof(sc) - 1) == 0)
+        rc = gs_can_socketcan_open(bus, url + sizeof(sc) - 1, filters, n_filters, own_echo);
+    else if (strncmp(url, ux, sizeof(ux) - 1) == 0)
+        rc = gs_can_unix_open(bus, url + sizeof(ux) - 1, filters, n_filters, own_echo);
+    else
+        return GS_E_URL;
+    if (rc != GS_OK) {
+        int saved = errno;
+        bus_clear(bus);
+        errno = saved;
+        return rc;
+    }
+    memcpy(bus->url, url, strlen(url) + 1);
+    return GS_OK;
+}
+
+static int peer_gone(gs_can_bus_t *bus)
+{
+    bus->err_flags |= GS_CAN_ERR_PEER_GONE;
+    return GS_E_CLOSED;
+}
+
+/* An error frame from the hub or the kernel: latch flags; the hub's overflow
+ * notice carries the number of frames it dropped for us in data[4..7] (LE). */
+static void on_error_frame(gs_can_bus_t *bus, const struct can_frame *f)
+{
+    bus->rx_error_frames++;
+    bus->err_flags |= gs_can_err_flags_of(f);
+    if (bus->kind == GS_CAN_KIND_UNIX && (f->can_id & CAN_ERR_CRTL) && f->len == CAN_ERR_DLC &&
+        (f->data[1] & CAN_ERR_CRTL_RX_OVERFLOW)) {
+        uint32_t n = (uint32_t)f->data[4] | (uint32_t)f->data[5] << 8 |
+                     (uint32_t)f->data[6] << 16 | (uint32_t)f->data[7] << 24;
+        bus->rx_dropped += n;
+    }
+}
+
+int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out)
+{
+    if (bus->fd < 0)
+        return GS_E_CLOSED;
+    if (bus->kind == GS_CAN_KIND_SOCKETCAN)
+        return gs_can_socketcan_read(bus, out);
+    for (int skipped = 0; skipped < GS_CAN_SKIP_MAX; skipped++) {
+        struct can_frame f;
+        ssize_t n = recv(bus->fd, &f, sizeof f, MSG_DONTWAIT | MSG_TRUNC);
+        if (n < 0) {
+            if (errno == EAGAIN || errno == EWOULDBLOCK)
+                return 0;
+            if (errno == EINTR) {
+                skipped--;
+                continue;
+            }
+            if (errno == ECONNRESET || errno == ENOTCONN || errno == EPIPE)
+                return peer_gone(bus);
+            return GS_E_IO;
+        }
+        if (n == 0)
+            return peer_gone(bus);     /* SOCK_SEQPACKET: orderly close of the hub */
+        if ((size_t)n != sizeof f || f.len > CAN_MAX_DLEN) {
+            bus->rx_malformed++;
+            continue;
+        }
+        if (f.can_id & CAN_ERR_FLAG) {
+            on_error_frame(bus, &f);
+            continue;
+        }
+        out->t_ns = gs_can_now_ns();
+        out->frame = f;
+        bus->rx_frames++;
+        return 1;
+    }
+    return 0;
+}
+
+int gs_can_write(gs_can_bus_t *bus, const struct can_frame *frame)
+{
+    if (bus->fd < 0)
+        return GS_E_CLOSED;
+    if (frame->len > CAN_MAX_DLEN)
+        return GS_E_FRAME;
+    for (;;) {
+        ssize_t n = send(bus->fd, frame, sizeof *frame, MSG_DONTWAIT | MSG_NOSIGNAL);
+        if (n == (ssize_t)sizeof *frame) {
+            bus->tx_frames++;
+            return GS_OK;
+        }
+        if (n >= 0)
+            return GS_E_IO;
+        if (errno == EINTR)
+            continue;
+        if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS) {
+            bus->tx_dropped++;
+            return GS_E_AGAIN;
+        }
+        if (errno == EPIPE || errno == ECONNRESET || errno == ENOTCONN)
+            return peer_gone(bus);
+        return GS_E_IO;
+    }
+}
+
+int gs_can_wait(gs_can_bus_t *bus, int64_t timeout_ns)
+{
+    if (bus->fd < 0)
+        return GS_E_CLOSED;
+    struct pollfd p = {.fd = bus->fd, .events = POLLIN};
+    struct timespec ts;
+    if (timeout_ns < 0)
+        timeout_ns = 0;
+    ts.tv_sec = (time_t)(timeout_ns / 1000000000);
+    ts.tv_nsec = (long)(timeout_ns % 1000000000);
+    for (;;) {
+        int rc = ppoll(&p, 1, &ts, NULL);
+        if (rc < 0 && errno == EINTR)
+            return 0;
+        if (rc < 0)
+            return GS_E_IO;
+        return rc > 0 ? 1 : 0;   /* POLLHUP counts as readable: the read reports it */
+    }
+}
+
+void gs_can_close(gs_can_bus_t *bus)
+{
+    if (bus->fd >= 0)
+        close(bus->fd);
+    bus->fd = -1;
+}

@@ -1,0 +1,57 @@
+/* Member side of the userspace bus: connect to the hub's AF_UNIX SOCK_SEQPACKET
+ * socket, send the hello (filters, own echo; see gs_hub.h), then the shared frame
+ * path of gs_can.c works on the fd. */
+#include <errno.h>
+#include <fcntl.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include "gs_can.h"
+#include "gs_can_transport.h"
+#include "gs_hub.h"
+
+/* Send buffer of a member socket: with SOCK_SEQPACKET it bounds the frames queued
+ * at the hub from this member (the hub drains them at once). */
+#define GS_CAN_UNIX_SNDBUF (256 * 1024)
+
+int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
+                     const gs_can_filter_t *filters, size_t n_filters, int own_echo)
+{
+    struct sockaddr_un addr;
+    bus->fd = -1;
+    if (path == NULL || path[0] == '\0' || strlen(path) >= sizeof(addr.sun_path))
+        return GS_E_URL;
+    if (n_filters > GS_MAX_CAN_FILTERS)
+        return GS_E_RANGE;
+    gs_hub_hello_t hello;
+    size_t hello_len = gs_hub_hello_make(&hello, filters, n_filters, own_echo);
+
+    int fd = socket(AF_UNIX, SOCK_SEQPACKET | SOCK_CLOEXEC, 0);
+    if (fd < 0)
+        return GS_E_IO;
+    memset(&addr, 0, sizeof addr);
+    addr.sun_family = AF_UNIX;
+    memcpy(addr.sun_path, path, strlen(path) + 1);
+    int sndbuf = GS_CAN_UNIX_SNDBUF;
+    setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &sndbuf, sizeof sndbuf);
+    if (connect(fd, (struct sockaddr *)&addr, sizeof addr) < 0)
+        goto fail;
+    /* blocking send of the hello: the connection is new, its queue is empty */
+    if (send(fd, &hello, hello_len, MSG_NOSIGNAL) != (ssize_t)hello_len)
+        goto fail;
+    int fl = fcntl(fd, F_GETFL);
+    if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) < 0)
+        goto fail;
+    bus->fd = fd;
+    bus->kind = GS_CAN_KIND_UNIX;
+    bus->own_echo = own_echo ? 1 : 0;
+    return GS_OK;
+
+fail:;
+    int saved = errno;
+    close(fd);
+    errno = saved;
+    return GS_E_IO;
+}
