@@ -12,6 +12,7 @@
  * A datagram without a stamp gets the monotonic time of the read.
  */
 #include <errno.h>
+#include <stdint.h>
 #include <net/if.h>
 #include <string.h>
 #include <sys/socket.h>
@@ -30,37 +31,42 @@
 #define SO_RXQ_OVFL 40
 #endif
 
-/* Error classes the socket subscribes to: the ones the supervisor reacts to
- * (bus-off, controller problems, restarts) plus TX timeouts. Bus errors
- * (CAN_ERR_BUSERROR, CAN_ERR_PROT) are left out: they may flood (linux/can/error.h). */
-#define GS_CAN_SOCKETCAN_ERR_MASK \
-    (CAN_ERR_BUSOFF | CAN_ERR_CRTL | CAN_ERR_RESTARTED | CAN_ERR_TX_TIMEOUT)
+_Static_assert(GS_CAN_ERR_CLASSES ==
+                   (CAN_ERR_BUSOFF | CAN_ERR_CRTL | CAN_ERR_RESTARTED | CAN_ERR_TX_TIMEOUT),
+               "GS_CAN_ERR_CLASSES must name the subscribed linux/can/error.h classes");
 
 /* Non-data datagrams (error frames, malformed) one read skips before it returns 0,
  * so an error flood cannot hold the caller's cycle. */
 #define GS_CAN_SOCKETCAN_SKIP_MAX 16
 
-static uint64_t mono_now_ns(void)
+static int64_t ts_ns(const struct timespec *ts)
 {
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+    return (int64_t)ts->tv_sec * 1000000000ll + (int64_t)ts->tv_nsec;
 }
 
-/* CLOCK_REALTIME stamp -> CLOCK_MONOTONIC ns (see the top of the file). */
+/* CLOCK_REALTIME stamp -> CLOCK_MONOTONIC ns (see the top of the file). The offset
+ * between the clocks is read as REALTIME bracketed by two MONOTONIC reads, the
+ * tightest of three tries, so its error is at most half that bracket (well under a
+ * microsecond on an idle core; more when the reading thread is preempted). */
 static uint64_t realtime_to_mono_ns(const struct timespec *stamp)
 {
-    struct timespec real, mono;
-    clock_gettime(CLOCK_REALTIME, &real);
-    clock_gettime(CLOCK_MONOTONIC, &mono);
-    int64_t age_ns = (int64_t)(real.tv_sec - stamp->tv_sec) * 1000000000ll +
-                     (int64_t)(real.tv_nsec - stamp->tv_nsec);
-    uint64_t now = (uint64_t)mono.tv_sec * 1000000000ull + (uint64_t)mono.tv_nsec;
-    if (age_ns < 0)
-        return now;
-    if ((uint64_t)age_ns > now)
-        return 0;
-    return now - (uint64_t)age_ns;
+    int64_t best_gap = INT64_MAX, offset = 0, now = 0;
+    for (int i = 0; i < 3; i++) {
+        struct timespec m1, r, m2;
+        clock_gettime(CLOCK_MONOTONIC, &m1);
+        clock_gettime(CLOCK_REALTIME, &r);
+        clock_gettime(CLOCK_MONOTONIC, &m2);
+        int64_t gap = ts_ns(&m2) - ts_ns(&m1);
+        if (gap < best_gap) {
+            best_gap = gap;
+            offset = ts_ns(&r) - (ts_ns(&m1) + gap / 2);
+        }
+        now = ts_ns(&m2);
+    }
+    int64_t t = ts_ns(stamp) - offset;
+    if (t > now)
+        return (uint64_t)now;
+    return t < 0 ? 0 : (uint64_t)t;
 }
 
 uint32_t gs_can_err_flags_of(const struct can_frame *frame)
@@ -105,7 +111,7 @@ int gs_can_socketcan_open(gs_can_bus_t *bus, const char *ifname,
         kf[i].can_id = filters[i].can_id;
         kf[i].can_mask = filters[i].can_mask;
     }
-    can_err_mask_t err_mask = GS_CAN_SOCKETCAN_ERR_MASK;
+    can_err_mask_t err_mask = GS_CAN_ERR_CLASSES;
     int on = 1;
     int echo = bus->own_echo;
     unsigned int ifindex = if_nametoindex(ifname);
@@ -198,7 +204,7 @@ int gs_can_socketcan_read(gs_can_bus_t *bus, gs_can_rx_t *out)
             memcpy(&ts_copy, stamp, sizeof ts_copy);
             out->t_ns = realtime_to_mono_ns(&ts_copy);
         } else {
-            out->t_ns = mono_now_ns();
+            out->t_ns = gs_can_now_ns();
         }
         out->frame = frame;
         bus->rx_frames++;

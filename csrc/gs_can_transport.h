@@ -47,6 +47,13 @@ int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
  * returns 0. Same returns as gs_can_read; GS_E_STATE when the bus is closed. */
 int gs_can_socketcan_read(gs_can_bus_t *bus, gs_can_rx_t *out);
 
+/* Error-frame classes (linux/can/error.h) a bus subscribes to: bus-off, controller
+ * problems, restarts, TX timeouts. Bus errors (CAN_ERR_PROT, CAN_ERR_BUSERROR, ...)
+ * are left out: they may flood. The SocketCAN socket sets this as
+ * CAN_RAW_ERR_FILTER; the hub should deliver only these classes too, so both
+ * transports surface the same error frames. */
+#define GS_CAN_ERR_CLASSES 0x145u /* CAN_ERR_BUSOFF | CAN_ERR_CRTL | CAN_ERR_RESTARTED | CAN_ERR_TX_TIMEOUT */
+
 /* GS_CAN_ERR_* flags of one error frame (can_id & CAN_ERR_FLAG set), from its
  * linux/can/error.h class bits; GS_CAN_ERR_OTHER for any class not named there.
  * Shared by both transports (the hub sends the same error frames). */

@@ -1,7 +1,11 @@
 """Every environment-dependent skip in one place, each with its reason."""
 from __future__ import annotations
 
+import os
+import pathlib
+import shutil
 import socket
+import subprocess
 
 import pytest
 
@@ -20,3 +24,51 @@ HAS_AF_CAN = _has_af_can()
 needs_af_can = pytest.mark.skipif(
     not HAS_AF_CAN, reason="this kernel has no SocketCAN (AF_CAN socket creation failed)"
 )
+
+
+# --- SocketCAN in a QEMU VM, and natively -------------------------------------------
+_ROOT = pathlib.Path(__file__).resolve().parent.parent
+CAN_VM_PREPARE = _ROOT / "tests" / "vm" / "prepare-can-vm.sh"
+CAN_VM_CANNOT_INSTALL = 3   # prepare-can-vm.sh's exit status for "cannot install here"
+
+
+def can_vm_or_skip() -> pathlib.Path:
+    """Prepare (or find cached) the CAN test VM and return its cache folder.
+
+    Skips only where qemu, BusyBox or the kernel package cannot be installed (the
+    script's exit status 3, with its reason); any other failure fails the test.
+    The first preparation downloads the kernel package (~70 MB, ~15 s here).
+    """
+    cache = pathlib.Path(os.environ.get("GS_CAN_VM_CACHE", _ROOT / ".cache" / "can-vm"))
+    proc = subprocess.run(["bash", str(CAN_VM_PREPARE)], capture_output=True, text=True,
+                          timeout=900)
+    if proc.returncode == CAN_VM_CANNOT_INSTALL:
+        lines = proc.stderr.strip().splitlines()
+        pytest.skip(f"CAN VM unavailable: {lines[-1] if lines else 'cannot install'}")
+    if proc.returncode != 0:
+        pytest.fail(f"{CAN_VM_PREPARE.name} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+    return cache
+
+
+def _vcan0_ready() -> str | None:
+    """None when vcan0 is usable here (created if missing and we are root), else why not."""
+    if not HAS_AF_CAN:
+        return "this kernel has no SocketCAN (AF_CAN socket creation failed)"
+    if pathlib.Path("/sys/class/net/vcan0").exists():
+        return None
+    ip = shutil.which("ip")
+    if ip is None or os.geteuid() != 0:
+        return "no vcan0 and cannot create it (needs root and iproute2)"
+    for cmd in (["modprobe", "vcan"], [ip, "link", "add", "dev", "vcan0", "type", "vcan"],
+                [ip, "link", "set", "vcan0", "up"]):
+        subprocess.run(cmd, capture_output=True, timeout=30)
+    if not pathlib.Path("/sys/class/net/vcan0").exists():
+        return "no vcan0: the kernel has AF_CAN but `ip link add vcan0 type vcan` failed"
+    return None
+
+
+def vcan0_or_skip() -> None:
+    """Skip unless a vcan0 interface is (or can be made) available on this host."""
+    why = _vcan0_ready()
+    if why is not None:
+        pytest.skip(why)

@@ -31,6 +31,10 @@
 
 #define PROBE_ID 0x7FFu
 #define RX_TIMEOUT_NS 2000000000ll /* a frame that is coming arrives within 2 s */
+/* Receive stamps may step back by this much: SocketCAN's kernel stamps are
+ * CLOCK_REALTIME moved to CLOCK_MONOTONIC by an offset read at each receive
+ * (gs_can_socketcan.c), whose error grows when the reader is preempted. */
+#define STAMP_TOL_NS 50000ll
 
 static const char *g_url;
 static int g_socketcan;            /* URL is socketcan:... */
@@ -296,12 +300,20 @@ static int check_roundtrip(ctx_t *c)
     CHECK(c->sink[1].n == g_frames, "received %ld of %ld frames (rx_dropped %llu)",
           c->sink[1].n, g_frames, (unsigned long long)c->bus[1].rx_dropped);
     EXPECT_STREAM(1, 0, 0, g_frames);
+    int64_t back_max = 0;          /* largest step back between consecutive stamps, ns */
+    long n_back = 0;
     for (long k = 0; k < g_frames; k++) {
-        CHECK(meta[k].t_ns >= t_start && meta[k].t_ns <= t_end,
+        CHECK(meta[k].t_ns + STAMP_TOL_NS >= t_start && meta[k].t_ns <= t_end,
               "frame %ld stamp %llu outside [%llu, %llu]", k, (unsigned long long)meta[k].t_ns,
               (unsigned long long)t_start, (unsigned long long)t_end);
-        CHECK(k == 0 || meta[k].t_ns >= meta[k - 1].t_ns, "frame %ld stamp goes backwards", k);
+        int64_t back = k ? (int64_t)(meta[k - 1].t_ns - meta[k].t_ns) : 0;
+        if (back > 0) {
+            n_back++;
+            back_max = back > back_max ? back : back_max;
+        }
     }
+    CHECK(back_max <= STAMP_TOL_NS, "stamps go back by up to %.1f us (%ld times), tolerance %.0f us",
+          back_max / 1e3, n_back, STAMP_TOL_NS / 1e3);
     sink_poll(&c->sink[0]);
     CHECK(c->sink[0].n == 0, "member a without own-echo received %ld data frames", c->sink[0].n);
     CHECK(c->bus[1].rx_dropped == 0, "rx_dropped %llu on an uncongested bus",
@@ -311,7 +323,8 @@ static int check_roundtrip(ctx_t *c)
           (unsigned long long)c->bus[1].rx_frames);
     double s = (double)(t_end - t_start) / 1e9;
     return say(c, PASSED, "frames=%ld identical in order, %.0f frames/s, stamps in window, "
-                          "tx_dropped(retried)=%llu", g_frames, (double)g_frames / s,
+                          "stamp steps back %ld (max %.2f us), tx_dropped(retried)=%llu",
+               g_frames, (double)g_frames / s, n_back, back_max / 1e3,
                (unsigned long long)c->bus[0].tx_dropped);
 }
 
@@ -407,37 +420,48 @@ static int check_join_leave(ctx_t *c)
                phase);
 }
 
-/* Receive-queue overflow is counted exactly: with a tiny receive buffer and no
- * reading, b keeps a prefix of the stream; the kernel reports the drops with the
- * next frame b receives (SO_RXQ_OVFL), so after a marker frame
- * received + rx_dropped == sent. SocketCAN only (the hub's per-member drops and
- * their overflow error frames are the bus tests' part). */
+/* Overflow is counted exactly: b does not read while a sends k frames, so b's
+ * queue (a tiny kernel receive buffer on SocketCAN; the hub's per-member send
+ * buffer on the userspace bus) fills and b keeps part of the stream, in order
+ * (the kernel: a prefix; the hub, still forwarding while b drains: gaps). The drops
+ * are reported with what b receives next (SO_RXQ_OVFL with the next frame; the
+ * hub's overflow error frame before it), so after a marker frame
+ * received + rx_dropped == sent. */
 static int check_drops(ctx_t *c)
 {
-    const long k = 3000;
-    if (!g_socketcan)
-        return say(c, SKIPPED, "kernel receive-queue overflow (SO_RXQ_OVFL) is SocketCAN only");
+    const long k = g_socketcan ? 3000 : 40000;
     OPEN(0, NULL, 0, 0, 4, NULL);
     OPEN(1, NULL, 0, 0, k + 1, NULL);
-    int rcvbuf = 4096;
-    CHECK(setsockopt(c->bus[1].fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf) == 0,
-          "SO_RCVBUF: %s", strerror(errno));
+    if (g_socketcan) {
+        int rcvbuf = 4096;
+        CHECK(setsockopt(c->bus[1].fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf) == 0,
+              "SO_RCVBUF: %s", strerror(errno));
+    }
     CHECK(settle(c, 0, 1, 1), "b never saw a probe");
+    uint64_t dropped0 = c->bus[1].rx_dropped;
     if (send_stream(c, 0, 900000u, k, 0) != PASSED)
         return FAILED;
-    sink_poll(&c->sink[1]);
+    sink_until(&c->sink[1], k, 200000000); /* until quiet for 200 ms */
     long kept = c->sink[1].n;
     CHECK(kept > 0 && kept < k, "b kept %ld of %ld: the queue did not overflow", kept, k);
-    EXPECT_STREAM(1, 0, 900000u, kept);
+    long j = 0;                    /* next stream index a kept frame may be */
+    for (long i = 0; i < kept; i++) {
+        const struct can_frame *got = &c->sink[1].frames[i];
+        struct can_frame want;
+        do
+            want = stream_frame(900000u + (uint32_t)j++);
+        while (j < k && !same_frame(got, &want));
+        CHECK(same_frame(got, &want), "kept frame %ld is not one of the stream's later frames", i);
+    }
     if (send_stream(c, 0, 900000u + (uint32_t)k, 1, 0) != PASSED) /* the marker */
         return FAILED;
     CHECK(sink_until(&c->sink[1], kept + 1, RX_TIMEOUT_NS) == 1, "marker frame not received");
     EXPECT_STREAM(1, kept, 900000u + (uint32_t)k, 1);
-    uint64_t dropped = c->bus[1].rx_dropped;
+    uint64_t dropped = c->bus[1].rx_dropped - dropped0;
     CHECK((long)dropped == k - kept, "rx_dropped %llu, expected sent %ld - kept %ld = %ld",
           (unsigned long long)dropped, k, kept, k - kept);
-    return say(c, PASSED, "sent=%ld kept=%ld rx_dropped=%llu (exact, reported with the next frame)",
-               k, kept, (unsigned long long)dropped);
+    return say(c, PASSED, "sent=%ld kept=%ld rx_dropped=%llu (exact, reported before the next "
+                          "frame)", k, kept, (unsigned long long)dropped);
 }
 
 /* Error frames: a frame with CAN_ERR_FLAG on the bus (on vcan any raw socket may
@@ -459,9 +483,6 @@ static int check_error_frames(ctx_t *c)
         {CAN_ERR_PROT, 0, 0, "protocol violation (not subscribed)"},
     };
     const long n_cases = sizeof cases / sizeof cases[0];
-    if (!g_socketcan)
-        return say(c, SKIPPED, "controller error frames come from a SocketCAN driver; the hub's "
-                               "own error frames are the bus tests' part");
     OPEN(0, NULL, 0, 0, 4, NULL);
     OPEN(1, NULL, 0, 0, n_cases, NULL);
     CHECK(settle(c, 0, 1, 1), "e never saw a probe");
