@@ -72,3 +72,20 @@ def vcan0_or_skip() -> None:
     why = _vcan0_ready()
     if why is not None:
         pytest.skip(why)
+
+
+# --- libFuzzer ------------------------------------------------------------------------
+FUZZ_TOOLCHAIN = _ROOT / "csrc" / "fuzz" / "install-toolchain.sh"
+
+
+def fuzz_toolchain_or_skip() -> str:
+    """Install (once) clang + libclang-rt-dev and return the clang to use; skip only
+    where the toolchain cannot be installed (install-toolchain.sh exit status 3)."""
+    proc = subprocess.run(["bash", str(FUZZ_TOOLCHAIN)], capture_output=True, text=True,
+                          timeout=900)
+    if proc.returncode == 3:
+        lines = proc.stderr.strip().splitlines()
+        pytest.skip(lines[-1] if lines else "the libFuzzer toolchain cannot be installed")
+    if proc.returncode != 0:
+        pytest.fail(f"{FUZZ_TOOLCHAIN.name} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+    return proc.stdout.strip()

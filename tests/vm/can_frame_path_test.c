@@ -48,13 +48,16 @@ static uint64_t now_ns(void)
     return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
 }
 
-/* What a member received: data frames in order (probe frames only counted). */
+/* What a member received: data frames in order, from its first probe frame on (a
+ * member joining a busy hub may get some frames that were in flight before it was
+ * known to be a member: those are only counted). Probes are only counted. */
 typedef struct {
     gs_can_bus_t *bus;
     struct can_frame *frames;      /* received data frames, in order */
     gs_can_rx_t *meta;             /* their receive records (may be NULL) */
     long n, cap;                   /* count, capacity */
     long probes;                   /* probe frames skipped */
+    long early;                    /* data frames before the first probe, not kept */
 } sink_t;
 
 #define MAX_MEMBERS 3
@@ -94,7 +97,7 @@ static int member(ctx_t *c, int i, const gs_can_filter_t *filters, size_t n, int
     c->buf[i] = calloc((size_t)cap, sizeof(struct can_frame));
     if (c->buf[i] == NULL)
         return say(c, FAILED, "out of memory");
-    c->sink[i] = (sink_t){&c->bus[i], c->buf[i], meta, 0, cap, 0};
+    c->sink[i] = (sink_t){&c->bus[i], c->buf[i], meta, 0, cap, 0, 0};
     int rc = gs_can_open(&c->bus[i], g_url, filters, n, echo);
     if (rc != GS_OK)
         return say(c, FAILED, "gs_can_open(%s) = %d (errno %d %s)", g_url, rc, errno,
@@ -146,6 +149,10 @@ static int sink_poll(sink_t *s)
             return rc < 0 ? rc : got;
         if (rx.frame.can_id == PROBE_ID) {
             s->probes++;
+            continue;
+        }
+        if (s->probes == 0) {
+            s->early++;
             continue;
         }
         if (s->n < s->cap) {
@@ -315,7 +322,8 @@ static int check_roundtrip(ctx_t *c)
     CHECK(back_max <= STAMP_TOL_NS, "stamps go back by up to %.1f us (%ld times), tolerance %.0f us",
           back_max / 1e3, n_back, STAMP_TOL_NS / 1e3);
     sink_poll(&c->sink[0]);
-    CHECK(c->sink[0].n == 0, "member a without own-echo received %ld data frames", c->sink[0].n);
+    CHECK(c->sink[0].n + c->sink[0].early == 0, "member a without own-echo received %ld data "
+          "frames", c->sink[0].n + c->sink[0].early);
     CHECK(c->bus[1].rx_dropped == 0, "rx_dropped %llu on an uncongested bus",
           (unsigned long long)c->bus[1].rx_dropped);
     CHECK(c->bus[0].tx_frames >= (uint64_t)g_frames && c->bus[1].rx_frames >= (uint64_t)g_frames,

@@ -1,0 +1,46 @@
+"""libFuzzer on the controller's CAN frame decoder, for a bounded time.
+
+csrc/fuzz/fuzz_protocol_decode.c feeds raw `struct can_frame` images (any flags, any
+len, any node-id configuration) to gs_protocol_decode under ASan and UBSan and
+checks its properties (ids owned by exactly one message, ranges, sentinels,
+re-encoding); csrc/fuzz/run-fuzz.sh builds and runs it. Seeds are every DBC message
+at its signals' minima, midpoints and maxima (csrc/fuzz/make_seeds.py).
+"""
+from __future__ import annotations
+
+import pathlib
+import re
+import subprocess
+import sys
+
+import cantools
+
+import envskip
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+FUZZ = ROOT / "csrc" / "fuzz"
+FUZZ_SECONDS = 20
+
+
+def test_frame_decoder_survives_fuzzing(tmp_path):
+    envskip.fuzz_toolchain_or_skip()
+    seeds = tmp_path / "seeds"
+    subprocess.run([sys.executable, str(FUZZ / "make_seeds.py"), str(seeds)], check=True,
+                   timeout=60)
+    n_messages = len(cantools.database.load_file(str(ROOT / "config" / "orthosis.dbc")).messages)
+    assert len(list(seeds.iterdir())) == 3 * n_messages + 1, "a seed per message x (min, mid, max)"
+    out = tmp_path / "fuzz"
+    proc = subprocess.run(["bash", str(FUZZ / "run-fuzz.sh"), "--seconds", str(FUZZ_SECONDS),
+                           "--out", str(out), str(seeds)],
+                          capture_output=True, text=True, timeout=FUZZ_SECONDS + 240)
+    log = proc.stdout + proc.stderr
+    crashes = sorted(out.glob("crash-*")) + sorted(out.glob("timeout-*")) + sorted(out.glob("oom-*"))
+    findings = "\n".join(f"{c.name}: {c.read_bytes().hex()}" for c in crashes)
+    assert proc.returncode == 0 and not crashes, (
+        f"fuzzing found a problem (exit {proc.returncode}); inputs:\n{findings}\n"
+        f"reproduce: {out}/fuzz_protocol_decode <input>\n{log[-4000:]}")
+    runs = int(re.search(r"stat::number_of_executed_units:\s*(\d+)", log)[1])
+    print(f"fuzz_protocol_decode: {runs} inputs in {FUZZ_SECONDS} s, no finding")
+    # A few thousand inputs per second even on a loaded 2-core machine; far fewer
+    # means the harness did not really run.
+    assert runs >= 20 * FUZZ_SECONDS
