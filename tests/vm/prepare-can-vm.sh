@@ -35,7 +35,10 @@ apt_update_once() {
 
 need_pkgs=()
 command -v qemu-system-x86_64 >/dev/null || need_pkgs+=(qemu-system-x86)
-[[ -x /bin/busybox ]] && /bin/busybox --list 2>/dev/null | grep -qx insmod || need_pkgs+=(busybox-static)
+# The guest's only userland: a static BusyBox (a dynamic one from `busybox` is replaced).
+static_busybox() { [[ -x /bin/busybox ]] && ! ldd /bin/busybox >/dev/null 2>&1 &&
+                   /bin/busybox --list 2>/dev/null | grep -qx insmod; }
+static_busybox || need_pkgs+=(busybox-static)
 [[ -x /sbin/depmod || -x /usr/sbin/depmod ]] || need_pkgs+=(kmod)
 command -v cpio >/dev/null || need_pkgs+=(cpio)
 if ((${#need_pkgs[@]})); then
@@ -46,10 +49,7 @@ if ((${#need_pkgs[@]})); then
     DEBIAN_FRONTEND=noninteractive apt-get install "${APT_OPTS[@]}" "${need_pkgs[@]}" >&2 \
         || cannot "apt-get install ${need_pkgs[*]} failed"
 fi
-# busybox must be static: it is the guest's only userland.
-file_out="$(LC_ALL=C od -An -c -N 4 /bin/busybox | tr -d ' ')"
-[[ "$file_out" == *ELF* ]] || cannot "/bin/busybox is not an ELF binary"
-if ldd /bin/busybox >/dev/null 2>&1; then cannot "/bin/busybox is dynamic (install busybox-static)"; fi
+static_busybox || cannot "/bin/busybox is not a static BusyBox with insmod (busybox-static)"
 
 # The kernel version bookworm's linux-image-amd64 points at, e.g. 6.1.0-58-amd64.
 command -v apt-cache >/dev/null || cannot "no apt-cache to find the kernel package"
@@ -63,8 +63,15 @@ WORK="$(mktemp -d "${TMPDIR:-/tmp}/can-vm-prep.XXXXXX")"
 chmod 755 "$WORK"   # apt-get download hands the file to user _apt
 trap 'rm -rf "$WORK"' EXIT
 log "apt-get download $PKG"
-( cd "$WORK" && apt-get download -q "$PKG" >&2 ) || { apt_update_once; ( cd "$WORK" && apt-get download -q "$PKG" >&2 ); } \
-    || cannot "apt-get download $PKG failed"
+if ! ( cd "$WORK" && apt-get download -q "$PKG" >&2 ); then
+    # Stale package lists name a version the mirror no longer has: refresh, ask again.
+    apt_update_once
+    KVER="$(find_kver)"
+    [[ -n "$KVER" ]] || cannot "apt-cache does not know linux-image-amd64"
+    PKG="linux-image-$KVER-unsigned"
+    log "apt-get download $PKG"
+    ( cd "$WORK" && apt-get download -q "$PKG" >&2 ) || cannot "apt-get download $PKG failed"
+fi
 DEB="$(ls "$WORK"/*.deb)"
 log "extracting $(basename "$DEB")"
 mkdir "$WORK/x"
