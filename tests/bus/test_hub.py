@@ -1,0 +1,265 @@
+"""The userspace hub itself: restart, permissions, flooding, garbage, wire mode."""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import stat
+import struct
+import subprocess
+import sys
+import time
+
+import can
+import pytest
+
+from conftest import GAITSYNC, HubProcess, Peer
+from peer import fmt, frame
+from gaitsync._ffi import GsError, lib
+from gaitsync.bus.cbus import CBus
+from gaitsync.bus.plugin import pack_hello
+
+FRAME = struct.Struct("=IB3x8s")
+
+
+def raw_member(path: str) -> socket.socket:
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    s.connect(path)
+    s.settimeout(2.0)
+    return s
+
+
+def test_hub_restart_members_see_a_clean_error_and_reconnect(sock_dir):
+    path = os.path.join(sock_dir, "r.sock")
+    hub = HubProcess(path)
+    py = can.Bus(interface="gaitsync", channel=path)
+    c = CBus(f"unix:{path}")
+    rc, _, err = hub.stop(signal.SIGTERM)
+    assert rc == 0 and "stopped" in err
+    assert not os.path.exists(path), "the hub removes its socket file"
+    with pytest.raises(can.CanOperationError, match="went away"):
+        py.recv(1.0)
+    with pytest.raises(GsError, match="GS_E_CLOSED"):
+        c.read(1.0)
+    assert c.counters["err_flags"] & lib.GS_CAN_ERR_PEER_GONE
+    py.shutdown()
+    c.close()
+    with pytest.raises(can.CanInitializationError, match="no gaitsync hub"):
+        can.Bus(interface="gaitsync", channel=path)
+    # a hub killed hard leaves a stale socket file; the next one replaces it
+    hub = HubProcess(path)
+    hub.proc.kill()
+    hub.proc.wait()
+    assert os.path.exists(path)
+    hub = HubProcess(path)
+    try:
+        with can.Bus(interface="gaitsync", channel=path) as py, CBus(f"unix:{path}") as c:
+            c.write(0x321, b"\x05")
+            msg = py.recv(2.0)
+            assert (msg.arbitration_id, bytes(msg.data)) == (0x321, b"\x05")
+    finally:
+        assert hub.stop(signal.SIGINT)[0] == 0
+
+
+def test_second_hub_on_a_live_socket_is_refused(hub):
+    proc = subprocess.run([*GAITSYNC, "bus", "--socket", hub.path], capture_output=True,
+                          text=True, timeout=20)
+    assert proc.returncode == 2
+    assert "another hub is running" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("extra, mode", [((), 0o660), (("--mode", "0600"), 0o600)])
+def test_socket_permissions_come_from_config(sock_dir, extra, mode):
+    h = HubProcess(os.path.join(sock_dir, "m.sock"), *extra)
+    try:
+        assert stat.S_IMODE(os.stat(h.path).st_mode) == mode
+    finally:
+        h.stop()
+
+
+def test_bad_arguments_are_one_line_errors(sock_dir):
+    for args, word in ((["--mode", "999"], "octal"), (["--bitrate", "-5"], "bit rate"),
+                       (["--socket", "x" * 200], "socket path")):
+        argv = ["--socket", os.path.join(sock_dir, "b.sock")] + args if args[0] != "--socket" \
+            else args
+        proc = subprocess.run([*GAITSYNC, "bus", *argv], capture_output=True, text=True,
+                              timeout=20)
+        assert proc.returncode == 2, proc.stderr
+        assert word in proc.stderr
+
+
+def test_help_documents_the_url_grammar():
+    proc = subprocess.run([*GAITSYNC, "bus", "--help"], capture_output=True, text=True,
+                          timeout=20)
+    for word in ("unix:PATH", "socketcan:IFNAME", "virtual:CHANNEL", "examples:"):
+        assert word in proc.stdout
+
+
+def test_flooding_member_does_not_starve_the_others(inproc_hub):
+    h = inproc_hub()
+    url = f"unix:{h.path}"
+    # the receiver only wants the controller's ids (hub-side filter); a silent member
+    # wants everything and never reads until the end
+    rx = Peer("recv", "c", url, 500, "--timeout", 5, "--filter", "080:7ff")
+    rx.wait_ready()
+    silent = CBus(url)
+    flood = Peer("flood", "c", url, 2.0)
+    time.sleep(0.3)
+    with CBus(url) as tx:
+        t0 = time.monotonic()
+        for i in range(500):
+            while tx.write(0x080, bytes([i % 256])) != 0:
+                time.sleep(0.0001)
+            time.sleep(0.001)
+        elapsed = time.monotonic() - t0
+        got = rx.result()
+        flood_out = flood.result()[-1]
+        # the silent member now reads what the hub could queue for it; the next frame
+        # it is sent comes after an overflow error frame with the drop count
+        while silent.read(0.2) is not None:
+            pass
+        tx.write(0x081, b"\x01")
+        last = silent.read(2.0)
+    stats = h.stop()
+    sent = int(flood_out.split("sent=")[1].split()[0])
+    assert got[:-1] == [fmt(0x080, 1, bytes([i % 256])) for i in range(500)]
+    assert elapsed < 5.0
+    assert sent > 10_000, flood_out
+    assert last[0] == 0x081
+    silent_stats = [m for m in stats["per_member"] if m["serial"] == 2][0]
+    assert silent_stats["dropped"] > 0
+    assert stats["dropped"] >= silent_stats["dropped"]
+    assert silent.counters["rx_error_frames"] == 1
+    assert silent.counters["err_flags"] & lib.GS_CAN_ERR_CONTROLLER
+    assert silent.counters["rx_dropped"] == silent_stats["dropped"]
+    silent.close()
+
+
+def test_garbage_disconnects_the_sender_and_is_counted(inproc_hub):
+    h = inproc_hub()
+    good_a, good_b = CBus(f"unix:{h.path}"), CBus(f"unix:{h.path}")
+    bad_inputs = [
+        b"\x01" * 7,                                        # wrong size
+        FRAME.pack(0x123, 9, b"\0" * 8),                    # DLC 9
+        pack_hello([], False)[:-4] + b"\0\0\0\1",           # hello claiming 1 filter
+        struct.pack("=IHHI", 0xDEADBEEF, 1, 0, 0),          # wrong magic
+        b"\0" * 300,                                        # too long
+    ]
+    for k, raw in enumerate(bad_inputs):
+        s = raw_member(h.path)
+        s.send(raw)
+        assert s.recv(64) == b"", f"input {k} did not disconnect"
+        s.close()
+        good_a.write(0x200 + k, b"\x01")
+        got = good_b.read(2.0)
+        assert got[0] == 0x200 + k, "the others carry on"
+    stats = h.stop()
+    assert stats["garbage"] == len(bad_inputs)
+    assert stats["members"] == 2
+    good_a.close()
+    good_b.close()
+
+
+def test_exact_struct_can_frame_bytes_are_forwarded(inproc_hub):
+    h = inproc_hub()
+    a, b = raw_member(h.path), raw_member(h.path)
+    # padding and data beyond len are not touched
+    raw = struct.pack("=IBBBB8s", 0x80000000 | 0x1ABCDEF, 3, 0, 0, 0, b"ABCDEFGH")
+    time.sleep(0.1)
+    a.send(raw)
+    assert b.recv(64) == raw
+    # a hello later changes the member's filters
+    b.send(pack_hello([{"can_id": 0x10, "can_mask": 0x7F0}], False))
+    time.sleep(0.1)
+    a.send(FRAME.pack(0x20, 1, b"x" + b"\0" * 7))
+    a.send(FRAME.pack(0x15, 1, b"y" + b"\0" * 7))
+    assert FRAME.unpack(b.recv(64))[0] == 0x15
+    a.close()
+    b.close()
+
+
+def test_c_transport_errors():
+    bus = lib  # noqa: F841  (keep the module loaded)
+    for url, code in (("tcp:1.2.3.4", "GS_E_URL"), ("unix:", "GS_E_URL"),
+                      ("unix:/nonexistent/x.sock", "GS_E_IO")):
+        with pytest.raises(GsError, match=code):
+            CBus(url)
+
+
+def test_wire_mode_arbitration_order_timing_and_load(inproc_hub):
+    bitrate = 125_000
+    h = inproc_hub(bitrate=bitrate)
+    url = f"unix:{h.path}"
+    rx = CBus(url)
+    a, b = CBus(url), CBus(url)
+    for _ in range(10):
+        a.write(0x300, b"\xaa" * 8)
+    for _ in range(10):
+        b.write(0x100, b"\x55" * 8)
+    got = [rx.read(2.0) for _ in range(20)]
+    ids = [g[0] for g in got]
+    # the low id wins every arbitration once queued: B's frames are contiguous and
+    # at most the one A frame already on the wire precedes them
+    first_b = ids.index(0x100)
+    assert first_b <= 1 and ids[first_b:first_b + 10] == [0x100] * 10, ids
+    gaps = sorted(got[i + 1][3] - got[i][3] for i in range(19))
+    frame_ns = 135 * 1e9 / bitrate                     # 8 data bytes, worst-case stuffing
+    assert gaps[9] == pytest.approx(frame_ns, rel=0.25)
+    stats = h.stop()
+    assert stats["wire_frames"] == 20 and stats["wire_bits"] == 20 * 135
+    assert stats["wire_busy_ns"] == pytest.approx(20 * frame_ns, abs=20)
+    for bus in (rx, a, b):
+        bus.close()
+
+
+def test_wire_mode_overload_drops_and_is_counted(inproc_hub):
+    h = inproc_hub(bitrate=125_000)
+    with CBus(f"unix:{h.path}") as tx:
+        for i in range(500):
+            tx.write(0x100, b"\0" * 8)
+        time.sleep(0.2)
+    stats = h.stop()
+    assert stats["wire_dropped"] > 0
+    assert stats["wire_frames"] + stats["wire_dropped"] + 64 >= 500
+
+
+def test_cli_reports_bus_load(sock_dir):
+    h = HubProcess(os.path.join(sock_dir, "w.sock"), "--bitrate", "125000", "--report", "0.5")
+    try:
+        with CBus(f"unix:{h.path}") as tx:
+            end = time.monotonic() + 1.6
+            while time.monotonic() < end:
+                tx.write(0x100, b"\0" * 8)         # 1.08 ms on the wire
+                time.sleep(0.002)
+    finally:
+        rc, out, _ = h.stop()
+    assert rc == 0
+    loads = [float(line.split("load ")[1].split(" %")[0]) for line in out.splitlines()
+             if "load" in line]
+    assert loads and max(loads) == pytest.approx(100 * 1.08 / 2.1, abs=25)
+
+
+def test_frame_bits_match_the_budget_formula():
+    from gaitsync._ffi import ffi
+    f = ffi.new("struct can_frame *")
+    for n, bits in ((0, 55), (1, 65), (2, 75), (3, 85), (6, 115), (8, 135)):
+        f.can_id, f.len = 0x100, n
+        assert lib.gs_hub_frame_bits(f) == bits
+    f.can_id, f.len = 0x80000000 | 0x100, 8
+    assert lib.gs_hub_frame_bits(f) == 67 + 64 + (54 + 64 - 1) // 4
+    f.can_id, f.len = 0x40000000 | 0x100, 8                 # remote: no data field
+    assert lib.gs_hub_frame_bits(f) == 55
+
+
+def test_plugin_constants_match_the_c_header():
+    from gaitsync.bus import plugin
+    assert plugin.HELLO_MAGIC == lib.GS_HUB_HELLO_MAGIC
+    assert plugin.HELLO_VERSION == lib.GS_HUB_HELLO_VERSION
+    assert plugin.HELLO_OWN_ECHO == lib.GS_HUB_HELLO_OWN_ECHO
+    assert plugin.MAX_FILTERS == lib.GS_MAX_CAN_FILTERS
+    assert len(pack_hello([], False)) == lib.GS_HUB_HELLO_HEAD
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__]))
