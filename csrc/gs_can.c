@@ -118,6 +118,22 @@ int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out)
     return 0;
 }
 
+int gs_can_read_batch(gs_can_bus_t *bus, gs_can_rx_t *out, size_t max)
+{
+    size_t n = 0;
+    while (n < max) {
+        int rc = gs_can_read(bus, &out[n]);
+        if (rc == 1) {
+            n++;
+            continue;
+        }
+        if (rc < 0 && n == 0)
+            return rc;
+        break;
+    }
+    return (int)n;
+}
+
 int gs_can_write(gs_can_bus_t *bus, const struct can_frame *frame)
 {
     if (bus->fd < 0)

@@ -64,6 +64,10 @@ int gs_can_open(gs_can_bus_t *bus, const char *url, const gs_can_filter_t *filte
  * Error frames are not returned: they update err_flags and rx_error_frames. */
 int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out);
 
+/* Drain up to max pending frames into out[0..). Returns the number read (0 when
+ * none is pending) or, when nothing was read, the error gs_can_read gave. */
+int gs_can_read_batch(gs_can_bus_t *bus, gs_can_rx_t *out, size_t max);
+
 /* Write one frame without blocking. GS_OK, GS_E_AGAIN (full: dropped and counted
  * in tx_dropped), GS_E_FRAME (len > 8), GS_E_CLOSED or GS_E_IO. */
 int gs_can_write(gs_can_bus_t *bus, const struct can_frame *frame);

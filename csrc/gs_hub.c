@@ -21,7 +21,7 @@
 #define TAG_LISTEN (-1)
 #define TAG_STOP (-2)
 #define TAG_TIMER (-3)
-#define DEFAULT_SNDBUF (1024 * 1024)
+#define DEFAULT_SNDBUF (4 * 1024 * 1024)   /* the kernel caps it at 2 x wmem_max */
 
 size_t gs_hub_hello_make(gs_hub_hello_t *hello, const gs_can_filter_t *filters,
                          size_t n_filters, int own_echo)

@@ -52,7 +52,7 @@ typedef struct {
     char path[GS_HUB_PATH_MAX];            /* socket path */
     uint32_t mode;                         /* socket file permission bits (default 0660) */
     uint32_t bitrate;                      /* wire mode bit rate, bit/s; 0 = vcan (no timing) */
-    uint32_t sndbuf;                       /* send buffer per member socket, bytes (0 = 1 MiB) */
+    uint32_t sndbuf;                       /* send buffer per member socket, bytes (0 = 4 MiB) */
 } gs_hub_params_t;
 
 typedef struct {

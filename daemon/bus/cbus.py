@@ -36,6 +36,20 @@ class CBus:
                           + (f": {os.strerror(err)}" if rc == lib.GS_E_IO and err else ""))
         self.url = url
 
+    @classmethod
+    def adopt_fd(cls, fd: int, name: str = "fd") -> CBus:
+        """A bus on an already connected socket that carries struct can_frame
+        datagrams (a bare socketpair, for benchmarks). The fd is owned from now on."""
+        self = cls.__new__(cls)
+        self.bus = ffi.new("gs_can_bus_t *")
+        self._rx = ffi.new("gs_can_rx_t *")
+        self._tx = ffi.new("struct can_frame *")
+        os.set_blocking(fd, False)
+        self.bus.fd = fd
+        self.bus.kind = lib.GS_CAN_KIND_UNIX
+        self.url = name
+        return self
+
     def write(self, can_id: int, data: bytes = b"", dlc: int | None = None) -> int:
         """Write one frame (can_id may carry CAN_EFF/RTR flags). Returns the gs_err_t:
         0, GS_E_AGAIN (full, counted) or raises on GS_E_CLOSED / GS_E_IO / GS_E_FRAME."""

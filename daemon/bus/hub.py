@@ -55,9 +55,25 @@ def register(subparsers) -> None:
     p.add_argument("--report", type=float, default=0.0, metavar="SECONDS",
                    help="print a status line (members, frames, drops, load) this often")
     p.add_argument("--sndbuf", type=int, default=0, metavar="BYTES",
-                   help="send buffer per member socket (default 1 MiB; bounds frames "
+                   help="send buffer per member socket (default 4 MiB, capped by the kernel; bounds frames "
                         "queued for a slow member before the hub drops for it)")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run the hub under SCHED_FIFO priority N (1..99) when permitted; "
+                        "0 = normal scheduling (default)")
     p.set_defaults(func=run)
+
+
+def set_rt_priority(priority: int, who: str) -> str | None:
+    """SCHED_FIFO at priority for this process; returns a note when not permitted."""
+    if priority <= 0:
+        return None
+    if priority > 99:
+        raise ValueError(f"rt priority {priority}: must be 1..99")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        return f"{who}: SCHED_FIFO {priority} not permitted ({exc.strerror}); normal priority"
+    return None
 
 
 class Hub:
@@ -158,6 +174,13 @@ def run(args) -> int:
         hub = Hub(args.socket, mode=args.mode, bitrate=args.bitrate, sndbuf=args.sndbuf)
     except (OSError, ValueError) as exc:
         raise CliError(str(exc).split("] ", 1)[-1]) from None
+    try:
+        note = set_rt_priority(args.rt_priority, "gaitsync bus")
+    except ValueError as exc:
+        hub.close()
+        raise CliError(str(exc)) from None
+    if note:
+        print(note, file=sys.stderr, flush=True)
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
     print(f"gaitsync bus: hub on {args.socket} (mode {args.mode:04o}, "
           + (f"wire {args.bitrate} bit/s" if args.bitrate else "vcan semantics") + ")",
