@@ -11,6 +11,10 @@ reruns those checks on each place a bus can be (python-can's back2back pattern):
   qemu, BusyBox or the kernel package cannot be installed.
 - TestFramePathNative: `socketcan:vcan0` on this host, where the kernel has AF_CAN.
 - TestFramePathUnixHub: `unix:PATH` against `gaitsync bus --socket PATH` on this host.
+
+The Python-level frame-path class (tests/bus/framepath.py: python-can and cffi members
+in separate processes) runs natively on vcan0 too (TestFramePathSocketCAN); in the VM
+there is no Python (BusyBox only), which is why the C program carries the checks there.
 """
 from __future__ import annotations
 
@@ -24,6 +28,7 @@ import time
 import pytest
 
 import envskip
+from framepath import FramePathTests
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 VM = ROOT / "tests" / "vm"
@@ -146,3 +151,14 @@ class TestFramePathUnixHub(FramePathChecks):
             except subprocess.TimeoutExpired:
                 hub.kill()
                 hub.wait()
+
+
+class TestFramePathSocketCAN(FramePathTests):
+    """tests/bus/framepath.py's cross-process tests on this host's vcan0 (AF_CAN hosts)."""
+
+    impls = ("py", "c")
+
+    @pytest.fixture
+    def url(self):
+        envskip.vcan0_or_skip()
+        return "socketcan:vcan0"

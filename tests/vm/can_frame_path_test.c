@@ -110,7 +110,8 @@ static int member(ctx_t *c, int i, const gs_can_filter_t *filters, size_t n, int
             return FAILED;                                                                \
     } while (0)
 
-/* Frame number k of a deterministic stream: id in 0x000..0x7FE, len 0..8, data from
+/* Frame number k of a deterministic stream: every third an extended id, the others
+ * base ids 0x000..0x7FE; len 0..8; every 50th a remote frame (no data); data from
  * an xorshift of k; canonical (zero past len). */
 static struct can_frame stream_frame(uint32_t k)
 {
@@ -120,8 +121,12 @@ static struct can_frame stream_frame(uint32_t k)
     x ^= x << 13;
     x ^= x >> 17;
     x ^= x << 5;
-    f.can_id = x % PROBE_ID;
+    f.can_id = k % 3 == 2 ? (x & CAN_EFF_MASK) | CAN_EFF_FLAG : x % PROBE_ID;
     f.len = (uint8_t)(k % 9);
+    if (k % 50 == 49) {
+        f.can_id |= CAN_RTR_FLAG;
+        return f;
+    }
     for (int i = 0; i < f.len; i++)
         f.data[i] = (uint8_t)(x >> (8 * (i % 4))) ^ (uint8_t)(k >> (i / 4 * 8));
     return f;
@@ -252,7 +257,8 @@ static int send_stream(ctx_t *c, int from, uint32_t first, long n, unsigned mask
 
 static void describe(char *buf, size_t len, const struct can_frame *f)
 {
-    int o = snprintf(buf, len, "%03X#", (unsigned)f->can_id);
+    int o = snprintf(buf, len, "%s%X#%s", f->can_id & CAN_EFF_FLAG ? "x" : "",
+                     (unsigned)(f->can_id & CAN_EFF_MASK), f->can_id & CAN_RTR_FLAG ? "R" : "");
     for (int i = 0; i < f->len && i < 8 && o > 0 && (size_t)o < len; i++)
         o += snprintf(buf + o, len - (size_t)o, "%02X", f->data[i]);
 }
