@@ -4,7 +4,7 @@ VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup build test demo bench clean codec
+.PHONY: setup build test demo bench clean codec test-socketcan-vm fuzz
 
 setup: $(STAMP)
 
@@ -25,6 +25,21 @@ codec: setup
 
 test: build
 	$(VPY) -m pytest -q
+
+# The SocketCAN test classes (C checks and the Python cross-process class) run on
+# bookworm's kernel in QEMU, over a read-only 9p share of this machine (slow under
+# TCG: ~2 min). `make test` already runs the C checks in the VM.
+test-socketcan-vm: build
+	bash tests/vm/prepare-can-vm.sh
+	bash tests/vm/run-can-vm.sh --host-root --timeout 900 $(VPY) -m pytest -q -p no:cacheprovider \
+	    tests/bus/test_socketcan_vm.py::TestFramePathNative \
+	    tests/bus/test_socketcan_vm.py::TestFramePathSocketCAN
+
+# Fuzz the CAN frame decoder longer than the suite's 20 s (corpus kept in .cache/fuzz).
+FUZZ_SECONDS ?= 300
+fuzz: setup
+	$(VPY) csrc/fuzz/make_seeds.py .cache/fuzz/seeds
+	bash csrc/fuzz/run-fuzz.sh --seconds $(FUZZ_SECONDS) .cache/fuzz/seeds
 
 demo: build
 	$(VENV)/bin/gaitsync demo --out demo-out

@@ -39,6 +39,8 @@ def can_vm_or_skip() -> pathlib.Path:
     script's exit status 3, with its reason); any other failure fails the test.
     The first preparation downloads the kernel package (~70 MB, ~15 s here).
     """
+    if os.environ.get("GS_IN_CAN_VM"):
+        pytest.skip("already inside the CAN VM (run-can-vm.sh --host-root): no nested VM")
     cache = pathlib.Path(os.environ.get("GS_CAN_VM_CACHE", _ROOT / ".cache" / "can-vm"))
     proc = subprocess.run(["bash", str(CAN_VM_PREPARE)], capture_output=True, text=True,
                           timeout=900)

@@ -3,9 +3,12 @@
 #   - qemu-system-x86, busybox-static, kmod (depmod), cpio: apt-get install (as root)
 #   - bookworm's plain amd64 kernel, linux-image-<version>-amd64-unsigned, fetched
 #     with `apt-get download` (the cloud flavour lacks CAN) and extracted;
-#   - its can, can-raw, can-dev, vcan modules, in the order depmod gives.
+#   - its can, can-raw, can-dev, vcan modules, in the order depmod gives; and the
+#     virtio + 9p modules with which run-can-vm.sh --host-root mounts this host's
+#     file system read-only in the guest.
 # Cache: ${GS_CAN_VM_CACHE:-<repo>/.cache/can-vm}/ (gitignored), holding
-#   vmlinuz, modules/*.ko, modules.order (insmod order), busybox, READY (the version).
+#   vmlinuz, modules/*.ko, modules.order and modules-9p.order (insmod orders),
+#   busybox, READY (the version).
 # A second run with READY present does nothing. tests/vm/run-can-vm.sh boots it.
 #
 # Exit status: 0 ready; 3 the tools or the kernel package cannot be installed here
@@ -15,11 +18,13 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
 CACHE="${GS_CAN_VM_CACHE:-$ROOT/.cache/can-vm}"
 MODULES=(can can-raw can-dev vcan)
+MODULES_9P=(virtio-pci 9pnet-virtio 9p)
 
 cannot() { echo "prepare-can-vm: cannot install: $*" >&2; exit 3; }
 log() { echo "prepare-can-vm: $*" >&2; }
 
-if [[ -f "$CACHE/READY" && -f "$CACHE/vmlinuz" && -f "$CACHE/modules.order" && -x "$CACHE/busybox" ]]; then
+if [[ -f "$CACHE/READY" && -f "$CACHE/vmlinuz" && -f "$CACHE/modules.order" &&
+      -f "$CACHE/modules-9p.order" && -x "$CACHE/busybox" ]]; then
     log "cached: $(cat "$CACHE/READY") in $CACHE"
     exit 0
 fi
@@ -84,10 +89,16 @@ DEPMOD=/sbin/depmod; [[ -x $DEPMOD ]] || DEPMOD=/usr/sbin/depmod
 "$DEPMOD" -b "$WORK/x" "$KVER"
 
 # Insmod order: each wanted module after its dependencies (modules.dep lists
-# "path: dep1 dep2 ...", the deps in load-reverse order).
-python3 - "$MODDIR" "${MODULES[@]}" > "$WORK/order" <<'PY'
+# "path: dep1 dep2 ..."). Prints one path per line; `--skip FILE` leaves out those
+# already listed in FILE.
+insmod_order() {
+    python3 - "$MODDIR" "$@" <<'PY'
 import pathlib, sys
-moddir = pathlib.Path(sys.argv[1])
+moddir, args = pathlib.Path(sys.argv[1]), sys.argv[2:]
+skip = set()
+if args[:1] == ["--skip"]:
+    skip = set(pathlib.Path(args[1]).read_text().split())
+    args = args[2:]
 deps = {}
 for line in (moddir / "modules.dep").read_text().splitlines():
     path, _, rest = line.partition(":")
@@ -100,30 +111,38 @@ def visit(p):
     for d in deps[p]:
         visit(d)
     order.append(p)
-for name in sys.argv[2:]:
+for name in args:
     if name not in byname:
         sys.exit(f"module {name} not in modules.dep (kernel built without it?)")
     visit(byname[name])
-print("\n".join(order))
+print("\n".join(p for p in order if p not in skip))
 PY
+}
+insmod_order "${MODULES[@]}" > "$WORK/order"
+insmod_order --skip "$WORK/order" "${MODULES_9P[@]}" > "$WORK/order-9p"
 
 rm -rf "$CACHE.new"
 mkdir -p "$CACHE.new/modules"
-: > "$CACHE.new/modules.order"
-while read -r rel; do
-    src="$MODDIR/$rel"
-    base="$(basename "$rel")"
-    case "$base" in
-        *.ko) cp "$src" "$CACHE.new/modules/$base" ;;
-        *.ko.xz) xz -dc "$src" > "$CACHE.new/modules/${base%.xz}"; base="${base%.xz}" ;;
-        *.ko.zst) zstd -qdc "$src" > "$CACHE.new/modules/${base%.zst}"; base="${base%.zst}" ;;
-        *) echo "prepare-can-vm: unknown module format $base" >&2; exit 1 ;;
-    esac
-    echo "$base" >> "$CACHE.new/modules.order"
-done < "$WORK/order"
+# Copy (decompressing) the modules listed in $1 and write their file names to $2.
+take_modules() {
+    : > "$2"
+    while read -r rel; do
+        src="$MODDIR/$rel"
+        base="$(basename "$rel")"
+        case "$base" in
+            *.ko) cp "$src" "$CACHE.new/modules/$base" ;;
+            *.ko.xz) xz -dc "$src" > "$CACHE.new/modules/${base%.xz}"; base="${base%.xz}" ;;
+            *.ko.zst) zstd -qdc "$src" > "$CACHE.new/modules/${base%.zst}"; base="${base%.zst}" ;;
+            *) echo "prepare-can-vm: unknown module format $base" >&2; exit 1 ;;
+        esac
+        echo "$base" >> "$2"
+    done < "$1"
+}
+take_modules "$WORK/order" "$CACHE.new/modules.order"
+take_modules "$WORK/order-9p" "$CACHE.new/modules-9p.order"
 cp "$VMLINUZ" "$CACHE.new/vmlinuz"
 cp /bin/busybox "$CACHE.new/busybox"
 echo "$PKG $(dpkg-deb -f "$DEB" Version)" > "$CACHE.new/READY"
 rm -rf "$CACHE"
 mv "$CACHE.new" "$CACHE"
-log "ready: $(cat "$CACHE/READY"); modules: $(tr '\n' ' ' < "$CACHE/modules.order")"
+log "ready: $(cat "$CACHE/READY"); modules: $(tr '\n' ' ' < "$CACHE/modules.order")+ $(tr '\n' ' ' < "$CACHE/modules-9p.order")"
