@@ -99,8 +99,10 @@ int gs_can_socketcan_open(gs_can_bus_t *bus, const char *ifname,
 
     if (ifname == NULL || ifname[0] == '\0' || strlen(ifname) >= IFNAMSIZ)
         return GS_E_URL;
-    if (n_filters > GS_MAX_CAN_FILTERS || (n_filters > 0 && filters == NULL))
+    if (n_filters > GS_MAX_CAN_FILTERS)
         return GS_E_RANGE;
+    if (n_filters > 0 && filters == NULL)
+        return GS_E_PARAM;
 
     int fd = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
     if (fd < 0)
@@ -169,7 +171,14 @@ int gs_can_socketcan_read(gs_can_bus_t *bus, gs_can_rx_t *out)
                 return 0;
             if (errno == EINTR)
                 continue;
-            if (errno == ENETDOWN || errno == ENODEV)
+            if (errno == ENODEV) {
+                /* The interface is gone (USB adapter unplugged, vcan deleted): the
+                 * kernel unbinds the socket, so nothing will come again until the
+                 * bus is reopened, like a hub that went away. */
+                bus->err_flags |= GS_CAN_ERR_PEER_GONE;
+                return GS_E_CLOSED;
+            }
+            if (errno == ENETDOWN)       /* link set down; reported once, then it resumes when up */
                 bus->err_flags |= GS_CAN_ERR_OTHER;
             return GS_E_IO;
         }

@@ -44,7 +44,10 @@ int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
  * CLOCK_MONOTONIC). The control buffer is sized for the timestamp and the
  * SO_RXQ_OVFL count together, so gs_can_read must call this for
  * GS_CAN_KIND_SOCKETCAN. Skips at most 16 error/malformed datagrams per call, then
- * returns 0. Same returns as gs_can_read; GS_E_STATE when the bus is closed. */
+ * returns 0. Same returns as gs_can_read; GS_E_STATE when the bus is closed.
+ * The link set down: GS_E_IO once (errno ENETDOWN, GS_CAN_ERR_OTHER), and frames
+ * again once it is up. The interface removed: GS_E_CLOSED with
+ * GS_CAN_ERR_PEER_GONE (errno ENODEV); reopen to continue. */
 int gs_can_socketcan_read(gs_can_bus_t *bus, gs_can_rx_t *out);
 
 /* Error-frame classes (linux/can/error.h) a bus subscribes to: bus-off, controller

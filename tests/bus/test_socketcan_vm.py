@@ -33,7 +33,7 @@ from framepath import FramePathTests
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 VM = ROOT / "tests" / "vm"
 CHECKS = ["api_errors", "roundtrip", "filters", "own_echo", "join_leave", "wait",
-          "error_frames", "drops"]
+          "error_frames", "drops", "link_events"]
 LINE = re.compile(r"^TEST (\S+) (PASS|FAIL|SKIP) ?(.*)$", re.M)
 
 
@@ -59,6 +59,8 @@ class FramePathChecks:
 
     #: checks this bus cannot do, with why (must be reported SKIP by the program)
     skipped_here: dict[str, str] = {}
+    #: checks the program may skip here for lack of a right (its reason is shown)
+    may_skip: frozenset[str] = frozenset()
     #: known differences from SocketCAN still to fix: check name -> reason
     known_differences: dict[str, str] = {}
 
@@ -85,6 +87,8 @@ class FramePathChecks:
         if check in self.skipped_here:
             assert verdict == "SKIP", f"{check}: expected SKIP here, got {verdict} {detail}"
             pytest.skip(f"{check}: {self.skipped_here[check]}")
+        if verdict == "SKIP" and check in self.may_skip:
+            pytest.skip(f"{check}: {detail}")
         if verdict == "FAIL" and check in self.known_differences:
             pytest.xfail(f"{self.known_differences[check]} ({detail})")
         assert verdict == "PASS", f"{check}: {verdict} {detail}"
@@ -114,6 +118,8 @@ class TestFramePathVM(FramePathChecks):
 class TestFramePathNative(FramePathChecks):
     """socketcan:vcan0 on this host's kernel (where it has SocketCAN)."""
 
+    may_skip = frozenset({"link_events"})   # creating interfaces needs CAP_NET_ADMIN
+
     def run_checks(self, binary, tmp):
         envskip.vcan0_or_skip()
         proc = subprocess.run([str(binary), "socketcan:vcan0"], capture_output=True, text=True,
@@ -123,6 +129,9 @@ class TestFramePathNative(FramePathChecks):
 
 class TestFramePathUnixHub(FramePathChecks):
     """unix:PATH through `gaitsync bus`: the same checks as on the kernel's vcan."""
+
+    skipped_here = {"link_events": "network interface events are SocketCAN's; the hub going "
+                                   "away is test_hub.py::test_hub_restart_members_see_a_clean_error_and_reconnect"}
 
     known_differences = {
         "error_frames": "the hub delivers every error class; a SocketCAN socket subscribes "

@@ -70,6 +70,7 @@ typedef struct {
     sink_t sink[MAX_MEMBERS];      /* what each received */
     struct can_frame *buf[MAX_MEMBERS]; /* receive buffers (owned, freed by the runner) */
     char text[512];                /* failure reason, pass detail or skip reason */
+    const char *url;               /* the members' bus URL (the program's, unless a check says) */
 } ctx_t;
 
 static int say(ctx_t *c, int verdict, const char *fmt, ...)
@@ -98,9 +99,9 @@ static int member(ctx_t *c, int i, const gs_can_filter_t *filters, size_t n, int
     if (c->buf[i] == NULL)
         return say(c, FAILED, "out of memory");
     c->sink[i] = (sink_t){&c->bus[i], c->buf[i], meta, 0, cap, 0, 0};
-    int rc = gs_can_open(&c->bus[i], g_url, filters, n, echo);
+    int rc = gs_can_open(&c->bus[i], c->url, filters, n, echo);
     if (rc != GS_OK)
-        return say(c, FAILED, "gs_can_open(%s) = %d (errno %d %s)", g_url, rc, errno,
+        return say(c, FAILED, "gs_can_open(%s) = %d (errno %d %s)", c->url, rc, errno,
                    strerror(errno));
     return PASSED;
 }
@@ -556,6 +557,76 @@ static int check_wait(ctx_t *c)
     return say(c, PASSED, "timeout after %.1f ms of 30; woke on a pending frame", waited / 1e6);
 }
 
+#define OWN_IF "gsvcan9" /* the vcan a check creates and removes */
+
+/* Run an `ip` command quietly; 0 when it succeeded. */
+static int ip(const char *args)
+{
+    char cmd[160];
+    snprintf(cmd, sizeof cmd, "ip %s >/dev/null 2>&1", args);
+    return system(cmd);
+}
+
+/* The next read of member i (nothing else pending) must fail with want, errno
+ * want_errno and err_flags bit flag. */
+static int expect_read_error(ctx_t *c, int i, int want, int want_errno, uint32_t flag,
+                             const char *what)
+{
+    gs_can_rx_t rx;
+    int rc;
+    uint64_t t0 = now_ns();
+    errno = 0;
+    while ((rc = gs_can_read(&c->bus[i], &rx)) == 0 && now_ns() - t0 < (uint64_t)RX_TIMEOUT_NS)
+        gs_can_wait(&c->bus[i], 10000000);
+    int err = errno;
+    CHECK(rc == want && err == want_errno, "%s: read = %d errno %d (%s), expected %d errno %d",
+          what, rc, err, strerror(err), want, want_errno);
+    CHECK(c->bus[i].err_flags & flag, "%s: err_flags 0x%x lacks 0x%x", what,
+          (unsigned)c->bus[i].err_flags, (unsigned)flag);
+    return PASSED;
+}
+#define EXPECT_READ_ERROR(...)                                                            \
+    do {                                                                                  \
+        if (expect_read_error(c, __VA_ARGS__) != PASSED)                                  \
+            return FAILED;                                                                \
+    } while (0)
+
+/* The interface going down, coming back and disappearing (an unplugged USB
+ * adapter), on a vcan of its own: down is one GS_E_IO (ENETDOWN) and frames flow
+ * again once it is up; removal is GS_E_CLOSED with GS_CAN_ERR_PEER_GONE. Needs the
+ * right to create interfaces (root in the VM). */
+static int check_link_events(ctx_t *c)
+{
+    if (!g_socketcan)
+        return say(c, SKIPPED, "interface events are SocketCAN's (the hub's going away is the "
+                               "bus tests' part)");
+    ip("link del dev " OWN_IF);
+    if (ip("link add dev " OWN_IF " type vcan") != 0 || ip("link set " OWN_IF " up") != 0)
+        return say(c, SKIPPED, "cannot create a vcan interface here (needs root and `ip`)");
+    c->url = "socketcan:" OWN_IF;
+    OPEN(0, NULL, 0, 0, 4, NULL);
+    OPEN(1, NULL, 0, 0, 30, NULL);
+    CHECK(settle(c, 0, 1, 1), "b never saw a probe on %s", c->url);
+    if (send_stream(c, 0, 600u, 10, MB) != PASSED)
+        return FAILED;
+    CHECK(ip("link set " OWN_IF " down") == 0, "ip link set down failed");
+    EXPECT_READ_ERROR(1, GS_E_IO, ENETDOWN, GS_CAN_ERR_OTHER, "link down");
+    struct can_frame f = stream_frame(610u);
+    CHECK(gs_can_write(&c->bus[0], &f) != GS_OK, "a write on a down link succeeded");
+    CHECK(ip("link set " OWN_IF " up") == 0, "ip link set up failed");
+    c->bus[1].err_flags = 0;
+    if (send_stream(c, 0, 610u, 10, MB) != PASSED)
+        return FAILED;
+    sink_until(&c->sink[1], 20, RX_TIMEOUT_NS);
+    EXPECT_STREAM(1, 0, 600u, 20);
+    CHECK(c->bus[1].err_flags == 0, "frames after the link came back set err_flags 0x%x",
+          (unsigned)c->bus[1].err_flags);
+    CHECK(ip("link del dev " OWN_IF) == 0, "ip link del failed");
+    EXPECT_READ_ERROR(1, GS_E_CLOSED, ENODEV, GS_CAN_ERR_PEER_GONE, "interface removed");
+    return say(c, PASSED, "down: GS_E_IO ENETDOWN once, 10 frames after up; removed: "
+                          "GS_E_CLOSED + PEER_GONE");
+}
+
 /* gs_can_open of url must fail with `want` (and leave the bus closed). */
 static int expect_open_error(ctx_t *c, const char *url, const gs_can_filter_t *f, size_t n,
                              int want, const char *what)
@@ -610,11 +681,14 @@ static void run_check(const char *name, int (*fn)(ctx_t *))
     memset(&ctx, 0, sizeof ctx);
     for (int i = 0; i < MAX_MEMBERS; i++)
         ctx.bus[i].fd = -1;
+    ctx.url = g_url;
     int verdict = fn(&ctx);
     for (int i = 0; i < MAX_MEMBERS; i++) {
         gs_can_close(&ctx.bus[i]);
         free(ctx.buf[i]);
     }
+    if (strcmp(ctx.url, "socketcan:" OWN_IF) == 0)
+        ip("link del dev " OWN_IF);    /* a check's own interface, if still there */
     const char *word = verdict == PASSED ? "PASS" : verdict == SKIPPED ? "SKIP" : "FAIL";
     printf("TEST %s %s %s\n", name, word, ctx.text);
     fflush(stdout);
@@ -653,6 +727,7 @@ int main(int argc, char **argv)
         {"filters", check_filters},       {"own_echo", check_own_echo},
         {"join_leave", check_join_leave}, {"wait", check_wait},
         {"error_frames", check_error_frames}, {"drops", check_drops},
+        {"link_events", check_link_events},
     };
     int ran = 0;
     for (size_t i = 0; i < sizeof checks / sizeof checks[0]; i++)
