@@ -168,7 +168,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         frames++;
         REQUIRE(p.decoded + p.foreign + p.malformed == frames);
         canid_t id = f.can_id;
-        int standard = !(id & (CAN_EFF_FLAG | CAN_ERR_FLAG)) && (id & ~CAN_RTR_FLAG) <= CAN_SFF_MASK;
+        int standard =
+            !(id & (CAN_EFF_FLAG | CAN_ERR_FLAG)) && (id & ~CAN_RTR_FLAG) <= CAN_SFF_MASK;
         /* which message, if any, owns this 11-bit id */
         int owner_kind = GS_MSG_FOREIGN, owner_node = -1;
         for (int kind = GS_MSG_NMT; kind <= GS_MSG_HB && standard; kind++)

@@ -90,6 +90,13 @@ static int say(ctx_t *c, int verdict, const char *fmt, ...)
         if (!(cond))                                                                      \
             return say(c, FAILED, __VA_ARGS__);                                           \
     } while (0)
+/* Leave the check as failed when a helper check (returning PASSED / FAILED) fails;
+ * the helper has said why. */
+#define TRY(call)                                                                         \
+    do {                                                                                  \
+        if ((call) != PASSED)                                                             \
+            return FAILED;                                                                \
+    } while (0)
 
 /* Open member i on the check's URL with a receive buffer of cap frames. */
 static int member(ctx_t *c, int i, const gs_can_filter_t *filters, size_t n, int echo, long cap,
@@ -105,11 +112,6 @@ static int member(ctx_t *c, int i, const gs_can_filter_t *filters, size_t n, int
                    strerror(errno));
     return PASSED;
 }
-#define OPEN(i, filters, n, echo, cap, meta)                                              \
-    do {                                                                                  \
-        if (member(c, i, filters, n, echo, cap, meta) != PASSED)                          \
-            return FAILED;                                                                \
-    } while (0)
 
 /* Frame number k of a deterministic stream: every third an extended id, the others
  * base ids 0x000..0x7FE; len 0..8; every 50th a remote frame (no data); data from
@@ -283,11 +285,6 @@ static int expect_stream(ctx_t *c, int i, long at, uint32_t first, long n)
     }
     return PASSED;
 }
-#define EXPECT_STREAM(i, at, first, n)                                                    \
-    do {                                                                                  \
-        if (expect_stream(c, i, at, first, n) != PASSED)                                  \
-            return FAILED;                                                                \
-    } while (0)
 
 static int same_frame(const struct can_frame *a, const struct can_frame *b)
 {
@@ -302,18 +299,17 @@ static int check_roundtrip(ctx_t *c)
     free(meta);
     meta = calloc((size_t)g_frames, sizeof *meta);
     CHECK(meta != NULL, "out of memory");
-    OPEN(0, NULL, 0, 0, 4, NULL);
-    OPEN(1, NULL, 0, 0, g_frames, meta);
+    TRY(member(c, 0, NULL, 0, 0, 4, NULL));
+    TRY(member(c, 1, NULL, 0, 0, g_frames, meta));
     CHECK(settle(c, 0, 1, 1), "member b never saw a probe frame");
     uint64_t t_start = now_ns();
-    if (send_stream(c, 0, 0, g_frames, MB) != PASSED)
-        return FAILED;
+    TRY(send_stream(c, 0, 0, g_frames, MB));
     int rc = sink_until(&c->sink[1], g_frames, RX_TIMEOUT_NS);
     uint64_t t_end = now_ns();
     CHECK(rc >= 0, "gs_can_read = %d (errno %d)", rc, errno);
     CHECK(c->sink[1].n == g_frames, "received %ld of %ld frames (rx_dropped %llu)",
           c->sink[1].n, g_frames, (unsigned long long)c->bus[1].rx_dropped);
-    EXPECT_STREAM(1, 0, 0, g_frames);
+    TRY(expect_stream(c, 1, 0, 0, g_frames));
     int64_t back_max = 0;          /* largest step back between consecutive stamps, ns */
     long n_back = 0;
     for (long k = 0; k < g_frames; k++) {
@@ -326,7 +322,8 @@ static int check_roundtrip(ctx_t *c)
             back_max = back > back_max ? back : back_max;
         }
     }
-    CHECK(back_max <= STAMP_TOL_NS, "stamps go back by up to %.1f us (%ld times), tolerance %.0f us",
+    CHECK(back_max <= STAMP_TOL_NS, "stamps go back by up to %.1f us (%ld times), tolerance "
+          "%.0f us",
           back_max / 1e3, n_back, STAMP_TOL_NS / 1e3);
     sink_poll(&c->sink[0]);
     CHECK(c->sink[0].n + c->sink[0].early == 0, "member a without own-echo received %ld data "
@@ -358,9 +355,9 @@ static int check_filters(ctx_t *c)
     const long n_sent = PROBE_ID + 4;
     struct can_frame want[32];
     long n_want = 0;
-    OPEN(0, NULL, 0, 0, 4, NULL);
-    OPEN(1, filters, sizeof filters / sizeof filters[0], 0, n_sent, NULL);
-    OPEN(2, NULL, 0, 0, n_sent, NULL);
+    TRY(member(c, 0, NULL, 0, 0, 4, NULL));
+    TRY(member(c, 1, filters, sizeof filters / sizeof filters[0], 0, n_sent, NULL));
+    TRY(member(c, 2, NULL, 0, 0, n_sent, NULL));
     CHECK(settle(c, 0, 1, 2), "a member never saw a probe frame");
     for (long k = 0; k < n_sent; k++) {
         uint32_t id = k < PROBE_ID ? (uint32_t)k : eff_ids[k - PROBE_ID];
@@ -394,15 +391,14 @@ static int check_filters(ctx_t *c)
 static int check_own_echo(ctx_t *c)
 {
     const long m = 500;
-    OPEN(0, NULL, 0, 1, m, NULL);
-    OPEN(1, NULL, 0, 0, m, NULL);
+    TRY(member(c, 0, NULL, 0, 1, m, NULL));
+    TRY(member(c, 1, NULL, 0, 0, m, NULL));
     CHECK(settle(c, 0, 0, 1), "probe never came back (own echo) or never reached b");
-    if (send_stream(c, 0, 77777u, m, MA | MB) != PASSED)
-        return FAILED;
+    TRY(send_stream(c, 0, 77777u, m, MA | MB));
     sink_until(&c->sink[0], m, RX_TIMEOUT_NS);
     sink_until(&c->sink[1], m, RX_TIMEOUT_NS);
-    EXPECT_STREAM(0, 0, 77777u, m);
-    EXPECT_STREAM(1, 0, 77777u, m);
+    TRY(expect_stream(c, 0, 0, 77777u, m));
+    TRY(expect_stream(c, 1, 0, 77777u, m));
     return say(c, PASSED, "frames=%ld echoed in order and delivered to the other member", m);
 }
 
@@ -411,26 +407,23 @@ static int check_own_echo(ctx_t *c)
 static int check_join_leave(ctx_t *c)
 {
     const long phase = 200;
-    OPEN(0, NULL, 0, 0, 4, NULL);
-    OPEN(1, NULL, 0, 0, 3 * phase, NULL);
+    TRY(member(c, 0, NULL, 0, 0, 4, NULL));
+    TRY(member(c, 1, NULL, 0, 0, 3 * phase, NULL));
     CHECK(settle(c, 0, 1, 1), "b never saw a probe");
-    if (send_stream(c, 0, 5000u, phase, MB) != PASSED)
-        return FAILED;
-    OPEN(2, NULL, 0, 0, 3 * phase, NULL);
+    TRY(send_stream(c, 0, 5000u, phase, MB));
+    TRY(member(c, 2, NULL, 0, 0, 3 * phase, NULL));
     CHECK(settle(c, 0, 2, 2), "joining member c never saw a probe");
-    if (send_stream(c, 0, 5000u + (uint32_t)phase, phase, MB | MC) != PASSED)
-        return FAILED;
+    TRY(send_stream(c, 0, 5000u + (uint32_t)phase, phase, MB | MC));
     sink_until(&c->sink[2], phase, RX_TIMEOUT_NS);
     gs_can_close(&c->bus[2]);
-    if (send_stream(c, 0, 5000u + 2 * (uint32_t)phase, phase, MB) != PASSED)
-        return FAILED;
+    TRY(send_stream(c, 0, 5000u + 2 * (uint32_t)phase, phase, MB));
     sink_until(&c->sink[1], 3 * phase, RX_TIMEOUT_NS);
     CHECK(c->sink[1].n == 3 * phase, "b received %ld of %ld across c joining and leaving",
           c->sink[1].n, 3 * phase);
     CHECK(c->sink[2].n == phase, "c received %ld frames while a member, expected %ld",
           c->sink[2].n, phase);
-    EXPECT_STREAM(1, 0, 5000u, 3 * phase);
-    EXPECT_STREAM(2, 0, 5000u + (uint32_t)phase, phase);
+    TRY(expect_stream(c, 1, 0, 5000u, 3 * phase));
+    TRY(expect_stream(c, 2, 0, 5000u + (uint32_t)phase, phase));
     return say(c, PASSED, "b got %ld in order while c joined and left; c got its %ld", 3 * phase,
                phase);
 }
@@ -445,8 +438,8 @@ static int check_join_leave(ctx_t *c)
 static int check_drops(ctx_t *c)
 {
     const long k = g_socketcan ? 3000 : 40000;
-    OPEN(0, NULL, 0, 0, 4, NULL);
-    OPEN(1, NULL, 0, 0, k + 1, NULL);
+    TRY(member(c, 0, NULL, 0, 0, 4, NULL));
+    TRY(member(c, 1, NULL, 0, 0, k + 1, NULL));
     if (g_socketcan) {
         int rcvbuf = 4096;
         CHECK(setsockopt(c->bus[1].fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf) == 0,
@@ -454,8 +447,7 @@ static int check_drops(ctx_t *c)
     }
     CHECK(settle(c, 0, 1, 1), "b never saw a probe");
     uint64_t dropped0 = c->bus[1].rx_dropped;
-    if (send_stream(c, 0, 900000u, k, 0) != PASSED)
-        return FAILED;
+    TRY(send_stream(c, 0, 900000u, k, 0));
     sink_until(&c->sink[1], k, 200000000); /* until quiet for 200 ms */
     long kept = c->sink[1].n;
     CHECK(kept > 0 && kept < k, "b kept %ld of %ld: the queue did not overflow", kept, k);
@@ -468,10 +460,9 @@ static int check_drops(ctx_t *c)
         while (j < k && !same_frame(got, &want));
         CHECK(same_frame(got, &want), "kept frame %ld is not one of the stream's later frames", i);
     }
-    if (send_stream(c, 0, 900000u + (uint32_t)k, 1, 0) != PASSED) /* the marker */
-        return FAILED;
+    TRY(send_stream(c, 0, 900000u + (uint32_t)k, 1, 0)); /* the marker */
     CHECK(sink_until(&c->sink[1], kept + 1, RX_TIMEOUT_NS) == 1, "marker frame not received");
-    EXPECT_STREAM(1, kept, 900000u + (uint32_t)k, 1);
+    TRY(expect_stream(c, 1, kept, 900000u + (uint32_t)k, 1));
     uint64_t dropped = c->bus[1].rx_dropped - dropped0;
     CHECK((long)dropped == k - kept, "rx_dropped %llu, expected sent %ld - kept %ld = %ld",
           (unsigned long long)dropped, k, kept, k - kept);
@@ -498,8 +489,8 @@ static int check_error_frames(ctx_t *c)
         {CAN_ERR_PROT, 0, 0, "protocol violation (not subscribed)"},
     };
     const long n_cases = sizeof cases / sizeof cases[0];
-    OPEN(0, NULL, 0, 0, 4, NULL);
-    OPEN(1, NULL, 0, 0, n_cases, NULL);
+    TRY(member(c, 0, NULL, 0, 0, 4, NULL));
+    TRY(member(c, 1, NULL, 0, 0, n_cases, NULL));
     CHECK(settle(c, 0, 1, 1), "e never saw a probe");
     gs_can_bus_t *e = &c->bus[1];
     for (long i = 0; i < n_cases; i++) {
@@ -511,12 +502,11 @@ static int check_error_frames(ctx_t *c)
         CHECK(rc == GS_OK, "injecting a %s error frame on %s: gs_can_write = %d (errno %d %s)",
               cases[i].what, g_url, rc, errno, strerror(errno));
         /* A data frame behind it: once that is read, the error frame was seen. */
-        if (send_stream(c, 0, 4242u + (uint32_t)i, 1, 0) != PASSED)
-            return FAILED;
+        TRY(send_stream(c, 0, 4242u + (uint32_t)i, 1, 0));
         CHECK(sink_until(&c->sink[1], i + 1, RX_TIMEOUT_NS) == 1 && c->sink[1].n == i + 1,
               "after the %s error frame b has %ld data frames, expected %ld", cases[i].what,
               c->sink[1].n, i + 1);
-        EXPECT_STREAM(1, i, 4242u + (uint32_t)i, 1);
+        TRY(expect_stream(c, 1, i, 4242u + (uint32_t)i, 1));
         if (cases[i].flag) {
             CHECK(e->rx_error_frames == before + 1, "%s: rx_error_frames %llu -> %llu",
                   cases[i].what, (unsigned long long)before,
@@ -535,8 +525,8 @@ static int check_error_frames(ctx_t *c)
 /* Waiting: a quiet bus times out after about the timeout; a pending frame wakes it. */
 static int check_wait(ctx_t *c)
 {
-    OPEN(0, NULL, 0, 0, 4, NULL);
-    OPEN(1, NULL, 0, 0, 4, NULL);
+    TRY(member(c, 0, NULL, 0, 0, 4, NULL));
+    TRY(member(c, 1, NULL, 0, 0, 4, NULL));
     CHECK(settle(c, 0, 1, 1), "b never saw a probe");
     struct timespec pause = {0, 20000000};
     nanosleep(&pause, NULL);
@@ -585,11 +575,6 @@ static int expect_read_error(ctx_t *c, int i, int want, int want_errno, uint32_t
           (unsigned)c->bus[i].err_flags, (unsigned)flag);
     return PASSED;
 }
-#define EXPECT_READ_ERROR(...)                                                            \
-    do {                                                                                  \
-        if (expect_read_error(c, __VA_ARGS__) != PASSED)                                  \
-            return FAILED;                                                                \
-    } while (0)
 
 /* The interface going down, coming back and disappearing (an unplugged USB
  * adapter), on a vcan of its own: down is one GS_E_IO (ENETDOWN) and frames flow
@@ -604,25 +589,24 @@ static int check_link_events(ctx_t *c)
     if (ip("link add dev " OWN_IF " type vcan") != 0 || ip("link set " OWN_IF " up") != 0)
         return say(c, SKIPPED, "cannot create a vcan interface here (needs root and `ip`)");
     c->url = "socketcan:" OWN_IF;
-    OPEN(0, NULL, 0, 0, 4, NULL);
-    OPEN(1, NULL, 0, 0, 30, NULL);
+    TRY(member(c, 0, NULL, 0, 0, 4, NULL));
+    TRY(member(c, 1, NULL, 0, 0, 30, NULL));
     CHECK(settle(c, 0, 1, 1), "b never saw a probe on %s", c->url);
-    if (send_stream(c, 0, 600u, 10, MB) != PASSED)
-        return FAILED;
+    TRY(send_stream(c, 0, 600u, 10, MB));
     CHECK(ip("link set " OWN_IF " down") == 0, "ip link set down failed");
-    EXPECT_READ_ERROR(1, GS_E_IO, ENETDOWN, GS_CAN_ERR_OTHER, "link down");
+    TRY(expect_read_error(c, 1, GS_E_IO, ENETDOWN, GS_CAN_ERR_OTHER, "link down"));
     struct can_frame f = stream_frame(610u);
     CHECK(gs_can_write(&c->bus[0], &f) != GS_OK, "a write on a down link succeeded");
     CHECK(ip("link set " OWN_IF " up") == 0, "ip link set up failed");
     c->bus[1].err_flags = 0;
-    if (send_stream(c, 0, 610u, 10, MB) != PASSED)
-        return FAILED;
+    TRY(send_stream(c, 0, 610u, 10, MB));
     sink_until(&c->sink[1], 20, RX_TIMEOUT_NS);
-    EXPECT_STREAM(1, 0, 600u, 20);
+    TRY(expect_stream(c, 1, 0, 600u, 20));
     CHECK(c->bus[1].err_flags == 0, "frames after the link came back set err_flags 0x%x",
           (unsigned)c->bus[1].err_flags);
     CHECK(ip("link del dev " OWN_IF) == 0, "ip link del failed");
-    EXPECT_READ_ERROR(1, GS_E_CLOSED, ENODEV, GS_CAN_ERR_PEER_GONE, "interface removed");
+    TRY(expect_read_error(c, 1, GS_E_CLOSED, ENODEV, GS_CAN_ERR_PEER_GONE,
+                          "interface removed"));
     return say(c, PASSED, "down: GS_E_IO ENETDOWN once, 10 frames after up; removed: "
                           "GS_E_CLOSED + PEER_GONE");
 }
@@ -641,32 +625,30 @@ static int expect_open_error(ctx_t *c, const char *url, const gs_can_filter_t *f
     CHECK(fd == -1, "failed open of %s left fd %d", url, fd);
     return PASSED;
 }
-#define EXPECT_OPEN_ERROR(...)                                                            \
-    do {                                                                                  \
-        if (expect_open_error(c, __VA_ARGS__) != PASSED)                                  \
-            return FAILED;                                                                \
-    } while (0)
 
 /* Bad input gets a specific error and changes nothing. */
 static int check_api_errors(ctx_t *c)
 {
     static gs_can_filter_t many[GS_MAX_CAN_FILTERS + 1];
-    OPEN(0, NULL, 0, 0, 4, NULL);
+    TRY(member(c, 0, NULL, 0, 0, 4, NULL));
     gs_can_bus_t *a = &c->bus[0];
     struct can_frame bad = make_frame(0x100, 0, NULL);
     bad.len = 9;
     int rc = gs_can_write(a, &bad);
     CHECK(rc == GS_E_FRAME, "write with len 9 = %d, expected GS_E_FRAME", rc);
     CHECK(a->tx_frames == 0, "a refused frame counted as sent");
-    EXPECT_OPEN_ERROR(g_url, many, GS_MAX_CAN_FILTERS + 1, GS_E_RANGE, "too many filters");
-    EXPECT_OPEN_ERROR("nosuchscheme:x", NULL, 0, GS_E_URL, "unknown scheme");
+    TRY(expect_open_error(c, g_url, many, GS_MAX_CAN_FILTERS + 1, GS_E_RANGE,
+                          "too many filters"));
+    TRY(expect_open_error(c, "nosuchscheme:x", NULL, 0, GS_E_URL, "unknown scheme"));
     if (g_socketcan) {
-        EXPECT_OPEN_ERROR("socketcan:", NULL, 0, GS_E_URL, "no name");
-        EXPECT_OPEN_ERROR("socketcan:averyverylongname0", NULL, 0, GS_E_URL, "> IFNAMSIZ");
-        EXPECT_OPEN_ERROR("socketcan:nosuchcan9", NULL, 0, GS_E_IO, "no such interface");
+        TRY(expect_open_error(c, "socketcan:", NULL, 0, GS_E_URL, "no name"));
+        TRY(expect_open_error(c, "socketcan:averyverylongname0", NULL, 0, GS_E_URL,
+                              "> IFNAMSIZ"));
+        TRY(expect_open_error(c, "socketcan:nosuchcan9", NULL, 0, GS_E_IO, "no such interface"));
     } else {
-        EXPECT_OPEN_ERROR("unix:", NULL, 0, GS_E_URL, "no path");
-        EXPECT_OPEN_ERROR("unix:/nonexistent-gaitsync-dir/bus.sock", NULL, 0, GS_E_IO, "no hub");
+        TRY(expect_open_error(c, "unix:", NULL, 0, GS_E_URL, "no path"));
+        TRY(expect_open_error(c, "unix:/nonexistent-gaitsync-dir/bus.sock", NULL, 0, GS_E_IO,
+                              "no hub"));
     }
     gs_can_close(a);
     gs_can_close(a);
