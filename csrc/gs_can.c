@@ -14,6 +14,7 @@
 #include <linux/can/error.h>
 
 #include "gs_can_transport.h"
+#include "gs_hub.h"
 
 /* Non-frame datagrams (error frames, malformed) one read skips before returning 0,
  * so a flood cannot hold the caller's cycle (same bound as the SocketCAN read). */
@@ -87,8 +88,11 @@ int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out)
     if (bus->kind == GS_CAN_KIND_SOCKETCAN)
         return gs_can_socketcan_read(bus, out);
     for (int skipped = 0; skipped < GS_CAN_SKIP_MAX; skipped++) {
-        struct can_frame f;
-        ssize_t n = recv(bus->fd, &f, sizeof f, MSG_DONTWAIT | MSG_TRUNC);
+        union {
+            struct can_frame f;
+            unsigned char raw[sizeof(gs_hub_welcome_t)];
+        } u;
+        ssize_t n = recv(bus->fd, &u, sizeof u.f, MSG_DONTWAIT | MSG_TRUNC);
         if (n < 0) {
             if (errno == EAGAIN || errno == EWOULDBLOCK)
                 return 0;
@@ -102,6 +106,9 @@ int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out)
         }
         if (n == 0)
             return peer_gone(bus);     /* SOCK_SEQPACKET: orderly close of the hub */
+        if (gs_hub_is_welcome(u.raw, (size_t)n))
+            continue;                  /* the hub's answer to a hello: not a frame */
+        struct can_frame f = u.f;
         if ((size_t)n != sizeof f || f.len > CAN_MAX_DLEN) {
             bus->rx_malformed++;
             continue;

@@ -3,6 +3,7 @@
  * path of gs_can.c works on the fd. */
 #include <errno.h>
 #include <fcntl.h>
+#include <poll.h>
 #include <string.h>
 #include <sys/socket.h>
 #include <sys/un.h>
@@ -11,6 +12,36 @@
 #include "gs_can.h"
 #include "gs_can_transport.h"
 #include "gs_hub.h"
+
+/* How long open waits for the hub's welcome. */
+#define GS_CAN_UNIX_WELCOME_MS 2000
+
+/* Read until the hub's welcome: what comes before it predates our filters. */
+static int wait_welcome(int fd)
+{
+    for (;;) {
+        struct pollfd p = {.fd = fd, .events = POLLIN};
+        int rc = poll(&p, 1, GS_CAN_UNIX_WELCOME_MS);
+        if (rc < 0 && errno == EINTR)
+            continue;
+        if (rc == 0) {
+            errno = ETIMEDOUT;
+            return -1;
+        }
+        if (rc < 0)
+            return -1;
+        unsigned char buf[sizeof(gs_hub_hello_t)];
+        ssize_t n = recv(fd, buf, sizeof buf, 0);
+        if (n == 0) {
+            errno = ECONNRESET;
+            return -1;
+        }
+        if (n < 0)
+            return -1;
+        if (gs_hub_is_welcome(buf, (size_t)n))
+            return 0;
+    }
+}
 
 /* Send buffer of a member socket: with SOCK_SEQPACKET it bounds the frames queued
  * at the hub from this member (the hub drains them at once). */
@@ -39,7 +70,8 @@ int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
     if (connect(fd, (struct sockaddr *)&addr, sizeof addr) < 0)
         goto fail;
     /* blocking send of the hello: the connection is new, its queue is empty */
-    if (send(fd, &hello, hello_len, MSG_NOSIGNAL) != (ssize_t)hello_len)
+    if (send(fd, &hello, hello_len, MSG_NOSIGNAL) != (ssize_t)hello_len ||
+        wait_welcome(fd) < 0)
         goto fail;
     int fl = fcntl(fd, F_GETFL);
     if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) < 0)

@@ -15,6 +15,8 @@
 
 #include <linux/can/error.h>
 
+#include "gs_can_transport.h"
+
 #define BATCH 32                   /* datagrams per recvmmsg / sendmmsg */
 #define ROUNDS 4                   /* recvmmsg batches per member per wake-up (fairness) */
 #define RXBUF sizeof(gs_hub_hello_t)
@@ -36,6 +38,15 @@ size_t gs_hub_hello_make(gs_hub_hello_t *hello, const gs_can_filter_t *filters,
     if (n_filters)
         memcpy(hello->filters, filters, n_filters * sizeof(filters[0]));
     return GS_HUB_HELLO_HEAD + n_filters * sizeof(gs_can_filter_t);
+}
+
+int gs_hub_is_welcome(const void *buf, size_t len)
+{
+    gs_hub_welcome_t w;
+    if (len != sizeof w)
+        return 0;
+    memcpy(&w, buf, sizeof w);
+    return w.magic == GS_HUB_WELCOME_MAGIC;
 }
 
 uint32_t gs_hub_frame_bits(const struct can_frame *frame)
@@ -207,7 +218,9 @@ static void accept_all(gs_hub_t *hub)
 
 static int matches(const gs_hub_member_t *m, const struct can_frame *f)
 {
-    if (m->n_filters == 0 || (f->can_id & CAN_ERR_FLAG))
+    if (f->can_id & CAN_ERR_FLAG)   /* as CAN_RAW_ERR_FILTER on a gs_can SocketCAN socket */
+        return (f->can_id & CAN_ERR_MASK & GS_CAN_ERR_CLASSES) != 0;
+    if (m->n_filters == 0)
         return 1;
     for (uint32_t k = 0; k < m->n_filters; k++) {
         const gs_can_filter_t *flt = &m->filters[k];
@@ -450,8 +463,16 @@ static void serve_member(gs_hub_t *hub, int i, uint32_t events)
                  * came before it under the old settings */
                 accept_frames(hub, i, frames, nf);
                 nf = 0;
-                if (!take_hello(m, bufs[j], len))
+                if (!take_hello(m, bufs[j], len)) {
                     bad = 1;
+                } else {
+                    gs_hub_welcome_t w = {GS_HUB_WELCOME_MAGIC, GS_HUB_HELLO_VERSION, 0,
+                                          m->serial};
+                    if (send(m->fd, &w, sizeof w, MSG_DONTWAIT | MSG_NOSIGNAL) < 0) {
+                        /* full: the member re-sent a hello while not reading; its
+                         * open() is not waiting for this one */
+                    }
+                }
             }
         }
         accept_frames(hub, i, frames, nf);

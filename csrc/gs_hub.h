@@ -4,12 +4,18 @@
  *   - optionally, a hello datagram (gs_hub_hello_t, 12 + 8 * n_filters bytes):
  *     receive filters (SocketCAN semantics, applied by the hub like kernel filters;
  *     none = everything) and GS_HUB_HELLO_OWN_ECHO; may be re-sent to change them;
+ *     the hub answers each hello with a gs_hub_welcome_t (12 bytes): frames before
+ *     it were routed under the old settings, frames after it under the new ones, so
+ *     gs_can_open returns only once the member is subscribed (as a bound vcan socket
+ *     is) and drops whatever came before the welcome;
  *   - otherwise only exact `struct can_frame` datagrams (CAN_MTU = 16 bytes).
  * Anything else (another size, len > 8, a bad hello) is garbage: the member is
  * disconnected and counted, the others carry on.
  *
  * vcan semantics: a frame goes to every other member whose filters match (and back
- * to its sender when it asked for own echo). The hub never blocks on a member: when
+ * to its sender when it asked for own echo). Error frames pass a member's filters
+ * only in the classes a gs_can SocketCAN socket subscribes to (GS_CAN_ERR_CLASSES),
+ * so members see the same error frames on both transports. The hub never blocks on a member: when
  * a member's socket is full its frame is dropped and counted; before the next frame
  * it gets, the member receives one error frame CAN_ERR_FLAG | CAN_ERR_CRTL with
  * data[1] = CAN_ERR_CRTL_RX_OVERFLOW and data[4..7] = frames dropped since the last
@@ -38,6 +44,7 @@
 #define GS_HUB_HELLO_OWN_ECHO 1
 #define GS_HUB_HELLO_HEAD 12             /* bytes before the filters */
 #define GS_HUB_PATH_MAX 108              /* sizeof sun_path */
+#define GS_HUB_WELCOME_MAGIC 0x57485347  /* "GSHW" little-endian */
 
 /* The hello datagram (only the first GS_HUB_HELLO_HEAD + 8 * n_filters bytes are sent). */
 typedef struct {
@@ -47,6 +54,14 @@ typedef struct {
     uint32_t n_filters;                    /* filters that follow, <= GS_MAX_CAN_FILTERS */
     gs_can_filter_t filters[GS_MAX_CAN_FILTERS]; /* receive filters */
 } gs_hub_hello_t;
+
+/* The hub's answer to a hello. */
+typedef struct {
+    uint32_t magic;                        /* GS_HUB_WELCOME_MAGIC */
+    uint16_t version;                      /* GS_HUB_HELLO_VERSION */
+    uint16_t reserved;                     /* 0 */
+    uint32_t serial;                       /* the member's join number at the hub */
+} gs_hub_welcome_t;
 
 typedef struct {
     char path[GS_HUB_PATH_MAX];            /* socket path */
@@ -105,6 +120,9 @@ typedef struct {
 /* Fill a hello; returns the number of bytes to send. */
 size_t gs_hub_hello_make(gs_hub_hello_t *hello, const gs_can_filter_t *filters,
                          size_t n_filters, int own_echo);
+
+/* 1 if buf[0..len) is a gs_hub_welcome_t (members skip it), else 0. */
+int gs_hub_is_welcome(const void *buf, size_t len);
 
 /* Worst-case length of a classic frame on the wire, stuff bits and intermission
  * included: base 47 + 8n + floor((34 + 8n - 1) / 4), extended 67 + 8n +

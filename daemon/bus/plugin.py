@@ -27,8 +27,8 @@ from typing import Any
 
 import can
 
-__all__ = ["GaitsyncBus", "pack_frame", "unpack_frame", "pack_hello",
-           "CAN_MTU", "HELLO_MAGIC", "HELLO_VERSION", "HELLO_OWN_ECHO"]
+__all__ = ["GaitsyncBus", "pack_frame", "unpack_frame", "pack_hello", "is_welcome",
+           "CAN_MTU", "HELLO_MAGIC", "HELLO_VERSION", "HELLO_OWN_ECHO", "WELCOME_MAGIC"]
 
 # linux/can.h
 CAN_EFF_FLAG = 0x80000000
@@ -43,6 +43,8 @@ _FRAME = struct.Struct("=IB3x8s")          # struct can_frame: can_id, len, pad*
 HELLO_MAGIC = 0x42485347                    # "GSHB" little-endian
 HELLO_VERSION = 1
 HELLO_OWN_ECHO = 1
+WELCOME_MAGIC = 0x57485347                  # "GSHW": the hub's answer to a hello
+WELCOME_TIMEOUT_S = 2.0
 _HELLO = struct.Struct("=IHHI")
 _FILTER = struct.Struct("=II")
 MAX_FILTERS = 32                            # GS_MAX_CAN_FILTERS
@@ -102,6 +104,11 @@ def pack_hello(filters: Sequence[dict] | None, own_echo: bool) -> bytes:
     return head + b"".join(_FILTER.pack(i, m) for i, m in pairs)
 
 
+def is_welcome(raw: bytes) -> bool:
+    """The hub's 12-byte answer to a hello (gs_hub_welcome_t)."""
+    return len(raw) == _HELLO.size and _HELLO.unpack(raw)[0] == WELCOME_MAGIC
+
+
 class GaitsyncBus(can.BusABC):
     """A python-can bus on the gaitsync userspace hub (AF_UNIX SOCK_SEQPACKET)."""
 
@@ -119,6 +126,7 @@ class GaitsyncBus(can.BusABC):
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         self._hello_sent = False
         self._send_hello()
+        self._wait_welcome()
 
     def _connect(self) -> socket.socket:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -139,6 +147,29 @@ class GaitsyncBus(can.BusABC):
             raise can.CanInitializationError(
                 f"gaitsync hub {self._path}: hello failed: {exc.strerror or exc}") from None
         self._hello_sent = True
+
+    def _wait_welcome(self) -> None:
+        # Once the hub answers, this member is subscribed with its filters (as a bound
+        # vcan socket is); frames before the answer predate the filters: dropped.
+        deadline = time.monotonic() + WELCOME_TIMEOUT_S
+        while True:
+            remaining = deadline - time.monotonic()
+            ready = select.select([self._sock], [], [], max(0.0, remaining))[0]
+            if not ready:
+                self._sock.close()
+                raise can.CanInitializationError(
+                    f"gaitsync hub {self._path} did not answer within {WELCOME_TIMEOUT_S} s")
+            try:
+                raw = self._sock.recv(256)
+            except BlockingIOError:
+                continue
+            except OSError as exc:
+                raise can.CanInitializationError(
+                    f"gaitsync hub {self._path}: {exc.strerror or exc}") from None
+            if not raw:
+                raise can.CanInitializationError(f"gaitsync hub {self._path} closed at once")
+            if is_welcome(raw):
+                return
 
     def _apply_filters(self, filters: Sequence[dict] | None) -> None:
         # The hub filters (kernel-filter semantics); python-can re-checks in software,
@@ -175,6 +206,8 @@ class GaitsyncBus(can.BusABC):
                 raise self._gone(exc.strerror or str(exc)) from None
             if not raw:
                 raise self._gone("connection closed")
+            if is_welcome(raw):
+                continue                     # answer to a later hello (set_filters)
             if len(raw) != CAN_MTU:
                 raise can.CanOperationError(
                     f"gaitsync hub {self._path} sent {len(raw)} bytes, not a struct can_frame")

@@ -17,7 +17,7 @@ from conftest import GAITSYNC, HubProcess, Peer
 from peer import fmt, frame
 from gaitsync._ffi import GsError, lib
 from gaitsync.bus.cbus import CBus
-from gaitsync.bus.plugin import pack_hello
+from gaitsync.bus.plugin import is_welcome, pack_hello
 
 FRAME = struct.Struct("=IB3x8s")
 
@@ -171,12 +171,27 @@ def test_exact_struct_can_frame_bytes_are_forwarded(inproc_hub):
     assert b.recv(64) == raw
     # a hello later changes the member's filters
     b.send(pack_hello([{"can_id": 0x10, "can_mask": 0x7F0}], False))
-    time.sleep(0.1)
+    assert is_welcome(b.recv(64)), "the hub answers a hello"
     a.send(FRAME.pack(0x20, 1, b"x" + b"\0" * 7))
     a.send(FRAME.pack(0x15, 1, b"y" + b"\0" * 7))
     assert FRAME.unpack(b.recv(64))[0] == 0x15
     a.close()
     b.close()
+
+
+def test_error_frames_reach_members_only_in_the_subscribed_classes(inproc_hub):
+    # as CAN_RAW_ERR_FILTER = GS_CAN_ERR_CLASSES on a gs_can SocketCAN socket
+    h = inproc_hub()
+    a, rx = raw_member(h.path), CBus(f"unix:{h.path}")
+    time.sleep(0.1)
+    a.send(FRAME.pack(0x20000000 | 0x008, 8, bytes(8)))     # CAN_ERR_PROT: not subscribed
+    a.send(FRAME.pack(0x20000000 | 0x040, 8, bytes(8)))     # CAN_ERR_BUSOFF
+    a.send(FRAME.pack(0x123, 0, bytes(8)))
+    assert rx.read(2.0)[0] == 0x123
+    assert rx.counters["rx_error_frames"] == 1
+    assert rx.counters["err_flags"] == lib.GS_CAN_ERR_BUSOFF
+    a.close()
+    rx.close()
 
 
 def test_c_transport_errors():
@@ -258,6 +273,7 @@ def test_plugin_constants_match_the_c_header():
     assert plugin.HELLO_VERSION == lib.GS_HUB_HELLO_VERSION
     assert plugin.HELLO_OWN_ECHO == lib.GS_HUB_HELLO_OWN_ECHO
     assert plugin.MAX_FILTERS == lib.GS_MAX_CAN_FILTERS
+    assert plugin.WELCOME_MAGIC == lib.GS_HUB_WELCOME_MAGIC
     assert len(pack_hello([], False)) == lib.GS_HUB_HELLO_HEAD
 
 
