@@ -58,7 +58,31 @@ int gs_can_open(gs_can_bus_t *bus, const char *url, const gs_can_filter_t *filte
         return rc;
     }
     memcpy(bus->url, url, strlen(url) + 1);
+    bus->n_filters = (uint32_t)n_filters;
+    if (n_filters)
+        memcpy(bus->filters, filters, n_filters * sizeof(filters[0]));
     return GS_OK;
+}
+
+int gs_can_reopen(gs_can_bus_t *bus)
+{
+    char url[sizeof(bus->url)];
+    gs_can_filter_t filters[GS_MAX_CAN_FILTERS];
+    size_t n = bus->n_filters > GS_MAX_CAN_FILTERS ? GS_MAX_CAN_FILTERS : bus->n_filters;
+    int own_echo = bus->own_echo;
+    memcpy(url, bus->url, sizeof url);
+    url[sizeof url - 1] = '\0';
+    memcpy(filters, bus->filters, sizeof filters);
+    gs_can_close(bus);
+    int rc = gs_can_open(bus, url, n ? filters : NULL, n, own_echo);
+    if (rc != GS_OK) {
+        /* keep what a later reopen needs */
+        memcpy(bus->url, url, sizeof url);
+        memcpy(bus->filters, filters, sizeof filters);
+        bus->n_filters = (uint32_t)n;
+        bus->own_echo = own_echo;
+    }
+    return rc;
 }
 
 static int peer_gone(gs_can_bus_t *bus)
@@ -92,7 +116,18 @@ int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out)
             struct can_frame f;
             unsigned char raw[sizeof(gs_hub_welcome_t)];
         } u;
-        ssize_t n = recv(bus->fd, &u, sizeof u.f, MSG_DONTWAIT | MSG_TRUNC);
+        struct iovec iov = {.iov_base = &u, .iov_len = sizeof u.f};
+        union {
+            char buf[CMSG_SPACE(sizeof(struct timespec))];
+            struct cmsghdr align;
+        } ctrl;
+        struct msghdr msg;
+        memset(&msg, 0, sizeof msg);
+        msg.msg_iov = &iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = ctrl.buf;
+        msg.msg_controllen = sizeof ctrl.buf;
+        ssize_t n = recvmsg(bus->fd, &msg, MSG_DONTWAIT);
         if (n < 0) {
             if (errno == EAGAIN || errno == EWOULDBLOCK)
                 return 0;
@@ -109,7 +144,7 @@ int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out)
         if (gs_hub_is_welcome(u.raw, (size_t)n))
             continue;                  /* the hub's answer to a hello: not a frame */
         struct can_frame f = u.f;
-        if ((size_t)n != sizeof f || f.len > CAN_MAX_DLEN) {
+        if ((size_t)n != sizeof f || (msg.msg_flags & MSG_TRUNC) || f.len > CAN_MAX_DLEN) {
             bus->rx_malformed++;
             continue;
         }
@@ -117,7 +152,17 @@ int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out)
             on_error_frame(bus, &f);
             continue;
         }
-        out->t_ns = gs_can_now_ns();
+        /* the kernel's stamp of when the hub queued the frame for us */
+        out->t_ns = 0;
+        for (struct cmsghdr *c = CMSG_FIRSTHDR(&msg); c != NULL; c = CMSG_NXTHDR(&msg, c)) {
+            if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
+                struct timespec ts;
+                memcpy(&ts, CMSG_DATA(c), sizeof ts);
+                out->t_ns = gs_can_realtime_to_mono_ns(&ts);
+            }
+        }
+        if (out->t_ns == 0)
+            out->t_ns = gs_can_now_ns();
         out->frame = f;
         bus->rx_frames++;
         return 1;

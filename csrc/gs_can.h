@@ -51,6 +51,8 @@ typedef struct {
     uint64_t rx_error_frames;      /* error frames seen (SocketCAN) */
     uint64_t rx_malformed;         /* reads that were not a whole struct can_frame */
     uint32_t err_flags;            /* GS_CAN_ERR_* latched since last clear */
+    uint32_t n_filters;            /* receive filters it was opened with (for gs_can_reopen) */
+    gs_can_filter_t filters[GS_MAX_CAN_FILTERS]; /* those filters */
 } gs_can_bus_t;
 
 /* Open the bus named by url ("socketcan:can0", "unix:/run/gaitsync/can0.sock").
@@ -75,6 +77,11 @@ int gs_can_write(gs_can_bus_t *bus, const struct can_frame *frame);
 /* Wait up to timeout_ns for a frame to be readable (for tools and tests, never the
  * RT loop). Returns 1 readable, 0 timeout, GS_E_IO. */
 int gs_can_wait(gs_can_bus_t *bus, int64_t timeout_ns);
+
+/* Close and open again with the same URL, filters and own_echo (after the hub went
+ * away: GS_E_CLOSED). Counters restart at zero (a new connection). Same returns as
+ * gs_can_open; on failure the bus stays closed and can be reopened later. */
+int gs_can_reopen(gs_can_bus_t *bus);
 
 /* Close the bus (idempotent). */
 void gs_can_close(gs_can_bus_t *bus);

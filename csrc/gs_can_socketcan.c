@@ -48,7 +48,7 @@ static int64_t ts_ns(const struct timespec *ts)
  * between the clocks is read as REALTIME bracketed by two MONOTONIC reads, the
  * tightest of three tries, so its error is at most half that bracket (well under a
  * microsecond on an idle core; more when the reading thread is preempted). */
-static uint64_t realtime_to_mono_ns(const struct timespec *stamp)
+uint64_t gs_can_realtime_to_mono_ns(const struct timespec *stamp)
 {
     int64_t best_gap = INT64_MAX, offset = 0, now = 0;
     for (int i = 0; i < 3; i++) {
@@ -202,7 +202,7 @@ int gs_can_socketcan_read(gs_can_bus_t *bus, gs_can_rx_t *out)
         struct timespec ts_copy;
         if (stamp != NULL) {
             memcpy(&ts_copy, stamp, sizeof ts_copy);
-            out->t_ns = realtime_to_mono_ns(&ts_copy);
+            out->t_ns = gs_can_realtime_to_mono_ns(&ts_copy);
         } else {
             out->t_ns = gs_can_now_ns();
         }

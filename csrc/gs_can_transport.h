@@ -54,6 +54,12 @@ int gs_can_socketcan_read(gs_can_bus_t *bus, gs_can_rx_t *out);
  * transports surface the same error frames. */
 #define GS_CAN_ERR_CLASSES 0x145u /* CAN_ERR_BUSOFF | CAN_ERR_CRTL | CAN_ERR_RESTARTED | CAN_ERR_TX_TIMEOUT */
 
+/* A kernel receive stamp (SO_TIMESTAMPNS, CLOCK_REALTIME) as CLOCK_MONOTONIC ns,
+ * never later than now. Implemented in gs_can_socketcan.c, used by both reads
+ * (the member socket of the hub has SO_TIMESTAMPNS too). */
+struct timespec;
+uint64_t gs_can_realtime_to_mono_ns(const struct timespec *stamp);
+
 /* GS_CAN_ERR_* flags of one error frame (can_id & CAN_ERR_FLAG set), from its
  * linux/can/error.h class bits; GS_CAN_ERR_OTHER for any class not named there.
  * Shared by both transports (the hub sends the same error frames). */

@@ -65,8 +65,11 @@ int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
     memset(&addr, 0, sizeof addr);
     addr.sun_family = AF_UNIX;
     memcpy(addr.sun_path, path, strlen(path) + 1);
-    int sndbuf = GS_CAN_UNIX_SNDBUF;
+    int sndbuf = GS_CAN_UNIX_SNDBUF, on = 1;
     setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &sndbuf, sizeof sndbuf);
+    /* receive stamps: when the hub queued each frame for us (gs_can_read) */
+    if (setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on) < 0)
+        goto fail;
     if (connect(fd, (struct sockaddr *)&addr, sizeof addr) < 0)
         goto fail;
     /* blocking send of the hello: the connection is new, its queue is empty */

@@ -11,7 +11,10 @@ Workload, run ``--repeat`` times (medians printed):
               bare AF_UNIX SOCK_SEQPACKET socketpair, same C read/write code.
   latency     ``--latency-frames`` frames, one every ``--period-us``; the sender puts
               CLOCK_MONOTONIC into the data, the receiver (blocked in gs_can_wait, as
-              tools are) takes receive time - send time: one-way latency, p50 / p99.
+              tools are) takes the time gs_can_read returned it - send time: one-way
+              latency to the application, p50 / p99 (latency_*). stamp_latency_* uses
+              the kernel receive stamp instead (gs_can_rx_t.t_ns: when the frame was
+              queued for the receiver, before its wake-up).
 Both ends use the C transport through cffi; Python drives the loops.
 """
 from __future__ import annotations
@@ -62,7 +65,7 @@ def _receiver(endpoint, n: int, latency: bool, conn, prio: int, progress) -> Non
     batch = 64
     rx = ffi.new("gs_can_rx_t[]", batch)
     read, wait, b = lib.gs_can_read_batch, lib.gs_can_wait, bus.bus
-    lat = []
+    lat, stamp_lat = [], []
     got = 0
     t_first = t_last = 0
     conn.send("ready")
@@ -76,8 +79,11 @@ def _receiver(endpoint, n: int, latency: bool, conn, prio: int, progress) -> Non
             got += k
             progress.value = got
             if latency:
+                t_app = lib.gs_can_now_ns()
                 for j in range(k):
-                    lat.append(rx[j].t_ns - _STAMP.unpack(bytes(rx[j].frame.data))[0])
+                    sent = _STAMP.unpack(bytes(rx[j].frame.data))[0]
+                    lat.append(t_app - sent)
+                    stamp_lat.append(rx[j].t_ns - sent)
             idle_deadline = None
             continue
         if k < 0:
@@ -89,6 +95,7 @@ def _receiver(endpoint, n: int, latency: bool, conn, prio: int, progress) -> Non
             break          # the rest was dropped
         wait(b, 100_000_000)
     conn.send({"got": got, "t_first": t_first, "t_last": t_last, "lat": lat,
+               "stamp_lat": stamp_lat,
                "rx_dropped": b.rx_dropped})
     bus.close()
 
@@ -191,6 +198,8 @@ def _one_round(url: str, args) -> dict:
             "latency_p50_us": _percentile(lat["lat"], 0.5) / 1000,
             "latency_p99_us": _percentile(lat["lat"], 0.99) / 1000,
             "latency_max_us": max(lat["lat"], default=float("nan")) / 1000,
+            "stamp_latency_p50_us": _percentile(lat["stamp_lat"], 0.5) / 1000,
+            "stamp_latency_p99_us": _percentile(lat["stamp_lat"], 0.99) / 1000,
             "latency_received": lat["got"],
         }
     return out
@@ -257,11 +266,13 @@ def run(args) -> int:
           f"{w['cpus']} CPUs, "
           + (f"SCHED_FIFO {w['rt_priority']}" if w["rt_priority"] else "normal scheduling")
           + "; medians")
-    print(f"{'':12} {'frames/s':>12} {'dropped':>8} {'p50 µs':>8} {'p99 µs':>8} {'max µs':>9}")
+    print(f"{'':12} {'frames/s':>12} {'dropped':>8} {'p50 µs':>8} {'p99 µs':>8} {'max µs':>9}"
+          f"   (kernel stamp: {'p50':>6} {'p99':>6})")
     for name in ("hub", "socketpair"):
         r = result[name]
         print(f"{name:12} {r['frames_per_s']:>12,.0f} {r['dropped']:>8.0f} "
-              f"{r['latency_p50_us']:>8.1f} {r['latency_p99_us']:>8.1f} {r['latency_max_us']:>9.1f}")
+              f"{r['latency_p50_us']:>8.1f} {r['latency_p99_us']:>8.1f} {r['latency_max_us']:>9.1f}"
+              f"   {'':15}{r['stamp_latency_p50_us']:>6.1f} {r['stamp_latency_p99_us']:>6.1f}")
     print(f"hub / socketpair: throughput {result['ratio']['frames_per_s']:.2f}, "
           f"p99 latency {result['ratio']['latency_p99']:.2f}")
     for k, ok in targets.items():

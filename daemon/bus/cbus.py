@@ -10,6 +10,7 @@ wants the very same frame path from Python::
 from __future__ import annotations
 
 import os
+import socket
 from collections.abc import Sequence
 
 from gaitsync._ffi import GsError, ffi, lib
@@ -45,6 +46,9 @@ class CBus:
         self._rx = ffi.new("gs_can_rx_t *")
         self._tx = ffi.new("struct can_frame *")
         os.set_blocking(fd, False)
+        sock = socket.socket(fileno=fd)
+        sock.setsockopt(socket.SOL_SOCKET, 35, 1)       # SO_TIMESTAMPNS, as gs_can_unix_open
+        sock.detach()
         self.bus.fd = fd
         self.bus.kind = lib.GS_CAN_KIND_UNIX
         self.url = name
@@ -81,6 +85,12 @@ class CBus:
         f = self._rx.frame
         data = b"" if f.can_id & 0x40000000 else bytes(ffi.buffer(f.data, 8))[: f.len]
         return f.can_id, f.len, data, self._rx.t_ns
+
+    def reopen(self) -> None:
+        """Open the same URL again (after the hub went away); raises GsError."""
+        rc = lib.gs_can_reopen(self.bus)
+        if rc != 0:
+            raise GsError(rc, f"gs_can_reopen({self.url!r})")
 
     def fileno(self) -> int:
         return self.bus.fd

@@ -47,6 +47,9 @@ WELCOME_MAGIC = 0x57485347                  # "GSHW": the hub's answer to a hell
 WELCOME_TIMEOUT_S = 2.0
 _HELLO = struct.Struct("=IHHI")
 _FILTER = struct.Struct("=II")
+_TIMESPEC = struct.Struct("=qq")
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+_ANC = socket.CMSG_SPACE(_TIMESPEC.size)
 MAX_FILTERS = 32                            # GS_MAX_CAN_FILTERS
 
 
@@ -138,6 +141,9 @@ class GaitsyncBus(can.BusABC):
                 f"no gaitsync hub at {self._path}: {exc.strerror or exc}",
                 error_code=exc.errno) from None
         sock.setblocking(False)
+        # kernel receive stamps (when the hub queued the frame), as python-can's
+        # socketcan interface does
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
         return sock
 
     def _send_hello(self) -> None:
@@ -190,7 +196,7 @@ class GaitsyncBus(can.BusABC):
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             try:
-                raw = self._sock.recv(256)
+                raw, anc, _flags, _addr = self._sock.recvmsg(256, _ANC)
             except BlockingIOError:
                 remaining = None if deadline is None else deadline - time.monotonic()
                 if remaining is not None and remaining <= 0:
@@ -211,7 +217,13 @@ class GaitsyncBus(can.BusABC):
             if len(raw) != CAN_MTU:
                 raise can.CanOperationError(
                     f"gaitsync hub {self._path} sent {len(raw)} bytes, not a struct can_frame")
-            return unpack_frame(raw, time.time(), self.channel), False
+            stamp = None
+            for level, kind, data in anc:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                    sec, nsec = _TIMESPEC.unpack(data[:_TIMESPEC.size])
+                    stamp = sec + nsec * 1e-9
+            return unpack_frame(raw, stamp if stamp is not None else time.time(),
+                                self.channel), False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._sock is None:

@@ -51,13 +51,27 @@ def test_hub_restart_members_see_a_clean_error_and_reconnect(sock_dir):
     hub.proc.kill()
     hub.proc.wait()
     assert os.path.exists(path)
+    hub = HubProcess(path)                           # replaces the stale file
+    c = CBus(f"unix:{path}", filters=[(0x321, 0x7FF)], own_echo=True)
+    hub.proc.kill()
+    hub.proc.wait()
+    with pytest.raises(GsError, match="GS_E_CLOSED"):
+        c.read(1.0)
+    with pytest.raises(GsError, match="GS_E_IO"):
+        c.reopen()                                   # nobody listens (stale file)
     hub = HubProcess(path)
     try:
-        with can.Bus(interface="gaitsync", channel=path) as py, CBus(f"unix:{path}") as c:
+        c.reopen()                                   # same URL, filters, echo
+        with can.Bus(interface="gaitsync", channel=path) as py:
             c.write(0x321, b"\x05")
             msg = py.recv(2.0)
             assert (msg.arbitration_id, bytes(msg.data)) == (0x321, b"\x05")
+            assert c.read(2.0)[:3] == (0x321, 1, b"\x05")      # own echo kept
+            py.send(can.Message(arbitration_id=0x322, is_extended_id=False, data=b"\x01"))
+            py.send(can.Message(arbitration_id=0x321, is_extended_id=False, data=b"\x02"))
+            assert c.read(2.0)[:3] == (0x321, 1, b"\x02")      # filter kept
     finally:
+        c.close()
         assert hub.stop(signal.SIGINT)[0] == 0
 
 
@@ -279,3 +293,46 @@ def test_plugin_constants_match_the_c_header():
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__]))
+
+
+def test_receive_stamps_are_when_the_hub_queued_the_frame(inproc_hub):
+    h = inproc_hub()
+    url = f"unix:{h.path}"
+    with CBus(url) as tx, CBus(url) as rx, can.Bus(interface="gaitsync", channel=h.path) as py:
+        t0, w0 = lib.gs_can_now_ns(), time.time()
+        tx.write(0x55, b"\x01")
+        time.sleep(0.05)                       # the frames wait in the queues
+        t1, w1 = lib.gs_can_now_ns(), time.time()
+        got = rx.read(1.0)
+        msg = py.recv(1.0)
+    assert t0 <= got[3] <= t1, "stamp is the queueing time, not the (later) read"
+    assert t1 - got[3] > 30_000_000
+    assert w0 - 0.002 <= msg.timestamp <= w1
+
+
+def test_default_tick_traffic_on_the_wire_is_the_budget(inproc_hub):
+    """The protocol's cyclic traffic through the hub in wire mode occupies exactly the
+    bits per tick that gaitsync.bus.budget computes (same worst-case length)."""
+    from gaitsync.bus.budget import compute
+    from gaitsync.bus.protocol import Protocol
+    proto = Protocol()
+    h = inproc_hub(bitrate=1_000_000)
+    ticks = 200
+    with can.Bus(interface="gaitsync", channel=h.path) as bus:
+        for k in range(ticks):
+            frames = [proto.sync(k % 240 + 1), proto.enc_tpdo("l", 1.0), proto.enc_tpdo("r", 2.0),
+                      proto.load_tpdo("l", 3.0), proto.load_tpdo("r", 4.0),
+                      proto.valve_rpdo("l", 5000, "HOLD", k), proto.valve_rpdo("r", 5000, "HOLD", k)]
+            if k % 10 == 0:
+                frames.append(proto.insole_tpdo(1, 2, 3, 4, True, True))
+            if k % 100 == 0:
+                frames += [proto.heartbeat(r, 5) for r in (
+                    "controller", "enc_l", "enc_r", "load_l", "load_r", "valve_l", "valve_r",
+                    "insole")]
+            for f in frames:
+                bus.send(f)
+            time.sleep(0.001)
+        time.sleep(0.2)
+    stats = h.stop()
+    assert stats["wire_dropped"] == 0
+    assert stats["wire_bits"] / ticks == pytest.approx(compute().bits_per_tick, abs=1e-9)
