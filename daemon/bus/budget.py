@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 __all__ = ["Rates", "Row", "Budget", "BudgetError", "frame_bits", "compute", "check",
-           "LOAD_LIMIT"]
+           "LOAD_LIMIT", "rates_of_config", "load_fraction"]
 
 LOAD_LIMIT = 0.60
 
@@ -123,3 +123,20 @@ def check(rates: Rates | None = None, limit: float = LOAD_LIMIT,
             f"tick_hz={r.tick_hz:g}, insole_sync_divider={r.insole_sync_divider}, "
             f"heartbeat_ms={r.heartbeat_ms:g}, bitrate={r.bitrate})")
     return b
+
+
+def rates_of_config(cfg: Mapping[str, Any]) -> Rates:
+    """Rates from a gaitsync config dict (``bus.bitrate``, ``bus.insole_sync_divider``,
+    ``bus.heartbeat_ms``, ``loop.rate_hz``; missing keys keep the defaults)."""
+    bus = cfg.get("bus", {}) or {}
+    loop = cfg.get("loop", {}) or {}
+    d = Rates()
+    return Rates(tick_hz=loop.get("rate_hz", d.tick_hz),
+                 insole_sync_divider=bus.get("insole_sync_divider", d.insole_sync_divider),
+                 heartbeat_ms=bus.get("heartbeat_ms", d.heartbeat_ms),
+                 bitrate=bus.get("bitrate", d.bitrate))
+
+
+def load_fraction(cfg: Mapping[str, Any]) -> float:
+    """Cyclic bus load (fraction) of a gaitsync config dict."""
+    return compute(rates_of_config(cfg)).load

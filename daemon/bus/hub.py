@@ -8,6 +8,7 @@ the socket file is removed).
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import signal
 import sys
@@ -101,7 +102,7 @@ class Hub:
             err = ffi.errno
             why = os.strerror(err) if err else ""
             if rc == lib.GS_E_STATE:
-                why = ("another hub is running there" if err == 98  # EADDRINUSE
+                why = ("another hub is running there" if err == errno.EADDRINUSE
                        else "the path exists and is not a socket")
             raise OSError(err, f"cannot start hub at {path}: {why}")
         self.path = path

@@ -47,3 +47,12 @@ def test_python_and_hub_frame_lengths_agree():
                 f.can_id = 0x123 | (0x80000000 if ext else 0) | (0x40000000 if rtr else 0)
                 f.len = n
                 assert lib.gs_hub_frame_bits(f) == frame_bits(n, ext, rtr)
+
+
+def test_load_of_a_config_dict():
+    from gaitsync import can_budget
+    cfg = {"bus": {"bitrate": 1_000_000, "insole_sync_divider": 10, "heartbeat_ms": 100},
+           "loop": {"rate_hz": 1000}}
+    assert can_budget.load_fraction(cfg) == pytest.approx(0.5517, abs=1e-4)
+    cfg["bus"]["insole_sync_divider"] = 1
+    assert can_budget.load_fraction(cfg) == pytest.approx(0.6552, abs=1e-4)

@@ -336,3 +336,12 @@ def test_default_tick_traffic_on_the_wire_is_the_budget(inproc_hub):
     stats = h.stop()
     assert stats["wire_dropped"] == 0
     assert stats["wire_bits"] / ticks == pytest.approx(compute().bits_per_tick, abs=1e-9)
+
+
+def test_a_path_that_is_not_a_socket_is_refused(sock_dir):
+    path = os.path.join(sock_dir, "file")
+    open(path, "w").close()
+    proc = subprocess.run([*GAITSYNC, "bus", "--socket", path], capture_output=True, text=True,
+                          timeout=20)
+    assert proc.returncode == 2 and "not a socket" in proc.stderr
+    assert os.path.isfile(path), "nothing is lost"
