@@ -246,3 +246,27 @@ def test_controller_filters_cover_what_it_consumes():
         0x11, 0x12, 0x21, 0x22, 0x31, 0x32, 0x40))}
     assert lib.gs_protocol_controller_filters(CP, out, 5) == lib.GS_E_RANGE
     assert str(DBC_PATH).endswith("config/orthosis.dbc")
+
+
+@st.composite
+def physical_message(draw):
+    msg = draw(st.sampled_from(MESSAGES))
+    values = {}
+    for s in msg.signals:
+        lo, hi = _raw_range(s)
+        raw_lo = max(lo, round((s.minimum - s.offset) / s.scale))
+        raw_hi = min(hi, round((s.maximum - s.offset) / s.scale))
+        values[s.name] = draw(st.integers(raw_lo, raw_hi)) * s.scale + s.offset
+    return msg, values
+
+
+@settings(max_examples=400, deadline=None)
+@given(physical_message())
+def test_every_message_round_trips_through_the_python_protocol(case):
+    msg, values = case
+    frame = PROTO.encode(msg.name, values)
+    assert frame.arbitration_id == msg.frame_id and len(frame.data) == msg.length
+    name, back = PROTO.decode(frame, decode_choices=False)
+    assert name == msg.name
+    for s in msg.signals:
+        assert back[s.name] == pytest.approx(values[s.name], abs=s.scale / 2), s.name
