@@ -35,7 +35,7 @@ typedef struct {
 /* A received frame and when it arrived. */
 typedef struct {
     struct can_frame frame;        /* exact SocketCAN frame bytes */
-    uint64_t t_ns;                 /* receive time, CLOCK_MONOTONIC, ns */
+    uint64_t t_ns;                 /* receive time, CLOCK_MONOTONIC, ns (kernel stamp: when the frame was queued for this socket) */
 } gs_can_rx_t;
 
 /* An open bus. Caller-owned; gs_can_open fills it. */

@@ -6,11 +6,14 @@
  * own_echo, url left as gs_can_open set it, all counters zero. Reading, writing,
  * waiting and closing are shared code in gs_can.c working on bus->fd, because both
  * transports carry exactly one `struct can_frame` (sizeof == CAN_MTU) per datagram:
- *   - gs_can_read  uses recvmsg(); a SO_RXQ_OVFL control message (SocketCAN) updates
- *     rx_dropped; a datagram whose size is not CAN_MTU counts in rx_malformed;
- *     a frame with CAN_ERR_FLAG updates err_flags / rx_error_frames (linux/can/error.h
- *     classes), the hub sends the same error frames (CAN_ERR_CRTL_RX_OVERFLOW when it
- *     dropped frames for this member); recvmsg() == 0 means the peer is gone.
+ *   - gs_can_read  uses recvmsg() with SO_TIMESTAMPNS stamps (kernel queueing time,
+ *     moved to CLOCK_MONOTONIC by gs_can_realtime_to_mono_ns); a datagram whose size
+ *     is not CAN_MTU counts in rx_malformed (the hub's 12-byte welcome is skipped
+ *     silently); a frame with CAN_ERR_FLAG updates err_flags / rx_error_frames
+ *     (linux/can/error.h classes), the hub sends the same error frames
+ *     (CAN_ERR_CRTL_RX_OVERFLOW with the count in data[4..7] when it dropped frames
+ *     for this member); recvmsg() == 0 means the peer is gone. SocketCAN has its own
+ *     read (gs_can_socketcan_read, below) for SO_RXQ_OVFL -> rx_dropped.
  *   - gs_can_write uses send(..., MSG_DONTWAIT | MSG_NOSIGNAL); EAGAIN/ENOBUFS count
  *     in tx_dropped; EPIPE/ECONNRESET/ENOTCONN mean the peer is gone.
  * A transport that needs something else must say so here.
