@@ -217,6 +217,7 @@ def run(args) -> int:
     if args.frames < 1000 or args.latency_frames < 100 or args.repeat < 1 or args.window < 1:
         raise CliError("bench bus: --frames >= 1000, --latency-frames >= 100, --repeat >= 1, "
                        "--window >= 1")
+    load_before = os.getloadavg()[0]
     tmp = tempfile.mkdtemp(prefix="gsbench", dir="/tmp")
     path = os.path.join(tmp, "bench.sock")
     exe = shutil.which("gaitsync") or os.path.join(os.path.dirname(sys.executable), "gaitsync")
@@ -239,7 +240,8 @@ def run(args) -> int:
         "frames": args.frames, "latency_frames": args.latency_frames,
         "period_us": args.period_us, "repeat": args.repeat, "dlc": 8, "window": args.window,
         "path": "C gs_can_write -> [hub process] -> C gs_can_read, two processes",
-        "cpus": os.cpu_count(), "rt_priority": args.rt_priority}}
+        "cpus": os.cpu_count(), "rt_priority": args.rt_priority,
+        "loadavg_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)]}}
     for name in ("hub", "socketpair"):
         keys = rounds[0][name].keys()
         result[name] = {k: statistics.median(r[name][k] for r in rounds) for k in keys}
@@ -265,7 +267,7 @@ def run(args) -> int:
           f"{w['latency_frames']} frames every {w['period_us']:g} µs (latency), 8 data bytes, "
           f"{w['cpus']} CPUs, "
           + (f"SCHED_FIFO {w['rt_priority']}" if w["rt_priority"] else "normal scheduling")
-          + "; medians")
+          + f"; load average {w['loadavg_1min'][0]:.2f} -> {w['loadavg_1min'][1]:.2f}; medians")
     print(f"{'':12} {'frames/s':>12} {'dropped':>8} {'p50 µs':>8} {'p99 µs':>8} {'max µs':>9}"
           f"   (kernel stamp: {'p50':>6} {'p99':>6})")
     for name in ("hub", "socketpair"):
