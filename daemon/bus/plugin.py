@@ -128,8 +128,14 @@ class GaitsyncBus(can.BusABC):
         self._sock = self._connect()
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         self._hello_sent = False
-        self._send_hello()
-        self._wait_welcome()
+        try:
+            self._send_hello()
+            self._wait_welcome()
+        except can.CanInitializationError:
+            self._sock.close()
+            self._sock = None
+            self._is_shutdown = True        # nothing for BusABC to shut down
+            raise
 
     def _connect(self) -> socket.socket:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -151,7 +157,8 @@ class GaitsyncBus(can.BusABC):
             self._sock.send(pack_hello(self._hub_filters, self._own_echo))
         except OSError as exc:
             raise can.CanInitializationError(
-                f"gaitsync hub {self._path}: hello failed: {exc.strerror or exc}") from None
+                f"gaitsync hub {self._path} refused the connection (full?): "
+                f"{exc.strerror or exc}") from None
         self._hello_sent = True
 
     def _wait_welcome(self) -> None:
@@ -171,9 +178,11 @@ class GaitsyncBus(can.BusABC):
                 continue
             except OSError as exc:
                 raise can.CanInitializationError(
-                    f"gaitsync hub {self._path}: {exc.strerror or exc}") from None
+                    f"gaitsync hub {self._path} refused the connection (full?): "
+                    f"{exc.strerror or exc}") from None
             if not raw:
-                raise can.CanInitializationError(f"gaitsync hub {self._path} closed at once")
+                raise can.CanInitializationError(
+                    f"gaitsync hub {self._path} refused the connection (full?)")
             if is_welcome(raw):
                 return
 

@@ -345,3 +345,20 @@ def test_a_path_that_is_not_a_socket_is_refused(sock_dir):
                           timeout=20)
     assert proc.returncode == 2 and "not a socket" in proc.stderr
     assert os.path.isfile(path), "nothing is lost"
+
+
+def test_a_full_hub_refuses_the_next_member_cleanly(inproc_hub):
+    h = inproc_hub()
+    members = [CBus(f"unix:{h.path}") for _ in range(lib.GS_MAX_HUB_MEMBERS)]
+    try:
+        with pytest.raises(GsError, match="GS_E_IO"):
+            CBus(f"unix:{h.path}")
+        with pytest.raises(can.CanInitializationError, match="refused the connection"):
+            can.Bus(interface="gaitsync", channel=h.path)
+        members[0].write(0x42, b"\x01")
+        assert members[-1].read(2.0)[0] == 0x42
+    finally:
+        for m in members:
+            m.close()
+    stats = h.stop()
+    assert stats["rejected"] == 2
