@@ -1,3 +1,3 @@
 """The name config/BUS_BUDGET.md first gave the bus budget: see gaitsync.bus.budget."""
-from gaitsync.bus.budget import *  # noqa: F401,F403
+from gaitsync.bus.budget import *
 from gaitsync.bus.budget import __all__  # noqa: F401

@@ -13,8 +13,18 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["Rates", "Row", "Budget", "BudgetError", "frame_bits", "compute", "check",
-           "LOAD_LIMIT", "rates_of_config", "load_fraction"]
+__all__ = [
+    "LOAD_LIMIT",
+    "Budget",
+    "BudgetError",
+    "Rates",
+    "Row",
+    "check",
+    "compute",
+    "frame_bits",
+    "load_fraction",
+    "rates_of_config",
+]
 
 LOAD_LIMIT = 0.60
 
@@ -90,7 +100,7 @@ def _per_tick(name: str, rates: Rates) -> float | None:
         return 1000.0 / (rates.heartbeat_ms * rates.tick_hz)
     if name == "INSOLE_TPDO":
         return 1.0 / rates.insole_sync_divider
-    if name == "SYNC" or name.endswith("_TPDO") or name.endswith("_RPDO"):
+    if name == "SYNC" or name.endswith(("_TPDO", "_RPDO")):
         return 1.0
     return None                    # EMCY, NMT: not cyclic
 

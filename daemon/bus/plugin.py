@@ -27,8 +27,18 @@ from typing import Any
 
 import can
 
-__all__ = ["GaitsyncBus", "pack_frame", "unpack_frame", "pack_hello", "is_welcome",
-           "CAN_MTU", "HELLO_MAGIC", "HELLO_VERSION", "HELLO_OWN_ECHO", "WELCOME_MAGIC"]
+__all__ = [
+    "CAN_MTU",
+    "HELLO_MAGIC",
+    "HELLO_OWN_ECHO",
+    "HELLO_VERSION",
+    "WELCOME_MAGIC",
+    "GaitsyncBus",
+    "is_welcome",
+    "pack_frame",
+    "pack_hello",
+    "unpack_frame",
+]
 
 # linux/can.h
 CAN_EFF_FLAG = 0x80000000

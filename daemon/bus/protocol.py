@@ -25,8 +25,16 @@ import can
 import cantools
 
 __all__ = [
-    "DBC_PATH", "ROLES", "FUNCTION_CODES", "NMT_COMMANDS", "NMT_STATES", "VALVE_MODES",
-    "NodeIds", "Protocol", "ProtocolError", "load_dbc",
+    "DBC_PATH",
+    "FUNCTION_CODES",
+    "NMT_COMMANDS",
+    "NMT_STATES",
+    "ROLES",
+    "VALVE_MODES",
+    "NodeIds",
+    "Protocol",
+    "ProtocolError",
+    "load_dbc",
 ]
 
 DBC_PATH = pathlib.Path(__file__).resolve().parents[2] / "config" / "orthosis.dbc"
@@ -85,7 +93,7 @@ class NodeIds:
         return {role: getattr(self, role) for role in ROLES}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def load_dbc(path: str | None = None) -> cantools.database.can.Database:
     """The parsed DBC (cached); ``path`` defaults to config/orthosis.dbc."""
     return cantools.database.load_file(str(path or DBC_PATH), strict=True)

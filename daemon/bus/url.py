@@ -18,7 +18,7 @@ from typing import Any
 
 import can
 
-__all__ = ["SCHEMES", "BusUrlError", "parse_url", "open_bus"]
+__all__ = ["SCHEMES", "BusUrlError", "open_bus", "parse_url"]
 
 SCHEMES = ("unix", "socketcan", "virtual")
 _IFNAMSIZ = 16

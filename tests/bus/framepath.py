@@ -13,7 +13,6 @@ import itertools
 import time
 
 import pytest
-
 from conftest import Peer
 from peer import EFF, Member, fmt, frame
 

@@ -9,7 +9,7 @@ from conftest import GAITSYNC
 
 
 def test_bench_bus_json_has_the_documented_keys():
-    proc = subprocess.run([*GAITSYNC, "bench", "bus", "--json", "--frames", "3000",
+    proc = subprocess.run(check=False, args=[*GAITSYNC, "bench", "bus", "--json", "--frames", "3000",
                            "--latency-frames", "200", "--period-us", "500", "--repeat", "1"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import pytest
-
 from gaitsync._ffi import ffi, lib
 from gaitsync.bus.budget import BudgetError, Rates, check, compute, frame_bits
 

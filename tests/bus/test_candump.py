@@ -9,7 +9,6 @@ import sys
 import time
 
 import can
-
 from conftest import _readline
 from gaitsync.bus.protocol import DBC_PATH, Protocol
 

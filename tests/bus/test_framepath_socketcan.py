@@ -4,9 +4,8 @@ without CAN the tests skip with the reason; the QEMU VM runs the C frame-path ch
 on the real kernel's vcan (tests/bus/test_socketcan_vm.py)."""
 from __future__ import annotations
 
-import pytest
-
 import envskip
+import pytest
 from framepath import FramePathTests
 
 

@@ -12,12 +12,11 @@ import time
 
 import can
 import pytest
-
 from conftest import GAITSYNC, HubProcess, Peer
-from peer import fmt, frame
 from gaitsync._ffi import GsError, lib
 from gaitsync.bus.cbus import CBus
 from gaitsync.bus.plugin import is_welcome, pack_hello
+from peer import fmt
 
 FRAME = struct.Struct("=IB3x8s")
 
@@ -76,7 +75,7 @@ def test_hub_restart_members_see_a_clean_error_and_reconnect(sock_dir):
 
 
 def test_second_hub_on_a_live_socket_is_refused(hub):
-    proc = subprocess.run([*GAITSYNC, "bus", "--socket", hub.path], capture_output=True,
+    proc = subprocess.run(check=False, args=[*GAITSYNC, "bus", "--socket", hub.path], capture_output=True,
                           text=True, timeout=20)
     assert proc.returncode == 2
     assert "another hub is running" in proc.stderr
@@ -97,14 +96,14 @@ def test_bad_arguments_are_one_line_errors(sock_dir):
                        (["--socket", "x" * 200], "socket path")):
         argv = ["--socket", os.path.join(sock_dir, "b.sock")] + args if args[0] != "--socket" \
             else args
-        proc = subprocess.run([*GAITSYNC, "bus", *argv], capture_output=True, text=True,
+        proc = subprocess.run(check=False, args=[*GAITSYNC, "bus", *argv], capture_output=True, text=True,
                               timeout=20)
         assert proc.returncode == 2, proc.stderr
         assert word in proc.stderr
 
 
 def test_help_documents_the_url_grammar():
-    proc = subprocess.run([*GAITSYNC, "bus", "--help"], capture_output=True, text=True,
+    proc = subprocess.run(check=False, args=[*GAITSYNC, "bus", "--help"], capture_output=True, text=True,
                           timeout=20)
     for word in ("unix:PATH", "socketcan:IFNAME", "virtual:CHANNEL", "examples:"):
         assert word in proc.stdout
@@ -141,7 +140,7 @@ def test_flooding_member_does_not_starve_the_others(inproc_hub):
     assert elapsed < 5.0
     assert sent > 10_000, flood_out
     assert last[0] == 0x081
-    silent_stats = [m for m in stats["per_member"] if m["serial"] == 2][0]
+    silent_stats = next(m for m in stats["per_member"] if m["serial"] == 2)
     assert silent_stats["dropped"] > 0
     assert stats["dropped"] >= silent_stats["dropped"]
     assert silent.counters["rx_error_frames"] == 1
@@ -341,7 +340,7 @@ def test_default_tick_traffic_on_the_wire_is_the_budget(inproc_hub):
 def test_a_path_that_is_not_a_socket_is_refused(sock_dir):
     path = os.path.join(sock_dir, "file")
     open(path, "w").close()
-    proc = subprocess.run([*GAITSYNC, "bus", "--socket", path], capture_output=True, text=True,
+    proc = subprocess.run(check=False, args=[*GAITSYNC, "bus", "--socket", path], capture_output=True, text=True,
                           timeout=20)
     assert proc.returncode == 2 and "not a socket" in proc.stderr
     assert os.path.isfile(path), "nothing is lost"

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import can
 import pytest
-
 from gaitsync.bus.protocol import NodeIds, Protocol, ProtocolError
 from gaitsync.bus.url import BusUrlError, open_bus, parse_url
 
