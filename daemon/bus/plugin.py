@@ -27,8 +27,18 @@ from typing import Any
 
 import can
 
-__all__ = ["GaitsyncBus", "pack_frame", "unpack_frame", "pack_hello",
-           "CAN_MTU", "HELLO_MAGIC", "HELLO_VERSION", "HELLO_OWN_ECHO"]
+__all__ = [
+    "CAN_MTU",
+    "HELLO_MAGIC",
+    "HELLO_OWN_ECHO",
+    "HELLO_VERSION",
+    "WELCOME_MAGIC",
+    "GaitsyncBus",
+    "is_welcome",
+    "pack_frame",
+    "pack_hello",
+    "unpack_frame",
+]
 
 # linux/can.h
 CAN_EFF_FLAG = 0x80000000
@@ -43,8 +53,13 @@ _FRAME = struct.Struct("=IB3x8s")          # struct can_frame: can_id, len, pad*
 HELLO_MAGIC = 0x42485347                    # "GSHB" little-endian
 HELLO_VERSION = 1
 HELLO_OWN_ECHO = 1
+WELCOME_MAGIC = 0x57485347                  # "GSHW": the hub's answer to a hello
+WELCOME_TIMEOUT_S = 2.0
 _HELLO = struct.Struct("=IHHI")
 _FILTER = struct.Struct("=II")
+_TIMESPEC = struct.Struct("=qq")
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+_ANC = socket.CMSG_SPACE(_TIMESPEC.size)
 MAX_FILTERS = 32                            # GS_MAX_CAN_FILTERS
 
 
@@ -102,6 +117,11 @@ def pack_hello(filters: Sequence[dict] | None, own_echo: bool) -> bytes:
     return head + b"".join(_FILTER.pack(i, m) for i, m in pairs)
 
 
+def is_welcome(raw: bytes) -> bool:
+    """The hub's 12-byte answer to a hello (gs_hub_welcome_t)."""
+    return len(raw) == _HELLO.size and _HELLO.unpack(raw)[0] == WELCOME_MAGIC
+
+
 class GaitsyncBus(can.BusABC):
     """A python-can bus on the gaitsync userspace hub (AF_UNIX SOCK_SEQPACKET)."""
 
@@ -118,7 +138,14 @@ class GaitsyncBus(can.BusABC):
         self._sock = self._connect()
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         self._hello_sent = False
-        self._send_hello()
+        try:
+            self._send_hello()
+            self._wait_welcome()
+        except can.CanInitializationError:
+            self._sock.close()
+            self._sock = None
+            self._is_shutdown = True        # nothing for BusABC to shut down
+            raise
 
     def _connect(self) -> socket.socket:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -130,6 +157,9 @@ class GaitsyncBus(can.BusABC):
                 f"no gaitsync hub at {self._path}: {exc.strerror or exc}",
                 error_code=exc.errno) from None
         sock.setblocking(False)
+        # kernel receive stamps (when the hub queued the frame), as python-can's
+        # socketcan interface does
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
         return sock
 
     def _send_hello(self) -> None:
@@ -137,8 +167,34 @@ class GaitsyncBus(can.BusABC):
             self._sock.send(pack_hello(self._hub_filters, self._own_echo))
         except OSError as exc:
             raise can.CanInitializationError(
-                f"gaitsync hub {self._path}: hello failed: {exc.strerror or exc}") from None
+                f"gaitsync hub {self._path} refused the connection (full?): "
+                f"{exc.strerror or exc}") from None
         self._hello_sent = True
+
+    def _wait_welcome(self) -> None:
+        # Once the hub answers, this member is subscribed with its filters (as a bound
+        # vcan socket is); frames before the answer predate the filters: dropped.
+        deadline = time.monotonic() + WELCOME_TIMEOUT_S
+        while True:
+            remaining = deadline - time.monotonic()
+            ready = select.select([self._sock], [], [], max(0.0, remaining))[0]
+            if not ready:
+                self._sock.close()
+                raise can.CanInitializationError(
+                    f"gaitsync hub {self._path} did not answer within {WELCOME_TIMEOUT_S} s")
+            try:
+                raw = self._sock.recv(256)
+            except BlockingIOError:
+                continue
+            except OSError as exc:
+                raise can.CanInitializationError(
+                    f"gaitsync hub {self._path} refused the connection (full?): "
+                    f"{exc.strerror or exc}") from None
+            if not raw:
+                raise can.CanInitializationError(
+                    f"gaitsync hub {self._path} refused the connection (full?)")
+            if is_welcome(raw):
+                return
 
     def _apply_filters(self, filters: Sequence[dict] | None) -> None:
         # The hub filters (kernel-filter semantics); python-can re-checks in software,
@@ -159,7 +215,7 @@ class GaitsyncBus(can.BusABC):
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             try:
-                raw = self._sock.recv(256)
+                raw, anc, _flags, _addr = self._sock.recvmsg(256, _ANC)
             except BlockingIOError:
                 remaining = None if deadline is None else deadline - time.monotonic()
                 if remaining is not None and remaining <= 0:
@@ -175,10 +231,18 @@ class GaitsyncBus(can.BusABC):
                 raise self._gone(exc.strerror or str(exc)) from None
             if not raw:
                 raise self._gone("connection closed")
+            if is_welcome(raw):
+                continue                     # answer to a later hello (set_filters)
             if len(raw) != CAN_MTU:
                 raise can.CanOperationError(
                     f"gaitsync hub {self._path} sent {len(raw)} bytes, not a struct can_frame")
-            return unpack_frame(raw, time.time(), self.channel), False
+            stamp = None
+            for level, kind, data in anc:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                    sec, nsec = _TIMESPEC.unpack(data[:_TIMESPEC.size])
+                    stamp = sec + nsec * 1e-9
+            return unpack_frame(raw, stamp if stamp is not None else time.time(),
+                                self.channel), False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._sock is None:

@@ -12,12 +12,11 @@ import time
 
 import can
 import pytest
-
 from conftest import GAITSYNC, HubProcess, Peer
-from peer import fmt, frame
 from gaitsync._ffi import GsError, lib
 from gaitsync.bus.cbus import CBus
-from gaitsync.bus.plugin import pack_hello
+from gaitsync.bus.plugin import is_welcome, pack_hello
+from peer import fmt
 
 FRAME = struct.Struct("=IB3x8s")
 
@@ -51,18 +50,32 @@ def test_hub_restart_members_see_a_clean_error_and_reconnect(sock_dir):
     hub.proc.kill()
     hub.proc.wait()
     assert os.path.exists(path)
+    hub = HubProcess(path)                           # replaces the stale file
+    c = CBus(f"unix:{path}", filters=[(0x321, 0x7FF)], own_echo=True)
+    hub.proc.kill()
+    hub.proc.wait()
+    with pytest.raises(GsError, match="GS_E_CLOSED"):
+        c.read(1.0)
+    with pytest.raises(GsError, match="GS_E_IO"):
+        c.reopen()                                   # nobody listens (stale file)
     hub = HubProcess(path)
     try:
-        with can.Bus(interface="gaitsync", channel=path) as py, CBus(f"unix:{path}") as c:
+        c.reopen()                                   # same URL, filters, echo
+        with can.Bus(interface="gaitsync", channel=path) as py:
             c.write(0x321, b"\x05")
             msg = py.recv(2.0)
             assert (msg.arbitration_id, bytes(msg.data)) == (0x321, b"\x05")
+            assert c.read(2.0)[:3] == (0x321, 1, b"\x05")      # own echo kept
+            py.send(can.Message(arbitration_id=0x322, is_extended_id=False, data=b"\x01"))
+            py.send(can.Message(arbitration_id=0x321, is_extended_id=False, data=b"\x02"))
+            assert c.read(2.0)[:3] == (0x321, 1, b"\x02")      # filter kept
     finally:
+        c.close()
         assert hub.stop(signal.SIGINT)[0] == 0
 
 
 def test_second_hub_on_a_live_socket_is_refused(hub):
-    proc = subprocess.run([*GAITSYNC, "bus", "--socket", hub.path], capture_output=True,
+    proc = subprocess.run(check=False, args=[*GAITSYNC, "bus", "--socket", hub.path], capture_output=True,
                           text=True, timeout=20)
     assert proc.returncode == 2
     assert "another hub is running" in proc.stderr
@@ -83,14 +96,14 @@ def test_bad_arguments_are_one_line_errors(sock_dir):
                        (["--socket", "x" * 200], "socket path")):
         argv = ["--socket", os.path.join(sock_dir, "b.sock")] + args if args[0] != "--socket" \
             else args
-        proc = subprocess.run([*GAITSYNC, "bus", *argv], capture_output=True, text=True,
+        proc = subprocess.run(check=False, args=[*GAITSYNC, "bus", *argv], capture_output=True, text=True,
                               timeout=20)
         assert proc.returncode == 2, proc.stderr
         assert word in proc.stderr
 
 
 def test_help_documents_the_url_grammar():
-    proc = subprocess.run([*GAITSYNC, "bus", "--help"], capture_output=True, text=True,
+    proc = subprocess.run(check=False, args=[*GAITSYNC, "bus", "--help"], capture_output=True, text=True,
                           timeout=20)
     for word in ("unix:PATH", "socketcan:IFNAME", "virtual:CHANNEL", "examples:"):
         assert word in proc.stdout
@@ -127,7 +140,7 @@ def test_flooding_member_does_not_starve_the_others(inproc_hub):
     assert elapsed < 5.0
     assert sent > 10_000, flood_out
     assert last[0] == 0x081
-    silent_stats = [m for m in stats["per_member"] if m["serial"] == 2][0]
+    silent_stats = next(m for m in stats["per_member"] if m["serial"] == 2)
     assert silent_stats["dropped"] > 0
     assert stats["dropped"] >= silent_stats["dropped"]
     assert silent.counters["rx_error_frames"] == 1
@@ -171,12 +184,27 @@ def test_exact_struct_can_frame_bytes_are_forwarded(inproc_hub):
     assert b.recv(64) == raw
     # a hello later changes the member's filters
     b.send(pack_hello([{"can_id": 0x10, "can_mask": 0x7F0}], False))
-    time.sleep(0.1)
+    assert is_welcome(b.recv(64)), "the hub answers a hello"
     a.send(FRAME.pack(0x20, 1, b"x" + b"\0" * 7))
     a.send(FRAME.pack(0x15, 1, b"y" + b"\0" * 7))
     assert FRAME.unpack(b.recv(64))[0] == 0x15
     a.close()
     b.close()
+
+
+def test_error_frames_reach_members_only_in_the_subscribed_classes(inproc_hub):
+    # as CAN_RAW_ERR_FILTER = GS_CAN_ERR_CLASSES on a gs_can SocketCAN socket
+    h = inproc_hub()
+    a, rx = raw_member(h.path), CBus(f"unix:{h.path}")
+    time.sleep(0.1)
+    a.send(FRAME.pack(0x20000000 | 0x008, 8, bytes(8)))     # CAN_ERR_PROT: not subscribed
+    a.send(FRAME.pack(0x20000000 | 0x040, 8, bytes(8)))     # CAN_ERR_BUSOFF
+    a.send(FRAME.pack(0x123, 0, bytes(8)))
+    assert rx.read(2.0)[0] == 0x123
+    assert rx.counters["rx_error_frames"] == 1
+    assert rx.counters["err_flags"] == lib.GS_CAN_ERR_BUSOFF
+    a.close()
+    rx.close()
 
 
 def test_c_transport_errors():
@@ -258,8 +286,78 @@ def test_plugin_constants_match_the_c_header():
     assert plugin.HELLO_VERSION == lib.GS_HUB_HELLO_VERSION
     assert plugin.HELLO_OWN_ECHO == lib.GS_HUB_HELLO_OWN_ECHO
     assert plugin.MAX_FILTERS == lib.GS_MAX_CAN_FILTERS
+    assert plugin.WELCOME_MAGIC == lib.GS_HUB_WELCOME_MAGIC
     assert len(pack_hello([], False)) == lib.GS_HUB_HELLO_HEAD
 
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__]))
+
+
+def test_receive_stamps_are_when_the_hub_queued_the_frame(inproc_hub):
+    h = inproc_hub()
+    url = f"unix:{h.path}"
+    with CBus(url) as tx, CBus(url) as rx, can.Bus(interface="gaitsync", channel=h.path) as py:
+        t0, w0 = lib.gs_can_now_ns(), time.time()
+        tx.write(0x55, b"\x01")
+        time.sleep(0.05)                       # the frames wait in the queues
+        t1, w1 = lib.gs_can_now_ns(), time.time()
+        got = rx.read(1.0)
+        msg = py.recv(1.0)
+    assert t0 <= got[3] <= t1, "stamp is the queueing time, not the (later) read"
+    assert t1 - got[3] > 30_000_000
+    assert w0 - 0.002 <= msg.timestamp <= w1
+
+
+def test_default_tick_traffic_on_the_wire_is_the_budget(inproc_hub):
+    """The protocol's cyclic traffic through the hub in wire mode occupies exactly the
+    bits per tick that gaitsync.bus.budget computes (same worst-case length)."""
+    from gaitsync.bus.budget import compute
+    from gaitsync.bus.protocol import Protocol
+    proto = Protocol()
+    h = inproc_hub(bitrate=1_000_000)
+    ticks = 200
+    with can.Bus(interface="gaitsync", channel=h.path) as bus:
+        for k in range(ticks):
+            frames = [proto.sync(k % 240 + 1), proto.enc_tpdo("l", 1.0), proto.enc_tpdo("r", 2.0),
+                      proto.load_tpdo("l", 3.0), proto.load_tpdo("r", 4.0),
+                      proto.valve_rpdo("l", 5000, "HOLD", k), proto.valve_rpdo("r", 5000, "HOLD", k)]
+            if k % 10 == 0:
+                frames.append(proto.insole_tpdo(1, 2, 3, 4, True, True))
+            if k % 100 == 0:
+                frames += [proto.heartbeat(r, 5) for r in (
+                    "controller", "enc_l", "enc_r", "load_l", "load_r", "valve_l", "valve_r",
+                    "insole")]
+            for f in frames:
+                bus.send(f)
+            time.sleep(0.001)
+        time.sleep(0.2)
+    stats = h.stop()
+    assert stats["wire_dropped"] == 0
+    assert stats["wire_bits"] / ticks == pytest.approx(compute().bits_per_tick, abs=1e-9)
+
+
+def test_a_path_that_is_not_a_socket_is_refused(sock_dir):
+    path = os.path.join(sock_dir, "file")
+    open(path, "w").close()
+    proc = subprocess.run(check=False, args=[*GAITSYNC, "bus", "--socket", path], capture_output=True, text=True,
+                          timeout=20)
+    assert proc.returncode == 2 and "not a socket" in proc.stderr
+    assert os.path.isfile(path), "nothing is lost"
+
+
+def test_a_full_hub_refuses_the_next_member_cleanly(inproc_hub):
+    h = inproc_hub()
+    members = [CBus(f"unix:{h.path}") for _ in range(lib.GS_MAX_HUB_MEMBERS)]
+    try:
+        with pytest.raises(GsError, match="GS_E_IO"):
+            CBus(f"unix:{h.path}")
+        with pytest.raises(can.CanInitializationError, match="refused the connection"):
+            can.Bus(interface="gaitsync", channel=h.path)
+        members[0].write(0x42, b"\x01")
+        assert members[-1].read(2.0)[0] == 0x42
+    finally:
+        for m in members:
+            m.close()
+    stats = h.stop()
+    assert stats["rejected"] == 2
