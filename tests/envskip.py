@@ -43,7 +43,7 @@ def can_vm_or_skip() -> pathlib.Path:
         pytest.skip("already inside the CAN VM (run-can-vm.sh --host-root): no nested VM")
     cache = pathlib.Path(os.environ.get("GS_CAN_VM_CACHE", _ROOT / ".cache" / "can-vm"))
     proc = subprocess.run(["bash", str(CAN_VM_PREPARE)], capture_output=True, text=True,
-                          timeout=900)
+                          timeout=900, check=False)
     if proc.returncode == CAN_VM_CANNOT_INSTALL:
         lines = proc.stderr.strip().splitlines()
         pytest.skip(f"CAN VM unavailable: {lines[-1] if lines else 'cannot install'}")
@@ -63,7 +63,7 @@ def _vcan0_ready() -> str | None:
         return "no vcan0 and cannot create it (needs root and iproute2)"
     for cmd in (["modprobe", "vcan"], [ip, "link", "add", "dev", "vcan0", "type", "vcan"],
                 [ip, "link", "set", "vcan0", "up"]):
-        subprocess.run(cmd, capture_output=True, timeout=30)
+        subprocess.run(cmd, capture_output=True, timeout=30, check=False)
     if not pathlib.Path("/sys/class/net/vcan0").exists():
         return "no vcan0: the kernel has AF_CAN but `ip link add vcan0 type vcan` failed"
     return None
@@ -84,7 +84,7 @@ def fuzz_toolchain_or_skip() -> str:
     """Install (once) clang + libclang-rt-dev and return the clang to use; skip only
     where the toolchain cannot be installed (install-toolchain.sh exit status 3)."""
     proc = subprocess.run(["bash", str(FUZZ_TOOLCHAIN)], capture_output=True, text=True,
-                          timeout=900)
+                          timeout=900, check=False)
     if proc.returncode == 3:
         lines = proc.stderr.strip().splitlines()
         pytest.skip(lines[-1] if lines else "the libFuzzer toolchain cannot be installed")

@@ -13,8 +13,10 @@ reruns those checks on each place a bus can be (python-can's back2back pattern):
 - TestFramePathUnixHub: `unix:PATH` against `gaitsync bus --socket PATH` on this host.
 
 The Python-level frame-path class (tests/bus/framepath.py: python-can and cffi members
-in separate processes) runs natively on vcan0 too (TestFramePathSocketCAN); in the VM
-there is no Python (BusyBox only), which is why the C program carries the checks there.
+in separate processes) runs natively on vcan0 too (TestFramePathSocketCAN). In the
+normal suite the VM has no Python (BusyBox only; Python under TCG is ~20x slower),
+which is why the C program carries the checks there; `make test-socketcan-vm` runs
+TestFramePathNative and TestFramePathSocketCAN inside the VM on the host's files.
 """
 from __future__ import annotations
 
@@ -24,17 +26,17 @@ import re
 import subprocess
 import sys
 import time
-
-import pytest
+from typing import ClassVar
 
 import envskip
+import pytest
 from framepath import FramePathTests
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 VM = ROOT / "tests" / "vm"
 CHECKS = ["api_errors", "roundtrip", "filters", "own_echo", "join_leave", "wait",
           "error_frames", "drops", "link_events"]
-LINE = re.compile(r"^TEST (\S+) (PASS|FAIL|SKIP) ?(.*)$", re.M)
+LINE = re.compile(r"^TEST (\S+) (PASS|FAIL|SKIP) ?(.*)$", re.MULTILINE)
 
 
 @pytest.fixture(scope="session")
@@ -45,7 +47,7 @@ def frame_path_binary(tmp_path_factory) -> pathlib.Path:
     sources = [VM / "can_frame_path_test.c", *sorted(csrc.glob("gs_can*.c")), csrc / "gs_hub.c"]
     cmd = ["gcc", "-static", "-std=c11", "-D_GNU_SOURCE", "-O2", "-Wall", "-Wextra", "-Werror",
            f"-I{csrc}", "-o", str(out), *map(str, sources), "-lm", "-lpthread"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, f"building the frame-path checks failed:\n{proc.stderr}"
     return out
 
@@ -58,11 +60,9 @@ class FramePathChecks:
     """Every check of can_frame_path_test.c on one bus; subclasses provide `run_checks`."""
 
     #: checks this bus cannot do, with why (must be reported SKIP by the program)
-    skipped_here: dict[str, str] = {}
+    skipped_here: ClassVar[dict[str, str]] = {}
     #: checks the program may skip here for lack of a right (its reason is shown)
-    may_skip: frozenset[str] = frozenset()
-    #: known differences from SocketCAN still to fix: check name -> reason
-    known_differences: dict[str, str] = {}
+    may_skip: ClassVar[frozenset[str]] = frozenset()
 
     def run_checks(self, binary: pathlib.Path, tmp: pathlib.Path) -> str:
         raise NotImplementedError
@@ -89,8 +89,6 @@ class FramePathChecks:
             pytest.skip(f"{check}: {self.skipped_here[check]}")
         if verdict == "SKIP" and check in self.may_skip:
             pytest.skip(f"{check}: {detail}")
-        if verdict == "FAIL" and check in self.known_differences:
-            pytest.xfail(f"{self.known_differences[check]} ({detail})")
         assert verdict == "PASS", f"{check}: {verdict} {detail}"
 
 
@@ -101,7 +99,7 @@ class TestFramePathVM(FramePathChecks):
         envskip.can_vm_or_skip()
         proc = subprocess.run(
             ["bash", str(VM / "run-can-vm.sh"), "--timeout", "100", str(binary), "socketcan:vcan0"],
-            capture_output=True, text=True, timeout=130)
+            capture_output=True, text=True, timeout=130, check=False)
         output = proc.stdout + proc.stderr
         # Exit status = number of failed checks (the per-check tests say which);
         # 124..126 = the VM itself failed.
@@ -118,25 +116,22 @@ class TestFramePathVM(FramePathChecks):
 class TestFramePathNative(FramePathChecks):
     """socketcan:vcan0 on this host's kernel (where it has SocketCAN)."""
 
-    may_skip = frozenset({"link_events"})   # creating interfaces needs CAP_NET_ADMIN
+    # creating interfaces (link_events) needs CAP_NET_ADMIN
+    may_skip: ClassVar[frozenset[str]] = frozenset({"link_events"})
 
     def run_checks(self, binary, tmp):
         envskip.vcan0_or_skip()
         proc = subprocess.run([str(binary), "socketcan:vcan0"], capture_output=True, text=True,
-                              timeout=120)
+                              timeout=120, check=False)
         return proc.stdout + proc.stderr
 
 
 class TestFramePathUnixHub(FramePathChecks):
     """unix:PATH through `gaitsync bus`: the same checks as on the kernel's vcan."""
 
-    skipped_here = {"link_events": "network interface events are SocketCAN's; the hub going "
-                                   "away is test_hub.py::test_hub_restart_members_see_a_clean_error_and_reconnect"}
-
-    known_differences = {
-        "error_frames": "the hub delivers every error class; a SocketCAN socket subscribes "
-                        "only to GS_CAN_ERR_CLASSES (CAN_RAW_ERR_FILTER), so protocol "
-                        "errors reach hub members but not kernel sockets",
+    skipped_here: ClassVar[dict[str, str]] = {
+        "link_events": "network interface events are SocketCAN's; the hub going away is "
+                       "test_hub.py::test_hub_restart_members_see_a_clean_error_and_reconnect",
     }
 
     def run_checks(self, binary, tmp):
@@ -151,7 +146,7 @@ class TestFramePathUnixHub(FramePathChecks):
                 assert time.monotonic() < deadline, "the hub did not create its socket in 20 s"
                 time.sleep(0.05)
             proc = subprocess.run([str(binary), f"unix:{sock}"], capture_output=True, text=True,
-                                  timeout=120)
+                                  timeout=120, check=False)
             return proc.stdout + proc.stderr
         finally:
             hub.terminate()

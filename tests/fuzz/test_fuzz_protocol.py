@@ -14,7 +14,6 @@ import subprocess
 import sys
 
 import cantools
-
 import envskip
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -32,9 +31,11 @@ def test_frame_decoder_survives_fuzzing(tmp_path):
     out = tmp_path / "fuzz"
     proc = subprocess.run(["bash", str(FUZZ / "run-fuzz.sh"), "--seconds", str(FUZZ_SECONDS),
                            "--out", str(out), str(seeds)],
-                          capture_output=True, text=True, timeout=FUZZ_SECONDS + 240)
+                          capture_output=True, text=True, timeout=FUZZ_SECONDS + 240,
+                          check=False)
     log = proc.stdout + proc.stderr
-    crashes = sorted(out.glob("crash-*")) + sorted(out.glob("timeout-*")) + sorted(out.glob("oom-*"))
+    crashes = [*sorted(out.glob("crash-*")), *sorted(out.glob("timeout-*")),
+               *sorted(out.glob("oom-*"))]
     findings = "\n".join(f"{c.name}: {c.read_bytes().hex()}" for c in crashes)
     assert proc.returncode == 0 and not crashes, (
         f"fuzzing found a problem (exit {proc.returncode}); inputs:\n{findings}\n"
