@@ -28,7 +28,7 @@ test: build
 
 # The SocketCAN test classes (C checks and the Python cross-process class) run on
 # bookworm's kernel in QEMU, over a read-only 9p share of this machine (slow under
-# TCG: ~2 min). `make test` already runs the C checks in the VM.
+# TCG: ~2 min 10 s). `make test` already runs the C checks in the VM.
 test-socketcan-vm: build
 	bash tests/vm/prepare-can-vm.sh
 	bash tests/vm/run-can-vm.sh --host-root --timeout 900 $(VPY) -m pytest -q -p no:cacheprovider \

@@ -66,6 +66,10 @@ ip link set vcan0 up || die "ip link set vcan0 up failed"
 set --
 while IFS= read -r a; do set -- "$@" "$a"; done < /args
 if [ -f /host-root ]; then
+    # Python runs ~20x slower under TCG: give sockets the queue (4 MiB, ~5000 CAN
+    # frames) that a reader at native speed would not need.
+    echo 4194304 > /proc/sys/net/core/rmem_default
+    echo 4194304 > /proc/sys/net/core/rmem_max
     load modules-9p.order
     mount -t 9p -o trans=virtio,version=9p2000.L,ro,msize=524288,cache=loose hostroot /host \
         || die "mounting the host's / over 9p failed"
