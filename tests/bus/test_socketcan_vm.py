@@ -34,8 +34,8 @@ from framepath import FramePathTests
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 VM = ROOT / "tests" / "vm"
-CHECKS = ["api_errors", "roundtrip", "filters", "own_echo", "join_leave", "wait",
-          "error_frames", "drops", "link_events"]
+CHECKS = ["api_errors", "roundtrip", "filters", "controller_filters", "own_echo", "join_leave",
+          "wait", "error_frames", "drops", "link_events"]
 LINE = re.compile(r"^TEST (\S+) (PASS|FAIL|SKIP) ?(.*)$", re.MULTILINE)
 
 
@@ -44,7 +44,8 @@ def frame_path_binary(tmp_path_factory) -> pathlib.Path:
     """The check program, static so that it runs in the VM's BusyBox userland."""
     out = tmp_path_factory.mktemp("can_frame_path") / "can_frame_path_test"
     csrc = ROOT / "csrc"
-    sources = [VM / "can_frame_path_test.c", *sorted(csrc.glob("gs_can*.c")), csrc / "gs_hub.c"]
+    sources = [VM / "can_frame_path_test.c", *sorted(csrc.glob("gs_can*.c")),
+               *(csrc / f for f in ("gs_hub.c", "gs_protocol.c", "gs_orthosis.c"))]
     cmd = ["gcc", "-static", "-std=c11", "-D_GNU_SOURCE", "-O2", "-Wall", "-Wextra", "-Werror",
            f"-I{csrc}", "-o", str(out), *map(str, sources), "-lm", "-lpthread"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)

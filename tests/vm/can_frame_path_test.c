@@ -14,7 +14,8 @@
  * (the hub registers a member asynchronously); checks never send it otherwise and
  * receivers skip it.
  *
- * Built static (gcc -static) with csrc/gs_can*.c; see tests/bus/test_socketcan_vm.py.
+ * Built static (gcc -static) with csrc/gs_can*.c, gs_hub.c, gs_protocol.c and gs_orthosis.c;
+ * see tests/bus/test_socketcan_vm.py.
  */
 #include <errno.h>
 #include <stdarg.h>
@@ -28,6 +29,8 @@
 #include <linux/can/error.h>
 
 #include "gs_can.h"
+#include "gs_orthosis.h"
+#include "gs_protocol.h"
 
 #define PROBE_ID 0x7FFu
 #define RX_TIMEOUT_NS 2000000000ll /* a frame that is coming arrives within 2 s */
@@ -291,6 +294,21 @@ static int same_frame(const struct can_frame *a, const struct can_frame *b)
     return memcmp(a, b, sizeof *a) == 0;
 }
 
+/* Member i received exactly frames want[0..n), in order, all bytes identical. */
+static int expect_frames(ctx_t *c, int i, const struct can_frame *want, long n)
+{
+    CHECK(c->sink[i].n == n, "member %c received %ld frames, expected %ld", 'a' + i, c->sink[i].n,
+          n);
+    for (long k = 0; k < n; k++) {
+        char w[40], g[40];
+        describe(w, sizeof w, &want[k]);
+        describe(g, sizeof g, &c->sink[i].frames[k]);
+        CHECK(same_frame(&c->sink[i].frames[k], &want[k]), "member %c frame %ld: expected %s "
+              "got %s", 'a' + i, k, w, g);
+    }
+    return PASSED;
+}
+
 /* Every frame arrives, in order, bytes identical, with monotonic stamps inside the
  * send/receive window; a member without own-echo gets none of its own frames. */
 static int check_roundtrip(ctx_t *c)
@@ -373,16 +391,66 @@ static int check_filters(ctx_t *c)
     sink_until(&c->sink[1], n_want, RX_TIMEOUT_NS);
     sink_poll(&c->sink[1]); /* an extra frame would have arrived before c's last one */
     CHECK(c->sink[2].n == n_sent, "unfiltered member received %ld of %ld", c->sink[2].n, n_sent);
-    CHECK(c->sink[1].n == n_want, "filtered member received %ld frames, expected %ld",
-          c->sink[1].n, n_want);
-    for (long i = 0; i < n_want; i++) {
-        char w[40], g[40];
-        describe(w, sizeof w, &want[i]);
-        describe(g, sizeof g, &c->sink[1].frames[i]);
-        CHECK(same_frame(&c->sink[1].frames[i], &want[i]), "filtered frame %ld: expected %s got %s",
-              i, w, g);
-    }
+    TRY(expect_frames(c, 1, want, n_want));
     return say(c, PASSED, "sent=%ld matched=%ld (0x100/0x7F0, 0x181, EFF 0x200 exact)", n_sent,
+               n_want);
+}
+
+/* The controller's own receive filters (gs_protocol_controller_filters, default node
+ * ids): of every base id, the controller member gets exactly the sensor TPDOs and
+ * the nodes' heartbeats and EMCYs, in order, and each decodes (gs_protocol_decode
+ * = 1); remote and extended frames with those ids, SYNC, NMT, valve RPDOs, its own
+ * heartbeat / EMCY and foreign ids stay out. */
+static int check_controller_filters(ctx_t *c)
+{
+    static gs_protocol_t p;
+    gs_protocol_nodes_t nodes;
+    gs_protocol_nodes_default(&nodes);
+    CHECK(gs_protocol_init(&p, &nodes) == GS_OK, "gs_protocol_init failed");
+    gs_can_filter_t filters[GS_MAX_CAN_FILTERS];
+    int n_filters = gs_protocol_controller_filters(&p, filters, GS_MAX_CAN_FILTERS - 1);
+    CHECK(n_filters > 0, "gs_protocol_controller_filters = %d", n_filters);
+    filters[n_filters++] = (gs_can_filter_t){PROBE_ID, CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG};
+    const long n_sent = 3 * PROBE_ID;
+    struct can_frame want[64];
+    long n_want = 0;
+    TRY(member(c, 0, NULL, 0, 0, 4, NULL));
+    TRY(member(c, 1, filters, (size_t)n_filters, 0, n_sent, NULL));
+    CHECK(settle(c, 0, 1, 1), "the controller member never saw a probe frame");
+    for (long k = 0; k < n_sent; k++) {
+        uint32_t sid = (uint32_t)(k / 3);
+        int kind = p.kind_of_id[sid], node = p.node_of_id[sid];
+        uint8_t len = kind == GS_MSG_ENC      ? GS_ORTHOSIS_ENC_L_TPDO_LENGTH
+                      : kind == GS_MSG_LOAD   ? GS_ORTHOSIS_LOAD_L_TPDO_LENGTH
+                      : kind == GS_MSG_INSOLE ? GS_ORTHOSIS_INSOLE_TPDO_LENGTH
+                      : kind == GS_MSG_EMCY   ? GS_ORTHOSIS_EMCY_CONTROLLER_LENGTH
+                                              : GS_ORTHOSIS_HB_CONTROLLER_LENGTH;
+        uint32_t flags = k % 3 == 1 ? CAN_RTR_FLAG : k % 3 == 2 ? CAN_EFF_FLAG : 0;
+        struct can_frame f = make_frame(sid | flags, len, (const uint8_t[8]){(uint8_t)k, 1, 2, 3});
+        int consumed = kind == GS_MSG_ENC || kind == GS_MSG_LOAD || kind == GS_MSG_INSOLE ||
+                       ((kind == GS_MSG_HB || kind == GS_MSG_EMCY) && node != GS_NODE_CONTROLLER);
+        if (consumed && flags == 0) {
+            CHECK(n_want < 64, "more consumed ids than expected");
+            want[n_want++] = f;
+        }
+        CHECK(send_retry(c, 0, &f, MB) == GS_OK, "gs_can_write id %X failed", (unsigned)f.can_id);
+        if ((k & 31) == 31)
+            poll_members(c, MB);
+    }
+    sink_until(&c->sink[1], n_want, RX_TIMEOUT_NS);
+    /* Anything extra would have come before the last wanted frame or right after. */
+    struct timespec pause = {0, 50000000};
+    nanosleep(&pause, NULL);
+    sink_poll(&c->sink[1]);
+    TRY(expect_frames(c, 1, want, n_want));
+    for (long i = 0; i < n_want; i++) {
+        gs_pd_t pd;
+        char g[40];
+        describe(g, sizeof g, &want[i]);
+        CHECK(gs_protocol_decode(&p, &want[i], &pd) == 1, "frame %s does not decode", g);
+    }
+    return say(c, PASSED, "sent=%ld (every base id as data, remote and extended) filters=%d "
+                          "received=%ld consumed frames, all decoded", n_sent, n_filters - 1,
                n_want);
 }
 
@@ -706,7 +774,8 @@ int main(int argc, char **argv)
         int (*fn)(ctx_t *);
     } checks[] = {
         {"api_errors", check_api_errors}, {"roundtrip", check_roundtrip},
-        {"filters", check_filters},       {"own_echo", check_own_echo},
+        {"filters", check_filters},       {"controller_filters", check_controller_filters},
+        {"own_echo", check_own_echo},
         {"join_leave", check_join_leave}, {"wait", check_wait},
         {"error_frames", check_error_frames}, {"drops", check_drops},
         {"link_events", check_link_events},
