@@ -82,7 +82,7 @@ typedef struct {
 /* Decoded process data of one frame. Fields not used by `kind` are zero / NaN. */
 typedef struct {
     int32_t kind;                  /* GS_MSG_* */
-    int32_t node;                  /* GS_NODE_* of the sender (NMT, SYNC, VALVE: controller's addressee, see below) */
+    int32_t node;                  /* GS_NODE_* of the sender; NMT, SYNC: CONTROLLER; VALVE: the valve addressed */
     int32_t side;                  /* GS_SIDE_* for per-leg messages, -1 otherwise */
     uint32_t status;               /* GS_PD_* flags */
     double value;                  /* ENC: joint angle, rad; LOAD: muscle force, N; NaN if invalid */
