@@ -7,11 +7,10 @@ import socket
 import struct
 
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
 from gaitsync.bus.cbus import CBus
 from gaitsync.bus.plugin import HELLO_MAGIC, is_welcome
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 HEAD = struct.Struct("=IHHI")
 
