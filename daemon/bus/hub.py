@@ -147,7 +147,10 @@ class Hub:
         self.close()
 
 
-def _report(hub: Hub, prev: dict | None) -> str:
+LOAD_WARN = 0.60     # sound-practice bus load limit (config/BUS_BUDGET.md)
+
+
+def _report(hub: Hub, prev: dict | None) -> tuple[str, dict]:
     s = hub.stats()
     line = (f"members {s['members']} (joined {s['joined']}, left {s['left']}, "
             f"garbage {s['garbage']}) frames in {s['frames_in']} delivered {s['deliveries']} "
@@ -158,6 +161,8 @@ def _report(hub: Hub, prev: dict | None) -> str:
         load = 100.0 * busy * 1e-9 / dt if dt > 0 else 0.0
         line += (f" | wire {hub.bitrate} bit/s load {load:.1f} % "
                  f"(frames {s['wire_frames']}, queue drops {s['wire_dropped']})")
+        if load > 100 * LOAD_WARN:
+            line += f" OVER {100 * LOAD_WARN:.0f} %"
     drops = [f"#{m['serial']}:{m['dropped']}" for m in s["per_member"] if m["dropped"]]
     if drops:
         line += " | drops per member " + " ".join(drops)

@@ -268,6 +268,21 @@ def test_cli_reports_bus_load(sock_dir):
     assert loads and max(loads) == pytest.approx(100 * 1.08 / 2.1, abs=25)
 
 
+def test_cli_flags_overload(sock_dir):
+    h = HubProcess(os.path.join(sock_dir, "o.sock"), "--bitrate", "125000", "--report", "0.4")
+    try:
+        with CBus(f"unix:{h.path}") as tx:
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                tx.write(0x100, b"\0" * 8)          # far more than 125 kbit/s can carry
+                time.sleep(0.0002)
+    finally:
+        rc, out, _ = h.stop()
+    assert rc == 0
+    assert "OVER 60 %" in out
+    assert "queue drops 0)" not in out.splitlines()[-1]
+
+
 def test_frame_bits_match_the_budget_formula():
     from gaitsync._ffi import ffi
     f = ffi.new("struct can_frame *")
