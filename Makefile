@@ -4,7 +4,7 @@ VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup build test demo bench clean
+.PHONY: setup build test demo bench clean codec test-socketcan-vm fuzz
 
 setup: $(STAMP)
 
@@ -18,8 +18,28 @@ $(STAMP): pyproject.toml setup.py
 build: setup
 	$(VPY) setup.py --quiet build_ext --inplace
 
+# Regenerate the C codec from the DBC (the one command; tests/bus/test_codegen.py
+# checks that the committed files are what it produces).
+codec: setup
+	$(VENV)/bin/cantools generate_c_source --database-name gs_orthosis -o csrc config/orthosis.dbc
+
 test: build
 	$(VPY) -m pytest -q
+
+# The SocketCAN test classes (C checks and the Python cross-process class) run on
+# bookworm's kernel in QEMU, over a read-only 9p share of this machine (slow under
+# TCG: ~2 min 10 s). `make test` already runs the C checks in the VM.
+test-socketcan-vm: build
+	bash tests/vm/prepare-can-vm.sh
+	bash tests/vm/run-can-vm.sh --host-root --timeout 900 $(VPY) -m pytest -q -p no:cacheprovider \
+	    tests/bus/test_socketcan_vm.py::TestFramePathNative \
+	    tests/bus/test_socketcan_vm.py::TestFramePathSocketCAN
+
+# Fuzz the CAN frame decoder longer than the suite's 20 s (corpus kept in .cache/fuzz).
+FUZZ_SECONDS ?= 300
+fuzz: setup
+	$(VPY) csrc/fuzz/make_seeds.py .cache/fuzz/seeds
+	bash csrc/fuzz/run-fuzz.sh --seconds $(FUZZ_SECONDS) .cache/fuzz/seeds
 
 demo: build
 	$(VENV)/bin/gaitsync demo --out demo-out

@@ -1,4 +1,4 @@
-/* The CAN hardware contract: open a bus by URL, read and write
+/* GS_CDEF — the CAN hardware contract: open a bus by URL, read and write
  * `struct can_frame` without blocking, with receive timestamps, drop counters and
  * latched error flags. One file per transport implements it:
  *   gs_can_socketcan.c  "socketcan:IFNAME"  (can0, vcan0; raw socket)
@@ -35,7 +35,7 @@ typedef struct {
 /* A received frame and when it arrived. */
 typedef struct {
     struct can_frame frame;        /* exact SocketCAN frame bytes */
-    uint64_t t_ns;                 /* receive time, CLOCK_MONOTONIC, ns */
+    uint64_t t_ns;                 /* receive time, CLOCK_MONOTONIC, ns (kernel stamp: when the frame was queued for this socket) */
 } gs_can_rx_t;
 
 /* An open bus. Caller-owned; gs_can_open fills it. */
@@ -51,6 +51,8 @@ typedef struct {
     uint64_t rx_error_frames;      /* error frames seen (SocketCAN) */
     uint64_t rx_malformed;         /* reads that were not a whole struct can_frame */
     uint32_t err_flags;            /* GS_CAN_ERR_* latched since last clear */
+    uint32_t n_filters;            /* receive filters it was opened with (for gs_can_reopen) */
+    gs_can_filter_t filters[GS_MAX_CAN_FILTERS]; /* those filters */
 } gs_can_bus_t;
 
 /* Open the bus named by url ("socketcan:can0", "unix:/run/gaitsync/can0.sock").
@@ -64,6 +66,10 @@ int gs_can_open(gs_can_bus_t *bus, const char *url, const gs_can_filter_t *filte
  * Error frames are not returned: they update err_flags and rx_error_frames. */
 int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out);
 
+/* Drain up to max pending frames into out[0..). Returns the number read (0 when
+ * none is pending) or, when nothing was read, the error gs_can_read gave. */
+int gs_can_read_batch(gs_can_bus_t *bus, gs_can_rx_t *out, size_t max);
+
 /* Write one frame without blocking. GS_OK, GS_E_AGAIN (full: dropped and counted
  * in tx_dropped), GS_E_FRAME (len > 8), GS_E_CLOSED or GS_E_IO. */
 int gs_can_write(gs_can_bus_t *bus, const struct can_frame *frame);
@@ -72,7 +78,15 @@ int gs_can_write(gs_can_bus_t *bus, const struct can_frame *frame);
  * RT loop). Returns 1 readable, 0 timeout, GS_E_IO. */
 int gs_can_wait(gs_can_bus_t *bus, int64_t timeout_ns);
 
+/* Close and open again with the same URL, filters and own_echo (after the hub went
+ * away: GS_E_CLOSED). Counters restart at zero (a new connection). Same returns as
+ * gs_can_open; on failure the bus stays closed and can be reopened later. */
+int gs_can_reopen(gs_can_bus_t *bus);
+
 /* Close the bus (idempotent). */
 void gs_can_close(gs_can_bus_t *bus);
+
+/* CLOCK_MONOTONIC now, ns (the clock of gs_can_rx_t.t_ns). */
+uint64_t gs_can_now_ns(void);
 
 #endif
