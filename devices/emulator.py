@@ -1,0 +1,438 @@
+"""The emulated orthosis on a CAN bus: wearer + pneumatics + 7 nodes + fault injection.
+
+Time: one emulator tick of ``emulator.tick_s`` per SYNC received (the controller is
+the clock; deterministic for a seed: the model sees only the SYNC sequence and the
+RPDOs in between). A jump of the SYNC counter by n (lost SYNCs, n <= 10) advances n
+ticks. With ``free_run`` the emulator ticks itself on the wall clock and sends no
+SYNC. Heartbeats and the valve watchdogs run on the wall clock, like real nodes (so a
+controller that stops sending SYNC still sees heartbeats and still gets its valves
+vented).
+
+Per tick (at SYNC k): faults starting/ending at t_k are applied; the valves and
+muscles advance one tick with the command held since SYNC k-1 and the joint angle at
+k-1; the wearer advances with that torque; every sensor node samples at t_k and
+answers (TPDO) at once; truth is written.
+
+Truth log (``--truth OUT.mcap``, ``gaitsync.mcaplog.McapLog``, JSON + JSON Schema).
+log_time = wall clock (time.time_ns) when the record was made; ``t_s`` = emulator
+time [s] = tick * tick_s; ``tick`` counts ticks from 0; ``sync`` = the SYNC counter
+that caused the tick (0 in free run). Topics:
+
+- ``/truth/joints`` every ``truth_every`` ticks: ``t_s, tick, sync`` and for
+  joint in hip/knee/ankle, leg in l/r: ``{joint}_{leg}_rad`` (angle, flexion /
+  dorsiflexion positive), ``{joint}_{leg}_rad_s`` (velocity), ``{joint}_{leg}_rad_s2``
+  (acceleration) -- the actual joint, i.e. nominal plus the orthosis' effect on the
+  actuated joint.
+- ``/truth/phase`` same rate: ``phase_{l,r}_rad`` true gait phase in [0, 2π), 0 at
+  the configured event (``emulator.wearer.phase_event``: heel strike or toe off) of
+  that leg; ``stride_{l,r}`` stride index; ``freq_hz`` stride frequency;
+  ``speed_mps`` walking speed; ``walking``; ``stance_fraction``; ``grf_{l,r}_n``
+  vertical GRF; ``cop_{l,r}_mm`` CoP from the heel (null = no contact);
+  ``contact_{l,r}``.
+- ``/truth/actuation`` same rate, per leg l/r: ``cmd_{leg}_mv`` valve command in
+  force (0 when vented), ``spool_{leg}`` opening [-1, 1], ``pressure_{leg}_kpa``,
+  ``force_{leg}_n`` muscle force (what the load cell measures before its offset and
+  noise), ``torque_{leg}_nm`` on the joint, ``dev_{leg}_rad`` deviation of the
+  actuated joint from the nominal pattern, ``vented_{leg}`` watchdog latched.
+- ``/truth/faults`` at each fault start and end: ``event`` ("start" | "end"),
+  ``t_s, tick, id, node, type, source`` ("scenario" | "live"), ``start_s, end_s``
+  (null = open), ``params``.
+- ``/truth/nodes`` events: ``event`` ("nmt" state change with ``from``/``to``,
+  "emcy" with ``code``/``register``/``detail``, "watchdog" with ``event`` "vent" /
+  "re-enabled" and ``cause``), ``node``, ``t_s``, ``tick``.
+Metadata ``emulator``: seed, scenario, profile, tick_s, config JSON.
+"""
+from __future__ import annotations
+
+import json
+import math
+import random
+import socket
+import time
+from typing import Any
+
+import can
+
+from . import frames as fr
+from .config import load_config, validate_config
+from .faults import Fault, FaultError, FaultSchedule, Scenario, load_scenario, parse_command
+from .nodes import EncoderNode, InsoleNode, LoadCellNode, ValveNode
+from .pneumatics import Actuator
+from .profiles import make_profile
+from .wearer import JOINTS, Wearer
+
+__all__ = ["Emulator", "open_bus", "TRUTH_TOPICS"]
+
+TRUTH_TOPICS = ("/truth/joints", "/truth/phase", "/truth/actuation", "/truth/faults",
+                "/truth/nodes")
+MAX_SYNC_GAP = 10
+
+
+def open_bus(url: str) -> can.BusABC:
+    """A python-can bus from a gaitsync bus URL (unix:PATH, socketcan:IF, virtual:CH)."""
+    try:
+        from gaitsync.bus.url import open_bus as _open
+    except ImportError:
+        _open = None
+    if _open is not None:
+        return _open(url)
+    kind, _, rest = url.partition(":")
+    if kind == "virtual" and rest:
+        return can.Bus(interface="virtual", channel=rest, receive_own_messages=False)
+    if kind == "socketcan" and rest:
+        return can.Bus(interface="socketcan", channel=rest)
+    raise ValueError(f"bad bus URL {url!r} (expected unix:PATH, socketcan:IFNAME or "
+                     "virtual:CHANNEL)")
+
+
+def _schema(title: str, fields: dict[str, str]) -> dict:
+    props = {k: ({"type": ["number", "null"]} if t == "number" else {"type": t})
+             for k, t in fields.items()}
+    return {"title": title, "type": "object", "properties": props}
+
+
+class Emulator:
+    """All nodes of two legs on one bus. ``run()`` until stopped; ``tick()`` for tests."""
+
+    def __init__(self, config: dict | str | None = None, bus: can.BusABC | None = None, *,
+                 scenario: str | Scenario | None = None, seed: int | None = None,
+                 truth: str | None = None, free_run: bool = False,
+                 clock=time.monotonic):
+        if config is None or isinstance(config, str):
+            cfg = load_config(config)
+        elif "emulator.wearer" in config:
+            cfg = config
+        else:
+            cfg = validate_config(config)
+        self.cfg = cfg
+        self.bus = bus
+        self.clock = clock
+        self.free_run = free_run
+        emu = cfg["emulator"]
+        self.seed = emu["seed"] if seed is None else seed
+        self.tick_s = emu["tick_s"]
+        self.truth_every = emu["truth_every"]
+        if isinstance(scenario, str):
+            scenario = load_scenario(scenario)
+        self.scenario = scenario
+        wcfg = dict(cfg["emulator.wearer"])
+        if scenario is not None:
+            wcfg.update(scenario.wearer)
+        self.profile = make_profile(wcfg["profile"], speed_kmh=wcfg["speed_kmh"],
+                                    time_scale=wcfg["time_scale"], seed=self.seed)
+        joint = cfg["emulator.encoder"]["joint"]
+        self.joint_index = JOINTS.index(joint)
+        self.wearer = Wearer(wcfg, self.profile, seed=self.seed, actuated_joint=joint,
+                             joint_cfg=cfg["emulator.joint"])
+        self.actuators = [Actuator(cfg["emulator.pneumatics"]) for _ in range(2)]
+        self.outbox: list[tuple[int, bytes]] = []
+        self.events: list[tuple[str, dict]] = []
+        ids = cfg["nodes"]
+        hb = cfg["emulator.heartbeat"]["period_s"]
+        autostart = emu["autostart"] or free_run
+        rng = random.Random(self.seed ^ 0x5EED)
+        common = dict(outbox=self.outbox, events=self.events, rng=rng, hb_period_s=hb,
+                      autostart=autostart)
+        self.enc = [EncoderNode(n, ids[n], leg=i, joint_index=self.joint_index,
+                                wearer=self.wearer, cfg=cfg["emulator.encoder"], **common)
+                    for i, n in enumerate(("enc_l", "enc_r"))]
+        self.load = [LoadCellNode(n, ids[n], actuator=self.actuators[i],
+                                  cfg=cfg["emulator.load_cell"], **common)
+                     for i, n in enumerate(("load_l", "load_r"))]
+        self.valves = [ValveNode(n, ids[n], actuator=self.actuators[i],
+                                 cfg=cfg["emulator.valve"], **common)
+                       for i, n in enumerate(("valve_l", "valve_r"))]
+        self.insole = InsoleNode("insole", ids["insole"], wearer=self.wearer,
+                                 cfg=cfg["emulator.insole"],
+                                 divider=cfg["insole_sync_divider"], **common)
+        self.sensors = [*self.enc, *self.load, self.insole]
+        self.nodes = {n.name: n for n in (*self.sensors, *self.valves)}
+        self.by_node_id = {n.node_id: n for n in self.nodes.values()}
+        self.rpdo_to_valve = {v.rpdo: v for v in self.valves}
+        self.ctrl_hb_id = fr.hb_id(ids["controller"])
+        self.schedule = FaultSchedule(list(scenario.faults) if scenario else [])
+        self.tick_count = 0
+        self.t = 0.0
+        self.last_sync: int | None = None
+        self.stats = {"sync": 0, "sync_gaps": 0, "send_errors": 0, "sent": 0,
+                      "rx": 0, "foreign_sync": 0, "bad_commands": 0}
+        self.truth = None
+        self._control: socket.socket | None = None
+        if truth:
+            self._open_truth(truth)
+        now = self.clock()
+        nodes = list(self.nodes.values())
+        for i, n in enumerate(nodes):
+            n.boot(now)
+            n.next_hb = now + hb * (i + 1) / len(nodes)  # staggered heartbeats
+        self._drain_events()
+
+    # -- truth log -------------------------------------------------------------
+    def _open_truth(self, path: str) -> None:
+        from gaitsync.mcaplog import McapLog
+        meta = {"seed": str(self.seed), "tick_s": repr(self.tick_s),
+                "scenario": self.scenario.name if self.scenario else "",
+                "profile": self.profile.name, "free_run": str(self.free_run),
+                "config": json.dumps(self.cfg, default=str)}
+        self.truth = McapLog(path, metadata={"emulator": meta})
+        head = {"t_s": "number", "tick": "integer", "sync": "integer"}
+        jf = dict(head)
+        for j in JOINTS:
+            for leg in "lr":
+                for suf in ("rad", "rad_s", "rad_s2"):
+                    jf[f"{j}_{leg}_{suf}"] = "number"
+        pf = dict(head)
+        pf.update({k: "number" for k in self.wearer.truth_phase()})
+        for k in ("walking", "contact_l", "contact_r"):
+            pf[k] = "boolean"
+        for k in ("stride_l", "stride_r"):
+            pf[k] = "integer"
+        af = dict(head)
+        for leg in "lr":
+            for k in ("cmd_{}_mv", "spool_{}", "pressure_{}_kpa", "force_{}_n",
+                      "torque_{}_nm", "dev_{}_rad"):
+                af[k.format(leg)] = "number"
+            af[f"vented_{leg}"] = "boolean"
+        ff = {"event": "string", "t_s": "number", "tick": "integer", "id": "integer",
+              "node": "string", "type": "string", "source": "string",
+              "start_s": "number", "end_s": "number", "params": "object"}
+        nf = {"event": "string", "node": "string", "t_s": "number", "tick": "integer"}
+        self._ch = {
+            "joints": self.truth.channel("/truth/joints", "gaitsync.truth.Joints",
+                                         _schema("joints", jf)),
+            "phase": self.truth.channel("/truth/phase", "gaitsync.truth.Phase",
+                                        _schema("phase", pf)),
+            "act": self.truth.channel("/truth/actuation", "gaitsync.truth.Actuation",
+                                      _schema("actuation", af)),
+            "faults": self.truth.channel("/truth/faults", "gaitsync.truth.Fault",
+                                         _schema("fault", ff)),
+            "nodes": self.truth.channel("/truth/nodes", "gaitsync.truth.NodeEvent",
+                                        _schema("node event", nf)),
+        }
+
+    def _write_truth(self, sync: int) -> None:
+        tr = self.truth
+        now = time.time_ns()
+        head = {"t_s": self.t, "tick": self.tick_count, "sync": sync}
+        w = self.wearer
+        tr.write(self._ch["joints"], now, {**head, **w.truth_joints()})
+        tr.write(self._ch["phase"], now, {**head, **w.truth_phase()})
+        rec = dict(head)
+        for i, leg in enumerate("lr"):
+            a = self.actuators[i]
+            rec[f"cmd_{leg}_mv"] = a.command_mv
+            rec[f"spool_{leg}"] = a.y
+            rec[f"pressure_{leg}_kpa"] = a.p_kpa
+            rec[f"force_{leg}_n"] = a.force_n
+            rec[f"torque_{leg}_nm"] = a.torque_nm
+            rec[f"dev_{leg}_rad"] = w.e[i]
+            rec[f"vented_{leg}"] = self.valves[i].latched is not None
+        tr.write(self._ch["act"], now, rec)
+
+    def _drain_events(self) -> None:
+        if not self.events:
+            return
+        if self.truth is not None:
+            now = time.time_ns()
+            for kind, ev in self.events:
+                self.truth.write(self._ch["nodes"], now,
+                                 {"event": kind, "t_s": self.t, "tick": self.tick_count, **ev})
+        self.events.clear()
+
+    def _fault_event(self, f: Fault, event: str) -> None:
+        target = self.nodes.get(f.node)
+        if event == "start":
+            if target is not None:
+                target.fault_started(f)
+            elif f.type == "wearer_stop":
+                self.wearer.set_stopped(True)
+        else:
+            if target is not None:
+                target.fault_ended(f)
+            elif f.type == "wearer_stop":
+                self.wearer.set_stopped(False)
+        if self.truth is not None:
+            self.truth.write(self._ch["faults"], time.time_ns(),
+                             {"event": event, "t_s": self.t, "tick": self.tick_count,
+                              **f.record()})
+
+    # -- faults ----------------------------------------------------------------
+    def inject(self, fault: Fault) -> Fault:
+        """Add a fault (live or scheduled); it starts at its start_s."""
+        return self.schedule.add(fault)
+
+    def command(self, line: str) -> str:
+        """A live command (see faults.py). Returns 'ok ...' or 'error: ...'."""
+        try:
+            kind, arg = parse_command(line, self.t)
+        except FaultError as exc:
+            self.stats["bad_commands"] += 1
+            return f"error: {exc}"
+        if kind == "clear":
+            for f in self.schedule.clear(arg, self.t):
+                self._fault_event(f, "end")
+            return f"ok cleared {arg}"
+        f = self.inject(arg)
+        started, ended = self.schedule.update(self.t)
+        for g in started:
+            self._fault_event(g, "start")
+        for g in ended:
+            self._fault_event(g, "end")
+        return f"ok fault {f.id}"
+
+    def open_control(self, path: str) -> None:
+        """AF_UNIX datagram socket for live commands (one command per datagram)."""
+        import os
+        try:
+            os.unlink(path)
+        except FileNotFoundError:
+            pass
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        s.bind(path)
+        os.chmod(path, 0o660)
+        s.setblocking(False)
+        self._control = s
+
+    def _poll_control(self) -> None:
+        s = self._control
+        while True:
+            try:
+                data, addr = s.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            reply = self.command(data.decode("utf-8", "replace"))
+            if addr:
+                try:
+                    s.sendto(reply.encode(), addr)
+                except OSError:
+                    pass
+
+    # -- the tick ----------------------------------------------------------------
+    def tick(self, sync: int = 0) -> None:
+        """One tick: advance the model to the next SYNC time, sample, answer."""
+        dt = self.tick_s
+        self.tick_count += 1
+        self.t = self.tick_count * dt
+        started, ended = self.schedule.update(self.t)
+        for f in started:
+            self._fault_event(f, "start")
+        for f in ended:
+            self._fault_event(f, "end")
+        w = self.wearer
+        ji = self.joint_index
+        a0, a1 = self.actuators
+        tl = a0.step(dt, w.q[0][ji])
+        tr = a1.step(dt, w.q[1][ji])
+        w.step(dt, tl, tr)
+        for n in self.sensors:
+            n.sync(dt)
+            if n.faults:
+                n.babble()
+        for v in self.valves:
+            if v.faults:
+                v.babble()
+        if self.truth is not None and self.tick_count % self.truth_every == 0:
+            self._write_truth(sync)
+        self._drain_events()
+
+    def on_sync(self, counter: int) -> None:
+        self.stats["sync"] += 1
+        n = 1
+        if self.last_sync is not None:
+            gap = (counter - self.last_sync) % 240
+            if 1 < gap <= MAX_SYNC_GAP:
+                n = gap
+                self.stats["sync_gaps"] += 1
+        self.last_sync = counter
+        for _ in range(n):
+            self.tick(counter)
+
+    def handle(self, can_id: int, data: bytes, now: float) -> None:
+        """Dispatch one received frame."""
+        self.stats["rx"] += 1
+        if can_id == fr.SYNC_ID:
+            if self.free_run:
+                self.stats["foreign_sync"] += 1
+                return
+            self.on_sync(data[0] if data else 0)
+        elif can_id in self.rpdo_to_valve:
+            self.rpdo_to_valve[can_id].on_rpdo(data, now)
+        elif can_id == self.ctrl_hb_id:
+            for v in self.valves:
+                v.on_controller_hb(now)
+        elif can_id == fr.NMT_ID and len(data) == 2:
+            cmd, target = data[0], data[1]
+            nodes = self.nodes.values() if target == 0 else (
+                [self.by_node_id[target]] if target in self.by_node_id else [])
+            for nd in nodes:
+                nd.nmt(cmd, now)
+            self._drain_events()
+
+    def housekeeping(self, now: float) -> None:
+        """Heartbeats and valve watchdogs (wall clock)."""
+        for v in self.valves:
+            v.check(now)
+        for n in self.nodes.values():
+            if now >= n.next_hb:
+                n.heartbeat(now)
+        if self.events:
+            self._drain_events()
+
+    def flush(self) -> None:
+        """Send everything the nodes queued."""
+        if not self.outbox:
+            return
+        send = self.bus.send
+        for can_id, data in self.outbox:
+            try:
+                send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False,
+                                 check=False))
+                self.stats["sent"] += 1
+            except can.CanError:
+                self.stats["send_errors"] += 1
+        self.outbox.clear()
+
+    def run(self, *, duration_s: float | None = None, max_ticks: int | None = None,
+            stop=None, poll_s: float = 0.002) -> dict[str, Any]:
+        """Serve the bus until ``stop`` is set, ``duration_s`` (wall) or ``max_ticks``."""
+        bus, clock = self.bus, self.clock
+        t_end = clock() + duration_s if duration_s is not None else math.inf
+        next_tick = clock() + self.tick_s
+        next_ctl = 0.0
+        self.flush()
+        try:
+            while True:
+                now = clock()
+                if now >= t_end or (stop is not None and stop.is_set()):
+                    break
+                if max_ticks is not None and self.tick_count >= max_ticks:
+                    break
+                timeout = poll_s
+                if self.free_run:
+                    timeout = min(poll_s, max(0.0, next_tick - now))
+                msg = bus.recv(timeout)
+                now = clock()
+                if msg is not None and not msg.is_error_frame and not msg.is_remote_frame:
+                    self.handle(msg.arbitration_id, bytes(msg.data), now)
+                    self.flush()
+                if self.free_run and now >= next_tick:
+                    self.tick(0)
+                    next_tick += self.tick_s
+                    if next_tick < now - 0.1:  # far behind (suspended): skip ahead
+                        next_tick = now + self.tick_s
+                self.housekeeping(now)
+                self.flush()
+                if self._control is not None and now >= next_ctl:
+                    self._poll_control()
+                    next_ctl = now + 0.01
+        finally:
+            self.flush()
+        return dict(self.stats, ticks=self.tick_count, t_s=self.t)
+
+    def close(self) -> None:
+        if self.truth is not None:
+            self.truth.close()
+            self.truth = None
+        if self._control is not None:
+            self._control.close()
+            self._control = None
