@@ -17,7 +17,7 @@ Muscle force, Tondu & Lopez (2000) static model of a McKibben muscle::
 
     F = π r0² P [a (1 − k ε)² − b],  a = 3 / tan² α0,  b = 1 / sin² α0
 
-with contraction ε = ε0 − torque_sign · r_m · q / L0 (q joint angle [rad]); force is
+with contraction ε = ε0 + torque_sign · r_m · q / L0 (q joint angle [rad]); force is
 clamped to ≥ 0 (a muscle only pulls; beyond its maximum contraction it is slack).
 Torque on the joint: τ = torque_sign · r_m · F.
 """
@@ -100,7 +100,7 @@ class Actuator:
             dp += y * p / self.t_exh
         p += dp * dt
         self.p_kpa = min(max(p, 0.0), self.ps)
-        self.eps = self.eps0 - self.sign * self.r_m * q_rad / self.l0
+        self.eps = self.eps0 + self.sign * self.r_m * q_rad / self.l0
         self.force_n = self.force_at(self.p_kpa, self.eps)
         self.torque_nm = self.sign * self.r_m * self.force_n
         return self.torque_nm

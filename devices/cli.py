@@ -1,0 +1,129 @@
+"""``gaitsync emulate``: the emulated orthosis (wearer, pneumatics, 7 CAN nodes) on a bus."""
+from __future__ import annotations
+
+import argparse
+
+EPILOG = """\
+bus URLs: unix:PATH (gaitsync userspace hub), socketcan:IFNAME, virtual:CHANNEL
+
+examples:
+  gaitsync emulate --bus unix:/run/gaitsync/bus.sock --config config/gaitsync.toml
+  gaitsync emulate --bus socketcan:vcan0 --scenario enc_stuck --seed 3 --truth truth.mcap
+  gaitsync emulate --bus unix:/tmp/bus.sock --free-run --duration 10
+  gaitsync emulate --bus unix:/tmp/bus.sock --control /tmp/emu.ctl
+  gaitsync emulate --control /tmp/emu.ctl --send "fault enc_l spike duration_s=2"
+  gaitsync emulate --list-scenarios
+
+Time advances one tick (emulator.tick_s) per SYNC from the controller; --free-run
+ticks on the wall clock instead (no controller needed; nodes start OPERATIONAL).
+Live commands (--send): "fault NODE TYPE [key=value ...]", "clear NODE|all".
+"""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "emulate", help="run the emulated orthosis (wearer + nodes) on a CAN bus",
+        description="Emulated bilateral orthosis: walking wearer, pneumatic muscles and "
+                    "the encoder, load-cell, valve and insole nodes, with fault injection.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--bus", metavar="URL", help="bus URL (see below)")
+    p.add_argument("--config", metavar="FILE", help="TOML with [nodes] and [emulator]")
+    p.add_argument("--scenario", metavar="NAME|FILE",
+                   help="fault scenario: a name from config/scenarios or a TOML file")
+    p.add_argument("--seed", type=int, help="random seed (default: emulator.seed)")
+    p.add_argument("--truth", metavar="OUT.mcap", help="write the ground-truth MCAP log")
+    p.add_argument("--free-run", action="store_true",
+                   help="tick on the wall clock instead of the controller's SYNC")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--control", metavar="PATH",
+                   help="AF_UNIX datagram socket for live fault commands")
+    p.add_argument("--send", metavar="CMD",
+                   help="send CMD to a running emulator's --control socket and exit")
+    p.add_argument("--list-scenarios", action="store_true", help="list scenario names")
+    p.set_defaults(func=run)
+
+
+def _send(path: str, line: str) -> int:
+    import os
+    import socket
+    import tempfile
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    me = os.path.join(tempfile.gettempdir(), f"gaitsync-emu-ctl-{os.getpid()}")
+    try:
+        s.bind(me)
+        s.settimeout(2.0)
+        try:
+            s.sendto(line.encode(), path)
+            reply = s.recv(4096).decode()
+        except (FileNotFoundError, ConnectionRefusedError):
+            from gaitsync.cli import CliError
+            raise CliError(f"--control {path}: no emulator listening there") from None
+        except TimeoutError:
+            from gaitsync.cli import CliError
+            raise CliError(f"--control {path}: no reply within 2 s") from None
+    finally:
+        s.close()
+        try:
+            os.unlink(me)
+        except FileNotFoundError:
+            pass
+    print(reply)
+    return 0 if reply.startswith("ok") else 1
+
+
+def run(args) -> int:
+    import signal
+    import sys
+    import threading
+
+    from gaitsync.cli import CliError
+
+    from .config import ConfigError
+    from .faults import list_scenarios
+
+    if args.list_scenarios:
+        print("\n".join(list_scenarios()))
+        return 0
+    if args.send is not None:
+        if not args.control:
+            raise CliError("--send needs --control PATH")
+        return _send(args.control, args.send)
+    if not args.bus:
+        raise CliError("--bus URL is required (unix:PATH, socketcan:IFNAME or virtual:CH)")
+    from .emulator import Emulator, open_bus
+    try:
+        emu = Emulator(args.config, None, scenario=args.scenario, seed=args.seed,
+                       truth=None, free_run=args.free_run)
+    except ConfigError as exc:
+        raise CliError(str(exc)) from None
+    try:
+        bus = open_bus(args.bus)
+    except Exception as exc:  # python-can / our plugin: one line naming the URL
+        raise CliError(f"--bus {args.bus}: cannot open ({exc})") from None
+    emu.bus = bus
+    stop = threading.Event()
+
+    def _stop(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    try:
+        if args.truth:
+            try:
+                emu._open_truth(args.truth)
+            except OSError as exc:
+                raise CliError(f"--truth {args.truth}: {exc.strerror}") from None
+        if args.control:
+            emu.open_control(args.control)
+        sc = emu.scenario.name if emu.scenario else "none"
+        print(f"gaitsync emulate: bus {args.bus}, scenario {sc}, seed {emu.seed}, "
+              f"{'free run' if args.free_run else 'SYNC-driven'}", file=sys.stderr,
+              flush=True)
+        stats = emu.run(duration_s=args.duration, stop=stop)
+    finally:
+        emu.close()
+        bus.shutdown()
+    print("gaitsync emulate: " + ", ".join(f"{k} {v}" for k, v in stats.items()),
+          file=sys.stderr)
+    return 0

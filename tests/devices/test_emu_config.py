@@ -1,0 +1,89 @@
+"""[nodes] / [emulator] validation and scenario files: bad keys are clear errors."""
+from __future__ import annotations
+
+import pytest
+
+from gaitsync.devices.config import ConfigError, DEFAULT_NODES, load_config, validate_config
+from gaitsync.devices.faults import (FAULT_TYPES, FaultError, list_scenarios, load_scenario,
+                                     parse_command, scenario_from_doc)
+
+
+def test_defaults():
+    cfg = validate_config({})
+    assert cfg["nodes"] == DEFAULT_NODES
+    assert cfg["insole_sync_divider"] == 10
+    assert cfg["emulator.valve"]["watchdog_s"] == 0.05
+
+
+@pytest.mark.parametrize("doc, words", [
+    ({"nodes": {"enc_x": 3}}, "nodes.enc_x: unknown node"),
+    ({"nodes": {"enc_l": 200}}, "nodes.enc_l: node id must be an integer 1..127"),
+    ({"nodes": {"enc_l": 0x12}}, "nodes.enc_r: node id 0x12 already used by nodes.enc_l"),
+    ({"emulator": {"tick": 1}}, "emulator.tick: unknown key"),
+    ({"emulator": {"wearer": {"speed": 1}}}, "emulator.wearer.speed: unknown key"),
+    ({"emulator": {"wearer": {"profile": "jog"}}}, "emulator.wearer.profile: 'jog' is not"),
+    ({"emulator": {"valve": {"watchdog_s": "x"}}}, "emulator.valve.watchdog_s: expected a"),
+    ({"emulator": {"valve": {"watchdog_s": 0.0}}}, "emulator.valve.watchdog_s: 0.0 is below"),
+    ({"emulator": {"encoder": {"resolution_bits": 14.5}}}, "resolution_bits: expected an int"),
+    ({"emulator": {"autostart": 1}}, "emulator.autostart: expected true or false"),
+    ({"emulator": {"pneumatics": {"torque_sign": 0}}}, "torque_sign: must be +1 or -1"),
+    ({"bus": {"insole_sync_divider": 0}}, "bus.insole_sync_divider"),
+])
+def test_bad_config_names_the_key(doc, words):
+    with pytest.raises(ConfigError) as e:
+        validate_config(doc)
+    assert words in str(e.value)
+
+
+def test_other_tables_ignored_and_file_errors(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[daemon]\nanything = 1\n[nodes]\nenc_l = 0x15\n")
+    assert load_config(p)["nodes"]["enc_l"] == 0x15
+    p.write_text("[nodes\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(p)
+    with pytest.raises(ConfigError, match="cannot read config"):
+        load_config(tmp_path / "missing.toml")
+
+
+def test_every_scenario_loads_and_every_fault_type_has_one():
+    names = list_scenarios()
+    assert "nominal" in names
+    types = {f.type for n in names for f in load_scenario(n).faults}
+    assert types == set(FAULT_TYPES)
+
+
+@pytest.mark.parametrize("doc, words", [
+    ({"faults": []}, "faults: unknown key"),
+    ({"fault": [{"node": "enc_l"}]}, "fault[0]: missing key 'type'"),
+    ({"fault": [{"node": "enc_l", "type": "melt"}]}, "fault[0].type: unknown fault type"),
+    ({"fault": [{"node": "enc_l", "type": "leak"}]}, "fault[0].node: fault 'leak' applies"),
+    ({"fault": [{"node": "enc_l", "type": "drop", "pct": 3}]}, "fault[0].pct: unknown key"),
+    ({"fault": [{"node": "enc_l", "type": "drop", "percent": 300}]}, "outside 0.0..100.0"),
+    ({"fault": [{"node": "enc_l", "type": "stuck", "start_s": -1}]}, "start_s: expected a"),
+    ({"fault": [{"node": "enc_l", "type": "stuck", "end_s": 1, "duration_s": 1}]},
+     "not both"),
+    ({"wearer": {"mass": 3}}, "wearer.mass: unknown key"),
+])
+def test_bad_scenario_names_the_key(doc, words):
+    with pytest.raises(FaultError) as e:
+        scenario_from_doc(doc, "x.toml")
+    assert words in str(e.value)
+
+
+def test_unknown_scenario_lists_known():
+    with pytest.raises(FaultError, match="unknown scenario 'nope'.*nominal"):
+        load_scenario("nope")
+
+
+def test_live_commands():
+    kind, f = parse_command("fault enc_l spike duration_s=2 amplitude=30", now=5.0)
+    assert kind == "fault" and f.start_s == 5.0 and f.end_s == 7.0
+    assert f.params["amplitude"] == 30.0
+    assert parse_command("clear all", 0.0) == ("clear", "all")
+    for bad, words in (("fault enc_l", "unknown command"), ("fly", "unknown command"),
+                       ("fault enc_l drop percent", "expected key=value"),
+                       ("fault enc_l drop start_s=3", "live faults start now"),
+                       ("clear enc_q", "unknown node")):
+        with pytest.raises(FaultError, match=words):
+            parse_command(bad, 0.0)
