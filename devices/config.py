@@ -143,25 +143,22 @@ def _check(section: str, key: str, value: Any) -> Any:
 
 
 def validate_nodes(table: Any) -> dict[str, int]:
-    """The ``[nodes]`` table -> {name: node id}, defaults filled, ids unique."""
+    """The ``[nodes]`` table -> {name: node id}, defaults filled, ids unique.
+
+    The format and its checks are the controller's (``gaitsync.bus.protocol.NodeIds``).
+    """
+    from gaitsync.bus.protocol import NodeIds, ProtocolError
     if table is None:
         table = {}
     if not isinstance(table, dict):
         raise ConfigError("nodes: expected a table")
-    nodes = dict(DEFAULT_NODES)
-    for key, value in table.items():
+    for key in table:
         if key not in DEFAULT_NODES:
             raise ConfigError(f"nodes.{key}: unknown node (known: {', '.join(NODE_NAMES)})")
-        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 127:
-            raise ConfigError(f"nodes.{key}: node id must be an integer 1..127, got {value!r}")
-        nodes[key] = value
-    seen: dict[int, str] = {}
-    for key, value in nodes.items():
-        if value in seen:
-            raise ConfigError(f"nodes.{key}: node id 0x{value:02x} already used by "
-                              f"nodes.{seen[value]}")
-        seen[value] = key
-    return nodes
+    try:
+        return NodeIds.from_mapping(table).as_dict()
+    except ProtocolError as exc:
+        raise ConfigError(f"nodes: {exc}") from None
 
 
 def validate_config(doc: dict) -> dict:

@@ -69,20 +69,28 @@ MAX_SYNC_GAP = 10
 
 
 def open_bus(url: str) -> can.BusABC:
-    """A python-can bus from a gaitsync bus URL (unix:PATH, socketcan:IF, virtual:CH)."""
-    try:
-        from gaitsync.bus.url import open_bus as _open
-    except ImportError:
-        _open = None
-    if _open is not None:
-        return _open(url)
-    kind, _, rest = url.partition(":")
-    if kind == "virtual" and rest:
-        return can.Bus(interface="virtual", channel=rest, receive_own_messages=False)
-    if kind == "socketcan" and rest:
-        return can.Bus(interface="socketcan", channel=rest)
-    raise ValueError(f"bad bus URL {url!r} (expected unix:PATH, socketcan:IFNAME or "
-                     "virtual:CHANNEL)")
+    """A python-can bus from a gaitsync bus URL (``gaitsync.bus.url``)."""
+    from gaitsync.bus.url import open_bus as _open
+    return _open(url)
+
+
+def protocol_ids(nodes: dict[str, int]) -> dict[str, dict[str, int]]:
+    """node name -> {"hb", "emcy", "tpdo"/"rpdo"} frame ids, from gaitsync.bus.protocol."""
+    from gaitsync.bus.protocol import NodeIds, Protocol
+    proto = Protocol(NodeIds.from_mapping(nodes))
+    out = {}
+    for name in nodes:
+        role = name.upper()
+        ids = {"hb": proto.frame_id(f"HB_{role}")}
+        if name != "controller":
+            ids["emcy"] = proto.frame_id(f"EMCY_{role}")
+            if name.startswith("valve"):
+                ids["rpdo"] = proto.frame_id(f"{role}_RPDO")
+            else:
+                ids["tpdo"] = proto.frame_id(f"{role}_TPDO")
+        out[name] = ids
+    out["_sync"] = {"sync": proto.frame_id("SYNC"), "nmt": proto.frame_id("NMT")}
+    return out
 
 
 def _schema(title: str, fields: dict[str, str]) -> dict:
@@ -128,28 +136,30 @@ class Emulator:
         self.outbox: list[tuple[int, bytes]] = []
         self.events: list[tuple[str, dict]] = []
         ids = cfg["nodes"]
+        fids = protocol_ids(ids)
+        assert fids["_sync"] == {"sync": fr.SYNC_ID, "nmt": fr.NMT_ID}
         hb = cfg["emulator.heartbeat"]["period_s"]
         autostart = emu["autostart"] or free_run
         rng = random.Random(self.seed ^ 0x5EED)
         common = dict(outbox=self.outbox, events=self.events, rng=rng, hb_period_s=hb,
                       autostart=autostart)
-        self.enc = [EncoderNode(n, ids[n], leg=i, joint_index=self.joint_index,
+        self.enc = [EncoderNode(n, ids[n], ids=fids[n], leg=i, joint_index=self.joint_index,
                                 wearer=self.wearer, cfg=cfg["emulator.encoder"], **common)
                     for i, n in enumerate(("enc_l", "enc_r"))]
-        self.load = [LoadCellNode(n, ids[n], actuator=self.actuators[i],
+        self.load = [LoadCellNode(n, ids[n], ids=fids[n], actuator=self.actuators[i],
                                   cfg=cfg["emulator.load_cell"], **common)
                      for i, n in enumerate(("load_l", "load_r"))]
-        self.valves = [ValveNode(n, ids[n], actuator=self.actuators[i],
+        self.valves = [ValveNode(n, ids[n], ids=fids[n], actuator=self.actuators[i],
                                  cfg=cfg["emulator.valve"], **common)
                        for i, n in enumerate(("valve_l", "valve_r"))]
-        self.insole = InsoleNode("insole", ids["insole"], wearer=self.wearer,
+        self.insole = InsoleNode("insole", ids["insole"], ids=fids["insole"], wearer=self.wearer,
                                  cfg=cfg["emulator.insole"],
                                  divider=cfg["insole_sync_divider"], **common)
         self.sensors = [*self.enc, *self.load, self.insole]
         self.nodes = {n.name: n for n in (*self.sensors, *self.valves)}
         self.by_node_id = {n.node_id: n for n in self.nodes.values()}
         self.rpdo_to_valve = {v.rpdo: v for v in self.valves}
-        self.ctrl_hb_id = fr.hb_id(ids["controller"])
+        self.ctrl_hb_id = fids["controller"]["hb"]
         self.schedule = FaultSchedule(list(scenario.faults) if scenario else [])
         self.tick_count = 0
         self.t = 0.0

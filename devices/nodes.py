@@ -46,15 +46,19 @@ class Node:
     has_tpdo = False
 
     def __init__(self, name: str, node_id: int, outbox: list, events: list,
-                 rng: random.Random, hb_period_s: float, autostart: bool = False):
+                 rng: random.Random, hb_period_s: float, autostart: bool = False,
+                 ids: dict[str, int] | None = None):
         self.name = name
         self.node_id = node_id
+        # frame ids by function ("hb", "emcy", "tpdo", "rpdo"), from gaitsync.bus.protocol
+        self.ids = ids or {"hb": fr.hb_id(node_id), "emcy": fr.emcy_id(node_id),
+                           "tpdo": fr.tpdo_id(node_id), "rpdo": fr.rpdo_id(node_id)}
         self.out = outbox
         self.events = events  # (kind, dict) for the truth log, drained by the emulator
         self.rng = rng
         self.hb_period = hb_period_s
-        self.hb_id = fr.hb_id(node_id)
-        self.emcy_id = fr.emcy_id(node_id)
+        self.hb_id = self.ids["hb"]
+        self.emcy_id = self.ids["emcy"]
         self.faults: dict[str, Fault] = {}
         self.autostart = autostart
         self.state = fr.HB_BOOTUP
@@ -120,7 +124,7 @@ class Node:
             return
         can_id = f.params["can_id"]
         if can_id is None:
-            can_id = fr.tpdo_id(self.node_id) if self.has_tpdo else self.emcy_id
+            can_id = self.ids["tpdo"] if self.has_tpdo else self.emcy_id
         rb = self.rng.getrandbits
         for _ in range(f.params["per_tick"]):
             self.out.append((can_id, rb(64).to_bytes(8, "little")[: self.babble_dlc]))
@@ -144,7 +148,7 @@ class SensorNode(Node):
 
     def __init__(self, *args, divider: int = 1, **kw):
         super().__init__(*args, **kw)
-        self.tpdo = fr.tpdo_id(self.node_id)
+        self.tpdo = self.ids["tpdo"]
         self.divider = divider
         self.babble_dlc = self.dlc
         self.last_data = b""
@@ -334,7 +338,7 @@ class ValveNode(Node):
         self.act = actuator
         self.watchdog_s = cfg["watchdog_s"]
         self.hb_timeout_s = cfg["controller_hb_timeout_s"]
-        self.rpdo = fr.rpdo_id(self.node_id)
+        self.rpdo = self.ids["rpdo"]
         self.on_reset()
         self.last_ctrl_hb: float | None = None
         self.rpdo_ok = 0

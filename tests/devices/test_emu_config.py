@@ -17,8 +17,8 @@ def test_defaults():
 
 @pytest.mark.parametrize("doc, words", [
     ({"nodes": {"enc_x": 3}}, "nodes.enc_x: unknown node"),
-    ({"nodes": {"enc_l": 200}}, "nodes.enc_l: node id must be an integer 1..127"),
-    ({"nodes": {"enc_l": 0x12}}, "nodes.enc_r: node id 0x12 already used by nodes.enc_l"),
+    ({"nodes": {"enc_l": 200}}, "nodes: node id enc_l = 200: must be an integer 1..127"),
+    ({"nodes": {"enc_l": 0x12}}, "nodes: node id enc_r = 0x12 is the same as enc_l"),
     ({"emulator": {"tick": 1}}, "emulator.tick: unknown key"),
     ({"emulator": {"wearer": {"speed": 1}}}, "emulator.wearer.speed: unknown key"),
     ({"emulator": {"wearer": {"profile": "jog"}}}, "emulator.wearer.profile: 'jog' is not"),
