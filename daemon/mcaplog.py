@@ -142,6 +142,19 @@ class McapLog:
         self.messages += 1
         self.tick()
 
+    def write_raw(self, handle: int, log_time_ns: int, data: bytes,
+                  publish_time_ns: int | None = None) -> None:
+        """Write one message already encoded as JSON by the caller (fast path).
+
+        The caller guarantees valid JSON matching the channel's schema (no NaN or
+        Infinity tokens: use ``write`` for objects that may hold non-finite floats)."""
+        self._writer.add_message(
+            channel_id=self._ids[handle], log_time=int(log_time_ns), data=data,
+            publish_time=int(publish_time_ns if publish_time_ns is not None else log_time_ns),
+            sequence=self.messages & 0xFFFFFFFF)
+        self.messages += 1
+        self.tick()
+
     def tick(self) -> None:
         """Close the chunk if it is older than chunk_ms; rotate if due. Cheap."""
         now = time.monotonic_ns()

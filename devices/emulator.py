@@ -66,6 +66,7 @@ __all__ = ["Emulator", "open_bus", "TRUTH_TOPICS"]
 TRUTH_TOPICS = ("/truth/joints", "/truth/phase", "/truth/actuation", "/truth/faults",
                 "/truth/nodes")
 MAX_SYNC_GAP = 10
+_dumps = json.JSONEncoder(separators=(",", ":")).encode
 
 
 def open_bus(url: str) -> can.BusABC:
@@ -220,13 +221,21 @@ class Emulator:
                                         _schema("node event", nf)),
         }
 
+    def _put(self, handle: int, now: int, rec: dict) -> None:
+        """Write a flat record: C-encoded JSON, the sanitizing path only if non-finite."""
+        data = _dumps(rec)
+        if "NaN" in data or "Infinity" in data:
+            self.truth.write(handle, now, rec)
+        else:
+            self.truth.write_raw(handle, now, data.encode())
+
     def _write_truth(self, sync: int) -> None:
-        tr = self.truth
         now = time.time_ns()
         head = {"t_s": self.t, "tick": self.tick_count, "sync": sync}
         w = self.wearer
-        tr.write(self._ch["joints"], now, {**head, **w.truth_joints()})
-        tr.write(self._ch["phase"], now, {**head, **w.truth_phase()})
+        ch = self._ch
+        self._put(ch["joints"], now, {**head, **w.truth_joints()})
+        self._put(ch["phase"], now, {**head, **w.truth_phase()})
         rec = dict(head)
         for i, leg in enumerate("lr"):
             a = self.actuators[i]
@@ -237,7 +246,7 @@ class Emulator:
             rec[f"torque_{leg}_nm"] = a.torque_nm
             rec[f"dev_{leg}_rad"] = w.e[i]
             rec[f"vented_{leg}"] = self.valves[i].latched is not None
-        tr.write(self._ch["act"], now, rec)
+        self._put(ch["act"], now, rec)
 
     def _drain_events(self) -> None:
         if not self.events:
@@ -335,7 +344,7 @@ class Emulator:
         tr = a1.step(dt, w.q[1][ji])
         w.step(dt, tl, tr)
         for n in self.sensors:
-            n.sync(dt)
+            n.sync(dt, sync)
             if n.faults:
                 n.babble()
         for v in self.valves:

@@ -181,8 +181,12 @@ class SensorNode(Node):
                 v += amp
         return v
 
-    def sync(self, dt: float) -> None:
-        """Called at every SYNC (tick): sample and answer if due and OPERATIONAL."""
+    def sync(self, dt: float, counter: int = 0) -> None:
+        """Called at every SYNC (tick): sample and answer if due and OPERATIONAL.
+
+        With a divider, the node answers the SYNCs whose counter is a multiple of it
+        (when the divider divides 240, so the controller knows which), else every
+        divider-th tick it sees (free run: counter 0)."""
         self.sync_count += 1
         if self.late_q:
             keep = []
@@ -194,8 +198,10 @@ class SensorNode(Node):
             self.late_q = keep
         if self.state != fr.HB_OPERATIONAL:
             return
-        if self.sync_count % self.divider:
-            return
+        if self.divider > 1:
+            n = counter if (counter and 240 % self.divider == 0) else self.sync_count
+            if n % self.divider:
+                return
         data = self.encode(dt * self.divider)
         fs = self.faults
         if fs:

@@ -322,6 +322,7 @@ class Wearer:
             "freq_hz": self.pd, "speed_mps": self.speed, "walking": self.act_lin > 0.0,
             "stance_fraction": self.stance,
             "grf_l_n": self.grf[0], "grf_r_n": self.grf[1],
-            "cop_l_mm": self.cop[0], "cop_r_mm": self.cop[1],
+            "cop_l_mm": None if self.cop[0] != self.cop[0] else self.cop[0],
+            "cop_r_mm": None if self.cop[1] != self.cop[1] else self.cop[1],
             "contact_l": self.contact[0], "contact_r": self.contact[1],
         }

@@ -1,0 +1,103 @@
+"""``gaitsync bench emulator``: emulator CPU per tick at 1 kHz and answer latency after SYNC.
+
+Workload: three processes on the userspace bus (``gaitsync bus`` hub, C) -- the
+emulator (``gaitsync emulate``: all 7 nodes of two legs, wearer and pneumatics, truth
+MCAP on unless --no-truth) and a SYNC source (``python -m gaitsync.devices.syncsource``:
+SYNC + 2 valve RPDOs every tick, controller heartbeat every 100 ms, as the controller
+does). Per run: ``--ticks`` SYNCs at ``--rate`` Hz. Emulator CPU = utime + stime of
+its process (from /proc) over the SYNC source's run, divided by ticks (µs/tick) and
+by wall time (% of one core). Latency = from sending SYNC to the arrival of the last
+of the four sensor TPDOs, measured in the SYNC source; an answer set is "within the
+tick" when complete before the next SYNC. Medians over ``--repeat`` runs.
+"""
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--ticks", type=int, default=5000, help="SYNCs per run (default 5000)")
+    parser.add_argument("--rate", type=float, default=1000.0, help="SYNC rate [Hz]")
+    parser.add_argument("--repeat", type=int, default=3, help="runs (median reported)")
+    parser.add_argument("--no-truth", action="store_true", help="emulator without truth MCAP")
+
+
+def _cpu_s(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _wait_for(path: str, proc: subprocess.Popen, what: str, timeout: float = 10.0) -> None:
+    t_end = time.monotonic() + timeout
+    while not os.path.exists(path):
+        if proc.poll() is not None or time.monotonic() > t_end:
+            raise RuntimeError(f"{what} did not start")
+        time.sleep(0.02)
+
+
+def one_run(ticks: int, rate: float, truth: bool) -> dict:
+    py = sys.executable
+    with tempfile.TemporaryDirectory(prefix="gs-bench-emu-") as d:
+        sock, ctl = os.path.join(d, "bus.sock"), os.path.join(d, "emu.ctl")
+        hub = subprocess.Popen([py, "-m", "gaitsync.cli", "bus", "--socket", sock],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        emu = None
+        try:
+            _wait_for(sock, hub, "the hub")
+            cmd = [py, "-m", "gaitsync.cli", "emulate", "--bus", f"unix:{sock}",
+                   "--control", ctl]
+            if truth:
+                cmd += ["--truth", os.path.join(d, "truth.mcap")]
+            emu = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            _wait_for(ctl, emu, "the emulator")
+            time.sleep(0.3)
+            c0, w0 = _cpu_s(emu.pid), time.monotonic()
+            out = subprocess.run([py, "-m", "gaitsync.devices.syncsource", "--bus",
+                                  f"unix:{sock}", "--ticks", str(ticks),
+                                  "--period", repr(1.0 / rate), "--json"],
+                                 capture_output=True, text=True, check=True).stdout
+            c1, w1 = _cpu_s(emu.pid), time.monotonic()
+        finally:
+            for p in (emu, hub):
+                if p is not None:
+                    p.terminate()
+                    try:
+                        p.wait(5)
+                    except subprocess.TimeoutExpired:
+                        p.kill()
+                        p.wait()
+    res = json.loads(out)
+    total = ticks + 50  # the source's warm-up ticks run too
+    res["cpu_us_per_tick"] = (c1 - c0) / total * 1e6
+    res["cpu_percent"] = (c1 - c0) / (w1 - w0) * 100
+    res["within_tick_percent"] = 100.0 * res["complete"] / ticks
+    return res
+
+
+def run(args) -> int:
+    runs = [one_run(args.ticks, args.rate, not args.no_truth) for _ in range(args.repeat)]
+    keys = ("cpu_us_per_tick", "cpu_percent", "latency_p50_us", "latency_p99_us",
+            "within_tick_percent", "missing_answers", "overruns")
+    med = {k: statistics.median(r[k] for r in runs) for k in keys}
+    workload = (f"emulator (7 nodes, wearer, pneumatics, truth {'off' if args.no_truth else 'on'})"
+                f" driven by a SYNC source in another process over the userspace hub, "
+                f"{args.ticks} SYNCs at {args.rate:g} Hz, {args.repeat} runs, medians")
+    if args.json:
+        print(json.dumps({"workload": workload, **{f"emulator.{k}": v for k, v in med.items()},
+                          "runs": runs and [{k: r[k] for k in keys} for r in runs]}))
+        return 0
+    print(workload)
+    print(f"  emulator CPU per tick   {med['cpu_us_per_tick']:8.1f} µs   "
+          f"({med['cpu_percent']:.1f} % of one core; target <= 30 %)")
+    print(f"  answer latency p50      {med['latency_p50_us']:8.1f} µs")
+    print(f"  answer latency p99      {med['latency_p99_us']:8.1f} µs")
+    print(f"  answers within the tick {med['within_tick_percent']:8.2f} %")
+    print(f"  SYNC source overruns    {med['overruns']:8.0f}")
+    return 0

@@ -1,0 +1,133 @@
+"""A minimal controller stand-in: SYNC at a fixed rate, valve RPDOs, heartbeat; timings.
+
+Used by ``gaitsync bench emulator`` and the process tests to drive an emulator from
+another process and measure, per SYNC, when each expected answer arrived::
+
+    python -m gaitsync.devices.syncsource --bus unix:/tmp/gs.sock --ticks 5000 --json
+
+Per tick k: wait for the absolute deadline t0 + k * period, send SYNC (counter 1..240),
+both valve RPDOs (PROPORTIONAL, a slow sine around 5000 mV, counter +1) and every
+100th tick the controller heartbeat (OPERATIONAL); then receive until the next
+deadline. An answer belongs to SYNC k when it arrives after SYNC k was sent and
+before SYNC k+1. Latency of SYNC k = arrival of its last expected TPDO minus the send.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import can
+
+from . import frames as fr
+
+__all__ = ["run_sync_source", "summarize"]
+
+
+def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
+                    nodes: dict[str, int] | None = None, start_nmt: bool = True,
+                    divider: int = 10, warmup: int = 50) -> dict:
+    """Drive ``ticks`` SYNCs; returns counts and per-SYNC latencies [s]."""
+    from .config import DEFAULT_NODES
+    ids = dict(DEFAULT_NODES, **(nodes or {}))
+    sensors = {fr.tpdo_id(ids[n]) for n in ("enc_l", "enc_r", "load_l", "load_r")}
+    insole = fr.tpdo_id(ids["insole"])
+    rpdo_l, rpdo_r = fr.rpdo_id(ids["valve_l"]), fr.rpdo_id(ids["valve_r"])
+    hb = fr.hb_id(ids["controller"])
+    msg = can.Message
+    if start_nmt:
+        bus.send(msg(arbitration_id=fr.NMT_ID, data=[fr.NMT_START, 0], is_extended_id=False))
+        time.sleep(0.05)
+        while bus.recv(0) is not None:
+            pass
+    lat: list[float] = []
+    complete = incomplete = late = missing_total = 0
+    others = 0
+    counter = 0
+    t0 = time.monotonic() + 0.01
+    overruns = 0
+    for k in range(ticks + warmup):
+        deadline = t0 + k * period_s
+        now = time.monotonic()
+        while now < deadline:
+            m = bus.recv(deadline - now) if deadline - now > 0.0002 else None
+            if m is not None:
+                others += 1  # stragglers of the previous tick count as late below
+                if m.arbitration_id in sensors or m.arbitration_id == insole:
+                    late += 1 if k > warmup else 0
+            now = time.monotonic()
+        if now - deadline > period_s:
+            overruns += 1
+        counter = counter % 240 + 1
+        t_send = time.monotonic()
+        bus.send(msg(arbitration_id=fr.SYNC_ID, data=[counter], is_extended_id=False))
+        mv = int(5000 + 2000 * math.sin(2 * math.pi * k * period_s))
+        data = fr.pack_valve(mv, 2, k & 0xF)
+        bus.send(msg(arbitration_id=rpdo_l, data=data, is_extended_id=False))
+        bus.send(msg(arbitration_id=rpdo_r, data=data, is_extended_id=False))
+        if k % 100 == 0:
+            bus.send(msg(arbitration_id=hb, data=[fr.HB_OPERATIONAL], is_extended_id=False))
+        want = set(sensors)
+        if counter % divider == 0:  # the gateway answers SYNCs whose counter % divider == 0
+            want.add(insole)
+        next_deadline = t0 + (k + 1) * period_s
+        last = None
+        while want:
+            now = time.monotonic()
+            if now >= next_deadline:
+                break
+            m = bus.recv(next_deadline - now)
+            if m is None:
+                break
+            if m.arbitration_id in want:
+                want.discard(m.arbitration_id)
+                last = time.monotonic()
+        if k < warmup:
+            continue
+        if not want:
+            complete += 1
+            lat.append(last - t_send)
+        else:
+            incomplete += 1
+            missing_total += len(want)
+    return {"ticks": ticks, "period_s": period_s, "complete": complete,
+            "incomplete": incomplete, "missing_answers": missing_total,
+            "late_answers": late, "overruns": overruns, "latencies_s": lat}
+
+
+def summarize(res: dict) -> dict:
+    lat = sorted(res["latencies_s"])
+
+    def pct(p):
+        return lat[min(len(lat) - 1, int(p / 100 * len(lat)))] * 1e6 if lat else math.nan
+    return {"ticks": res["ticks"], "complete": res["complete"],
+            "incomplete": res["incomplete"], "missing_answers": res["missing_answers"],
+            "late_answers": res["late_answers"], "overruns": res["overruns"],
+            "latency_p50_us": pct(50), "latency_p99_us": pct(99),
+            "latency_max_us": lat[-1] * 1e6 if lat else math.nan}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m gaitsync.devices.syncsource",
+                                 description=__doc__.split("\n")[0])
+    ap.add_argument("--bus", required=True, metavar="URL")
+    ap.add_argument("--ticks", type=int, default=2000)
+    ap.add_argument("--period", type=float, default=0.001, metavar="S")
+    ap.add_argument("--no-nmt", action="store_true", help="do not send NMT START first")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    from gaitsync.bus.url import open_bus
+    bus = open_bus(args.bus)
+    try:
+        res = summarize(run_sync_source(bus, args.ticks, args.period,
+                                        start_nmt=not args.no_nmt))
+    finally:
+        bus.shutdown()
+    print(json.dumps(res) if args.json else "\n".join(f"{k}: {v}" for k, v in res.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
