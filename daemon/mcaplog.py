@@ -135,12 +135,7 @@ class McapLog:
               publish_time_ns: int | None = None) -> None:
         """Write one message (a JSON-able object) on the channel ``handle``."""
         data = json.dumps(sanitize(obj), separators=(",", ":"), allow_nan=False).encode()
-        self._writer.add_message(
-            channel_id=self._ids[handle], log_time=int(log_time_ns), data=data,
-            publish_time=int(publish_time_ns if publish_time_ns is not None else log_time_ns),
-            sequence=self.messages & 0xFFFFFFFF)
-        self.messages += 1
-        self.tick()
+        self.write_raw(handle, log_time_ns, data, publish_time_ns)
 
     def write_raw(self, handle: int, log_time_ns: int, data: bytes,
                   publish_time_ns: int | None = None) -> None:

@@ -105,8 +105,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "emulator.joint": {
         "inertia_kgm2": (_F, 0.1, 0.001, 10.0, "interaction inertia [kg m^2]"),
-        "stiffness_nm_per_rad": (_F, 150.0, 1.0, 5000.0, "wearer joint impedance K [Nm/rad]"),
-        "damping_nms_per_rad": (_F, 3.0, 0.0, 500.0, "wearer joint impedance B [Nms/rad]"),
+        "stiffness_nm_per_rad": (_F, 300.0, 1.0, 5000.0, "wearer joint impedance K [Nm/rad]"),
+        "damping_nms_per_rad": (_F, 5.0, 0.0, 500.0, "wearer joint impedance B [Nms/rad]"),
     },
 }
 

@@ -47,6 +47,7 @@ import random
 
 import numpy as np
 
+from .config import SCHEMA
 from .profiles import SpeedProfile
 
 __all__ = ["Wearer", "WINTER_FOURIER", "WINTER_KEYPOINTS", "JOINTS", "LEGS",
@@ -148,8 +149,7 @@ class Wearer:
         self.amp_cv = cfg["amplitude_cv"]
         self.event = cfg["phase_event"]
         self.actuated = actuated_joint
-        jc = joint_cfg or {"inertia_kgm2": 0.1, "stiffness_nm_per_rad": 150.0,
-                           "damping_nms_per_rad": 3.0}
+        jc = joint_cfg or {k: v[1] for k, v in SCHEMA["emulator.joint"].items()}
         self.J, self.K, self.B = (jc["inertia_kgm2"], jc["stiffness_nm_per_rad"],
                                   jc["damping_nms_per_rad"])
         self.t = 0.0

@@ -44,14 +44,15 @@ def _wait_for(path: str, proc: subprocess.Popen, what: str, timeout: float = 10.
 
 def one_run(ticks: int, rate: float, truth: bool) -> dict:
     py = sys.executable
+    gs = os.path.join(os.path.dirname(py), "gaitsync")
     with tempfile.TemporaryDirectory(prefix="gs-bench-emu-") as d:
         sock, ctl = os.path.join(d, "bus.sock"), os.path.join(d, "emu.ctl")
-        hub = subprocess.Popen([py, "-m", "gaitsync.cli", "bus", "--socket", sock],
+        hub = subprocess.Popen([gs, "bus", "--socket", sock],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         emu = None
         try:
             _wait_for(sock, hub, "the hub")
-            cmd = [py, "-m", "gaitsync.cli", "emulate", "--bus", f"unix:{sock}",
+            cmd = [gs, "emulate", "--bus", f"unix:{sock}", "--scenario", "nominal",
                    "--control", ctl]
             if truth:
                 cmd += ["--truth", os.path.join(d, "truth.mcap")]

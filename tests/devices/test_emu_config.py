@@ -87,3 +87,17 @@ def test_live_commands():
                        ("clear enc_q", "unknown node")):
         with pytest.raises(FaultError, match=words):
             parse_command(bad, 0.0)
+
+
+def test_example_file_lists_every_key_with_its_default():
+    import pathlib
+    import tomllib
+    from gaitsync.devices.config import SCHEMA
+    p = pathlib.Path(__file__).resolve().parents[2] / "config" / "emulator.toml"
+    doc = tomllib.loads(p.read_text())
+    assert load_config(p) == validate_config({})
+    for section, keys in SCHEMA.items():
+        table = doc
+        for part in section.split("."):
+            table = table[part]
+        assert set(keys) <= set(table), section

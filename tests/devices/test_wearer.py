@@ -175,8 +175,9 @@ def test_zero_torque_walks_nominal_and_torque_deviates():
     assert np.array_equal(a["q"], b["q"])
     c = simulate(constant(1.2), 3.0, seed=3, torque=lambda w: (-10.0, 0.0))
     dev = c["q"][-1000:, 0, 2] - a["q"][-1000:, 0, 2]
-    # static deviation tau / K = -10 / 150 rad on the actuated joint (ankle), left only
-    assert abs(dev.mean() - math.degrees(-10 / 150)) < 0.3
+    # static deviation tau / K on the actuated joint (ankle), left only
+    k = validate_config({})["emulator.joint"]["stiffness_nm_per_rad"]
+    assert abs(dev.mean() - math.degrees(-10 / k)) < 0.3
     assert np.array_equal(c["q"][:, 1], a["q"][:, 1])
     assert np.array_equal(c["q"][:, 0, :2], a["q"][:, 0, :2])
 

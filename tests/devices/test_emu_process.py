@@ -1,0 +1,149 @@
+"""`gaitsync emulate` as a real process on the userspace hub, driven from this process."""
+from __future__ import annotations
+
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import time
+
+import pytest
+
+from gaitsync.bus.url import open_bus
+from gaitsync.devices import frames as fr
+from gaitsync.mcaplog import read_messages
+
+# the console script, not "python -m gaitsync.cli": run as __main__, that module's
+# CliError is a different class from gaitsync.cli.CliError and escapes main()
+PY = [os.path.join(os.path.dirname(sys.executable), "gaitsync")]
+SENSORS = {0x191, 0x192, 0x1A1, 0x1A2}
+
+
+def wait_path(path, proc, what):
+    t_end = time.monotonic() + 10
+    while not os.path.exists(path):
+        assert proc.poll() is None, f"{what} exited: {proc.stderr.read() if proc.stderr else ''}"
+        assert time.monotonic() < t_end, f"{what} did not start"
+        time.sleep(0.02)
+
+
+@pytest.fixture
+def hub(tmp_path):
+    sock = str(tmp_path / "bus.sock")
+    p = subprocess.Popen(PY + ["bus", "--socket", sock], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
+    wait_path(sock, p, "hub")
+    yield sock
+    p.terminate()
+    p.wait(5)
+
+
+def start_emulator(hub, tmp_path, *extra):
+    ctl = str(tmp_path / "emu.ctl")
+    p = subprocess.Popen(PY + ["emulate", "--bus", f"unix:{hub}", "--control", ctl,
+                               "--truth", str(tmp_path / "truth.mcap"), *extra],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_path(ctl, p, "emulator")
+    return p, ctl
+
+
+def stop(p):
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=10)
+    assert p.returncode == 0, err
+    return err
+
+
+def lockstep(bus, n, counter0=0):
+    """SYNC, then wait (<= 50 ms) for the four sensor answers; latencies and data."""
+    lat, data = [], []
+    c = counter0
+    for k in range(n):
+        c = c % 240 + 1
+        t0 = time.monotonic()
+        bus.send(fr_msg(fr.SYNC_ID, bytes((c,))))
+        want, got = set(SENSORS), {}
+        while want and time.monotonic() - t0 < 0.05:
+            m = bus.recv(0.05)
+            if m is not None and m.arbitration_id in want:
+                want.discard(m.arbitration_id)
+                got[m.arbitration_id] = bytes(m.data)
+        assert not want, f"SYNC {k}: no answer from {sorted(map(hex, want))}"
+        lat.append(time.monotonic() - t0)
+        data.append(got)
+    return lat, data, c
+
+
+def fr_msg(cid, data):
+    import can
+    return can.Message(arbitration_id=cid, data=data, is_extended_id=False)
+
+
+def test_answers_every_sync_and_live_fault_and_clean_exit(hub, tmp_path):
+    emu, ctl = start_emulator(hub, tmp_path, "--seed", "3", "--scenario", "nominal")
+    bus = open_bus(f"unix:{hub}")
+    try:
+        bus.send(fr_msg(fr.NMT_ID, bytes((fr.NMT_START, 0))))
+        time.sleep(0.1)
+        lat, data, c = lockstep(bus, 500)
+        assert statistics.median(lat) < 0.001  # within the 1 ms tick
+        assert len({d[0x191] for d in data}) > 100  # the encoder moves
+        r = subprocess.run(PY + ["emulate", "--control", ctl, "--send",
+                                 "fault enc_l stuck duration_s=10"],
+                           capture_output=True, text=True, timeout=10)
+        assert r.returncode == 0 and r.stdout.startswith("ok fault"), r.stdout + r.stderr
+        _, data2, c = lockstep(bus, 300, c)
+        assert len({d[0x191] for d in data2}) == 1  # stuck, as commanded
+        assert len({d[0x192] for d in data2}) > 50
+        bad = subprocess.run(PY + ["emulate", "--control", ctl, "--send", "fault enc_l melt"],
+                             capture_output=True, text=True, timeout=10)
+        assert bad.returncode == 1 and "unknown fault type" in bad.stdout
+    finally:
+        bus.shutdown()
+    stop(emu)
+    msgs = list(read_messages(tmp_path / "truth.mcap"))
+    joints = [m for t, _, m in msgs if t == "/truth/joints"]
+    assert len(joints) == 800 and joints[-1]["tick"] == 800
+    faults = [m for t, _, m in msgs if t == "/truth/faults"]
+    assert [(f["event"], f["node"], f["type"], f["source"]) for f in faults] == [
+        ("start", "enc_l", "stuck", "live")]
+    assert faults[0]["t_s"] == pytest.approx(0.5, abs=0.002)
+
+
+def test_free_run_ticks_on_the_wall_clock(hub, tmp_path):
+    bus = open_bus(f"unix:{hub}")
+    try:
+        emu, _ = start_emulator(hub, tmp_path, "--free-run")
+        time.sleep(0.2)
+        while bus.recv(0) is not None:
+            pass
+        t0 = time.monotonic()
+        n = 0
+        while time.monotonic() - t0 < 1.0:
+            m = bus.recv(0.1)
+            if m is not None and m.arbitration_id == 0x191:
+                n += 1
+        stop(emu)
+    finally:
+        bus.shutdown()
+    assert 700 < n <= 1050  # ~1 kHz without any SYNC (loaded 2-core machine: >= 70 %)
+
+
+def test_bad_config_is_one_clear_error(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[emulator.valve]\nwatchdog_s = -1\n")
+    r = subprocess.run(PY + ["emulate", "--bus", "virtual:x", "--config", str(cfg)],
+                       capture_output=True, text=True, timeout=20)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "gaitsync: error: emulator.valve.watchdog_s: -1.0 is below the minimum 0.002"]
+    r = subprocess.run(PY + ["emulate", "--bus", "virtual:x", "--scenario", "nope"],
+                       capture_output=True, text=True, timeout=20)
+    assert r.returncode == 2 and "unknown scenario 'nope'" in r.stderr
+    r = subprocess.run(PY + ["emulate", "--bus", "carrier-pigeon:1"],
+                       capture_output=True, text=True, timeout=20)
+    assert r.returncode == 2 and "--bus carrier-pigeon:1" in r.stderr
+    r = subprocess.run(PY + ["emulate", "--list-scenarios"], capture_output=True, text=True,
+                       timeout=20)
+    assert "enc_stuck" in r.stdout.split()
