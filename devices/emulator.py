@@ -18,22 +18,25 @@ log_time = wall clock (time.time_ns) when the record was made; ``t_s`` = emulato
 time [s] = tick * tick_s; ``tick`` counts ticks from 0; ``sync`` = the SYNC counter
 that caused the tick (0 in free run). Topics:
 
-- ``/truth/joints`` every ``truth_every`` ticks: ``t_s, tick, sync`` and for
-  joint in hip/knee/ankle, leg in l/r: ``{joint}_{leg}_rad`` (angle, flexion /
-  dorsiflexion positive), ``{joint}_{leg}_rad_s`` (velocity), ``{joint}_{leg}_rad_s2``
-  (acceleration) -- the actual joint, i.e. nominal plus the orthosis' effect on the
-  actuated joint.
-- ``/truth/phase`` same rate: ``phase_{l,r}_rad`` true gait phase in [0, 2π), 0 at
-  the configured event (``emulator.wearer.phase_event``: heel strike or toe off) of
-  that leg; ``stride_{l,r}`` stride index; ``freq_hz`` stride frequency;
-  ``speed_mps`` walking speed; ``walking``; ``stance_fraction``; ``grf_{l,r}_n``
-  vertical GRF; ``cop_{l,r}_mm`` CoP from the heel (null = no contact);
-  ``contact_{l,r}``.
-- ``/truth/actuation`` same rate, per leg l/r: ``cmd_{leg}_mv`` valve command in
-  force (0 when vented), ``spool_{leg}`` opening [-1, 1], ``pressure_{leg}_kpa``,
-  ``force_{leg}_n`` muscle force (what the load cell measures before its offset and
-  noise), ``torque_{leg}_nm`` on the joint, ``dev_{leg}_rad`` deviation of the
-  actuated joint from the nominal pattern, ``vented_{leg}`` watchdog latched.
+- ``/truth/tick`` every ``truth_every`` ticks, one flat record (one message per tick
+  keeps the log's cost per tick low):
+
+  - ``t_s, tick, sync``;
+  - joints: for joint in hip/knee/ankle, leg in l/r: ``{joint}_{leg}_rad`` (angle,
+    flexion / dorsiflexion positive), ``{joint}_{leg}_rad_s`` (velocity),
+    ``{joint}_{leg}_rad_s2`` (acceleration) -- the actual joint, i.e. nominal plus
+    the orthosis' effect on the actuated joint;
+  - phase and contact: ``phase_{l,r}_rad`` true gait phase in [0, 2π), 0 at the
+    configured event (``emulator.wearer.phase_event``: heel strike or toe off) of
+    that leg; ``stride_{l,r}`` stride index; ``freq_hz`` stride frequency;
+    ``speed_mps`` walking speed; ``walking``; ``stance_fraction``; ``grf_{l,r}_n``
+    vertical GRF; ``cop_{l,r}_mm`` CoP from the heel (null = no contact);
+    ``contact_{l,r}``;
+  - actuation per leg l/r: ``cmd_{leg}_mv`` valve command in force (0 when vented),
+    ``spool_{leg}`` opening [-1, 1], ``pressure_{leg}_kpa``, ``force_{leg}_n`` muscle
+    force (what the load cell measures before its offset and noise),
+    ``torque_{leg}_nm`` on the joint, ``dev_{leg}_rad`` deviation of the actuated
+    joint from the nominal pattern, ``vented_{leg}`` watchdog latched.
 - ``/truth/faults`` at each fault start and end: ``event`` ("start" | "end"),
   ``t_s, tick, id, node, type, source`` ("scenario" | "live"), ``start_s, end_s``
   (null = open), ``params``.
@@ -63,8 +66,10 @@ from .wearer import JOINTS, Wearer
 
 __all__ = ["Emulator", "open_bus", "TRUTH_TOPICS"]
 
-TRUTH_TOPICS = ("/truth/joints", "/truth/phase", "/truth/actuation", "/truth/faults",
-                "/truth/nodes")
+TRUTH_TOPICS = ("/truth/tick", "/truth/faults", "/truth/nodes")
+_ACT_KEYS = tuple(tuple(k.format(leg) for k in (
+    "cmd_{}_mv", "spool_{}", "pressure_{}_kpa", "force_{}_n", "torque_{}_nm", "dev_{}_rad",
+    "vented_{}")) for leg in "lr")
 MAX_SYNC_GAP = 10
 _dumps = json.JSONEncoder(separators=(",", ":")).encode
 
@@ -168,6 +173,7 @@ class Emulator:
         self.stats = {"sync": 0, "sync_gaps": 0, "send_errors": 0, "sent": 0,
                       "rx": 0, "foreign_sync": 0, "bad_commands": 0}
         self.truth = None
+        self._truth_pending: tuple | None = None
         self._control: socket.socket | None = None
         if truth:
             self._open_truth(truth)
@@ -186,67 +192,55 @@ class Emulator:
                 "profile": self.profile.name, "free_run": str(self.free_run),
                 "config": json.dumps(self.cfg, default=str)}
         self.truth = McapLog(path, metadata={"emulator": meta})
-        head = {"t_s": "number", "tick": "integer", "sync": "integer"}
-        jf = dict(head)
-        for j in JOINTS:
-            for leg in "lr":
-                for suf in ("rad", "rad_s", "rad_s2"):
-                    jf[f"{j}_{leg}_{suf}"] = "number"
-        pf = dict(head)
-        pf.update({k: "number" for k in self.wearer.truth_phase()})
+        tf = {"t_s": "number", "tick": "integer", "sync": "integer"}
+        tf.update({k: "number" for k in self.wearer.truth_joints()})
+        tf.update({k: "number" for k in self.wearer.truth_phase()})
         for k in ("walking", "contact_l", "contact_r"):
-            pf[k] = "boolean"
+            tf[k] = "boolean"
         for k in ("stride_l", "stride_r"):
-            pf[k] = "integer"
-        af = dict(head)
-        for leg in "lr":
-            for k in ("cmd_{}_mv", "spool_{}", "pressure_{}_kpa", "force_{}_n",
-                      "torque_{}_nm", "dev_{}_rad"):
-                af[k.format(leg)] = "number"
-            af[f"vented_{leg}"] = "boolean"
+            tf[k] = "integer"
+        for keys in _ACT_KEYS:
+            tf.update({k: "number" for k in keys[:-1]})
+            tf[keys[-1]] = "boolean"
         ff = {"event": "string", "t_s": "number", "tick": "integer", "id": "integer",
               "node": "string", "type": "string", "source": "string",
               "start_s": "number", "end_s": "number", "params": "object"}
         nf = {"event": "string", "node": "string", "t_s": "number", "tick": "integer"}
         self._ch = {
-            "joints": self.truth.channel("/truth/joints", "gaitsync.truth.Joints",
-                                         _schema("joints", jf)),
-            "phase": self.truth.channel("/truth/phase", "gaitsync.truth.Phase",
-                                        _schema("phase", pf)),
-            "act": self.truth.channel("/truth/actuation", "gaitsync.truth.Actuation",
-                                      _schema("actuation", af)),
+            "tick": self.truth.channel("/truth/tick", "gaitsync.truth.Tick",
+                                       _schema("truth per tick", tf)),
             "faults": self.truth.channel("/truth/faults", "gaitsync.truth.Fault",
                                          _schema("fault", ff)),
             "nodes": self.truth.channel("/truth/nodes", "gaitsync.truth.NodeEvent",
                                         _schema("node event", nf)),
         }
 
-    def _put(self, handle: int, now: int, rec: dict) -> None:
-        """Write a flat record: C-encoded JSON, the sanitizing path only if non-finite."""
-        data = _dumps(rec)
-        if "NaN" in data or "Infinity" in data:
-            self.truth.write(handle, now, rec)
-        else:
-            self.truth.write_raw(handle, now, data.encode())
-
-    def _write_truth(self, sync: int) -> None:
-        now = time.time_ns()
-        head = {"t_s": self.t, "tick": self.tick_count, "sync": sync}
+    def _snapshot(self) -> dict:
+        """The truth record of this tick (built now, encoded and written after flush)."""
         w = self.wearer
-        ch = self._ch
-        self._put(ch["joints"], now, {**head, **w.truth_joints()})
-        self._put(ch["phase"], now, {**head, **w.truth_phase()})
-        rec = dict(head)
-        for i, leg in enumerate("lr"):
+        rec = {"t_s": self.t, "tick": self.tick_count}
+        rec.update(w.truth_joints())
+        rec.update(w.truth_phase())
+        for i, keys in enumerate(_ACT_KEYS):
             a = self.actuators[i]
-            rec[f"cmd_{leg}_mv"] = a.command_mv
-            rec[f"spool_{leg}"] = a.y
-            rec[f"pressure_{leg}_kpa"] = a.p_kpa
-            rec[f"force_{leg}_n"] = a.force_n
-            rec[f"torque_{leg}_nm"] = a.torque_nm
-            rec[f"dev_{leg}_rad"] = w.e[i]
-            rec[f"vented_{leg}"] = self.valves[i].latched is not None
-        self._put(ch["act"], now, rec)
+            rec.update(zip(keys, (a.command_mv, a.y, a.p_kpa, a.force_n, a.torque_nm, w.e[i],
+                                  self.valves[i].latched is not None)))
+        return rec
+
+    def _write_truth(self, sync: int, rec: dict) -> None:
+        """C-encoded JSON; the sanitizing path only if something is not finite."""
+        rec["sync"] = sync
+        data = _dumps(rec)
+        handle = self._ch["tick"]
+        if "NaN" in data or "Infinity" in data:
+            self.truth.write(handle, time.time_ns(), rec)
+        else:
+            self.truth.write_raw(handle, time.time_ns(), data.encode())
+
+    def _flush_truth(self) -> None:
+        if self._truth_pending is not None:
+            self._write_truth(*self._truth_pending)
+            self._truth_pending = None
 
     def _drain_events(self) -> None:
         if not self.events:
@@ -351,7 +345,10 @@ class Emulator:
             if v.faults:
                 v.babble()
         if self.truth is not None and self.tick_count % self.truth_every == 0:
-            self._write_truth(sync)
+            if self._truth_pending is not None:
+                self._write_truth(*self._truth_pending)
+            # written after the answers are sent (flush), not before: latency
+            self._truth_pending = (sync, self._snapshot())
         self._drain_events()
 
     def on_sync(self, counter: int) -> None:
@@ -398,8 +395,9 @@ class Emulator:
             self._drain_events()
 
     def flush(self) -> None:
-        """Send everything the nodes queued."""
+        """Send everything the nodes queued, then write the pending truth."""
         if not self.outbox:
+            self._flush_truth()
             return
         send = self.bus.send
         for can_id, data in self.outbox:
@@ -410,6 +408,8 @@ class Emulator:
             except can.CanError:
                 self.stats["send_errors"] += 1
         self.outbox.clear()
+        if self._truth_pending is not None:
+            self._flush_truth()
 
     def run(self, *, duration_s: float | None = None, max_ticks: int | None = None,
             stop=None, poll_s: float = 0.002) -> dict[str, Any]:
@@ -417,7 +417,7 @@ class Emulator:
         bus, clock = self.bus, self.clock
         t_end = clock() + duration_s if duration_s is not None else math.inf
         next_tick = clock() + self.tick_s
-        next_ctl = 0.0
+        next_ctl = next_hk = 0.0
         self.flush()
         try:
             while True:
@@ -439,8 +439,10 @@ class Emulator:
                     next_tick += self.tick_s
                     if next_tick < now - 0.1:  # far behind (suspended): skip ahead
                         next_tick = now + self.tick_s
-                self.housekeeping(now)
-                self.flush()
+                if now >= next_hk:  # heartbeats and watchdogs: 1 ms resolution is enough
+                    self.housekeeping(now)
+                    self.flush()
+                    next_hk = now + 0.001
                 if self._control is not None and now >= next_ctl:
                     self._poll_control()
                     next_ctl = now + 0.01
@@ -450,6 +452,7 @@ class Emulator:
 
     def close(self) -> None:
         if self.truth is not None:
+            self._flush_truth()
             self.truth.close()
             self.truth = None
         if self._control is not None:

@@ -28,7 +28,7 @@ __all__ = ["run_sync_source", "summarize"]
 
 def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
                     nodes: dict[str, int] | None = None, start_nmt: bool = True,
-                    divider: int = 10, warmup: int = 50) -> dict:
+                    divider: int = 10, warmup: int = 50, on_start=None) -> dict:
     """Drive ``ticks`` SYNCs; returns counts and per-SYNC latencies [s]."""
     from .config import DEFAULT_NODES
     ids = dict(DEFAULT_NODES, **(nodes or {}))
@@ -46,6 +46,8 @@ def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
     complete = incomplete = late = missing_total = 0
     others = 0
     counter = 0
+    if on_start is not None:
+        on_start()
     t0 = time.monotonic() + 0.01
     overruns = 0
     for k in range(ticks + warmup):
@@ -117,12 +119,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--period", type=float, default=0.001, metavar="S")
     ap.add_argument("--no-nmt", action="store_true", help="do not send NMT START first")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--ready", action="store_true",
+                    help="print 'ready' (flushed) just before the first SYNC")
     args = ap.parse_args(argv)
     from gaitsync.bus.url import open_bus
     bus = open_bus(args.bus)
     try:
+        ready = (lambda: print("ready", flush=True)) if args.ready else None
         res = summarize(run_sync_source(bus, args.ticks, args.period,
-                                        start_nmt=not args.no_nmt))
+                                        start_nmt=not args.no_nmt, on_start=ready))
     finally:
         bus.shutdown()
     print(json.dumps(res) if args.json else "\n".join(f"{k}: {v}" for k, v in res.items()))

@@ -86,6 +86,8 @@ WINTER_TOE_OFF = 0.60
 ACTIVATION_TIME_S = 0.8
 V_GAIT_MIN = 0.3  # m/s: slowest speed whose pattern is walked (while stopping/starting)
 TABLE_N = 4096
+_JOINT_KEYS = tuple(f"{joint}_{leg}_{suf}" for leg in LEGS for joint in JOINTS
+                    for suf in ("rad", "rad_s", "rad_s2"))
 
 
 def stride_frequency(v: float) -> float:
@@ -307,13 +309,9 @@ class Wearer:
 
     # -- truth records -------------------------------------------------------
     def truth_joints(self) -> dict:
-        out = {}
-        for leg, name in enumerate(LEGS):
-            for j, joint in enumerate(JOINTS):
-                out[f"{joint}_{name}_rad"] = self.q[leg][j]
-                out[f"{joint}_{name}_rad_s"] = self.qd[leg][j]
-                out[f"{joint}_{name}_rad_s2"] = self.qdd[leg][j]
-        return out
+        q, qd, qdd = self.q, self.qd, self.qdd
+        return dict(zip(_JOINT_KEYS, [v for leg in (0, 1) for j in (0, 1, 2)
+                                      for v in (q[leg][j], qd[leg][j], qdd[leg][j])]))
 
     def truth_phase(self) -> dict:
         return {

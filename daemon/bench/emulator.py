@@ -59,12 +59,16 @@ def one_run(ticks: int, rate: float, truth: bool) -> dict:
             emu = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             _wait_for(ctl, emu, "the emulator")
             time.sleep(0.3)
+            src = subprocess.Popen([py, "-m", "gaitsync.devices.syncsource", "--bus",
+                                    f"unix:{sock}", "--ticks", str(ticks), "--period",
+                                    repr(1.0 / rate), "--json", "--ready"],
+                                   stdout=subprocess.PIPE, text=True)
+            if src.stdout.readline().strip() != "ready":
+                raise RuntimeError("the SYNC source did not start")
             c0, w0 = _cpu_s(emu.pid), time.monotonic()
-            out = subprocess.run([py, "-m", "gaitsync.devices.syncsource", "--bus",
-                                  f"unix:{sock}", "--ticks", str(ticks),
-                                  "--period", repr(1.0 / rate), "--json"],
-                                 capture_output=True, text=True, check=True).stdout
+            out = src.stdout.readline()
             c1, w1 = _cpu_s(emu.pid), time.monotonic()
+            src.wait(10)
         finally:
             for p in (emu, hub):
                 if p is not None:

@@ -103,7 +103,7 @@ def test_answers_every_sync_and_live_fault_and_clean_exit(hub, tmp_path):
         bus.shutdown()
     stop(emu)
     msgs = list(read_messages(tmp_path / "truth.mcap"))
-    joints = [m for t, _, m in msgs if t == "/truth/joints"]
+    joints = [m for t, _, m in msgs if t == "/truth/tick"]
     assert len(joints) == 800 and joints[-1]["tick"] == 800
     faults = [m for t, _, m in msgs if t == "/truth/faults"]
     assert [(f["event"], f["node"], f["type"], f["source"]) for f in faults] == [

@@ -65,7 +65,7 @@ class Run:
         assert recs[0]["t_s"] == pytest.approx(f.start_s, abs=0.0011)
         if ended:
             assert recs[1]["t_s"] == pytest.approx(f.end_s, abs=0.0011)
-        joints = [m for topic, _, m in self.truth if topic == "/truth/joints"]
+        joints = [m for topic, _, m in self.truth if topic == "/truth/tick"]
         assert len(joints) == len(self.ticks)
 
 
@@ -213,7 +213,7 @@ def test_wearer_stop(tmp_path):
     assert max(late) - min(late) < 0.05  # standing still
     before = [value(m) for t, m, _ in r.frames_of(0x191, inside=False) if t < r.fault.start_s]
     assert max(before) - min(before) > 15
-    ph = [m for topic, _, m in r.truth if topic == "/truth/phase"]
+    ph = [m for topic, _, m in r.truth if topic == "/truth/tick"]
     assert not ph[int(r.fault.start_s * 1000) + 1500]["walking"]
     assert ph[-1]["walking"]
     r.check_truth_log()
