@@ -62,7 +62,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
-from .config import ConfigError, NODE_NAMES, SCHEMA
+from .config import NODE_NAMES, SCHEMA, ConfigError
 
 __all__ = ["Fault", "FaultError", "FAULT_TYPES", "Scenario", "load_scenario",
            "parse_command", "FaultSchedule", "SCENARIO_DIR", "SENSOR_DEFAULTS"]

@@ -128,8 +128,9 @@ PANELS = [  # (model key, title, unit, real key)
 def draw(out: str, speed_kmh: float, real: pathlib.Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import warnings
+
+    import matplotlib.pyplot as plt
     warnings.filterwarnings("ignore", "Mean of empty slice")
     warnings.filterwarnings("ignore", "Degrees of freedom")
     model = model_strides(speed_kmh)

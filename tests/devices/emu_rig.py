@@ -8,7 +8,6 @@ from __future__ import annotations
 import itertools
 
 import can
-
 from gaitsync.devices import frames as fr
 from gaitsync.devices.config import validate_config
 from gaitsync.devices.emulator import Emulator

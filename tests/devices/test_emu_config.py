@@ -2,10 +2,15 @@
 from __future__ import annotations
 
 import pytest
-
-from gaitsync.devices.config import ConfigError, DEFAULT_NODES, load_config, validate_config
-from gaitsync.devices.faults import (FAULT_TYPES, FaultError, list_scenarios, load_scenario,
-                                     parse_command, scenario_from_doc)
+from gaitsync.devices.config import DEFAULT_NODES, ConfigError, load_config, validate_config
+from gaitsync.devices.faults import (
+    FAULT_TYPES,
+    FaultError,
+    list_scenarios,
+    load_scenario,
+    parse_command,
+    scenario_from_doc,
+)
 
 
 def test_defaults():
@@ -92,6 +97,7 @@ def test_live_commands():
 def test_example_file_lists_every_key_with_its_default():
     import pathlib
     import tomllib
+
     from gaitsync.devices.config import SCHEMA
     p = pathlib.Path(__file__).resolve().parents[2] / "config" / "emulator.toml"
     doc = tomllib.loads(p.read_text())

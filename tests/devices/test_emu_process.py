@@ -9,7 +9,6 @@ import sys
 import time
 
 import pytest
-
 from gaitsync.bus.url import open_bus
 from gaitsync.devices import frames as fr
 from gaitsync.mcaplog import read_messages

@@ -5,7 +5,6 @@ import math
 import statistics
 
 import pytest
-
 from emu_rig import Rig
 from gaitsync.bus.protocol import Protocol
 from gaitsync.devices import frames as fr

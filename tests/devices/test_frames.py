@@ -5,9 +5,9 @@ import pathlib
 
 import cantools
 import pytest
-from hypothesis import given, settings, strategies as st
-
 from gaitsync.devices import frames as fr
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 DBC = pathlib.Path(__file__).resolve().parents[2] / "config" / "orthosis.dbc"
 

@@ -4,12 +4,10 @@ from __future__ import annotations
 import math
 
 import pytest
-
 from emu_rig import Rig
 from gaitsync.bus.protocol import NodeIds, Protocol
 from gaitsync.devices import frames as fr
-from gaitsync.devices.nodes import (EMCY_HEARTBEAT, EMCY_PDO_LENGTH, EMCY_RESET,
-                                    EMCY_RPDO_TIMEOUT)
+from gaitsync.devices.nodes import EMCY_HEARTBEAT, EMCY_PDO_LENGTH, EMCY_RESET, EMCY_RPDO_TIMEOUT
 
 PROTO = Protocol()
 SENSOR_TPDOS = {0x191, 0x192, 0x1A1, 0x1A2}
@@ -78,7 +76,8 @@ def test_configured_node_ids_are_used():
 
 
 def test_nmt_state_machine(rig):
-    hb = lambda frames, nid: [m.data[0] for m in frames if m.arbitration_id == fr.hb_id(nid)]
+    def hb(frames, nid):
+        return [m.data[0] for m in frames if m.arbitration_id == fr.hb_id(nid)]
     rig.nmt(fr.NMT_STOP, 0x11)  # addressed: only enc_l stops
     frames = rig.idle(0.2)
     assert set(hb(frames, 0x11)) == {fr.HB_STOPPED}

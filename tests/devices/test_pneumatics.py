@@ -4,7 +4,6 @@ from __future__ import annotations
 import math
 
 import pytest
-
 from gaitsync.devices.config import validate_config
 from gaitsync.devices.pneumatics import MODE_HOLD, MODE_PROPORTIONAL, MODE_VENT, Actuator
 

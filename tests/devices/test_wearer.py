@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 import pytest
-
 from gaitsync.devices.config import validate_config
+from gaitsync.devices.plot import real_strides, stride_stack
 from gaitsync.devices.profiles import KMH, SpeedProfile, constant, yan2017
 from gaitsync.devices.wearer import Wearer, stance_fraction, stride_frequency
 
@@ -209,47 +209,46 @@ def test_yan2017_profile():
     assert q.speed(60 * 0.05) == pytest.approx(2.4 * KMH)
 
 
-def _stride_average(t, x, hs_times, n=100):
-    rows = []
-    for a, b in zip(hs_times[:-1], hs_times[1:]):
-        if not 0.8 < b - a < 1.6:
-            continue
-        m = (t >= a) & (t <= b)
-        if m.sum() < 20:
-            continue
-        rows.append(np.interp(np.linspace(a, b, n), t[m], x[m]))
-    return np.mean(rows, axis=0)
-
-
 def test_resembles_real_thigh_angle(real_data, walk12):
-    """Stride-averaged hip angle vs tum_walk_4's thigh angle (both from heel strike)."""
-    import csv
-    rows = list(csv.DictReader(open(real_data / "tum_walk_4.csv")))
-    t = np.array([float(r["time_s"]) for r in rows])
-    x = np.array([float(r["thigh_angle_L_deg"]) for r in rows])
-    ev = [r for r in csv.DictReader(open(real_data / "tum_walk_4_events.csv"))
-          if r["leg"] == "L" and r["event"] == "HS"]
-    real = _stride_average(t, x, np.array([float(r["time_s"]) for r in ev]))
-    g = walk12["grf"][:, 0]
-    hs = heel_strikes(g) * DT
-    ours = _stride_average(walk12["t"], walk12["q"][:, 0, 0], hs)
-    # The recording's HS labels (from the shank gyro) sit ~8-10 % of a stride after
-    # the model's heel strike, and a thigh inclination swings ~50 deg where Winter's hip
-    # joint angle swings ~38 deg: compare shape at the best shift within 12 %.
-    corr = [np.corrcoef(np.roll(real, k), ours)[0, 1] for k in range(-12, 13)]
-    assert max(corr) > 0.95
-    assert 0.6 < np.ptp(ours) / np.ptp(real) < 1.0
+    """Stride-averaged hip angle vs the tum_walk thigh angles (both from heel strike)."""
+    hs = heel_strikes(walk12["grf"][:, 0]) * DT
+    ours = stride_stack(walk12["t"], walk12["q"][:, 0, 0], hs).mean(axis=0)
+    recs = real_strides(real_data)["thigh"]
+    assert len(recs) == 2
+    for name, arr in recs:
+        real = arr.mean(axis=0)
+        # The recording's HS labels (from the shank gyro) sit ~8-10 % of a stride after
+        # the model's heel strike, and a thigh inclination swings ~50 deg where Winter's
+        # hip joint angle swings ~38 deg: compare shape at the best shift within 12 %.
+        corr = [np.corrcoef(np.roll(real, k), ours)[0, 1] for k in range(-12, 13)]
+        assert max(corr) > 0.95, name
+        assert 0.6 < np.ptp(ours) / np.ptp(real) < 1.0, name
 
 
-def test_resembles_real_insole_force(real_data):
-    import csv
-    rows = list(csv.DictReader(open(real_data / "GaCo01_01.csv")))
-    t = np.array([float(r["time_s"]) for r in rows])
-    f = np.array([float(r["Ftot_L_N"]) for r in rows])
-    ev = [r for r in csv.DictReader(open(real_data / "GaCo01_01_events.csv"))
-          if r["foot"] == "L" and r["event"] == "HS"]
-    real = _stride_average(t, f, np.array([float(r["time_s"]) for r in ev]))
-    r = simulate(constant(1.2), 20.0)
-    hs = heel_strikes(r["grf"][:, 0]) * DT
-    ours = _stride_average(r["t"], r["grf"][:, 0], hs)
-    assert np.corrcoef(real, ours)[0, 1] > 0.85
+def test_resembles_real_insole_force(real_data, walk12):
+    hs = heel_strikes(walk12["grf"][:, 0]) * DT
+    ours = stride_stack(walk12["t"], walk12["grf"][:, 0], hs).mean(axis=0)
+    recs = real_strides(real_data)["grf"]
+    assert len(recs) == 2
+    for name, arr in recs:
+        assert np.corrcoef(arr.mean(axis=0), ours)[0, 1] > 0.85, name
+
+
+def test_free_and_stop_and_go_profiles():
+    from gaitsync.devices.profiles import free, make_profile, stop_and_go
+    f = free(seed=3)
+    ts = np.arange(0, f.duration, 0.5)
+    v = np.array([f.speed(t) for t in ts])
+    assert 0.6 <= v.min() and v.max() <= 1.5 and len(np.unique(np.round(v, 6))) > 20
+    assert [free(seed=3).speed(t) for t in ts[:50]] == list(v[:50])  # seeded
+    s = stop_and_go(seed=2)
+    vs = np.array([s.speed(t) for t in np.arange(0, s.duration, 0.1)])
+    stand = vs == 0
+    assert 0.1 < stand.mean() < 0.5
+    assert np.count_nonzero(np.diff(stand.astype(int)) == 1) >= 5  # stops again and again
+    assert vs.max() < 1.2
+    fast = make_profile("stop_and_go", time_scale=0.1, seed=2)
+    assert fast.duration == pytest.approx(0.1 * s.duration)
+    assert make_profile("constant", speed_kmh=3.6).speed(100.0) == pytest.approx(1.0)
+    with pytest.raises(ValueError):
+        make_profile("jog")
