@@ -90,6 +90,8 @@ def run(args) -> int:
         return _send(args.control, args.send)
     if not args.bus:
         raise CliError("--bus URL is required (unix:PATH, socketcan:IFNAME or virtual:CH)")
+    import can
+
     from .emulator import Emulator, open_bus
     try:
         emu = Emulator(args.config, None, scenario=args.scenario, seed=args.seed,
@@ -120,7 +122,10 @@ def run(args) -> int:
         print(f"gaitsync emulate: bus {args.bus}, scenario {sc}, seed {emu.seed}, "
               f"{'free run' if args.free_run else 'SYNC-driven'}", file=sys.stderr,
               flush=True)
-        stats = emu.run(duration_s=args.duration, stop=stop)
+        try:
+            stats = emu.run(duration_s=args.duration, stop=stop)
+        except can.CanError as exc:  # e.g. the hub went away: one line, truth kept
+            raise CliError(f"--bus {args.bus}: {exc}") from None
     finally:
         emu.close()
         bus.shutdown()

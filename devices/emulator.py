@@ -41,7 +41,7 @@ that caused the tick (0 in free run). Topics:
   ``t_s, tick, id, node, type, source`` ("scenario" | "live"), ``start_s, end_s``
   (null = open), ``params``.
 - ``/truth/nodes`` events: ``event`` ("nmt" state change with ``from``/``to``,
-  "emcy" with ``code``/``register``/``detail``, "watchdog" with ``event`` "vent" /
+  "emcy" with ``code``/``register``/``detail``, "watchdog" with ``action`` "vent" /
   "re-enabled" and ``cause``), ``node``, ``t_s``, ``tick``.
 Metadata ``emulator``: seed, scenario, profile, tick_s, config JSON.
 """

@@ -364,7 +364,7 @@ class ValveNode(Node):
 
     def nmt(self, command: int, now: float) -> None:
         if self.latched and command in (fr.NMT_START, fr.NMT_RESET_NODE, fr.NMT_RESET_COMM):
-            self.events.append(("watchdog", {"node": self.name, "event": "re-enabled",
+            self.events.append(("watchdog", {"node": self.name, "action": "re-enabled",
                                              "cause": self.latched}))
             self.latched = None
             self.last_valid = None
@@ -407,7 +407,7 @@ class ValveNode(Node):
     def _trip(self, cause: str, code: int, silent_s: float) -> None:
         self.latched = cause
         self.act.set_command(MODE_VENT, 0)
-        self.events.append(("watchdog", {"node": self.name, "event": "vent", "cause": cause,
+        self.events.append(("watchdog", {"node": self.name, "action": "vent", "cause": cause,
                                          "silent_s": silent_s}))
         self.emcy(code, ERR_GENERIC | ERR_COMM, int(silent_s * 1e6))
 

@@ -146,3 +146,48 @@ def test_bad_config_is_one_clear_error(tmp_path):
     r = subprocess.run(PY + ["emulate", "--list-scenarios"], capture_output=True, text=True,
                        timeout=20)
     assert "enc_stuck" in r.stdout.split()
+
+
+def test_valve_watchdog_vents_in_real_time(hub, tmp_path):
+    """The controller stops sending RPDOs: EMCY RPDO timeout within watchdog_s (+ poll)."""
+    emu, _ = start_emulator(hub, tmp_path, "--scenario", "nominal")
+    bus = open_bus(f"unix:{hub}")
+    try:
+        bus.send(fr_msg(fr.NMT_ID, bytes((fr.NMT_START, 0))))
+        for k in range(100):
+            bus.send(fr_msg(fr.rpdo_id(0x31), fr.pack_valve(6000, 2, k & 0xF)))
+            bus.send(fr_msg(fr.hb_id(0x01), bytes((5,))))
+            time.sleep(0.001)
+        t_last = time.monotonic()
+        vent = None
+        while time.monotonic() - t_last < 1.0:
+            m = bus.recv(0.1)
+            if m is not None and m.arbitration_id == fr.emcy_id(0x31):
+                vent = time.monotonic()
+                code = fr.unpack_emcy(bytes(m.data))[0]
+                break
+    finally:
+        bus.shutdown()
+    stop(emu)
+    assert vent is not None and code == 0x8250
+    # watchdog 50 ms; the emulator checks every <= 2 ms; scheduling on a loaded machine
+    assert 0.045 < vent - t_last < 0.050 + 0.020
+    ev = [m for t, _, m in read_messages(tmp_path / "truth.mcap") if t == "/truth/nodes"
+          and m["event"] == "watchdog"]
+    assert ev[0]["node"] == "valve_l" and ev[0]["cause"] == "rpdo_timeout"
+
+
+def test_hub_going_away_is_one_error_line_and_truth_is_kept(tmp_path):
+    sock = str(tmp_path / "bus.sock")
+    hubp = subprocess.Popen(PY + ["bus", "--socket", sock], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    wait_path(sock, hubp, "hub")
+    emu, _ = start_emulator(sock, tmp_path, "--free-run")
+    time.sleep(0.5)
+    hubp.terminate()
+    hubp.wait(5)
+    out, err = emu.communicate(timeout=10)
+    assert emu.returncode == 2
+    assert err.strip().splitlines()[-1].startswith(f"gaitsync: error: --bus unix:{sock}: ")
+    ticks = [m for t, _, m in read_messages(tmp_path / "truth.mcap") if t == "/truth/tick"]
+    assert len(ticks) > 200

@@ -216,3 +216,14 @@ def test_wearer_stop(tmp_path):
     assert not ph[int(r.fault.start_s * 1000) + 1500]["walking"]
     assert ph[-1]["walking"]
     r.check_truth_log()
+
+
+def test_out_of_range_raw(tmp_path):
+    r = Run("insole_raw_out_of_range", tmp_path, 4.0)
+    inside = [fr.unpack_insole(bytes(m.data)) for _, m, _ in r.frames_of(0x1C0)]
+    assert len(inside) >= 45 and {(f[0], f[1]) for f in inside} == {(4095, 4095)}
+    dec = PROTO.decode(r.frames_of(0x1C0)[0][1])[1]
+    assert dec["insole_force_l"] == "INVALID"
+    outside = [fr.unpack_insole(bytes(m.data)) for _, m, _ in r.frames_of(0x1C0, inside=False)]
+    assert max(max(f[0], f[1]) for f in outside) < 2000
+    r.check_truth_log()
