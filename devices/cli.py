@@ -14,7 +14,7 @@ examples:
   gaitsync emulate --control /tmp/emu.ctl --send "fault enc_l spike duration_s=2"
   gaitsync emulate --list-scenarios
 
-Time advances one tick (emulator.tick_s) per SYNC from the controller; --free-run
+Time advances one tick (1 / loop.rate_hz) per SYNC from the controller; --free-run
 ticks on the wall clock instead (no controller needed; nodes start OPERATIONAL).
 Live commands (--send): "fault NODE TYPE [key=value ...]", "clear NODE|all".
 """

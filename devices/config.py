@@ -13,8 +13,11 @@ CANopen node id (1..127). Defaults equal the ids the DBC was written for::
     valve_r = 0x32
     insole = 0x40
 
-The insole divider (SYNCs per insole frame) is read from ``[bus] insole_sync_divider``
-(default 10, see config/BUS_BUDGET.md); no other key of ``[bus]`` is looked at here.
+The emulator follows the controller's rates, read from the daemon's tables (the same
+keys as ``gaitsync.bus.budget``): ``[bus] insole_sync_divider`` (SYNCs per insole frame,
+default 10, see config/BUS_BUDGET.md), ``[bus] heartbeat_ms`` (heartbeat period of every
+node, default 100) and ``[loop] rate_hz`` (ticks per second = SYNCs, default 1000: one
+emulator tick of 1 / rate_hz per SYNC). No other key of those tables is looked at.
 
 ``[emulator]`` and its sub-tables belong to the emulator only (see ``SCHEMA`` for
 every key, its type, default, allowed range and unit). Other top-level tables
@@ -52,7 +55,6 @@ PROFILES = ("constant", "yan2017", "free", "stop_and_go")
 _F = float
 SCHEMA: dict[str, dict[str, tuple]] = {
     "emulator": {
-        "tick_s": (_F, 0.001, 1e-4, 0.1, "tick period assumed per SYNC [s]"),
         "seed": (int, 0, 0, 2**63 - 1, "random seed (overridden by --seed)"),
         "autostart": (bool, False, None, None, "nodes enter OPERATIONAL without NMT"),
         "truth_every": (int, 1, 1, 1000, "write truth every N ticks"),
@@ -85,9 +87,6 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "watchdog_s": (_F, 0.05, 0.002, 10.0, "no valid RPDO for this long -> vent [s]"),
         "controller_hb_timeout_s": (_F, 0.35, 0.01, 10.0,
                                     "controller heartbeat lost for this long -> vent [s]"),
-    },
-    "emulator.heartbeat": {
-        "period_s": (_F, 0.1, 0.01, 10.0, "heartbeat producer period of every node [s]"),
     },
     "emulator.pneumatics": {
         "supply_kpa": (_F, 600.0, 100.0, 1000.0, "supply pressure, gauge [kPa]"),
@@ -161,20 +160,28 @@ def validate_nodes(table: Any) -> dict[str, int]:
         raise ConfigError(f"nodes: {exc}") from None
 
 
+def _shared(doc: dict, table: str, key: str, default: int, lo: int, hi: int) -> int:
+    """One key of a table the daemon owns (the emulator follows the controller's rates)."""
+    t = doc.get(table, {})
+    value = t.get(key, default) if isinstance(t, dict) else default
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ConfigError(f"{table}.{key}: expected an integer {lo}..{hi}, got {value!r}")
+    return value
+
+
 def validate_config(doc: dict) -> dict:
     """Validate a parsed TOML document; returns the emulator's resolved config.
 
-    Result: ``{"nodes": {...}, "insole_sync_divider": int, "emulator": {...},
+    Result: ``{"nodes": {...}, "insole_sync_divider": int, "heartbeat_s": float,
+    "tick_s": float, "emulator": {...},
     "emulator.wearer": {...}, ...}`` with every key of SCHEMA present.
     """
     if not isinstance(doc, dict):
         raise ConfigError("config: expected a TOML table")
     out: dict[str, Any] = {"nodes": validate_nodes(doc.get("nodes"))}
-    bus = doc.get("bus", {})
-    div = bus.get("insole_sync_divider", 10) if isinstance(bus, dict) else 10
-    if isinstance(div, bool) or not isinstance(div, int) or not 1 <= div <= 1000:
-        raise ConfigError(f"bus.insole_sync_divider: expected an integer 1..1000, got {div!r}")
-    out["insole_sync_divider"] = div
+    out["insole_sync_divider"] = _shared(doc, "bus", "insole_sync_divider", 10, 1, 1000)
+    out["heartbeat_s"] = _shared(doc, "bus", "heartbeat_ms", 100, 10, 10000) / 1000.0
+    out["tick_s"] = 1.0 / _shared(doc, "loop", "rate_hz", 1000, 10, 10000)
     emu = doc.get("emulator", {})
     if not isinstance(emu, dict):
         raise ConfigError("emulator: expected a table")

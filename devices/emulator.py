@@ -1,6 +1,6 @@
 """The emulated orthosis on a CAN bus: wearer + pneumatics + 7 nodes + fault injection.
 
-Time: one emulator tick of ``emulator.tick_s`` per SYNC received (the controller is
+Time: one emulator tick of 1 / ``loop.rate_hz`` per SYNC received (the controller is
 the clock; deterministic for a seed: the model sees only the SYNC sequence and the
 RPDOs in between). A jump of the SYNC counter by n (lost SYNCs, n <= 10) advances n
 ticks. With ``free_run`` the emulator ticks itself on the wall clock and sends no
@@ -124,7 +124,7 @@ class Emulator:
         self.free_run = free_run
         emu = cfg["emulator"]
         self.seed = emu["seed"] if seed is None else seed
-        self.tick_s = emu["tick_s"]
+        self.tick_s = cfg["tick_s"]
         self.truth_every = emu["truth_every"]
         if isinstance(scenario, str):
             scenario = load_scenario(scenario)
@@ -144,7 +144,7 @@ class Emulator:
         ids = cfg["nodes"]
         fids = protocol_ids(ids)
         assert fids["_sync"] == {"sync": fr.SYNC_ID, "nmt": fr.NMT_ID}
-        hb = cfg["emulator.heartbeat"]["period_s"]
+        hb = cfg["heartbeat_s"]
         autostart = emu["autostart"] or free_run
         rng = random.Random(self.seed ^ 0x5EED)
         common = dict(outbox=self.outbox, events=self.events, rng=rng, hb_period_s=hb,

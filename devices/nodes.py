@@ -2,7 +2,7 @@
 
 Every node has a CANopen-style NMT state machine (boot-up -> PRE-OPERATIONAL;
 START -> OPERATIONAL; STOP -> STOPPED; PRE-OP; RESET NODE / RESET COMMUNICATION ->
-boot-up again), a heartbeat with its state every ``heartbeat.period_s`` on its own
+boot-up again), a heartbeat with its state every ``bus.heartbeat_ms`` on its own
 (wall) clock, and EMCY frames for its own faults. Sensor nodes answer each SYNC with
 one synchronous TPDO holding the value sampled at that SYNC (only when OPERATIONAL);
 the insole gateway answers every ``insole_sync_divider``-th SYNC. Valves consume

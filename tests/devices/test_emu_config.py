@@ -107,3 +107,11 @@ def test_example_file_lists_every_key_with_its_default():
         for part in section.split("."):
             table = table[part]
         assert set(keys) <= set(table), section
+
+
+def test_rates_follow_the_controllers_tables():
+    cfg = validate_config({"bus": {"heartbeat_ms": 50, "insole_sync_divider": 5},
+                           "loop": {"rate_hz": 500}})
+    assert (cfg["heartbeat_s"], cfg["insole_sync_divider"], cfg["tick_s"]) == (0.05, 5, 0.002)
+    with pytest.raises(ConfigError, match="loop.rate_hz: expected an integer 10..10000"):
+        validate_config({"loop": {"rate_hz": 0}})
