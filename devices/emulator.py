@@ -47,6 +47,7 @@ Metadata ``emulator``: seed, scenario, profile, tick_s, config JSON.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import random
@@ -166,7 +167,9 @@ class Emulator:
         self.by_node_id = {n.node_id: n for n in self.nodes.values()}
         self.rpdo_to_valve = {v.rpdo: v for v in self.valves}
         self.ctrl_hb_id = fids["controller"]["hb"]
-        self.schedule = FaultSchedule(list(scenario.faults) if scenario else [])
+        # copies: the schedule numbers and ends them, a Scenario may serve several runs
+        self.schedule = FaultSchedule([dataclasses.replace(f) for f in scenario.faults]
+                                      if scenario else [])
         self.tick_count = 0
         self.t = 0.0
         self.last_sync: int | None = None
