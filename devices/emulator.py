@@ -417,6 +417,8 @@ class Emulator:
     def run(self, *, duration_s: float | None = None, max_ticks: int | None = None,
             stop=None, poll_s: float = 0.002) -> dict[str, Any]:
         """Serve the bus until ``stop`` is set, ``duration_s`` (wall) or ``max_ticks``."""
+        import gc
+        gc.freeze()  # start-up objects out of the collector's way (fewer latency spikes)
         bus, clock = self.bus, self.clock
         t_end = clock() + duration_s if duration_s is not None else math.inf
         next_tick = clock() + self.tick_s

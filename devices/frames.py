@@ -57,12 +57,12 @@ def pack_i16(value: float, scale: float) -> bytes:
     """Physical value -> int16 raw (value / scale, rounded, saturated); NaN -> invalid."""
     if value != value:
         return _H.pack(I16_INVALID)
-    raw = round(value / scale)
-    if raw > 32767:
-        raw = 32767
-    elif raw < -32767:
-        raw = -32767
-    return _H.pack(raw)
+    x = value / scale
+    if x >= 32767.0:  # also +inf
+        return _H.pack(32767)
+    if x <= -32767.0:
+        return _H.pack(-32767)
+    return _H.pack(round(x))
 
 
 def pack_i16_raw(raw: int) -> bytes:
@@ -78,11 +78,11 @@ def insole_raw(force_n: float, cop_mm: float) -> tuple[int, int]:
     if force_n != force_n:
         f = INSOLE_FORCE_INVALID
     else:
-        f = min(max(int(force_n + 0.5), 0), INSOLE_FORCE_MAX)
+        f = int(min(max(force_n + 0.5, 0.0), INSOLE_FORCE_MAX))
     if cop_mm != cop_mm:
         c = INSOLE_COP_NO_CONTACT
     else:
-        c = min(max(int(cop_mm + 0.5), 0), INSOLE_COP_MAX)
+        c = int(min(max(cop_mm + 0.5, 0.0), INSOLE_COP_MAX))
     return f, c
 
 

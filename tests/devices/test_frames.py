@@ -46,6 +46,9 @@ def test_i16_invalid_and_saturation():
     assert fr.unpack_i16(fr.pack_i16(float("nan"), 0.01)) == fr.I16_INVALID
     assert fr.unpack_i16(fr.pack_i16(1e9, 0.01)) == 32767
     assert fr.unpack_i16(fr.pack_i16(-1e9, 0.01)) == -32767  # never the sentinel
+    assert fr.unpack_i16(fr.pack_i16(float("inf"), 0.01)) == 32767
+    assert fr.unpack_i16(fr.pack_i16(float("-inf"), 0.1)) == -32767
+    assert fr.insole_raw(float("inf"), float("-inf")) == (4094, 0)
 
 
 @settings(max_examples=300, deadline=None)
