@@ -39,6 +39,9 @@ def register(subparsers) -> None:
                    help="AF_UNIX datagram socket for live fault commands")
     p.add_argument("--send", metavar="CMD",
                    help="send CMD to a running emulator's --control socket and exit")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run with SCHED_FIFO priority N (1..99) when permitted (default 0: "
+                        "normal scheduling)")
     p.add_argument("--list-scenarios", action="store_true", help="list scenario names")
     p.set_defaults(func=run)
 
@@ -103,6 +106,15 @@ def run(args) -> int:
     except Exception as exc:  # python-can / our plugin: one line naming the URL
         raise CliError(f"--bus {args.bus}: cannot open ({exc})") from None
     emu.bus = bus
+    if args.rt_priority:
+        import os
+        if not 1 <= args.rt_priority <= 99:
+            raise CliError("--rt-priority: expected 1..99")
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+        except (OSError, AttributeError) as exc:
+            print(f"gaitsync emulate: SCHED_FIFO not permitted ({exc}); normal scheduling",
+                  file=sys.stderr)
     stop = threading.Event()
 
     def _stop(signum, frame):

@@ -9,7 +9,8 @@ Per tick k: wait for the absolute deadline t0 + k * period, send SYNC (counter 1
 both valve RPDOs (PROPORTIONAL, a slow sine around 5000 mV, counter +1) and every
 100th tick the controller heartbeat (OPERATIONAL); then receive until the next
 deadline. An answer belongs to SYNC k when it arrives after SYNC k was sent and
-before SYNC k+1. Latency of SYNC k = arrival of its last expected TPDO minus the send.
+before SYNC k+1. Latency of SYNC k = arrival of its last expected TPDO minus the send; "complete" = all of them within
+one period of the send.
 """
 from __future__ import annotations
 
@@ -74,13 +75,16 @@ def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
         want = set(sensors)
         if counter % divider == 0:  # the gateway answers SYNCs whose counter % divider == 0
             want.add(insole)
-        next_deadline = t0 + (k + 1) * period_s
+        # answers count as "within the tick" if they arrive within one period of this
+        # SYNC (not just before the next deadline: when this source itself runs late,
+        # that would charge its own lateness to the emulator)
+        window_end = max(t0 + (k + 1) * period_s, t_send + period_s)
         last = None
         while want:
             now = time.monotonic()
-            if now >= next_deadline:
+            if now >= window_end:
                 break
-            m = bus.recv(next_deadline - now)
+            m = bus.recv(window_end - now)
             if m is None:
                 break
             if m.arbitration_id in want:
@@ -100,15 +104,18 @@ def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
 
 
 def summarize(res: dict) -> dict:
-    lat = sorted(res["latencies_s"])
+    """Percentiles over ALL SYNCs: an incomplete answer set counts as infinitely late
+    (so a p99 of inf means more than 1 % of SYNCs lacked an answer within the period)."""
+    lat = sorted(res["latencies_s"] + [math.inf] * res["incomplete"])
 
     def pct(p):
         return lat[min(len(lat) - 1, int(p / 100 * len(lat)))] * 1e6 if lat else math.nan
     return {"ticks": res["ticks"], "complete": res["complete"],
             "incomplete": res["incomplete"], "missing_answers": res["missing_answers"],
             "late_answers": res["late_answers"], "overruns": res["overruns"],
-            "latency_p50_us": pct(50), "latency_p99_us": pct(99),
-            "latency_max_us": lat[-1] * 1e6 if lat else math.nan}
+            "latency_p50_us": pct(50), "latency_p90_us": pct(90), "latency_p99_us": pct(99),
+            "latency_max_complete_us": max(res["latencies_s"]) * 1e6
+            if res["latencies_s"] else math.nan}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -130,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
                                         start_nmt=not args.no_nmt, on_start=ready))
     finally:
         bus.shutdown()
-    print(json.dumps(res) if args.json else "\n".join(f"{k}: {v}" for k, v in res.items()))
+    from gaitsync.mcaplog import sanitize
+    print(json.dumps(sanitize(res)) if args.json else "\n".join(f"{k}: {v}" for k, v in res.items()))
     return 0
 
 
