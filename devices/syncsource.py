@@ -7,10 +7,10 @@ another process and measure, per SYNC, when each expected answer arrived::
 
 Per tick k: wait for the absolute deadline t0 + k * period, send SYNC (counter 1..240),
 both valve RPDOs (PROPORTIONAL, a slow sine around 5000 mV, counter +1) and every
-100th tick the controller heartbeat (OPERATIONAL); then receive until the next
-deadline. An answer belongs to SYNC k when it arrives after SYNC k was sent and
-before SYNC k+1. Latency of SYNC k = arrival of its last expected TPDO minus the send; "complete" = all of them within
-one period of the send.
+100th tick the controller heartbeat (OPERATIONAL); then receive until one period
+after the send (or the next deadline, if later). Latency of SYNC k = arrival of its
+last expected TPDO minus the send; "complete" = all of them within one period of the
+send. The insole gateway's frame is expected after SYNCs whose counter % 10 == 0.
 """
 from __future__ import annotations
 
@@ -138,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         bus.shutdown()
     from gaitsync.mcaplog import sanitize
-    print(json.dumps(sanitize(res)) if args.json else "\n".join(f"{k}: {v}" for k, v in res.items()))
+    text = "\n".join(f"{k}: {v}" for k, v in res.items())
+    print(json.dumps(sanitize(res)) if args.json else text)
     return 0
 
 
