@@ -44,6 +44,7 @@ that caused the tick (0 in free run). Topics:
   "emcy" with ``code``/``register``/``detail``, "watchdog" with ``action`` "vent" /
   "re-enabled" and ``cause``), ``node``, ``t_s``, ``tick``.
 Metadata ``emulator``: seed, scenario, profile, tick_s, config JSON.
+``gaitsync.devices.truth.read_truth(path)`` reads it all into NumPy arrays.
 """
 from __future__ import annotations
 

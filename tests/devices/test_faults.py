@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 import statistics
 
+import numpy as np
 import pytest
 from emu_rig import Rig
 from gaitsync.bus.protocol import Protocol
@@ -227,3 +228,14 @@ def test_out_of_range_raw(tmp_path):
     outside = [fr.unpack_insole(bytes(m.data)) for _, m, _ in r.frames_of(0x1C0, inside=False)]
     assert max(max(f[0], f[1]) for f in outside) < 2000
     r.check_truth_log()
+
+
+def test_read_truth(tmp_path):
+    from gaitsync.devices.truth import read_truth
+    r = Run("wearer_stops", tmp_path, 7.5)
+    tr = read_truth(r.truth_path)
+    assert len(tr.tick["t_s"]) == 7500 and tr.tick["walking"].dtype == bool
+    assert np.isnan(tr.tick["cop_l_mm"]).any() and not np.isnan(tr.tick["grf_l_n"]).any()
+    assert tr.fault_windows() == [("wearer", "wearer_stop", 4.0, 7.0)]
+    assert tr.metadata["emulator"]["scenario"] == "wearer_stops.toml"
+    assert tr.warning is None
