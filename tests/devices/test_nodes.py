@@ -215,3 +215,31 @@ def test_deterministic_for_a_seed():
             r.close()
     assert run(4) == run(4)
     assert run(4) != run(5)
+
+
+def _acceleration_field(gain, n=3000):
+    """Closed loop over the bus: valve_l command from the encoder's double difference
+    (an acceleration field without any filter); returns ankle deviation RMS [deg]."""
+    r = Rig({"emulator": {"wearer": {"profile": "constant"}}})
+    try:
+        hist = [0.0, 0.0, 0.0]
+        devs = []
+        for k in range(n):
+            for m in r.sync():
+                if m.arbitration_id == 0x191:
+                    hist = [hist[1], hist[2], fr.unpack_i16(bytes(m.data)) * 0.01]
+            acc = (hist[2] - 2 * hist[1] + hist[0]) / 1e-6  # deg/s^2
+            r.valves(int(min(max(5000 + gain * acc, 0), 10000)), 5000)
+            if k % 100 == 0:
+                r.controller_hb()
+            devs.append(math.degrees(r.emu.wearer.e[0]))
+        tail = devs[1000:]
+        return math.sqrt(sum(d * d for d in tail) / len(tail))
+    finally:
+        r.close()
+
+
+def test_zero_torque_walks_nominal_and_high_gain_field_drives_the_gait_off():
+    assert _acceleration_field(0.0) == 0.0  # valve closed, muscle empty: nominal pattern
+    assert _acceleration_field(0.002) < 1.0
+    assert _acceleration_field(0.2) > 5.0  # encoder noise x gain fills the muscle
