@@ -27,8 +27,18 @@ from typing import Any
 
 import can
 
-__all__ = ["GaitsyncBus", "pack_frame", "unpack_frame", "pack_hello", "is_welcome",
-           "CAN_MTU", "HELLO_MAGIC", "HELLO_VERSION", "HELLO_OWN_ECHO", "WELCOME_MAGIC"]
+__all__ = [
+    "CAN_MTU",
+    "HELLO_MAGIC",
+    "HELLO_OWN_ECHO",
+    "HELLO_VERSION",
+    "WELCOME_MAGIC",
+    "GaitsyncBus",
+    "is_welcome",
+    "pack_frame",
+    "pack_hello",
+    "unpack_frame",
+]
 
 # linux/can.h
 CAN_EFF_FLAG = 0x80000000
@@ -128,8 +138,14 @@ class GaitsyncBus(can.BusABC):
         self._sock = self._connect()
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         self._hello_sent = False
-        self._send_hello()
-        self._wait_welcome()
+        try:
+            self._send_hello()
+            self._wait_welcome()
+        except can.CanInitializationError:
+            self._sock.close()
+            self._sock = None
+            self._is_shutdown = True        # nothing for BusABC to shut down
+            raise
 
     def _connect(self) -> socket.socket:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -151,7 +167,8 @@ class GaitsyncBus(can.BusABC):
             self._sock.send(pack_hello(self._hub_filters, self._own_echo))
         except OSError as exc:
             raise can.CanInitializationError(
-                f"gaitsync hub {self._path}: hello failed: {exc.strerror or exc}") from None
+                f"gaitsync hub {self._path} refused the connection (full?): "
+                f"{exc.strerror or exc}") from None
         self._hello_sent = True
 
     def _wait_welcome(self) -> None:
@@ -171,9 +188,11 @@ class GaitsyncBus(can.BusABC):
                 continue
             except OSError as exc:
                 raise can.CanInitializationError(
-                    f"gaitsync hub {self._path}: {exc.strerror or exc}") from None
+                    f"gaitsync hub {self._path} refused the connection (full?): "
+                    f"{exc.strerror or exc}") from None
             if not raw:
-                raise can.CanInitializationError(f"gaitsync hub {self._path} closed at once")
+                raise can.CanInitializationError(
+                    f"gaitsync hub {self._path} refused the connection (full?)")
             if is_welcome(raw):
                 return
 
