@@ -102,7 +102,8 @@ def run(args) -> int:
     workload = (f"emulator (7 nodes, wearer, pneumatics, truth {'off' if args.no_truth else 'on'}"
                 f"{rt})"
                 f" driven by a SYNC source in another process over the userspace hub, "
-                f"{args.ticks} SYNCs at {args.rate:g} Hz, {args.repeat} runs, medians")
+                f"{args.ticks} SYNCs at {args.rate:g} Hz, {args.repeat} runs, medians; "
+                f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     if args.json:
         from gaitsync.mcaplog import sanitize  # inf (answers missing) -> null
         print(json.dumps(sanitize({"workload": workload,

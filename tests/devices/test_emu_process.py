@@ -191,3 +191,16 @@ def test_hub_going_away_is_one_error_line_and_truth_is_kept(tmp_path):
     assert err.strip().splitlines()[-1].startswith(f"gaitsync: error: --bus unix:{sock}: ")
     ticks = [m for t, _, m in read_messages(tmp_path / "truth.mcap") if t == "/truth/tick"]
     assert len(ticks) > 200
+
+
+def test_bench_emulator_runs_and_reports_its_keys():
+    """Smoke test of the benchmark's plumbing (figures are not asserted: not a timed test)."""
+    import json
+    r = subprocess.run(PY + ["bench", "emulator", "--ticks", "300", "--repeat", "1", "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for k in ("cpu_us_per_tick", "cpu_percent", "latency_p50_us", "latency_p99_us",
+              "within_tick_percent"):
+        assert f"emulator.{k}" in out
+    assert out["emulator.cpu_us_per_tick"] > 0 and "7 nodes" in out["workload"]
