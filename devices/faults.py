@@ -150,8 +150,6 @@ def make_fault(spec: dict, where: str, source: str = "scenario", now: float = 0.
             raise FaultError(f"{where}.{k}: expected a number >= 0, got {v!r}")
     if dur is not None and end is not None:
         raise FaultError(f"{where}: give duration_s or end_s, not both")
-    if source == "live" and "start_s" not in spec:
-        start = float(start)
     end_s = (start + dur) if dur is not None else (end if end is not None else math.inf)
     if end_s < start:
         raise FaultError(f"{where}.end_s: {end_s} is before start_s {start}")

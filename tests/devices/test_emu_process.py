@@ -38,11 +38,26 @@ def hub(tmp_path):
     p.wait(5)
 
 
+_STARTED: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _no_leftover_emulators():
+    """A failing test must not leave an emulator process running."""
+    yield
+    while _STARTED:
+        p = _STARTED.pop()
+        if p.poll() is None:
+            p.kill()
+            p.wait(5)
+
+
 def start_emulator(hub, tmp_path, *extra):
     ctl = str(tmp_path / "emu.ctl")
     p = subprocess.Popen(PY + ["emulate", "--bus", f"unix:{hub}", "--control", ctl,
                                "--truth", str(tmp_path / "truth.mcap"), *extra],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _STARTED.append(p)
     wait_path(ctl, p, "emulator")
     return p, ctl
 
@@ -181,6 +196,7 @@ def test_hub_going_away_is_one_error_line_and_truth_is_kept(tmp_path):
     sock = str(tmp_path / "bus.sock")
     hubp = subprocess.Popen(PY + ["bus", "--socket", sock], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
+    _STARTED.append(hubp)
     wait_path(sock, hubp, "hub")
     emu, _ = start_emulator(sock, tmp_path, "--free-run")
     time.sleep(0.5)
