@@ -135,6 +135,14 @@ class McapLog:
               publish_time_ns: int | None = None) -> None:
         """Write one message (a JSON-able object) on the channel ``handle``."""
         data = json.dumps(sanitize(obj), separators=(",", ":"), allow_nan=False).encode()
+        self.write_raw(handle, log_time_ns, data, publish_time_ns)
+
+    def write_raw(self, handle: int, log_time_ns: int, data: bytes,
+                  publish_time_ns: int | None = None) -> None:
+        """Write one message already encoded as JSON by the caller (fast path).
+
+        The caller guarantees valid JSON matching the channel's schema (no NaN or
+        Infinity tokens: use ``write`` for objects that may hold non-finite floats)."""
         self._writer.add_message(
             channel_id=self._ids[handle], log_time=int(log_time_ns), data=data,
             publish_time=int(publish_time_ns if publish_time_ns is not None else log_time_ns),
