@@ -63,4 +63,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the package's own module, not this __main__ copy: subcommands raise
+    # gaitsync.cli.CliError, which is a different class from __main__.CliError.
+    from gaitsync.cli import main as _main
+    sys.exit(_main())

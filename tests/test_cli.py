@@ -18,3 +18,12 @@ def test_unknown_command_is_an_error():
 def test_core_extension_loads():
     from gaitsync._ffi import lib
     assert lib.GS_OK == 0
+
+
+def test_cli_error_under_python_m_is_one_line(tmp_path):
+    # `python -m gaitsync.cli` must turn a subcommand's CliError into one line, exit 2
+    r = subprocess.run([sys.executable, "-m", "gaitsync.cli", "estimate", str(tmp_path / "none.csv"),
+                        "--time-col", "t", "--signal-col", "s", "-o", str(tmp_path / "o.csv")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("gaitsync: error:") and "Traceback" not in r.stderr
