@@ -252,33 +252,31 @@ def test_wire_mode_overload_drops_and_is_counted(inproc_hub):
     assert stats["wire_frames"] + stats["wire_dropped"] + 64 >= 500
 
 
-def test_cli_reports_bus_load(sock_dir):
-    h = HubProcess(os.path.join(sock_dir, "w.sock"), "--bitrate", "125000", "--report", "0.5")
+def _wire_hub_report(path: str, seconds: float, period_s: float) -> str:
+    """Run `gaitsync bus` in wire mode at 125 kbit/s, send one 8-byte frame (1.08 ms
+    on that wire) every period_s for `seconds`, return its report lines."""
+    h = HubProcess(path, "--bitrate", "125000", "--report", "0.4")
     try:
         with CBus(f"unix:{h.path}") as tx:
-            end = time.monotonic() + 1.6
+            end = time.monotonic() + seconds
             while time.monotonic() < end:
-                tx.write(0x100, b"\0" * 8)         # 1.08 ms on the wire
-                time.sleep(0.002)
+                tx.write(0x100, b"\0" * 8)
+                time.sleep(period_s)
     finally:
         rc, out, _ = h.stop()
     assert rc == 0
+    return out
+
+
+def test_cli_reports_bus_load(sock_dir):
+    out = _wire_hub_report(os.path.join(sock_dir, "w.sock"), 1.6, 0.002)
     loads = [float(line.split("load ")[1].split(" %")[0]) for line in out.splitlines()
              if "load" in line]
     assert loads and max(loads) == pytest.approx(100 * 1.08 / 2.1, abs=25)
 
 
 def test_cli_flags_overload(sock_dir):
-    h = HubProcess(os.path.join(sock_dir, "o.sock"), "--bitrate", "125000", "--report", "0.4")
-    try:
-        with CBus(f"unix:{h.path}") as tx:
-            end = time.monotonic() + 1.0
-            while time.monotonic() < end:
-                tx.write(0x100, b"\0" * 8)          # far more than 125 kbit/s can carry
-                time.sleep(0.0002)
-    finally:
-        rc, out, _ = h.stop()
-    assert rc == 0
+    out = _wire_hub_report(os.path.join(sock_dir, "o.sock"), 1.0, 0.0002)
     assert "OVER 60 %" in out
     assert "queue drops 0)" not in out.splitlines()[-1]
 
