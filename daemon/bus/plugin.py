@@ -133,6 +133,7 @@ class GaitsyncBus(can.BusABC):
         self.channel = self._path = os.fspath(channel)
         self.channel_info = f"gaitsync hub {self._path}"
         self._own_echo = bool(receive_own_messages)
+        self.rx_dropped = 0          # frames the hub dropped for this member (its notices)
         self._hub_filters: Sequence[dict] | None = can_filters
         self._sock: socket.socket | None = None
         self._sock = self._connect()
@@ -241,8 +242,12 @@ class GaitsyncBus(can.BusABC):
                 if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
                     sec, nsec = _TIMESPEC.unpack(data[:_TIMESPEC.size])
                     stamp = sec + nsec * 1e-9
-            return unpack_frame(raw, stamp if stamp is not None else time.time(),
-                                self.channel), False
+            msg = unpack_frame(raw, stamp if stamp is not None else time.time(), self.channel)
+            if (msg.is_error_frame and msg.arbitration_id & 0x04 and len(msg.data) == 8
+                    and msg.data[1] & 0x01):     # CAN_ERR_CRTL, CAN_ERR_CRTL_RX_OVERFLOW
+                # the hub's overflow notice: frames it dropped for us (gs_hub.h)
+                self.rx_dropped += int.from_bytes(msg.data[4:8], "little")
+            return msg, False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._sock is None:

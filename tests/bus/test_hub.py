@@ -373,3 +373,20 @@ def test_a_full_hub_refuses_the_next_member_cleanly(inproc_hub):
             m.close()
     stats = h.stop()
     assert stats["rejected"] == 2
+
+
+def test_python_member_learns_its_drops(inproc_hub):
+    h = inproc_hub(sndbuf=4096)                  # a tiny queue: drops come quickly
+    with can.Bus(interface="gaitsync", channel=h.path) as slow, CBus(f"unix:{h.path}") as tx:
+        for i in range(300):
+            tx.write(0x100, bytes([i % 256]))
+        time.sleep(0.2)
+        while slow.recv(0.1) is not None:
+            pass
+        tx.write(0x101, b"\x01")                  # comes after the overflow notice
+        got = [slow.recv(1.0), slow.recv(1.0)]
+        stats = h.stop()
+    dropped = next(m for m in stats["per_member"] if m["serial"] == 1)["dropped"]
+    assert dropped > 0
+    assert got[0].is_error_frame and got[1].arbitration_id == 0x101
+    assert slow.rx_dropped == dropped
