@@ -252,33 +252,31 @@ def test_wire_mode_overload_drops_and_is_counted(inproc_hub):
     assert stats["wire_frames"] + stats["wire_dropped"] + 64 >= 500
 
 
-def test_cli_reports_bus_load(sock_dir):
-    h = HubProcess(os.path.join(sock_dir, "w.sock"), "--bitrate", "125000", "--report", "0.5")
+def _wire_hub_report(path: str, seconds: float, period_s: float) -> str:
+    """Run `gaitsync bus` in wire mode at 125 kbit/s, send one 8-byte frame (1.08 ms
+    on that wire) every period_s for `seconds`, return its report lines."""
+    h = HubProcess(path, "--bitrate", "125000", "--report", "0.4")
     try:
         with CBus(f"unix:{h.path}") as tx:
-            end = time.monotonic() + 1.6
+            end = time.monotonic() + seconds
             while time.monotonic() < end:
-                tx.write(0x100, b"\0" * 8)         # 1.08 ms on the wire
-                time.sleep(0.002)
+                tx.write(0x100, b"\0" * 8)
+                time.sleep(period_s)
     finally:
         rc, out, _ = h.stop()
     assert rc == 0
+    return out
+
+
+def test_cli_reports_bus_load(sock_dir):
+    out = _wire_hub_report(os.path.join(sock_dir, "w.sock"), 1.6, 0.002)
     loads = [float(line.split("load ")[1].split(" %")[0]) for line in out.splitlines()
              if "load" in line]
     assert loads and max(loads) == pytest.approx(100 * 1.08 / 2.1, abs=25)
 
 
 def test_cli_flags_overload(sock_dir):
-    h = HubProcess(os.path.join(sock_dir, "o.sock"), "--bitrate", "125000", "--report", "0.4")
-    try:
-        with CBus(f"unix:{h.path}") as tx:
-            end = time.monotonic() + 1.0
-            while time.monotonic() < end:
-                tx.write(0x100, b"\0" * 8)          # far more than 125 kbit/s can carry
-                time.sleep(0.0002)
-    finally:
-        rc, out, _ = h.stop()
-    assert rc == 0
+    out = _wire_hub_report(os.path.join(sock_dir, "o.sock"), 1.0, 0.0002)
     assert "OVER 60 %" in out
     assert "queue drops 0)" not in out.splitlines()[-1]
 
@@ -375,3 +373,20 @@ def test_a_full_hub_refuses_the_next_member_cleanly(inproc_hub):
             m.close()
     stats = h.stop()
     assert stats["rejected"] == 2
+
+
+def test_python_member_learns_its_drops(inproc_hub):
+    h = inproc_hub(sndbuf=4096)                  # a tiny queue: drops come quickly
+    with can.Bus(interface="gaitsync", channel=h.path) as slow, CBus(f"unix:{h.path}") as tx:
+        for i in range(300):
+            tx.write(0x100, bytes([i % 256]))
+        time.sleep(0.2)
+        while slow.recv(0.1) is not None:
+            pass
+        tx.write(0x101, b"\x01")                  # comes after the overflow notice
+        got = [slow.recv(1.0), slow.recv(1.0)]
+        stats = h.stop()
+    dropped = next(m for m in stats["per_member"] if m["serial"] == 1)["dropped"]
+    assert dropped > 0
+    assert got[0].is_error_frame and got[1].arbitration_id == 0x101
+    assert slow.rx_dropped == dropped
