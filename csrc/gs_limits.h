@@ -7,5 +7,7 @@
 #define GS_MAX_CAN_FILTERS 32   /* kernel / hub receive filters per bus */
 #define GS_MAX_NODES 16         /* CAN nodes the controller supervises */
 #define GS_MAX_JOINTS 2         /* assisted joints (one per leg) */
+#define GS_MAX_PROFILE 64       /* points of a phase-indexed table (torque, k(phi), b(phi)) */
+#define GS_MAX_RX_PER_TICK 32   /* received frames the RT loop handles per tick */
 
 #endif

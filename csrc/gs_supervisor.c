@@ -1,0 +1,412 @@
+/* The safety supervisor (see gs_supervisor.h for states, faults, bounds). */
+#include "gs_supervisor.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "gs_can.h"
+
+#define PI 3.14159265358979323846
+
+/* Faults that make the estimator input unusable: the joint runs on memory. */
+#define INPUT_FAULTS (GS_FAULT_STALE | GS_FAULT_INVALID | GS_FAULT_STUCK | GS_FAULT_RATE | \
+                      GS_FAULT_RANGE)
+/* Faults whose active state is held until an operator reset. */
+#define HELD_FAULTS (GS_FAULT_OP_STOP | GS_FAULT_TERM)
+
+uint32_t gs_sup_reaction(uint32_t fault, int32_t valve_node)
+{
+    switch (fault) {
+    case GS_FAULT_HB_LOST:
+        return valve_node ? GS_REACT_SAFE_STOP : GS_REACT_FADE;
+    case GS_FAULT_RANGE:
+    case GS_FAULT_FORCE:
+    case GS_FAULT_BUS_OFF:
+    case GS_FAULT_OP_STOP:
+        return GS_REACT_SAFE_STOP;
+    case GS_FAULT_STALE:
+    case GS_FAULT_INVALID:
+    case GS_FAULT_STUCK:
+    case GS_FAULT_RATE:
+    case GS_FAULT_EST_OMEGA:
+    case GS_FAULT_EST_AMPL:
+    case GS_FAULT_STOPPED:
+    case GS_FAULT_OVERRUN:
+    case GS_FAULT_BUS_ERROR:
+    case GS_FAULT_TERM:
+        return GS_REACT_FADE;
+    default:
+        return GS_REACT_NONE;
+    }
+}
+
+int32_t gs_sup_bound_ticks(const gs_sup_params_t *p, uint32_t fault)
+{
+    switch (fault) {
+    case GS_FAULT_HB_LOST: return p->hb_timeout_ticks + 1;
+    case GS_FAULT_STALE: {
+        int32_t ins = p->insole_used ? p->stale_ticks * p->insole_period_ticks : 0;
+        return ins > p->stale_ticks ? ins : p->stale_ticks;
+    }
+    case GS_FAULT_INVALID: return p->invalid_ticks;
+    case GS_FAULT_RANGE: return p->range_ticks;
+    case GS_FAULT_STUCK: return p->stuck_ticks;
+    case GS_FAULT_RATE: return p->rate_ticks;
+    case GS_FAULT_EST_OMEGA:
+    case GS_FAULT_EST_AMPL: return p->est_ticks;
+    case GS_FAULT_STOPPED: return p->stop_ticks;
+    case GS_FAULT_FORCE: return p->force_ticks;
+    case GS_FAULT_OVERRUN: return p->overrun_ticks;
+    case GS_FAULT_BUS_ERROR:
+    case GS_FAULT_BUS_OFF:
+    case GS_FAULT_OP_STOP:
+    case GS_FAULT_TERM: return 1;
+    default: return -1;
+    }
+}
+
+int gs_supervisor_init(gs_supervisor_t *s, const gs_sup_params_t *p)
+{
+    if (!s || !p)
+        return GS_E_PARAM;
+    if (!(p->tick_s > 0) || !(p->ramp_s > 0) || !(p->fade_s > 0) || !(p->level_max >= 0) ||
+        !(p->level_rate_per_s > 0))
+        return GS_E_PARAM;
+    if (p->n_joints < 1 || p->n_joints > GS_MAX_JOINTS || p->n_nodes < 1 ||
+        p->n_nodes > GS_MAX_NODES)
+        return GS_E_RANGE;
+    if (p->hb_timeout_ticks < 1 || p->hb_boot_ticks < 0 || p->stale_ticks < 1 ||
+        p->invalid_ticks < 1 || p->range_ticks < 1 || p->stuck_ticks < 2 || p->rate_ticks < 1 ||
+        p->est_ticks < 1 || p->stop_ticks < 1 || p->force_ticks < 1 || p->overrun_ticks < 1 ||
+        p->converge_ticks < 1 || (p->insole_used && p->insole_period_ticks < 1))
+        return GS_E_PARAM;
+    if (!(p->angle_max_rad > p->angle_min_rad) || !(p->rate_max_rad_s > 0) ||
+        !(p->force_max_n > 0) || !(p->force_err_n > 0) ||
+        !(p->omega_max_rad_s > p->omega_min_rad_s) || !(p->omega_min_rad_s >= 0) ||
+        !(p->amp_min_rad >= 0) || !(p->stop_range_rad > 0))
+        return GS_E_PARAM;
+    memset(s, 0, sizeof(*s));
+    s->p = *p;
+    gs_supervisor_reset(s);
+    return GS_OK;
+}
+
+void gs_supervisor_reset(gs_supervisor_t *s)
+{
+    gs_sup_params_t p = s->p;
+    memset(s, 0, sizeof(*s));
+    s->p = p;
+    s->state = GS_SUP_WAITING;
+    for (int n = 0; n < GS_MAX_NODES; n++)
+        s->hb_last[n] = -1;
+}
+
+static void push_event(gs_sup_output_t *out, uint64_t tick, int32_t kind, int32_t from,
+                       int32_t to, int32_t joint, uint32_t fault, uint32_t reaction, double value)
+{
+    if (out->n_events >= GS_SUP_MAX_EVENTS)
+        return;
+    gs_sup_event_t *e = &out->events[out->n_events++];
+    e->tick = tick;
+    e->kind = kind;
+    e->from_state = from;
+    e->to_state = to;
+    e->joint = joint;
+    e->fault = fault;
+    e->reaction = reaction;
+    e->value = value;
+}
+
+static void set_state(gs_supervisor_t *s, gs_sup_output_t *out, int32_t to)
+{
+    if (s->state == to)
+        return;
+    push_event(out, s->tick, GS_EV_STATE, s->state, to, -1, 0, GS_REACT_NONE, s->scale);
+    if (to == GS_SUP_FADE_OUT) {
+        s->fade_from = s->scale;
+        s->progress = 0.0;
+    } else if (to == GS_SUP_RAMP_IN) {
+        s->progress = 0.0;
+    }
+    s->state = to;
+}
+
+static int assisting(int32_t state)
+{
+    return state == GS_SUP_RAMP_IN || state == GS_SUP_ASSIST || state == GS_SUP_FADE_OUT;
+}
+
+/* Per-joint detectors; returns the joint's active fault bits and the offending value. */
+static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
+                             const gs_sup_joint_in_t *in, double dt, int check_est,
+                             int commanding, double *value)
+{
+    const gs_sup_params_t *p = &s->p;
+    uint32_t f = 0;
+    j->stale_run = in->angle_fresh ? 0 : j->stale_run + 1;
+    j->fstale_run = in->force_fresh ? 0 : j->fstale_run + 1;
+    if (in->angle_fresh) {
+        double v = in->angle_rad;
+        if (isnan(v) || isinf(v)) {
+            j->invalid_run++;
+        } else {
+            j->invalid_run = 0;
+            int out_of_range = v < p->angle_min_rad || v > p->angle_max_rad;
+            j->range_run = out_of_range ? j->range_run + 1 : 0;
+            if (j->have_prev) {
+                j->stuck_run = memcmp(&v, &j->prev_angle, sizeof v) == 0 ? j->stuck_run + 1 : 0;
+                double rate = fabs(v - j->prev_angle) / dt;
+                j->rate_run = rate > p->rate_max_rad_s ? j->rate_run + 1 : 0;
+            }
+            if (fabs(v - j->anchor_angle) > p->stop_range_rad || !j->have_prev) {
+                j->anchor_angle = v;
+                j->still_run = 0;
+            }
+            j->prev_angle = v;
+            j->have_prev = 1;
+        }
+    }
+    j->still_run++;
+    if (in->force_fresh && !isnan(in->force_n)) {
+        j->finvalid_run = 0;
+        j->frange_run = fabs(in->force_n) > p->force_max_n ? j->frange_run + 1 : 0;
+        int bad = commanding && fabs(in->force_n - in->force_cmd_n) > p->force_err_n;
+        j->force_run = bad ? j->force_run + 1 : 0;
+    } else if (in->force_fresh) {
+        j->finvalid_run++;
+    }
+    if (check_est) {
+        j->omega_run = (in->omega_rad_s < p->omega_min_rad_s || in->omega_rad_s > p->omega_max_rad_s ||
+                        isnan(in->omega_rad_s)) ? j->omega_run + 1 : 0;
+        j->ampl_run = !(in->amplitude_rad >= p->amp_min_rad) ? j->ampl_run + 1 : 0;
+    } else {
+        j->omega_run = j->ampl_run = 0;
+    }
+    if (j->stale_run >= p->stale_ticks || j->fstale_run >= p->stale_ticks) { f |= GS_FAULT_STALE; *value = j->stale_run; }
+    if (j->invalid_run >= p->invalid_ticks) { f |= GS_FAULT_INVALID; *value = in->angle_rad; }
+    if (j->finvalid_run >= p->invalid_ticks) { f |= GS_FAULT_INVALID; *value = in->force_n; }
+    if (j->range_run >= p->range_ticks) { f |= GS_FAULT_RANGE; *value = in->angle_rad; }
+    if (j->frange_run >= p->range_ticks) { f |= GS_FAULT_RANGE; *value = in->force_n; }
+    if (check_est && j->stuck_run + 1 >= p->stuck_ticks) { f |= GS_FAULT_STUCK; *value = j->prev_angle; }
+    if (j->rate_run >= p->rate_ticks) { f |= GS_FAULT_RATE; *value = in->angle_rad; }
+    if (j->omega_run >= p->est_ticks) { f |= GS_FAULT_EST_OMEGA; *value = in->omega_rad_s; }
+    if (j->ampl_run >= p->est_ticks) { f |= GS_FAULT_EST_AMPL; *value = in->amplitude_rad; }
+    if (check_est && j->still_run >= p->stop_ticks) { f |= GS_FAULT_STOPPED; *value = j->still_run; }
+    if (j->force_run >= p->force_ticks) { f |= GS_FAULT_FORCE; *value = in->force_n; }
+
+    int in_band = in->converged && in->omega_rad_s >= p->omega_min_rad_s &&
+                  in->omega_rad_s <= p->omega_max_rad_s && in->amplitude_rad >= p->amp_min_rad &&
+                  j->still_run < p->stop_ticks && !(f & INPUT_FAULTS);
+    j->conv_run = in_band ? j->conv_run + 1 : 0;
+    return f;
+}
+
+int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_output_t *out)
+{
+    const gs_sup_params_t *p = &s->p;
+    double dt = in->dt_s > 0 ? in->dt_s : p->tick_s;
+    uint32_t prev_faults = s->faults;
+    uint32_t faults = s->faults & HELD_FAULTS;
+    double values[GS_N_FAULTS] = {0};
+    out->n_events = 0;
+    s->tick++;
+
+    /* Commands. */
+    if (in->cmd & GS_CMD_RESET) {
+        push_event(out, s->tick, GS_EV_COMMAND, s->state, s->state, -1, GS_CMD_RESET, 0, 0);
+        s->faults_latched = 0;
+        faults &= ~HELD_FAULTS;
+        prev_faults &= ~HELD_FAULTS;
+        s->term = 0;
+        if (s->state == GS_SUP_SAFE_STOP) {
+            set_state(s, out, GS_SUP_WAITING);
+            s->scale = 0;
+            for (int n = 0; n < GS_MAX_NODES; n++)
+                s->hb_last[n] = -1;
+            s->node_seen_mask = 0;
+            s->boot_tick = s->tick;
+            memset(s->j, 0, sizeof s->j);
+        }
+        s->assist_requested = 0;
+        s->faults = faults;
+        prev_faults = faults;
+    }
+    if (in->cmd & GS_CMD_STOP)
+        faults |= GS_FAULT_OP_STOP;
+    if (in->cmd & GS_CMD_TERM) {
+        faults |= GS_FAULT_TERM;
+        s->term = 1;
+        s->assist_requested = 0;
+    }
+    if (in->cmd & GS_CMD_ASSIST_OFF) {
+        push_event(out, s->tick, GS_EV_COMMAND, s->state, s->state, -1, GS_CMD_ASSIST_OFF, 0, 0);
+        s->assist_requested = 0;
+    }
+    if (in->cmd & GS_CMD_ASSIST_ON) {
+        int refuse = s->term || s->state == GS_SUP_SAFE_STOP || (faults & GS_FAULT_OP_STOP);
+        push_event(out, s->tick, refuse ? GS_EV_REFUSED : GS_EV_COMMAND, s->state, s->state, -1,
+                   GS_CMD_ASSIST_ON, 0, 0);
+        if (!refuse)
+            s->assist_requested = 1;
+    }
+
+    /* Heartbeats. */
+    int all_up = 1;
+    uint32_t lost_valve = 0;
+    for (int n = 0; n < p->n_nodes; n++) {
+        uint32_t bit = 1u << n;
+        if (in->hb_rx_mask & bit) {
+            s->hb_last[n] = (int64_t)s->tick;
+            s->node_seen_mask |= bit;
+        }
+        int lost;
+        if (s->hb_last[n] < 0)
+            lost = s->tick - s->boot_tick > (uint64_t)p->hb_boot_ticks;
+        else
+            lost = (int64_t)s->tick - s->hb_last[n] > p->hb_timeout_ticks;
+        if (lost) {
+            faults |= GS_FAULT_HB_LOST;
+            values[0] = n;
+            if (p->valve_node_mask & bit)
+                lost_valve = 1;
+        }
+        if (s->hb_last[n] < 0 || lost || !(in->hb_op_mask & bit))
+            all_up = 0;
+    }
+
+    /* Process data and estimator, per joint (not while waiting for the nodes). */
+    int ready = 1;
+    uint32_t jf_all = 0;
+    int check_est = assisting(s->state);
+    int commanding = s->state != GS_SUP_WAITING && s->state != GS_SUP_SAFE_STOP;
+    for (int k = 0; k < p->n_joints; k++) {
+        double v = 0;
+        uint32_t jf = 0;
+        if (s->state != GS_SUP_WAITING)
+            jf = joint_detect(s, &s->j[k], &in->joints[k], dt, check_est, commanding, &v);
+        out->joint_faults[k] = jf;
+        jf_all |= jf;
+        for (int b = 0; b < GS_N_FAULTS; b++)
+            if (jf & (1u << b))
+                values[b] = v;
+        if (s->j[k].conv_run < p->converge_ticks)
+            ready = 0;
+        const gs_sup_joint_in_t *ji = &in->joints[k];
+        out->use_memory[k] = (jf & INPUT_FAULTS) || !ji->angle_fresh || isnan(ji->angle_rad) ||
+                             isinf(ji->angle_rad);
+    }
+    faults |= jf_all;
+    if (s->state != GS_SUP_WAITING && p->insole_used) {
+        s->insole_stale_run = in->insole_fresh ? 0 : s->insole_stale_run + 1;
+        if (s->insole_stale_run >= p->stale_ticks * p->insole_period_ticks)
+            faults |= GS_FAULT_STALE;
+    }
+    if (in->bus_err_flags & (GS_CAN_ERR_BUSOFF | GS_CAN_ERR_PEER_GONE))
+        faults |= GS_FAULT_BUS_OFF;
+    if (in->bus_err_flags & (GS_CAN_ERR_CONTROLLER | GS_CAN_ERR_OTHER | GS_CAN_ERR_RESTARTED))
+        faults |= GS_FAULT_BUS_ERROR;
+    if ((int64_t)in->overrun_run >= p->overrun_ticks)
+        faults |= GS_FAULT_OVERRUN;
+
+    /* Edges and reactions. */
+    uint32_t raised = faults & ~prev_faults;
+    uint32_t react = GS_REACT_NONE;
+    for (int b = 0; b < GS_N_FAULTS; b++) {
+        uint32_t bit = 1u << b;
+        if (raised & bit) {
+            uint32_t r = gs_sup_reaction(bit, bit == GS_FAULT_HB_LOST ? (int32_t)lost_valve : 0);
+            int joint = -1;
+            for (int k = 0; k < p->n_joints; k++)
+                if (out->joint_faults[k] & bit) { joint = k; break; }
+            push_event(out, s->tick, GS_EV_FAULT, s->state, s->state, joint, bit, r, values[b]);
+            if (r > react)
+                react = r;
+        } else if ((prev_faults & bit) && !(faults & bit)) {
+            push_event(out, s->tick, GS_EV_CLEARED, s->state, s->state, -1, bit, 0, 0);
+        }
+    }
+    /* A lost valve node keeps demanding a safe stop while it stays lost. */
+    if (lost_valve && s->state != GS_SUP_WAITING)
+        react = GS_REACT_SAFE_STOP;
+    s->faults = faults;
+    s->faults_latched |= faults;
+    uint32_t blocking = faults & ~GS_FAULT_STOPPED;   /* STOPPED only shows in ready */
+    if (blocking)
+        ready = 0;
+
+    /* State machine. */
+    if (react == GS_REACT_SAFE_STOP && (s->state != GS_SUP_WAITING || (faults & GS_FAULT_OP_STOP))) {
+        set_state(s, out, GS_SUP_SAFE_STOP);
+        s->assist_requested = 0;
+    }
+    switch (s->state) {
+    case GS_SUP_WAITING:
+        if (all_up)
+            set_state(s, out, GS_SUP_LEARNING);
+        break;
+    case GS_SUP_LEARNING:
+    case GS_SUP_TRANSPARENT:
+        if (ready && s->assist_requested)
+            set_state(s, out, GS_SUP_RAMP_IN);
+        break;
+    case GS_SUP_RAMP_IN:
+    case GS_SUP_ASSIST:
+        if (react == GS_REACT_FADE)
+            s->assist_requested = 0;   /* after a fault only the operator re-enables */
+        if (!s->assist_requested || s->term)
+            set_state(s, out, GS_SUP_FADE_OUT);
+        break;
+    default:
+        break;
+    }
+    switch (s->state) {
+    case GS_SUP_RAMP_IN:
+        s->progress += dt / p->ramp_s;
+        if (s->progress >= 1.0) {
+            s->scale = 1.0;
+            set_state(s, out, GS_SUP_ASSIST);
+        } else {
+            s->scale = 0.5 * (1.0 - cos(PI * s->progress));
+        }
+        break;
+    case GS_SUP_ASSIST:
+        s->scale = 1.0;
+        break;
+    case GS_SUP_FADE_OUT:
+        s->progress += dt / p->fade_s;
+        if (s->progress >= 1.0) {
+            s->scale = 0.0;
+            set_state(s, out, GS_SUP_TRANSPARENT);
+        } else {
+            s->scale = s->fade_from * 0.5 * (1.0 + cos(PI * s->progress));
+        }
+        break;
+    default:
+        s->scale = 0.0;
+        break;
+    }
+
+    /* Support ratio, rate-limited towards the operator's target. */
+    double target = in->level_target;
+    if (!(target >= 0))
+        target = 0;
+    if (target > p->level_max)
+        target = p->level_max;
+    double step = p->level_rate_per_s * dt;
+    if (target > s->level + step)
+        s->level += step;
+    else if (target < s->level - step)
+        s->level -= step;
+    else
+        s->level = target;
+
+    out->state = s->state;
+    out->scale = s->scale;
+    out->level = s->level;
+    out->vent = s->state == GS_SUP_SAFE_STOP;
+    out->ready = ready;
+    out->assist_requested = s->assist_requested;
+    out->faults = s->faults;
+    out->faults_latched = s->faults_latched;
+    return GS_OK;
+}

@@ -1,0 +1,217 @@
+/* GS_CDEF — the safety supervisor (DESIGN.md §5): the state machine
+ *   waiting for nodes -> learning -> ramp-in -> assist -> fade-out -> transparent
+ * plus a latched safe stop (valves vented) that only an operator reset clears; the
+ * fault detectors, each a run of consecutive bad ticks with a stated bound; and the
+ * torque scale (raised-cosine ramp and fade, bounded dscale/dt).
+ *
+ * Detection bounds (ticks after the first bad sample, with the params below):
+ *   HB_LOST      hb_timeout_ticks since the node's last heartbeat (or since start when
+ *                never seen, after the boot grace hb_boot_ticks)
+ *   STALE        stale_ticks consecutive ticks without a fresh sample (insole:
+ *                stale_ticks * insole_period_ticks)
+ *   INVALID      invalid_ticks consecutive NaN / invalid-marker samples
+ *   RANGE        range_ticks consecutive samples outside [angle_min, angle_max] or
+ *                |force| > force_max
+ *   STUCK        stuck_ticks consecutive bit-identical angle samples (while assisting)
+ *   RATE         rate_ticks consecutive |d angle / dt| > rate_max
+ *   EST_OMEGA    est_ticks consecutive omega outside [omega_min, omega_max] (after learning)
+ *   EST_AMPL     est_ticks consecutive amplitude < amp_min (after learning)
+ *   STOPPED      stop_ticks without the angle moving by stop_range (while assisting)
+ *   FORCE        force_ticks consecutive |force - command| > force_err while commanding
+ *   OVERRUN      overrun_ticks deadline overruns in a row (from the loop)
+ *   BUS_ERROR    1 tick (controller error flags)   BUS_OFF  1 tick (bus-off / hub gone)
+ *   OP_STOP      1 tick                              TERM     1 tick (SIGTERM fade request)
+ * Reactions (GS_REACT_*): FADE (smooth fade to transparent, phase reference kept
+ * running on the oscillators' memory for joints whose input is bad, Yan 2017 §4.3)
+ * or SAFE_STOP (vent now, latched). See gs_sup_reaction(). */
+#ifndef GS_SUPERVISOR_H
+#define GS_SUPERVISOR_H
+
+#include <stdint.h>
+
+#include "gs_error.h"
+#include "gs_limits.h"
+
+#define GS_SUP_WAITING 0
+#define GS_SUP_LEARNING 1
+#define GS_SUP_RAMP_IN 2
+#define GS_SUP_ASSIST 3
+#define GS_SUP_FADE_OUT 4
+#define GS_SUP_TRANSPARENT 5
+#define GS_SUP_SAFE_STOP 6
+#define GS_SUP_N_STATES 7
+
+#define GS_FAULT_HB_LOST 1
+#define GS_FAULT_STALE 2
+#define GS_FAULT_INVALID 4
+#define GS_FAULT_RANGE 8
+#define GS_FAULT_STUCK 16
+#define GS_FAULT_RATE 32
+#define GS_FAULT_EST_OMEGA 64
+#define GS_FAULT_EST_AMPL 128
+#define GS_FAULT_STOPPED 256
+#define GS_FAULT_FORCE 512
+#define GS_FAULT_OVERRUN 1024
+#define GS_FAULT_BUS_ERROR 2048
+#define GS_FAULT_BUS_OFF 4096
+#define GS_FAULT_OP_STOP 8192
+#define GS_FAULT_TERM 16384
+#define GS_N_FAULTS 15
+
+#define GS_REACT_NONE 0
+#define GS_REACT_FADE 1
+#define GS_REACT_SAFE_STOP 2
+
+#define GS_EV_STATE 1           /* state change */
+#define GS_EV_FAULT 2           /* fault raised (rising edge) */
+#define GS_EV_CLEARED 3         /* fault no longer active */
+#define GS_EV_COMMAND 4         /* operator command taken (value = command bit) */
+#define GS_EV_REFUSED 5         /* operator command refused (value = command bit) */
+
+/* Operator / daemon commands (gs_sup_input_t.cmd, edge-triggered bits). */
+#define GS_CMD_ASSIST_ON 1
+#define GS_CMD_ASSIST_OFF 2
+#define GS_CMD_STOP 4
+#define GS_CMD_RESET 8
+#define GS_CMD_TERM 16
+
+#define GS_SUP_MAX_EVENTS 16    /* events one tick can report */
+
+typedef struct {
+    double tick_s;             /* nominal tick period, s */
+    double ramp_s;             /* ramp-in duration, s (> 0) */
+    double fade_s;             /* fade-out duration, s (> 0) */
+    double level_max;          /* highest support ratio accepted, 1 */
+    double level_rate_per_s;   /* support ratio slew limit, 1/s */
+    int32_t n_joints;          /* assisted joints, 1..GS_MAX_JOINTS */
+    int32_t n_nodes;           /* supervised nodes, 1..GS_MAX_NODES */
+    uint32_t valve_node_mask;  /* bit n: node n is a valve (heartbeat loss -> safe stop) */
+    int32_t hb_timeout_ticks;  /* heartbeat timeout, ticks */
+    int32_t hb_boot_ticks;     /* grace for a never-seen node after start, ticks */
+    int32_t insole_used;       /* 1: the insole node is required for contact */
+    int32_t insole_period_ticks; /* insole answers every this many ticks */
+    int32_t stale_ticks;       /* missed samples in a row -> STALE */
+    int32_t invalid_ticks;     /* invalid samples in a row -> INVALID */
+    int32_t range_ticks;       /* out-of-range samples in a row -> RANGE */
+    int32_t stuck_ticks;       /* identical samples in a row -> STUCK */
+    int32_t rate_ticks;        /* implausible-rate samples in a row -> RATE */
+    int32_t est_ticks;         /* estimator out of band in a row -> EST_* */
+    int32_t stop_ticks;        /* ticks without motion -> STOPPED */
+    int32_t force_ticks;       /* force-tracking errors in a row -> FORCE */
+    int32_t overrun_ticks;     /* overruns in a row -> OVERRUN */
+    int32_t converge_ticks;    /* converged and in band this long -> ready to assist */
+    double angle_min_rad;      /* joint angle lower limit, rad */
+    double angle_max_rad;      /* joint angle upper limit, rad */
+    double rate_max_rad_s;     /* plausible angular rate bound, rad/s */
+    double force_max_n;        /* load-cell force limit, N */
+    double force_err_n;        /* force-tracking error bound, N */
+    double omega_min_rad_s;    /* gait frequency band low, rad/s */
+    double omega_max_rad_s;    /* gait frequency band high, rad/s */
+    double amp_min_rad;        /* smallest first-harmonic amplitude of walking, rad */
+    double stop_range_rad;     /* motion below this is "not moving", rad */
+} gs_sup_params_t;
+
+typedef struct {
+    double angle_rad;          /* decoded angle, rad, NaN when invalid */
+    double force_n;            /* decoded load-cell force, N, NaN when invalid */
+    double force_cmd_n;        /* force set-point of the previous tick, N */
+    double omega_rad_s;        /* estimator frequency, rad/s */
+    double amplitude_rad;      /* estimator first-harmonic amplitude, rad */
+    int32_t angle_fresh;       /* 1: an angle sample arrived for the previous SYNC */
+    int32_t force_fresh;       /* 1: a force sample arrived for the previous SYNC */
+    int32_t converged;         /* estimator converged flag */
+} gs_sup_joint_in_t;
+
+typedef struct {
+    double dt_s;               /* time since previous tick, s */
+    uint32_t hb_rx_mask;       /* bit n: node n's heartbeat arrived this tick */
+    uint32_t hb_op_mask;       /* bit n: node n last reported OPERATIONAL */
+    int32_t insole_fresh;      /* 1: insole frame arrived this tick */
+    uint32_t bus_err_flags;    /* GS_CAN_ERR_* seen this tick */
+    uint32_t overrun_run;      /* consecutive overruns so far */
+    uint32_t cmd;              /* GS_CMD_* bits issued since the previous tick */
+    double level_target;       /* support ratio requested by the operator, 1 */
+    gs_sup_joint_in_t joints[GS_MAX_JOINTS]; /* per joint */
+} gs_sup_input_t;
+
+typedef struct {
+    uint64_t tick;             /* tick of the event */
+    int32_t kind;              /* GS_EV_* */
+    int32_t from_state;        /* GS_SUP_* before */
+    int32_t to_state;          /* GS_SUP_* after */
+    int32_t joint;             /* joint index, -1 global */
+    uint32_t fault;            /* GS_FAULT_* bit or GS_CMD_* bit */
+    uint32_t reaction;         /* GS_REACT_* */
+    double value;              /* offending value, or scale at a state change */
+} gs_sup_event_t;
+
+typedef struct {
+    int32_t state;             /* GS_SUP_* */
+    double scale;              /* torque scale in [0, 1] */
+    double level;              /* support ratio in use, 1 */
+    int32_t vent;              /* 1: valves must vent (safe stop) */
+    int32_t ready;             /* 1: estimators converged by the criterion, no fault */
+    int32_t assist_requested;  /* operator asked for assistance */
+    uint32_t faults;           /* GS_FAULT_* active (any joint or global) */
+    uint32_t faults_latched;   /* GS_FAULT_* since the last reset */
+    uint32_t joint_faults[GS_MAX_JOINTS]; /* GS_FAULT_* active per joint */
+    int32_t use_memory[GS_MAX_JOINTS]; /* 1: feed the estimator its own memory (bad input) */
+    int32_t n_events;          /* events in events[] this tick */
+    gs_sup_event_t events[GS_SUP_MAX_EVENTS]; /* this tick's events */
+} gs_sup_output_t;
+
+typedef struct {
+    double prev_angle;         /* previous valid angle, rad */
+    double anchor_angle;       /* angle at the last motion, rad */
+    int32_t have_prev;         /* prev_angle valid */
+    int32_t stale_run;         /* consecutive missing angle samples */
+    int32_t fstale_run;        /* consecutive missing force samples */
+    int32_t invalid_run;       /* consecutive invalid samples */
+    int32_t range_run;         /* consecutive out-of-range angle samples */
+    int32_t frange_run;        /* consecutive out-of-range force samples */
+    int32_t finvalid_run;      /* consecutive invalid force samples */
+    int32_t stuck_run;         /* consecutive identical samples */
+    int32_t rate_run;          /* consecutive implausible rates */
+    int32_t omega_run;         /* consecutive omega out of band */
+    int32_t ampl_run;          /* consecutive amplitude collapses */
+    int32_t still_run;         /* ticks without motion */
+    int32_t force_run;         /* consecutive force-tracking errors */
+    int32_t conv_run;          /* consecutive converged-and-in-band ticks */
+} gs_sup_joint_state_t;
+
+typedef struct {
+    gs_sup_params_t p;         /* parameters (validated copy) */
+    uint64_t tick;             /* ticks stepped */
+    uint64_t boot_tick;        /* tick of the start or of the last operator reset */
+    int32_t state;             /* GS_SUP_* */
+    double scale;              /* torque scale, 1 */
+    double fade_from;          /* scale when the fade started, 1 */
+    double progress;           /* ramp / fade progress in [0, 1] */
+    double level;              /* support ratio in use, 1 */
+    int32_t assist_requested;  /* operator assist on */
+    int32_t term;              /* SIGTERM fade requested */
+    uint32_t faults;           /* active fault bits */
+    uint32_t faults_latched;   /* latched fault bits */
+    uint32_t node_seen_mask;   /* nodes whose heartbeat was ever seen */
+    int64_t hb_last[GS_MAX_NODES]; /* tick of each node's last heartbeat (-1 never) */
+    int32_t insole_stale_run;  /* ticks without an insole frame */
+    gs_sup_joint_state_t j[GS_MAX_JOINTS]; /* per-joint detector state */
+} gs_supervisor_t;
+
+/* Validate params and start in WAITING. GS_OK or GS_E_PARAM. */
+int gs_supervisor_init(gs_supervisor_t *s, const gs_sup_params_t *p);
+
+/* One tick: detectors, state machine, torque scale (raised-cosine ramp/fade,
+ * |dscale/dt| <= pi / (2 ramp_s or fade_s)). */
+int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_output_t *out);
+
+/* Back to WAITING with no assistance requested; keeps params. */
+void gs_supervisor_reset(gs_supervisor_t *s);
+
+/* The reaction of one fault bit (GS_REACT_*), for a joint-level or valve-node fault. */
+uint32_t gs_sup_reaction(uint32_t fault, int32_t valve_node);
+
+/* Detection bound of one fault bit in ticks with these params (documentation and tests). */
+int32_t gs_sup_bound_ticks(const gs_sup_params_t *p, uint32_t fault);
+
+#endif

@@ -1,0 +1,273 @@
+"""The safety supervisor through cffi with synthetic inputs, fault by fault: each
+fault is detected within its stated bound in ticks, gets its reaction, and a fade
+is smooth (|dscale/dt| <= pi / (2 fade_s) + 1e-9) and ends at zero within fade_s."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from gaitsync._ffi import ffi, lib
+
+TICK = 0.001
+FADE_S = 0.5
+RAMP_S = 0.4
+N_NODES = 6          # enc L/R, load L/R, valve L/R
+VALVES = 0b110000
+OMEGA = 2 * math.pi  # 1 Hz gait
+
+
+def params(**over):
+    p = ffi.new("gs_sup_params_t *")
+    d = dict(tick_s=TICK, ramp_s=RAMP_S, fade_s=FADE_S, level_max=1.0, level_rate_per_s=2.0,
+             n_joints=2, n_nodes=N_NODES, valve_node_mask=VALVES, hb_timeout_ticks=250,
+             hb_boot_ticks=2000, insole_used=0, insole_period_ticks=10, stale_ticks=5,
+             invalid_ticks=3, range_ticks=2, stuck_ticks=100, rate_ticks=3, est_ticks=50,
+             stop_ticks=1500, force_ticks=100, overrun_ticks=5, converge_ticks=500,
+             angle_min_rad=-0.8, angle_max_rad=0.8, rate_max_rad_s=20.0, force_max_n=800.0,
+             force_err_n=100.0, omega_min_rad_s=2.0, omega_max_rad_s=12.0, amp_min_rad=0.05,
+             stop_range_rad=0.03)
+    d.update(over)
+    for k, v in d.items():
+        setattr(p, k, v)
+    return p
+
+
+class Harness:
+    """A walking wearer: sinusoidal ankles, heartbeats every 100 ms, fresh data."""
+
+    def __init__(self, **over):
+        self.p = params(**over)
+        self.s = ffi.new("gs_supervisor_t *")
+        assert lib.gs_supervisor_init(self.s, self.p) == lib.GS_OK
+        self.inp = ffi.new("gs_sup_input_t *")
+        self.out = ffi.new("gs_sup_output_t *")
+        self.k = 0
+        self.level = 1.0
+        self.history: list[tuple[int, int, float, int]] = []   # tick, state, scale, faults
+        self.events: list[dict] = []
+        self.mutate = None
+
+    def step(self, cmd: int = 0):
+        i = self.inp
+        t = self.k * TICK
+        i.dt_s = TICK
+        i.hb_rx_mask = (1 << N_NODES) - 1 if self.k % 100 == 0 else 0
+        i.hb_op_mask = (1 << N_NODES) - 1
+        i.insole_fresh = 1
+        i.bus_err_flags = 0
+        i.overrun_run = 0
+        i.cmd = cmd
+        i.level_target = self.level
+        for j in range(2):
+            ji = i.joints[j]
+            ji.angle_rad = 0.3 * math.sin(OMEGA * t + j * math.pi)
+            ji.force_n = 0.0
+            ji.force_cmd_n = 0.0
+            ji.omega_rad_s = OMEGA
+            ji.amplitude_rad = 0.3
+            ji.angle_fresh = 1
+            ji.force_fresh = 1
+            ji.converged = 1
+        if self.mutate:
+            self.mutate(self, i)
+        assert lib.gs_supervisor_step(self.s, i, self.out) == lib.GS_OK
+        o = self.out
+        for e in o.events[0:o.n_events]:
+            self.events.append(dict(tick=e.tick, kind=e.kind, fault=e.fault, joint=e.joint,
+                                    reaction=e.reaction, to=e.to_state))
+        self.history.append((self.k, o.state, o.scale, o.faults))
+        self.k += 1
+        return o
+
+    def run(self, n: int, cmd_first: int = 0):
+        for m in range(n):
+            self.step(cmd_first if m == 0 else 0)
+
+    def assisting(self):
+        """Walk until learning is done, ask for assistance, finish the ramp."""
+        self.run(600)
+        assert self.out.state == lib.GS_SUP_LEARNING and self.out.ready
+        self.run(int(RAMP_S / TICK) + 5, cmd_first=lib.GS_CMD_ASSIST_ON)
+        assert self.out.state == lib.GS_SUP_ASSIST and self.out.scale == 1.0
+
+
+def max_rate(hist, start):
+    scales = [h[2] for h in hist if h[0] >= start]
+    return max((abs(b - a) / TICK for a, b in zip(scales, scales[1:])), default=0.0)
+
+
+def test_bad_params_refused():
+    s = ffi.new("gs_supervisor_t *")
+    assert lib.gs_supervisor_init(s, params(fade_s=0.0)) == lib.GS_E_PARAM
+    assert lib.gs_supervisor_init(s, params(n_joints=3)) == lib.GS_E_RANGE
+    assert lib.gs_supervisor_init(s, params(omega_min_rad_s=13.0)) == lib.GS_E_PARAM
+
+
+def test_waiting_learning_ramp_assist_and_smooth_ramp():
+    h = Harness()
+    h.step()
+    assert h.out.state == lib.GS_SUP_LEARNING    # all heartbeats in the first tick
+    h.run(100)
+    assert not h.out.ready                        # convergence criterion not yet met
+    h.step(lib.GS_CMD_ASSIST_ON)
+    h.run(400)
+    assert h.out.ready
+    start = h.k
+    h.run(int(RAMP_S / TICK) + 5)
+    assert h.out.state == lib.GS_SUP_ASSIST and h.out.scale == 1.0
+    assert max_rate(h.history, start) <= math.pi / (2 * RAMP_S) + 1e-9
+
+
+def test_waits_for_every_node_and_reports_a_node_never_seen():
+    def no_valve_r(h, i):
+        i.hb_rx_mask &= ~(1 << 5)
+    h = Harness(hb_boot_ticks=300)
+    h.mutate = no_valve_r
+    h.run(400)
+    assert h.out.state == lib.GS_SUP_WAITING
+    assert h.out.faults & lib.GS_FAULT_HB_LOST
+    ev = [e for e in h.events if e["fault"] == lib.GS_FAULT_HB_LOST]
+    assert ev and ev[0]["tick"] == 301           # first tick after the boot grace
+
+
+def fault_case(name):
+    """(mutate(h, i) applied from injection on, expected bit, expected reaction)."""
+    def angle(value):
+        def m(h, i):
+            i.joints[0].angle_rad = value
+        return m
+
+    def hold(h, i):
+        i.joints[0].angle_rad = 0.123
+    cases = {
+        "stale": (lambda h, i: setattr(i.joints[0], "angle_fresh", 0), lib.GS_FAULT_STALE,
+                  lib.GS_REACT_FADE),
+        "nan": (angle(math.nan), lib.GS_FAULT_INVALID, lib.GS_REACT_FADE),
+        "range": (angle(1.5), lib.GS_FAULT_RANGE, lib.GS_REACT_SAFE_STOP),
+        "stuck": (hold, lib.GS_FAULT_STUCK, lib.GS_REACT_FADE),
+        "rate": (lambda h, i: setattr(i.joints[0], "angle_rad", 0.5 if h.k % 2 else -0.5),
+                 lib.GS_FAULT_RATE, lib.GS_REACT_FADE),
+        "omega": (lambda h, i: setattr(i.joints[1], "omega_rad_s", 20.0),
+                  lib.GS_FAULT_EST_OMEGA, lib.GS_REACT_FADE),
+        "amplitude": (lambda h, i: setattr(i.joints[1], "amplitude_rad", 0.01),
+                      lib.GS_FAULT_EST_AMPL, lib.GS_REACT_FADE),
+        "force": (lambda h, i: setattr(i.joints[0], "force_n", 300.0), lib.GS_FAULT_FORCE,
+                  lib.GS_REACT_SAFE_STOP),
+        "overrun": (lambda h, i: setattr(i, "overrun_run", 5), lib.GS_FAULT_OVERRUN,
+                    lib.GS_REACT_FADE),
+        "bus_error": (lambda h, i: setattr(i, "bus_err_flags", 2), lib.GS_FAULT_BUS_ERROR,
+                      lib.GS_REACT_FADE),
+        "bus_off": (lambda h, i: setattr(i, "bus_err_flags", 1), lib.GS_FAULT_BUS_OFF,
+                    lib.GS_REACT_SAFE_STOP),
+        "hb_encoder": (lambda h, i: setattr(i, "hb_rx_mask", i.hb_rx_mask & ~1),
+                       lib.GS_FAULT_HB_LOST, lib.GS_REACT_FADE),
+        "hb_valve": (lambda h, i: setattr(i, "hb_rx_mask", i.hb_rx_mask & ~(1 << 4)),
+                     lib.GS_FAULT_HB_LOST, lib.GS_REACT_SAFE_STOP),
+    }
+    return cases[name]
+
+
+@pytest.mark.parametrize("name", ["stale", "nan", "range", "stuck", "rate", "omega",
+                                  "amplitude", "force", "overrun", "bus_error", "bus_off",
+                                  "hb_encoder", "hb_valve"])
+def test_fault_detected_within_bound_with_its_reaction(name):
+    mutate, bit, reaction = fault_case(name)
+    h = Harness()
+    h.assisting()
+    inject = h.k
+    h.mutate = mutate
+    bound = lib.gs_sup_bound_ticks(h.p, bit)
+    # heartbeats: the last one arrived at the latest multiple of 100 before injection
+    extra = inject % 100 if bit == lib.GS_FAULT_HB_LOST else 0
+    h.run(bound + extra + int(FADE_S / TICK) + 10)
+    ev = [e for e in h.events if e["kind"] == lib.GS_EV_FAULT and e["fault"] == bit]
+    assert ev, f"{name}: not detected"
+    detected_after = ev[0]["tick"] - (inject + 1)      # supervisor ticks count from 1
+    assert 0 <= detected_after < bound + extra, (name, detected_after, bound)
+    assert ev[0]["reaction"] == reaction
+    assert bin(h.out.faults_latched).count("1") >= 1
+    if reaction == lib.GS_REACT_SAFE_STOP:
+        assert h.out.state == lib.GS_SUP_SAFE_STOP and h.out.vent == 1 and h.out.scale == 0
+    else:
+        assert h.out.state == lib.GS_SUP_TRANSPARENT and h.out.scale == 0
+        fade = [t for t, st, sc, f in h.history if st == lib.GS_SUP_FADE_OUT]
+        assert fade and len(fade) <= FADE_S / TICK + 1          # ends within the fade time
+        assert max_rate(h.history, inject) <= math.pi / (2 * FADE_S) + 1e-9   # smooth
+
+
+def test_input_faults_switch_the_joint_to_memory():
+    h = Harness()
+    h.assisting()
+    h.mutate = fault_case("stale")[0]
+    h.step()
+    assert h.out.use_memory[0] == 1 and h.out.use_memory[1] == 0
+
+
+def test_wearer_stops_walking():
+    h = Harness(stop_ticks=800)
+    h.assisting()
+    inject = h.k
+
+    def stand(h, i):
+        for j in range(2):
+            i.joints[j].angle_rad = 0.05 + 0.001 * math.sin(h.k)   # tremor, no gait
+    h.mutate = stand
+    h.run(800 + 600)
+    ev = [e for e in h.events if e["fault"] == lib.GS_FAULT_STOPPED]
+    assert ev and ev[0]["tick"] - inject <= 800 + 1
+    assert h.out.state == lib.GS_SUP_TRANSPARENT
+
+
+def test_operator_stop_latches_until_reset_and_assist_needs_the_operator():
+    h = Harness()
+    h.assisting()
+    h.step(lib.GS_CMD_STOP)
+    assert h.out.state == lib.GS_SUP_SAFE_STOP and h.out.vent == 1 and h.out.scale == 0.0
+    h.step(lib.GS_CMD_ASSIST_ON)                      # refused while stopped
+    assert h.events[-1]["kind"] == lib.GS_EV_REFUSED
+    h.run(2000)
+    assert h.out.state == lib.GS_SUP_SAFE_STOP        # latched: time does not clear it
+    h.step(lib.GS_CMD_RESET)
+    h.run(1000)
+    assert h.out.state == lib.GS_SUP_LEARNING and h.out.ready
+    assert h.out.faults_latched == 0
+    h.run(1000)
+    assert h.out.state == lib.GS_SUP_LEARNING         # never resumes by itself
+
+
+def test_term_fades_out_and_refuses_assist():
+    h = Harness()
+    h.assisting()
+    start = h.k
+    h.step(lib.GS_CMD_TERM)
+    assert h.out.state == lib.GS_SUP_FADE_OUT
+    h.run(int(FADE_S / TICK) + 1)
+    assert h.out.state == lib.GS_SUP_TRANSPARENT and h.out.scale == 0.0
+    assert max_rate(h.history, start) <= math.pi / (2 * FADE_S) + 1e-9
+    h.step(lib.GS_CMD_ASSIST_ON)
+    assert h.events[-1]["kind"] == lib.GS_EV_REFUSED
+
+
+def test_fault_fade_needs_operator_to_resume_and_fade_from_partial_ramp():
+    h = Harness()
+    h.run(600)
+    h.run(200, cmd_first=lib.GS_CMD_ASSIST_ON)       # half-way up the ramp
+    assert h.out.state == lib.GS_SUP_RAMP_IN and 0 < h.out.scale < 1
+    h.mutate = fault_case("overrun")[0]
+    h.step()
+    assert h.out.state == lib.GS_SUP_FADE_OUT
+    h.mutate = None
+    h.run(int(FADE_S / TICK) + 2000)
+    assert h.out.state == lib.GS_SUP_TRANSPARENT and not h.out.assist_requested
+    h.run(int(RAMP_S / TICK) + 2, cmd_first=lib.GS_CMD_ASSIST_ON)
+    assert h.out.state == lib.GS_SUP_ASSIST
+
+
+def test_level_is_rate_limited_and_clamped():
+    h = Harness(level_max=0.8)
+    h.level = 5.0
+    h.run(100)
+    assert h.out.level == pytest.approx(0.2, abs=1e-9)   # 2 /s for 0.1 s
+    h.run(1000)
+    assert h.out.level == 0.8
