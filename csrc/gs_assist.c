@@ -1,0 +1,148 @@
+/* Assistance of one joint (see gs_assist.h). */
+#include "gs_assist.h"
+
+#include <math.h>
+#include <string.h>
+
+#define TWO_PI 6.28318530717958647692
+
+static double clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
+static int finite_table(const double *t, int32_t n)
+{
+    for (int32_t i = 0; i < n; i++)
+        if (!isfinite(t[i]))
+            return 0;
+    return 1;
+}
+
+int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p)
+{
+    if (!a || !p)
+        return GS_E_PARAM;
+    if (p->mode < GS_ASSIST_TRANSPARENT || p->mode > GS_ASSIST_OSC_IMPEDANCE)
+        return GS_E_PARAM;
+    if (p->mode == GS_ASSIST_PHASE_PROFILE || p->mode == GS_ASSIST_OSC_IMPEDANCE) {
+        if (p->table_n < 2 || p->table_n > GS_MAX_PROFILE)
+            return GS_E_RANGE;
+        if (!finite_table(p->profile_nm, p->table_n) || !finite_table(p->k_nm_rad, p->table_n) ||
+            !finite_table(p->b_nm_s_rad, p->table_n))
+            return GS_E_PARAM;
+    }
+    if ((p->pull_sign != 1.0 && p->pull_sign != -1.0) || !(p->tau_max_nm >= 0) ||
+        !(p->tau_slew_nm_s > 0) || !(p->lever_m > 0) || !(p->pretension_n >= 0) ||
+        !(p->force_max_n > p->pretension_n) || !(p->kp_mv_n >= 0) || !(p->ki_mv_n_s >= 0) ||
+        !(p->mv_min <= p->mv_closed) || !(p->mv_closed <= p->mv_max) || !(p->mv_slew_per_s > 0) ||
+        !(p->weight_kg >= 0) || !isfinite(p->kc_stance + p->kp_stance + p->ka_stance +
+                                          p->kc_swing + p->kp_swing + p->ka_swing +
+                                          p->swing_start_rad + p->swing_end_rad))
+        return GS_E_PARAM;
+    memset(a, 0, sizeof(*a));
+    a->p = *p;
+    gs_assist_reset(a);
+    return GS_OK;
+}
+
+void gs_assist_reset(gs_assist_t *a)
+{
+    a->tau_cmd_nm = 0.0;
+    a->integ_n_s = 0.0;
+    a->valve_mv = a->p.mv_closed;
+}
+
+double gs_assist_table(const double *table, int32_t n, double phase_rad)
+{
+    double x = fmod(phase_rad, TWO_PI);
+    if (x < 0)
+        x += TWO_PI;
+    double pos = x / TWO_PI * n;
+    int32_t i = (int32_t)pos;
+    if (i >= n)
+        i = n - 1;
+    double f = pos - i;
+    return table[i] * (1.0 - f) + table[(i + 1) % n] * f;
+}
+
+static int in_window(double phase, double start, double end)
+{
+    double x = fmod(phase, TWO_PI), s = fmod(start, TWO_PI), e = fmod(end, TWO_PI);
+    if (x < 0) x += TWO_PI;
+    if (s < 0) s += TWO_PI;
+    if (e < 0) e += TWO_PI;
+    return s <= e ? (x >= s && x < e) : (x >= s || x < e);
+}
+
+/* The mode's torque at support ratio 1. */
+static double mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in)
+{
+    switch (p->mode) {
+    case GS_ASSIST_PHASE_PROFILE:
+        return gs_assist_table(p->profile_nm, p->table_n, in->phase_rad);
+    case GS_ASSIST_IMPEDANCE: {   /* Ronsse 2013 eq 14 with kf = 1 */
+        int swing = in->contact >= 0 ? in->contact == 0
+                                     : in_window(in->phase_rad, p->swing_start_rad, p->swing_end_rad);
+        double kc = swing ? p->kc_swing : p->kc_stance;
+        double kp = swing ? p->kp_swing : p->kp_stance;
+        double ka = swing ? p->ka_swing : p->ka_stance;
+        return p->weight_kg * (kc + kp * in->theta_hat_rad + ka * in->ddtheta_hat_rad_s2);
+    }
+    case GS_ASSIST_OSC_IMPEDANCE: {   /* Lintzen eq 1 with kappa = 1 */
+        double q = isnan(in->angle_rad) ? in->theta_hat_rad : in->angle_rad;
+        double k = gs_assist_table(p->k_nm_rad, p->table_n, in->phase_rad);
+        double b = gs_assist_table(p->b_nm_s_rad, p->table_n, in->phase_rad);
+        return k * (in->q_ref_rad - q) + b * (in->dq_ref_rad_s - in->dtheta_hat_rad_s);
+    }
+    default:
+        return 0.0;
+    }
+}
+
+int gs_assist_step(gs_assist_t *a, const gs_assist_input_t *in, gs_assist_output_t *out)
+{
+    const gs_assist_params_t *p = &a->p;
+    double dt = in->dt_s > 0 ? in->dt_s : 1e-3;
+    double raw = mode_torque(p, in);
+    if (!isfinite(raw))
+        raw = 0.0;
+    out->tau_raw_nm = raw;
+    if (in->vent) {
+        gs_assist_reset(a);
+        a->valve_mv = p->mv_min;
+        out->tau_cmd_nm = 0.0;
+        out->force_cmd_n = 0.0;
+        out->valve_mv = p->mv_min;
+        out->valve_mode = 0;
+        return GS_OK;
+    }
+    double level = isfinite(in->level) ? clamp(in->level, 0.0, 10.0) : 0.0;
+    double scale = isfinite(in->scale) ? clamp(in->scale, 0.0, 1.0) : 0.0;
+    /* One-sided: only the pull direction, clamped. */
+    double pull = clamp(p->pull_sign * level * scale * raw, 0.0, p->tau_max_nm);
+    double target = p->pull_sign * pull;
+    double step = p->tau_slew_nm_s * dt;
+    a->tau_cmd_nm += clamp(target - a->tau_cmd_nm, -step, step);
+    out->tau_cmd_nm = a->tau_cmd_nm;
+
+    double force_cmd = clamp(p->pretension_n + fabs(a->tau_cmd_nm) / p->lever_m, 0.0, p->force_max_n);
+    out->force_cmd_n = force_cmd;
+
+    /* Force loop: PI around the closed command, anti-windup by conditional integration. */
+    double u;
+    if (isnan(in->force_n)) {
+        u = p->mv_closed + p->ki_mv_n_s * a->integ_n_s;
+    } else {
+        double e = force_cmd - in->force_n;
+        double u_try = p->mv_closed + p->kp_mv_n * e + p->ki_mv_n_s * (a->integ_n_s + e * dt);
+        int saturated_up = u_try > p->mv_max && e > 0;
+        int saturated_dn = u_try < p->mv_min && e < 0;
+        if (!saturated_up && !saturated_dn)
+            a->integ_n_s += e * dt;
+        u = p->mv_closed + p->kp_mv_n * e + p->ki_mv_n_s * a->integ_n_s;
+    }
+    u = clamp(u, p->mv_min, p->mv_max);
+    double mstep = p->mv_slew_per_s * dt;
+    a->valve_mv += clamp(u - a->valve_mv, -mstep, mstep);
+    out->valve_mv = a->valve_mv;
+    out->valve_mode = 2;
+    return GS_OK;
+}

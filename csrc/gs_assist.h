@@ -1,0 +1,102 @@
+/* GS_CDEF — assistance of one joint (DESIGN.md §4): the torque of the mode, then the
+ * force loop on the load cell to the proportional-valve command.
+ *   transparent           tau = 0 (the force loop holds the pretension force)
+ *   phase_profile         tau = table(phase), periodic linear interpolation
+ *   impedance             tau = W (kc + kp theta_hat + ka theta_hat'') (Ronsse 2013 eq 14;
+ *                         stance / swing gain sets chosen by insole contact, else by
+ *                         the phase window [swing_start, swing_end))
+ *   oscillator_impedance  tau = k(phi)(q_ref - q) + b(phi)(q_ref' - q') (Lintzen eq 1;
+ *                         q measured, q' the oscillators' velocity estimate)
+ * The mode torque is computed at support ratio 1 (tau_raw); the commanded torque is
+ * level * scale * tau_raw, made one-sided (a pneumatic muscle only pulls: torque in
+ * the pull direction only), clamped to tau_max and slew-limited (|dtau/dt| <=
+ * tau_slew). Muscle force set-point = pretension + tau / lever, clamped to force_max.
+ * Valve command = closed + kp e + ki integral(e) (e = force set-point - load cell),
+ * clamped to [mv_min, mv_max] with anti-windup and slew-limited. Vent: mode VENT,
+ * torque and integrator cleared at once. */
+#ifndef GS_ASSIST_H
+#define GS_ASSIST_H
+
+#include <stdint.h>
+
+#include "gs_error.h"
+#include "gs_limits.h"
+
+#define GS_ASSIST_TRANSPARENT 0
+#define GS_ASSIST_PHASE_PROFILE 1
+#define GS_ASSIST_IMPEDANCE 2
+#define GS_ASSIST_OSC_IMPEDANCE 3
+
+typedef struct {
+    int32_t mode;              /* GS_ASSIST_* */
+    int32_t table_n;           /* points in the phase tables, 2..GS_MAX_PROFILE (uniform over [0, 2pi)) */
+    double profile_nm[GS_MAX_PROFILE];   /* phase_profile torque table, N m */
+    double k_nm_rad[GS_MAX_PROFILE];     /* oscillator_impedance stiffness k(phi), N m/rad */
+    double b_nm_s_rad[GS_MAX_PROFILE];   /* oscillator_impedance damping b(phi), N m s/rad */
+    double weight_kg;          /* impedance: wearer weight W, kg */
+    double kc_stance;          /* impedance: constant gain, stance, N m/kg */
+    double kp_stance;          /* impedance: position gain, stance, N m/(kg rad) */
+    double ka_stance;          /* impedance: acceleration gain, stance, N m s^2/(kg rad) */
+    double kc_swing;           /* impedance: constant gain, swing, N m/kg */
+    double kp_swing;           /* impedance: position gain, swing, N m/(kg rad) */
+    double ka_swing;           /* impedance: acceleration gain, swing, N m s^2/(kg rad) */
+    double swing_start_rad;    /* impedance: swing phase window start, rad */
+    double swing_end_rad;      /* impedance: swing phase window end, rad */
+    double pull_sign;          /* +1: positive torque is the muscle's pull direction, -1: negative */
+    double tau_max_nm;         /* commanded torque limit (pull direction), N m */
+    double tau_slew_nm_s;      /* commanded torque slew limit, N m/s */
+    double lever_m;            /* muscle moment arm, m */
+    double pretension_n;       /* force held in transparent, N */
+    double force_max_n;        /* muscle force set-point limit, N */
+    double kp_mv_n;            /* force loop proportional gain, mV/N */
+    double ki_mv_n_s;          /* force loop integral gain, mV/(N s) */
+    double mv_closed;          /* valve command that holds (closed), mV */
+    double mv_min;             /* lowest valve command (full exhaust), mV */
+    double mv_max;             /* highest valve command (full fill), mV */
+    double mv_slew_per_s;      /* valve command slew limit, mV/s */
+} gs_assist_params_t;
+
+typedef struct {
+    double dt_s;               /* tick, s */
+    double angle_rad;          /* measured angle q, rad (NaN: use theta_hat) */
+    double force_n;            /* load-cell force, N (NaN: force loop holds its integrator) */
+    int32_t contact;           /* 1 stance, 0 swing, -1 unknown (use the phase window) */
+    double theta_hat_rad;      /* estimated angle, rad */
+    double dtheta_hat_rad_s;   /* estimated velocity, rad/s */
+    double ddtheta_hat_rad_s2; /* estimated acceleration, rad/s^2 */
+    double phase_rad;          /* gait phase, rad */
+    double q_ref_rad;          /* reference angle, rad */
+    double dq_ref_rad_s;       /* reference velocity, rad/s */
+    double level;              /* support ratio kappa / kf, 1 */
+    double scale;              /* supervisor scale, 1 */
+    int32_t vent;              /* 1: safe stop, vent the valve */
+} gs_assist_input_t;
+
+typedef struct {
+    double tau_raw_nm;         /* mode torque at support ratio 1, N m */
+    double tau_cmd_nm;         /* commanded torque (one-sided, clamped, slew-limited), N m */
+    double force_cmd_n;        /* muscle force set-point, N */
+    double valve_mv;           /* valve command, mV */
+    int32_t valve_mode;        /* 0 vent, 2 proportional */
+} gs_assist_output_t;
+
+typedef struct {
+    gs_assist_params_t p;      /* parameters (validated copy) */
+    double tau_cmd_nm;         /* previous commanded torque, N m */
+    double integ_n_s;          /* force-error integral, N s */
+    double valve_mv;           /* previous valve command, mV */
+} gs_assist_t;
+
+/* Validate and copy params. GS_OK, GS_E_PARAM or GS_E_RANGE (table size). */
+int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p);
+
+/* One tick (equations in the header comment). */
+int gs_assist_step(gs_assist_t *a, const gs_assist_input_t *in, gs_assist_output_t *out);
+
+/* Clear torque, integrator and valve state (valve back to closed); keep params. */
+void gs_assist_reset(gs_assist_t *a);
+
+/* Periodic linear interpolation of a uniform table over [0, 2pi) at phase. */
+double gs_assist_table(const double *table, int32_t n, double phase_rad);
+
+#endif
