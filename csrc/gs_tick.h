@@ -16,7 +16,8 @@ typedef struct {
     double grf_n;              /* insole vertical force of this foot, N, NaN when invalid */
     double fed_angle_rad;      /* angle fed to the estimator this tick, rad (as fed) */
     double fed_dt_s;           /* dt fed to the estimator this tick, s (as fed) */
-    int32_t fed_contact;       /* contact fed to the estimator: 1 stance, 0 swing, -1 unknown */
+    double fed_ev;             /* event signal fed to the estimator (insole force, N; NaN none) */
+    int32_t contact;           /* insole contact of this foot: 1 stance, 0 swing, -1 unknown */
     int32_t converged;         /* estimator converged flag (0/1) */
     double theta_hat_rad;      /* estimated angle, rad */
     double dtheta_hat_rad_s;   /* estimated angular velocity, rad/s */

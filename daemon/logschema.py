@@ -12,7 +12,8 @@ Topics
                         wake-up). Fields: ``TICK_FIELDS`` plus ``state_name`` and
                         ``joints``: a list (0 left, 1 right) of objects with
                         ``JOINT_FIELDS``. Estimator inputs are logged exactly as fed
-                        (``fed_angle_rad``, ``fed_dt_s``, ``fed_contact``): finite
+                        (``fed_angle_rad``, ``fed_ev``, ``fed_dt_s``: the three
+                        arguments of ``gs_gait_step``): finite
                         doubles round-trip exactly through JSON (shortest repr),
                         NaN is written as ``null`` and read back as NaN, so a replay
                         through the same C estimator reproduces ``theta_hat_rad`` ...
@@ -49,7 +50,7 @@ takes minutes (about 40 us each: ~2.5 min) before any replay starts. ``/tick/pac
 carries the same records as raw struct bytes in batches of up to 50 ticks (72 k
 messages an hour): base64 + ``numpy.frombuffer`` decode an hour in about a second,
 with the doubles bit-exact by construction. The price is log size (the struct is
-448 bytes a tick before zstd; both channels compress well because consecutive
+464 bytes a tick before zstd; both channels compress well because consecutive
 ticks are similar) and the CPU to write both (measured in ``gaitsync bench loop``
 with the daemon running). Both are written from the same ring records, so they
 cannot disagree; replay tools should prefer ``/tick/packed`` and fall back to
@@ -123,10 +124,11 @@ JOINT_FIELDS: list[tuple[str, str, str, str]] = [
     ("meas_angle_rad", "number", "rad", "decoded encoder angle, NaN (null) if invalid/missing"),
     ("force_n", "number", "N", "decoded load-cell force, NaN (null) if invalid/missing"),
     ("grf_n", "number", "N", "insole vertical force of this foot, NaN (null) if invalid"),
-    ("fed_angle_rad", "number", "rad", "angle fed to the estimator (as fed; its own "
-     "estimate when the input is bad: the oscillators run on memory)"),
+    ("fed_angle_rad", "number", "rad", "angle fed to the estimator, as fed (NaN/null when "
+     "the input is bad: the oscillators then run on their memory, Yan 2017 4.3)"),
     ("fed_dt_s", "number", "s", "dt fed to the estimator (as fed)"),
-    ("fed_contact", "integer", "", "contact fed to the estimator: 1 stance, 0 swing, -1 unknown"),
+    ("fed_ev", "number", "N", "event signal fed to the estimator (insole force; null: none)"),
+    ("contact", "integer", "", "insole contact of this foot: 1 stance, 0 swing, -1 unknown"),
     ("converged", "integer", "", "estimator converged flag"),
     ("theta_hat_rad", "number", "rad", "estimated angle"),
     ("dtheta_hat_rad_s", "number", "rad/s", "estimated angular velocity"),

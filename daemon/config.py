@@ -1,0 +1,548 @@
+"""The daemon's one TOML config file, validated before anything moves.
+
+``load(path)`` reads and checks the file and returns a ``Config`` (every default
+filled in); any problem raises ``ConfigError`` with one line naming the key, e.g.::
+
+    supervisor.fade_s = 0: must be > 0 (a fade needs time to be smooth)
+    assist.tau_max_nm = 120: above hardware.tau_max_nm = 80
+    loop.rate_hz: expected an integer, got "fast"
+    supervisor.colour: unknown key (known: ramp_s, fade_s, ...)
+
+Checks: unknown keys and sections, types, ranges, and the cross-checks that make a
+config unsafe: a limit above the hardware maximum, a fade or ramp time of zero, a
+heartbeat timeout not longer than 1.5 x the heartbeat producer period, a bus load
+above the budget limit (config/BUS_BUDGET.md), node ids (``[nodes]``, the CAN
+layer's format: role = id). The C objects' own ``init`` checks run last, so the C
+core never sees a parameter set it would refuse.
+
+``gaitsync config check FILE`` runs all of it and prints a summary; exit 0 when the
+file is good, 2 with the error line otherwise. Example: ``config/gaitsync.toml``.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import math
+import pathlib
+import tomllib
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["ConfigError", "Config", "load", "loads", "DEFAULTS", "bus_load",
+           "register", "run"]
+
+
+class ConfigError(ValueError):
+    """A config problem: one line naming the key."""
+
+
+ASSIST_MODES = {"transparent": 0, "phase_profile": 1, "impedance": 2,
+                "oscillator_impedance": 3}
+JOINT_NAMES = ("left", "right")
+
+# Hard limits of the protocol, not configurable (config/orthosis.dbc).
+VALVE_MV_MAX = 10000.0
+ENC_RANGE_DEG = 327.67
+LOAD_RANGE_N = 3276.7
+
+_ASSIST_JOINT_KEYS: dict[str, Any] = {
+    "mode": "oscillator_impedance",
+    "profile_nm": [0.0] * 8 + [2.0, 6.0, 12.0, 18.0, 20.0, 14.0, 4.0, 0.0],
+    "k_nm_rad": [0.0] * 4 + [40.0] * 8 + [0.0] * 4,
+    "b_nm_s_rad": [0.0] * 4 + [1.0] * 8 + [0.0] * 4,
+    "weight_kg": 70.0,
+    "kc_stance": 0.0, "kp_stance": -1.0, "ka_stance": 0.0,
+    "kc_swing": 0.0, "kp_swing": 0.0, "ka_swing": 0.0,
+    "swing_start_rad": 3.77, "swing_end_rad": 6.28,
+    "pull_sign": 1.0,
+    "tau_max_nm": 40.0,
+    "tau_slew_nm_s": 400.0,
+    "lever_m": 0.1,
+    "pretension_n": 5.0,
+    "force_max_n": 500.0,
+    "kp_mv_n": 8.0,
+    "ki_mv_n_s": 40.0,
+    "mv_closed": 5000.0,
+    "mv_min": 0.0,
+    "mv_max": 10000.0,
+    "mv_slew_per_s": 200000.0,
+}
+
+DEFAULTS: dict[str, Any] = {
+    "bus": {"url": "unix:/run/gaitsync/can0.sock", "bitrate": 1_000_000,
+            "insole_sync_divider": 10, "heartbeat_ms": 100, "budget_limit": 0.60},
+    "nodes": {},   # role = node id; roles and defaults from gaitsync.bus.protocol.NodeIds
+    "loop": {"rate_hz": 1000, "priority": 80, "cpu": -1, "lock_memory": True,
+             "ring_ticks": 8192, "ring_frames": 65536},
+    "hardware": {"tau_max_nm": 80.0, "force_max_n": 1000.0, "angle_min_deg": -45.0,
+                 "angle_max_deg": 45.0},
+    "estimator": {"preset": "default"},
+    "assist": {"joints": ["left", "right"], "level": 0.3, "level_max": 1.0,
+               "level_rate_per_s": 0.5, **_ASSIST_JOINT_KEYS,
+               "left": {}, "right": {}},
+    "supervisor": {"ramp_s": 2.0, "fade_s": 1.0, "hb_timeout_ms": 300, "hb_boot_ms": 3000,
+                   "stale_ticks": 5, "invalid_ticks": 3, "range_ticks": 2, "stuck_ms": 300,
+                   "rate_ticks": 3, "est_ms": 200, "stop_ms": 2500, "force_ms": 300,
+                   "overrun_ticks": 10, "converge_ms": 2000, "rate_max_deg_s": 1500.0,
+                   "force_err_n": 150.0, "omega_min_rad_s": 2.0, "omega_max_rad_s": 15.0,
+                   "amp_min_deg": 2.0, "stop_range_deg": 2.0},
+    "logging": {"dir": "/var/log/gaitsync", "file": "run.mcap", "chunk_ms": 50,
+                "rotate_mb": 1024, "rotate_minutes": 60, "compression": "zstd",
+                "frames": True, "tick_json": True},
+    "control": {"socket": "/run/gaitsync/ctl.sock", "mode": "0660", "allowed_uids": []},
+}
+
+# Keys whose value may be any of these Python types (int accepted for floats).
+_FLOAT_LIST = "float list"
+
+
+def _kind(default: Any) -> str:
+    if isinstance(default, bool):
+        return "boolean"
+    if isinstance(default, int):
+        return "integer"
+    if isinstance(default, float):
+        return "number"
+    if isinstance(default, str):
+        return "string"
+    if isinstance(default, list):
+        return _FLOAT_LIST if not default or not isinstance(default[0], str) else "string list"
+    if isinstance(default, dict):
+        return "table"
+    raise TypeError(default)
+
+
+def _check_type(key: str, value: Any, kind: str) -> Any:
+    def bad(expected: str) -> ConfigError:
+        return ConfigError(f"{key}: expected {expected}, got {value!r}")
+    if kind == "boolean":
+        if not isinstance(value, bool):
+            raise bad("true or false")
+    elif kind == "integer":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad("an integer")
+    elif kind == "number":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad("a number")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{key} = {value}: must be finite")
+    elif kind == "string":
+        if not isinstance(value, str):
+            raise bad("a string")
+    elif kind == _FLOAT_LIST:
+        if not isinstance(value, list) or any(
+                isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+            raise bad("a list of numbers")
+        value = [float(v) for v in value]
+        if not all(math.isfinite(v) for v in value):
+            raise ConfigError(f"{key}: every value must be finite")
+    elif kind == "string list":
+        if not isinstance(value, list) or any(not isinstance(v, str) for v in value):
+            raise bad("a list of strings")
+    elif kind == "table":
+        if not isinstance(value, dict):
+            raise bad("a table")
+    return value
+
+
+def _merge(prefix: str, given: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
+    """Defaults overlaid with the given table: unknown keys and wrong types refused."""
+    out = copy.deepcopy(defaults)
+    for key, value in given.items():
+        full = f"{prefix}.{key}" if prefix else key
+        if key not in defaults:
+            known = ", ".join(defaults) or "(none)"
+            raise ConfigError(f"{full}: unknown key (known: {known})")
+        kind = _kind(defaults[key])
+        value = _check_type(full, value, kind)
+        if kind == "table" and defaults[key]:
+            out[key] = _merge(full, value, defaults[key])
+        else:
+            out[key] = value
+    return out
+
+
+def _range(cfg: dict[str, Any], key: str, lo: float | None = None, hi: float | None = None,
+           lo_open: bool = False, why: str = "") -> None:
+    section, name = key.rsplit(".", 1)
+    table = cfg
+    for part in section.split("."):
+        table = table[part]
+    v = table[name]
+    tail = f" ({why})" if why else ""
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise ConfigError(f"{key} = {v}: must be {'>' if lo_open else '>='} {lo}{tail}")
+    if hi is not None and v > hi:
+        raise ConfigError(f"{key} = {v}: must be <= {hi}{tail}")
+
+
+# -- the estimator section: the fields of gs_gait_params_t -------------------------
+def _gait_defaults(preset: str) -> Any:
+    from gaitsync._ffi import ffi, lib
+    p = ffi.new("gs_gait_params_t *")
+    if preset == "default":
+        lib.gs_gait_params_default(p)
+    elif preset == "full":
+        lib.gs_gait_params_full(p)
+    else:
+        raise ConfigError(f"estimator.preset = {preset!r}: expected 'default' or 'full'")
+    return p
+
+
+def _set_cstruct(key: str, obj: Any, table: dict[str, Any]) -> None:
+    """Set struct fields from a TOML table, checking names and types against cffi."""
+    from gaitsync._ffi import ffi
+    fields = dict(ffi.typeof(obj).fields)
+    for name, value in table.items():
+        full = f"{key}.{name}"
+        if name not in fields:
+            raise ConfigError(f"{full}: unknown key (known: {', '.join(fields)})")
+        ftype = fields[name].type
+        if ftype.kind == "struct":
+            _check_type(full, value, "table")
+            _set_cstruct(full, getattr(obj, name), value)
+        elif ftype.kind == "primitive" and ftype.cname in ("double", "float"):
+            setattr(obj, name, _check_type(full, value, "number"))
+        elif ftype.kind == "primitive":
+            if isinstance(value, bool):
+                value = int(value)
+            value = _check_type(full, value, "integer")
+            if ftype.cname.startswith("unsigned") and value < 0:
+                raise ConfigError(f"{full} = {value}: must be >= 0")
+            setattr(obj, name, value)
+        else:
+            raise ConfigError(f"{full}: cannot be set from the config")
+
+
+def gait_params(est: dict[str, Any]) -> Any:
+    """``gs_gait_params_t *`` from the ``[estimator]`` table (preset + overrides)."""
+    table = dict(est)
+    preset = table.pop("preset", "default")
+    if not isinstance(preset, str):
+        raise ConfigError(f"estimator.preset: expected a string, got {preset!r}")
+    p = _gait_defaults(preset)
+    _set_cstruct("estimator", p[0], table)
+    return p
+
+
+# -- bus budget ---------------------------------------------------------------------
+def _frame_bits(n: int) -> int:
+    """Worst-case bits of a classic base frame with n data bytes (BUS_BUDGET.md)."""
+    return 47 + 8 * n + (34 + 8 * n - 1) // 4
+
+
+def bus_load(cfg: dict[str, Any]) -> float:
+    """Cyclic bus load as a fraction of the bit rate (BUS_BUDGET.md's table)."""
+    try:
+        from gaitsync import can_budget  # type: ignore[attr-defined]
+        if hasattr(can_budget, "load_fraction"):
+            return float(can_budget.load_fraction(cfg))
+    except ImportError:
+        pass
+    bus, loop = cfg["bus"], cfg["loop"]
+    per_tick = (_frame_bits(1)                   # SYNC
+                + 2 * _frame_bits(2)             # encoders
+                + 2 * _frame_bits(2)             # load cells
+                + 2 * _frame_bits(3)             # valve RPDOs
+                + _frame_bits(6) / bus["insole_sync_divider"]
+                + 8 * _frame_bits(1) * (1000.0 / loop["rate_hz"]) / bus["heartbeat_ms"])
+    return per_tick * loop["rate_hz"] / bus["bitrate"]
+
+
+# -- the whole file ----------------------------------------------------------------
+@dataclass
+class Config:
+    """A validated config: ``data`` is the full tree with defaults filled in."""
+
+    data: dict[str, Any]
+    text: str
+    path: str
+    sha256: str
+
+    def __getitem__(self, key: str) -> Any:
+        return self.data[key]
+
+    def joint_assist(self, joint: str) -> dict[str, Any]:
+        """The assist keys of one joint: the common ones overlaid by [assist.JOINT]."""
+        return self.data["assist"][joint]
+
+    @property
+    def tick_s(self) -> float:
+        return 1.0 / self.data["loop"]["rate_hz"]
+
+
+def _validate(cfg: dict[str, Any]) -> None:
+    from gaitsync.bus.protocol import NodeIds, ProtocolError
+    from gaitsync.bus.url import BusUrlError, parse_url
+    try:
+        parse_url(cfg["bus"]["url"])
+    except BusUrlError as exc:
+        raise ConfigError(f"bus.url: {exc}") from None
+    try:
+        for role, value in cfg["nodes"].items():
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"nodes.{role}: expected an integer node id, got {value!r}")
+        NodeIds.from_mapping(cfg["nodes"])
+    except ProtocolError as exc:
+        raise ConfigError(f"nodes: {exc}") from None
+
+    _range(cfg, "bus.bitrate", 10_000, 1_000_000)
+    _range(cfg, "bus.insole_sync_divider", 1, 255)
+    _range(cfg, "bus.heartbeat_ms", 1, 65535)
+    _range(cfg, "bus.budget_limit", 0.0, 1.0, lo_open=True)
+    _range(cfg, "loop.rate_hz", 10, 10000)
+    _range(cfg, "loop.priority", 1, 99)
+    _range(cfg, "loop.cpu", -1, 1023)
+    for key in ("ring_ticks", "ring_frames"):
+        n = cfg["loop"][key]
+        if n < 64 or n & (n - 1):
+            raise ConfigError(f"loop.{key} = {n}: must be a power of two >= 64")
+
+    hw = cfg["hardware"]
+    _range(cfg, "hardware.tau_max_nm", 0.0, lo_open=True)
+    _range(cfg, "hardware.force_max_n", 0.0, LOAD_RANGE_N, lo_open=True,
+           why="the load cell's range in the DBC")
+    _range(cfg, "hardware.angle_min_deg", -ENC_RANGE_DEG, ENC_RANGE_DEG)
+    _range(cfg, "hardware.angle_max_deg", -ENC_RANGE_DEG, ENC_RANGE_DEG)
+    if hw["angle_max_deg"] <= hw["angle_min_deg"]:
+        raise ConfigError(f"hardware.angle_max_deg = {hw['angle_max_deg']}: must be above "
+                          f"hardware.angle_min_deg = {hw['angle_min_deg']}")
+
+    a = cfg["assist"]
+    if not a["joints"] or len(set(a["joints"])) != len(a["joints"]) or \
+            any(j not in JOINT_NAMES for j in a["joints"]):
+        raise ConfigError(f"assist.joints = {a['joints']}: expected a non-empty list of "
+                          f"distinct names from {list(JOINT_NAMES)}")
+    _range(cfg, "assist.level_max", 0.0, 1.0)
+    _range(cfg, "assist.level", 0.0, a["level_max"], why="at most assist.level_max")
+    _range(cfg, "assist.level_rate_per_s", 0.0, lo_open=True)
+    _check_assist("assist", a, hw)
+    common = {k: a[k] for k in _ASSIST_JOINT_KEYS}
+    for joint in JOINT_NAMES:      # [assist.left] / [assist.right] overlay the common keys
+        a[joint] = _merge(f"assist.{joint}", a[joint], common)
+        _check_assist(f"assist.{joint}", a[joint], hw)
+
+    s = cfg["supervisor"]
+    _range(cfg, "supervisor.ramp_s", 0.0, 60.0, lo_open=True, why="a ramp needs time to be smooth")
+    _range(cfg, "supervisor.fade_s", 0.0, 60.0, lo_open=True, why="a fade needs time to be smooth")
+    hb_min = 1.5 * cfg["bus"]["heartbeat_ms"]
+    if s["hb_timeout_ms"] < hb_min:
+        raise ConfigError(
+            f"supervisor.hb_timeout_ms = {s['hb_timeout_ms']}: must be at least 1.5 x "
+            f"bus.heartbeat_ms = {cfg['bus']['heartbeat_ms']} (the producer period), i.e. "
+            f">= {hb_min:g}, or a healthy node would be declared lost")
+    for key in ("stale_ticks", "invalid_ticks", "range_ticks", "rate_ticks", "overrun_ticks"):
+        _range(cfg, f"supervisor.{key}", 1, 100000)
+    for key in ("hb_boot_ms", "stuck_ms", "est_ms", "stop_ms", "force_ms", "converge_ms"):
+        _range(cfg, f"supervisor.{key}", 1, 3_600_000)
+    _range(cfg, "supervisor.rate_max_deg_s", 0.0, lo_open=True)
+    _range(cfg, "supervisor.force_err_n", 0.0, lo_open=True)
+    _range(cfg, "supervisor.omega_min_rad_s", 0.0)
+    if s["omega_max_rad_s"] <= s["omega_min_rad_s"]:
+        raise ConfigError(f"supervisor.omega_max_rad_s = {s['omega_max_rad_s']}: must be "
+                          f"above supervisor.omega_min_rad_s = {s['omega_min_rad_s']}")
+    _range(cfg, "supervisor.amp_min_deg", 0.0)
+    _range(cfg, "supervisor.stop_range_deg", 0.0, lo_open=True)
+
+    lg = cfg["logging"]
+    _range(cfg, "logging.chunk_ms", 1, 100, why="a SIGKILL may lose at most 100 ms")
+    _range(cfg, "logging.rotate_mb", 0)
+    _range(cfg, "logging.rotate_minutes", 0)
+    if lg["compression"] not in ("zstd", "lz4", "none"):
+        raise ConfigError(f"logging.compression = {lg['compression']!r}: expected zstd, lz4 or none")
+    if not lg["file"] or "/" in lg["file"]:
+        raise ConfigError(f"logging.file = {lg['file']!r}: expected a file name (no '/')")
+
+    c = cfg["control"]
+    try:
+        mode = int(c["mode"], 8)
+    except ValueError:
+        raise ConfigError(f"control.mode = {c['mode']!r}: expected an octal string such as "
+                          f"\"0660\"") from None
+    if mode & 0o007:
+        raise ConfigError(f"control.mode = {c['mode']!r}: others must have no access "
+                          f"(anyone could stop or drive the orthosis)")
+    if not isinstance(c["allowed_uids"], list) or any(
+            isinstance(u, bool) or not isinstance(u, (int, float)) or u != int(u) or u < 0
+            for u in c["allowed_uids"]):
+        raise ConfigError(f"control.allowed_uids = {c['allowed_uids']!r}: expected a list of uids")
+    c["allowed_uids"] = [int(u) for u in c["allowed_uids"]]
+
+    load = bus_load(cfg)
+    if load > cfg["bus"]["budget_limit"]:
+        raise ConfigError(
+            f"bus.insole_sync_divider = {cfg['bus']['insole_sync_divider']}: bus load "
+            f"{100 * load:.1f} % exceeds bus.budget_limit = {100 * cfg['bus']['budget_limit']:.0f} % "
+            f"(loop.rate_hz = {cfg['loop']['rate_hz']}, bus.bitrate = {cfg['bus']['bitrate']}; "
+            f"see config/BUS_BUDGET.md)")
+
+
+def _check_assist(scope: str, t: dict[str, Any], hw: dict[str, Any]) -> None:
+    if t["mode"] not in ASSIST_MODES:
+        raise ConfigError(f"{scope}.mode = {t['mode']!r}: expected one of {', '.join(ASSIST_MODES)}")
+    if t["tau_max_nm"] > hw["tau_max_nm"]:
+        raise ConfigError(f"{scope}.tau_max_nm = {t['tau_max_nm']:g}: above "
+                          f"hardware.tau_max_nm = {hw['tau_max_nm']:g}")
+    if t["force_max_n"] > hw["force_max_n"]:
+        raise ConfigError(f"{scope}.force_max_n = {t['force_max_n']:g}: above "
+                          f"hardware.force_max_n = {hw['force_max_n']:g}")
+    if t["mv_max"] > VALVE_MV_MAX or t["mv_min"] < 0:
+        key = "mv_max" if t["mv_max"] > VALVE_MV_MAX else "mv_min"
+        raise ConfigError(f"{scope}.{key} = {t[key]:g}: outside the valve's 0..10000 mV")
+    if not t["mv_min"] <= t["mv_closed"] <= t["mv_max"]:
+        raise ConfigError(f"{scope}.mv_closed = {t['mv_closed']:g}: must lie in "
+                          f"[mv_min, mv_max] = [{t['mv_min']:g}, {t['mv_max']:g}]")
+    if t["pull_sign"] not in (1.0, -1.0):
+        raise ConfigError(f"{scope}.pull_sign = {t['pull_sign']:g}: expected 1 or -1")
+    for key in ("tau_slew_nm_s", "lever_m", "mv_slew_per_s"):
+        if not t[key] > 0:
+            raise ConfigError(f"{scope}.{key} = {t[key]:g}: must be > 0")
+    for key in ("pretension_n", "kp_mv_n", "ki_mv_n_s", "weight_kg", "tau_max_nm"):
+        if t[key] < 0:
+            raise ConfigError(f"{scope}.{key} = {t[key]:g}: must be >= 0")
+    if t["pretension_n"] >= t["force_max_n"]:
+        raise ConfigError(f"{scope}.pretension_n = {t['pretension_n']:g}: must be below "
+                          f"force_max_n = {t['force_max_n']:g}")
+    n = len(t["profile_nm"])
+    for key in ("profile_nm", "k_nm_rad", "b_nm_s_rad"):
+        if not 2 <= len(t[key]) <= 64:
+            raise ConfigError(f"{scope}.{key}: needs 2..64 values, got {len(t[key])}")
+        if len(t[key]) != n:
+            raise ConfigError(f"{scope}.{key}: {len(t[key])} values, profile_nm has {n} "
+                              f"(one phase grid for all tables)")
+    peak = max(abs(v) for v in t["profile_nm"])
+    if t["mode"] == "phase_profile" and peak > hw["tau_max_nm"]:
+        raise ConfigError(f"{scope}.profile_nm: peak {peak:g} N m above "
+                          f"hardware.tau_max_nm = {hw['tau_max_nm']:g}")
+
+
+def loads(text: str, path: str = "<string>") -> Config:
+    """Parse and validate TOML text."""
+    try:
+        given = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    est = given.pop("estimator", {})          # checked field by field against gs_gait_params_t
+    est = _check_type("estimator", est, "table")
+    cfg = _merge("", given, DEFAULTS)
+    cfg["estimator"] = {"preset": "default", **est}
+    _validate(cfg)
+    conf = Config(cfg, text, path, hashlib.sha256(text.encode()).hexdigest())
+    _check_in_c(conf)
+    return conf
+
+
+def load(path: str | pathlib.Path) -> Config:
+    """Read and validate a config file."""
+    p = pathlib.Path(path)
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read: {exc}") from None
+    return loads(text, str(p))
+
+
+# -- C parameter structs --------------------------------------------------------------
+def sup_params(conf: Config) -> Any:
+    """``gs_sup_params_t *`` from the config."""
+    from gaitsync._ffi import ffi
+    s, hz = conf["supervisor"], conf["loop"]["rate_hz"]
+    ms = hz / 1000.0
+    deg = math.pi / 180.0
+    p = ffi.new("gs_sup_params_t *")
+    p.tick_s = 1.0 / hz
+    p.ramp_s, p.fade_s = s["ramp_s"], s["fade_s"]
+    p.level_max = conf["assist"]["level_max"]
+    p.level_rate_per_s = conf["assist"]["level_rate_per_s"]
+    p.n_joints = len(conf["assist"]["joints"])
+    p.n_nodes = 7                      # enc L/R, load L/R, valve L/R, insole (GS_NODE_* - 1)
+    p.valve_node_mask = 0b0110000
+    p.hb_timeout_ticks = max(1, round(s["hb_timeout_ms"] * ms))
+    p.hb_boot_ticks = max(0, round(s["hb_boot_ms"] * ms))
+    p.insole_used = 1
+    p.insole_period_ticks = conf["bus"]["insole_sync_divider"]
+    p.stale_ticks, p.invalid_ticks = s["stale_ticks"], s["invalid_ticks"]
+    p.range_ticks, p.rate_ticks = s["range_ticks"], s["rate_ticks"]
+    p.stuck_ticks = max(2, round(s["stuck_ms"] * ms))
+    p.est_ticks = max(1, round(s["est_ms"] * ms))
+    p.stop_ticks = max(1, round(s["stop_ms"] * ms))
+    p.force_ticks = max(1, round(s["force_ms"] * ms))
+    p.overrun_ticks = s["overrun_ticks"]
+    p.converge_ticks = max(1, round(s["converge_ms"] * ms))
+    hw = conf["hardware"]
+    p.angle_min_rad, p.angle_max_rad = hw["angle_min_deg"] * deg, hw["angle_max_deg"] * deg
+    p.rate_max_rad_s = s["rate_max_deg_s"] * deg
+    p.force_max_n = hw["force_max_n"]
+    p.force_err_n = s["force_err_n"]
+    p.omega_min_rad_s, p.omega_max_rad_s = s["omega_min_rad_s"], s["omega_max_rad_s"]
+    p.amp_min_rad = s["amp_min_deg"] * deg
+    p.stop_range_rad = s["stop_range_deg"] * deg
+    return p
+
+
+def assist_params(conf: Config, joint: str) -> Any:
+    """``gs_assist_params_t *`` of one joint."""
+    from gaitsync._ffi import ffi
+    t = conf.joint_assist(joint)
+    p = ffi.new("gs_assist_params_t *")
+    p.mode = ASSIST_MODES[t["mode"]]
+    p.table_n = len(t["profile_nm"])
+    for key in ("profile_nm", "k_nm_rad", "b_nm_s_rad"):
+        getattr(p, key)[0:len(t[key])] = t[key]
+    for key, value in t.items():
+        if key not in ("mode", "profile_nm", "k_nm_rad", "b_nm_s_rad"):
+            setattr(p, key, value)
+    return p
+
+
+def _check_in_c(conf: Config) -> None:
+    """Run the C objects' init checks on the parameters the config produces."""
+    from gaitsync._ffi import ERROR_NAMES, ffi, lib
+    g = ffi.new("gs_gait_t *")
+    rc = lib.gs_gait_init(g, gait_params(conf["estimator"]))
+    if rc != lib.GS_OK:
+        raise ConfigError(f"estimator: parameters refused by gs_gait_init ({ERROR_NAMES.get(rc, rc)})")
+    s = ffi.new("gs_supervisor_t *")
+    rc = lib.gs_supervisor_init(s, sup_params(conf))
+    if rc != lib.GS_OK:
+        raise ConfigError(f"supervisor: parameters refused by gs_supervisor_init ({ERROR_NAMES.get(rc, rc)})")
+    for joint in conf["assist"]["joints"]:
+        a = ffi.new("gs_assist_t *")
+        rc = lib.gs_assist_init(a, assist_params(conf, joint))
+        if rc != lib.GS_OK:
+            raise ConfigError(f"assist.{joint}: parameters refused by gs_assist_init ({ERROR_NAMES.get(rc, rc)})")
+
+
+# -- CLI: gaitsync config check FILE -----------------------------------------------------
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "config", help="check a daemon config file",
+        description="Validate a gaitsync TOML config before anything moves.",
+        epilog="example: gaitsync config check config/gaitsync.toml")
+    sub = p.add_subparsers(dest="config_cmd", metavar="ACTION", required=True)
+    c = sub.add_parser("check", help="validate FILE; exit 0 if good, 2 with one error line")
+    c.add_argument("file", metavar="FILE")
+    c.set_defaults(func=run)
+
+
+def run(args: Any) -> int:
+    from gaitsync.cli import CliError
+    try:
+        conf = load(args.file)
+    except ConfigError as exc:
+        raise CliError(str(exc)) from None
+    a = conf["assist"]
+    print(f"{conf.path}: OK (sha256 {conf.sha256[:16]})")
+    rows = [("bus", conf["bus"]["url"]),
+            ("loop", f"{conf['loop']['rate_hz']} Hz, SCHED_FIFO priority {conf['loop']['priority']}"),
+            ("bus load", f"{100 * bus_load(conf.data):.1f} % (limit "
+                         f"{100 * conf['bus']['budget_limit']:.0f} %)"),
+            ("joints", ", ".join(f"{j}: {conf.joint_assist(j)['mode']}" for j in a["joints"])),
+            ("level", f"{a['level']} (max {a['level_max']})"),
+            ("fade / ramp", f"{conf['supervisor']['fade_s']} s / {conf['supervisor']['ramp_s']} s"),
+            ("log", str(pathlib.Path(conf['logging']['dir']) / conf['logging']['file'])),
+            ("control", f"{conf['control']['socket']} mode {conf['control']['mode']}")]
+    for k, v in rows:
+        print(f"  {k:<12} {v}")
+    return 0

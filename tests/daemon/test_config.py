@@ -1,0 +1,86 @@
+"""Config validation: the example is good; every kind of bad config is refused with
+one line naming the key, before anything moves (CLI exit 2)."""
+from __future__ import annotations
+
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from gaitsync import config as cf
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+EXAMPLE = ROOT / "config" / "gaitsync.toml"
+GAITSYNC = str(pathlib.Path(sys.executable).with_name("gaitsync"))
+
+
+def test_example_is_valid_and_fills_defaults():
+    conf = cf.load(EXAMPLE)
+    assert conf["loop"]["rate_hz"] == 1000
+    assert conf["supervisor"]["est_ms"] == 200
+    assert conf.joint_assist("left")["mode"] == "oscillator_impedance"
+    assert cf.bus_load(conf.data) == pytest.approx(0.5517, abs=1e-4)   # BUS_BUDGET.md: 55.2 %
+    assert len(conf.sha256) == 64
+
+
+def test_empty_file_is_all_defaults():
+    assert cf.loads("")["assist"]["joints"] == ["left", "right"]
+
+
+def test_joint_override():
+    conf = cf.loads("[assist.right]\ntau_max_nm = 20.0\nmode = 'phase_profile'\n")
+    assert conf.joint_assist("right")["tau_max_nm"] == 20.0
+    assert conf.joint_assist("left")["tau_max_nm"] == 40.0
+    assert cf.assist_params(conf, "right").mode == 1
+
+
+@pytest.mark.parametrize("text, key, words", [
+    ("[loop]\nrate_hz = 'fast'\n", "loop.rate_hz", "expected an integer"),
+    ("[supervisor]\ncolour = 1\n", "supervisor.colour", "unknown key"),
+    ("[bogus]\n", "bogus", "unknown key"),
+    ("[supervisor]\nfade_s = 0\n", "supervisor.fade_s", "must be > 0"),
+    ("[supervisor]\nramp_s = 0.0\n", "supervisor.ramp_s", "must be > 0"),
+    ("[supervisor]\nhb_timeout_ms = 100\n", "supervisor.hb_timeout_ms", "producer period"),
+    ("[assist]\ntau_max_nm = 120.0\n", "assist.tau_max_nm", "above hardware.tau_max_nm"),
+    ("[assist.left]\nforce_max_n = 5000.0\n", "assist.left.force_max_n", "above hardware"),
+    ("[hardware]\nforce_max_n = 9000.0\n", "hardware.force_max_n", "load cell"),
+    ("[bus]\ninsole_sync_divider = 1\n", "bus.insole_sync_divider", "exceeds bus.budget_limit"),
+    ("[bus]\nurl = 'tcp:1.2.3.4'\n", "bus.url", "unknown transport"),
+    ("[nodes]\nenc_l = 0x12\n", "nodes", "same as"),
+    ("[nodes]\nknee = 3\n", "nodes", "unknown node role"),
+    ("[assist]\nmode = 'magic'\n", "assist.mode", "expected one of"),
+    ("[assist]\nlevel = 2.0\n", "assist.level", "must be <="),
+    ("[assist]\nk_nm_rad = [1.0, 2.0]\n", "assist.k_nm_rad", "values, profile_nm has"),
+    ("[logging]\nchunk_ms = 500\n", "logging.chunk_ms", "100 ms"),
+    ("[control]\nmode = '0666'\n", "control.mode", "others must have no access"),
+    ("[loop]\nring_ticks = 1000\n", "loop.ring_ticks", "power of two"),
+    ("[estimator]\nbogus = 1\n", "estimator.bogus", "unknown key"),
+    ("[estimator.ao]\nharmonics = 'three'\n", "estimator.ao.harmonics", "expected an integer"),
+    ("[estimator.ao]\nharmonics = 99\n", "estimator", "gs_gait_init"),
+    ("[supervisor]\nomega_max_rad_s = 1.0\n", "supervisor.omega_max_rad_s", "above"),
+    ("[loop\n", "<string>", "not valid TOML"),
+])
+def test_bad_config_names_the_key(text, key, words):
+    with pytest.raises(cf.ConfigError) as exc:
+        cf.loads(text)
+    msg = str(exc.value)
+    assert msg.startswith(key), msg
+    assert words in msg, msg
+    assert "\n" not in msg
+
+
+def test_cli_check(tmp_path):
+    ok = subprocess.run([GAITSYNC, "config", "check", str(EXAMPLE)],
+                        capture_output=True, text=True)
+    assert ok.returncode == 0 and "OK" in ok.stdout and "55.2 %" in ok.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[supervisor]\nfade_s = 0\n")
+    r = subprocess.run([GAITSYNC, "config", "check", str(bad)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "gaitsync: error: supervisor.fade_s = 0.0: must be > 0.0 (a fade needs time to be smooth)"]
+    missing = subprocess.run([GAITSYNC, "config", "check",
+                              str(tmp_path / "nope.toml")], capture_output=True, text=True)
+    assert missing.returncode == 2 and "cannot read" in missing.stderr
