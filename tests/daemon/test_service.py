@@ -1,0 +1,47 @@
+"""config/gaitsync.service passes `systemd-analyze verify` and has what the issue
+asks: Type=notify, WatchdogSec, Restart=on-failure, real-time limits, hardening."""
+from __future__ import annotations
+
+import configparser
+import pathlib
+import shutil
+import subprocess
+import sys
+
+from tests.envskip import ensure_debian
+
+UNIT = pathlib.Path(__file__).resolve().parents[2] / "config" / "gaitsync.service"
+
+
+def _service() -> configparser.SectionProxy:
+    cp = configparser.ConfigParser(strict=False, interpolation=None)
+    cp.optionxform = str   # type: ignore[assignment]
+    cp.read_string(UNIT.read_text())
+    return cp["Service"]
+
+
+def test_unit_has_the_required_settings():
+    s = _service()
+    assert s["Type"] == "notify"
+    assert s["Restart"] == "on-failure"
+    assert s["WatchdogSec"] == "2s"
+    assert s["LimitRTPRIO"] and s["LimitMEMLOCK"] == "infinity"
+    assert s["RestrictRealtime"] == "no"             # the RT thread needs SCHED_FIFO
+    for key in ("NoNewPrivileges", "ProtectSystem", "PrivateDevices", "ProtectHome",
+                "RestrictAddressFamilies", "SystemCallFilter", "MemoryDenyWriteExecute"):
+        assert key in s, key
+
+
+def test_systemd_analyze_verify(tmp_path):
+    ensure_debian("systemd-analyze:systemd")
+    unit = tmp_path / "gaitsync.service"
+    text = UNIT.read_text()
+    installed = pathlib.Path("/usr/local/bin/gaitsync")
+    if not installed.exists():
+        # verify checks that ExecStart exists: point it at this checkout's entry point
+        text = text.replace(str(installed), str(pathlib.Path(sys.executable).with_name("gaitsync")))
+    unit.write_text(text)
+    r = subprocess.run([shutil.which("systemd-analyze"), "verify", str(unit)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "gaitsync.service" not in r.stderr, r.stderr    # no warning about our unit
