@@ -9,5 +9,7 @@
 #define GS_MAX_JOINTS 2         /* assisted joints (one per leg) */
 #define GS_MAX_PROFILE 64       /* points of a phase-indexed table (torque, k(phi), b(phi)) */
 #define GS_MAX_RX_PER_TICK 32   /* received frames the RT loop handles per tick */
+#define GS_MAX_HUB_MEMBERS 64   /* members of one userspace CAN hub */
+#define GS_HUB_QUEUE 64         /* wire mode: frames queued per member before drops */
 
 #endif
