@@ -8,7 +8,10 @@
 #define GS_MAX_NODES 16         /* CAN nodes the controller supervises */
 #define GS_MAX_JOINTS 2         /* assisted joints (one per leg) */
 #define GS_MAX_PROFILE 64       /* points of a phase-indexed table (torque, k(phi), b(phi)) */
-#define GS_MAX_RX_PER_TICK 32   /* received frames the RT loop handles per tick */
+#define GS_MAX_RX_PER_TICK 64   /* received frames the RT loop handles per tick */
+#define GS_MAX_TICK_RING 8192   /* tick records the RT loop can buffer for Python */
+#define GS_MAX_FRAME_RING 65536 /* CAN frame records the RT loop can buffer */
+#define GS_MAX_EVENT_RING 1024  /* supervisor event records the RT loop can buffer */
 #define GS_MAX_HUB_MEMBERS 64   /* members of one userspace CAN hub */
 #define GS_HUB_QUEUE 64         /* wire mode: frames queued per member before drops */
 

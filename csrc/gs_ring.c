@@ -2,19 +2,10 @@
  * by the consumer only; each side reads the other's index with acquire and
  * publishes its own with release, so record bytes are visible before the index. */
 #include "gs_ring.h"
+#include "gs_ring_impl.h"
 
-#include <stdatomic.h>
 #include <string.h>
 
-struct gs_ring {
-    _Alignas(64) _Atomic uint64_t head;   /* records ever pushed (producer) */
-    _Alignas(64) _Atomic uint64_t tail;   /* records ever popped (consumer) */
-    _Alignas(64) _Atomic uint64_t dropped; /* pushes refused because full */
-    unsigned char *buf;                   /* capacity * rec_size bytes */
-    size_t rec_size;                      /* bytes per record */
-    size_t capacity;                      /* records, power of two */
-    size_t mask;                          /* capacity - 1 */
-};
 
 size_t gs_ring_sizeof(void) { return sizeof(struct gs_ring); }
 

@@ -60,6 +60,7 @@ typedef struct {
     double scale;              /* supervisor torque scale in [0, 1] (ramp / fade) */
     double level;              /* support ratio (kappa / kf) in use, rate-limited */
     int32_t assist_requested;  /* operator assist on (1) / off (0) */
+    int32_t ready;             /* estimators converged by the supervisor's criterion, no fault */
     int32_t n_joints;          /* joints in use */
     gs_tick_joint_t joints[GS_MAX_JOINTS]; /* per joint: 0 left, 1 right */
 } gs_tick_t;

@@ -117,6 +117,7 @@ TICK_FIELDS: list[tuple[str, str, str, str]] = [
     ("scale", "number", "1", "supervisor torque scale (ramp-in / fade-out) in [0, 1]"),
     ("level", "number", "1", "support ratio (kappa / kf) in use, rate-limited"),
     ("assist_requested", "integer", "", "operator asked for assistance (0/1)"),
+    ("ready", "integer", "", "estimators converged by the supervisor's criterion, no fault (0/1)"),
     ("n_joints", "integer", "", "joints in use"),
 ]
 

@@ -1,0 +1,109 @@
+"""Python handle of the C real-time loop (csrc/gs_loop.h).
+
+``RtLoop(conf)`` builds ``gs_loop_params_t`` from a validated ``Config``, owns the
+loop's memory (allocated and zeroed once, before the thread starts), and gives
+batch access to the three rings. Nothing here runs per tick: Python drains the
+rings in batches of up to ``BATCH`` records per cffi call.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from gaitsync._ffi import check, ffi, lib
+
+__all__ = ["RtLoop", "loop_params", "BATCH"]
+
+BATCH = 512
+SIDES = {"left": 0, "right": 1}
+
+
+def loop_params(conf: Any) -> Any:
+    """``gs_loop_params_t *`` from a validated config."""
+    from gaitsync import config as cf
+    from gaitsync.bus.protocol import NodeIds
+    from gaitsync.bus.url import parse_url
+    p = ffi.new("gs_loop_params_t *")
+    scheme, _ = parse_url(conf["bus"]["url"])
+    if scheme == "virtual":
+        raise cf.ConfigError(f"bus.url = {conf['bus']['url']!r}: the C core cannot open "
+                             f"python-can's virtual bus; use unix: or socketcan:")
+    url = conf["bus"]["url"].encode()
+    p.url = url
+    hz = conf["loop"]["rate_hz"]
+    p.tick_ns = round(1e9 / hz)
+    p.priority = conf["loop"]["priority"]
+    p.cpu = conf["loop"]["cpu"]
+    p.lock_memory = int(conf["loop"]["lock_memory"])
+    joints = conf["assist"]["joints"]
+    p.n_joints = len(joints)
+    for j, name in enumerate(joints):
+        p.joint_side[j] = SIDES[name]
+        p.assist[j] = cf.assist_params(conf, name)[0]
+    p.hb_period_ticks = max(1, round(conf["bus"]["heartbeat_ms"] * hz / 1000))
+    p.nmt_period_ticks = max(1, round(0.5 * hz))
+    p.log_frames = int(conf["logging"]["frames"])
+    p.tick_ring = conf["loop"]["ring_ticks"]
+    p.frame_ring = conf["loop"]["ring_frames"]
+    p.event_ring = 1024
+    ids = NodeIds.from_mapping(conf["nodes"])
+    p.nodes.controller = ids.controller
+    p.nodes.enc = [ids.enc_l, ids.enc_r]
+    p.nodes.load = [ids.load_l, ids.load_r]
+    p.nodes.valve = [ids.valve_l, ids.valve_r]
+    p.nodes.insole = ids.insole
+    p.gait = cf.gait_params(conf["estimator"])[0]
+    p.sup = cf.sup_params(conf)[0]
+    return p
+
+
+class RtLoop:
+    """The C loop: init (opens the bus), start, command, drain, stop, close."""
+
+    def __init__(self, conf: Any):
+        self.params = loop_params(conf)
+        self._mem = ffi.new("char[]", lib.gs_loop_sizeof())
+        self.ptr = ffi.cast("gs_loop_t *", self._mem)
+        url = ffi.string(self.params.url).decode()
+        check(lib.gs_loop_init(self.ptr, self.params), f"opening the RT loop on {url}")
+        self.set_level(conf["assist"]["level"])
+        self._ticks = ffi.new("gs_tick_t[]", BATCH)
+        self._frames = ffi.new("gs_frame_rec_t[]", BATCH * 8)
+        self._events = ffi.new("gs_event_t[]", 64)
+        self._status = ffi.new("gs_loop_status_t *")
+        self.tick_size = ffi.sizeof("gs_tick_t")
+
+    def start(self) -> None:
+        check(lib.gs_loop_start(self.ptr), "starting the RT thread")
+
+    def stop(self) -> None:
+        lib.gs_loop_stop(self.ptr)
+
+    def close(self) -> None:
+        lib.gs_loop_close(self.ptr)
+
+    def command(self, bits: int) -> None:
+        lib.gs_loop_command(self.ptr, bits)
+
+    def set_level(self, level: float) -> None:
+        if not math.isfinite(level):
+            raise ValueError("level must be finite")
+        lib.gs_loop_set_level(self.ptr, float(level))
+
+    def status(self) -> Any:
+        lib.gs_loop_status(self.ptr, self._status)
+        return self._status
+
+    def pop_ticks(self) -> tuple[Any, int]:
+        """(buffer, n): the first n records of the buffer are new (valid until the next call)."""
+        return self._ticks, lib.gs_loop_pop_ticks(self.ptr, self._ticks, BATCH)
+
+    def pop_frames(self) -> tuple[Any, int]:
+        return self._frames, lib.gs_loop_pop_frames(self.ptr, self._frames, BATCH * 8)
+
+    def pop_events(self) -> tuple[Any, int]:
+        return self._events, lib.gs_loop_pop_events(self.ptr, self._events, 64)
+
+    def tick_bytes(self, n: int) -> bytes:
+        """The raw bytes of the first n records of the last pop_ticks (for /tick/packed)."""
+        return ffi.buffer(self._ticks, n * self.tick_size)[:]
