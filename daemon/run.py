@@ -1,0 +1,283 @@
+"""``gaitsync run --config FILE``: the controller daemon.
+
+Order: validate the config (nothing moves on an error: exit 2 with one line naming
+the key) -> open the MCAP log -> open the bus and start the C RT loop -> READY to
+systemd once the loop's tick counter advances -> serve: drain the loop's rings into
+the log every ``DRAIN_S`` (chunks closed every ``logging.chunk_ms`` <= 100 ms, so a
+SIGKILL loses at most about chunk_ms + DRAIN_S), answer the control socket, ping the
+systemd watchdog only while the tick counter advances, STATUS once a second.
+
+Signals: the first SIGTERM / SIGINT asks the supervisor for a fade-out (smooth, at
+most ``supervisor.fade_s``), then the loop stops, the log is flushed and the exit
+status is 0; a second one forces an immediate safe stop (valves vented) and exits 0
+at once. The RT thread blocks every signal; only this thread sees them.
+
+The daemon never assists on its own after a start: assistance needs an operator
+``gaitsync ctl assist on`` once the estimators have converged.
+"""
+from __future__ import annotations
+
+import base64
+import os
+import pathlib
+import select
+import signal
+import socket
+import sys
+import time
+from typing import Any
+
+__all__ = ["Daemon", "register", "run", "sd_notify", "DRAIN_S"]
+
+DRAIN_S = 0.010
+
+
+class _Notifier:
+    """sd_notify by hand: datagrams to $NOTIFY_SOCKET (no-op without it)."""
+
+    def __init__(self) -> None:
+        path = os.environ.get("NOTIFY_SOCKET", "")
+        self.addr = ("\0" + path[1:]) if path.startswith("@") else path
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) if path else None
+        usec = os.environ.get("WATCHDOG_USEC", "")
+        self.watchdog_s = int(usec) / 2e6 if usec.isdigit() and int(usec) > 0 else 0.0
+
+    def __call__(self, msg: str) -> None:
+        if self.sock is not None:
+            try:
+                self.sock.sendto(msg.encode(), self.addr)
+            except OSError:
+                pass
+
+
+def sd_notify(msg: str) -> None:
+    """One-shot notification (READY=1, STATUS=..., WATCHDOG=1)."""
+    _Notifier()(msg)
+
+
+class Daemon:
+    def __init__(self, conf: Any):
+        from gaitsync import __version__ as version
+        from gaitsync import logschema as ls
+        from gaitsync.ctl import CtlServer
+        from gaitsync.mcaplog import McapLog
+        from gaitsync.rtloop import RtLoop
+        self.conf = conf
+        self.ls = ls
+        lg = conf["logging"]
+        self.log_dir = pathlib.Path(lg["dir"])
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.path = self.log_dir / lg["file"]
+        meta = {
+            "config": {"toml": conf.text, "sha256": conf.sha256, "path": conf.path},
+            "gaitsync": {"version": version, "tick_hz": str(conf["loop"]["rate_hz"]),
+                         "joints": ",".join(conf["assist"]["joints"])},
+            "tick_layout": ls.tick_layout(),
+            "clock": {"monotonic_ns": str(time.monotonic_ns()), "realtime_ns": str(time.time_ns())},
+            "names": {"states": ",".join(ls.STATE_NAMES), "faults": ",".join(ls.FAULT_NAMES)},
+        }
+        self.log = McapLog(self.path, chunk_ms=lg["chunk_ms"], rotate_bytes=lg["rotate_mb"] * 10**6,
+                           rotate_seconds=lg["rotate_minutes"] * 60.0, metadata=meta,
+                           compression=lg["compression"])
+        self.ch = ls.register_channels(self.log)
+        self.tick_json = lg["tick_json"]
+        self.loop = RtLoop(conf)
+        c = conf["control"]
+        self.ctl = CtlServer(c["socket"], int(c["mode"], 8), c["allowed_uids"], self._handle,
+                             conf["assist"]["level_max"])
+        self.level = conf["assist"]["level"]
+        self.last_tick: dict[str, Any] = {}
+        self.signals = 0
+        self.notify = _Notifier()
+        self.counts = {"ticks": 0, "frames": 0, "events": 0}
+
+    # -- logging ---------------------------------------------------------------------
+    def say(self, level: str, message: str) -> None:
+        print(f"gaitsync run: {level}: {message}", file=sys.stderr, flush=True)
+        self.log.write(self.ch[self.ls.TOPIC_LOG], time.monotonic_ns(),
+                       {"level": level, "message": message})
+
+    def drain(self) -> None:
+        ls, log, loop = self.ls, self.log, self.loop
+        while True:
+            buf, n = loop.pop_ticks()
+            if not n:
+                break
+            if self.tick_json:
+                h = self.ch[ls.TOPIC_TICK]
+                for i in range(n):
+                    log.write(h, buf[i].t_sched_ns, ls.tick_message(buf[i]))
+            raw = loop.tick_bytes(n)
+            size = loop.tick_size
+            for start in range(0, n, ls.PACKED_BATCH):
+                count = min(ls.PACKED_BATCH, n - start)
+                log.write(self.ch[ls.TOPIC_TICK_PACKED], buf[start].t_sched_ns,
+                          {"first_tick": buf[start].tick, "count": count, "record_size": size,
+                           "data": base64.b64encode(raw[start * size:(start + count) * size]).decode()})
+            self.last_tick = ls.tick_message(buf[n - 1])
+            self.counts["ticks"] += n
+        while True:
+            buf, n = loop.pop_frames()
+            if not n:
+                break
+            rx, tx = self.ch[ls.TOPIC_CAN_RX], self.ch[ls.TOPIC_CAN_TX]
+            for i in range(n):
+                f = buf[i]
+                log.write(tx if f.dir else rx, f.t_ns, ls.frame_message(f))
+            self.counts["frames"] += n
+        while True:
+            buf, n = loop.pop_events()
+            if not n:
+                break
+            for i in range(n):
+                msg = ls.event_message(buf[i])
+                log.write(self.ch[ls.TOPIC_EVENTS], buf[i].t_ns, msg)
+                if msg["kind"] in ("fault", "state", "refused"):
+                    what = (f"{msg['from_state']} -> {msg['to_state']}" if msg["kind"] == "state"
+                            else f"{msg['fault']} ({msg['reaction']}, joint {msg['joint']}, "
+                                 f"value {msg['value']:.4g})" if msg["kind"] == "fault"
+                            else f"{msg['fault']} refused in {msg['from_state']}")
+                    print(f"gaitsync run: tick {msg['tick']}: {msg['kind']}: {what}",
+                          file=sys.stderr, flush=True)
+            self.counts["events"] += n
+        log.tick()
+
+    # -- control ----------------------------------------------------------------------
+    def _handle(self, req: dict[str, Any]) -> dict[str, Any]:
+        from gaitsync._ffi import lib
+        cmd = req["cmd"]
+        if cmd == "status":
+            return self.status()
+        if cmd == "level":
+            self.level = float(req["arg"])
+            self.loop.set_level(self.level)
+            return {"level": self.level}
+        bits = {"stop": lib.GS_CMD_STOP, "reset": lib.GS_CMD_RESET}.get(cmd)
+        if cmd == "assist":
+            bits = lib.GS_CMD_ASSIST_ON if req["arg"] == "on" else lib.GS_CMD_ASSIST_OFF
+        self.loop.command(bits)
+        return {"queued": cmd if cmd != "assist" else f"assist_{req['arg']}"}
+
+    def status(self) -> dict[str, Any]:
+        s = self.loop.status()
+        t = self.last_tick
+        ls = self.ls
+        return {"state": t.get("state_name", "starting"), "ready": t.get("ready", 0),
+                "assist_requested": t.get("assist_requested", 0),
+                "faults": ",".join(ls.fault_names(t.get("faults", 0))) or "-",
+                "faults_latched": ",".join(ls.fault_names(t.get("faults_latched", 0))) or "-",
+                "level": t.get("level", 0.0), "level_target": self.level,
+                "scale": t.get("scale", 0.0), "ticks": s.ticks, "overruns": s.overruns,
+                "skipped": s.skipped, "max_latency_us": s.max_latency_ns / 1e3,
+                "sched_fifo": bool(s.rt_ok), "mlock": bool(s.mlock_ok),
+                "log": str(self.path), "ticks_logged": self.counts["ticks"]}
+
+    # -- main -------------------------------------------------------------------------
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.signals += 1
+
+    def serve(self) -> int:
+        from gaitsync._ffi import lib
+        signal.signal(signal.SIGTERM, self._on_signal)
+        signal.signal(signal.SIGINT, self._on_signal)
+        conf = self.conf
+        self.loop.start()
+        t0 = time.monotonic()
+        while self.loop.status().ticks == 0:
+            if time.monotonic() - t0 > 2.0:
+                self.say("error", "the RT loop did not tick within 2 s")
+                return self._shutdown(1)
+            time.sleep(0.001)
+        s = self.loop.status()
+        prio = conf["loop"]["priority"]
+        if s.rt_ok:
+            self.say("info", f"RT loop running at {conf['loop']['rate_hz']} Hz, SCHED_FIFO priority {prio}")
+        else:
+            self.say("warning", f"SCHED_FIFO priority {prio} not permitted "
+                                f"({os.strerror(s.rt_errno)}): RT loop runs SCHED_OTHER at "
+                                f"{conf['loop']['rate_hz']} Hz; expect larger latencies")
+        if conf["loop"]["lock_memory"] and not s.mlock_ok:
+            self.say("warning", f"mlockall not permitted ({os.strerror(s.mlock_errno)}): "
+                                f"memory not locked")
+        if s.affinity_errno:
+            self.say("warning", f"CPU pinning to {conf['loop']['cpu']} refused "
+                                f"({os.strerror(s.affinity_errno)})")
+        self.say("info", f"logging to {self.path}; control socket {conf['control']['socket']}")
+        self.notify("READY=1\nSTATUS=waiting for nodes")
+        last_ping_ticks, next_ping, next_status = 0, 0.0, 0.0
+        term_deadline = None
+        fading_states = {lib.GS_SUP_RAMP_IN, lib.GS_SUP_ASSIST, lib.GS_SUP_FADE_OUT}
+        while True:
+            try:
+                select.select([self.ctl], [], [], DRAIN_S)
+            except InterruptedError:
+                pass
+            self.drain()
+            self.ctl.poll()
+            now = time.monotonic()
+            st = self.loop.status()
+            if self.notify.watchdog_s and now >= next_ping:
+                if st.ticks != last_ping_ticks and st.running:   # only while the loop ticks
+                    self.notify("WATCHDOG=1")
+                    last_ping_ticks = st.ticks
+                next_ping = now + self.notify.watchdog_s
+            if now >= next_status:
+                t = self.last_tick
+                self.notify(f"STATUS={t.get('state_name', '?')}, tick {st.ticks}, faults "
+                            f"{','.join(self.ls.fault_names(t.get('faults', 0))) or '-'}, "
+                            f"overruns {st.overruns}")
+                next_status = now + 1.0
+            if self.signals >= 2:
+                self.loop.command(lib.GS_CMD_STOP)
+                self.say("warning", "second signal: immediate safe stop (valves vented)")
+                time.sleep(0.005)
+                return self._shutdown(0)
+            if self.signals == 1 and term_deadline is None:
+                self.notify("STOPPING=1")
+                self.say("info", "signal: fading assistance out before exit")
+                self.loop.command(lib.GS_CMD_TERM)
+                term_deadline = now + conf["supervisor"]["fade_s"] + 1.0
+            if term_deadline is not None:
+                # the TERM takes effect on the next tick: wait for a record after it
+                state = self.last_tick.get("state", lib.GS_SUP_WAITING)
+                faded = self.last_tick.get("faults", 0) & lib.GS_FAULT_TERM and \
+                    state not in fading_states
+                if faded or now > term_deadline:
+                    return self._shutdown(0)
+
+    def _shutdown(self, code: int) -> int:
+        try:
+            self.loop.stop()
+            self.drain()
+            self.say("info", f"stopped after {self.counts['ticks']} ticks; log {self.path}")
+        finally:
+            self.ctl.close()
+            self.log.close()
+            self.loop.close()
+        return code
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "run", help="run the controller daemon",
+        description="Run the gaitsync controller: RT loop, supervisor, MCAP log, control socket.",
+        epilog="example: gaitsync run --config /etc/gaitsync/gaitsync.toml")
+    p.add_argument("--config", required=True, metavar="FILE", help="daemon config (TOML)")
+    p.set_defaults(func=run)
+
+
+def run(args: Any) -> int:
+    from gaitsync import config as cf
+    from gaitsync._ffi import GsError
+    from gaitsync.cli import CliError
+    try:
+        conf = cf.load(args.config)
+    except cf.ConfigError as exc:
+        raise CliError(str(exc)) from None
+    try:
+        daemon = Daemon(conf)
+    except GsError as exc:
+        raise CliError(f"bus.url = {conf['bus']['url']!r}: {exc}") from None
+    except OSError as exc:
+        raise CliError(f"{exc}") from None
+    return daemon.serve()
