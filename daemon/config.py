@@ -83,7 +83,7 @@ DEFAULTS: dict[str, Any] = {
     "supervisor": {"ramp_s": 2.0, "fade_s": 1.0, "hb_timeout_ms": 300, "hb_boot_ms": 3000,
                    "stale_ticks": 5, "invalid_ticks": 3, "range_ticks": 2, "stuck_ms": 300,
                    "rate_ticks": 3, "est_ms": 200, "stop_ms": 2500, "force_ms": 300,
-                   "overrun_ticks": 10, "converge_ms": 2000, "rate_max_deg_s": 1500.0,
+                   "overrun_ticks": 10, "converge_ms": 500, "rate_max_deg_s": 1500.0,
                    "force_err_n": 150.0, "omega_min_rad_s": 2.0, "omega_max_rad_s": 15.0,
                    "amp_min_deg": 2.0, "stop_range_deg": 2.0},
     "logging": {"dir": "/var/log/gaitsync", "file": "run.mcap", "chunk_ms": 50,
@@ -425,12 +425,30 @@ def loads(text: str, path: str = "<string>") -> Config:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     est = given.pop("estimator", {})          # checked field by field against gs_gait_params_t
     est = _check_type("estimator", est, "table")
+    emulator = given.pop("emulator", None)    # the emulated orthosis' table (gaitsync emulate)
+    if emulator is not None:
+        _check_emulator(given, emulator)
     cfg = _merge("", given, DEFAULTS)
     cfg["estimator"] = {"preset": "default", **est}
     _validate(cfg)
     conf = Config(cfg, text, path, hashlib.sha256(text.encode()).hexdigest())
     _check_in_c(conf)
     return conf
+
+
+def _check_emulator(given: dict[str, Any], emulator: Any) -> None:
+    """``[emulator]`` belongs to ``gaitsync emulate``, which may share this file: it is
+    validated by the emulator's own schema, so a typo there is still an error."""
+    try:
+        from gaitsync.devices.config import ConfigError as EmuError
+        from gaitsync.devices.config import validate_config
+    except ImportError:
+        return
+    try:
+        validate_config({"nodes": given.get("nodes", {}), "bus": given.get("bus", {}),
+                         "emulator": emulator})
+    except EmuError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def load(path: str | pathlib.Path) -> Config:

@@ -1,0 +1,365 @@
+"""``gaitsync demo``: the whole system as real processes, then a summary.
+
+Starts the userspace CAN hub (``gaitsync bus``), the emulated orthosis walking a
+time-compressed Yan 2017 treadmill protocol (``gaitsync emulate``, truth log) and
+the daemon (``gaitsync run``) on one config; asks for assistance (``ctl assist on``)
+as soon as the supervisor reports the estimators converged, again after any
+fault-triggered fade; after ``--seconds`` sends SIGTERM (fade-out) and prints:
+strides, phase error against the truth, time in each supervisor state, faults,
+loop timing p50/p99/max and overruns, frames, bus load against its budget, log
+size. ``OUT/run.mcap``, ``OUT/truth.mcap``, ``OUT/gaitsync.toml`` and
+``OUT/summary.json`` stay in the output folder.
+"""
+from __future__ import annotations
+
+import bisect
+import json
+import math
+import os
+import pathlib
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+__all__ = ["register", "run", "summarize", "gaitsync_cmd", "write_config", "Processes"]
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / "config" / "gaitsync.toml"
+TWO_PI = 2 * math.pi
+
+
+def gaitsync_cmd() -> list[str]:
+    """How to start the gaitsync CLI as a process (the console script if installed)."""
+    script = pathlib.Path(sys.executable).with_name("gaitsync")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "gaitsync.cli"]
+
+
+def write_config(out: pathlib.Path, sock_dir: pathlib.Path, rate_hz: int = 1000,
+                 extra: str = "", truth_every: int = 5) -> pathlib.Path:
+    """The demo's config: the example with the bus, log and control paths moved, the
+    loop (and the emulator's tick) at ``rate_hz``, and ``extra`` TOML appended.
+
+    The emulator is Python on a shared 2-core machine: its answers are often a tick
+    late and it can stall for tens of ms, so the demo's staleness bound is 50 ms of
+    missed answers (the example's 5 ticks is for real nodes)."""
+    import re
+    text = EXAMPLE.read_text()
+    subs = {"url": f'"unix:{sock_dir / "bus.sock"}"', "dir": f'"{out}"',
+            "socket": f'"{sock_dir / "ctl.sock"}"', "rate_hz": str(rate_hz),
+            "stale_ticks": str(max(1, round(0.05 * rate_hz)))}
+    for key, value in subs.items():
+        text = re.sub(rf"(?m)^{key} = [^#\n]*", f"{key} = {value}  ", text)
+    text += (f"\n[emulator]\ntick_s = {1.0 / rate_hz!r}\ntruth_every = {truth_every}\n"
+             + extra)
+    path = out / "gaitsync.toml"
+    path.write_text(text)
+    return path
+
+
+class Processes:
+    """hub + emulator + daemon, started in that order, stopped in reverse."""
+
+    def __init__(self, out: pathlib.Path, scenario: str, seed: int | None = None,
+                 rate_hz: int = 1000, extra_config: str = ""):
+        self.out = out
+        self.sock_dir = pathlib.Path(tempfile.mkdtemp(prefix="gsdemo-"))
+        self.config = write_config(out, self.sock_dir, rate_hz, extra_config)
+        self.bus = self.sock_dir / "bus.sock"
+        self.ctl = self.sock_dir / "ctl.sock"
+        self.emu_ctl = self.sock_dir / "emu.ctl"
+        self.scenario = scenario
+        self.seed = seed
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Any] = {}
+
+    def _start(self, name: str, args: list[str]) -> subprocess.Popen:
+        log = open(self.out / f"{name}.log", "w")
+        self.logs[name] = log
+        p = subprocess.Popen(gaitsync_cmd() + args, stdout=log, stderr=subprocess.STDOUT)
+        self.procs[name] = p
+        return p
+
+    def _wait_for(self, path: pathlib.Path, name: str, timeout: float = 10.0) -> None:
+        t0 = time.monotonic()
+        while not path.exists():
+            if self.procs[name].poll() is not None:
+                raise RuntimeError(f"{name} exited with {self.procs[name].returncode}: "
+                                   f"see {self.out / (name + '.log')}")
+            if time.monotonic() - t0 > timeout:
+                raise RuntimeError(f"{name} did not create {path} within {timeout} s")
+            time.sleep(0.02)
+
+    def start(self) -> None:
+        self._start("hub", ["bus", "--socket", str(self.bus)])
+        self._wait_for(self.bus, "hub")
+        args = ["emulate", "--bus", f"unix:{self.bus}", "--config", str(self.config),
+                "--scenario", self.scenario, "--truth", str(self.out / "truth.mcap"),
+                "--control", str(self.emu_ctl)]
+        if self.seed is not None:
+            args += ["--seed", str(self.seed)]
+        self._start("emulator", args)
+        self._wait_for(self.emu_ctl, "emulator")
+        self.start_daemon()
+
+    def start_daemon(self) -> None:
+        self._start("daemon", ["run", "--config", str(self.config)])
+        self._wait_for(self.ctl, "daemon")
+
+    def ctl_request(self, req: dict[str, Any]) -> dict[str, Any]:
+        from gaitsync.ctl import request
+        return request(str(self.ctl), req)
+
+    def emulator_command(self, line: str) -> str:
+        r = subprocess.run(gaitsync_cmd() + ["emulate", "--control", str(self.emu_ctl),
+                                             "--send", line],
+                           capture_output=True, text=True, timeout=10)
+        return r.stdout.strip() or r.stderr.strip()
+
+    def stop_daemon(self, sig: int = signal.SIGTERM, timeout: float = 15.0) -> int | None:
+        p = self.procs.get("daemon")
+        if p is None or p.poll() is not None:
+            return p.returncode if p else None
+        p.send_signal(sig)
+        try:
+            return p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            return p.wait()
+
+    def stop(self) -> None:
+        self.stop_daemon()
+        for name in ("emulator", "hub"):
+            p = self.procs.get(name)
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+        for log in self.logs.values():
+            log.close()
+        shutil.rmtree(self.sock_dir, ignore_errors=True)
+
+    def __enter__(self) -> "Processes":
+        try:
+            self.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def drive(procs: Processes, seconds: float, assist: bool = True,
+          on_poll: Any = None) -> dict[str, Any]:
+    """Poll the daemon; ask for assistance whenever it is ready and not assisting."""
+    t0 = time.monotonic()
+    requests = 0
+    status: dict[str, Any] = {}
+    while time.monotonic() - t0 < seconds:
+        time.sleep(0.1)
+        try:
+            status = procs.ctl_request({"cmd": "status"})
+        except OSError:
+            continue
+        if assist and status.get("ready") and not status.get("assist_requested") and \
+                status.get("state") in ("learning", "transparent"):
+            procs.ctl_request({"cmd": "assist", "arg": "on"})
+            requests += 1
+        if on_poll is not None and on_poll(status, time.monotonic() - t0):
+            break
+    status["assist_requests"] = requests
+    return status
+
+
+# -- the summary ----------------------------------------------------------------------
+def _wrap(x: float) -> float:
+    return (x + math.pi) % TWO_PI - math.pi
+
+
+def _pct(sorted_vals: list[float], q: float) -> float:
+    if not sorted_vals:
+        return float("nan")
+    return sorted_vals[min(len(sorted_vals) - 1, int(q * len(sorted_vals)))]
+
+
+def summarize(out: pathlib.Path) -> dict[str, Any]:
+    """Figures from OUT/run.mcap (+ rotated parts) and OUT/truth.mcap."""
+    from gaitsync import config as cf
+    from gaitsync import logschema as ls
+    from gaitsync.mcaplog import ReadResult, read_messages
+    runs = sorted(out.glob("run*.mcap"))
+    res = ReadResult()
+    ticks: list[dict[str, Any]] = []
+    events: list[dict[str, Any]] = []
+    frames = {"rx": 0, "tx": 0}
+    bits = 0
+    for path in runs:
+        r = ReadResult()
+        for topic, _t, m in read_messages(path, None, r):
+            if topic == ls.TOPIC_TICK:
+                ticks.append(m)
+            elif topic == ls.TOPIC_EVENTS:
+                events.append(m)
+            elif topic in (ls.TOPIC_CAN_RX, ls.TOPIC_CAN_TX):
+                frames["rx" if topic == ls.TOPIC_CAN_RX else "tx"] += 1
+                bits += 47 + 8 * m["len"] + (34 + 8 * m["len"] - 1) // 4
+        res.metadata.update(r.metadata)
+    if not ticks:
+        raise RuntimeError(f"{out}: no ticks logged")
+    conf = cf.loads(res.metadata["config"]["toml"])
+    dt = 1.0 / conf["loop"]["rate_hz"]
+    duration = (ticks[-1]["t_sched_ns"] - ticks[0]["t_sched_ns"]) * 1e-9 + dt
+    state_s: dict[str, float] = {}
+    for t in ticks:
+        state_s[t["state_name"]] = state_s.get(t["state_name"], 0.0) + t["dt_s"]
+    faults: dict[str, int] = {}
+    for e in events:
+        if e["kind"] == "fault":
+            faults[e["fault"]] = faults.get(e["fault"], 0) + 1
+    lat = sorted(t["latency_ns"] / 1e3 for t in ticks)
+    comp = sorted(t["compute_ns"] / 1e3 for t in ticks)
+
+    # phase error against the truth: the estimate of tick j used the sample taken at
+    # the SYNC sent in tick j-1; match that SYNC counter in the truth, nearest in time
+    mono0 = int(res.metadata["clock"]["monotonic_ns"])
+    real0 = int(res.metadata["clock"]["realtime_ns"])
+    truth: dict[int, list[tuple[int, dict[str, Any]]]] = {}
+    strides = {"l": set(), "r": set()}
+    tpath = out / "truth.mcap"
+    if tpath.exists():
+        for topic, t_ns, m in read_messages(tpath, {"/truth/phase"}):
+            truth.setdefault(m["sync"], []).append((t_ns, m))
+            strides["l"].add(m.get("stride_l"))
+            strides["r"].add(m.get("stride_r"))
+    for lst in truth.values():
+        lst.sort(key=lambda x: x[0])
+    joints = conf["assist"]["joints"]
+    errs: dict[str, list[float]] = {j: [] for j in joints}
+    errs_all: dict[str, list[float]] = {j: [] for j in joints}
+    for prev, t in zip(ticks, ticks[1:]):
+        lst = truth.get(prev["sync_counter"])
+        if not lst:
+            continue
+        t_real = t["t_sched_ns"] - mono0 + real0
+        times = [x[0] for x in lst]
+        i = bisect.bisect_left(times, t_real)
+        cands = [k for k in (i - 1, i) if 0 <= k < len(lst)]
+        k = min(cands, key=lambda k: abs(times[k] - t_real))
+        if abs(times[k] - t_real) > 100e6:
+            continue
+        m = lst[k][1]
+        for j, name in enumerate(joints):
+            side = "l" if name == "left" else "r"
+            est = t["joints"][j]["phase_rad"]
+            true = m.get(f"phase_{side}_rad")
+            if est is None or true is None or not m.get("walking", True):
+                continue
+            e = abs(_wrap(est - true))
+            if t["joints"][j]["converged"]:
+                errs_all[name].append(e)
+            if t["state_name"] == "assist":
+                errs[name].append(e)
+
+    def rms(v: list[float]) -> float:
+        return math.sqrt(sum(x * x for x in v) / len(v)) if v else float("nan")
+
+    budget = conf["bus"]["budget_limit"]
+    log_bytes = sum(p.stat().st_size for p in runs)
+    truth_bytes = tpath.stat().st_size if tpath.exists() else 0
+    first_assist = next((t["tick"] for t in ticks if t["state_name"] == "ramp_in"), None)
+    return {
+        "duration_s": duration,
+        "ticks": len(ticks),
+        "strides": {s: max(0, len({x for x in v if x is not None}) - 1) for s, v in strides.items()},
+        "first_ramp_in_s": None if first_assist is None else (first_assist - ticks[0]["tick"]) * dt,
+        "phase_error_assist_rms_deg": {j: math.degrees(rms(v)) for j, v in errs.items()},
+        "phase_error_converged_rms_deg": {j: math.degrees(rms(v)) for j, v in errs_all.items()},
+        "phase_samples_assist": {j: len(v) for j, v in errs.items()},
+        "state_s": state_s,
+        "faults": faults,
+        "latency_us": {"p50": _pct(lat, 0.5), "p99": _pct(lat, 0.99), "max": lat[-1]},
+        "compute_us_p99": _pct(comp, 0.99),
+        "overruns": ticks[-1]["overruns"],
+        "skipped": ticks[-1]["skipped"],
+        "ring_dropped": ticks[-1]["ring_dropped"],
+        "frames": frames,
+        "bus_load": bits / duration / conf["bus"]["bitrate"],
+        "bus_budget": budget,
+        "log_bytes": log_bytes,
+        "truth_bytes": truth_bytes,
+    }
+
+
+def print_summary(s: dict[str, Any], out: pathlib.Path) -> None:
+    def f(x: Any) -> str:
+        return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"
+    print(f"gaitsync demo: {s['duration_s']:.1f} s, {s['ticks']} ticks, output in {out}")
+    print(f"  strides        left {s['strides']['l']}, right {s['strides']['r']}")
+    print(f"  first ramp-in  {f(s['first_ramp_in_s'])} s after start")
+    pe = s["phase_error_assist_rms_deg"]
+    pc = s["phase_error_converged_rms_deg"]
+    print("  phase error    RMS vs truth while assisting: " +
+          ", ".join(f"{j} {f(v)} deg" for j, v in pe.items()) +
+          "; all converged ticks: " + ", ".join(f"{j} {f(v)} deg" for j, v in pc.items()))
+    print("  states         " + ", ".join(f"{k} {v:.1f} s" for k, v in s["state_s"].items()))
+    print("  faults         " + (", ".join(f"{k} x{v}" for k, v in s["faults"].items()) or "none"))
+    lt = s["latency_us"]
+    print(f"  loop           wake-up latency p50 {lt['p50']:.0f} us, p99 {lt['p99']:.0f} us, "
+          f"max {lt['max']:.0f} us; compute p99 {s['compute_us_p99']:.0f} us; overruns "
+          f"{s['overruns']}, skipped {s['skipped']}, ring drops {s['ring_dropped']}")
+    print(f"  frames         rx {s['frames']['rx']}, tx {s['frames']['tx']}; bus load "
+          f"{100 * s['bus_load']:.1f} % (budget {100 * s['bus_budget']:.0f} %)")
+    print(f"  log            run.mcap {s['log_bytes'] / 1e6:.1f} MB, truth.mcap "
+          f"{s['truth_bytes'] / 1e6:.1f} MB")
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "demo", help="hub + emulated orthosis + daemon assisting both ankles, then a summary",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+        epilog="examples:\n  gaitsync demo\n  gaitsync demo --seconds 20 --scenario nominal "
+               "--out /tmp/demo\n  gaitsync emulate --list-scenarios   (scenario names)",
+        formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    p.add_argument("--seconds", type=float, default=40.0, help="run time (default %(default)s)")
+    p.add_argument("--scenario", default="yan2017_fast",
+                   help="emulator scenario (default %(default)s: Yan 2017 protocol, 20x faster)")
+    p.add_argument("--out", default="demo-out", help="output folder (default %(default)s)")
+    p.add_argument("--seed", type=int, default=1, help="emulator seed (default %(default)s)")
+    p.add_argument("--rate", type=int, default=500, metavar="HZ",
+                   help="loop rate, the emulator ticks with it (default %(default)s: the Python "
+                        "emulator cannot answer every 1 ms reliably on a shared machine; the "
+                        "daemon itself defaults to 1000)")
+    p.set_defaults(func=run)
+
+
+def run(args: Any) -> int:
+    from gaitsync.cli import CliError
+    if not args.seconds > 0:
+        raise CliError(f"--seconds {args.seconds}: must be > 0")
+    out = pathlib.Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    for old in list(out.glob("run*.mcap")) + [out / "truth.mcap"]:
+        if old.exists():
+            old.unlink()
+    print(f"gaitsync demo: hub + emulator ({args.scenario}) + daemon for {args.seconds:g} s ...",
+          flush=True)
+    try:
+        with Processes(out, args.scenario, args.seed, args.rate) as procs:
+            drive(procs, args.seconds)
+            rc = procs.stop_daemon()
+    except RuntimeError as exc:
+        raise CliError(str(exc)) from None
+    if rc != 0:
+        raise CliError(f"daemon exited with {rc}: see {out / 'daemon.log'}")
+    s = summarize(out)
+    (out / "summary.json").write_text(json.dumps(s, indent=2))
+    print_summary(s, out)
+    return 0
