@@ -50,7 +50,7 @@ int32_t gs_sup_bound_ticks(const gs_sup_params_t *p, uint32_t fault)
     }
     case GS_FAULT_INVALID: return p->invalid_ticks;
     case GS_FAULT_RANGE: return p->range_ticks;
-    case GS_FAULT_STUCK: return p->stuck_ticks;
+    case GS_FAULT_STUCK: return p->stuck_ticks + 1;   /* counted from the last change */
     case GS_FAULT_RATE: return p->rate_ticks;
     case GS_FAULT_EST_OMEGA:
     case GS_FAULT_EST_AMPL: return p->est_ticks;
@@ -154,7 +154,8 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
             int out_of_range = v < p->angle_min_rad || v > p->angle_max_rad;
             j->range_run = out_of_range ? j->range_run + 1 : 0;
             if (j->have_prev) {
-                j->stuck_run = memcmp(&v, &j->prev_angle, sizeof v) == 0 ? j->stuck_run + 1 : 0;
+                if (memcmp(&v, &j->prev_angle, sizeof v) != 0)
+                    j->stuck_run = -1;   /* counted up to 0 below: ticks since the last change */
                 double rate = fabs(v - j->prev_angle) / dt;
                 j->rate_run = rate > p->rate_max_rad_s ? j->rate_run + 1 : 0;
             }
@@ -167,6 +168,7 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
         }
     }
     j->still_run++;
+    j->stuck_run++;
     if (in->force_fresh && !isnan(in->force_n)) {
         j->finvalid_run = 0;
         j->frange_run = fabs(in->force_n) > p->force_max_n ? j->frange_run + 1 : 0;
@@ -187,7 +189,7 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
     if (j->finvalid_run >= p->invalid_ticks) { f |= GS_FAULT_INVALID; *value = in->force_n; }
     if (j->range_run >= p->range_ticks) { f |= GS_FAULT_RANGE; *value = in->angle_rad; }
     if (j->frange_run >= p->range_ticks) { f |= GS_FAULT_RANGE; *value = in->force_n; }
-    if (check_est && j->stuck_run + 1 >= p->stuck_ticks) { f |= GS_FAULT_STUCK; *value = j->prev_angle; }
+    if (check_est && j->stuck_run >= p->stuck_ticks) { f |= GS_FAULT_STUCK; *value = j->prev_angle; }
     if (j->rate_run >= p->rate_ticks) { f |= GS_FAULT_RATE; *value = in->angle_rad; }
     if (j->omega_run >= p->est_ticks) { f |= GS_FAULT_EST_OMEGA; *value = in->omega_rad_s; }
     if (j->ampl_run >= p->est_ticks) { f |= GS_FAULT_EST_AMPL; *value = in->amplitude_rad; }

@@ -12,7 +12,7 @@
  *   INVALID      invalid_ticks consecutive NaN / invalid-marker samples
  *   RANGE        range_ticks consecutive samples outside [angle_min, angle_max] or
  *                |force| > force_max
- *   STUCK        stuck_ticks consecutive bit-identical angle samples (while assisting)
+ *   STUCK        stuck_ticks since the angle last changed (bit-identical samples; while assisting)
  *   RATE         rate_ticks consecutive |d angle / dt| > rate_max
  *   EST_OMEGA    est_ticks consecutive omega outside [omega_min, omega_max] (after learning)
  *   EST_AMPL     est_ticks consecutive amplitude < amp_min (after learning)
@@ -170,7 +170,7 @@ typedef struct {
     int32_t range_run;         /* consecutive out-of-range angle samples */
     int32_t frange_run;        /* consecutive out-of-range force samples */
     int32_t finvalid_run;      /* consecutive invalid force samples */
-    int32_t stuck_run;         /* consecutive identical samples */
+    int32_t stuck_run;         /* ticks since the angle last changed */
     int32_t rate_run;          /* consecutive implausible rates */
     int32_t omega_run;         /* consecutive omega out of band */
     int32_t ampl_run;          /* consecutive amplitude collapses */

@@ -39,7 +39,8 @@ def gaitsync_cmd() -> list[str]:
 
 
 def write_config(out: pathlib.Path, sock_dir: pathlib.Path, rate_hz: int = 1000,
-                 extra: str = "", truth_every: int = 5) -> pathlib.Path:
+                 extra: str = "", truth_every: int = 5,
+                 overrides: dict[str, str] | None = None) -> pathlib.Path:
     """The demo's config: the example with the bus, log and control paths moved, the
     loop (and the emulator's tick) at ``rate_hz``, and ``extra`` TOML appended.
 
@@ -50,7 +51,7 @@ def write_config(out: pathlib.Path, sock_dir: pathlib.Path, rate_hz: int = 1000,
     text = EXAMPLE.read_text()
     subs = {"url": f'"unix:{sock_dir / "bus.sock"}"', "dir": f'"{out}"',
             "socket": f'"{sock_dir / "ctl.sock"}"', "rate_hz": str(rate_hz),
-            "stale_ticks": str(max(1, round(0.05 * rate_hz)))}
+            "stale_ticks": str(max(1, round(0.05 * rate_hz))), **(overrides or {})}
     for key, value in subs.items():
         text = re.sub(rf"(?m)^{key} = [^#\n]*", f"{key} = {value}  ", text)
     text += (f"\n[emulator]\ntick_s = {1.0 / rate_hz!r}\ntruth_every = {truth_every}\n"
@@ -64,10 +65,12 @@ class Processes:
     """hub + emulator + daemon, started in that order, stopped in reverse."""
 
     def __init__(self, out: pathlib.Path, scenario: str, seed: int | None = None,
-                 rate_hz: int = 1000, extra_config: str = ""):
+                 rate_hz: int = 1000, extra_config: str = "",
+                 overrides: dict[str, str] | None = None):
         self.out = out
         self.sock_dir = pathlib.Path(tempfile.mkdtemp(prefix="gsdemo-"))
-        self.config = write_config(out, self.sock_dir, rate_hz, extra_config)
+        self.config = write_config(out, self.sock_dir, rate_hz, extra_config,
+                                   overrides=overrides)
         self.bus = self.sock_dir / "bus.sock"
         self.ctl = self.sock_dir / "ctl.sock"
         self.emu_ctl = self.sock_dir / "emu.ctl"
@@ -105,22 +108,34 @@ class Processes:
         self._wait_for(self.emu_ctl, "emulator")
         self.start_daemon()
 
-    def start_daemon(self) -> None:
-        self._start("daemon", ["run", "--config", str(self.config)])
-        self._wait_for(self.ctl, "daemon")
+    def start_daemon(self, config: pathlib.Path | None = None, name: str = "daemon") -> None:
+        self._start(name, ["run", "--config", str(config or self.config)])
+        self._wait_for(self.ctl, name)
 
     def ctl_request(self, req: dict[str, Any]) -> dict[str, Any]:
         from gaitsync.ctl import request
         return request(str(self.ctl), req)
 
-    def emulator_command(self, line: str) -> str:
-        r = subprocess.run(gaitsync_cmd() + ["emulate", "--control", str(self.emu_ctl),
-                                             "--send", line],
-                           capture_output=True, text=True, timeout=10)
-        return r.stdout.strip() or r.stderr.strip()
+    def emulator_command(self, line: str, timeout: float = 2.0) -> str:
+        """One live command to the emulator's control socket (datagram), its reply."""
+        import socket
+        me = self.sock_dir / f"emu-client-{os.getpid()}"
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        try:
+            if me.exists():
+                me.unlink()
+            s.bind(str(me))
+            s.settimeout(timeout)
+            s.sendto(line.encode(), str(self.emu_ctl))
+            return s.recv(4096).decode()
+        finally:
+            s.close()
+            if me.exists():
+                me.unlink()
 
-    def stop_daemon(self, sig: int = signal.SIGTERM, timeout: float = 15.0) -> int | None:
-        p = self.procs.get("daemon")
+    def stop_daemon(self, sig: int = signal.SIGTERM, timeout: float = 15.0,
+                    name: str = "daemon") -> int | None:
+        p = self.procs.get(name)
         if p is None or p.poll() is not None:
             return p.returncode if p else None
         p.send_signal(sig)
@@ -131,7 +146,8 @@ class Processes:
             return p.wait()
 
     def stop(self) -> None:
-        self.stop_daemon()
+        for name in [n for n in self.procs if n.startswith("daemon")]:
+            self.stop_daemon(name=name)
         for name in ("emulator", "hub"):
             p = self.procs.get(name)
             if p is not None and p.poll() is None:

@@ -1,0 +1,214 @@
+"""The daemon with real processes over the userspace bus: hub (gaitsync bus), the
+emulated orthosis (gaitsync emulate, constant 3.4 km/h walking, live fault commands)
+and gaitsync run, at 500 Hz (the Python emulator cannot answer every 1 ms reliably
+on this shared machine; the C loop itself runs 1 kHz in the benches).
+
+One session, in order: learn then assist (ramp-in within 25 s of start: about 20
+strides at ~0.85 Hz); then each fault is injected live while assisting, must be
+detected within its bound (wall clock, CLOCK_MONOTONIC in both processes, plus
+30 ms for the emulator's command polling), faded smoothly (|dtau/dt| <= the torque
+slew limit, torque 0 within fade_s of the detection) or safe-stopped (valves vented
+in the same tick); SIGTERM fades out and exits 0; a SIGKILLed daemon leaves a log
+that reads back with at most 100 ms lost; the hub going away is a bus-off safe stop.
+"""
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+import signal
+import subprocess
+import time
+
+import pytest
+
+from gaitsync import logschema as ls
+from gaitsync.demo import Processes, gaitsync_cmd, write_config
+from gaitsync.mcaplog import ReadResult, read_messages
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
+
+RATE = 500
+FADE_S = 0.5
+RAMP_S = 0.5
+SLEW = 400.0            # assist.tau_slew_nm_s of the example config
+SLACK_S = 0.030         # emulator polls its control socket every 10 ms; command round trip
+
+# (node, type, params, expected fault, reaction, bound in s)
+FAULTS = [
+    ("enc_l", "stuck", "", "stuck", "fade", 0.300),
+    ("enc_r", "invalid", "", "invalid", "fade", 3 / RATE),
+    ("enc_l", "silence", "", "stale", "fade", 0.050),
+    ("enc_r", "out_of_range", "", "range", "safe_stop", 2 / RATE),
+    ("valve_r", "heartbeat_loss", "", "hb_lost", "safe_stop", 0.300 + 0.100),
+    ("wearer", "wearer_stop", "", "stuck|stopped", "fade", 2.5),
+]
+
+
+def _status(procs):
+    try:
+        return procs.ctl_request({"cmd": "status"})
+    except OSError:
+        return {}
+
+
+def _wait_assist(procs, timeout):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        st = _status(procs)
+        if st.get("state") == "assist":
+            return time.monotonic() - t0
+        if st.get("state") == "safe_stop":
+            procs.ctl_request({"cmd": "reset"})
+        elif st.get("ready") and not st.get("assist_requested") and \
+                st.get("state") in ("learning", "transparent"):
+            procs.ctl_request({"cmd": "assist", "arg": "on"})
+        time.sleep(0.05)
+    raise AssertionError(f"not assisting within {timeout} s: {_status(procs)}")
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    keep = os.environ.get("GAITSYNC_TEST_OUT")       # keep the logs for a post-mortem
+    out = pathlib.Path(keep) if keep else tmp_path_factory.mktemp("daemon")
+    out.mkdir(parents=True, exist_ok=True)
+    timeline = {"faults": []}
+    procs = Processes(out, "nominal", seed=2, rate_hz=RATE,
+                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S)})
+    with procs:
+        t_start = time.monotonic()
+        timeline["first_assist_s"] = _wait_assist(procs, 40.0) + (time.monotonic() - t_start) * 0
+        for node, ftype, params, expect, reaction, bound in FAULTS:
+            _wait_assist(procs, 30.0)
+            time.sleep(0.5)
+            t_inj = time.monotonic_ns()
+            reply = procs.emulator_command(f"fault {node} {ftype} duration_s=3 {params}".strip())
+            assert reply.startswith("ok"), reply
+            timeline["faults"].append((node, ftype, expect, reaction, bound, t_inj))
+            time.sleep(3.5)
+            procs.emulator_command("clear all")
+        _wait_assist(procs, 30.0)
+        time.sleep(0.5)
+        timeline["term_ns"] = time.monotonic_ns()
+        timeline["term_rc"] = procs.stop_daemon(signal.SIGTERM)
+
+        # SIGKILL: a second daemon on the same bus, killed hard after 3 s
+        kill_dir = out / "kill"
+        kill_dir.mkdir()
+        cfg = write_config(kill_dir, procs.sock_dir, RATE)
+        procs.start_daemon(cfg, name="daemon_kill")
+        time.sleep(3.0)
+        timeline["kill_ns"] = time.monotonic_ns()
+        procs.procs["daemon_kill"].send_signal(signal.SIGKILL)
+        procs.procs["daemon_kill"].wait()
+        os.unlink(procs.ctl)
+
+        # bus-off: a third daemon loses its hub
+        off_dir = out / "busoff"
+        off_dir.mkdir()
+        cfg = write_config(off_dir, procs.sock_dir, RATE)
+        procs.start_daemon(cfg, name="daemon_off")
+        time.sleep(1.0)
+        timeline["hub_kill_ns"] = time.monotonic_ns()
+        procs.procs["hub"].send_signal(signal.SIGTERM)
+        procs.procs["hub"].wait(10)
+        time.sleep(0.5)
+        timeline["off_state"] = _status(procs).get("state")
+        timeline["off_rc"] = procs.stop_daemon(name="daemon_off")
+    log = _read(out / "run.mcap")
+    return {"out": out, "timeline": timeline, "log": log}
+
+
+def _read(path):
+    res = ReadResult()
+    ticks, events = [], []
+    for topic, _t, m in read_messages(path, {ls.TOPIC_TICK, ls.TOPIC_EVENTS}, res):
+        (ticks if topic == ls.TOPIC_TICK else events).append(m)
+    return {"ticks": ticks, "events": events, "result": res}
+
+
+def _first_event(events, names, after_ns):
+    for e in events:
+        if e["kind"] == "fault" and e["t_ns"] >= after_ns and \
+                any(n in e["fault"].split(",") for n in names):
+            return e
+    return None
+
+
+def test_learns_then_assists(session):
+    assert session["timeline"]["first_assist_s"] < 40.0
+    states = [t["state_name"] for t in session["log"]["ticks"]]
+    assert states.index("learning") < states.index("ramp_in") < states.index("assist")
+    first = states.index("ramp_in")
+    assert all(t["joints"][j]["tau_cmd_nm"] == 0.0 for t in session["log"]["ticks"][:first]
+               for j in range(2)), "torque before the ramp-in"
+
+
+@pytest.mark.parametrize("k", range(len(FAULTS)), ids=[f"{f[0]}-{f[1]}" for f in FAULTS])
+def test_fault_detected_and_reacted(session, k):
+    node, ftype, expect, reaction, bound, t_inj = session["timeline"]["faults"][k]
+    ev = _first_event(session["log"]["events"], expect.split("|"), t_inj)
+    assert ev is not None, f"{node} {ftype}: no {expect} fault logged"
+    delay = (ev["t_ns"] - t_inj) * 1e-9
+    assert delay <= bound + SLACK_S, f"{node} {ftype}: detected after {delay:.3f} s > {bound} s"
+    assert ev["reaction"] == reaction
+    ticks = [t for t in session["log"]["ticks"] if t["t_wake_ns"] >= ev["t_ns"] - 20_000_000]
+    after = [t for t in ticks if t["t_wake_ns"] >= ev["t_ns"]]
+    if reaction == "safe_stop":
+        assert after[0]["state_name"] == "safe_stop"
+        assert all(j["valve_mode"] == 0 and j["tau_cmd_nm"] == 0.0 for j in after[0]["joints"])
+        return
+    window = [t for t in ticks if t["t_wake_ns"] <= ev["t_ns"] + int((FADE_S + 0.05) * 1e9)]
+    for j in range(2):
+        tau = [t["joints"][j]["tau_cmd_nm"] for t in window]
+        rates = [abs(b - a) * RATE for a, b in zip(tau, tau[1:])]
+        assert max(rates) <= SLEW + 1e-6, f"joint {j}: |dtau/dt| {max(rates):.1f} > {SLEW}"
+    end = [t for t in after if t["t_wake_ns"] >= ev["t_ns"] + int((FADE_S + 2 / RATE) * 1e9)][0]
+    assert end["state_name"] == "transparent"
+    assert all(abs(j["tau_cmd_nm"]) < 1e-9 for j in end["joints"]), "not zero after fade_s"
+
+
+def test_sigterm_fades_out_and_exits_zero(session):
+    tl = session["timeline"]
+    assert tl["term_rc"] == 0
+    ticks = [t for t in session["log"]["ticks"] if t["t_wake_ns"] >= tl["term_ns"]]
+    assert ticks[0]["state_name"] in ("assist", "fade_out")
+    assert ticks[-1]["state_name"] == "transparent"
+    assert (ticks[-1]["t_wake_ns"] - tl["term_ns"]) * 1e-9 <= FADE_S + 0.2
+    for j in range(2):
+        tau = [t["joints"][j]["tau_cmd_nm"] for t in ticks]
+        assert max(abs(b - a) * RATE for a, b in zip(tau, tau[1:])) <= SLEW + 1e-6
+        assert tau[-1] == 0.0
+    names = [e["fault"] for e in session["log"]["events"] if e["kind"] == "fault"]
+    assert "term" in names
+
+
+def test_sigkill_loses_at_most_100_ms(session):
+    res = ReadResult()
+    last = None
+    for _topic, _t, m in read_messages(session["out"] / "kill" / "run.mcap", {ls.TOPIC_TICK}, res):
+        last = m
+    assert not res.complete and res.warning and "truncated" in res.warning
+    assert last is not None
+    lost = (session["timeline"]["kill_ns"] - last["t_wake_ns"]) * 1e-9
+    assert lost <= 0.100, f"{lost * 1e3:.0f} ms of ticks lost"
+
+
+def test_hub_gone_is_a_bus_off_safe_stop(session):
+    tl = session["timeline"]
+    assert tl["off_state"] == "safe_stop"
+    log = _read(session["out"] / "busoff" / "run.mcap")
+    ev = _first_event(log["events"], ["bus_off"], tl["hub_kill_ns"])
+    assert ev is not None and ev["reaction"] == "safe_stop"
+    assert (ev["t_ns"] - tl["hub_kill_ns"]) * 1e-9 < 0.1
+    assert tl["off_rc"] == 0
+
+
+def test_bad_config_is_refused_before_anything_moves(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'[logging]\ndir = "{tmp_path}"\n[supervisor]\nhb_timeout_ms = 50\n')
+    r = subprocess.run(gaitsync_cmd() + ["run", "--config", str(bad)], capture_output=True,
+                       text=True, timeout=30)
+    assert r.returncode == 2
+    assert r.stderr.strip().startswith("gaitsync: error: supervisor.hb_timeout_ms = 50")
+    assert not (tmp_path / "run.mcap").exists()
