@@ -67,6 +67,14 @@ def _wait_assist(procs, timeout):
     raise AssertionError(f"not assisting within {timeout} s: {_status(procs)}")
 
 
+def _another_daemon(procs, out, name, settle_s):
+    """Start one more daemon on the session's bus, logging to out/name; let it run."""
+    (out / name).mkdir()
+    procs.start_daemon(write_config(out / name, procs.sock_dir, RATE), name=f"daemon_{name}")
+    time.sleep(settle_s)
+    return procs.procs[f"daemon_{name}"]
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     keep = os.environ.get("GAITSYNC_TEST_OUT")       # keep the logs for a post-mortem
@@ -77,7 +85,8 @@ def session(tmp_path_factory):
                       overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S)})
     with procs:
         t_start = time.monotonic()
-        timeline["first_assist_s"] = _wait_assist(procs, 40.0) + (time.monotonic() - t_start) * 0
+        _wait_assist(procs, 40.0)
+        timeline["first_assist_s"] = time.monotonic() - t_start
         for node, ftype, params, expect, reaction, bound in FAULTS:
             _wait_assist(procs, 30.0)
             time.sleep(0.5)
@@ -93,28 +102,20 @@ def session(tmp_path_factory):
         timeline["term_rc"] = procs.stop_daemon(signal.SIGTERM)
 
         # SIGKILL: a second daemon on the same bus, killed hard after 3 s
-        kill_dir = out / "kill"
-        kill_dir.mkdir()
-        cfg = write_config(kill_dir, procs.sock_dir, RATE)
-        procs.start_daemon(cfg, name="daemon_kill")
-        time.sleep(3.0)
+        kill = _another_daemon(procs, out, "kill", settle_s=3.0)
         timeline["kill_ns"] = time.monotonic_ns()
-        procs.procs["daemon_kill"].send_signal(signal.SIGKILL)
-        procs.procs["daemon_kill"].wait()
+        kill.send_signal(signal.SIGKILL)
+        kill.wait()
         os.unlink(procs.ctl)
 
         # bus-off: a third daemon loses its hub
-        off_dir = out / "busoff"
-        off_dir.mkdir()
-        cfg = write_config(off_dir, procs.sock_dir, RATE)
-        procs.start_daemon(cfg, name="daemon_off")
-        time.sleep(1.0)
+        _another_daemon(procs, out, "busoff", settle_s=1.0)
         timeline["hub_kill_ns"] = time.monotonic_ns()
         procs.procs["hub"].send_signal(signal.SIGTERM)
         procs.procs["hub"].wait(10)
         time.sleep(0.5)
         timeline["off_state"] = _status(procs).get("state")
-        timeline["off_rc"] = procs.stop_daemon(name="daemon_off")
+        timeline["off_rc"] = procs.stop_daemon(name="daemon_busoff")
     log = _read(out / "run.mcap")
     return {"out": out, "timeline": timeline, "log": log}
 
