@@ -7,8 +7,8 @@ from gaitsync.bench.loop import check_ticks, parse_cyclictest
 CYCLICTEST = """# /dev/cpu_dma_latency set to 0us
 000000 000000
 000001 000050
-000002 000940
-000003 000009
+000002 000930
+000003 000019
 000010 000001
 # Total: 000001000
 # Min Latencies: 00001
