@@ -12,6 +12,13 @@
  * with time constant conv_tau_s); and, when an event mode is set, the phase is locked
  * (|phase at the last two events| < phase.lock_tol_rad and the next event is not overdue by
  * phase.miss_periods stride periods).
+ *
+ * Recovery: an oscillator pool whose omega sits at omega_min or omega_max for clamp_reset_s
+ * (time at a clamp counts up, time off it counts down) -- locked to a sub-harmonic after a
+ * disturbance, or drifting while the wearer stands -- is re-seeded: phases, amplitudes and
+ * omega back to init, the offset alpha0 kept (status GS_GAIT_ST_AO_RESET, ao_resets).
+ *
+ * Supervisor signals: omega (band), alpha1 / amp_sum (collapse), status bits, converged.
  */
 #ifndef GS_GAIT_H
 #define GS_GAIT_H
@@ -30,25 +37,28 @@
 #define GS_GAIT_ST_AMP_LOW 4      /* |alpha1| < amp_min (amplitude collapse, e.g. standing) */
 #define GS_GAIT_ST_DT_GAP 8       /* dt > ao.dt_max: a gap, oscillators free-ran */
 #define GS_GAIT_ST_BAD_DT 16      /* dt not finite or <= 0: nothing was stepped */
+#define GS_GAIT_ST_AO_RESET 32    /* omega sat at a clamp for clamp_reset_s: oscillators re-seeded */
 
 typedef struct {
     gs_ao_params_t ao;            /* adaptive oscillators */
     gs_kernel_params_t kernel;    /* kernel filter (used when use_kernel) */
     gs_phase_params_t phase;      /* event detector and phase error learning */
     gs_kalman_params_t kalman;    /* Kalman baseline */
-    int use_kernel;               /* 1: run the kernel filter; theta_hat/dtheta/ddtheta from it, 1 */
+    int use_kernel;               /* 1: run the kernel filter (kf_*, q_ref), 1 */
+    int estimate_from_kernel;     /* 1: theta_hat/dtheta/ddtheta from the kernel filter, 0: AO, 1 */
     double input_max;             /* |theta| above this is a dropout, signal unit */
     double amp_min;               /* |alpha1| below this: amplitude collapse, signal unit */
     double conv_err_ratio;        /* converged needs err_rms <= this * amp_sum, 1 */
     double conv_tau_s;            /* time constant of err_rms, s */
     unsigned invalid_max;         /* converged needs fewer invalid samples in a row, samples */
+    double clamp_reset_s;         /* omega at a clamp this long re-seeds the oscillators (keeps the offset), s (0: never) */
 } gs_gait_params_t;
 
 typedef struct {
     double t;                     /* time since init (sum of dt), s */
     double theta;                 /* input sample as given, signal unit */
     double ev;                    /* event signal as given, signal unit */
-    double theta_hat;             /* estimate: kernel value if use_kernel else AO eq 5, signal unit */
+    double theta_hat;             /* estimate: kernel value if estimate_from_kernel else AO eq 5, signal unit */
     double dtheta;                /* its velocity, signal unit / s */
     double ddtheta;               /* its acceleration, signal unit / s^2 */
     double ao_theta_hat;          /* AO reconstruction (eq 5), signal unit */
@@ -72,17 +82,18 @@ typedef struct {
     double phi_e;                 /* learnt phase error (Yan eq 10), rad */
     double pe_tilde;              /* re-wrapped phase error at the last event (eq 9), rad */
     double residual;              /* phase at the last event, (-pi, pi], rad */
-    double t_event;               /* time of the last event (-1: none), s */
+    double t_event;               /* time of the last event (-1: none); for peaks the time of the maximum, which is accepted once theta fell peak_hyst below it (a few ms later), s */
     double kalman_pos;            /* Kalman position, signal unit */
     double kalman_vel;            /* Kalman velocity, signal unit / s */
     double kalman_acc;            /* Kalman acceleration, signal unit / s^2 */
-    int event;                    /* 1 on the tick a gait event was accepted, 1 */
+    int event;                    /* 1 on the tick a gait event was accepted (see t_event), 1 */
     int locked;                   /* phase locked to events (see header), 1 */
     int converged;                /* the criterion in the header comment, 1 */
     int input_valid;              /* this tick's theta was used, 1 */
     unsigned events;              /* events accepted so far, 1 */
     unsigned invalid_run;         /* invalid samples in a row, samples */
     unsigned status;              /* GS_GAIT_ST_* bits of this tick */
+    unsigned ao_resets;           /* oscillator re-seeds so far (divergence recoveries), 1 */
 } gs_gait_out_t;
 
 typedef struct {
@@ -94,6 +105,8 @@ typedef struct {
     gs_baseline_t base;           /* Lenzi / Ferris state */
     double err2;                  /* exponential mean of F^2, signal unit^2 */
     unsigned invalid_run;         /* invalid samples in a row, samples */
+    double clamp_s;               /* leaky time omega has been sitting at a clamp, s */
+    unsigned ao_resets;           /* oscillator re-seeds so far, 1 */
     gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
 } gs_gait_t;
 
