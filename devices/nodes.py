@@ -2,7 +2,7 @@
 
 Every node has a CANopen-style NMT state machine (boot-up -> PRE-OPERATIONAL;
 START -> OPERATIONAL; STOP -> STOPPED; PRE-OP; RESET NODE / RESET COMMUNICATION ->
-boot-up again), a heartbeat with its state every ``heartbeat.period_s`` on its own
+boot-up again), a heartbeat with its state every ``bus.heartbeat_ms`` on its own
 (wall) clock, and EMCY frames for its own faults. Sensor nodes answer each SYNC with
 one synchronous TPDO holding the value sampled at that SYNC (only when OPERATIONAL);
 the insole gateway answers every ``insole_sync_divider``-th SYNC. Valves consume
@@ -46,15 +46,19 @@ class Node:
     has_tpdo = False
 
     def __init__(self, name: str, node_id: int, outbox: list, events: list,
-                 rng: random.Random, hb_period_s: float, autostart: bool = False):
+                 rng: random.Random, hb_period_s: float, autostart: bool = False,
+                 ids: dict[str, int] | None = None):
         self.name = name
         self.node_id = node_id
+        # frame ids by function ("hb", "emcy", "tpdo", "rpdo"), from gaitsync.bus.protocol
+        self.ids = ids or {"hb": fr.hb_id(node_id), "emcy": fr.emcy_id(node_id),
+                           "tpdo": fr.tpdo_id(node_id), "rpdo": fr.rpdo_id(node_id)}
         self.out = outbox
         self.events = events  # (kind, dict) for the truth log, drained by the emulator
         self.rng = rng
         self.hb_period = hb_period_s
-        self.hb_id = fr.hb_id(node_id)
-        self.emcy_id = fr.emcy_id(node_id)
+        self.hb_id = self.ids["hb"]
+        self.emcy_id = self.ids["emcy"]
         self.faults: dict[str, Fault] = {}
         self.autostart = autostart
         self.state = fr.HB_BOOTUP
@@ -120,7 +124,7 @@ class Node:
             return
         can_id = f.params["can_id"]
         if can_id is None:
-            can_id = fr.tpdo_id(self.node_id) if self.has_tpdo else self.emcy_id
+            can_id = self.ids["tpdo"] if self.has_tpdo else self.emcy_id
         rb = self.rng.getrandbits
         for _ in range(f.params["per_tick"]):
             self.out.append((can_id, rb(64).to_bytes(8, "little")[: self.babble_dlc]))
@@ -144,7 +148,7 @@ class SensorNode(Node):
 
     def __init__(self, *args, divider: int = 1, **kw):
         super().__init__(*args, **kw)
-        self.tpdo = fr.tpdo_id(self.node_id)
+        self.tpdo = self.ids["tpdo"]
         self.divider = divider
         self.babble_dlc = self.dlc
         self.last_data = b""
@@ -177,8 +181,12 @@ class SensorNode(Node):
                 v += amp
         return v
 
-    def sync(self, dt: float) -> None:
-        """Called at every SYNC (tick): sample and answer if due and OPERATIONAL."""
+    def sync(self, dt: float, counter: int = 0) -> None:
+        """Called at every SYNC (tick): sample and answer if due and OPERATIONAL.
+
+        With a divider, the node answers the SYNCs whose counter is a multiple of it
+        (when the divider divides 240, so the controller knows which), else every
+        divider-th tick it sees (free run: counter 0)."""
         self.sync_count += 1
         if self.late_q:
             keep = []
@@ -190,8 +198,10 @@ class SensorNode(Node):
             self.late_q = keep
         if self.state != fr.HB_OPERATIONAL:
             return
-        if self.sync_count % self.divider:
-            return
+        if self.divider > 1:
+            n = counter if (counter and 240 % self.divider == 0) else self.sync_count
+            if n % self.divider:
+                return
         data = self.encode(dt * self.divider)
         fs = self.faults
         if fs:
@@ -334,7 +344,7 @@ class ValveNode(Node):
         self.act = actuator
         self.watchdog_s = cfg["watchdog_s"]
         self.hb_timeout_s = cfg["controller_hb_timeout_s"]
-        self.rpdo = fr.rpdo_id(self.node_id)
+        self.rpdo = self.ids["rpdo"]
         self.on_reset()
         self.last_ctrl_hb: float | None = None
         self.rpdo_ok = 0
@@ -354,7 +364,7 @@ class ValveNode(Node):
 
     def nmt(self, command: int, now: float) -> None:
         if self.latched and command in (fr.NMT_START, fr.NMT_RESET_NODE, fr.NMT_RESET_COMM):
-            self.events.append(("watchdog", {"node": self.name, "event": "re-enabled",
+            self.events.append(("watchdog", {"node": self.name, "action": "re-enabled",
                                              "cause": self.latched}))
             self.latched = None
             self.last_valid = None
@@ -397,7 +407,7 @@ class ValveNode(Node):
     def _trip(self, cause: str, code: int, silent_s: float) -> None:
         self.latched = cause
         self.act.set_command(MODE_VENT, 0)
-        self.events.append(("watchdog", {"node": self.name, "event": "vent", "cause": cause,
+        self.events.append(("watchdog", {"node": self.name, "action": "vent", "cause": cause,
                                          "silent_s": silent_s}))
         self.emcy(code, ERR_GENERIC | ERR_COMM, int(silent_s * 1e6))
 
