@@ -227,27 +227,10 @@ def gait_params(est: dict[str, Any]) -> Any:
 
 
 # -- bus budget ---------------------------------------------------------------------
-def _frame_bits(n: int) -> int:
-    """Worst-case bits of a classic base frame with n data bytes (BUS_BUDGET.md)."""
-    return 47 + 8 * n + (34 + 8 * n - 1) // 4
-
-
 def bus_load(cfg: dict[str, Any]) -> float:
-    """Cyclic bus load as a fraction of the bit rate (BUS_BUDGET.md's table)."""
-    try:
-        from gaitsync import can_budget  # type: ignore[attr-defined]
-        if hasattr(can_budget, "load_fraction"):
-            return float(can_budget.load_fraction(cfg))
-    except ImportError:
-        pass
-    bus, loop = cfg["bus"], cfg["loop"]
-    per_tick = (_frame_bits(1)                   # SYNC
-                + 2 * _frame_bits(2)             # encoders
-                + 2 * _frame_bits(2)             # load cells
-                + 2 * _frame_bits(3)             # valve RPDOs
-                + _frame_bits(6) / bus["insole_sync_divider"]
-                + 8 * _frame_bits(1) * (1000.0 / loop["rate_hz"]) / bus["heartbeat_ms"])
-    return per_tick * loop["rate_hz"] / bus["bitrate"]
+    """Cyclic bus load as a fraction of the bit rate (gaitsync.bus.budget, from the DBC)."""
+    from gaitsync.bus.budget import load_fraction
+    return float(load_fraction(cfg))
 
 
 # -- the whole file ----------------------------------------------------------------

@@ -54,8 +54,7 @@ def write_config(out: pathlib.Path, sock_dir: pathlib.Path, rate_hz: int = 1000,
             "stale_ticks": str(max(1, round(0.05 * rate_hz))), **(overrides or {})}
     for key, value in subs.items():
         text = re.sub(rf"(?m)^{key} = [^#\n]*", f"{key} = {value}  ", text)
-    text += (f"\n[emulator]\ntick_s = {1.0 / rate_hz!r}\ntruth_every = {truth_every}\n"
-             + extra)
+    text += f"\n[emulator]\ntruth_every = {truth_every}\n" + extra   # ticks at loop.rate_hz
     path = out / "gaitsync.toml"
     path.write_text(text)
     return path
@@ -210,6 +209,7 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
     """Figures from OUT/run.mcap (+ rotated parts) and OUT/truth.mcap."""
     from gaitsync import config as cf
     from gaitsync import logschema as ls
+    from gaitsync.bus.budget import frame_bits
     from gaitsync.mcaplog import ReadResult, read_messages
     runs = sorted(out.glob("run*.mcap"))
     res = ReadResult()
@@ -226,7 +226,7 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
                 events.append(m)
             elif topic in (ls.TOPIC_CAN_RX, ls.TOPIC_CAN_TX):
                 frames["rx" if topic == ls.TOPIC_CAN_RX else "tx"] += 1
-                bits += 47 + 8 * m["len"] + (34 + 8 * m["len"] - 1) // 4
+                bits += frame_bits(m["len"])
         res.metadata.update(r.metadata)
     if not ticks:
         raise RuntimeError(f"{out}: no ticks logged")

@@ -94,9 +94,6 @@ def fuzz_toolchain_or_skip() -> str:
 def ensure_debian(*specs: str) -> None:
     """Install COMMAND:PACKAGE pairs through tests/deps/ensure-debian.sh when missing;
     skip the test (with the script's reason) only when they cannot be had here."""
-    import pathlib
-    import shutil
-    import subprocess
     if all(shutil.which(s.split(":", 1)[0]) for s in specs):
         return
     script = pathlib.Path(__file__).resolve().parent / "deps" / "ensure-debian.sh"

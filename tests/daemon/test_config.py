@@ -25,7 +25,7 @@ def test_example_is_valid_and_fills_defaults():
 
 
 def test_emulator_section_is_accepted():
-    cf.loads("[emulator]\ntick_s = 0.001\n")
+    cf.loads("[emulator]\ntruth_every = 5\n")
 
 
 def test_empty_file_is_all_defaults():
@@ -64,7 +64,7 @@ def test_joint_override():
     ("[estimator.ao]\nharmonics = 99\n", "estimator", "gs_gait_init"),
     ("[supervisor]\nomega_max_rad_s = 1.0\n", "supervisor.omega_max_rad_s", "above"),
     ("[loop\n", "<string>", "not valid TOML"),
-    ("[emulator]\ntick_s = 'x'\n", "emulator.tick_s", "expected a number"),
+    ("[emulator]\ntruth_every = 'x'\n", "emulator.truth_every", "expected an integer"),
 ])
 def test_bad_config_names_the_key(text, key, words):
     with pytest.raises(cf.ConfigError) as exc:
