@@ -76,7 +76,7 @@ DEFAULTS: dict[str, Any] = {
              "ring_ticks": 8192, "ring_frames": 65536},
     "hardware": {"tau_max_nm": 80.0, "force_max_n": 1000.0, "angle_min_deg": -45.0,
                  "angle_max_deg": 45.0},
-    "estimator": {"preset": "default"},
+    "estimator": {},   # gaitsync.params: [estimator.ao], .kernel, .phase, .kalman, .gait
     "assist": {"joints": ["left", "right"], "level": 0.3, "level_max": 1.0,
                "level_rate_per_s": 0.5, **_ASSIST_JOINT_KEYS,
                "left": {}, "right": {}},
@@ -177,53 +177,14 @@ def _range(cfg: dict[str, Any], key: str, lo: float | None = None, hi: float | N
         raise ConfigError(f"{key} = {v}: must be <= {hi}{tail}")
 
 
-# -- the estimator section: the fields of gs_gait_params_t -------------------------
-def _gait_defaults(preset: str) -> Any:
-    from gaitsync._ffi import ffi, lib
-    p = ffi.new("gs_gait_params_t *")
-    if preset == "default":
-        lib.gs_gait_params_default(p)
-    elif preset == "full":
-        lib.gs_gait_params_full(p)
-    else:
-        raise ConfigError(f"estimator.preset = {preset!r}: expected 'default' or 'full'")
-    return p
-
-
-def _set_cstruct(key: str, obj: Any, table: dict[str, Any]) -> None:
-    """Set struct fields from a TOML table, checking names and types against cffi."""
-    from gaitsync._ffi import ffi
-    fields = dict(ffi.typeof(obj).fields)
-    for name, value in table.items():
-        full = f"{key}.{name}"
-        if name not in fields:
-            raise ConfigError(f"{full}: unknown key (known: {', '.join(fields)})")
-        ftype = fields[name].type
-        if ftype.kind == "struct":
-            _check_type(full, value, "table")
-            _set_cstruct(full, getattr(obj, name), value)
-        elif ftype.kind == "primitive" and ftype.cname in ("double", "float"):
-            setattr(obj, name, _check_type(full, value, "number"))
-        elif ftype.kind == "primitive":
-            if isinstance(value, bool):
-                value = int(value)
-            value = _check_type(full, value, "integer")
-            if ftype.cname.startswith("unsigned") and value < 0:
-                raise ConfigError(f"{full} = {value}: must be >= 0")
-            setattr(obj, name, value)
-        else:
-            raise ConfigError(f"{full}: cannot be set from the config")
-
-
+# -- the estimator section: gaitsync.params (sections ao, kernel, phase, kalman, gait) --
 def gait_params(est: dict[str, Any]) -> Any:
-    """``gs_gait_params_t *`` from the ``[estimator]`` table (preset + overrides)."""
-    table = dict(est)
-    preset = table.pop("preset", "default")
-    if not isinstance(preset, str):
-        raise ConfigError(f"estimator.preset: expected a string, got {preset!r}")
-    p = _gait_defaults(preset)
-    _set_cstruct("estimator", p[0], table)
-    return p
+    """``gs_gait_params_t *`` from the ``[estimator]`` table (gaitsync.params' schema)."""
+    from gaitsync.params import EstimatorParams, ParamError
+    try:
+        return EstimatorParams.from_dict(est, where="estimator").to_cdata()
+    except ParamError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 # -- bus budget ---------------------------------------------------------------------
@@ -412,7 +373,7 @@ def loads(text: str, path: str = "<string>") -> Config:
     if emulator is not None:
         _check_emulator(given, emulator)
     cfg = _merge("", given, DEFAULTS)
-    cfg["estimator"] = {"preset": "default", **est}
+    cfg["estimator"] = est
     _validate(cfg)
     conf = Config(cfg, text, path, hashlib.sha256(text.encode()).hexdigest())
     _check_in_c(conf)

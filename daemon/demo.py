@@ -65,8 +65,10 @@ class Processes:
 
     def __init__(self, out: pathlib.Path, scenario: str, seed: int | None = None,
                  rate_hz: int = 1000, extra_config: str = "",
-                 overrides: dict[str, str] | None = None):
+                 overrides: dict[str, str] | None = None,
+                 daemon_env: dict[str, str] | None = None):
         self.out = out
+        self.daemon_env = daemon_env
         self.sock_dir = pathlib.Path(tempfile.mkdtemp(prefix="gsdemo-"))
         self.config = write_config(out, self.sock_dir, rate_hz, extra_config,
                                    overrides=overrides)
@@ -78,10 +80,12 @@ class Processes:
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Any] = {}
 
-    def _start(self, name: str, args: list[str]) -> subprocess.Popen:
+    def _start(self, name: str, args: list[str],
+               env: dict[str, str] | None = None) -> subprocess.Popen:
         log = open(self.out / f"{name}.log", "w")
         self.logs[name] = log
-        p = subprocess.Popen(gaitsync_cmd() + args, stdout=log, stderr=subprocess.STDOUT)
+        p = subprocess.Popen(gaitsync_cmd() + args, stdout=log, stderr=subprocess.STDOUT,
+                             env={**os.environ, **env} if env else None)
         self.procs[name] = p
         return p
 
@@ -108,7 +112,8 @@ class Processes:
         self.start_daemon()
 
     def start_daemon(self, config: pathlib.Path | None = None, name: str = "daemon") -> None:
-        self._start(name, ["run", "--config", str(config or self.config)])
+        self._start(name, ["run", "--config", str(config or self.config)],
+                    env=self.daemon_env if name == "daemon" else None)
         self._wait_for(self.ctl, name)
 
     def ctl_request(self, req: dict[str, Any]) -> dict[str, Any]:

@@ -39,6 +39,8 @@ class _Notifier:
         path = os.environ.get("NOTIFY_SOCKET", "")
         self.addr = ("\0" + path[1:]) if path.startswith("@") else path
         self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) if path else None
+        if self.sock is not None:
+            self.sock.setblocking(False)   # never block the daemon on a slow listener
         usec = os.environ.get("WATCHDOG_USEC", "")
         self.watchdog_s = int(usec) / 2e6 if usec.isdigit() and int(usec) > 0 else 0.0
 

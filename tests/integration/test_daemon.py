@@ -16,8 +16,12 @@ from __future__ import annotations
 import math
 import os
 import pathlib
+import shutil
 import signal
+import socket
 import subprocess
+import tempfile
+import threading
 import time
 
 import pytest
@@ -32,9 +36,16 @@ RATE = 500
 FADE_S = 0.5
 RAMP_S = 0.5
 SLEW = 400.0            # assist.tau_slew_nm_s of the example config
-SLACK_S = 0.030         # emulator polls its control socket every 10 ms; command round trip
+# wall-clock slack: the emulator polls its control socket every 10 ms and, being Python
+# on a shared machine, its answers lag the SYNC by up to tens of ms
+SLACK_S = 0.060
+# first bad sample -> detection, in ticks (the supervisor's bounds at RATE)
+TICK_BOUNDS = {"stuck": round(0.300 * RATE) + 1, "invalid": 3, "stale": round(0.050 * RATE),
+               "range": 2}
+JOINT_OF = {"enc_l": 0, "enc_r": 1}
 
-# (node, type, params, expected fault, reaction, bound in s)
+# (node, type, params, expected fault, reaction, bound in s). Faults seen in the
+# samples are also checked in ticks from the first bad sample in the daemon's own log.
 FAULTS = [
     ("enc_l", "stuck", "", "stuck", "fade", 0.300),
     ("enc_r", "invalid", "", "invalid", "fade", 3 / RATE),
@@ -81,8 +92,25 @@ def session(tmp_path_factory):
     out = pathlib.Path(keep) if keep else tmp_path_factory.mktemp("daemon")
     out.mkdir(parents=True, exist_ok=True)
     timeline = {"faults": []}
+    notify_dir = pathlib.Path(tempfile.mkdtemp(prefix="gsnotify-"))
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(notify_dir / "notify.sock"))
+    notify.settimeout(0.2)
+    timeline["notify"] = []
+    stop_listening = threading.Event()
+
+    def listen():   # systemd reads continuously; a full datagram queue would drop pings
+        while not stop_listening.is_set():
+            try:
+                timeline["notify"].append(notify.recv(4096).decode())
+            except (TimeoutError, OSError):
+                continue
+    listener = threading.Thread(target=listen, daemon=True)
+    listener.start()
     procs = Processes(out, "nominal", seed=2, rate_hz=RATE,
-                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S)})
+                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S)},
+                      daemon_env={"NOTIFY_SOCKET": str(notify_dir / "notify.sock"),
+                                  "WATCHDOG_USEC": "200000"})
     with procs:
         t_start = time.monotonic()
         _wait_assist(procs, 40.0)
@@ -100,6 +128,11 @@ def session(tmp_path_factory):
         time.sleep(0.5)
         timeline["term_ns"] = time.monotonic_ns()
         timeline["term_rc"] = procs.stop_daemon(signal.SIGTERM)
+        time.sleep(0.3)
+        stop_listening.set()
+        listener.join()
+        notify.close()
+        shutil.rmtree(notify_dir, ignore_errors=True)
 
         # SIGKILL: a second daemon on the same bus, killed hard after 3 s
         kill = _another_daemon(procs, out, "kill", settle_s=3.0)
@@ -111,7 +144,7 @@ def session(tmp_path_factory):
         # bus-off: a third daemon loses its hub
         _another_daemon(procs, out, "busoff", settle_s=1.0)
         timeline["hub_kill_ns"] = time.monotonic_ns()
-        procs.procs["hub"].send_signal(signal.SIGTERM)
+        procs.procs["hub"].send_signal(signal.SIGKILL)   # the kernel closes its sockets now
         procs.procs["hub"].wait(10)
         time.sleep(0.5)
         timeline["off_state"] = _status(procs).get("state")
@@ -136,6 +169,37 @@ def _first_event(events, names, after_ns):
     return None
 
 
+def _first_bad_tick(ticks, kind, joint, t_inj, detected):
+    """Tick of the first bad sample of the run that ended in the detection."""
+    enc_bit = 1 << joint
+    seg = [t for t in ticks if t_inj - 50_000_000 <= t["t_wake_ns"] and t["tick"] <= detected]
+    first = None
+    prev = None
+    for t in seg:
+        a = t["joints"][joint]["meas_angle_rad"]
+        missing = bool(t["missing_mask"] & enc_bit)
+        if kind == "stale":
+            bad = missing
+        elif kind == "invalid":
+            bad = a is None and not missing
+        elif kind == "range":
+            bad = a is not None and abs(a) > math.radians(45.0)
+        else:   # stuck: no change since the previous valid sample (missing ticks count)
+            bad = prev is not None and (a is None or a == prev)
+            if a is not None and a != prev:
+                prev = a
+                if first is not None:
+                    first = None
+                continue
+            if a is not None:
+                prev = a
+        if bad and first is None:
+            first = t["tick"]
+        elif not bad and kind != "stuck":
+            first = None
+    return first
+
+
 def test_learns_then_assists(session):
     assert session["timeline"]["first_assist_s"] < 40.0
     states = [t["state_name"] for t in session["log"]["ticks"]]
@@ -153,6 +217,11 @@ def test_fault_detected_and_reacted(session, k):
     delay = (ev["t_ns"] - t_inj) * 1e-9
     assert delay <= bound + SLACK_S, f"{node} {ftype}: detected after {delay:.3f} s > {bound} s"
     assert ev["reaction"] == reaction
+    if expect in TICK_BOUNDS:
+        first = _first_bad_tick(session["log"]["ticks"], expect, JOINT_OF[node], t_inj, ev["tick"])
+        assert first is not None, f"{node} {ftype}: no bad sample before the detection"
+        assert ev["tick"] - first < TICK_BOUNDS[expect], \
+            f"{node} {ftype}: {ev['tick'] - first} ticks from the first bad sample"
     ticks = [t for t in session["log"]["ticks"] if t["t_wake_ns"] >= ev["t_ns"] - 20_000_000]
     after = [t for t in ticks if t["t_wake_ns"] >= ev["t_ns"]]
     if reaction == "safe_stop":
@@ -184,6 +253,15 @@ def test_sigterm_fades_out_and_exits_zero(session):
     assert "term" in names
 
 
+def test_sd_notify_ready_watchdog_status_stopping(session):
+    msgs = session["timeline"]["notify"]
+    assert msgs and msgs[0].startswith("READY=1")
+    pings = msgs.count("WATCHDOG=1")
+    assert pings >= 100, f"only {pings} watchdog pings"      # every 100 ms for > 30 s
+    assert any(m.startswith("STATUS=assist") for m in msgs)
+    assert "STOPPING=1" in msgs
+
+
 def test_sigkill_loses_at_most_100_ms(session):
     res = ReadResult()
     last = None
@@ -201,7 +279,7 @@ def test_hub_gone_is_a_bus_off_safe_stop(session):
     log = _read(session["out"] / "busoff" / "run.mcap")
     ev = _first_event(log["events"], ["bus_off"], tl["hub_kill_ns"])
     assert ev is not None and ev["reaction"] == "safe_stop"
-    assert (ev["t_ns"] - tl["hub_kill_ns"]) * 1e-9 < 0.1
+    assert (ev["t_ns"] - tl["hub_kill_ns"]) * 1e-9 < 0.05
     assert tl["off_rc"] == 0
 
 
