@@ -256,7 +256,7 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
     strides = {"l": set(), "r": set()}
     tpath = out / "truth.mcap"
     if tpath.exists():
-        for topic, t_ns, m in read_messages(tpath, {"/truth/phase"}):
+        for topic, t_ns, m in read_messages(tpath, {"/truth/tick"}):
             truth.setdefault(m["sync"], []).append((t_ns, m))
             strides["l"].add(m.get("stride_l"))
             strides["r"].add(m.get("stride_r"))

@@ -291,3 +291,16 @@ def test_bad_config_is_refused_before_anything_moves(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().startswith("gaitsync: error: supervisor.hb_timeout_ms = 50")
     assert not (tmp_path / "run.mcap").exists()
+
+
+def test_demo_summary_of_the_session(session):
+    from gaitsync.demo import summarize
+    s = summarize(session["out"])
+    assert s["strides"]["l"] > 10 and s["strides"]["r"] > 10
+    assert s["state_s"]["assist"] > 5.0
+    for joint in ("left", "right"):
+        assert s["phase_samples_assist"][joint] > 100
+        assert s["phase_error_assist_rms_deg"][joint] < 45.0    # against the emulator's truth
+    assert 0.2 < s["bus_load"] < s["bus_budget"]               # 500 Hz: about 28 %
+    assert s["faults"].get("term") == 1
+    assert s["log_bytes"] > 0 and s["truth_bytes"] > 0
