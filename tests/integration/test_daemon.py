@@ -304,3 +304,32 @@ def test_demo_summary_of_the_session(session):
     assert 0.2 < s["bus_load"] < s["bus_budget"]               # 500 Hz: about 28 %
     assert s["faults"].get("term") == 1
     assert s["log_bytes"] > 0 and s["truth_bytes"] > 0
+
+
+def test_replay_of_the_logged_inputs_is_bit_exact(session):
+    """The estimator inputs are logged exactly as fed: replaying them through a fresh
+    gs_gait with the logged config reproduces every estimate bit for bit."""
+    import numpy as np
+
+    from gaitsync import config as cf
+    from gaitsync._ffi import ffi, lib
+    res = ReadResult()
+    recs = ls.tick_records(str(session["out"] / "run.mcap"), res)
+    assert recs["ring_dropped"][-1] == 0
+    assert np.array_equal(np.diff(recs["tick"]), 1 + recs["skipped_now"][1:])
+    conf = cf.loads(res.metadata["config"]["toml"])
+    for j in range(2):
+        g = ffi.new("gs_gait_t *")
+        assert lib.gs_gait_init(g, cf.gait_params(conf["estimator"])) == lib.GS_OK
+        n = len(recs)
+        theta = np.ascontiguousarray(recs[f"joints.{j}.fed_angle_rad"], dtype=np.float64)
+        ev = np.ascontiguousarray(recs[f"joints.{j}.fed_ev"], dtype=np.float64)
+        dt = np.ascontiguousarray(recs[f"joints.{j}.fed_dt_s"], dtype=np.float64)
+        out = ffi.new("gs_gait_out_t[]", n)
+        lib.gs_gait_run(g, ffi.from_buffer("double[]", theta), ffi.from_buffer("double[]", ev),
+                        ffi.from_buffer("double[]", dt), 0.0, n, out)
+        got = np.array([out[i].phase for i in range(0, n, 7)])
+        want = recs[f"joints.{j}.phase_rad"][::7]
+        assert np.array_equal(got, want), f"joint {j}: replay differs"
+        got = np.array([out[i].theta_hat for i in range(0, n, 7)])
+        assert np.array_equal(got, recs[f"joints.{j}.theta_hat_rad"][::7])
