@@ -44,9 +44,11 @@ that caused the tick (0 in free run). Topics:
   "emcy" with ``code``/``register``/``detail``, "watchdog" with ``action`` "vent" /
   "re-enabled" and ``cause``), ``node``, ``t_s``, ``tick``.
 Metadata ``emulator``: seed, scenario, profile, tick_s, config JSON.
+``gaitsync.devices.truth.read_truth(path)`` reads it all into NumPy arrays.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import random
@@ -166,7 +168,9 @@ class Emulator:
         self.by_node_id = {n.node_id: n for n in self.nodes.values()}
         self.rpdo_to_valve = {v.rpdo: v for v in self.valves}
         self.ctrl_hb_id = fids["controller"]["hb"]
-        self.schedule = FaultSchedule(list(scenario.faults) if scenario else [])
+        # copies: the schedule numbers and ends them, a Scenario may serve several runs
+        self.schedule = FaultSchedule([dataclasses.replace(f) for f in scenario.faults]
+                                      if scenario else [])
         self.tick_count = 0
         self.t = 0.0
         self.last_sync: int | None = None
@@ -414,6 +418,8 @@ class Emulator:
     def run(self, *, duration_s: float | None = None, max_ticks: int | None = None,
             stop=None, poll_s: float = 0.002) -> dict[str, Any]:
         """Serve the bus until ``stop`` is set, ``duration_s`` (wall) or ``max_ticks``."""
+        import gc
+        gc.freeze()  # start-up objects out of the collector's way (fewer latency spikes)
         bus, clock = self.bus, self.clock
         t_end = clock() + duration_s if duration_s is not None else math.inf
         next_tick = clock() + self.tick_s
