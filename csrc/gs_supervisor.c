@@ -293,9 +293,7 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
                 values[b] = v;
         if (s->j[k].conv_run < p->converge_ticks)
             ready = 0;
-        const gs_sup_joint_in_t *ji = &in->joints[k];
-        out->use_memory[k] = (jf & INPUT_FAULTS) || !ji->angle_fresh || isnan(ji->angle_rad) ||
-                             isinf(ji->angle_rad);
+        out->use_memory[k] = (jf & INPUT_FAULTS) != 0;
     }
     faults |= jf_all;
     if (s->state != GS_SUP_WAITING && p->insole_used) {

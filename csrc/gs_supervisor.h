@@ -155,7 +155,7 @@ typedef struct {
     uint32_t faults;           /* GS_FAULT_* active (any joint or global) */
     uint32_t faults_latched;   /* GS_FAULT_* since the last reset */
     uint32_t joint_faults[GS_MAX_JOINTS]; /* GS_FAULT_* active per joint */
-    int32_t use_memory[GS_MAX_JOINTS]; /* 1: feed the estimator its own memory (bad input) */
+    int32_t use_memory[GS_MAX_JOINTS]; /* 1: an input fault is active: feed the estimator NaN (run on memory) */
     int32_t n_events;          /* events in events[] this tick */
     gs_sup_event_t events[GS_SUP_MAX_EVENTS]; /* this tick's events */
 } gs_sup_output_t;

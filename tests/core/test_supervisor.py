@@ -199,8 +199,10 @@ def test_fault_detected_within_bound_with_its_reaction(name):
 def test_input_faults_switch_the_joint_to_memory():
     h = Harness()
     h.assisting()
-    h.mutate = fault_case("stale")[0]
-    h.step()
+    h.mutate = fault_case("stuck")[0]
+    h.run(50)
+    assert h.out.use_memory[0] == 0                 # not yet detected
+    h.run(60)
     assert h.out.use_memory[0] == 1 and h.out.use_memory[1] == 0
 
 

@@ -1,0 +1,101 @@
+"""The C loop's per-tick work through cffi, stepped synchronously (gs_loop_run_ticks,
+no thread, no sleeping) against a real hub: what it sends each tick (NMT START while
+waiting, SYNC counter, valve RPDOs with their counters, controller heartbeat), and
+that a sample sent between two ticks is what the next tick decodes and feeds."""
+from __future__ import annotations
+
+import math
+import pathlib
+import signal
+import subprocess
+import tempfile
+import time
+
+import pytest
+
+from gaitsync import config as cf
+from gaitsync._ffi import lib
+from gaitsync.bus.plugin import GaitsyncBus
+from gaitsync.bus.protocol import Protocol
+from gaitsync.demo import gaitsync_cmd
+from gaitsync.rtloop import RtLoop
+
+pytestmark = pytest.mark.timeout(60)
+
+
+@pytest.fixture
+def hub():
+    socks = pathlib.Path(tempfile.mkdtemp(prefix="gsloop-"))
+    path = socks / "bus.sock"
+    p = subprocess.Popen(gaitsync_cmd() + ["bus", "--socket", str(path)])
+    t0 = time.monotonic()
+    while not path.exists() and time.monotonic() - t0 < 10:
+        time.sleep(0.02)
+    yield path
+    p.send_signal(signal.SIGTERM)
+    p.wait(10)
+
+
+def _loop(path):
+    conf = cf.loads(f'[bus]\nurl = "unix:{path}"\n[logging]\ndir = "/tmp"\n')
+    return RtLoop(conf)
+
+
+def _drain(bus, proto):
+    got = []
+    while (m := bus.recv(0.05)) is not None:
+        got.append(proto.decode(m))
+    return got
+
+
+def test_frames_sent_per_tick(hub):
+    node = GaitsyncBus(channel=str(hub))
+    proto = Protocol()
+    loop = _loop(hub)
+    try:
+        assert lib.gs_loop_run_ticks(loop.ptr, 3) == lib.GS_OK
+        got = _drain(node, proto)
+        names = [n for n, _ in got]
+        assert names[:5] == ["SYNC", "VALVE_L_RPDO", "VALVE_R_RPDO", "HB_CONTROLLER", "NMT"]
+        syncs = [v["sync_counter"] for n, v in got if n == "SYNC"]
+        assert syncs == [1, 2, 3]
+        counters = [v["valve_l_counter"] for n, v in got if n == "VALVE_L_RPDO"]
+        assert counters == [1, 2, 3]
+        nmt = [v for n, v in got if n == "NMT"][0]
+        assert nmt["nmt_command"] in ("START", 1) and nmt["nmt_node_id"] == 0
+        buf, n = loop.pop_ticks()
+        assert n == 3 and [buf[i].tick for i in range(3)] == [0, 1, 2]
+        assert all(buf[i].state == lib.GS_SUP_WAITING and buf[i].tx_count >= 3 for i in range(3))
+        assert buf[2].missing_mask == 0b1111                 # no sensor answered
+        frames, nf = loop.pop_frames()
+        assert nf >= 9 and all(frames[i].dir == 1 for i in range(nf))
+    finally:
+        loop.close()
+        node.shutdown()
+
+
+def test_a_sample_between_ticks_is_fed_next_tick(hub):
+    node = GaitsyncBus(channel=str(hub))
+    proto = Protocol()
+    loop = _loop(hub)
+    try:
+        lib.gs_loop_run_ticks(loop.ptr, 1)
+        node.send(proto.enc_tpdo("l", angle_deg=12.34))
+        node.send(proto.enc_tpdo("r", angle_deg=None))       # the invalid sentinel
+        node.send(proto.load_tpdo("l", force_n=42.0))
+        time.sleep(0.05)
+        lib.gs_loop_run_ticks(loop.ptr, 1)
+        buf, n = loop.pop_ticks()
+        t = buf[n - 1]
+        assert t.rx_count == 3
+        assert t.joints[0].meas_angle_rad == pytest.approx(math.radians(12.34), abs=1e-12)
+        assert t.joints[0].fed_angle_rad == t.joints[0].meas_angle_rad   # fed as decoded
+        assert math.isnan(t.joints[1].meas_angle_rad) and math.isnan(t.joints[1].fed_angle_rad)
+        assert t.joints[0].force_n == pytest.approx(42.0)
+        assert t.missing_mask == 0b1000                      # only load_r did not answer
+        frames, nf = loop.pop_frames()
+        rx = [frames[i] for i in range(nf) if frames[i].dir == 0]
+        assert len(rx) == 3 and rx[0].t_ns > 0
+    finally:
+        loop.close()
+        node.shutdown()
