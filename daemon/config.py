@@ -238,10 +238,10 @@ def _validate(cfg: dict[str, Any]) -> None:
     _range(cfg, "loop.rate_hz", 10, 10000)
     _range(cfg, "loop.priority", 1, 99)
     _range(cfg, "loop.cpu", -1, 1023)
-    for key in ("ring_ticks", "ring_frames"):
+    for key, most in (("ring_ticks", 8192), ("ring_frames", 65536)):   # GS_MAX_*_RING
         n = cfg["loop"][key]
-        if n < 64 or n & (n - 1):
-            raise ConfigError(f"loop.{key} = {n}: must be a power of two >= 64")
+        if n < 64 or n > most or n & (n - 1):
+            raise ConfigError(f"loop.{key} = {n}: must be a power of two in 64..{most}")
 
     hw = cfg["hardware"]
     _range(cfg, "hardware.tau_max_nm", 0.0, lo_open=True)

@@ -59,6 +59,7 @@ def test_joint_override():
     ("[logging]\nchunk_ms = 500\n", "logging.chunk_ms", "100 ms"),
     ("[control]\nmode = '0666'\n", "control.mode", "others must have no access"),
     ("[loop]\nring_ticks = 1000\n", "loop.ring_ticks", "power of two"),
+    ("[loop]\nring_ticks = 16384\n", "loop.ring_ticks", "64..8192"),
     ("[estimator.bogus]\nx = 1\n", "estimator.bogus", "unknown section"),
     ("[estimator.ao]\nharmonics = 'three'\n", "estimator.ao.harmonics", "expected"),
     ("[estimator.ao]\nharmonics = 99\n", "estimator.ao.harmonics", "99"),
