@@ -91,3 +91,15 @@ def fuzz_toolchain_or_skip() -> str:
     if proc.returncode != 0:
         pytest.fail(f"{FUZZ_TOOLCHAIN.name} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
     return proc.stdout.strip()
+
+
+def ensure_debian(*specs: str) -> None:
+    """Install COMMAND:PACKAGE pairs through tests/deps/ensure-debian.sh when missing;
+    skip the test (with the script's reason) only when they cannot be had here."""
+    if all(shutil.which(s.split(":", 1)[0]) for s in specs):
+        return
+    script = pathlib.Path(__file__).resolve().parent / "deps" / "ensure-debian.sh"
+    r = subprocess.run([str(script), *specs], capture_output=True, text=True)
+    if r.returncode == 3:
+        pytest.skip(r.stderr.strip().splitlines()[-1])
+    assert r.returncode == 0, r.stderr
