@@ -172,7 +172,8 @@ class ReadResult:
 
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     topics: dict[str, str] = field(default_factory=dict)  # topic -> schema name
-    counts: dict[str, int] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)       # messages yielded, per topic
+    all_counts: dict[str, int] = field(default_factory=dict)   # every message read, per topic
     complete: bool = False
     warning: str | None = None
 
@@ -208,6 +209,7 @@ def read_messages(path: str | os.PathLike, topics: set[str] | None = None,
                     ch = channels.get(rec.channel_id)
                     if ch is None:
                         continue
+                    res.all_counts[ch.topic] = res.all_counts.get(ch.topic, 0) + 1
                     if topics is not None and ch.topic not in topics:
                         continue
                     res.counts[ch.topic] = res.counts.get(ch.topic, 0) + 1

@@ -82,3 +82,18 @@ def test_sigkill_loses_at_most_chunk_time(tmp_path):
     lost_ms = (killed_at - got[-1][1]) / 1e6
     # 50 ms chunk bound plus scheduling slack on a loaded 2-core machine
     assert lost_ms <= 100, lost_ms
+
+
+def test_all_counts_include_filtered_topics(tmp_path):
+    path = tmp_path / "c.mcap"
+    with McapLog(path) as log:
+        a, b = log.channel("/a", "gs.T", SCHEMA), log.channel("/b", "gs.T", SCHEMA)
+        for i in range(5):
+            log.write(a, i, {"x": 1.0})
+        for i in range(3):
+            log.write(b, i, {"x": 2.0})
+    res = ReadResult()
+    got = list(read_messages(path, {"/b"}, res))
+    assert len(got) == 3
+    assert res.counts == {"/b": 3}
+    assert res.all_counts == {"/a": 5, "/b": 3}

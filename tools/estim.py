@@ -1,0 +1,135 @@
+"""The C estimator over whole arrays, for replay, metrics and tuning.
+
+``run_joint`` feeds (theta, ev, dt) arrays through ``gs_gait_run`` (the batch entry
+point of csrc/gs_gait.h) from a fresh ``gs_gait_init``, in chunks so an hour of 1 kHz
+data never needs more than a few MB of output structs, and returns the requested
+``gs_gait_out_t`` fields as NumPy arrays. cffi releases the GIL around the C call, so
+``run_joints`` runs the joints of a log in threads, one per joint (parallel on two
+cores).
+
+Estimator parameters: ``params_from_table`` takes an ``[estimator]`` table (preset +
+field overrides, the daemon config's section, checked by ``gaitsync.config``);
+``load_params`` reads a params TOML file: either a file with an ``[estimator]``
+table (what ``gaitsync tune`` writes, and what the daemon config contains) or the bare
+table at top level.
+"""
+from __future__ import annotations
+
+import pathlib
+import tomllib
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Iterable
+
+import numpy as np
+
+__all__ = ["OUT_FIELDS", "out_dtype", "run_joint", "run_joints", "params_from_table",
+           "load_params", "params_table", "CHUNK"]
+
+CHUNK = 65536   # ticks per gs_gait_run call (out buffer: CHUNK * sizeof(gs_gait_out_t))
+
+_CTYPE = {"double": "<f8", "int": "<i4", "unsigned int": "<u4", "int32_t": "<i4",
+          "uint32_t": "<u4", "int64_t": "<i8", "uint64_t": "<u8"}
+
+
+def out_dtype() -> np.dtype:
+    """NumPy dtype of ``gs_gait_out_t`` (field names, formats and offsets from cffi)."""
+    from gaitsync._ffi import ffi
+    t = ffi.typeof("gs_gait_out_t")
+    names, formats, offsets = [], [], []
+    for name, f in t.fields:
+        names.append(name)
+        formats.append(_CTYPE[f.type.cname])
+        offsets.append(f.offset)
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets,
+                     "itemsize": ffi.sizeof(t)})
+
+
+OUT_FIELDS = ("theta_hat", "dtheta", "ddtheta", "omega", "phase", "alpha1", "converged")
+
+
+def params_from_table(table: dict[str, Any]) -> Any:
+    """``gs_gait_params_t *`` from an ``[estimator]`` table (raises ConfigError)."""
+    from gaitsync.config import gait_params
+    return gait_params(table)
+
+
+def load_params(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
+    """(``gs_gait_params_t *``, table) from a params TOML file; CliError when bad."""
+    from gaitsync.cli import CliError
+    from gaitsync.config import ConfigError
+    p = pathlib.Path(path)
+    try:
+        doc = tomllib.loads(p.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CliError(f"{p}: cannot read params: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CliError(f"{p}: not valid TOML: {exc}") from None
+    table = doc.get("estimator", doc)
+    if not isinstance(table, dict):
+        raise CliError(f"{p}: [estimator] must be a table")
+    try:
+        return params_from_table(table), table
+    except ConfigError as exc:
+        raise CliError(f"{p}: {exc}") from None
+
+
+def params_table(p: Any, base: Any = None) -> dict[str, Any]:
+    """The fields of ``p`` that differ from ``base`` (default preset) as a nested table."""
+    from gaitsync._ffi import ffi, lib
+    if base is None:
+        base = ffi.new("gs_gait_params_t *")
+        lib.gs_gait_params_default(base)
+
+    def diff(a: Any, b: Any) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for name, f in ffi.typeof(a).fields:
+            va, vb = getattr(a, name), getattr(b, name)
+            if f.type.kind == "struct":
+                d = diff(va, vb)
+                if d:
+                    out[name] = d
+            elif va != vb:
+                out[name] = va
+        return out
+
+    return {"preset": "default", **diff(p[0], base[0])}
+
+
+def run_joint(params: Any, theta: np.ndarray, ev: np.ndarray | None,
+              dt: np.ndarray | float, fields: Iterable[str] = OUT_FIELDS,
+              chunk: int = CHUNK) -> dict[str, np.ndarray]:
+    """Run one gs_gait estimator over the arrays; returns {field: array}."""
+    from gaitsync._ffi import check, ffi, lib
+    theta = np.ascontiguousarray(theta, dtype=np.float64)
+    n = len(theta)
+    evc = None if ev is None else np.ascontiguousarray(ev, dtype=np.float64)
+    dta = None if np.isscalar(dt) else np.ascontiguousarray(dt, dtype=np.float64)
+    fields = list(fields)
+    dtype = out_dtype()
+    res = {f: np.empty(n, dtype=dtype[f]) for f in fields}
+    s = ffi.new("gs_gait_t *")
+    check(lib.gs_gait_init(s, params), "gs_gait_init")
+    m = min(chunk, max(n, 1))
+    out = ffi.new("gs_gait_out_t[]", m)
+    view = np.frombuffer(ffi.buffer(out), dtype=dtype)
+    for a in range(0, n, m):
+        b = min(a + m, n)
+        k = b - a
+        th = ffi.from_buffer("double[]", theta[a:b])
+        e = ffi.NULL if evc is None else ffi.from_buffer("double[]", evc[a:b])
+        d = ffi.NULL if dta is None else ffi.from_buffer("double[]", dta[a:b])
+        lib.gs_gait_run(s, th, e, d, float(dt) if dta is None else 0.0, k, out)
+        for f in fields:
+            res[f][a:b] = view[f][:k]
+    return res
+
+
+def run_joints(params: Any, inputs: list[tuple[np.ndarray, np.ndarray | None, Any]],
+               fields: Iterable[str] = OUT_FIELDS) -> list[dict[str, np.ndarray]]:
+    """``run_joint`` for each (theta, ev, dt) in parallel threads (GIL released in C)."""
+    fields = list(fields)
+    if len(inputs) == 1:
+        return [run_joint(params, *inputs[0], fields)]
+    with ThreadPoolExecutor(max_workers=len(inputs)) as pool:
+        futs = [pool.submit(run_joint, params, th, ev, dt, fields) for th, ev, dt in inputs]
+        return [f.result() for f in futs]

@@ -1,0 +1,297 @@
+"""Gait-phase figures of Yan et al. 2017 section 2.2.3, on a daemon log.
+
+Per joint and per phase signal (the oscillator phase as logged, and the Lenzi and
+Ferris baselines recomputed by replaying the logged estimator inputs through the same
+C estimator, ``gs_gait_run``):
+
+- strides: between consecutive reference events t_k, t_{k+1}, only where the logged
+  estimator was converged for the whole stride;
+- reference phase: with a truth log, the emulator's true phase with its constant offset
+  to the estimator's event convention removed (truth phase is 0 at heel strike, the
+  estimator's at its own event, e.g. the hip-angle peak; the offset is the circular mean
+  of the difference over converged ticks and is reported), reference events where it
+  wraps; without truth, Yan's benchmark phase phi_lin = 2 pi (t - t_k) / T_k between the
+  estimator's detected events (the metrics then say so);
+- phase error e(t) = phi(t) - phi_ref(t) wrapped to (-pi, pi] (Yan's adjusted phase
+  phi_g minus phi_lin, equal to it whenever |e| < pi);
+- ``rmse_events``: RMSE of e at the events t_k (the residual phase error P_ge(t_k));
+- ``profile``: mean and SD of e over 0..100 % of the stride (101 points, Fig. 9);
+- ``jump_max``: the largest phase step at the method's stride transitions (the tick its
+  event is detected, where Lenzi/Ferris reset and the AO phase learns) beyond the usual
+  per-tick increment: Table 1's difference between 100 % of a stride and 0 % of the next;
+  signed;
+- ``linearity``: per stride the SD of d phi/dt (rad/s), mean and max over strides;
+- split by ``constant`` speed and speed ``transition`` strides when the truth log has
+  ``speed_mps`` (a stride is a transition when its speed range exceeds 0.01 m/s).
+
+Derivatives (with truth): RMSE of the velocity and acceleration of the estimator's
+output (oscillator / kernel filter, as logged), the AO's own analytic derivatives
+(Ronsse eq 6) and the Kalman baseline, against the truth of the joint the encoder
+measures (found by alignment, see ``align_truth``).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["wrap_pi", "phase_figures", "align_truth", "log_metrics", "format_metrics",
+           "SPEED_RANGE_MPS", "truth_events", "detected_events"]
+
+TWO_PI = 2.0 * math.pi
+SPEED_RANGE_MPS = 0.01
+N_BINS = 101
+
+
+def wrap_pi(x: np.ndarray) -> np.ndarray:
+    """Wrap to (-pi, pi]."""
+    return math.pi - np.mod(math.pi - x, TWO_PI)
+
+
+def truth_events(ref_phase: np.ndarray) -> np.ndarray:
+    """Indices where a phase in [0, 2pi) wraps (drops by more than pi)."""
+    return np.flatnonzero(np.diff(ref_phase) < -math.pi) + 1
+
+
+def phase_figures(t: np.ndarray, phase: np.ndarray, events: np.ndarray, valid: np.ndarray,
+                  ref_phase: np.ndarray | None = None,
+                  stride_class: np.ndarray | None = None,
+                  jump_at: np.ndarray | None = None) -> dict[str, Any]:
+    """Yan 2017 2.2.3 figures of one phase signal. ``events``: tick indices of t_k;
+    ``valid``: per tick, usable (estimator converged); ``ref_phase``: truth-based
+    reference (else phi_lin between events); ``stride_class``: per stride k (between
+    events k and k+1) a label, e.g. 'constant' / 'transition'."""
+    events = np.asarray(events, dtype=np.int64)
+    cum_bad = np.concatenate([[0], np.cumsum(~valid)])
+    groups: dict[str, dict[str, list[Any]]] = {}
+    for k in range(len(events) - 1):
+        a, b = int(events[k]), int(events[k + 1])
+        if b - a < 3 or cum_bad[b + 1] - cum_bad[a] > 0 or b >= len(t):
+            continue
+        tt = t[a:b]
+        if ref_phase is None:
+            ref = TWO_PI * (tt - t[a]) / (t[b] - t[a])
+        else:
+            ref = ref_phase[a:b]
+        e = wrap_pi(phase[a:b] - ref)
+        labels = ["all"]
+        if stride_class is not None:
+            labels.append(str(stride_class[k]))
+        dphi = wrap_pi(np.diff(phase[a:b])) / np.diff(tt)   # inside the stride only
+        e_end = float(e[-1])
+        pct = (tt - t[a]) / (t[b] - t[a]) * 100.0
+        prof = np.interp(np.linspace(0.0, 100.0, N_BINS), np.append(pct, 100.0),
+                         np.append(e, e_end))
+        for lab in labels:
+            g = groups.setdefault(lab, {"ev": [], "prof": [], "jump": [], "lin": []})
+            g["ev"].append(float(e[0]))
+            g["prof"].append(prof)
+            g["lin"].append(float(np.std(dphi)))
+    # jumps at the method's stride transitions: the phase step at each detected event minus
+    # the usual per-tick increment (median over the 50 ticks before)
+    if jump_at is not None:
+        for i in np.asarray(jump_at, dtype=np.int64):
+            if i < 52 or i >= len(t) or cum_bad[i + 1] - cum_bad[i - 51] > 0:
+                continue
+            inc = np.median(wrap_pi(np.diff(phase[i - 51:i])))
+            jump = float(wrap_pi(phase[i] - phase[i - 1]) - inc)
+            k = int(np.searchsorted(events, i, side="right")) - 1
+            labels = ["all"]
+            if stride_class is not None and 0 <= k < len(stride_class):
+                labels.append(str(stride_class[k]))
+            for lab in labels:
+                if lab in groups:
+                    groups[lab]["jump"].append(jump)
+    out: dict[str, Any] = {}
+    for lab, g in groups.items():
+        prof = np.array(g["prof"])
+        ev = np.array(g["ev"])
+        jumps = np.array(g["jump"])
+        lin = np.array(g["lin"])
+        jmax = float(jumps[np.argmax(np.abs(jumps))]) if len(jumps) else float("nan")
+        out[lab] = {
+            "strides": int(len(ev)),
+            "rmse_events_rad": float(np.sqrt(np.mean(ev ** 2))),
+            "profile_mean_rad": prof.mean(axis=0).tolist(),
+            "profile_sd_rad": prof.std(axis=0).tolist(),
+            "profile_max_abs_rad": float(np.max(np.abs(prof.mean(axis=0)))),
+            "jump_max_rad": jmax,
+            "linearity_sd_rad_s_mean": float(lin.mean()),
+            "linearity_sd_rad_s_max": float(lin.max()),
+        }
+    return out
+
+
+def align_truth(dlog: Any, truth: Any, j: int, max_lag: int = 2000) -> dict[str, Any]:
+    """Find the truth joint the encoder of joint j measures and the tick lag between the
+    daemon's ``tick`` and the emulator's tick (measured angle at daemon tick d is the truth
+    sample of emulator tick d - lag). Returns the truth columns resampled on the log's
+    ticks, the lag, the joint name and the RMS angle mismatch."""
+    meas = dlog.joint(j, "meas_angle_rad")
+    dt_tick = dlog.ticks["tick"].astype(np.float64)
+    leg = "l" if j == 0 else "r"
+    ok = np.flatnonzero(np.isfinite(meas))
+    if len(ok) < 100:
+        raise ValueError(f"joint {j}: too few valid encoder samples to align with the truth")
+    sub = ok[len(ok) // 4: len(ok) // 4 + 3000]
+    tt = truth.tick.astype(np.float64)
+    best = (math.inf, 0, "")
+    for name in ("hip", "knee", "ankle"):
+        col = truth.joints.get(f"{name}_{leg}_rad")
+        if col is None:
+            continue
+        for lag in range(-max_lag, max_lag + 1):
+            x = dt_tick[sub] - lag
+            if x[0] < tt[0] or x[-1] > tt[-1]:
+                continue
+            r = float(np.mean((np.interp(x, tt, col) - meas[sub]) ** 2))
+            if r < best[0]:
+                best = (r, lag, name)
+    if not best[2]:
+        raise ValueError(f"joint {j}: truth log does not overlap the daemon log")
+    _, lag, name = best
+    x = dt_tick - lag
+    inside = (x >= tt[0]) & (x <= tt[-1])
+    cols = {}
+    for suf in ("rad", "rad_s", "rad_s2"):
+        c = truth.joints.get(f"{name}_{leg}_{suf}")
+        if c is not None:
+            cols[suf] = np.where(inside, np.interp(x, tt, c), np.nan)
+    ph = truth.phase.get(f"phase_{leg}_rad")
+    if ph is not None:
+        # phase: interpolate the unwrapped phase, wrap back
+        cols["phase"] = np.where(inside, np.mod(np.interp(x, tt, np.unwrap(ph)), TWO_PI), np.nan)
+    sp = truth.phase.get("speed_mps")
+    if sp is not None:
+        cols["speed"] = np.where(inside, np.interp(x, tt, sp), np.nan)
+    return {"lag": lag, "joint": name, "rms_rad": math.sqrt(best[0]), "cols": cols,
+            "inside": inside}
+
+
+def _replay_baselines(dlog: Any, params: Any) -> list[dict[str, np.ndarray]]:
+    from gaitsync.tools.estim import run_joints
+    inputs = [(dlog.joint(j, "fed_angle_rad"), dlog.joint(j, "fed_ev"), dlog.joint(j, "fed_dt_s"))
+              for j in range(dlog.n_joints)]
+    return run_joints(params, inputs, ("phase_lenzi", "phase_ferris", "event", "kalman_vel",
+                                       "kalman_acc", "ao_dtheta", "ao_ddtheta", "t", "t_event"))
+
+
+def detected_events(rep: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(ticks of the event times t_k, ticks where they were detected) from a replay:
+    a peak is detected a few ticks after it happened; t_k is the peak's time."""
+    det = np.flatnonzero(rep["event"])
+    tk = rep["t_event"][det]
+    at = np.searchsorted(rep["t"], tk - 1e-9)
+    return np.minimum(at, len(rep["t"]) - 1), det
+
+
+def _rmse(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
+    m = mask & np.isfinite(a) & np.isfinite(b)
+    return float(np.sqrt(np.mean((a[m] - b[m]) ** 2))) if m.any() else float("nan")
+
+
+def log_metrics(dlog: Any, truth: Any = None, params: Any = None) -> dict[str, Any]:
+    """All figures of one daemon log (optionally with the emulator's truth log)."""
+    if params is None:
+        params = dlog.estimator_params()
+    t = dlog.t_s
+    rep = _replay_baselines(dlog, params)
+    result: dict[str, Any] = {
+        "file": str(dlog.path), "ticks": int(len(t)), "duration_s": float(t[-1]) if len(t) else 0.0,
+        "reference": "truth phase (offset removed)" if truth is not None else
+        "Yan 2017 benchmark phase: linear between the estimator's detected events (no truth log)",
+        "joints": {},
+    }
+    for j in range(dlog.n_joints):
+        name = dlog.joint_names[j]
+        conv = dlog.joint(j, "converged").astype(bool)
+        phase = dlog.joint(j, "phase_rad")
+        r = rep[j]
+        jr: dict[str, Any] = {"converged_fraction": float(conv.mean())}
+        ref = None
+        classes = None
+        if truth is not None:
+            al = align_truth(dlog, truth, j)
+            jr["truth_joint"] = al["joint"]
+            jr["truth_lag_ticks"] = al["lag"]
+            jr["truth_angle_rms_rad"] = al["rms_rad"]
+            cols = al["cols"]
+            valid = conv & al["inside"]
+            if "phase" in cols and valid.any():
+                d = wrap_pi(cols["phase"][valid] - phase[valid])
+                offset = float(np.angle(np.mean(np.exp(1j * d))))
+                ref = np.mod(cols["phase"] - offset, TWO_PI)
+                jr["truth_phase_offset_rad"] = offset
+                events = truth_events(np.where(np.isfinite(ref), ref, 0.0))
+            else:
+                events = detected_events(r)[0]
+            if "speed" in cols:
+                sp = cols["speed"]
+                classes = []
+                for k in range(len(events) - 1):
+                    s = sp[events[k]:events[k + 1] + 1]
+                    s = s[np.isfinite(s)]
+                    rng = float(s.max() - s.min()) if len(s) else math.inf
+                    classes.append("constant" if rng <= SPEED_RANGE_MPS else "transition")
+                classes = np.array(classes)
+            if ref is not None:
+                valid &= np.isfinite(ref)
+            mask = valid
+            deriv = {}
+            if "rad_s" in cols:
+                deriv["velocity_rmse_rad_s"] = {
+                    "estimator": _rmse(dlog.joint(j, "dtheta_hat_rad_s"), cols["rad_s"], mask),
+                    "ao": _rmse(r["ao_dtheta"], cols["rad_s"], mask),
+                    "kalman": _rmse(r["kalman_vel"], cols["rad_s"], mask),
+                    "truth_rms": float(np.sqrt(np.nanmean(cols["rad_s"][mask] ** 2)))
+                    if mask.any() else float("nan")}
+            if "rad_s2" in cols:
+                deriv["acceleration_rmse_rad_s2"] = {
+                    "estimator": _rmse(dlog.joint(j, "ddtheta_hat_rad_s2"), cols["rad_s2"], mask),
+                    "ao": _rmse(r["ao_ddtheta"], cols["rad_s2"], mask),
+                    "kalman": _rmse(r["kalman_acc"], cols["rad_s2"], mask),
+                    "truth_rms": float(np.sqrt(np.nanmean(cols["rad_s2"][mask] ** 2)))
+                    if mask.any() else float("nan")}
+            jr["derivatives"] = deriv
+        else:
+            valid = conv
+            events = detected_events(r)[0]
+        jr["events"] = int(len(events))
+        jr["phase"] = {}
+        for label, ph in (("oscillator", phase), ("lenzi", r["phase_lenzi"]),
+                          ("ferris", r["phase_ferris"])):
+            jr["phase"][label] = phase_figures(t, ph, events, valid, ref, classes,
+                                               jump_at=detected_events(r)[1])
+        result["joints"][name] = jr
+    return result
+
+
+def _f(x: float, unit: str = "") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.4f}{unit}"
+
+
+def format_metrics(m: dict[str, Any]) -> str:
+    lines = [f"{m['file']}: {m['ticks']} ticks, {m['duration_s']:.1f} s",
+             f"reference: {m['reference']}"]
+    for name, jr in m["joints"].items():
+        head = f"joint {name}: {jr['events']} events, converged {100 * jr['converged_fraction']:.0f} %"
+        if "truth_joint" in jr:
+            head += (f"; truth {jr['truth_joint']} (lag {jr['truth_lag_ticks']} ticks, angle rms "
+                     f"{jr['truth_angle_rms_rad']:.2g} rad)")
+        if "truth_phase_offset_rad" in jr:
+            head += f"; event offset to truth {jr['truth_phase_offset_rad']:.3f} rad removed"
+        lines.append(head)
+        lines.append(f"  {'method':<11}{'split':<12}{'strides':>8}{'RMSE@ev':>10}{'max|prof|':>11}"
+                     f"{'jump':>9}{'lin SD':>9}   [rad, rad/s]")
+        for label, groups in jr["phase"].items():
+            for split, g in groups.items():
+                lines.append(f"  {label:<11}{split:<12}{g['strides']:>8}"
+                             f"{g['rmse_events_rad']:>10.4f}{g['profile_max_abs_rad']:>11.4f}"
+                             f"{g['jump_max_rad']:>9.4f}{g['linearity_sd_rad_s_mean']:>9.4f}")
+            if not groups:
+                lines.append(f"  {label:<11}(no complete converged stride)")
+        for key, d in jr.get("derivatives", {}).items():
+            lines.append(f"  {key}: estimator {_f(d['estimator'])}, AO {_f(d['ao'])}, "
+                         f"Kalman {_f(d['kalman'])} (truth RMS {_f(d['truth_rms'])})")
+    return "\n".join(lines)

@@ -1,0 +1,122 @@
+"""Replay a daemon log's estimator inputs through the same C estimator.
+
+The daemon logs, per joint and tick, the three arguments of ``gs_gait_step``
+(``fed_angle_rad``, ``fed_ev``, ``fed_dt_s``) and the estimator's outputs. Replaying the
+inputs from a fresh ``gs_gait_init`` with the logged parameters (the config metadata's
+``[estimator]`` table) must give the same outputs bit for bit: ``check`` compares the
+64-bit patterns of every field in ``CHECKED`` and names the first differing tick and field.
+
+With other parameters (``--params P.toml``), ``replay_log`` writes a new log: the same
+tick records with the estimator fields replaced (``/tick/packed`` only, so an hour stays a
+few seconds; supervisor events and daemon log lines are copied; the config metadata gets
+the new ``[estimator]`` table and a ``replay`` record naming the source), and the CLI
+prints the metric change. Nothing is ever written over an input file.
+"""
+from __future__ import annotations
+
+import base64
+import json
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from gaitsync import logschema as ls
+
+__all__ = ["CHECKED", "replay_outputs", "check", "replay_log", "Mismatch"]
+
+# logged tick field -> gs_gait_out_t field
+CHECKED = {
+    "theta_hat_rad": "theta_hat",
+    "dtheta_hat_rad_s": "dtheta",
+    "ddtheta_hat_rad_s2": "ddtheta",
+    "omega_rad_s": "omega",
+    "phase_rad": "phase",
+    "amplitude_rad": "alpha1",
+    "converged": "converged",
+}
+
+
+class Mismatch(dict):
+    """First difference found by ``check``: tick, index, joint, field, logged, replayed."""
+
+
+def replay_outputs(dlog: Any, params: Any, fields=tuple(CHECKED.values())) -> list[dict]:
+    from gaitsync.tools.estim import run_joints
+    inputs = [(dlog.joint(j, "fed_angle_rad"), dlog.joint(j, "fed_ev"), dlog.joint(j, "fed_dt_s"))
+              for j in range(dlog.n_joints)]
+    return run_joints(params, inputs, fields)
+
+
+def _bits(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    if a.dtype.kind == "f":
+        return a.view(np.uint64)
+    return a.astype(np.int64)
+
+
+def check(dlog: Any, params: Any = None) -> tuple[Mismatch | None, int]:
+    """Compare replayed and logged outputs; (first mismatch or None, ticks compared)."""
+    if params is None:
+        params = dlog.estimator_params()
+    reps = replay_outputs(dlog, params)
+    first: Mismatch | None = None
+    for j, rep in enumerate(reps):
+        for logged_name, out_name in CHECKED.items():
+            logged = dlog.joint(j, logged_name)
+            got = rep[out_name]
+            if logged.dtype.kind == "f":
+                diff = _bits(logged.astype(np.float64)) != _bits(got.astype(np.float64))
+            else:
+                diff = logged.astype(np.int64) != got.astype(np.int64)
+            idx = np.flatnonzero(diff)
+            if len(idx) and (first is None or idx[0] < first["index"]):
+                i = int(idx[0])
+                first = Mismatch(index=i, tick=int(dlog.ticks["tick"][i]), joint=j,
+                                 joint_name=dlog.joint_names[j], field=logged_name,
+                                 logged=float(logged[i]), replayed=float(got[i]),
+                                 count=int(len(idx)))
+    return first, len(dlog.ticks)
+
+
+def replay_log(dlog: Any, params: Any, table: dict[str, Any], out: pathlib.Path) -> np.ndarray:
+    """Write a new log with the estimator outputs of ``params``; returns its ticks."""
+    import tomllib
+
+    import tomli_w
+
+    from gaitsync.mcaplog import McapLog
+    reps = replay_outputs(dlog, params)
+    ticks = dlog.ticks.copy()
+    for j, rep in enumerate(reps):
+        for logged_name, out_name in CHECKED.items():
+            ticks[f"joints.{j}.{logged_name}"] = rep[out_name]
+    meta = {k: dict(v) for k, v in dlog.metadata.items()}
+    cfg = meta.get("config", {})
+    try:
+        doc = tomllib.loads(cfg.get("toml", ""))
+    except tomllib.TOMLDecodeError:
+        doc = {}
+    doc["estimator"] = table
+    text = tomli_w.dumps(doc)
+    import hashlib
+    meta["config"] = {"toml": text, "sha256": hashlib.sha256(text.encode()).hexdigest(),
+                      "path": cfg.get("path", "")}
+    meta["replay"] = {"source": str(dlog.path), "estimator": json.dumps(table)}
+    if "tick_layout" not in meta:
+        meta["tick_layout"] = ls.tick_layout()
+    raw = ticks.tobytes()
+    size = ticks.dtype.itemsize
+    n = len(ticks)
+    with McapLog(out, metadata=meta, chunk_ms=1e6) as log:
+        ch = ls.register_channels(log)
+        for e in dlog.events:
+            log.write(ch[ls.TOPIC_EVENTS], int(e.get("t_ns") or 0), e)
+        for line in dlog.daemon_log:
+            log.write(ch[ls.TOPIC_LOG], 0, line)
+        for a in range(0, n, ls.PACKED_BATCH):
+            b = min(a + ls.PACKED_BATCH, n)
+            log.write(ch[ls.TOPIC_TICK_PACKED], int(ticks["t_sched_ns"][a]), {
+                "first_tick": int(ticks["tick"][a]), "count": b - a, "record_size": size,
+                "data": base64.b64encode(raw[a * size:b * size]).decode()})
+    return ticks
