@@ -191,8 +191,11 @@ def _rmse(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a[m] - b[m]) ** 2))) if m.any() else float("nan")
 
 
-def log_metrics(dlog: Any, truth: Any = None, params: Any = None) -> dict[str, Any]:
-    """All figures of one daemon log (optionally with the emulator's truth log)."""
+def log_metrics(dlog: Any, truth: Any = None, params: Any = None,
+                arrays: dict[str, Any] | None = None) -> dict[str, Any]:
+    """All figures of one daemon log (optionally with the emulator's truth log).
+    ``arrays``: if given, filled per joint name with the replayed baselines (``rep``), the
+    reference phase (``ref``, None without truth), the events and the truth columns."""
     if params is None:
         params = dlog.estimator_params()
     t = dlog.t_s
@@ -211,6 +214,7 @@ def log_metrics(dlog: Any, truth: Any = None, params: Any = None) -> dict[str, A
         jr: dict[str, Any] = {"converged_fraction": float(conv.mean())}
         ref = None
         classes = None
+        cols = {}
         if truth is not None:
             al = align_truth(dlog, truth, j)
             jr["truth_joint"] = al["joint"]
@@ -239,20 +243,17 @@ def log_metrics(dlog: Any, truth: Any = None, params: Any = None) -> dict[str, A
                 valid &= np.isfinite(ref)
             mask = valid
             deriv = {}
-            if "rad_s" in cols:
-                deriv["velocity_rmse_rad_s"] = {
-                    "estimator": _rmse(dlog.joint(j, "dtheta_hat_rad_s"), cols["rad_s"], mask),
-                    "ao": _rmse(r["ao_dtheta"], cols["rad_s"], mask),
-                    "kalman": _rmse(r["kalman_vel"], cols["rad_s"], mask),
-                    "truth_rms": float(np.sqrt(np.nanmean(cols["rad_s"][mask] ** 2)))
-                    if mask.any() else float("nan")}
-            if "rad_s2" in cols:
-                deriv["acceleration_rmse_rad_s2"] = {
-                    "estimator": _rmse(dlog.joint(j, "ddtheta_hat_rad_s2"), cols["rad_s2"], mask),
-                    "ao": _rmse(r["ao_ddtheta"], cols["rad_s2"], mask),
-                    "kalman": _rmse(r["kalman_acc"], cols["rad_s2"], mask),
-                    "truth_rms": float(np.sqrt(np.nanmean(cols["rad_s2"][mask] ** 2)))
-                    if mask.any() else float("nan")}
+            for suf, key, est_f, ao, kal in (
+                    ("rad_s", "velocity_rmse_rad_s", "dtheta_hat_rad_s", "ao_dtheta", "kalman_vel"),
+                    ("rad_s2", "acceleration_rmse_rad_s2", "ddtheta_hat_rad_s2", "ao_ddtheta",
+                     "kalman_acc")):
+                if suf not in cols:
+                    continue
+                tr = cols[suf]
+                deriv[key] = {"estimator": _rmse(dlog.joint(j, est_f), tr, mask),
+                              "ao": _rmse(r[ao], tr, mask), "kalman": _rmse(r[kal], tr, mask),
+                              "truth_rms": float(np.sqrt(np.nanmean(tr[mask] ** 2)))
+                              if mask.any() else float("nan")}
             jr["derivatives"] = deriv
         else:
             valid = conv
@@ -264,6 +265,8 @@ def log_metrics(dlog: Any, truth: Any = None, params: Any = None) -> dict[str, A
             jr["phase"][label] = phase_figures(t, ph, events, valid, ref, classes,
                                                jump_at=detected_events(r)[1])
         result["joints"][name] = jr
+        if arrays is not None:
+            arrays[name] = {"rep": r, "ref": ref, "events": events, "truth": cols, "valid": valid}
     return result
 
 
