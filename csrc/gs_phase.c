@@ -10,7 +10,7 @@ void gs_phase_params_yan(gs_phase_params_t *p)
     p->event_mode = GS_EVENT_PEAK;
     p->rho = 0.7;
     p->beta = 0.5;
-    p->peak_hyst = 0.0;
+    p->peak_hyst = 0.003;
     p->kp = 0.5;
     p->hs_on = 40.0;
     p->hs_off = 20.0;
@@ -88,7 +88,7 @@ void gs_phase_step(gs_phase_t *s, double phi1, double omega, double alpha0, doub
     if (dt > 0.0 && isfinite(dt)) {
         s->t += dt;
         if (s->events > 0) {                          /* eq 10, exact over the step */
-            const double nd = s->decay * gs_expd(-omega * dt);
+            const double nd = s->decay * gs_expd_neg(-omega * dt);
             s->phi_e += s->eps * (s->decay - nd);
             s->decay = nd;
         }
