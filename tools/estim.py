@@ -9,9 +9,8 @@ cores).
 
 Estimator parameters: ``params_from_table`` takes an ``[estimator]`` table (preset +
 field overrides, the daemon config's section, checked by ``gaitsync.config``);
-``load_params`` reads a params TOML file: either a file with an ``[estimator]``
-table (what ``gaitsync tune`` writes, and what the daemon config contains) or the bare
-table at top level.
+``load_params`` reads a params TOML file in either form (``gaitsync.params`` sections, or
+the daemon config's ``[estimator]`` table); ``params_toml`` writes the former.
 """
 from __future__ import annotations
 
@@ -23,7 +22,7 @@ from typing import Any, Iterable
 import numpy as np
 
 __all__ = ["OUT_FIELDS", "out_dtype", "run_joint", "run_joints", "params_from_table",
-           "load_params", "params_table", "CHUNK"]
+           "load_params", "params_table", "params_toml", "CHUNK"]
 
 CHUNK = 65536   # ticks per gs_gait_run call (out buffer: CHUNK * sizeof(gs_gait_out_t))
 
@@ -54,9 +53,14 @@ def params_from_table(table: dict[str, Any]) -> Any:
 
 
 def load_params(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
-    """(``gs_gait_params_t *``, table) from a params TOML file; CliError when bad."""
+    """(``gs_gait_params_t *``, its table in the daemon config's form) from a params TOML
+    file: the estimator params format of ``gaitsync.params`` (sections ``[ao] [kernel]
+    [phase] [kalman] [gait]``, what ``gaitsync tune`` writes and ``gaitsync estimate
+    --params`` reads), or a file with the daemon config's ``[estimator]`` table (preset +
+    C field names). CliError naming the file and key when bad."""
     from gaitsync.cli import CliError
     from gaitsync.config import ConfigError
+    from gaitsync.params import SCHEMA, EstimatorParams, ParamError
     p = pathlib.Path(path)
     try:
         doc = tomllib.loads(p.read_text())
@@ -64,13 +68,27 @@ def load_params(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
         raise CliError(f"{p}: cannot read params: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise CliError(f"{p}: not valid TOML: {exc}") from None
-    table = doc.get("estimator", doc)
-    if not isinstance(table, dict):
-        raise CliError(f"{p}: [estimator] must be a table")
     try:
-        return params_from_table(table), table
-    except ConfigError as exc:
+        if "estimator" in doc:
+            if not isinstance(doc["estimator"], dict):
+                raise CliError(f"{p}: [estimator] must be a table")
+            cdata = params_from_table(doc["estimator"])
+        elif set(doc) <= set(SCHEMA):
+            cdata = EstimatorParams(doc).to_cdata()
+        else:
+            cdata = params_from_table(doc)
+    except (ConfigError, ParamError) as exc:
         raise CliError(f"{p}: {exc}") from None
+    return cdata, params_table(cdata)
+
+
+def params_toml(cdata: Any) -> str:
+    """``gs_gait_params_t`` as the estimator params format of ``gaitsync.params`` (every key
+    explicit, validated by ``EstimatorParams`` on the way)."""
+    from gaitsync import params as gp
+    values = {sec: {key: gp._read(cdata, sec, key) for key in keys if key != "preset"}
+              for sec, keys in gp.SCHEMA.items()}
+    return gp.EstimatorParams(values).to_toml()
 
 
 def params_table(p: Any, base: Any = None) -> dict[str, Any]:

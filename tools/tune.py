@@ -27,8 +27,10 @@ error. This command searches them automatically over one or many recordings:
 - cross-validation: the files are split into folds (one file per fold up to
   ``--folds``; a single file is split into its first and second half); each fold tunes on
   the other folds and scores default and tuned parameters on the held-out one. The
-  parameters written to ``-o`` are then tuned on all files. The output is an
-  ``[estimator]`` table accepted by the daemon config and ``gaitsync estimate --params``.
+  parameters written to ``-o`` are then tuned on all files, in the estimator params
+  format of ``gaitsync.params`` (every key explicit), read by ``gaitsync estimate
+  --params`` and ``gaitsync log replay --params``; the same tables go under the daemon
+  config's ``[estimator]``.
 
 Example: ``gaitsync tune ../shared/data/real/tum_walk_*.csv --event peak --budget 80 -o hip.toml``
 """
@@ -463,7 +465,7 @@ def tune(paths: list[str], event: str = "peak", budget: int = 60, jobs: int | No
 
 
 def write_params(path: pathlib.Path, res: dict[str, Any]) -> None:
-    import tomli_w
+    from gaitsync.tools.estim import params_from_table, params_toml
     head = [f"# gaitsync tune --event {res['event']} --budget {res['budget']}",
             f"# signals: {', '.join(res['signals'])}",
             f"# score (RMSE at events + jitter penalty) on all files: default "
@@ -472,7 +474,7 @@ def write_params(path: pathlib.Path, res: dict[str, Any]) -> None:
         cv = res["cv"]
         head.append(f"# cross-validated held-out RMSE at events: default "
                     f"{cv['held_rmse_default']:.4f} rad -> tuned {cv['held_rmse_tuned']:.4f} rad")
-    text = "\n".join(head) + "\n" + tomli_w.dumps({"estimator": res["final"]["table"]})
+    text = "\n".join(head) + "\n" + params_toml(params_from_table(res["final"]["table"]))
     tmp = path.with_name(path.name + ".part")
     tmp.write_text(text)
     tmp.replace(path)
