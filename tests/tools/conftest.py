@@ -1,0 +1,89 @@
+"""One short run shared by all tools tests (session scope).
+
+A real demo run (``gaitsync demo --seconds 20 --out DIR``: daemon + emulator over the
+userspace bus, leaving the daemon's run.mcap and the emulator's truth MCAP) when this build
+has the ``demo`` command; otherwise a synthetic log written through the same log contract
+(``gaitsync.tools.synth``: the emulator's walking curves, the C estimator, logschema's
+channels and tick_message), which is also what the replay bench uses.
+"""
+from __future__ import annotations
+
+import importlib.util
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+DEMO_SECONDS = 20
+
+
+def _demo_available() -> bool:
+    return importlib.util.find_spec("gaitsync.demo") is not None
+
+
+@pytest.fixture(scope="session")
+def run_logs(tmp_path_factory) -> dict[str, pathlib.Path]:
+    out = tmp_path_factory.mktemp("demo")
+    if _demo_available():
+        r = subprocess.run([sys.executable, "-m", "gaitsync.cli", "demo", "--seconds",
+                            str(DEMO_SECONDS), "--out", str(out)], capture_output=True,
+                           text=True, timeout=180)
+        assert r.returncode == 0, f"gaitsync demo failed: {r.stderr[-2000:]}"
+        logs = sorted(p for p in out.rglob("*.mcap") if "truth" not in p.name)
+        truths = sorted(out.rglob("*truth*.mcap"))
+        assert logs, f"gaitsync demo left no daemon log in {out}: {list(out.rglob('*'))}"
+        return {"log": logs[0], "truth": truths[0] if truths else None, "kind": "demo"}
+    from gaitsync.tools.synth import write_synthetic
+    paths = write_synthetic(out, DEMO_SECONDS, seed=3)
+    return {"log": paths["log"], "truth": paths["truth"], "kind": "synthetic"}
+
+
+@pytest.fixture(scope="session")
+def dlog(run_logs):
+    from gaitsync.tools.logread import open_log
+    return open_log(run_logs["log"], frames=True)
+
+
+@pytest.fixture(scope="session")
+def truth(run_logs):
+    from gaitsync.tools.logread import open_truth
+    if run_logs["truth"] is None:
+        pytest.skip("the demo left no truth log")
+    return open_truth(run_logs["truth"])
+
+
+@pytest.fixture(scope="session")
+def rewrite():
+    return rewrite_log
+
+
+def rewrite_log(src, dst, ticks):
+    """Write ``dst``: the log ``src`` with its tick records replaced by ``ticks`` (both tick
+    channels), every other message, schema, channel and metadata record kept."""
+    import base64
+
+    from gaitsync import logschema as ls
+    from gaitsync._ffi import ffi
+    from gaitsync.mcaplog import McapLog, ReadResult, read_messages
+    res = ReadResult()
+    msgs = list(read_messages(src, None, res))
+    raw = ticks.tobytes()
+    size = ticks.dtype.itemsize
+    pos = {int(t): i for i, t in enumerate(ticks["tick"])}
+    with McapLog(dst, metadata=res.metadata, chunk_ms=1e6) as log:
+        ch = ls.register_channels(log)
+        extra = {}
+        for topic, t, m in msgs:
+            if topic == ls.TOPIC_TICK_PACKED:
+                i = pos[int(m["first_tick"])]
+                m = dict(m, data=base64.b64encode(raw[i * size:(i + m["count"]) * size]).decode())
+            elif topic == ls.TOPIC_TICK:
+                i = pos[int(m["tick"])]
+                rec = ffi.cast("gs_tick_t *", ffi.from_buffer(raw[i * size:(i + 1) * size]))
+                m = ls.tick_message(rec[0])
+            if topic not in ch:
+                extra.setdefault(topic, log.channel(topic, "x", {"type": "object"}))
+                log.write(extra[topic], t, m)
+            else:
+                log.write(ch[topic], t, m)

@@ -1,0 +1,136 @@
+"""Metrics against an independent computation: the estimator stepped tick by tick through
+gs_gait_step (not the batch path the tools use), Yan 2017's adjusted phase phi_g built by
+its case analysis (not the wrapped difference the tools use)."""
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+TWO_PI = 2 * math.pi
+
+
+def _step_all(dlog, j):
+    from gaitsync._ffi import ffi, lib
+    from gaitsync.config import gait_params
+    est = tomllib.loads(dlog.metadata["config"]["toml"]).get("estimator", {})
+    p = gait_params({"preset": "default", **est})
+    s = ffi.new("gs_gait_t *")
+    assert lib.gs_gait_init(s, p) == 0
+    out = ffi.new("gs_gait_out_t *")
+    th, ev, dt = (dlog.joint(j, n) for n in ("fed_angle_rad", "fed_ev", "fed_dt_s"))
+    n = len(th)
+    rec = {k: np.empty(n) for k in ("t", "t_event", "event", "lenzi", "kalman_vel")}
+    for i in range(n):
+        lib.gs_gait_step(s, float(th[i]), float(ev[i]), float(dt[i]), out)
+        rec["t"][i], rec["t_event"][i], rec["event"][i] = out.t, out.t_event, out.event
+        rec["lenzi"][i], rec["kalman_vel"][i] = out.phase_lenzi, out.kalman_vel
+    return rec
+
+
+def _phi_g(phase, a, b):
+    """Yan 2017 2.2.3: phi_g on the stride [a, b) — phi - 2pi before the phase's own zero
+    crossing when it is still in [pi, 2pi), phi + 2pi after a zero crossing near the end."""
+    ph = phase[a:b].copy()
+    wraps = np.flatnonzero(np.diff(ph) < -math.pi) + 1
+    n = b - a
+    g = ph.copy()
+    for w in wraps:
+        if w < n / 2:       # crossing early in the stride: samples before it are late phase
+            early = np.arange(0, w)
+            g[early] = np.where(ph[early] >= math.pi, ph[early] - TWO_PI, ph[early])
+        else:               # crossing late: samples after it belong to the next cycle
+            late = np.arange(w, n)
+            g[late] = np.where(ph[late] < math.pi, ph[late] + TWO_PI, ph[late])
+    return g
+
+
+def _independent(dlog, j, phase, rec):
+    t = dlog.t_s
+    conv = dlog.joint(j, "converged").astype(bool)
+    det = np.flatnonzero(rec["event"] > 0)
+    ev_idx = [int(np.argmax(rec["t"] >= tk - 1e-9)) for tk in rec["t_event"][det]]
+    ev_err, lin_sd, mid = [], [], []
+    for a, b in zip(ev_idx[:-1], ev_idx[1:]):
+        if b - a < 3 or not conv[a:b + 1].all():
+            continue
+        g = _phi_g(phase, a, b)
+        lin = TWO_PI * (t[a:b] - t[a]) / (t[b] - t[a])
+        e = g - lin
+        ev_err.append(e[0])
+        lin_sd.append(np.std(np.diff(g) / np.diff(t[a:b])))
+        pct = np.append((t[a:b] - t[a]) / (t[b] - t[a]) * 100, 100.0)
+        e_end = np.append(e, e[-1])
+        mid.append(np.interp(50.0, pct, e_end))
+    return {"strides": len(ev_err), "rmse": math.sqrt(np.mean(np.square(ev_err))),
+            "lin": float(np.mean(lin_sd)), "mid": float(np.mean(mid))}
+
+
+@pytest.fixture(scope="module")
+def metrics(dlog):
+    from gaitsync.tools.metrics import log_metrics
+    return log_metrics(dlog)
+
+
+def test_yan_figures_match_independent_computation(dlog, metrics):
+    checked = 0
+    for j in range(dlog.n_joints):
+        rec = _step_all(dlog, j)
+        jm = metrics["joints"][dlog.joint_names[j]]["phase"]
+        for label, phase in (("oscillator", dlog.joint(j, "phase_rad")), ("lenzi", rec["lenzi"])):
+            ind = _independent(dlog, j, phase, rec)
+            if ind["strides"] == 0:
+                continue
+            g = jm[label]["all"]
+            assert g["strides"] == ind["strides"]
+            assert g["rmse_events_rad"] == pytest.approx(ind["rmse"], rel=1e-9, abs=1e-12)
+            assert g["linearity_sd_rad_s_mean"] == pytest.approx(ind["lin"], rel=1e-9)
+            assert g["profile_mean_rad"][50] == pytest.approx(ind["mid"], rel=1e-9, abs=1e-12)
+            checked += 1
+    assert checked >= 2, "no joint had a complete converged stride"
+    assert "no truth log" in metrics["reference"]
+
+
+def test_oscillator_phase_is_smoother_than_the_baselines(metrics):
+    # Yan 2017 Table 1: the AO phase is continuous at stride transitions, Lenzi resets
+    for jr in metrics["joints"].values():
+        osc, lz = jr["phase"]["oscillator"].get("all"), jr["phase"]["lenzi"].get("all")
+        if osc and lz:
+            assert abs(osc["jump_max_rad"]) < 0.02
+            assert abs(osc["jump_max_rad"]) < abs(lz["jump_max_rad"])
+
+
+def test_truth_metrics_and_derivatives(dlog, truth):
+    from gaitsync.tools.metrics import align_truth, log_metrics
+    m = log_metrics(dlog, truth)
+    assert m["reference"].startswith("truth")
+    for j in range(dlog.n_joints):
+        jr = m["joints"][dlog.joint_names[j]]
+        # the encoder angle matches a truth joint to within its quantisation + noise
+        assert jr["truth_angle_rms_rad"] < 0.01
+        al = align_truth(dlog, truth, j)
+        # independent: truth velocity by np.interp at the found lag, RMSE over converged ticks
+        tt = truth.tick.astype(float)
+        x = dlog.ticks["tick"].astype(float) - jr["truth_lag_ticks"]
+        inside = (x >= tt[0]) & (x <= tt[-1])
+        vel = np.interp(x, tt, truth.joints[f"{jr['truth_joint']}_{'lr'[j]}_rad_s"])
+        mask = dlog.joint(j, "converged").astype(bool) & inside
+        est = dlog.joint(j, "dtheta_hat_rad_s")
+        mask &= np.isfinite(est)
+        rmse = math.sqrt(np.mean((est[mask] - vel[mask]) ** 2))
+        assert jr["derivatives"]["velocity_rmse_rad_s"]["estimator"] == pytest.approx(rmse, rel=1e-9)
+        assert al["lag"] == jr["truth_lag_ticks"]
+        # the velocity estimate tracks the truth (well under its RMS)
+        d = jr["derivatives"]["velocity_rmse_rad_s"]
+        assert d["estimator"] < 0.5 * d["truth_rms"]
+
+
+def test_speed_split_when_truth_knows_the_speed(dlog, truth):
+    from gaitsync.tools.metrics import log_metrics
+    m = log_metrics(dlog, truth)
+    splits = set()
+    for jr in m["joints"].values():
+        splits |= set(jr["phase"]["oscillator"])
+    assert "all" in splits and splits & {"constant", "transition"}
