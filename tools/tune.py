@@ -335,8 +335,9 @@ def _eval(job: tuple[dict[str, Any], list[int]]) -> float:
 
 
 class Progress:
-    def __init__(self, total: int, label: str, stream=sys.stderr):
-        self.total, self.label, self.n, self.stream = total, label, 0, stream
+    def __init__(self, total: int, label: str, stream=None):
+        self.total, self.label, self.n = total, label, 0
+        self.stream = stream if stream is not None else sys.stderr
         self.best = math.inf
         self.t0 = time.monotonic()
 
