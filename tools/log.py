@@ -97,12 +97,23 @@ def info_text(dlog) -> str:
         lines.append(f"  ... {len(starts) - 60} more state changes")
     faults = [e for e in dlog.events if e.get("kind") in ("fault", "cleared", "command", "refused")]
     t0 = int(tk["t_sched_ns"][0])
-    lines.append(f"faults and commands: {len(faults)}")
-    for e in faults[:100]:
-        te = (int(e.get("t_ns") or t0) - t0) * 1e-9
-        joint = "" if e.get("joint", -1) in (-1, None) else f" joint {e['joint']}"
-        lines.append(f"  {te:9.3f} s  {e.get('kind')}: {e.get('fault')}{joint}, reaction "
-                     f"{e.get('reaction')}, value {e.get('value')}")
+
+    def rel(e: dict) -> float:
+        return (int(e.get("t_ns") or t0) - t0) * 1e-9
+
+    lines.append(f"faults and commands: {len(faults)} events")
+    groups: dict[tuple, list[dict]] = {}
+    for e in faults:
+        groups.setdefault((e.get("kind"), e.get("fault"), e.get("joint"), e.get("reaction")),
+                          []).append(e)
+    for (kind, what, joint, reaction), es in sorted(groups.items(), key=lambda kv: rel(kv[1][0])):
+        js = "" if joint in (-1, None) else f" joint {joint}"
+        if len(es) == 1:
+            lines.append(f"  {rel(es[0]):9.3f} s  {kind}: {what}{js}, reaction {reaction}, "
+                         f"value {es[0].get('value')}")
+        else:
+            lines.append(f"  {rel(es[0]):9.3f} s  {kind}: {what}{js}, reaction {reaction}: "
+                         f"{len(es)} times, last at {rel(es[-1]):.3f} s")
     latched = int(np.bitwise_or.reduce(tk["faults_latched"])) if len(tk) else 0
     if latched:
         lines.append(f"  faults latched during the run: {', '.join(ls.fault_names(latched))}")

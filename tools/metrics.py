@@ -41,6 +41,7 @@ __all__ = ["wrap_pi", "phase_figures", "align_truth", "log_metrics", "format_met
 
 TWO_PI = 2.0 * math.pi
 SPEED_RANGE_MPS = 0.01
+ALIGN_OK_RAD = 0.01   # measured vs true angle RMS above this: the truth mapping is doubtful
 N_BINS = 101
 
 
@@ -123,50 +124,112 @@ def phase_figures(t: np.ndarray, phase: np.ndarray, events: np.ndarray, valid: n
     return out
 
 
+def _sync_offsets(dlog: Any, truth: Any) -> np.ndarray | None:
+    """Per truth record, daemon tick - emulator tick modulo the unknown multiple of 240,
+    from the SYNC counters: the emulator ticks once per SYNC (counter 1..240) and logs it
+    in ``sync``; the daemon sends counter (tick mod 240) + 1 at tick ``tick``. None when
+    either side does not follow that."""
+    sync = truth.joints.get("sync")
+    tk = dlog.ticks["tick"].astype(np.int64)
+    if sync is None or not np.isfinite(sync).all() or not len(tk):
+        return None
+    if not np.array_equal(dlog.ticks["sync_counter"].astype(np.int64), tk % 240 + 1):
+        return None
+    r = np.mod(sync.astype(np.int64) - 1 - truth.tick, 240).astype(np.float64)
+    # unwrap with period 240: lost SYNCs move the offset by a few ticks at a time
+    return np.round(np.unwrap(r * (TWO_PI / 240.0)) * (240.0 / TWO_PI))
+
+
 def align_truth(dlog: Any, truth: Any, j: int, max_lag: int = 2000) -> dict[str, Any]:
-    """Find the truth joint the encoder of joint j measures and the tick lag between the
-    daemon's ``tick`` and the emulator's tick (measured angle at daemon tick d is the truth
-    sample of emulator tick d - lag). Returns the truth columns resampled on the log's
-    ticks, the lag, the joint name and the RMS angle mismatch."""
+    """Map the truth log onto the daemon's ticks for joint j and find the truth joint its
+    encoder measures. The daemon uses at tick D the sample answered to the SYNC it sent at
+    D - 1. With SYNC counters on both sides (the emulator's ``sync``), each emulator tick
+    is placed at the daemon tick that sent its SYNC (+1), which follows lost SYNCs; the
+    unknown multiple of 240 ticks and the joint are chosen by the smallest RMS between the
+    measured and the true angle. Without them, one constant lag in [-max_lag, max_lag] is
+    searched the same way. Returns the truth columns resampled on the log's ticks, the
+    placement ``xp`` of every truth record in daemon ticks, the median lag, the joint name,
+    the RMS angle mismatch and the method."""
     meas = dlog.joint(j, "meas_angle_rad")
-    dt_tick = dlog.ticks["tick"].astype(np.float64)
+    dtk = dlog.ticks["tick"].astype(np.float64)
     leg = "l" if j == 0 else "r"
     ok = np.flatnonzero(np.isfinite(meas))
     if len(ok) < 100:
         raise ValueError(f"joint {j}: too few valid encoder samples to align with the truth")
-    sub = ok[len(ok) // 4: len(ok) // 4 + 3000]
-    tt = truth.tick.astype(np.float64)
-    best = (math.inf, 0, "")
-    for name in ("hip", "knee", "ankle"):
-        col = truth.joints.get(f"{name}_{leg}_rad")
-        if col is None:
-            continue
-        for lag in range(-max_lag, max_lag + 1):
-            x = dt_tick[sub] - lag
-            if x[0] < tt[0] or x[-1] > tt[-1]:
-                continue
-            r = float(np.mean((np.interp(x, tt, col) - meas[sub]) ** 2))
-            if r < best[0]:
-                best = (r, lag, name)
-    if not best[2]:
+    sub = ok[:: max(1, len(ok) // 4000)]
+    te = truth.tick.astype(np.float64)
+    offs = _sync_offsets(dlog, truth)
+    names = [n for n in ("hip", "knee", "ankle") if f"{n}_{leg}_rad" in truth.joints]
+
+    def rms(xp: np.ndarray, col: np.ndarray, a: int = 0, b: int | None = None) -> float:
+        seg = xp[a:b]
+        x = dtk[sub]
+        m = (x >= seg[0]) & (x <= seg[-1])
+        if m.sum() < min(20, len(sub)):
+            return math.inf
+        return float(np.mean((np.interp(x[m], seg, col[a:b]) - meas[sub][m]) ** 2))
+
+    if offs is not None:
+        method = "sync counter"
+        # a stall longer than the emulator's SYNC gap handling breaks the offset sequence:
+        # each piece gets its own multiple of 240, chosen by the angle match
+        cuts = np.concatenate([[0], np.flatnonzero(np.abs(np.diff(offs)) > 10) + 1, [len(te)]])
+        ms = list(range(-max_lag // 240 - 1, max_lag // 240 + 2))
+        longest = int(np.argmax(np.diff(cuts)))
+        la, lb = int(cuts[longest]), int(cuts[longest + 1])
+        best = (math.inf, 0, "")
+        for name in names:
+            col = truth.joints[f"{name}_{leg}_rad"]
+            for m in ms:
+                r = rms(te + offs + 1 + 240 * m, col, la, lb)
+                if r < best[0]:
+                    best = (r, m, name)
+        name = best[2]
+        col = truth.joints.get(f"{name}_{leg}_rad") if name else None
+        xp = te + offs + 1
+        if col is not None:
+            for a, b in zip(cuts[:-1], cuts[1:]):
+                a, b = int(a), int(b)
+                if b - a < 2:
+                    continue
+                rs = [rms(xp + 240 * m, col, a, b) for m in ms]
+                xp[a:b] += 240 * ms[int(np.argmin(rs))]
+            # keep the placement increasing (pieces that could not be placed are dropped)
+            keep = np.concatenate([[True], np.diff(np.maximum.accumulate(xp)) > 0])
+            keep &= xp >= np.maximum.accumulate(xp)
+            te, xp = te[keep], xp[keep]
+            sel = keep
+        best = (rms(xp, col[sel]) if col is not None else math.inf, xp, name)
+    else:
+        method = "constant lag"
+        sel = slice(None)
+        best = (math.inf, None, "")
+        for name in names:
+            col = truth.joints[f"{name}_{leg}_rad"]
+            for lag in range(-max_lag, max_lag + 1):
+                r = rms(te + lag, col)
+                if r < best[0]:
+                    best = (r, te + lag, name)
+    if best[1] is None or not best[2] or not math.isfinite(best[0]):
         raise ValueError(f"joint {j}: truth log does not overlap the daemon log")
-    _, lag, name = best
-    x = dt_tick - lag
-    inside = (x >= tt[0]) & (x <= tt[-1])
+    _, xp, name = best
+    tcols = {k: v[sel] for k, v in truth.joints.items()}
+    pcols = {k: v[sel] for k, v in truth.phase.items()}
+    inside = (dtk >= xp[0]) & (dtk <= xp[-1])
     cols = {}
     for suf in ("rad", "rad_s", "rad_s2"):
-        c = truth.joints.get(f"{name}_{leg}_{suf}")
+        c = tcols.get(f"{name}_{leg}_{suf}")
         if c is not None:
-            cols[suf] = np.where(inside, np.interp(x, tt, c), np.nan)
-    ph = truth.phase.get(f"phase_{leg}_rad")
+            cols[suf] = np.where(inside, np.interp(dtk, xp, c), np.nan)
+    ph = pcols.get(f"phase_{leg}_rad")
     if ph is not None:
         # phase: interpolate the unwrapped phase, wrap back
-        cols["phase"] = np.where(inside, np.mod(np.interp(x, tt, np.unwrap(ph)), TWO_PI), np.nan)
-    sp = truth.phase.get("speed_mps")
+        cols["phase"] = np.where(inside, np.mod(np.interp(dtk, xp, np.unwrap(ph)), TWO_PI), np.nan)
+    sp = pcols.get("speed_mps")
     if sp is not None:
-        cols["speed"] = np.where(inside, np.interp(x, tt, sp), np.nan)
-    return {"lag": lag, "joint": name, "rms_rad": math.sqrt(best[0]), "cols": cols,
-            "inside": inside}
+        cols["speed"] = np.where(inside, np.interp(dtk, xp, sp), np.nan)
+    return {"lag": int(np.median(xp - te)), "joint": name, "records": sel, "rms_rad": math.sqrt(best[0]),
+            "cols": cols, "inside": inside, "xp": xp, "method": method}
 
 
 def _replay_baselines(dlog: Any, params: Any) -> list[dict[str, np.ndarray]]:
@@ -220,6 +283,8 @@ def log_metrics(dlog: Any, truth: Any = None, params: Any = None,
             jr["truth_joint"] = al["joint"]
             jr["truth_lag_ticks"] = al["lag"]
             jr["truth_angle_rms_rad"] = al["rms_rad"]
+            jr["truth_alignment"] = al["method"]
+            jr["truth_alignment_ok"] = bool(al["rms_rad"] < ALIGN_OK_RAD)
             cols = al["cols"]
             valid = conv & al["inside"]
             if "phase" in cols and valid.any():
@@ -280,11 +345,16 @@ def format_metrics(m: dict[str, Any]) -> str:
     for name, jr in m["joints"].items():
         head = f"joint {name}: {jr['events']} events, converged {100 * jr['converged_fraction']:.0f} %"
         if "truth_joint" in jr:
-            head += (f"; truth {jr['truth_joint']} (lag {jr['truth_lag_ticks']} ticks, angle rms "
+            head += (f"; truth {jr['truth_joint']} ({jr['truth_alignment']}, lag "
+                     f"{jr['truth_lag_ticks']} ticks, angle rms "
                      f"{jr['truth_angle_rms_rad']:.2g} rad)")
         if "truth_phase_offset_rad" in jr:
             head += f"; event offset to truth {jr['truth_phase_offset_rad']:.3f} rad removed"
         lines.append(head)
+        if jr.get("truth_alignment_ok") is False:
+            lines.append(f"  WARNING: the truth does not line up with the measured angle (RMS "
+                         f"{jr['truth_angle_rms_rad']:.3f} rad > {ALIGN_OK_RAD} rad; the emulator "
+                         "probably lost SYNCs or answered late): truth figures are unreliable")
         lines.append(f"  {'method':<11}{'split':<12}{'strides':>8}{'RMSE@ev':>10}{'max|prof|':>11}"
                      f"{'jump':>9}{'lin SD':>9}   [rad, rad/s]")
         for label, groups in jr["phase"].items():

@@ -112,10 +112,11 @@ def test_truth_metrics_and_derivatives(dlog, truth):
         assert jr["truth_angle_rms_rad"] < 0.01
         al = align_truth(dlog, truth, j)
         # independent: truth velocity by np.interp at the found lag, RMSE over converged ticks
-        tt = truth.tick.astype(float)
-        x = dlog.ticks["tick"].astype(float) - jr["truth_lag_ticks"]
-        inside = (x >= tt[0]) & (x <= tt[-1])
-        vel = np.interp(x, tt, truth.joints[f"{jr['truth_joint']}_{'lr'[j]}_rad_s"])
+        xp = al["xp"]             # where each truth record sits in daemon ticks
+        assert np.all(np.diff(xp) > 0)
+        x = dlog.ticks["tick"].astype(float)
+        inside = (x >= xp[0]) & (x <= xp[-1])
+        vel = np.interp(x, xp, truth.joints[f"{jr['truth_joint']}_{'lr'[j]}_rad_s"])
         mask = dlog.joint(j, "converged").astype(bool) & inside
         est = dlog.joint(j, "dtheta_hat_rad_s")
         mask &= np.isfinite(est)
