@@ -47,6 +47,7 @@ import random
 
 import numpy as np
 
+from .config import SCHEMA
 from .profiles import SpeedProfile
 
 __all__ = ["Wearer", "WINTER_FOURIER", "WINTER_KEYPOINTS", "JOINTS", "LEGS",
@@ -85,6 +86,8 @@ WINTER_TOE_OFF = 0.60
 ACTIVATION_TIME_S = 0.8
 V_GAIT_MIN = 0.3  # m/s: slowest speed whose pattern is walked (while stopping/starting)
 TABLE_N = 4096
+_JOINT_KEYS = tuple(f"{joint}_{leg}_{suf}" for leg in LEGS for joint in JOINTS
+                    for suf in ("rad", "rad_s", "rad_s2"))
 
 
 def stride_frequency(v: float) -> float:
@@ -148,8 +151,7 @@ class Wearer:
         self.amp_cv = cfg["amplitude_cv"]
         self.event = cfg["phase_event"]
         self.actuated = actuated_joint
-        jc = joint_cfg or {"inertia_kgm2": 0.1, "stiffness_nm_per_rad": 150.0,
-                           "damping_nms_per_rad": 3.0}
+        jc = joint_cfg or {k: v[1] for k, v in SCHEMA["emulator.joint"].items()}
         self.J, self.K, self.B = (jc["inertia_kgm2"], jc["stiffness_nm_per_rad"],
                                   jc["damping_nms_per_rad"])
         self.t = 0.0
@@ -307,13 +309,9 @@ class Wearer:
 
     # -- truth records -------------------------------------------------------
     def truth_joints(self) -> dict:
-        out = {}
-        for leg, name in enumerate(LEGS):
-            for j, joint in enumerate(JOINTS):
-                out[f"{joint}_{name}_rad"] = self.q[leg][j]
-                out[f"{joint}_{name}_rad_s"] = self.qd[leg][j]
-                out[f"{joint}_{name}_rad_s2"] = self.qdd[leg][j]
-        return out
+        q, qd, qdd = self.q, self.qd, self.qdd
+        return dict(zip(_JOINT_KEYS, [v for leg in (0, 1) for j in (0, 1, 2)
+                                      for v in (q[leg][j], qd[leg][j], qdd[leg][j])]))
 
     def truth_phase(self) -> dict:
         return {
@@ -322,6 +320,7 @@ class Wearer:
             "freq_hz": self.pd, "speed_mps": self.speed, "walking": self.act_lin > 0.0,
             "stance_fraction": self.stance,
             "grf_l_n": self.grf[0], "grf_r_n": self.grf[1],
-            "cop_l_mm": self.cop[0], "cop_r_mm": self.cop[1],
+            "cop_l_mm": None if self.cop[0] != self.cop[0] else self.cop[0],
+            "cop_r_mm": None if self.cop[1] != self.cop[1] else self.cop[1],
             "contact_l": self.contact[0], "contact_r": self.contact[1],
         }

@@ -2,10 +2,15 @@
 from __future__ import annotations
 
 import pytest
-
-from gaitsync.devices.config import ConfigError, DEFAULT_NODES, load_config, validate_config
-from gaitsync.devices.faults import (FAULT_TYPES, FaultError, list_scenarios, load_scenario,
-                                     parse_command, scenario_from_doc)
+from gaitsync.devices.config import DEFAULT_NODES, ConfigError, load_config, validate_config
+from gaitsync.devices.faults import (
+    FAULT_TYPES,
+    FaultError,
+    list_scenarios,
+    load_scenario,
+    parse_command,
+    scenario_from_doc,
+)
 
 
 def test_defaults():
@@ -17,8 +22,8 @@ def test_defaults():
 
 @pytest.mark.parametrize("doc, words", [
     ({"nodes": {"enc_x": 3}}, "nodes.enc_x: unknown node"),
-    ({"nodes": {"enc_l": 200}}, "nodes.enc_l: node id must be an integer 1..127"),
-    ({"nodes": {"enc_l": 0x12}}, "nodes.enc_r: node id 0x12 already used by nodes.enc_l"),
+    ({"nodes": {"enc_l": 200}}, "nodes: node id enc_l = 200: must be an integer 1..127"),
+    ({"nodes": {"enc_l": 0x12}}, "nodes: node id enc_r = 0x12 is the same as enc_l"),
     ({"emulator": {"tick": 1}}, "emulator.tick: unknown key"),
     ({"emulator": {"wearer": {"speed": 1}}}, "emulator.wearer.speed: unknown key"),
     ({"emulator": {"wearer": {"profile": "jog"}}}, "emulator.wearer.profile: 'jog' is not"),
@@ -87,3 +92,18 @@ def test_live_commands():
                        ("clear enc_q", "unknown node")):
         with pytest.raises(FaultError, match=words):
             parse_command(bad, 0.0)
+
+
+def test_example_file_lists_every_key_with_its_default():
+    import pathlib
+    import tomllib
+
+    from gaitsync.devices.config import SCHEMA
+    p = pathlib.Path(__file__).resolve().parents[2] / "config" / "emulator.toml"
+    doc = tomllib.loads(p.read_text())
+    assert load_config(p) == validate_config({})
+    for section, keys in SCHEMA.items():
+        table = doc
+        for part in section.split("."):
+            table = table[part]
+        assert set(keys) <= set(table), section
