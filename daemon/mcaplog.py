@@ -21,6 +21,7 @@ import json
 import math
 import os
 import pathlib
+import struct
 import time
 from dataclasses import dataclass, field
 from typing import Any, Iterator
@@ -226,7 +227,7 @@ def read_messages(path: str | os.PathLike, topics: set[str] | None = None,
                     else:
                         yield ch.topic, rec.log_time, rec.data
             res.complete = True
-        except (McapError, EOFError, ValueError, OSError) as exc:
+        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:
             # StreamReader raises on a record cut short: the file was not finished.
             res.warning = (f"{path}: log is truncated (no footer; crashed or still being "
                            f"written): read up to the last whole chunk ({type(exc).__name__})")

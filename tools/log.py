@@ -243,17 +243,20 @@ def _cmd_replay(args) -> int:
     print(f"metric change ({before['reference']}):")
     for name, jb in before["joints"].items():
         ja = after["joints"][name]
+        print(f"  {name} {'converged fraction':<24} {jb['converged_fraction']:9.3f} -> "
+              f"{ja['converged_fraction']:9.3f}; events {jb['events']} -> {ja['events']}")
         gb, ga = jb["phase"]["oscillator"].get("all"), ja["phase"]["oscillator"].get("all")
         if gb is None or ga is None:
-            print(f"  {name}: no complete converged stride in one of the runs")
+            print(f"  {name}: no complete converged stride "
+                  f"{'before' if gb is None else ''}{' and ' if gb is None and ga is None else ''}"
+                  f"{'after' if ga is None else ''}: no phase figures to compare")
             continue
         for key, label in (("rmse_events_rad", "RMSE at events [rad]"),
                            ("profile_max_abs_rad", "max |mean error| [rad]"),
                            ("jump_max_rad", "largest jump [rad]"),
                            ("linearity_sd_rad_s_mean", "linearity SD [rad/s]")):
             print(f"  {name} {label:<24} {gb[key]:9.4f} -> {ga[key]:9.4f}")
-        print(f"  {name} {'converged fraction':<24} {jb['converged_fraction']:9.3f} -> "
-              f"{ja['converged_fraction']:9.3f}; strides {gb['strides']} -> {ga['strides']}")
+        print(f"  {name} {'strides':<24} {gb['strides']:9d} -> {ga['strides']:9d}")
     return 0
 
 

@@ -195,7 +195,10 @@ def open_log(path: str | pathlib.Path, *, frames: bool = False, topics: set[str]
         if len(ticks) and len(jt):
             last = ticks["tick"][-1]
             jt = jt[jt["tick"] > last]
-            ticks = np.concatenate([ticks, jt.astype(ticks.dtype)])
+            both = np.zeros(len(ticks) + len(jt), dtype=ticks.dtype)  # (concatenate would
+            both[:len(ticks)] = ticks                                  # repack the padding)
+            both[len(ticks):] = jt
+            ticks = both
         else:
             ticks = jt
             source = ls.TOPIC_TICK
@@ -237,28 +240,36 @@ def _columns(msgs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     return out
 
 
+TRUTH_TICK = "/truth/tick"
+TRUTH_LEGACY = ("/truth/joints", "/truth/phase")
+
+
 def open_truth(path: str | pathlib.Path) -> TruthLog:
-    """Read an emulator truth log (``/truth/joints``, ``/truth/phase``, ``/truth/faults``)."""
+    """Read an emulator truth log: ``/truth/tick`` (one flat record per truth tick: joints,
+    phase, speed, actuation; devices/emulator.py) or the older split ``/truth/joints`` +
+    ``/truth/phase``; plus ``/truth/faults``."""
     from gaitsync.mcaplog import NotMcapError, ReadResult, read_messages
     path = pathlib.Path(path)
     _check_file(path)
     res = ReadResult()
-    joints, phase, faults = [], [], []
+    recs: dict[str, list[dict[str, Any]]] = {TRUTH_TICK: [], **{t: [] for t in TRUTH_LEGACY}}
+    faults = []
     try:
-        for topic, _t, m in read_messages(path, {"/truth/joints", "/truth/phase",
-                                                 "/truth/faults"}, res):
-            if topic == "/truth/joints":
-                joints.append(m)
-            elif topic == "/truth/phase":
-                phase.append(m)
-            else:
+        for topic, _t, m in read_messages(path, {TRUTH_TICK, *TRUTH_LEGACY, "/truth/faults"},
+                                          res):
+            if topic == "/truth/faults":
                 faults.append(m)
+            else:
+                recs[topic].append(m)
     except NotMcapError:
         raise LogError(f"{path}: not an MCAP file (bad magic)") from None
-    if not joints or not phase:
-        raise LogError(f"{path}: not an emulator truth log: needs /truth/joints and "
-                       f"/truth/phase (channels: {', '.join(sorted(res.topics)) or 'none'})")
-    n = min(len(joints), len(phase))
-    jc, pc = _columns(joints[:n]), _columns(phase[:n])
+    if recs[TRUTH_TICK]:
+        jc = pc = _columns(recs[TRUTH_TICK])
+    elif all(recs[t] for t in TRUTH_LEGACY):
+        n = min(len(recs[t]) for t in TRUTH_LEGACY)
+        jc, pc = (_columns(recs[t][:n]) for t in TRUTH_LEGACY)
+    else:
+        raise LogError(f"{path}: not an emulator truth log: needs {TRUTH_TICK} (channels: "
+                       f"{', '.join(sorted(res.topics)) or 'none'})")
     return TruthLog(path=path, tick=jc["tick"].astype(np.int64), t_s=jc["t_s"], joints=jc,
                     phase=pc, faults=faults, metadata=res.metadata, warning=res.warning)

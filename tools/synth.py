@@ -11,8 +11,8 @@ daemon's one-tick pipeline (tick k feeds the sample answered to SYNC k-1) and wr
   ``gaitsync.logschema`` (``register_channels``; ``/tick`` through the daemon's own
   ``tick_message`` on the gs_tick_t bytes, ``/tick/packed``, ``/supervisor/events``,
   ``/can/tx`` SYNC and ``/can/rx`` encoder TPDOs encoded with the DBC);
-- ``truth.mcap``: the emulator's truth topics (``/truth/joints``, ``/truth/phase``) for
-  the same walk (emulator tick n = the n-th SYNC).
+- ``truth.mcap``: the emulator's truth records (``/truth/tick``: hip angles and
+  derivatives, true phase, speed, GRF) for the same walk (emulator tick n = the n-th SYNC).
 
 ``json_ticks=False`` / ``frames=False`` leave out the per-tick JSON and frame channels
 (the one-hour bench log: /tick/packed only). This is a stand-in for ``gaitsync demo``
@@ -235,23 +235,18 @@ def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed:
         with McapLog(tpath, metadata={"emulator": {"seed": str(seed), "tick_s": str(dt),
                                                    "scenario": "synthetic"}},
                      chunk_ms=1e6) as tl:
-            cj = tl.channel("/truth/joints", "gaitsync.TruthJoints", schema)
-            cp = tl.channel("/truth/phase", "gaitsync.TruthPhase", schema)
+            ct = tl.channel("/truth/tick", "gaitsync.TruthTick", schema)
             for i in range(0, n, truth_every):
-                base = {"t_s": i * dt, "tick": i, "sync": int(i % 240) + 1}
-                j = dict(base)
+                rec = {"t_s": i * dt, "tick": i, "sync": int(i % 240) + 1}
                 for leg in ("l", "r"):
                     for suf in ("rad", "rad_s", "rad_s2"):
-                        j[f"hip_{leg}_{suf}"] = float(w[f"hip_{leg}_{suf}"][i])
-                tl.write(cj, t0 + i * 1_000_000, j)
-                ph = dict(base)
-                ph.update({"phase_l_rad": float(w["phase_l_rad"][i]),
-                           "phase_r_rad": float(w["phase_r_rad"][i]),
-                           "stride_l": int(w["stride_l"][i]), "stride_r": int(w["stride_r"][i]),
-                           "freq_hz": float(w["freq_hz"][i]),
-                           "speed_mps": float(w["speed_mps"][i]), "walking": True,
-                           "grf_l_n": float(w["grf_l_n"][i]), "grf_r_n": float(w["grf_r_n"][i])})
-                tl.write(cp, t0 + i * 1_000_000, ph)
+                        rec[f"hip_{leg}_{suf}"] = float(w[f"hip_{leg}_{suf}"][i])
+                    rec[f"phase_{leg}_rad"] = float(w[f"phase_{leg}_rad"][i])
+                    rec[f"stride_{leg}"] = int(w[f"stride_{leg}"][i])
+                    rec[f"grf_{leg}_n"] = float(w[f"grf_{leg}_n"][i])
+                rec.update({"freq_hz": float(w["freq_hz"][i]),
+                            "speed_mps": float(w["speed_mps"][i]), "walking": True})
+                tl.write(ct, t0 + i * 1_000_000, rec)
         paths["truth"] = tpath
     return paths
 

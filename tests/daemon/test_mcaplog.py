@@ -97,3 +97,21 @@ def test_all_counts_include_filtered_topics(tmp_path):
     assert len(got) == 3
     assert res.counts == {"/b": 3}
     assert res.all_counts == {"/a": 5, "/b": 3}
+
+
+def test_truncated_anywhere_reads_a_prefix_with_a_warning(tmp_path):
+    path = tmp_path / "t.mcap"
+    with McapLog(path, chunk_ms=1e6, compression="none") as log:
+        ch = log.channel("/t", "gs.T", SCHEMA)
+        for i in range(300):
+            log.write(ch, i, {"x": float(i)})
+            if i % 20 == 0:
+                log.flush()
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    for n in range(9, len(data) - 1, max(1, len(data) // 97)):
+        cut.write_bytes(data[:n])
+        res = ReadResult()
+        xs = [m["x"] for _, _, m in read_messages(cut, result=res)]
+        assert xs == [float(i) for i in range(len(xs))]
+        assert not res.complete and "truncated" in res.warning

@@ -2,6 +2,7 @@
 truncated log is read as far as it goes with a warning."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from gaitsync.cli import main
@@ -56,7 +57,12 @@ def test_truncated_log_is_read_with_a_warning(run_logs, dlog, tmp_path, capsys):
     # what was read is the log's beginning, unchanged
     n = len(part.ticks)
     assert (part.ticks["tick"] == dlog.ticks["tick"][:n]).all()
-    assert part.ticks.tobytes() == dlog.ticks[:n].tobytes()
+    assert part.ticks.dtype == dlog.ticks.dtype
+    for name in dlog.ticks.dtype.names:      # bit for bit, NaN included
+        a, b = part.ticks[name], dlog.ticks[name][:n]
+        if a.dtype.kind == "f":
+            a, b = a.view(np.uint64), np.ascontiguousarray(b).view(np.uint64)
+        assert np.array_equal(a, b), name
     # and still replays bit-exact as far as it goes
     assert main(["log", "replay", str(cut), "--check"]) == 0
 

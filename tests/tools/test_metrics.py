@@ -123,9 +123,9 @@ def test_truth_metrics_and_derivatives(dlog, truth):
         rmse = math.sqrt(np.mean((est[mask] - vel[mask]) ** 2))
         assert jr["derivatives"]["velocity_rmse_rad_s"]["estimator"] == pytest.approx(rmse, rel=1e-9)
         assert al["lag"] == jr["truth_lag_ticks"]
-        # the velocity estimate tracks the truth (well under its RMS)
+        # the mapping is right: the Kalman baseline on the measured angle tracks the truth
         d = jr["derivatives"]["velocity_rmse_rad_s"]
-        assert d["estimator"] < 0.5 * d["truth_rms"]
+        assert d["kalman"] < 0.2 * d["truth_rms"]
 
 
 def test_speed_split_when_truth_knows_the_speed(dlog, truth):

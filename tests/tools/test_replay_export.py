@@ -40,7 +40,7 @@ def test_replay_with_params_writes_new_log_and_metric_change(run_logs, tmp_path,
     assert main(["log", "replay", str(run_logs["log"]), "--params", str(params),
                  "-o", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "metric change" in text and "RMSE at events" in text
+    assert "metric change" in text and "converged fraction" in text
     assert run_logs["log"].read_bytes() == before
     # the new log replays bit-exact with its own recorded parameters
     assert main(["log", "replay", str(out), "--check"]) == 0
