@@ -146,12 +146,13 @@ def _cmd_metrics(args) -> int:
     truth = _truth(args.truth)
     t0 = time.perf_counter()
     try:
-        m = log_metrics(dlog, truth, _params(dlog))
+        m = log_metrics(dlog, truth, _params(dlog), require_converged=not args.all_strides)
     except ValueError as exc:
         raise CliError(f"{args.file}: {exc}") from None
     m["seconds"] = time.perf_counter() - t0
     if args.json:
-        print(json.dumps(m, allow_nan=True))
+        from gaitsync.mcaplog import sanitize
+        print(json.dumps(sanitize(m)))             # NaN (no figure) -> null
     else:
         print(format_metrics(m))
     return 0
@@ -272,6 +273,8 @@ def register(subparsers) -> None:
     m.add_argument("file")
     m.add_argument("--truth", help="the emulator's truth MCAP of the same run")
     m.add_argument("--json", action="store_true", help="one JSON object")
+    m.add_argument("--all-strides", action="store_true",
+                   help="score every stride, not only those where the estimator had converged")
     m.set_defaults(func=_cmd_metrics)
     pl = sub.add_parser("plot", help="phase, error profile, derivatives, torque, timing (PNG)")
     pl.add_argument("file")

@@ -228,7 +228,8 @@ def align_truth(dlog: Any, truth: Any, j: int, max_lag: int = 2000) -> dict[str,
     sp = pcols.get("speed_mps")
     if sp is not None:
         cols["speed"] = np.where(inside, np.interp(dtk, xp, sp), np.nan)
-    return {"lag": int(np.median(xp - te)), "joint": name, "records": sel, "rms_rad": math.sqrt(best[0]),
+    return {"lag": int(np.median(xp - te)), "joint": name, "records": sel,
+            "rms_rad": math.sqrt(best[0]),
             "cols": cols, "inside": inside, "xp": xp, "method": method}
 
 
@@ -255,10 +256,12 @@ def _rmse(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
 
 
 def log_metrics(dlog: Any, truth: Any = None, params: Any = None,
-                arrays: dict[str, Any] | None = None) -> dict[str, Any]:
+                arrays: dict[str, Any] | None = None,
+                require_converged: bool = True) -> dict[str, Any]:
     """All figures of one daemon log (optionally with the emulator's truth log).
     ``arrays``: if given, filled per joint name with the replayed baselines (``rep``), the
-    reference phase (``ref``, None without truth), the events and the truth columns."""
+    reference phase (``ref``, None without truth), the events and the truth columns.
+    ``require_converged=False`` scores every stride, converged or not."""
     if params is None:
         params = dlog.estimator_params()
     t = dlog.t_s
@@ -267,14 +270,17 @@ def log_metrics(dlog: Any, truth: Any = None, params: Any = None,
         "file": str(dlog.path), "ticks": int(len(t)), "duration_s": float(t[-1]) if len(t) else 0.0,
         "reference": "truth phase (offset removed)" if truth is not None else
         "Yan 2017 benchmark phase: linear between the estimator's detected events (no truth log)",
+        "strides_scored": "converged only" if require_converged else "all (converged or not)",
         "joints": {},
     }
     for j in range(dlog.n_joints):
         name = dlog.joint_names[j]
         conv = dlog.joint(j, "converged").astype(bool)
+        jr: dict[str, Any] = {"converged_fraction": float(conv.mean())}
+        if not require_converged:
+            conv = np.ones_like(conv)
         phase = dlog.joint(j, "phase_rad")
         r = rep[j]
-        jr: dict[str, Any] = {"converged_fraction": float(conv.mean())}
         ref = None
         classes = None
         cols = {}

@@ -1,6 +1,6 @@
 """One short run shared by all tools tests (session scope).
 
-A real demo run (``gaitsync demo --seconds 20 --out DIR``: daemon + emulator over the
+A real demo run (``gaitsync demo --seconds 30 --out DIR``: daemon + emulator over the
 userspace bus, leaving the daemon's run.mcap and the emulator's truth MCAP) when this build
 has the ``demo`` command; otherwise a synthetic log written through the same log contract
 (``gaitsync.tools.synth``: the emulator's walking curves, the C estimator, logschema's
@@ -15,7 +15,7 @@ import sys
 
 import pytest
 
-DEMO_SECONDS = 20
+DEMO_SECONDS = 30
 
 
 def _demo_available() -> bool:
