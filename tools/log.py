@@ -208,7 +208,7 @@ def _cmd_replay(args) -> int:
     from gaitsync.tools.estim import load_params
     from gaitsync.tools.export import safe_output
     from gaitsync.tools.metrics import log_metrics
-    from gaitsync.tools.replay import check, replay_log
+    from gaitsync.tools.replay import CHECKED, check, replay_log
     src = pathlib.Path(args.file)
     dlog = _open(args.file)
     if args.check or not args.params:
@@ -224,8 +224,7 @@ def _cmd_replay(args) -> int:
                   f"({mm['count']} ticks differ in that field)", file=sys.stderr)
             return 1
         print(f"replay check OK: {n} ticks x {dlog.n_joints} joints bit-exact "
-              f"({', '.join(__import__('gaitsync.tools.replay', fromlist=['CHECKED']).CHECKED)})"
-              f" in {dt:.2f} s, {rate / 1e6:.2f} M ticks/s")
+              f"({', '.join(CHECKED)}) in {dt:.2f} s, {rate / 1e6:.2f} M ticks/s")
         if not args.params:
             return 0
     params, table = load_params(args.params)

@@ -183,8 +183,7 @@ def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed:
         "gaitsync": {"version": "0.1.0", "tick_hz": str(int(tick_hz)), "joints": "left,right"},
         "tick_layout": layout,
         "clock": {"monotonic_ns": str(t0), "realtime_ns": str(time.time_ns())},
-        "names": {"states": __import__("json").dumps(ls.STATE_NAMES),
-                  "faults": __import__("json").dumps(ls.FAULT_NAMES)},
+        "names": {"states": ",".join(ls.STATE_NAMES), "faults": ",".join(ls.FAULT_NAMES)},
     }
     paths: dict[str, pathlib.Path] = {}
     log_path = out_dir / name
