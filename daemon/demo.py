@@ -54,8 +54,7 @@ def write_config(out: pathlib.Path, sock_dir: pathlib.Path, rate_hz: int = 1000,
             "stale_ticks": str(max(1, round(0.05 * rate_hz))), **(overrides or {})}
     for key, value in subs.items():
         text = re.sub(rf"(?m)^{key} = [^#\n]*", f"{key} = {value}  ", text)
-    text += (f"\n[emulator]\ntick_s = {1.0 / rate_hz!r}\ntruth_every = {truth_every}\n"
-             + extra)
+    text += f"\n[emulator]\ntruth_every = {truth_every}\n" + extra   # ticks at loop.rate_hz
     path = out / "gaitsync.toml"
     path.write_text(text)
     return path
@@ -66,8 +65,10 @@ class Processes:
 
     def __init__(self, out: pathlib.Path, scenario: str, seed: int | None = None,
                  rate_hz: int = 1000, extra_config: str = "",
-                 overrides: dict[str, str] | None = None):
+                 overrides: dict[str, str] | None = None,
+                 daemon_env: dict[str, str] | None = None):
         self.out = out
+        self.daemon_env = daemon_env
         self.sock_dir = pathlib.Path(tempfile.mkdtemp(prefix="gsdemo-"))
         self.config = write_config(out, self.sock_dir, rate_hz, extra_config,
                                    overrides=overrides)
@@ -79,10 +80,12 @@ class Processes:
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Any] = {}
 
-    def _start(self, name: str, args: list[str]) -> subprocess.Popen:
+    def _start(self, name: str, args: list[str],
+               env: dict[str, str] | None = None) -> subprocess.Popen:
         log = open(self.out / f"{name}.log", "w")
         self.logs[name] = log
-        p = subprocess.Popen(gaitsync_cmd() + args, stdout=log, stderr=subprocess.STDOUT)
+        p = subprocess.Popen(gaitsync_cmd() + args, stdout=log, stderr=subprocess.STDOUT,
+                             env={**os.environ, **env} if env else None)
         self.procs[name] = p
         return p
 
@@ -109,7 +112,8 @@ class Processes:
         self.start_daemon()
 
     def start_daemon(self, config: pathlib.Path | None = None, name: str = "daemon") -> None:
-        self._start(name, ["run", "--config", str(config or self.config)])
+        self._start(name, ["run", "--config", str(config or self.config)],
+                    env=self.daemon_env if name == "daemon" else None)
         self._wait_for(self.ctl, name)
 
     def ctl_request(self, req: dict[str, Any]) -> dict[str, Any]:
@@ -210,6 +214,7 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
     """Figures from OUT/run.mcap (+ rotated parts) and OUT/truth.mcap."""
     from gaitsync import config as cf
     from gaitsync import logschema as ls
+    from gaitsync.bus.budget import frame_bits
     from gaitsync.mcaplog import ReadResult, read_messages
     runs = sorted(out.glob("run*.mcap"))
     res = ReadResult()
@@ -226,7 +231,7 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
                 events.append(m)
             elif topic in (ls.TOPIC_CAN_RX, ls.TOPIC_CAN_TX):
                 frames["rx" if topic == ls.TOPIC_CAN_RX else "tx"] += 1
-                bits += 47 + 8 * m["len"] + (34 + 8 * m["len"] - 1) // 4
+                bits += frame_bits(m["len"])
         res.metadata.update(r.metadata)
     if not ticks:
         raise RuntimeError(f"{out}: no ticks logged")
@@ -251,7 +256,7 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
     strides = {"l": set(), "r": set()}
     tpath = out / "truth.mcap"
     if tpath.exists():
-        for topic, t_ns, m in read_messages(tpath, {"/truth/phase"}):
+        for topic, t_ns, m in read_messages(tpath, {"/truth/tick"}):
             truth.setdefault(m["sync"], []).append((t_ns, m))
             strides["l"].add(m.get("stride_l"))
             strides["r"].add(m.get("stride_r"))

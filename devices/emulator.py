@@ -1,6 +1,6 @@
 """The emulated orthosis on a CAN bus: wearer + pneumatics + 7 nodes + fault injection.
 
-Time: one emulator tick of ``emulator.tick_s`` per SYNC received (the controller is
+Time: one emulator tick of 1 / ``loop.rate_hz`` per SYNC received (the controller is
 the clock; deterministic for a seed: the model sees only the SYNC sequence and the
 RPDOs in between). A jump of the SYNC counter by n (lost SYNCs, n <= 10) advances n
 ticks. With ``free_run`` the emulator ticks itself on the wall clock and sends no
@@ -44,9 +44,11 @@ that caused the tick (0 in free run). Topics:
   "emcy" with ``code``/``register``/``detail``, "watchdog" with ``action`` "vent" /
   "re-enabled" and ``cause``), ``node``, ``t_s``, ``tick``.
 Metadata ``emulator``: seed, scenario, profile, tick_s, config JSON.
+``gaitsync.devices.truth.read_truth(path)`` reads it all into NumPy arrays.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import random
@@ -124,7 +126,7 @@ class Emulator:
         self.free_run = free_run
         emu = cfg["emulator"]
         self.seed = emu["seed"] if seed is None else seed
-        self.tick_s = emu["tick_s"]
+        self.tick_s = cfg["tick_s"]
         self.truth_every = emu["truth_every"]
         if isinstance(scenario, str):
             scenario = load_scenario(scenario)
@@ -144,7 +146,7 @@ class Emulator:
         ids = cfg["nodes"]
         fids = protocol_ids(ids)
         assert fids["_sync"] == {"sync": fr.SYNC_ID, "nmt": fr.NMT_ID}
-        hb = cfg["emulator.heartbeat"]["period_s"]
+        hb = cfg["heartbeat_s"]
         autostart = emu["autostart"] or free_run
         rng = random.Random(self.seed ^ 0x5EED)
         common = dict(outbox=self.outbox, events=self.events, rng=rng, hb_period_s=hb,
@@ -166,7 +168,9 @@ class Emulator:
         self.by_node_id = {n.node_id: n for n in self.nodes.values()}
         self.rpdo_to_valve = {v.rpdo: v for v in self.valves}
         self.ctrl_hb_id = fids["controller"]["hb"]
-        self.schedule = FaultSchedule(list(scenario.faults) if scenario else [])
+        # copies: the schedule numbers and ends them, a Scenario may serve several runs
+        self.schedule = FaultSchedule([dataclasses.replace(f) for f in scenario.faults]
+                                      if scenario else [])
         self.tick_count = 0
         self.t = 0.0
         self.last_sync: int | None = None
@@ -414,6 +418,8 @@ class Emulator:
     def run(self, *, duration_s: float | None = None, max_ticks: int | None = None,
             stop=None, poll_s: float = 0.002) -> dict[str, Any]:
         """Serve the bus until ``stop`` is set, ``duration_s`` (wall) or ``max_ticks``."""
+        import gc
+        gc.freeze()  # start-up objects out of the collector's way (fewer latency spikes)
         bus, clock = self.bus, self.clock
         t_end = clock() + duration_s if duration_s is not None else math.inf
         next_tick = clock() + self.tick_s

@@ -26,21 +26,6 @@ needs_af_can = pytest.mark.skipif(
 )
 
 
-def ensure_debian(*specs: str) -> None:
-    """Install COMMAND:PACKAGE pairs through tests/deps/ensure-debian.sh when missing;
-    skip the test (with the script's reason) only when they cannot be had here."""
-    import pathlib
-    import shutil
-    import subprocess
-    if all(shutil.which(s.split(":", 1)[0]) for s in specs):
-        return
-    script = pathlib.Path(__file__).resolve().parent / "deps" / "ensure-debian.sh"
-    r = subprocess.run([str(script), *specs], capture_output=True, text=True)
-    if r.returncode == 3:
-        pytest.skip(r.stderr.strip().splitlines()[-1])
-    assert r.returncode == 0, r.stderr
-
-
 # --- SocketCAN in a QEMU VM, and natively -------------------------------------------
 _ROOT = pathlib.Path(__file__).resolve().parent.parent
 CAN_VM_PREPARE = _ROOT / "tests" / "vm" / "prepare-can-vm.sh"
@@ -54,9 +39,11 @@ def can_vm_or_skip() -> pathlib.Path:
     script's exit status 3, with its reason); any other failure fails the test.
     The first preparation downloads the kernel package (~70 MB, ~15 s here).
     """
+    if os.environ.get("GS_IN_CAN_VM"):
+        pytest.skip("already inside the CAN VM (run-can-vm.sh --host-root): no nested VM")
     cache = pathlib.Path(os.environ.get("GS_CAN_VM_CACHE", _ROOT / ".cache" / "can-vm"))
     proc = subprocess.run(["bash", str(CAN_VM_PREPARE)], capture_output=True, text=True,
-                          timeout=900)
+                          timeout=900, check=False)
     if proc.returncode == CAN_VM_CANNOT_INSTALL:
         lines = proc.stderr.strip().splitlines()
         pytest.skip(f"CAN VM unavailable: {lines[-1] if lines else 'cannot install'}")
@@ -76,7 +63,7 @@ def _vcan0_ready() -> str | None:
         return "no vcan0 and cannot create it (needs root and iproute2)"
     for cmd in (["modprobe", "vcan"], [ip, "link", "add", "dev", "vcan0", "type", "vcan"],
                 [ip, "link", "set", "vcan0", "up"]):
-        subprocess.run(cmd, capture_output=True, timeout=30)
+        subprocess.run(cmd, capture_output=True, timeout=30, check=False)
     if not pathlib.Path("/sys/class/net/vcan0").exists():
         return "no vcan0: the kernel has AF_CAN but `ip link add vcan0 type vcan` failed"
     return None
@@ -97,10 +84,22 @@ def fuzz_toolchain_or_skip() -> str:
     """Install (once) clang + libclang-rt-dev and return the clang to use; skip only
     where the toolchain cannot be installed (install-toolchain.sh exit status 3)."""
     proc = subprocess.run(["bash", str(FUZZ_TOOLCHAIN)], capture_output=True, text=True,
-                          timeout=900)
+                          timeout=900, check=False)
     if proc.returncode == 3:
         lines = proc.stderr.strip().splitlines()
         pytest.skip(lines[-1] if lines else "the libFuzzer toolchain cannot be installed")
     if proc.returncode != 0:
         pytest.fail(f"{FUZZ_TOOLCHAIN.name} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
     return proc.stdout.strip()
+
+
+def ensure_debian(*specs: str) -> None:
+    """Install COMMAND:PACKAGE pairs through tests/deps/ensure-debian.sh when missing;
+    skip the test (with the script's reason) only when they cannot be had here."""
+    if all(shutil.which(s.split(":", 1)[0]) for s in specs):
+        return
+    script = pathlib.Path(__file__).resolve().parent / "deps" / "ensure-debian.sh"
+    r = subprocess.run([str(script), *specs], capture_output=True, text=True)
+    if r.returncode == 3:
+        pytest.skip(r.stderr.strip().splitlines()[-1])
+    assert r.returncode == 0, r.stderr

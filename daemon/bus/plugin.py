@@ -27,8 +27,18 @@ from typing import Any
 
 import can
 
-__all__ = ["GaitsyncBus", "pack_frame", "unpack_frame", "pack_hello", "is_welcome",
-           "CAN_MTU", "HELLO_MAGIC", "HELLO_VERSION", "HELLO_OWN_ECHO", "WELCOME_MAGIC"]
+__all__ = [
+    "CAN_MTU",
+    "HELLO_MAGIC",
+    "HELLO_OWN_ECHO",
+    "HELLO_VERSION",
+    "WELCOME_MAGIC",
+    "GaitsyncBus",
+    "is_welcome",
+    "pack_frame",
+    "pack_hello",
+    "unpack_frame",
+]
 
 # linux/can.h
 CAN_EFF_FLAG = 0x80000000
@@ -123,13 +133,20 @@ class GaitsyncBus(can.BusABC):
         self.channel = self._path = os.fspath(channel)
         self.channel_info = f"gaitsync hub {self._path}"
         self._own_echo = bool(receive_own_messages)
+        self.rx_dropped = 0          # frames the hub dropped for this member (its notices)
         self._hub_filters: Sequence[dict] | None = can_filters
         self._sock: socket.socket | None = None
         self._sock = self._connect()
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
         self._hello_sent = False
-        self._send_hello()
-        self._wait_welcome()
+        try:
+            self._send_hello()
+            self._wait_welcome()
+        except can.CanInitializationError:
+            self._sock.close()
+            self._sock = None
+            self._is_shutdown = True        # nothing for BusABC to shut down
+            raise
 
     def _connect(self) -> socket.socket:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -151,7 +168,8 @@ class GaitsyncBus(can.BusABC):
             self._sock.send(pack_hello(self._hub_filters, self._own_echo))
         except OSError as exc:
             raise can.CanInitializationError(
-                f"gaitsync hub {self._path}: hello failed: {exc.strerror or exc}") from None
+                f"gaitsync hub {self._path} refused the connection (full?): "
+                f"{exc.strerror or exc}") from None
         self._hello_sent = True
 
     def _wait_welcome(self) -> None:
@@ -171,9 +189,11 @@ class GaitsyncBus(can.BusABC):
                 continue
             except OSError as exc:
                 raise can.CanInitializationError(
-                    f"gaitsync hub {self._path}: {exc.strerror or exc}") from None
+                    f"gaitsync hub {self._path} refused the connection (full?): "
+                    f"{exc.strerror or exc}") from None
             if not raw:
-                raise can.CanInitializationError(f"gaitsync hub {self._path} closed at once")
+                raise can.CanInitializationError(
+                    f"gaitsync hub {self._path} refused the connection (full?)")
             if is_welcome(raw):
                 return
 
@@ -222,8 +242,12 @@ class GaitsyncBus(can.BusABC):
                 if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
                     sec, nsec = _TIMESPEC.unpack(data[:_TIMESPEC.size])
                     stamp = sec + nsec * 1e-9
-            return unpack_frame(raw, stamp if stamp is not None else time.time(),
-                                self.channel), False
+            msg = unpack_frame(raw, stamp if stamp is not None else time.time(), self.channel)
+            if (msg.is_error_frame and msg.arbitration_id & 0x04 and len(msg.data) == 8
+                    and msg.data[1] & 0x01):     # CAN_ERR_CRTL, CAN_ERR_CRTL_RX_OVERFLOW
+                # the hub's overflow notice: frames it dropped for us (gs_hub.h)
+                self.rx_dropped += int.from_bytes(msg.data[4:8], "little")
+            return msg, False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._sock is None:

@@ -25,7 +25,7 @@ def test_example_is_valid_and_fills_defaults():
 
 
 def test_emulator_section_is_accepted():
-    cf.loads("[emulator]\ntick_s = 0.001\n")
+    cf.loads("[emulator]\ntruth_every = 5\n")
 
 
 def test_empty_file_is_all_defaults():
@@ -59,12 +59,13 @@ def test_joint_override():
     ("[logging]\nchunk_ms = 500\n", "logging.chunk_ms", "100 ms"),
     ("[control]\nmode = '0666'\n", "control.mode", "others must have no access"),
     ("[loop]\nring_ticks = 1000\n", "loop.ring_ticks", "power of two"),
-    ("[estimator]\nbogus = 1\n", "estimator.bogus", "unknown key"),
-    ("[estimator.ao]\nharmonics = 'three'\n", "estimator.ao.harmonics", "expected an integer"),
-    ("[estimator.ao]\nharmonics = 99\n", "estimator", "gs_gait_init"),
+    ("[loop]\nring_ticks = 16384\n", "loop.ring_ticks", "64..8192"),
+    ("[estimator.bogus]\nx = 1\n", "estimator.bogus", "unknown section"),
+    ("[estimator.ao]\nharmonics = 'three'\n", "estimator.ao.harmonics", "expected"),
+    ("[estimator.ao]\nharmonics = 99\n", "estimator.ao.harmonics", "99"),
     ("[supervisor]\nomega_max_rad_s = 1.0\n", "supervisor.omega_max_rad_s", "above"),
     ("[loop\n", "<string>", "not valid TOML"),
-    ("[emulator]\ntick_s = 'x'\n", "emulator.tick_s", "expected a number"),
+    ("[emulator]\ntruth_every = 'x'\n", "emulator.truth_every", "expected an integer"),
 ])
 def test_bad_config_names_the_key(text, key, words):
     with pytest.raises(cf.ConfigError) as exc:
