@@ -7,8 +7,8 @@ data never needs more than a few MB of output structs, and returns the requested
 ``run_joints`` runs the joints of a log in threads, one per joint (parallel on two
 cores).
 
-Estimator parameters: ``params_from_table`` takes an ``[estimator]`` table (preset +
-field overrides, the daemon config's section, checked by ``gaitsync.config``);
+Estimator parameters: ``params_from_table`` takes an ``[estimator]`` table (the daemon
+config's section: ``gaitsync.params`` tables, checked by ``gaitsync.config``);
 ``load_params`` reads a params TOML file in either form (``gaitsync.params`` sections, or
 the daemon config's ``[estimator]`` table); ``params_toml`` writes the former.
 """
@@ -22,7 +22,7 @@ from typing import Any, Iterable
 import numpy as np
 
 __all__ = ["OUT_FIELDS", "out_dtype", "run_joint", "run_joints", "params_from_table",
-           "load_params", "params_table", "params_toml", "CHUNK"]
+           "load_params", "params_table", "params_values", "params_toml", "CHUNK"]
 
 CHUNK = 65536   # ticks per gs_gait_run call (out buffer: CHUNK * sizeof(gs_gait_out_t))
 
@@ -53,11 +53,11 @@ def params_from_table(table: dict[str, Any]) -> Any:
 
 
 def load_params(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
-    """(``gs_gait_params_t *``, its table in the daemon config's form) from a params TOML
+    """(``gs_gait_params_t *``, its ``[estimator]`` table, every key) from a params TOML
     file: the estimator params format of ``gaitsync.params`` (sections ``[ao] [kernel]
     [phase] [kalman] [gait]``, what ``gaitsync tune`` writes and ``gaitsync estimate
-    --params`` reads), or a file with the daemon config's ``[estimator]`` table (preset +
-    C field names). CliError naming the file and key when bad."""
+    --params`` reads), or a file with the daemon config's ``[estimator]`` table (the same
+    tables under a prefix). CliError naming the file and key when bad."""
     from gaitsync.cli import CliError
     from gaitsync.config import ConfigError
     from gaitsync.params import SCHEMA, EstimatorParams, ParamError
@@ -82,35 +82,23 @@ def load_params(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
     return cdata, params_table(cdata)
 
 
-def params_toml(cdata: Any) -> str:
-    """``gs_gait_params_t`` as the estimator params format of ``gaitsync.params`` (every key
-    explicit, validated by ``EstimatorParams`` on the way)."""
+def params_values(cdata: Any) -> dict[str, dict[str, Any]]:
+    """``gs_gait_params_t`` as ``gaitsync.params`` tables, every key explicit (no presets)."""
     from gaitsync import params as gp
-    values = {sec: {key: gp._read(cdata, sec, key) for key in keys if key != "preset"}
-              for sec, keys in gp.SCHEMA.items()}
-    return gp.EstimatorParams(values).to_toml()
+    return {sec: {key: gp._read(cdata, sec, key) for key in keys if key != "preset"}
+            for sec, keys in gp.SCHEMA.items()}
 
 
-def params_table(p: Any, base: Any = None) -> dict[str, Any]:
-    """The fields of ``p`` that differ from ``base`` (default preset) as a nested table."""
-    from gaitsync._ffi import ffi, lib
-    if base is None:
-        base = ffi.new("gs_gait_params_t *")
-        lib.gs_gait_params_default(base)
+def params_table(cdata: Any) -> dict[str, Any]:
+    """The ``[estimator]`` table of ``cdata`` (the daemon config's form: gaitsync.params)."""
+    return params_values(cdata)
 
-    def diff(a: Any, b: Any) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for name, f in ffi.typeof(a).fields:
-            va, vb = getattr(a, name), getattr(b, name)
-            if f.type.kind == "struct":
-                d = diff(va, vb)
-                if d:
-                    out[name] = d
-            elif va != vb:
-                out[name] = va
-        return out
 
-    return {"preset": "default", **diff(p[0], base[0])}
+def params_toml(cdata: Any) -> str:
+    """``gs_gait_params_t`` as the estimator params file of ``gaitsync.params`` (validated by
+    ``EstimatorParams`` on the way)."""
+    from gaitsync import params as gp
+    return gp.EstimatorParams(params_values(cdata)).to_toml()
 
 
 def run_joint(params: Any, theta: np.ndarray, ev: np.ndarray | None,

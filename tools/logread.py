@@ -81,7 +81,7 @@ class DaemonLog:
         return self.ticks[joint_field(j, name)]
 
     def estimator_table(self) -> dict[str, Any]:
-        """The ``[estimator]`` table of the logged config (preset + overrides)."""
+        """The ``[estimator]`` table of the logged config (gaitsync.params tables)."""
         import tomllib
         text = self.metadata.get("config", {}).get("toml")
         if text is None:
@@ -91,7 +91,7 @@ class DaemonLog:
             doc = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise LogError(f"{self.path}: config metadata is not valid TOML: {exc}") from None
-        return {"preset": "default", **doc.get("estimator", {})}
+        return dict(doc.get("estimator", {}))
 
     def estimator_params(self) -> Any:
         from gaitsync.config import ConfigError

@@ -100,7 +100,7 @@ def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed:
     out_dir.mkdir(parents=True, exist_ok=True)
     if config_text is None:
         config_text = (root / "config" / "gaitsync.toml").read_text()
-    est_table = {"preset": "default", **tomllib.loads(config_text).get("estimator", {})}
+    est_table = tomllib.loads(config_text).get("estimator", {})
     params = params_from_table(est_table)
     rng = np.random.default_rng(seed + 1)
     w = walk(seconds + 0.002, tick_hz, profile, seed)

@@ -239,10 +239,9 @@ def load_signals(paths: list[str], event: str, columns: list[str] | None = None)
 def start_table(event: str) -> dict[str, Any]:
     """The starting point: the daemon's default preset (hip peaks) or Yan's vGRF AO."""
     if event == "peak":
-        return {"preset": "default", "phase": {"event_mode": 1}}
-    return {"preset": "default", "ao": {"harmonics": 5, "nu_phi": 4.0, "nu_omega": 4.0,
-                                        "eta": 1.6},
-            "phase": {"event_mode": 2, "hs_on": 40.0, "hs_off": 20.0}}
+        return {"phase": {"event": "peak"}}
+    return {"ao": {"preset": "yan_vgrf"},
+            "phase": {"event": "heel-strike", "hs_on": 40.0, "hs_off": 20.0}}
 
 
 def _space(event: str) -> list[tuple[str, str, float, float]]:

@@ -16,7 +16,7 @@ def _step_all(dlog, j):
     from gaitsync._ffi import ffi, lib
     from gaitsync.config import gait_params
     est = tomllib.loads(dlog.metadata["config"]["toml"]).get("estimator", {})
-    p = gait_params({"preset": "default", **est})
+    p = gait_params(est)
     s = ffi.new("gs_gait_t *")
     assert lib.gs_gait_init(s, p) == 0
     out = ffi.new("gs_gait_out_t *")
