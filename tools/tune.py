@@ -29,8 +29,9 @@ error. This command searches them automatically over one or many recordings:
   the other folds and scores default and tuned parameters on the held-out one. The
   parameters written to ``-o`` are then tuned on all files, in the estimator params
   format of ``gaitsync.params`` (every key explicit), read by ``gaitsync estimate
-  --params`` and ``gaitsync log replay --params``; the same tables go under the daemon
-  config's ``[estimator]``.
+  --params`` and ``gaitsync log replay --params``; ``--format config`` writes the same
+  tables under ``[estimator.*]``, a daemon config (fragment) that ``gaitsync run`` and
+  ``gaitsync config check`` accept.
 
 Example: ``gaitsync tune ../shared/data/real/tum_walk_*.csv --event peak --budget 80 -o hip.toml``
 """
@@ -240,7 +241,9 @@ def start_table(event: str) -> dict[str, Any]:
     """The starting point: the daemon's default preset (hip peaks) or Yan's vGRF AO."""
     if event == "peak":
         return {"phase": {"event": "peak"}}
-    return {"ao": {"preset": "yan_vgrf"},
+    # Yan's vGRF oscillators (K=5, nu=4, eta=1.6) on the force scaled to ~1 (so the
+    # normaliser floor stays the default preset's, not yan_vgrf's 50 N)
+    return {"ao": {"harmonics": 5, "nu_phi": 4.0, "nu_omega": 4.0, "eta": 1.6},
             "phase": {"event": "heel-strike", "hs_on": 40.0, "hs_off": 20.0}}
 
 
@@ -464,8 +467,12 @@ def tune(paths: list[str], event: str = "peak", budget: int = 60, jobs: int | No
     return result
 
 
-def write_params(path: pathlib.Path, res: dict[str, Any]) -> None:
-    from gaitsync.tools.estim import params_from_table, params_toml
+def write_params(path: pathlib.Path, res: dict[str, Any], form: str = "params") -> None:
+    """``form`` params: the estimator params file (gaitsync.params); config: the same tables
+    as a daemon config fragment (``[estimator.ao]`` ...), valid as a whole config."""
+    import tomli_w
+
+    from gaitsync.tools.estim import params_from_table, params_toml, params_values
     head = [f"# gaitsync tune --event {res['event']} --budget {res['budget']}",
             f"# signals: {', '.join(res['signals'])}",
             f"# score (RMSE at events + jitter penalty) on all files: default "
@@ -474,7 +481,12 @@ def write_params(path: pathlib.Path, res: dict[str, Any]) -> None:
         cv = res["cv"]
         head.append(f"# cross-validated held-out RMSE at events: default "
                     f"{cv['held_rmse_default']:.4f} rad -> tuned {cv['held_rmse_tuned']:.4f} rad")
-    text = "\n".join(head) + "\n" + params_toml(params_from_table(res["final"]["table"]))
+    cdata = params_from_table(res["final"]["table"])
+    if form == "config":
+        body = tomli_w.dumps({"estimator": params_values(cdata)})
+    else:
+        body = params_toml(cdata)
+    text = "\n".join(head) + "\n" + body
     tmp = path.with_name(path.name + ".part")
     tmp.write_text(text)
     tmp.replace(path)
@@ -496,6 +508,10 @@ def register(subparsers) -> None:
     p.add_argument("--columns", nargs="+", help="CSV columns to use")
     p.add_argument("--no-cv", action="store_true", help="skip the cross-validation")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--format", choices=["params", "config"], default="params",
+                   help="params: estimator params file (gaitsync estimate --params, log replay "
+                        "--params); config: the same tables under [estimator.*], a daemon "
+                        "config (fragment) for gaitsync run")
     p.add_argument("-o", "--output", required=True, help="params TOML to write")
     p.set_defaults(func=run)
 
@@ -509,7 +525,7 @@ def run(args) -> int:
     res = tune(args.files, "peak" if args.event == "peak" else "heel-strike", args.budget,
                args.jobs, args.folds, args.seed, args.warmup, args.jitter_weight, args.columns,
                not args.no_cv)
-    write_params(out, res)
+    write_params(out, res, args.format)
     if args.json:
         print(json.dumps(res))
         return 0

@@ -49,13 +49,22 @@ def test_tune_improves_held_out_score(walks, tmp_path, capsys):
 
 
 def test_tune_on_csv_recordings_with_events_files(real_data, tmp_path, capsys):
-    out = tmp_path / "hip.toml"
+    from gaitsync import config
+    from gaitsync.params import EstimatorParams
+    out, cfg = tmp_path / "hip.toml", tmp_path / "daemon.toml"
     files = sorted(str(p) for p in real_data.glob("tum_walk_*.csv"))
     if not files:
         pytest.skip("no tum_walk recordings")
     assert main(["tune", *files, "--budget", "4", "--jobs", "2", "-o", str(out)]) == 0
     text = capsys.readouterr().out
     assert "cross-validated" in text and out.exists()
+    assert main(["tune", *files, "--budget", "4", "--jobs", "2", "--no-cv", "--format",
+                 "config", "-o", str(cfg)]) == 0
+    # the daemon takes the config form; both give the same C parameters
+    conf = config.load(cfg)
+    a = config.gait_params(conf["estimator"])
+    b = EstimatorParams.from_toml(out).to_cdata()
+    assert a.ao.nu_phi == b.ao.nu_phi and a.phase.kp == b.phase.kp
 
 
 def test_tune_bad_input(tmp_path, capsys):
