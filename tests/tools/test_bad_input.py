@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from gaitsync.cli import main
+from demo_fixtures import dlog, run_logs  # noqa: F401  (fixtures)
 
 
 def _one_error(capsys, *words):

@@ -8,6 +8,7 @@ import tomllib
 
 import numpy as np
 import pytest
+from demo_fixtures import dlog, run_logs, truth  # noqa: F401  (fixtures)
 
 TWO_PI = 2 * math.pi
 

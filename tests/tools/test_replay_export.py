@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from gaitsync.cli import main
+from demo_fixtures import dlog, rewrite, run_logs  # noqa: F401  (fixtures)
 
 
 def test_replay_check_passes_bit_exact(run_logs, capsys):

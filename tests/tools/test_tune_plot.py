@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gaitsync.cli import main
+from demo_fixtures import dlog, run_logs  # noqa: F401  (fixtures)
 
 PROFILES = [[(0, 0.8), (10, 0.8), (14, 1.2), (22, 1.2), (26, 0.7), (40, 0.7)],
             [(0, 1.1), (8, 1.1), (12, 0.7), (20, 0.7), (24, 1.3), (40, 1.3)],

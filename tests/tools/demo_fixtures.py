@@ -1,4 +1,6 @@
-"""One short run shared by all tools tests (session scope).
+"""One short run shared by all tools tests: fixtures imported by each test module
+(``from demo_fixtures import ...``; not a conftest.py, whose module name ``conftest``
+would shadow other folders' ``from conftest import``), the run cached for the session.
 
 A real demo run (``gaitsync demo --seconds 30 --out DIR``: daemon + emulator over the
 userspace bus, leaving the daemon's run.mcap and the emulator's truth MCAP) when this build
@@ -22,8 +24,17 @@ def _demo_available() -> bool:
     return importlib.util.find_spec("gaitsync.demo") is not None
 
 
+_CACHE: dict[str, dict] = {}
+
+
 @pytest.fixture(scope="session")
 def run_logs(tmp_path_factory) -> dict[str, pathlib.Path]:
+    if "run" not in _CACHE:
+        _CACHE["run"] = _make_run(tmp_path_factory)
+    return _CACHE["run"]
+
+
+def _make_run(tmp_path_factory) -> dict:
     out = tmp_path_factory.mktemp("demo")
     if _demo_available():
         r = subprocess.run([sys.executable, "-m", "gaitsync.cli", "demo", "--seconds",
@@ -42,7 +53,9 @@ def run_logs(tmp_path_factory) -> dict[str, pathlib.Path]:
 @pytest.fixture(scope="session")
 def dlog(run_logs):
     from gaitsync.tools.logread import open_log
-    return open_log(run_logs["log"], frames=True)
+    if "dlog" not in _CACHE:
+        _CACHE["dlog"] = open_log(run_logs["log"], frames=True)
+    return _CACHE["dlog"]
 
 
 @pytest.fixture(scope="session")
@@ -50,7 +63,9 @@ def truth(run_logs):
     from gaitsync.tools.logread import open_truth
     if run_logs["truth"] is None:
         pytest.skip("the demo left no truth log")
-    return open_truth(run_logs["truth"])
+    if "truth" not in _CACHE:
+        _CACHE["truth"] = open_truth(run_logs["truth"])
+    return _CACHE["truth"]
 
 
 @pytest.fixture(scope="session")
