@@ -21,6 +21,7 @@ import json
 import math
 import os
 import pathlib
+import struct
 import time
 from dataclasses import dataclass, field
 from typing import Any, Iterator
@@ -180,7 +181,8 @@ class ReadResult:
 
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     topics: dict[str, str] = field(default_factory=dict)  # topic -> schema name
-    counts: dict[str, int] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)       # messages yielded, per topic
+    all_counts: dict[str, int] = field(default_factory=dict)   # every message read, per topic
     complete: bool = False
     warning: str | None = None
 
@@ -216,6 +218,7 @@ def read_messages(path: str | os.PathLike, topics: set[str] | None = None,
                     ch = channels.get(rec.channel_id)
                     if ch is None:
                         continue
+                    res.all_counts[ch.topic] = res.all_counts.get(ch.topic, 0) + 1
                     if topics is not None and ch.topic not in topics:
                         continue
                     res.counts[ch.topic] = res.counts.get(ch.topic, 0) + 1
@@ -224,7 +227,7 @@ def read_messages(path: str | os.PathLike, topics: set[str] | None = None,
                     else:
                         yield ch.topic, rec.log_time, rec.data
             res.complete = True
-        except (McapError, EOFError, ValueError, OSError) as exc:
+        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:
             # StreamReader raises on a record cut short: the file was not finished.
             res.warning = (f"{path}: log is truncated (no footer; crashed or still being "
                            f"written): read up to the last whole chunk ({type(exc).__name__})")
