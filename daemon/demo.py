@@ -354,10 +354,10 @@ def register(subparsers: Any) -> None:
                    help="emulator scenario (default %(default)s: Yan 2017 protocol, 20x faster)")
     p.add_argument("--out", default="demo-out", help="output folder (default %(default)s)")
     p.add_argument("--seed", type=int, default=1, help="emulator seed (default %(default)s)")
-    p.add_argument("--rate", type=int, default=500, metavar="HZ",
-                   help="loop rate, the emulator ticks with it (default %(default)s: the Python "
-                        "emulator cannot answer every 1 ms reliably on a shared machine; the "
-                        "daemon itself defaults to 1000)")
+    p.add_argument("--rate", type=int, default=1000, metavar="HZ",
+                   help="loop rate, the emulator ticks with it (default %(default)s; on a busy "
+                        "machine the Python emulator answers some SYNCs late at 1 kHz, which the "
+                        "summary shows as stale faults: --rate 500 halves its load)")
     p.set_defaults(func=run)
 
 

@@ -38,7 +38,8 @@ def _make_run(tmp_path_factory) -> dict:
     out = tmp_path_factory.mktemp("demo")
     if _demo_available():
         r = subprocess.run([sys.executable, "-m", "gaitsync.cli", "demo", "--seconds",
-                            str(DEMO_SECONDS), "--out", str(out)], capture_output=True,
+                            str(DEMO_SECONDS), "--rate", "500", "--out", str(out)],
+                           capture_output=True,
                            text=True, timeout=180)
         assert r.returncode == 0, f"gaitsync demo failed: {r.stderr[-2000:]}"
         logs = sorted(p for p in out.rglob("*.mcap") if "truth" not in p.name)
