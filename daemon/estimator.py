@@ -14,7 +14,7 @@ import numpy as np
 from gaitsync._ffi import check, ffi, lib
 
 _NP = {"double": np.float64, "int": np.int32, "unsigned int": np.uint32,
-       "int64_t": np.int64, "uint64_t": np.uint64}
+       "int32_t": np.int32, "uint32_t": np.uint32, "int64_t": np.int64, "uint64_t": np.uint64}
 
 
 def struct_dtype(ctype: str) -> np.dtype:

@@ -26,21 +26,11 @@ __all__ = ["OUT_FIELDS", "out_dtype", "run_joint", "run_joints", "params_from_ta
 
 CHUNK = 65536   # ticks per gs_gait_run call (out buffer: CHUNK * sizeof(gs_gait_out_t))
 
-_CTYPE = {"double": "<f8", "int": "<i4", "unsigned int": "<u4", "int32_t": "<i4",
-          "uint32_t": "<u4", "int64_t": "<i8", "uint64_t": "<u8"}
-
 
 def out_dtype() -> np.dtype:
-    """NumPy dtype of ``gs_gait_out_t`` (field names, formats and offsets from cffi)."""
-    from gaitsync._ffi import ffi
-    t = ffi.typeof("gs_gait_out_t")
-    names, formats, offsets = [], [], []
-    for name, f in t.fields:
-        names.append(name)
-        formats.append(_CTYPE[f.type.cname])
-        offsets.append(f.offset)
-    return np.dtype({"names": names, "formats": formats, "offsets": offsets,
-                     "itemsize": ffi.sizeof(t)})
+    """NumPy dtype of ``gs_gait_out_t`` (the estimator module's, from cffi's layout)."""
+    from gaitsync.estimator import GAIT_OUT_DTYPE
+    return GAIT_OUT_DTYPE
 
 
 OUT_FIELDS = ("theta_hat", "dtheta", "ddtheta", "omega", "phase", "alpha1", "converged")
