@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
-import tomllib
+from gaitsync.tomlfile import read_toml
 from typing import Any
 
 from gaitsync._ffi import ffi, lib
@@ -246,14 +246,7 @@ class EstimatorParams:
     @classmethod
     def from_toml(cls, path: str | pathlib.Path) -> "EstimatorParams":
         path = pathlib.Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ParamError(f"{path}: cannot read ({exc.strerror})") from None
-        try:
-            d = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ParamError(f"{path}: not valid TOML ({exc})") from None
+        d = read_toml(path, "params", ParamError)
         try:
             return cls(d)
         except ParamError as exc:

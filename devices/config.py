@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import copy
 import pathlib
-import tomllib
+from gaitsync.tomlfile import read_toml
 from typing import Any
 
 __all__ = ["ConfigError", "load_config", "validate_config", "DEFAULT_NODES", "SCHEMA",
@@ -210,13 +210,4 @@ def load_config(path: str | pathlib.Path | None) -> dict:
     """Read and validate a TOML file (None = all defaults)."""
     if path is None:
         return validate_config({})
-    p = pathlib.Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read config ({exc.strerror})") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    return validate_config(doc)
+    return validate_config(read_toml(path, "config", ConfigError))

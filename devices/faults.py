@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import math
 import pathlib
-import tomllib
+from gaitsync.tomlfile import read_toml
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -226,13 +226,7 @@ def load_scenario(name_or_path: str) -> Scenario:
         if not p.exists():
             raise FaultError(f"unknown scenario {name_or_path!r} (known: "
                              f"{', '.join(list_scenarios())})")
-    try:
-        doc = tomllib.loads(p.read_text())
-    except OSError as exc:
-        raise FaultError(f"{p}: cannot read scenario ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FaultError(f"{p}: not valid TOML ({exc})") from None
-    return scenario_from_doc(doc, p.name)
+    return scenario_from_doc(read_toml(p, "scenario", FaultError), p.name)
 
 
 def parse_command(line: str, now: float) -> tuple[str, Any]:

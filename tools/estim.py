@@ -15,7 +15,7 @@ the daemon config's ``[estimator]`` table); ``params_toml`` writes the former.
 from __future__ import annotations
 
 import pathlib
-import tomllib
+from gaitsync.tomlfile import read_toml
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Iterable
 
@@ -52,12 +52,7 @@ def load_params(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
     from gaitsync.config import ConfigError
     from gaitsync.params import SCHEMA, EstimatorParams, ParamError
     p = pathlib.Path(path)
-    try:
-        doc = tomllib.loads(p.read_text())
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CliError(f"{p}: cannot read params: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CliError(f"{p}: not valid TOML: {exc}") from None
+    doc = read_toml(p, "params", CliError)
     try:
         if "estimator" in doc:
             if not isinstance(doc["estimator"], dict):
