@@ -253,16 +253,21 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
 
     /* 1. receive the answers to the previous SYNC */
     drain(L, angle_fresh, force_fresh, &insole_fresh, &hb_rx, &bus_err);
+    double angle[GS_MAX_JOINTS], force[GS_MAX_JOINTS];   /* this tick's samples, NaN if none */
+    for (int j = 0; j < p->n_joints; j++) {
+        angle[j] = angle_fresh[j] ? L->angle[j] : NAN;
+        force[j] = force_fresh[j] ? L->force[j] : NAN;
+    }
 
     /* 2. estimators, fed tick k-1's process data (NaN: run on the oscillators' memory) */
     for (int j = 0; j < p->n_joints; j++) {
         int side = p->joint_side[j];
-        double theta = (angle_fresh[j] && !L->sout.use_memory[j]) ? L->angle[j] : NAN;
+        double theta = L->sout.use_memory[j] ? NAN : angle[j];
         double ev = L->grf[side];
         gs_gait_step(&L->gait[j], theta, ev, dt, &L->gout[j]);
         gs_tick_joint_t *tj = &rec->joints[j];
-        tj->meas_angle_rad = angle_fresh[j] ? L->angle[j] : NAN;
-        tj->force_n = force_fresh[j] ? L->force[j] : NAN;
+        tj->meas_angle_rad = angle[j];
+        tj->force_n = force[j];
         tj->grf_n = L->grf[side];
         tj->fed_angle_rad = theta;
         tj->fed_ev = ev;
@@ -283,8 +288,8 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     in->cmd = atomic_exchange_explicit(&L->cmd, 0, memory_order_acq_rel);
     for (int j = 0; j < p->n_joints; j++) {
         gs_sup_joint_in_t *ji = &in->joints[j];
-        ji->angle_rad = angle_fresh[j] ? L->angle[j] : NAN;
-        ji->force_n = force_fresh[j] ? L->force[j] : NAN;
+        ji->angle_rad = angle[j];
+        ji->force_n = force[j];
         ji->force_cmd_n = L->aout[j].force_cmd_n;
         ji->omega_rad_s = L->gout[j].omega;
         ji->amplitude_rad = fabs(L->gout[j].alpha1);
@@ -300,8 +305,8 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         const gs_gait_out_t *g = &L->gout[j];
         gs_assist_input_t ai;
         ai.dt_s = dt;
-        ai.angle_rad = angle_fresh[j] ? L->angle[j] : NAN;
-        ai.force_n = force_fresh[j] ? L->force[j] : NAN;
+        ai.angle_rad = angle[j];
+        ai.force_n = force[j];
         ai.contact = L->contact[p->joint_side[j]];
         ai.theta_hat_rad = g->theta_hat;
         ai.dtheta_hat_rad_s = g->dtheta;
