@@ -102,14 +102,20 @@ class GaitEstimator:
         return {name: getattr(self._s.last, name) for name in GAIT_OUT_FIELDS}
 
 
+def _preset_params(module: str, preset: str, overrides: dict[str, Any]):
+    """``gs_<module>_params_t *`` filled by ``gs_<module>_params_<preset>`` plus overrides."""
+    p = ffi.new(f"gs_{module}_params_t *")
+    getattr(lib, f"gs_{module}_params_{preset}")(p)
+    for k, v in overrides.items():
+        setattr(p, k, v)
+    return p
+
+
 class AdaptiveOscillators:
     """The AO pool alone (gs_ao); ``params`` is a dict of gs_ao_params_t fields."""
 
     def __init__(self, preset: str = "yan_hip", **overrides: Any):
-        self._p = ffi.new("gs_ao_params_t *")
-        getattr(lib, f"gs_ao_params_{preset}")(self._p)
-        for k, v in overrides.items():
-            setattr(self._p, k, v)
+        self._p = _preset_params("ao", preset, overrides)
         self._s = ffi.new("gs_ao_t *")
         check(lib.gs_ao_init(self._s, self._p), "gs_ao_init")
 
@@ -141,10 +147,7 @@ class KernelFilter:
     """The kernel filter alone (gs_kernel), fed with given phases and frequencies."""
 
     def __init__(self, preset: str = "lintzen", **overrides: Any):
-        self._p = ffi.new("gs_kernel_params_t *")
-        getattr(lib, f"gs_kernel_params_{preset}")(self._p)
-        for k, v in overrides.items():
-            setattr(self._p, k, v)
+        self._p = _preset_params("kernel", preset, overrides)
         self._s = ffi.new("gs_kernel_t *")
         check(lib.gs_kernel_init(self._s, self._p), "gs_kernel_init")
 
