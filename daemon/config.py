@@ -88,7 +88,7 @@ DEFAULTS: dict[str, Any] = {
                    "amp_min_deg": 2.0, "stop_range_deg": 2.0},
     "logging": {"dir": "/var/log/gaitsync", "file": "run.mcap", "chunk_ms": 50,
                 "rotate_mb": 1024, "rotate_minutes": 60, "compression": "zstd",
-                "frames": True, "tick_json": True},
+                "frames": True},
     "control": {"socket": "/run/gaitsync/ctl.sock", "mode": "0660", "allowed_uids": []},
 }
 

@@ -212,46 +212,45 @@ def _pct(sorted_vals: list[float], q: float) -> float:
 
 def summarize(out: pathlib.Path) -> dict[str, Any]:
     """Figures from OUT/run.mcap (+ rotated parts) and OUT/truth.mcap."""
+    import numpy as np
+
     from gaitsync import config as cf
-    from gaitsync import logschema as ls
     from gaitsync.bus.budget import frame_bits
-    from gaitsync.mcaplog import ReadResult, read_messages
+    from gaitsync.mcaplog import read_messages
+    from gaitsync.logschema import STATE_NAMES
+    from gaitsync.tools.logread import FRAME_TOPICS, open_log
     runs = sorted(out.glob("run*.mcap"))
-    res = ReadResult()
-    ticks: list[dict[str, Any]] = []
-    events: list[dict[str, Any]] = []
+    logs = [open_log(p, frames=True, need_ticks=False) for p in runs]
+    tk = np.concatenate([lg.ticks for lg in logs]) if logs else np.zeros(0)
+    if not len(tk):
+        raise RuntimeError(f"{out}: no ticks logged")
+    events = [e for lg in logs for e in lg.events]
+    metadata = logs[0].metadata
     frames = {"rx": 0, "tx": 0}
     bits = 0
-    for path in runs:
-        r = ReadResult()
-        for topic, _t, m in read_messages(path, None, r):
-            if topic == ls.TOPIC_TICK:
-                ticks.append(m)
-            elif topic == ls.TOPIC_EVENTS:
-                events.append(m)
-            elif topic in (ls.TOPIC_CAN_RX, ls.TOPIC_CAN_TX):
-                frames["rx" if topic == ls.TOPIC_CAN_RX else "tx"] += 1
-                bits += frame_bits(m["len"])
-        res.metadata.update(r.metadata)
-    if not ticks:
-        raise RuntimeError(f"{out}: no ticks logged")
-    conf = cf.loads(res.metadata["config"]["toml"])
+    for lg in logs:
+        for topic in FRAME_TOPICS:
+            lens = lg.frames[topic]["len"]
+            frames["rx" if topic == FRAME_TOPICS[0] else "tx"] += len(lens)
+            bits += sum(int(c) * frame_bits(int(n)) for n, c in
+                        zip(*np.unique(lens, return_counts=True)))
+    conf = cf.loads(metadata["config"]["toml"])
     dt = 1.0 / conf["loop"]["rate_hz"]
-    duration = (ticks[-1]["t_sched_ns"] - ticks[0]["t_sched_ns"]) * 1e-9 + dt
-    state_s: dict[str, float] = {}
-    for t in ticks:
-        state_s[t["state_name"]] = state_s.get(t["state_name"], 0.0) + t["dt_s"]
+    duration = (int(tk["t_sched_ns"][-1]) - int(tk["t_sched_ns"][0])) * 1e-9 + dt
+    state_time = np.bincount(tk["state"], weights=tk["dt_s"], minlength=len(STATE_NAMES))
+    state_s = {name: float(state_time[i]) for i, name in enumerate(STATE_NAMES)
+               if state_time[i] > 0}
     faults: dict[str, int] = {}
     for e in events:
         if e["kind"] == "fault":
             faults[e["fault"]] = faults.get(e["fault"], 0) + 1
-    lat = sorted(t["latency_ns"] / 1e3 for t in ticks)
-    comp = sorted(t["compute_ns"] / 1e3 for t in ticks)
+    lat = sorted((tk["latency_ns"] / 1e3).tolist())
+    comp = sorted((tk["compute_ns"] / 1e3).tolist())
 
     # phase error against the truth: the estimate of tick j used the sample taken at
     # the SYNC sent in tick j-1; match that SYNC counter in the truth, nearest in time
-    mono0 = int(res.metadata["clock"]["monotonic_ns"])
-    real0 = int(res.metadata["clock"]["realtime_ns"])
+    mono0 = int(metadata["clock"]["monotonic_ns"])
+    real0 = int(metadata["clock"]["realtime_ns"])
     truth: dict[int, list[tuple[int, dict[str, Any]]]] = {}
     strides = {"l": set(), "r": set()}
     tpath = out / "truth.mcap"
@@ -265,28 +264,32 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
     joints = conf["assist"]["joints"]
     errs: dict[str, list[float]] = {j: [] for j in joints}
     errs_all: dict[str, list[float]] = {j: [] for j in joints}
-    for prev, t in zip(ticks, ticks[1:]):
-        lst = truth.get(prev["sync_counter"])
+    sync, t_sched, state = (tk[k].tolist() for k in ("sync_counter", "t_sched_ns", "state"))
+    phase = [tk[f"joints.{j}.phase_rad"].tolist() for j in range(len(joints))]
+    conv = [tk[f"joints.{j}.converged"].tolist() for j in range(len(joints))]
+    assist = STATE_NAMES.index("assist")
+    for i in range(1, len(tk)):
+        lst = truth.get(sync[i - 1])
         if not lst:
             continue
-        t_real = t["t_sched_ns"] - mono0 + real0
+        t_real = t_sched[i] - mono0 + real0
         times = [x[0] for x in lst]
-        i = bisect.bisect_left(times, t_real)
-        cands = [k for k in (i - 1, i) if 0 <= k < len(lst)]
-        k = min(cands, key=lambda k: abs(times[k] - t_real))
+        k = bisect.bisect_left(times, t_real)
+        cands = [c for c in (k - 1, k) if 0 <= c < len(lst)]
+        k = min(cands, key=lambda c: abs(times[c] - t_real))
         if abs(times[k] - t_real) > 100e6:
             continue
         m = lst[k][1]
         for j, name in enumerate(joints):
             side = "l" if name == "left" else "r"
-            est = t["joints"][j]["phase_rad"]
+            est = phase[j][i]
             true = m.get(f"phase_{side}_rad")
-            if est is None or true is None or not m.get("walking", True):
+            if not math.isfinite(est) or true is None or not m.get("walking", True):
                 continue
             e = abs(_wrap(est - true))
-            if t["joints"][j]["converged"]:
+            if conv[j][i]:
                 errs_all[name].append(e)
-            if t["state_name"] == "assist":
+            if state[i] == assist:
                 errs[name].append(e)
 
     def rms(v: list[float]) -> float:
@@ -295,12 +298,13 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
     budget = conf["bus"]["budget_limit"]
     log_bytes = sum(p.stat().st_size for p in runs)
     truth_bytes = tpath.stat().st_size if tpath.exists() else 0
-    first_assist = next((t["tick"] for t in ticks if t["state_name"] == "ramp_in"), None)
+    ramp = np.flatnonzero(tk["state"] == STATE_NAMES.index("ramp_in"))
+    first_assist = int(tk["tick"][ramp[0]]) if len(ramp) else None
     return {
         "duration_s": duration,
-        "ticks": len(ticks),
+        "ticks": len(tk),
         "strides": {s: max(0, len({x for x in v if x is not None}) - 1) for s, v in strides.items()},
-        "first_ramp_in_s": None if first_assist is None else (first_assist - ticks[0]["tick"]) * dt,
+        "first_ramp_in_s": None if first_assist is None else (first_assist - int(tk["tick"][0])) * dt,
         "phase_error_assist_rms_deg": {j: math.degrees(rms(v)) for j, v in errs.items()},
         "phase_error_converged_rms_deg": {j: math.degrees(rms(v)) for j, v in errs_all.items()},
         "phase_samples_assist": {j: len(v) for j, v in errs.items()},
@@ -308,9 +312,9 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
         "faults": faults,
         "latency_us": {"p50": _pct(lat, 0.5), "p99": _pct(lat, 0.99), "max": lat[-1]},
         "compute_us_p99": _pct(comp, 0.99),
-        "overruns": ticks[-1]["overruns"],
-        "skipped": ticks[-1]["skipped"],
-        "ring_dropped": ticks[-1]["ring_dropped"],
+        "overruns": int(tk["overruns"][-1]),
+        "skipped": int(tk["skipped"][-1]),
+        "ring_dropped": int(tk["ring_dropped"][-1]),
         "frames": frames,
         "bus_load": bits / duration / conf["bus"]["bitrate"],
         "bus_budget": budget,

@@ -1,86 +1,72 @@
-"""The daemon's MCAP log: topics, JSON Schemas, field meanings, metadata.
+"""The daemon's MCAP log: topics, message definitions, field meanings, metadata.
 
 This module is the contract between the daemon (writer, ``gaitsync run``) and the
-tools (``gaitsync log``, replay, metrics). Every topic is JSON with a JSON Schema
-(``json`` + ``jsonschema``, which Foxglove reads natively). Log times are
-CLOCK_MONOTONIC nanoseconds of the controller PC; the metadata record ``clock``
-gives one (monotonic, realtime) pair to map them to wall time.
+tools (``gaitsync log``, replay, metrics). Log times are CLOCK_MONOTONIC nanoseconds
+of the controller PC; the metadata record ``clock`` gives one (monotonic, realtime)
+pair to map them to wall time. Every encoding is one Foxglove reads natively.
 
 Topics
 ------
 ``/tick``               one message per executed RT tick (log time = scheduled
-                        wake-up). Fields: ``TICK_FIELDS`` plus ``state_name`` and
-                        ``joints``: a list (0 left, 1 right) of objects with
-                        ``JOINT_FIELDS``. Estimator inputs are logged exactly as fed
-                        (``fed_angle_rad``, ``fed_ev``, ``fed_dt_s``: the three
-                        arguments of ``gs_gait_step``): finite
-                        doubles round-trip exactly through JSON (shortest repr),
-                        NaN is written as ``null`` and read back as NaN, so a replay
-                        through the same C estimator reproduces ``theta_hat_rad`` ...
-                        ``amplitude_rad`` bit for bit.
-``/tick/packed``        the same tick records, in batches, as the C struct bytes
-                        (``gs_tick_t``, little-endian, layout in the metadata record
-                        ``tick_layout``), base64 in a JSON message: ``first_tick``,
-                        ``count``, ``record_size``, ``data``. See "Why two tick
-                        channels" below. ``tick_records(log)`` decodes them to a
-                        NumPy structured array.
-``/can/rx``, ``/can/tx`` every CAN frame received / sent by the RT loop: ``t_ns``
-                        (receive time from the transport / send time), ``tick``,
-                        ``id`` (11-bit id, SocketCAN flag bits kept), ``len``,
-                        ``data`` (hex string, 2 digits per byte).
+                        wake-up), ``ros2msg`` schema ``gaitsync/msg/Tick`` + ``cdr``.
+                        The message is the C record ``gs_tick_t`` itself: its layout
+                        is checked to equal the CDR layout of the generated message
+                        definition (``cdr_layout``), so the RT loop's bytes are logged
+                        as they are, with a 4-byte CDR header. Fields:
+                        ``TICK_FIELDS`` and ``joints[2]`` (0 left, 1 right) of
+                        ``JOINT_FIELDS``. The estimator inputs are logged exactly as
+                        fed (``fed_angle_rad``, ``fed_ev``, ``fed_dt_s``: the three
+                        arguments of ``gs_gait_step``), so a replay through the same C
+                        estimator reproduces ``theta_hat_rad`` ... ``amplitude_rad``
+                        bit for bit; NaN is NaN.
+``/can/rx``, ``/can/tx`` every CAN frame received / sent by the RT loop, one message
+                        each, ``gaitsync/msg/CanFrame`` + ``cdr`` = ``gs_frame_rec_t``:
+                        ``t_ns`` (receive time from the transport / send time),
+                        ``tick``, ``can_id`` (11-bit id, SocketCAN flag bits kept),
+                        ``dir`` (0 rx, 1 tx), ``len``, ``data[8]``.
 ``/supervisor/events``  state changes, faults raised / cleared, operator commands
-                        taken or refused: ``EVENT_FIELDS``.
-``/daemon/log``         the daemon's own log lines (``level``, ``message``), e.g.
+                        taken or refused: ``EVENT_FIELDS``, JSON + JSON Schema.
+``/daemon/log``         the daemon's own log lines (``level``, ``message``), JSON, e.g.
                         "SCHED_FIFO not permitted, running SCHED_OTHER".
 
 Metadata records
 ----------------
 ``config``      ``toml`` (the config file's text), ``sha256`` (of that text), ``path``.
 ``gaitsync``    ``version``, ``tick_hz``, ``joints`` (comma-separated names).
-``tick_layout`` ``itemsize`` and ``fields`` (JSON list of [name, numpy format, offset])
-                of ``gs_tick_t``.
+``tick_layout`` ``itemsize`` (bytes of a /tick record after the CDR header) and
+                ``fields`` (JSON list of [name, numpy format, offset]): the NumPy view
+                of a record, so tools need no ROS 2 parser.
 ``clock``       ``monotonic_ns`` and ``realtime_ns`` read together at start.
 ``names``       ``states`` and ``faults``: JSON lists, index / bit -> name.
 
-Why two tick channels
----------------------
-An hour at 1 kHz is 3.6 M ticks. ``/tick`` (about 1.3 kB of JSON per tick) is what
-Foxglove plots and what a person reads, but decoding 3.6 M JSON objects in CPython
-takes minutes (about 40 us each: ~2.5 min) before any replay starts. ``/tick/packed``
-carries the same records as raw struct bytes in batches of up to 50 ticks (72 k
-messages an hour): base64 + ``numpy.frombuffer`` decode an hour in about a second,
-with the doubles bit-exact by construction. The price is log size (the struct is
-464 bytes a tick before zstd; both channels compress well because consecutive
-ticks are similar) and the CPU to write both (measured in ``gaitsync bench loop``
-with the daemon running). Both are written from the same ring records, so they
-cannot disagree; replay tools should prefer ``/tick/packed`` and fall back to
-``/tick`` (e.g. for a log cut by a crash mid-batch, the JSON channel has every
-tick up to the last closed chunk).
+Why binary ticks
+----------------
+An hour at 1 kHz is 3.6 M ticks and about 26 M frames. JSON (about 1.3 kB a tick) took
+~40 us a tick to write in CPython and minutes to read back. CDR records of a fixed
+size are written and read in bulk with NumPy (``McapLog.write_records``,
+``mcaplog.read_records``), each channel in chunks of its own, so reading the ticks of
+an hour never decompresses a frame, and the doubles are bit-exact by construction.
 """
 from __future__ import annotations
 
-import base64
 import json
-import math
 from typing import Any
 
 __all__ = [
-    "TOPIC_TICK", "TOPIC_TICK_PACKED", "TOPIC_CAN_RX", "TOPIC_CAN_TX", "TOPIC_EVENTS",
-    "TOPIC_LOG", "TICK_FIELDS", "JOINT_FIELDS", "EVENT_FIELDS", "STATE_NAMES",
-    "FAULT_NAMES", "EVENT_KINDS", "REACTIONS", "COMMAND_NAMES", "SCHEMAS", "fault_names",
-    "tick_schema", "packed_schema", "frame_schema", "event_schema", "log_schema",
-    "tick_layout", "tick_dtype", "tick_records", "PACKED_BATCH", "register_channels",
-    "tick_message", "frame_message", "event_message", "nan_if_none",
+    "TOPIC_TICK", "TOPIC_CAN_RX", "TOPIC_CAN_TX", "TOPIC_EVENTS", "TOPIC_LOG",
+    "CDR_TOPICS", "TICK_FIELDS", "JOINT_FIELDS", "FRAME_FIELDS", "EVENT_FIELDS",
+    "STATE_NAMES", "FAULT_NAMES", "EVENT_KINDS", "REACTIONS", "COMMAND_NAMES",
+    "fault_names", "event_schema", "log_schema", "cdr_layout", "msgdef", "record_size",
+    "tick_layout", "tick_dtype", "frame_dtype", "c_view", "c_rows", "register_channels", "tick_dict",
+    "event_message",
 ]
 
 TOPIC_TICK = "/tick"
-TOPIC_TICK_PACKED = "/tick/packed"
 TOPIC_CAN_RX = "/can/rx"
 TOPIC_CAN_TX = "/can/tx"
 TOPIC_EVENTS = "/supervisor/events"
 TOPIC_LOG = "/daemon/log"
-
-PACKED_BATCH = 50   # ticks per /tick/packed message at most
+CDR_TOPICS = (TOPIC_TICK, TOPIC_CAN_RX, TOPIC_CAN_TX)   # fixed-size binary records
 
 # Supervisor states (index = GS_SUP_*), fault bits (bit i = 1 << i of GS_FAULT_*).
 STATE_NAMES = ["waiting", "learning", "ramp_in", "assist", "fade_out", "transparent",
@@ -92,59 +78,59 @@ EVENT_KINDS = {1: "state", 2: "fault", 3: "cleared", 4: "command", 5: "refused"}
 REACTIONS = ["none", "fade", "safe_stop"]
 COMMAND_NAMES = {1: "assist_on", 2: "assist_off", 4: "stop", 8: "reset", 16: "term"}
 
-# (name, JSON type, unit, meaning), in gs_tick_t order.
-TICK_FIELDS: list[tuple[str, str, str, str]] = [
-    ("tick", "integer", "", "tick index since start (skipped ticks are counted in it)"),
-    ("t_sched_ns", "integer", "ns", "scheduled wake-up, CLOCK_MONOTONIC"),
-    ("t_wake_ns", "integer", "ns", "actual wake-up, CLOCK_MONOTONIC"),
-    ("latency_ns", "integer", "ns", "wake-up latency t_wake - t_sched"),
-    ("compute_ns", "integer", "ns", "from wake-up to the end of the tick's work"),
-    ("overruns", "integer", "", "ticks whose work ended after the next deadline, total"),
-    ("skipped", "integer", "", "ticks skipped after late wake-ups, total"),
-    ("ring_dropped", "integer", "", "tick records dropped (ring full), total"),
-    ("frames_dropped", "integer", "", "frame records dropped (ring full), total"),
-    ("skipped_now", "integer", "", "ticks skipped just before this one"),
-    ("overrun_run", "integer", "", "consecutive overruns up to this tick"),
-    ("dt_s", "number", "s", "time since the previous executed tick"),
-    ("sync_counter", "integer", "", "SYNC counter sent this tick (1..240)"),
-    ("rx_count", "integer", "", "frames received since the previous tick"),
-    ("tx_count", "integer", "", "frames sent this tick"),
-    ("missing_mask", "integer", "", "bit n: cyclic node n did not answer the previous SYNC"),
-    ("bus_err_flags", "integer", "", "GS_CAN_ERR_* bits seen this tick"),
-    ("state", "integer", "", "supervisor state (index into names.states)"),
-    ("faults", "integer", "", "active fault bits (names.faults)"),
-    ("faults_latched", "integer", "", "fault bits since the last operator reset"),
-    ("scale", "number", "1", "supervisor torque scale (ramp-in / fade-out) in [0, 1]"),
-    ("level", "number", "1", "support ratio (kappa / kf) in use, rate-limited"),
-    ("assist_requested", "integer", "", "operator asked for assistance (0/1)"),
-    ("ready", "integer", "", "estimators converged by the supervisor's criterion, no fault (0/1)"),
-    ("n_joints", "integer", "", "joints in use"),
+# (name, unit, meaning), in gs_tick_t order (the comments of the message definition).
+TICK_FIELDS: list[tuple[str, str, str]] = [
+    ("tick", "", "tick index since start (skipped ticks are counted in it)"),
+    ("t_sched_ns", "ns", "scheduled wake-up, CLOCK_MONOTONIC"),
+    ("t_wake_ns", "ns", "actual wake-up, CLOCK_MONOTONIC"),
+    ("latency_ns", "ns", "wake-up latency t_wake - t_sched"),
+    ("compute_ns", "ns", "from wake-up to the end of the tick's work"),
+    ("overruns", "", "ticks whose work ended after the next deadline, total"),
+    ("skipped", "", "ticks skipped after late wake-ups, total"),
+    ("ring_dropped", "", "tick records dropped (ring full), total"),
+    ("frames_dropped", "", "frame records dropped (ring full), total"),
+    ("skipped_now", "", "ticks skipped just before this one"),
+    ("overrun_run", "", "consecutive overruns up to this tick"),
+    ("dt_s", "s", "time since the previous executed tick"),
+    ("sync_counter", "", "SYNC counter sent this tick (1..240)"),
+    ("rx_count", "", "frames received since the previous tick"),
+    ("tx_count", "", "frames sent this tick"),
+    ("missing_mask", "", "bit n: cyclic node n did not answer the previous SYNC"),
+    ("bus_err_flags", "", "GS_CAN_ERR_* bits seen this tick"),
+    ("state", "", "supervisor state (index into names.states)"),
+    ("faults", "", "active fault bits (names.faults)"),
+    ("faults_latched", "", "fault bits since the last operator reset"),
+    ("scale", "1", "supervisor torque scale (ramp-in / fade-out) in [0, 1]"),
+    ("level", "1", "support ratio (kappa / kf) in use, rate-limited"),
+    ("assist_requested", "", "operator asked for assistance (0/1)"),
+    ("ready", "", "estimators converged by the supervisor's criterion, no fault (0/1)"),
+    ("n_joints", "", "joints in use"),
 ]
 
-JOINT_FIELDS: list[tuple[str, str, str, str]] = [
-    ("meas_angle_rad", "number", "rad", "decoded encoder angle, NaN (null) if invalid/missing"),
-    ("force_n", "number", "N", "decoded load-cell force, NaN (null) if invalid/missing"),
-    ("grf_n", "number", "N", "insole vertical force of this foot, NaN (null) if invalid"),
-    ("fed_angle_rad", "number", "rad", "angle fed to the estimator, as fed (NaN/null when "
+JOINT_FIELDS: list[tuple[str, str, str]] = [
+    ("meas_angle_rad", "rad", "decoded encoder angle, NaN if invalid/missing"),
+    ("force_n", "N", "decoded load-cell force, NaN if invalid/missing"),
+    ("grf_n", "N", "insole vertical force of this foot, NaN if invalid"),
+    ("fed_angle_rad", "rad", "angle fed to the estimator, as fed (NaN when "
      "the input is bad: the oscillators then run on their memory, Yan 2017 4.3)"),
-    ("fed_dt_s", "number", "s", "dt fed to the estimator (as fed)"),
-    ("fed_ev", "number", "N", "event signal fed to the estimator (insole force; null: none)"),
-    ("contact", "integer", "", "insole contact of this foot: 1 stance, 0 swing, -1 unknown"),
-    ("converged", "integer", "", "estimator converged flag"),
-    ("theta_hat_rad", "number", "rad", "estimated angle"),
-    ("dtheta_hat_rad_s", "number", "rad/s", "estimated angular velocity"),
-    ("ddtheta_hat_rad_s2", "number", "rad/s^2", "estimated angular acceleration"),
-    ("omega_rad_s", "number", "rad/s", "estimated gait frequency"),
-    ("phase_rad", "number", "rad", "gait phase in [0, 2pi)"),
-    ("amplitude_rad", "number", "rad", "first-harmonic amplitude"),
-    ("q_ref_rad", "number", "rad", "reference angle (phase-shifted look-up)"),
-    ("dq_ref_rad_s", "number", "rad/s", "reference angular velocity"),
-    ("tau_raw_nm", "number", "N m", "assistance torque of the mode at level 1"),
-    ("tau_cmd_nm", "number", "N m", "torque commanded after level, scale and slew limit"),
-    ("force_cmd_n", "number", "N", "muscle force set-point of the force loop"),
-    ("valve_mv", "number", "mV", "valve set-point sent (5000 closed)"),
-    ("valve_mode", "integer", "", "valve mode sent: 0 vent, 1 hold, 2 proportional"),
-    ("faults", "integer", "", "fault bits active on this joint"),
+    ("fed_dt_s", "s", "dt fed to the estimator (as fed)"),
+    ("fed_ev", "N", "event signal fed to the estimator (insole force; NaN: none)"),
+    ("contact", "", "insole contact of this foot: 1 stance, 0 swing, -1 unknown"),
+    ("converged", "", "estimator converged flag"),
+    ("theta_hat_rad", "rad", "estimated angle"),
+    ("dtheta_hat_rad_s", "rad/s", "estimated angular velocity"),
+    ("ddtheta_hat_rad_s2", "rad/s^2", "estimated angular acceleration"),
+    ("omega_rad_s", "rad/s", "estimated gait frequency"),
+    ("phase_rad", "rad", "gait phase in [0, 2pi)"),
+    ("amplitude_rad", "rad", "first-harmonic amplitude"),
+    ("q_ref_rad", "rad", "reference angle (phase-shifted look-up)"),
+    ("dq_ref_rad_s", "rad/s", "reference angular velocity"),
+    ("tau_raw_nm", "N m", "assistance torque of the mode at level 1"),
+    ("tau_cmd_nm", "N m", "torque commanded after level, scale and slew limit"),
+    ("force_cmd_n", "N", "muscle force set-point of the force loop"),
+    ("valve_mv", "mV", "valve set-point sent (5000 closed)"),
+    ("valve_mode", "", "valve mode sent: 0 vent, 1 hold, 2 proportional"),
+    ("faults", "", "fault bits active on this joint"),
 ]
 
 EVENT_FIELDS: list[tuple[str, str, str, str]] = [
@@ -160,42 +146,10 @@ EVENT_FIELDS: list[tuple[str, str, str, str]] = [
 ]
 
 
-def _nullable(kind: str) -> Any:
-    return [kind, "null"] if kind == "number" else kind
-
-
 def _props(fields: list[tuple[str, str, str, str]]) -> dict[str, Any]:
-    return {name: {"type": _nullable(kind),
+    return {name: {"type": [kind, "null"] if kind == "number" else kind,
                    "description": f"{meaning}" + (f" [{unit}]" if unit else "")}
             for name, kind, unit, meaning in fields}
-
-
-def tick_schema() -> dict[str, Any]:
-    props = _props(TICK_FIELDS)
-    props["state_name"] = {"type": "string", "description": "supervisor state name"}
-    props["joints"] = {"type": "array", "description": "per joint: 0 left, 1 right",
-                       "items": {"type": "object", "properties": _props(JOINT_FIELDS)}}
-    return {"title": "gaitsync.Tick", "type": "object", "properties": props}
-
-
-def packed_schema() -> dict[str, Any]:
-    return {"title": "gaitsync.TickPacked", "type": "object", "properties": {
-        "first_tick": {"type": "integer", "description": "tick of the first record"},
-        "count": {"type": "integer", "description": "records in data"},
-        "record_size": {"type": "integer", "description": "bytes per record (gs_tick_t)"},
-        "data": {"type": "string", "contentEncoding": "base64",
-                 "description": "count gs_tick_t records, layout in metadata tick_layout"},
-    }}
-
-
-def frame_schema() -> dict[str, Any]:
-    return {"title": "gaitsync.CanFrame", "type": "object", "properties": {
-        "t_ns": {"type": "integer", "description": "receive or send time, CLOCK_MONOTONIC [ns]"},
-        "tick": {"type": "integer", "description": "tick that handled or sent the frame"},
-        "id": {"type": "integer", "description": "CAN id with SocketCAN flag bits"},
-        "len": {"type": "integer", "description": "data length 0..8"},
-        "data": {"type": "string", "description": "payload, hex, 2 digits per byte"},
-    }}
 
 
 def event_schema() -> dict[str, Any]:
@@ -210,49 +164,121 @@ def log_schema() -> dict[str, Any]:
     }}
 
 
-# topic -> (schema name, schema factory)
-SCHEMAS = {
-    TOPIC_TICK: ("gaitsync.Tick", tick_schema),
-    TOPIC_TICK_PACKED: ("gaitsync.TickPacked", packed_schema),
-    TOPIC_CAN_RX: ("gaitsync.CanFrame", frame_schema),
-    TOPIC_CAN_TX: ("gaitsync.CanFrame", frame_schema),
-    TOPIC_EVENTS: ("gaitsync.SupervisorEvent", event_schema),
-    TOPIC_LOG: ("gaitsync.LogLine", log_schema),
-}
-
-
 def fault_names(bits: int) -> list[str]:
     """Fault bit mask -> names."""
     return [name for i, name in enumerate(FAULT_NAMES) if bits & (1 << i)]
 
 
-# -- the packed layout --------------------------------------------------------
-_CTYPE_TO_NUMPY = {"double": "<f8", "int64_t": "<i8", "uint64_t": "<u8", "int32_t": "<i4",
-                   "uint32_t": "<u4", "uint8_t": "u1", "int": "<i4", "unsigned int": "<u4"}
+# -- C records as CDR messages --------------------------------------------------------
+# C type -> (ROS 2 type, NumPy format). Only fixed-width types appear in the records.
+_CTYPES = {"double": ("float64", "<f8"), "int64_t": ("int64", "<i8"),
+           "uint64_t": ("uint64", "<u8"), "int32_t": ("int32", "<i4"),
+           "uint32_t": ("uint32", "<u4"), "uint8_t": ("uint8", "u1")}
+
+FRAME_FIELDS: list[tuple[str, str, str]] = [
+    ("t_ns", "ns", "receive time (rx) or send time (tx), CLOCK_MONOTONIC"),
+    ("tick", "", "tick that handled (rx) or sent (tx) the frame"),
+    ("can_id", "", "CAN identifier with SocketCAN flag bits"),
+    ("dir", "", "0 received, 1 sent"),
+    ("len", "", "data length 0..8"),
+    ("data", "", "payload (len bytes are valid)"),
+    ("pad", "", "zero"),
+]
+
+# message name, C type, field docs, nested (C struct name -> (message name, docs))
+_MESSAGES = {
+    TOPIC_TICK: ("gaitsync/msg/Tick", "gs_tick_t", "TICK"),
+    TOPIC_CAN_RX: ("gaitsync/msg/CanFrame", "gs_frame_rec_t", "FRAME"),
+    TOPIC_CAN_TX: ("gaitsync/msg/CanFrame", "gs_frame_rec_t", "FRAME"),
+}
+
+
+def _docs(kind: str) -> dict[str, tuple[str, str]]:
+    table = {"TICK": TICK_FIELDS, "JOINT": JOINT_FIELDS, "FRAME": FRAME_FIELDS}[kind]
+    return {name: (unit, meaning) for name, unit, meaning in table}
+
+
+_LAYOUTS: dict[str, tuple[list[list[Any]], int]] = {}
+
+
+def cdr_layout(ctype_name: str, ffi: Any = None) -> tuple[list[list[Any]], int]:
+    """Flattened fields ``[name, numpy format, offset]`` of a C record and the size of
+    its CDR encoding. Raises ``RuntimeError`` if any field's C offset differs from its
+    offset in plain CDR (every primitive aligned to its size from the end of the
+    4-byte header), i.e. if the struct bytes are not the CDR message. ``ffi``: the
+    cffi instance declaring the type (default: the C core's)."""
+    if ffi is None:
+        if ctype_name not in _LAYOUTS:
+            from gaitsync._ffi import ffi as core
+            _LAYOUTS[ctype_name] = cdr_layout(ctype_name, core)
+        return _LAYOUTS[ctype_name]
+
+    out: list[list[Any]] = []
+    pos = 0
+
+    def walk(ctype: Any, prefix: str, base: int) -> None:
+        nonlocal pos
+        for name, fld in ctype.fields:
+            t, off = fld.type, base + fld.offset
+            if t.kind == "struct":
+                walk(t, f"{prefix}{name}.", off)
+                continue
+            if t.kind == "array" and t.item.kind == "struct":
+                for i in range(t.length):
+                    walk(t.item, f"{prefix}{name}.{i}.", off + i * ffi.sizeof(t.item))
+                continue
+            item = t.item if t.kind == "array" else t
+            size, count = ffi.sizeof(item), (t.length if t.kind == "array" else 1)
+            pos = -(-pos // size) * size
+            if pos != off:
+                raise RuntimeError(f"{ctype_name}.{prefix}{name}: C offset {off}, CDR offset "
+                                   f"{pos}: the record is not its CDR encoding")
+            fmt = _CTYPES[item.cname][1]
+            out.append([prefix + name, f"{count}{fmt}" if t.kind == "array" else fmt, off])
+            pos += size * count
+
+    walk(ffi.typeof(ctype_name), "", 0)
+    return out, pos
+
+
+def msgdef(topic: str) -> str:
+    """The ``ros2msg`` definition of a CDR topic, generated from its C struct (field
+    order and types) with the units and meanings of this module as comments."""
+    from gaitsync._ffi import ffi
+
+    name, ctype_name, kind = _MESSAGES[topic]
+    sections: list[tuple[str, str]] = []
+
+    def text(ctype: Any, title: str, docs: dict[str, tuple[str, str]]) -> str:
+        lines = [f"# {title}: C record {ctype.cname}, little-endian CDR"]
+        for fname, fld in ctype.fields:
+            t = fld.type
+            unit, meaning = docs.get(fname, ("", ""))
+            comment = f"  # {meaning}" + (f" [{unit}]" if unit else "")
+            if t.kind == "array" and t.item.kind == "struct":
+                sub = "gaitsync/TickJoint"
+                sections.append((sub, text(t.item, sub, _docs("JOINT"))))
+                lines.append(f"{sub}[{t.length}] {fname}{comment}")
+            elif t.kind == "array":
+                lines.append(f"{_CTYPES[t.item.cname][0]}[{t.length}] {fname}{comment}")
+            else:
+                lines.append(f"{_CTYPES[t.cname][0]} {fname}{comment}")
+        return "\n".join(lines) + "\n"
+
+    main = text(ffi.typeof(ctype_name), name, _docs(kind))
+    rule = "=" * 80
+    return main + "".join(f"{rule}\nMSG: {sub}\n{body}" for sub, body in sections)
+
+
+def record_size(topic: str) -> int:
+    """Bytes of one record of a CDR topic after the CDR header."""
+    return cdr_layout(_MESSAGES[topic][1])[1]
 
 
 def tick_layout() -> dict[str, str]:
-    """The metadata record ``tick_layout`` of the running build (from cffi)."""
-    from gaitsync._ffi import ffi
-
-    def walk(ctype: Any, prefix: str, base: int, out: list[list[Any]]) -> None:
-        for name, field in ctype.fields:
-            t = field.type
-            off = base + field.offset
-            if t.kind == "struct":
-                walk(t, f"{prefix}{name}.", off, out)
-            elif t.kind == "array" and t.item.kind == "struct":
-                for i in range(t.length):
-                    walk(t.item, f"{prefix}{name}.{i}.", off + i * ffi.sizeof(t.item), out)
-            elif t.kind == "array":
-                out.append([prefix + name, f"{t.length}{_CTYPE_TO_NUMPY[t.item.cname]}", off])
-            else:
-                out.append([prefix + name, _CTYPE_TO_NUMPY[t.cname], off])
-
-    fields: list[list[Any]] = []
-    tick_t = ffi.typeof("gs_tick_t")
-    walk(tick_t, "", 0, fields)
-    return {"itemsize": str(ffi.sizeof(tick_t)), "fields": json.dumps(fields)}
+    """The metadata record ``tick_layout`` of the running build."""
+    fields, size = cdr_layout("gs_tick_t")
+    return {"itemsize": str(size), "fields": json.dumps(fields)}
 
 
 def tick_dtype(layout: dict[str, str]):
@@ -264,43 +290,49 @@ def tick_dtype(layout: dict[str, str]):
                      "offsets": [f[2] for f in fields], "itemsize": int(layout["itemsize"])})
 
 
-def tick_records(path: str, result: Any = None):
-    """All ``/tick/packed`` records of a log as one NumPy structured array."""
+def frame_dtype():
+    """NumPy structured dtype of a ``/can/rx`` or ``/can/tx`` record."""
+    import numpy as np
+    fields, size = cdr_layout("gs_frame_rec_t")
+    return np.dtype({"names": [f[0] for f in fields], "formats": [f[1] for f in fields],
+                     "offsets": [f[2] for f in fields], "itemsize": size})
+
+
+def c_view(cdata: Any, n: int, ctype_name: str):
+    """The first n records of a cffi array of ``ctype_name`` as a NumPy structured
+    array (no copy; valid while the cffi buffer is)."""
     import numpy as np
 
-    from gaitsync.mcaplog import ReadResult, read_messages
-    res = result if result is not None else ReadResult()
-    chunks = [base64.b64decode(m["data"])
-              for _, _, m in read_messages(path, {TOPIC_TICK_PACKED}, res)]
-    dtype = tick_dtype(res.metadata["tick_layout"])
-    return np.frombuffer(b"".join(chunks), dtype=dtype)
+    from gaitsync._ffi import ffi
+    fields, _size = cdr_layout(ctype_name)
+    dt = np.dtype({"names": [f[0] for f in fields], "formats": [f[1] for f in fields],
+                   "offsets": [f[2] for f in fields], "itemsize": ffi.sizeof(ctype_name)})
+    return np.frombuffer(ffi.buffer(cdata, n * dt.itemsize), dt)
 
 
-def nan_if_none(x: Any) -> float:
-    """JSON null back to NaN (the inverse of mcaplog.sanitize for one number)."""
-    return math.nan if x is None else float(x)
+def c_rows(cdata: Any, n: int, ctype_name: str):
+    """The first n records of a cffi array of ``ctype_name`` as an (n, CDR size) uint8
+    view, ready for ``McapLog.write_records`` (no copy)."""
+    import numpy as np
+
+    from gaitsync._ffi import ffi
+    csize = ffi.sizeof(ctype_name)
+    raw = np.frombuffer(ffi.buffer(cdata, n * csize), np.uint8).reshape(n, csize)
+    return raw[:, :cdr_layout(ctype_name)[1]]
 
 
-# -- record -> message (cffi cdata of gs_tick_t / gs_frame_rec_t / gs_event_t) --------
+# -- record -> dict (cffi cdata of gs_tick_t / gs_event_t) ------------------------------
 _TICK_NAMES = [f[0] for f in TICK_FIELDS]
 _JOINT_NAMES = [f[0] for f in JOINT_FIELDS]
 
 
-def tick_message(rec: Any) -> dict[str, Any]:
-    """The ``/tick`` JSON object of one gs_tick_t."""
-    msg = {name: getattr(rec, name) for name in _TICK_NAMES}
-    state = msg["state"]
-    msg["state_name"] = STATE_NAMES[state] if 0 <= state < len(STATE_NAMES) else str(state)
-    msg["joints"] = [{name: getattr(rec.joints[j], name) for name in _JOINT_NAMES}
-                     for j in range(rec.n_joints)]
-    return msg
-
-
-def frame_message(rec: Any) -> dict[str, Any]:
-    """The ``/can/rx`` or ``/can/tx`` JSON object of one gs_frame_rec_t."""
-    n = min(int(rec.len), 8)
-    return {"t_ns": rec.t_ns, "tick": rec.tick, "id": rec.can_id, "len": n,
-            "data": bytes(rec.data[0:n]).hex()}
+def tick_dict(rec: Any) -> dict[str, Any]:
+    """One gs_tick_t as a dict (the daemon's status), with ``state_name``."""
+    d = {name: getattr(rec, name) for name in _TICK_NAMES}
+    d["state_name"] = _state_name(d["state"])
+    d["joints"] = [{name: getattr(rec.joints[j], name) for name in _JOINT_NAMES}
+                   for j in range(rec.n_joints)]
+    return d
 
 
 def _state_name(s: int) -> str:
@@ -323,4 +355,8 @@ def event_message(rec: Any) -> dict[str, Any]:
 
 def register_channels(log: Any) -> dict[str, int]:
     """Register every daemon topic on an McapLog; returns topic -> channel handle."""
-    return {topic: log.channel(topic, name, factory()) for topic, (name, factory) in SCHEMAS.items()}
+    h = {topic: log.cdr_channel(topic, name, msgdef(topic), record_size(topic))
+         for topic, (name, _c, _k) in _MESSAGES.items()}
+    h[TOPIC_EVENTS] = log.channel(TOPIC_EVENTS, "gaitsync.SupervisorEvent", event_schema())
+    h[TOPIC_LOG] = log.channel(TOPIC_LOG, "gaitsync.LogLine", log_schema())
+    return h

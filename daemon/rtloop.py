@@ -103,7 +103,3 @@ class RtLoop:
 
     def pop_events(self) -> tuple[Any, int]:
         return self._events, lib.gs_loop_pop_events(self.ptr, self._events, 64)
-
-    def tick_bytes(self, n: int) -> bytes:
-        """The raw bytes of the first n records of the last pop_ticks (for /tick/packed)."""
-        return ffi.buffer(self._ticks, n * self.tick_size)[:]

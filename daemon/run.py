@@ -17,7 +17,6 @@ The daemon never assists on its own after a start: assistance needs an operator
 """
 from __future__ import annotations
 
-import base64
 import os
 import pathlib
 import select
@@ -82,7 +81,6 @@ class Daemon:
                            rotate_seconds=lg["rotate_minutes"] * 60.0, metadata=meta,
                            compression=lg["compression"])
         self.ch = ls.register_channels(self.log)
-        self.tick_json = lg["tick_json"]
         self.loop = RtLoop(conf)
         c = conf["control"]
         self.ctl = CtlServer(c["socket"], int(c["mode"], 8), c["allowed_uids"], self._handle,
@@ -105,27 +103,18 @@ class Daemon:
             buf, n = loop.pop_ticks()
             if not n:
                 break
-            if self.tick_json:
-                h = self.ch[ls.TOPIC_TICK]
-                for i in range(n):
-                    log.write(h, buf[i].t_sched_ns, ls.tick_message(buf[i]))
-            raw = loop.tick_bytes(n)
-            size = loop.tick_size
-            for start in range(0, n, ls.PACKED_BATCH):
-                count = min(ls.PACKED_BATCH, n - start)
-                log.write(self.ch[ls.TOPIC_TICK_PACKED], buf[start].t_sched_ns,
-                          {"first_tick": buf[start].tick, "count": count, "record_size": size,
-                           "data": base64.b64encode(raw[start * size:(start + count) * size]).decode()})
-            self.last_tick = ls.tick_message(buf[n - 1])
+            log.write_records(self.ch[ls.TOPIC_TICK], ls.c_view(buf, n, "gs_tick_t")["t_sched_ns"],
+                              ls.c_rows(buf, n, "gs_tick_t"))
+            self.last_tick = ls.tick_dict(buf[n - 1])
             self.counts["ticks"] += n
         while True:
             buf, n = loop.pop_frames()
             if not n:
                 break
-            rx, tx = self.ch[ls.TOPIC_CAN_RX], self.ch[ls.TOPIC_CAN_TX]
-            for i in range(n):
-                f = buf[i]
-                log.write(tx if f.dir else rx, f.t_ns, ls.frame_message(f))
+            rows, rec = ls.c_rows(buf, n, "gs_frame_rec_t"), ls.c_view(buf, n, "gs_frame_rec_t")
+            t_ns, sent = rec["t_ns"], rec["dir"] == 1
+            log.write_records(self.ch[ls.TOPIC_CAN_RX], t_ns[~sent], rows[~sent])
+            log.write_records(self.ch[ls.TOPIC_CAN_TX], t_ns[sent], rows[sent])
             self.counts["frames"] += n
         while True:
             buf, n = loop.pop_events()

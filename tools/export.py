@@ -59,13 +59,16 @@ def candump_lines(dlog: Any, topics: list[str], channel: str = "can0") -> list[s
     seq = 0
     for topic in topics:
         d = "R" if topic == ls.TOPIC_CAN_RX else "T"
-        for m in dlog.frames.get(topic, []):
-            can_id = int(m["id"])
+        fr = dlog.frames.get(topic)
+        if fr is None:
+            continue
+        for can_id, n, payload, t_ns in zip(fr["can_id"].tolist(), fr["len"].tolist(),
+                                            fr["data"], fr["t_ns"].tolist()):
             eff = can_id & 0x80000000
             ident = can_id & (0x1FFFFFFF if eff else 0x7FF)
             ids = f"{ident:08X}" if eff else f"{ident:03X}"
-            data = str(m.get("data", ""))[: 2 * int(m.get("len", 0))].upper()
-            t = int(m["t_ns"]) + offset_ns
+            data = payload[:min(n, 8)].tobytes().hex().upper()
+            t = t_ns + offset_ns
             rows.append((t, seq, f"({t // 1_000_000_000}.{(t % 1_000_000_000) // 1000:06d}) "
                                  f"{channel} {ids}#{data} {d}"))
             seq += 1

@@ -68,7 +68,7 @@ def info_text(dlog) -> str:
     lines = [f"file: {dlog.path}" + ("" if dlog.complete else "  (TRUNCATED: no footer)")]
     lines.append(f"duration: {t[-1]:.3f} s, {len(tk)} ticks logged (ticks {int(tk['tick'][0])}"
                  f"..{int(tk['tick'][-1])}), {dlog.tick_hz:g} Hz, joints: "
-                 f"{', '.join(dlog.joint_names)}; ticks read from {dlog.tick_source}")
+                 f"{', '.join(dlog.joint_names)}")
     cfg = dlog.metadata.get("config", {})
     lines.append(f"config: {cfg.get('path', '?')} sha256 {cfg.get('sha256', '(no config metadata)')}")
     lines.append("channels:")
@@ -181,7 +181,7 @@ def _cmd_export(args) -> int:
     topics = args.topics
     if args.format == "csv":
         topics = topics or [ls.TOPIC_TICK]
-        bad = [t for t in topics if t not in (ls.TOPIC_TICK, ls.TOPIC_TICK_PACKED)]
+        bad = [t for t in topics if t != ls.TOPIC_TICK]
         if bad:
             raise CliError(f"--topics {bad[0]}: csv exports the ticks ({ls.TOPIC_TICK}); "
                            f"use --format candump for {', '.join(FRAME_TOPICS)}")
@@ -210,7 +210,7 @@ def _cmd_replay(args) -> int:
     from gaitsync.tools.metrics import log_metrics
     from gaitsync.tools.replay import CHECKED, check, replay_log
     src = pathlib.Path(args.file)
-    dlog = _open(args.file)
+    dlog = _open(args.file, frames=bool(args.params))   # a new log copies the frames
     if args.check or not args.params:
         t0 = time.perf_counter()
         params = _params(dlog)

@@ -1,10 +1,9 @@
 """Opening a daemon log (``gaitsync.logschema``) and an emulator truth log for the tools.
 
-``open_log(path)`` reads the file once (``gaitsync.mcaplog.read_messages``) and returns a
-``DaemonLog`` with the tick records as one NumPy structured array (from
-``/tick/packed``; from ``/tick`` JSON when a log has no packed channel or the JSON
-channel goes further, e.g. a crash cut the last packed batch), the supervisor events,
-optionally the CAN frames, the metadata and the message counts of every channel.
+``open_log(path)`` reads the file once (``gaitsync.mcaplog.read_records``) and returns a
+``DaemonLog`` with the ``/tick`` records as one NumPy structured array (a view of the
+logged bytes, ``logschema.tick_dtype``), the supervisor events, optionally the CAN
+frames (structured arrays), the metadata and the message counts of every channel.
 
 Bad input is a ``LogError`` (one line, naming the file and what is wrong): not an
 MCAP file, no tick channel, a missing metadata record, an unknown topic asked for.
@@ -13,8 +12,6 @@ tools print it on stderr.
 """
 from __future__ import annotations
 
-import base64
-import json
 import pathlib
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,7 +24,7 @@ __all__ = ["LogError", "DaemonLog", "TruthLog", "open_log", "open_truth", "FRAME
            "DAEMON_TOPICS", "joint_field"]
 
 FRAME_TOPICS = (ls.TOPIC_CAN_RX, ls.TOPIC_CAN_TX)
-DAEMON_TOPICS = tuple(ls.SCHEMAS)
+DAEMON_TOPICS = (*ls.CDR_TOPICS, ls.TOPIC_EVENTS, ls.TOPIC_LOG)
 
 
 class LogError(ValueError):
@@ -47,11 +44,10 @@ class DaemonLog:
     counts: dict[str, int]
     topics: dict[str, str]
     events: list[dict[str, Any]] = field(default_factory=list)
-    frames: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    frames: dict[str, np.ndarray] = field(default_factory=dict)   # logschema.frame_dtype()
     daemon_log: list[dict[str, Any]] = field(default_factory=list)
     warning: str | None = None
     complete: bool = True
-    tick_source: str = ls.TOPIC_TICK_PACKED
 
     @property
     def n_joints(self) -> int:
@@ -109,109 +105,62 @@ def _check_file(path: pathlib.Path) -> None:
         raise LogError(f"{path}: is a directory, not a log file")
 
 
-def _ticks_from_json(msgs: list[dict[str, Any]], dtype: np.dtype | None) -> np.ndarray:
-    """/tick JSON objects -> the packed structured array (null -> NaN)."""
-    if dtype is None:
-        dtype = ls.tick_dtype(ls.tick_layout())
-    arr = np.zeros(len(msgs), dtype=dtype)
-    tick_names = [f[0] for f in ls.TICK_FIELDS]
-    joint_names = [f[0] for f in ls.JOINT_FIELDS]
-    cols: dict[str, list[Any]] = {n: [] for n in tick_names}
-    nj = max((len(m.get("joints", [])) for m in msgs), default=0)
-    jcols = {(j, n): [] for j in range(nj) for n in joint_names}
-    for m in msgs:
-        for n in tick_names:
-            cols[n].append(m.get(n))
-        js = m.get("joints", [])
-        for j in range(nj):
-            jm = js[j] if j < len(js) else {}
-            for n in joint_names:
-                jcols[(j, n)].append(jm.get(n))
-    for n, vals in cols.items():
-        if n in arr.dtype.names:
-            arr[n] = [np.nan if v is None else v for v in vals]
-    for (j, n), vals in jcols.items():
-        key = joint_field(j, n)
-        if key in arr.dtype.names:
-            arr[key] = [np.nan if v is None else v for v in vals]
-    return arr
-
-
 def open_log(path: str | pathlib.Path, *, frames: bool = False, topics: set[str] | None = None,
              need_ticks: bool = True) -> DaemonLog:
-    """Read a daemon log. ``frames``: also load /can/rx and /can/tx."""
-    from gaitsync.mcaplog import NotMcapError, ReadResult, read_messages
+    """Read a daemon log in one pass. ``frames``: also load /can/rx and /can/tx (as
+    structured arrays of ``logschema.frame_dtype()``); ``topics``: topics that must
+    exist (an unknown one is a LogError)."""
+    from gaitsync.mcaplog import NotMcapError, ReadResult, read_records
     path = pathlib.Path(path)
     _check_file(path)
-    want = {ls.TOPIC_TICK_PACKED, ls.TOPIC_EVENTS, ls.TOPIC_LOG}
-    if frames:
-        want |= set(FRAME_TOPICS)
-    if topics:
-        want |= topics
+    fixed = {ls.TOPIC_TICK, *(FRAME_TOPICS if frames else ())}
     res = ReadResult()
-    packed: list[tuple[int, bytes]] = []
-    json_ticks: list[dict[str, Any]] = []
-    events, dlog = [], []
-    frame_lists: dict[str, list[dict[str, Any]]] = {t: [] for t in FRAME_TOPICS}
-    # /tick JSON is decoded only when there is no packed channel (decided after the pass)
     try:
-        for topic, _t, msg in read_messages(path, want, res):
-            if topic == ls.TOPIC_TICK_PACKED:
-                packed.append((int(msg["first_tick"]), base64.b64decode(msg["data"])))
-            elif topic == ls.TOPIC_EVENTS:
-                events.append(msg)
-            elif topic == ls.TOPIC_LOG:
-                dlog.append(msg)
-            elif topic in frame_lists:
-                frame_lists[topic].append(msg)
+        recs, msgs = read_records(path, fixed, {ls.TOPIC_EVENTS, ls.TOPIC_LOG}, res)
     except NotMcapError:
         raise LogError(f"{path}: not an MCAP file (bad magic)") from None
-    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError, KeyError) as exc:
         raise LogError(f"{path}: unreadable log: {exc}") from None
-    counts = dict(res.all_counts)
     if topics:
         unknown = sorted(t for t in topics if t not in res.topics)
         if unknown:
             raise LogError(f"{path}: unknown topic {unknown[0]!r} (this log has: "
                            f"{', '.join(sorted(res.topics))})")
-    dtype = None
-    if "tick_layout" in res.metadata:
+    if ls.TOPIC_TICK not in res.topics:
+        if need_ticks:
+            raise LogError(f"{path}: not a gaitsync daemon log: no {ls.TOPIC_TICK} channel "
+                           f"(channels: {', '.join(sorted(res.topics)) or 'none'})")
+        ticks = np.zeros(0, ls.tick_dtype(ls.tick_layout()))
+    else:
+        if res.encodings.get(ls.TOPIC_TICK) != "cdr":
+            raise LogError(f"{path}: {ls.TOPIC_TICK} is {res.encodings.get(ls.TOPIC_TICK)!r}, "
+                           f"not cdr: a log from an older gaitsync (before binary ticks)")
+        if "tick_layout" not in res.metadata:
+            raise LogError(f"{path}: no tick_layout metadata record: cannot decode {ls.TOPIC_TICK}")
         try:
             dtype = ls.tick_dtype(res.metadata["tick_layout"])
         except (KeyError, ValueError, TypeError) as exc:
             raise LogError(f"{path}: bad tick_layout metadata: {exc}") from None
-    ticks = np.zeros(0, dtype=dtype or ls.tick_dtype(ls.tick_layout()))
-    source = ls.TOPIC_TICK_PACKED
-    if packed:
-        if dtype is None:
-            raise LogError(f"{path}: /tick/packed present but no tick_layout metadata record")
-        ticks = np.frombuffer(b"".join(d for _, d in packed), dtype=dtype)
-    n_json = counts.get(ls.TOPIC_TICK, 0)
-    if ls.TOPIC_TICK in res.topics and n_json > len(ticks):
-        # no packed channel, or the crash cut packed batches the JSON channel still has
-        for topic, _t, msg in read_messages(path, {ls.TOPIC_TICK}):
-            json_ticks.append(msg)
-        jt = _ticks_from_json(json_ticks, dtype)
-        if len(ticks) and len(jt):
-            last = ticks["tick"][-1]
-            jt = jt[jt["tick"] > last]
-            both = np.zeros(len(ticks) + len(jt), dtype=ticks.dtype)  # (concatenate would
-            both[:len(ticks)] = ticks                                  # repack the padding)
-            both[len(ticks):] = jt
-            ticks = both
-        else:
-            ticks = jt
-            source = ls.TOPIC_TICK
-    if need_ticks and not len(ticks):
-        if ls.TOPIC_TICK_PACKED not in res.topics and ls.TOPIC_TICK not in res.topics:
-            raise LogError(f"{path}: not a gaitsync daemon log: no {ls.TOPIC_TICK_PACKED} or "
-                           f"{ls.TOPIC_TICK} channel (channels: "
-                           f"{', '.join(sorted(res.topics)) or 'none'})")
-        raise LogError(f"{path}: the log has no tick records")
-    return DaemonLog(path=path, ticks=ticks, metadata=res.metadata, counts=counts,
-                     topics=res.topics, events=events, frames=frame_lists if frames else {},
-                     daemon_log=dlog, warning=res.warning, complete=res.complete,
-                     tick_source=source)
+        rows = recs[ls.TOPIC_TICK].data
+        if len(rows) and rows.shape[1] != dtype.itemsize:
+            raise LogError(f"{path}: {ls.TOPIC_TICK} records are {rows.shape[1]} bytes, the "
+                           f"tick_layout says {dtype.itemsize}")
+        ticks = rows.reshape(-1).view(dtype) if len(rows) else np.zeros(0, dtype)
+        if need_ticks and not len(ticks):
+            raise LogError(f"{path}: the log has no tick records")
+    frame_arrays = {}
+    for topic in (FRAME_TOPICS if frames else ()):
+        rows = recs[topic].data
+        fdt = ls.frame_dtype()
+        if len(rows) and rows.shape[1] != fdt.itemsize:
+            raise LogError(f"{path}: {topic} records are {rows.shape[1]} bytes, expected "
+                           f"{fdt.itemsize}")
+        frame_arrays[topic] = rows.reshape(-1).view(fdt) if len(rows) else np.zeros(0, fdt)
+    events = [m for t, _, m in msgs if t == ls.TOPIC_EVENTS]
+    dlog = [m for t, _, m in msgs if t == ls.TOPIC_LOG]
+    return DaemonLog(path=path, ticks=ticks, metadata=res.metadata, counts=dict(res.all_counts),
+                     topics=res.topics, events=events, frames=frame_arrays, daemon_log=dlog,
+                     warning=res.warning, complete=res.complete)
 
 
 # -- the emulator's truth log (devices/emulator.py) ------------------------------------------

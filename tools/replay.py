@@ -7,14 +7,12 @@ inputs from a fresh ``gs_gait_init`` with the logged parameters (the config meta
 64-bit patterns of every field in ``CHECKED`` and names the first differing tick and field.
 
 With other parameters (``--params P.toml``), ``replay_log`` writes a new log: the same
-tick records with the estimator fields replaced (``/tick/packed`` only, so an hour stays a
-few seconds; supervisor events and daemon log lines are copied; the config metadata gets
-the new ``[estimator]`` table and a ``replay`` record naming the source), and the CLI
-prints the metric change. Nothing is ever written over an input file.
+tick records with the estimator fields replaced (the CAN frames, supervisor events and
+daemon log lines are copied; the config metadata gets the new ``[estimator]`` table and
+a ``replay`` record naming the source), and the CLI prints the metric change. Nothing is ever written over an input file.
 """
 from __future__ import annotations
 
-import base64
 import json
 import pathlib
 from typing import Any
@@ -49,9 +47,11 @@ def replay_outputs(dlog: Any, params: Any, fields=tuple(CHECKED.values())) -> li
 
 
 def _bits(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a)
-    if a.dtype.kind == "f":
+    """The 64-bit patterns of a float64 array (a view, no copy), other kinds as int64."""
+    if a.dtype == np.float64:
         return a.view(np.uint64)
+    if a.dtype.kind == "f":
+        return a.astype(np.float64).view(np.uint64)
     return a.astype(np.int64)
 
 
@@ -65,10 +65,7 @@ def check(dlog: Any, params: Any = None) -> tuple[Mismatch | None, int]:
         for logged_name, out_name in CHECKED.items():
             logged = dlog.joint(j, logged_name)
             got = rep[out_name]
-            if logged.dtype.kind == "f":
-                diff = _bits(logged.astype(np.float64)) != _bits(got.astype(np.float64))
-            else:
-                diff = logged.astype(np.int64) != got.astype(np.int64)
+            diff = _bits(logged) != _bits(got)
             idx = np.flatnonzero(diff)
             if len(idx) and (first is None or idx[0] < first["index"]):
                 i = int(idx[0])
@@ -105,18 +102,15 @@ def replay_log(dlog: Any, params: Any, table: dict[str, Any], out: pathlib.Path)
     meta["replay"] = {"source": str(dlog.path), "estimator": json.dumps(table)}
     if "tick_layout" not in meta:
         meta["tick_layout"] = ls.tick_layout()
-    raw = ticks.tobytes()
-    size = ticks.dtype.itemsize
-    n = len(ticks)
     with McapLog(out, metadata=meta, chunk_ms=1e6) as log:
         ch = ls.register_channels(log)
         for e in dlog.events:
             log.write(ch[ls.TOPIC_EVENTS], int(e.get("t_ns") or 0), e)
         for line in dlog.daemon_log:
             log.write(ch[ls.TOPIC_LOG], 0, line)
-        for a in range(0, n, ls.PACKED_BATCH):
-            b = min(a + ls.PACKED_BATCH, n)
-            log.write(ch[ls.TOPIC_TICK_PACKED], int(ticks["t_sched_ns"][a]), {
-                "first_tick": int(ticks["tick"][a]), "count": b - a, "record_size": size,
-                "data": base64.b64encode(raw[a * size:b * size]).decode()})
+        rows = ticks.view(np.uint8).reshape(len(ticks), ticks.dtype.itemsize)
+        log.write_records(ch[ls.TOPIC_TICK], ticks["t_sched_ns"], rows)
+        for topic, frames in dlog.frames.items():
+            log.write_records(ch[topic], frames["t_ns"],
+                              frames.view(np.uint8).reshape(len(frames), frames.dtype.itemsize))
     return ticks

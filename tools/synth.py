@@ -8,19 +8,17 @@ C estimator (``gs_gait_run``, the daemon's parameters from the config text) with
 daemon's one-tick pipeline (tick k feeds the sample answered to SYNC k-1) and writes:
 
 - ``run.mcap``: a daemon log with the channels, schemas and metadata of
-  ``gaitsync.logschema`` (``register_channels``; ``/tick`` through the daemon's own
-  ``tick_message`` on the gs_tick_t bytes, ``/tick/packed``, ``/supervisor/events``,
-  ``/can/tx`` SYNC and ``/can/rx`` encoder TPDOs encoded with the DBC);
+  ``gaitsync.logschema`` (``register_channels``; ``/tick`` records in the gs_tick_t
+  layout, ``/supervisor/events``, ``/can/tx`` SYNC and ``/can/rx`` encoder TPDOs with
+  the DBC's scale);
 - ``truth.mcap``: the emulator's truth records (``/truth/tick``: hip angles and
   derivatives, true phase, speed, GRF) for the same walk (emulator tick n = the n-th SYNC).
 
-``json_ticks=False`` / ``frames=False`` leave out the per-tick JSON and frame channels
-(the one-hour bench log: /tick/packed only). This is a stand-in for ``gaitsync demo``
+``frames=False`` leaves the frame channels empty. This is a stand-in for ``gaitsync demo``
 runs, built only from the project's own parts; the tools tests prefer real demo runs.
 """
 from __future__ import annotations
 
-import base64
 import hashlib
 import math
 import pathlib
@@ -81,16 +79,42 @@ def walk(seconds: float, tick_hz: float = 1000.0, profile: list[tuple[float, flo
 _STATE = {"waiting": 0, "learning": 1, "ramp_in": 2, "assist": 3}
 
 
+def _rows(a: np.ndarray) -> np.ndarray:
+    return a.view(np.uint8).reshape(len(a), a.dtype.itemsize)
+
+
+def _frames(ticks: np.ndarray, db: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The SYNC sent and the two encoder TPDOs received in each tick, as /can/tx and
+    /can/rx records (encoder payloads through the DBC's scale: 0.01 deg, int16 LE)."""
+    from gaitsync import logschema as ls
+    fdt = ls.frame_dtype()
+    n = len(ticks)
+    ts = ticks["t_wake_ns"].astype(np.uint64)
+    sync = np.zeros(n, fdt)
+    sync["t_ns"], sync["tick"], sync["can_id"] = ts + 5000, ticks["tick"], 0x80
+    sync["dir"], sync["len"] = 1, 1
+    sync["data"][:, 0] = ticks["sync_counter"]
+    rx = np.zeros(2 * n, fdt)
+    for j, mid in enumerate((0x191, 0x192)):
+        scale = db.get_message_by_frame_id(mid).signals[0].scale
+        m = ticks[ls_field(j, "meas_angle_rad")]
+        raw = np.round(np.nan_to_num(m) / DEG / scale).astype("<i2")
+        part = rx[j::2]
+        part["t_ns"], part["tick"], part["can_id"] = ts - 300_000, ticks["tick"], mid
+        part["len"] = 2
+        part["data"][:, :2] = raw.view(np.uint8).reshape(n, 2)
+    keep = np.repeat(np.isfinite(ticks[ls_field(0, "meas_angle_rad")]), 2)
+    return sync, rx[keep]
+
+
 def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed: int = 0,
-                    profile: list[tuple[float, float]] | None = None, json_ticks: bool = True,
-                    frames: bool = True, truth: bool = True, truth_every: int = 2,
+                    profile: list[tuple[float, float]] | None = None, frames: bool = True, truth: bool = True, truth_every: int = 2,
                     config_text: str | None = None, name: str = "run.mcap",
                     tick_hz: float = 1000.0) -> dict[str, pathlib.Path]:
     """Write a daemon log (and truth log) of a synthetic walk; returns their paths."""
     import cantools
 
     from gaitsync import logschema as ls
-    from gaitsync._ffi import ffi
     from gaitsync.mcaplog import McapLog
     from gaitsync.tools.estim import params_from_table, run_joint
     import tomllib
@@ -188,8 +212,6 @@ def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed:
     paths: dict[str, pathlib.Path] = {}
     log_path = out_dir / name
     db = cantools.database.load_file(str(root / "config" / "orthosis.dbc")) if frames else None
-    raw = ticks.tobytes()
-    size = dtype.itemsize
     with McapLog(log_path, metadata=meta, chunk_ms=1e6) as log:
         ch = ls.register_channels(log)
         # state changes
@@ -201,32 +223,15 @@ def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed:
                 "from_state": ls.STATE_NAMES[prev], "to_state": ls.STATE_NAMES[int(state[i])],
                 "joint": -1, "fault": "", "reaction": "none", "value": float(scale[i])})
             prev = int(state[i])
-        for a in range(0, n, ls.PACKED_BATCH):
-            b = min(a + ls.PACKED_BATCH, n)
-            tt = int(ticks["t_sched_ns"][a])
+        for a in range(0, n, 50_000):          # bounded memory for an hour
+            b = min(a + 50_000, n)
+            part = ticks[a:b]
+            log.write_records(ch[ls.TOPIC_TICK], part["t_sched_ns"],
+                              part.view(np.uint8).reshape(b - a, dtype.itemsize))
             if frames:
-                for i in range(a, b):
-                    ts = int(ticks["t_wake_ns"][i])
-                    log.write(ch[ls.TOPIC_CAN_TX], ts + 5000, {
-                        "t_ns": ts + 5000, "tick": i, "id": 0x80, "len": 1,
-                        "data": f"{int(ticks['sync_counter'][i]):02x}"})
-                    for j, (mid, sig) in enumerate(((0x191, "enc_l_angle"),
-                                                     (0x192, "enc_r_angle"))):
-                        m = ticks[ls_field(j, "meas_angle_rad")][i]
-                        if not np.isfinite(m):
-                            continue
-                        data = db.encode_message(mid, {sig: round(m / DEG, 2)})
-                        log.write(ch[ls.TOPIC_CAN_RX], ts - 300_000, {
-                            "t_ns": ts - 300_000, "tick": i, "id": mid, "len": len(data),
-                            "data": data.hex()})
-            if json_ticks:
-                for i in range(a, b):
-                    rec = ffi.cast("gs_tick_t *", ffi.from_buffer(raw[i * size:(i + 1) * size]))
-                    log.write(ch[ls.TOPIC_TICK], int(ticks["t_sched_ns"][i]),
-                              ls.tick_message(rec[0]))
-            log.write(ch[ls.TOPIC_TICK_PACKED], tt, {
-                "first_tick": a, "count": b - a, "record_size": size,
-                "data": base64.b64encode(raw[a * size:b * size]).decode()})
+                sync, rx = _frames(part, db)
+                log.write_records(ch[ls.TOPIC_CAN_TX], sync["t_ns"], _rows(sync))
+                log.write_records(ch[ls.TOPIC_CAN_RX], rx["t_ns"], _rows(rx))
     paths["log"] = log_path
     if truth:
         tpath = out_dir / "truth.mcap"

@@ -78,9 +78,8 @@ def check_ticks(ticks: list[dict[str, Any]], period_s: float) -> dict[str, Any]:
 
 
 def one_run(out: pathlib.Path, args: Any) -> dict[str, Any]:
-    from gaitsync import logschema as ls
     from gaitsync.demo import Processes
-    from gaitsync.mcaplog import read_messages
+    from gaitsync.tools.logread import open_log
     out.mkdir(parents=True, exist_ok=True)
     period_us = round(1e6 / args.rate)
     with Processes(out, "nominal", seed=3, rate_hz=args.rate,
@@ -88,7 +87,9 @@ def one_run(out: pathlib.Path, args: Any) -> dict[str, Any]:
         ct = subprocess.run(_cyclictest_cmd(args.seconds, period_us, args.priority),
                             capture_output=True, text=True, timeout=args.seconds + 30)
         procs.stop_daemon()
-    ticks = [m for _, _, m in read_messages(out / "run.mcap", {ls.TOPIC_TICK})]
+    tk = open_log(out / "run.mcap").ticks
+    keys = ("tick", "skipped_now", "dt_s", "latency_ns", "compute_ns", "overruns")
+    ticks = [dict(zip(keys, row)) for row in zip(*(tk[k].tolist() for k in keys))]
     # skip the first 0.5 s (start-up: page faults, nodes booting)
     ticks = ticks[int(0.5 * args.rate):]
     lat = sorted(t["latency_ns"] / 1e3 for t in ticks)

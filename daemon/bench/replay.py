@@ -1,7 +1,7 @@
 """``gaitsync bench replay``: log replay speed and metrics time on a synthetic long log.
 
 Workload: a synthetic daemon log (``gaitsync.tools.synth``: the emulator's walking curves
-with speed changes, 2 joints, the default config's estimator, ``/tick/packed`` only) of
+with speed changes, 2 joints, the default config's estimator, ``/tick`` plus 3 CAN frames a tick) of
 ``--seconds`` at 1 kHz (default one hour = 3.6 M ticks), written once to a temporary
 folder. Then, ``--repeats`` times: read it (``open_log``), replay the estimator inputs
 through the C estimator bit-exact check (``gaitsync log replay --check``'s code), and
@@ -30,7 +30,7 @@ def run(args) -> int:
     res: dict[str, list[float]] = {"read_s": [], "replay_s": [], "metrics_s": []}
     with tempfile.TemporaryDirectory(prefix="gs-bench-replay-") as tmp:
         t0 = time.perf_counter()
-        paths = write_synthetic(tmp, args.seconds, json_ticks=False, frames=False, truth=False)
+        paths = write_synthetic(tmp, args.seconds, truth=False)
         gen_s = time.perf_counter() - t0
         n = 0
         for _ in range(args.repeats):
@@ -52,7 +52,8 @@ def run(args) -> int:
     med = {k: statistics.median(v) for k, v in res.items()}
     out = {
         "workload": f"synthetic daemon log, {args.seconds:g} s at 1 kHz = {n} ticks x 2 joints, "
-                    f"/tick/packed only, {size / 1e6:.0f} MB; medians of {args.repeats} runs",
+                    f"with /tick and 3 CAN frames a tick (SYNC, 2 encoders), {size / 1e6:.0f} MB; "
+                    f"medians of {args.repeats} runs",
         "ticks": n, "generate_s": gen_s, **med,
         "replay_ticks_per_s": n / med["replay_s"],
         "replay_with_read_ticks_per_s": n / (med["replay_s"] + med["read_s"]),

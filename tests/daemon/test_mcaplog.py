@@ -115,3 +115,66 @@ def test_truncated_anywhere_reads_a_prefix_with_a_warning(tmp_path):
         xs = [m["x"] for _, _, m in read_messages(cut, result=res)]
         assert xs == [float(i) for i in range(len(xs))]
         assert not res.complete and "truncated" in res.warning
+
+
+def _cdr_log(path, n, **kw):
+    """n 16-byte CDR records on /r (value i, i*0.5) and n JSON messages on /j."""
+    import numpy as np
+    rows = np.zeros(n, [("i", "<u8"), ("x", "<f8")])
+    rows["i"], rows["x"] = np.arange(n), np.arange(n) * 0.5
+    with McapLog(path, **kw) as log:
+        r = log.cdr_channel("/r", "t/msg/R", "uint64 i\nfloat64 x\n", 16)
+        j = log.channel("/j", "gs.T", SCHEMA)
+        for a in range(0, n, 10):
+            log.write_records(r, np.arange(a, min(n, a + 10)) * 1000,
+                              rows[a:a + 10].view(np.uint8).reshape(-1, 16))
+            log.write(j, a * 1000, {"x": float(a)})
+            if a % 30 == 0:
+                log.flush()
+    return rows
+
+
+def test_cdr_records_read_in_bulk_and_other_channels_skipped(tmp_path):
+    import numpy as np
+
+    from gaitsync.mcaplog import CDR_LE, read_records
+    path = tmp_path / "r.mcap"
+    rows = _cdr_log(path, 95)
+    res = ReadResult()
+    recs, others = read_records(path, {"/r"}, set(), res)
+    assert res.complete and res.warning is None
+    got = recs["/r"].data.reshape(-1).view(rows.dtype)
+    assert np.array_equal(got, rows)
+    assert np.array_equal(recs["/r"].log_time, np.arange(95) * 1000)
+    assert others == []
+    # /j was not wanted: its chunks were skipped unread but counted from their index
+    assert res.counts == {"/r": 95} and res.all_counts == {"/r": 95, "/j": 10}
+    # read_messages yields the raw CDR message: header + record
+    raw = [m for _, _, m in read_messages(path, {"/r"})]
+    assert raw[3] == CDR_LE + rows[3:4].tobytes()
+
+
+def test_cdr_records_from_a_truncated_file_are_a_prefix(tmp_path):
+    import numpy as np
+
+    from gaitsync.mcaplog import read_records
+    path = tmp_path / "t.mcap"
+    rows = _cdr_log(path, 300, chunk_ms=1e6, compression="none")
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    for n in range(9, len(data) - 1, max(1, len(data) // 61)):
+        cut.write_bytes(data[:n])
+        res = ReadResult()
+        recs, _ = read_records(cut, {"/r"}, None, res)
+        got = recs["/r"].data.reshape(-1).view(rows.dtype) if len(recs["/r"].data) else rows[:0]
+        assert np.array_equal(got, rows[:len(got)])
+        assert not res.complete and "truncated" in res.warning
+
+
+def test_write_records_refuses_a_wrong_shape(tmp_path):
+    with McapLog(tmp_path / "w.mcap") as log:
+        r = log.cdr_channel("/r", "t/msg/R", "uint64 i\n", 8)
+        with pytest.raises(ValueError, match="2 log times for 3 records"):
+            log.write_records(r, [1, 2], bytes(24))
+        with pytest.raises(ValueError, match="CDR channel: use write_records"):
+            log.write(r, 1, {"x": 1})

@@ -28,7 +28,7 @@ import pytest
 
 from gaitsync import logschema as ls
 from gaitsync.demo import Processes, gaitsync_cmd, write_config
-from gaitsync.mcaplog import ReadResult, read_messages
+from gaitsync.tools.logread import open_log
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
@@ -153,12 +153,31 @@ def session(tmp_path_factory):
     return {"out": out, "timeline": timeline, "log": log}
 
 
+def _tick_dicts(dlog):
+    """The log's ticks as dicts (``state_name`` added, NaN as None, ``joints`` a list of
+    dicts): the shape these tests were written against."""
+    names = [f[0] for f in ls.TICK_FIELDS]
+    jnames = [f[0] for f in ls.JOINT_FIELDS]
+    tk = dlog.ticks
+
+    def col(key):
+        v = tk[key].tolist()
+        return [None if isinstance(x, float) and x != x else x for x in v] \
+            if tk[key].dtype.kind == "f" else v
+    cols = {n: col(n) for n in names}
+    jcols = [{n: col(f"joints.{j}.{n}") for n in jnames} for j in range(dlog.n_joints)]
+    out = []
+    for i in range(len(tk)):
+        d = {n: cols[n][i] for n in names}
+        d["state_name"] = ls.STATE_NAMES[d["state"]]
+        d["joints"] = [{n: jc[n][i] for n in jnames} for jc in jcols]
+        out.append(d)
+    return out
+
+
 def _read(path):
-    res = ReadResult()
-    ticks, events = [], []
-    for topic, _t, m in read_messages(path, {ls.TOPIC_TICK, ls.TOPIC_EVENTS}, res):
-        (ticks if topic == ls.TOPIC_TICK else events).append(m)
-    return {"ticks": ticks, "events": events, "result": res}
+    dlog = open_log(path)
+    return {"ticks": _tick_dicts(dlog), "events": dlog.events, "dlog": dlog}
 
 
 def _first_event(events, names, after_ns):
@@ -263,13 +282,10 @@ def test_sd_notify_ready_watchdog_status_stopping(session):
 
 
 def test_sigkill_loses_at_most_100_ms(session):
-    res = ReadResult()
-    last = None
-    for _topic, _t, m in read_messages(session["out"] / "kill" / "run.mcap", {ls.TOPIC_TICK}, res):
-        last = m
-    assert not res.complete and res.warning and "truncated" in res.warning
-    assert last is not None
-    lost = (session["timeline"]["kill_ns"] - last["t_wake_ns"]) * 1e-9
+    dlog = open_log(session["out"] / "kill" / "run.mcap")
+    assert not dlog.complete and dlog.warning and "truncated" in dlog.warning
+    assert len(dlog.ticks)
+    lost = (session["timeline"]["kill_ns"] - int(dlog.ticks["t_wake_ns"][-1])) * 1e-9
     assert lost <= 0.100, f"{lost * 1e3:.0f} ms of ticks lost"
 
 
@@ -313,11 +329,11 @@ def test_replay_of_the_logged_inputs_is_bit_exact(session):
 
     from gaitsync import config as cf
     from gaitsync._ffi import ffi, lib
-    res = ReadResult()
-    recs = ls.tick_records(str(session["out"] / "run.mcap"), res)
+    dlog = open_log(session["out"] / "run.mcap")
+    recs = dlog.ticks
     assert recs["ring_dropped"][-1] == 0
     assert np.array_equal(np.diff(recs["tick"]), 1 + recs["skipped_now"][1:])
-    conf = cf.loads(res.metadata["config"]["toml"])
+    conf = cf.loads(dlog.metadata["config"]["toml"])
     for j in range(2):
         g = ffi.new("gs_gait_t *")
         assert lib.gs_gait_init(g, cf.gait_params(conf["estimator"])) == lib.GS_OK

@@ -12,7 +12,7 @@ import pytest
 
 from gaitsync import logschema as ls
 from gaitsync.demo import gaitsync_cmd, write_config
-from gaitsync.mcaplog import read_messages
+from gaitsync.tools.logread import open_log
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -40,8 +40,8 @@ def test_second_sigterm_is_an_immediate_safe_stop(tmp_path):
         hub.wait(10)
     assert rc == 0
     assert "second signal: immediate safe stop" in err
-    ticks = [m for t, _, m in read_messages(tmp_path / "run.mcap", {ls.TOPIC_TICK})]
-    assert ticks[-1]["state_name"] == "safe_stop"
-    assert all(j["valve_mode"] == 0 for j in ticks[-1]["joints"])
-    events = [m for t, _, m in read_messages(tmp_path / "run.mcap", {ls.TOPIC_EVENTS})]
+    dlog = open_log(tmp_path / "run.mcap")
+    assert ls.STATE_NAMES[dlog.ticks["state"][-1]] == "safe_stop"
+    assert all(dlog.ticks[f"joints.{j}.valve_mode"][-1] == 0 for j in range(dlog.n_joints))
+    events = dlog.events
     assert any(e["kind"] == "fault" and e["fault"] == "op_stop" for e in events)

@@ -6,7 +6,7 @@ A real demo run (``gaitsync demo --seconds 30 --out DIR``: daemon + emulator ove
 userspace bus, leaving the daemon's run.mcap and the emulator's truth MCAP) when this build
 has the ``demo`` command; otherwise a synthetic log written through the same log contract
 (``gaitsync.tools.synth``: the emulator's walking curves, the C estimator, logschema's
-channels and tick_message), which is also what the replay bench uses.
+channels), which is also what the replay bench uses.
 """
 from __future__ import annotations
 
@@ -75,29 +75,24 @@ def rewrite():
 
 
 def rewrite_log(src, dst, ticks):
-    """Write ``dst``: the log ``src`` with its tick records replaced by ``ticks`` (both tick
-    channels), every other message, schema, channel and metadata record kept."""
-    import base64
+    """Write ``dst``: the log ``src`` with its tick records replaced by ``ticks``, every
+    other message, schema, channel and metadata record kept."""
+    import numpy as np
 
     from gaitsync import logschema as ls
-    from gaitsync._ffi import ffi
-    from gaitsync.mcaplog import McapLog, ReadResult, read_messages
+    from gaitsync.mcaplog import McapLog, ReadResult, read_records
     res = ReadResult()
-    msgs = list(read_messages(src, None, res))
-    raw = ticks.tobytes()
-    size = ticks.dtype.itemsize
-    pos = {int(t): i for i, t in enumerate(ticks["tick"])}
+    recs, msgs = read_records(src, set(ls.CDR_TOPICS), None, res)
     with McapLog(dst, metadata=res.metadata, chunk_ms=1e6) as log:
         ch = ls.register_channels(log)
+        for topic in ls.CDR_TOPICS:
+            r = recs[topic]
+            if topic == ls.TOPIC_TICK:
+                r = type(r)(ticks["t_sched_ns"],
+                            ticks.view(np.uint8).reshape(len(ticks), ticks.dtype.itemsize))
+            log.write_records(ch[topic], r.log_time, r.data)
         extra = {}
         for topic, t, m in msgs:
-            if topic == ls.TOPIC_TICK_PACKED:
-                i = pos[int(m["first_tick"])]
-                m = dict(m, data=base64.b64encode(raw[i * size:(i + m["count"]) * size]).decode())
-            elif topic == ls.TOPIC_TICK:
-                i = pos[int(m["tick"])]
-                rec = ffi.cast("gs_tick_t *", ffi.from_buffer(raw[i * size:(i + 1) * size]))
-                m = ls.tick_message(rec[0])
             if topic not in ch:
                 extra.setdefault(topic, log.channel(topic, "x", {"type": "object"}))
                 log.write(extra[topic], t, m)

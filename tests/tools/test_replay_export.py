@@ -75,8 +75,10 @@ def test_candump_export_reads_back_with_python_can(run_logs, dlog, tmp_path):
     rx, tx = dlog.frames["/can/rx"], dlog.frames["/can/tx"]
     assert len(msgs) == len(rx) + len(tx) > 0
     got = sorted((m.arbitration_id, bytes(m.data).hex(), m.is_rx) for m in msgs)
-    want = sorted([(f["id"] & 0x7FF, f["data"][:2 * f["len"]], True) for f in rx] +
-                  [(f["id"] & 0x7FF, f["data"][:2 * f["len"]], False) for f in tx])
+    want = sorted([(int(f["can_id"]) & 0x7FF, f["data"][:f["len"]].tobytes().hex(), True)
+                   for f in rx] +
+                  [(int(f["can_id"]) & 0x7FF, f["data"][:f["len"]].tobytes().hex(), False)
+                   for f in tx])
     assert got == want
     ts = [m.timestamp for m in msgs]
     assert ts == sorted(ts)

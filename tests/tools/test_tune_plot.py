@@ -21,8 +21,8 @@ def walks(tmp_path_factory):
     """Three 30 s walks with speed changes (the emulator's wearer curves, different seeds)."""
     from gaitsync.tools.synth import write_synthetic
     root = tmp_path_factory.mktemp("walks")
-    return [write_synthetic(root / f"w{i}", 30, seed=10 + i, profile=p, json_ticks=False,
-                            frames=False, truth=False)["log"] for i, p in enumerate(PROFILES)]
+    return [write_synthetic(root / f"w{i}", 30, seed=10 + i, profile=p, frames=False,
+                            truth=False)["log"] for i, p in enumerate(PROFILES)]
 
 
 def test_tune_improves_held_out_score(walks, tmp_path, capsys):
@@ -102,7 +102,7 @@ def test_plot_is_a_non_trivial_png(run_logs, tmp_path):
 def test_info_summarises_the_run(run_logs, dlog, capsys):
     assert main(["log", "info", str(run_logs["log"])]) == 0
     out = capsys.readouterr().out
-    for word in ("duration", "/tick/packed", "strides", "supervisor states", "loop timing",
+    for word in ("duration", "/tick", "/can/rx", "strides", "supervisor states", "loop timing",
                  "dropped records", "sha256"):
         assert word in out
     assert f"{len(dlog.ticks)} ticks" in out
