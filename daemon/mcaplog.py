@@ -26,11 +26,13 @@ chunks, and again in the summary; files rotate at a size or a duration
 metadata.
 
 Reading: ``read_messages`` (a generator, any channel) and ``read_records`` (fixed-size
-CDR records of some topics as NumPy arrays, plus the messages of other topics) walk
-the file's top-level records through ``mmap``, decompress only the chunks holding a
-wanted channel (known from the message-index records after each chunk), and read a
-truncated file (no summary/footer, e.g. after SIGKILL) as far as it goes, reporting
-what was missing through ``ReadResult.warning``.
+CDR records of some topics as NumPy arrays, plus the messages of other topics) map the
+file (``mmap``), list its top-level records in C (``gs_mcap_scan``: an hour of daemon
+log has ~430 k of them), decompress only the chunks holding a wanted channel (known
+from the message-index records after each chunk; zstd chunks of a fixed-size topic in
+batches by libzstd in two threads) and view the records in place. A truncated file
+(no summary/footer, e.g. after SIGKILL) is read as far as it goes and a damaged chunk
+ends the read there; ``ReadResult.warning`` says which.
 """
 from __future__ import annotations
 
@@ -42,8 +44,6 @@ import pathlib
 import struct
 import time
 import zlib
-from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
@@ -327,13 +327,19 @@ class McapLog:
         self._queued(ch, 1, len(data))
 
     def write_records(self, handle: int, log_times_ns: Any, rows: Any) -> None:
-        """Write ``n`` CDR records on ``handle``: ``log_times_ns`` (n,) and ``rows`` an
-        (n, record_size) uint8 array (or bytes of n * record_size) in CDR layout."""
+        """Write ``n`` CDR records on ``handle``: ``log_times_ns`` (n,) and ``rows`` in
+        CDR layout: an (n, record_size) uint8 array, a structured array whose itemsize
+        is record_size, or bytes of n * record_size."""
         ch = self._chans[handle]
         if not ch.record_size:
             raise ValueError(f"{ch.topic} is a JSON channel: use write")
-        rows = np.frombuffer(rows, np.uint8) if isinstance(rows, (bytes, bytearray,
-                                                                  memoryview)) else rows
+        if isinstance(rows, (bytes, bytearray, memoryview)):
+            rows = np.frombuffer(rows, np.uint8)
+        elif isinstance(rows, np.ndarray) and rows.dtype.names:
+            if rows.dtype.itemsize != ch.record_size:
+                raise ValueError(f"{ch.topic}: records of {rows.dtype.itemsize} bytes, the "
+                                 f"channel's are {ch.record_size}")
+            rows = np.ascontiguousarray(rows).view(np.uint8)
         rows = np.asarray(rows, np.uint8).reshape(-1, ch.record_size)
         times = np.asarray(log_times_ns, "<u8").reshape(-1)
         if len(times) != len(rows):
@@ -397,23 +403,77 @@ class ReadResult:
 @dataclass
 class Records:
     """Fixed-size CDR records of one topic: ``log_time`` (n,) uint64 and ``data``
-    (n, record_size) uint8, the payload after the CDR header."""
+    (n, record_size) uint8, the payload after the CDR header (rows may be a strided
+    view into the decompressed chunks: use ``view`` for a structured array)."""
 
     log_time: np.ndarray
     data: np.ndarray
 
+    def view(self, dtype: Any) -> np.ndarray:
+        """The records as a structured array of ``dtype`` (its itemsize = the record
+        size), without a copy."""
+        dtype = np.dtype(dtype)
+        if len(self.data) == 0:
+            return np.zeros(0, dtype)
+        if self.data.shape[1] != dtype.itemsize:
+            raise McapFormatError(f"records of {self.data.shape[1]} bytes, the layout "
+                                  f"says {dtype.itemsize}")
+        return self.data.view(dtype)[:, 0]
 
-class _Truncated(Exception):
-    pass
+
+class McapFormatError(ValueError):
+    """The file is MCAP but a record inside it is malformed."""
+
+
+# one row of gs_mcap_scan (csrc/gs_mcap.h)
+_SCAN_DTYPE = np.dtype([("offset", "<u8"), ("length", "<u8"), ("data_offset", "<u8"),
+                        ("data_length", "<u8"), ("usize", "<u8"), ("opcode", "<u4"),
+                        ("channel", "<u4"), ("compression", "<u4"), ("bad", "<u4")])
+_COMP_NONE, _COMP_ZSTD, _COMP_LZ4 = 0, 1, 2
+_SCAN_BATCH = 1 << 16
+_BULK_BATCH = 4096          # chunks decompressed per call (bounds the memory in flight)
 
 
 class _Reader:
-    """Walks one file's top-level records; decodes chunks on demand."""
+    """One file: its top-level records scanned in C (``gs_mcap_scan``), definitions
+    parsed, chunks decoded on demand."""
 
     def __init__(self, path: pathlib.Path, res: ReadResult):
         self.path, self.res = path, res
         self.schemas: dict[int, tuple[str, bytes]] = {}
         self.channels: dict[int, tuple[str, str]] = {}      # id -> (topic, encoding)
+        with open(path, "rb") as f:
+            if f.read(len(MAGIC)) != MAGIC:
+                raise NotMcapError(f"{path}: not an MCAP file (bad magic)")
+            size = os.fstat(f.fileno()).st_size
+            self.buf = memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ))
+        self.rows, end = self._scan(size)
+        footer = self.rows[self.rows["opcode"] == OP_FOOTER]
+        self.complete = bool(len(footer)) and bytes(self.buf[end:end + len(MAGIC)]) == MAGIC
+        self.damaged = bool(np.any(self.rows["bad"]))
+        for i in np.flatnonzero(np.isin(self.rows["opcode"], (OP_SCHEMA, OP_CHANNEL,
+                                                                 OP_METADATA))):
+            self._definition(int(self.rows["opcode"][i]), self._body(self.rows[i]))
+
+    def _scan(self, size: int) -> tuple[np.ndarray, int]:
+        from gaitsync._ffi import ffi, lib
+        assert ffi.sizeof("gs_mcap_rec_t") == _SCAN_DTYPE.itemsize
+        src = ffi.from_buffer("uint8_t[]", self.buf)
+        out = np.empty(_SCAN_BATCH, _SCAN_DTYPE)
+        nxt = ffi.new("uint64_t *")
+        parts, pos = [], len(MAGIC)
+        while True:
+            n = lib.gs_mcap_scan(src, size, pos, ffi.from_buffer("gs_mcap_rec_t[]", out),
+                                 _SCAN_BATCH, nxt)
+            parts.append(out[:n].copy())
+            pos = nxt[0]
+            if n < _SCAN_BATCH or (n and out["opcode"][n - 1] == OP_FOOTER):
+                break
+        return np.concatenate(parts), pos
+
+    def _body(self, row: Any) -> memoryview:
+        o = int(row["offset"]) + _REC_HEAD
+        return self.buf[o:o + int(row["length"])]
 
     # small parsers over a buffer ------------------------------------------------
     @staticmethod
@@ -432,82 +492,104 @@ class _Reader:
 
     def _definition(self, op: int, body: Any) -> None:
         """Schema, Channel or Metadata record (top level or inside a chunk)."""
-        if op == OP_SCHEMA:
-            (sid,) = struct.unpack_from("<H", body, 0)
-            name, p = self._str(body, 2)
-            _enc, p = self._str(body, p)
-            (n,) = struct.unpack_from("<I", body, p)
-            self.schemas[sid] = (name, bytes(body[p + 4:p + 4 + n]))
-        elif op == OP_CHANNEL:
-            cid, sid = struct.unpack_from("<HH", body, 0)
-            topic, p = self._str(body, 4)
-            enc, _ = self._str(body, p)
-            self.channels[cid] = (topic, enc)
-            name, data = self.schemas.get(sid, ("", b""))
-            self.res.topics[topic] = name
-            self.res.encodings[topic] = enc
-            self.res.schemas[topic] = data
-        elif op == OP_METADATA:
-            name, p = self._str(body, 0)
-            self.res.metadata[name], _ = self._strmap(body, p)
+        try:
+            if op == OP_SCHEMA:
+                (sid,) = struct.unpack_from("<H", body, 0)
+                name, p = self._str(body, 2)
+                _enc, p = self._str(body, p)
+                (n,) = struct.unpack_from("<I", body, p)
+                self.schemas[sid] = (name, bytes(body[p + 4:p + 4 + n]))
+            elif op == OP_CHANNEL:
+                cid, sid = struct.unpack_from("<HH", body, 0)
+                topic, p = self._str(body, 4)
+                enc, _ = self._str(body, p)
+                self.channels[cid] = (topic, enc)
+                name, data = self.schemas.get(sid, ("", b""))
+                self.res.topics[topic] = name
+                self.res.encodings[topic] = enc
+                self.res.schemas[topic] = data
+            elif op == OP_METADATA:
+                name, p = self._str(body, 0)
+                self.res.metadata[name], _ = self._strmap(body, p)
+        except (struct.error, UnicodeDecodeError) as exc:
+            raise McapFormatError(f"{self.path}: a malformed definition record "
+                                  f"(opcode {op}): {exc}") from None
 
-    def chunks(self) -> Iterator[tuple[bool, Any, set[int], dict[int, int]]]:
-        """Yield (compressed, body, channel ids, message counts per id) for every chunk
-        (ids and counts from the message-index records after it; empty if it has
-        none) and for every message written outside chunks (compressed False, body =
-        the whole record). Top-level definitions are taken as they come. Sets
-        ``res.complete`` at the footer; raises _Truncated on a record cut short."""
-        with open(self.path, "rb") as f:
-            if f.read(len(MAGIC)) != MAGIC:
-                raise NotMcapError(f"{self.path}: not an MCAP file (bad magic)")
-            size = os.fstat(f.fileno()).st_size
-            mm = memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ))
-        pos, pending = len(MAGIC), None
-        while pos + _REC_HEAD <= size:
-            op, n = struct.unpack_from("<BQ", mm, pos)
-            body_at, pos = pos + _REC_HEAD, pos + _REC_HEAD + n
-            if pos > size:
-                break
-            if op == OP_MESSAGE_INDEX and pending is not None:
-                cid, nb = struct.unpack_from("<HI", mm, body_at)
-                pending[2].add(cid)
-                pending[3][cid] = pending[3].get(cid, 0) + nb // 16
-                continue
-            if pending is not None:
-                yield pending
-                pending = None
-            if op == OP_CHUNK:
-                pending = (True, mm[body_at:pos], set(), {})
-            elif op in (OP_SCHEMA, OP_CHANNEL, OP_METADATA):
-                self._definition(op, mm[body_at:pos])
-            elif op == OP_MESSAGE:
-                yield (False, mm[body_at - _REC_HEAD:pos], set(), {})
-            elif op == OP_FOOTER:
-                if bytes(mm[pos:pos + len(MAGIC)]) == MAGIC:
-                    self.res.complete = True
-                    return
-                break
-        if pending is not None:
-            yield pending
-        raise _Truncated()
+    def chunk_table(self) -> tuple[np.ndarray, np.ndarray, list[tuple[int, dict[int, int]]]]:
+        """Chunk rows; for each, its only channel (-1: none or several) and message
+        count per its message indexes; and (row, {channel: count}) of the chunks with
+        several channels."""
+        rows = self.rows
+        is_chunk = rows["opcode"] == OP_CHUNK
+        chunks = rows[is_chunk]
+        mi = rows[rows["opcode"] == OP_MESSAGE_INDEX]
+        owner = np.searchsorted(chunks["offset"], mi["offset"], side="right") - 1
+        ok = owner >= 0
+        mi, owner = mi[ok], owner[ok]
+        n_mi = np.bincount(owner, minlength=len(chunks))
+        channel = np.full(len(chunks), -1, np.int64)
+        count = np.zeros(len(chunks), np.int64)
+        one = n_mi[owner] == 1
+        channel[owner[one]] = mi["channel"][one]
+        count[owner[one]] = mi["usize"][one]
+        several: dict[int, dict[int, int]] = {}
+        for k in np.flatnonzero(~one):
+            several.setdefault(int(owner[k]), {})[int(mi["channel"][k])] = int(mi["usize"][k])
+        return chunks, np.stack([channel, count]), sorted(several.items())
 
-    def decompress(self, body: Any) -> Any:
-        """Chunk record body -> its uncompressed records (buffer)."""
-        if len(body) < 8 * 3 + 4 + 4:
-            raise McapFormatError(f"{self.path}: a chunk record of {len(body)} bytes")
-        (usize,) = struct.unpack_from("<Q", body, 16)
-        comp, p = self._str(body, 28)
-        (n,) = struct.unpack_from("<Q", body, p)
-        data = body[p + 8:p + 8 + n]
-        if comp == "":
+    def decompress_one(self, row: Any) -> Any:
+        data = self.buf[int(row["data_offset"]):int(row["data_offset"]) + int(row["data_length"])]
+        comp = int(row["compression"])
+        if comp == _COMP_NONE:
             return data
-        if comp == "zstd":
-            import zstandard
-            return zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
-        if comp == "lz4":
-            import lz4.frame
-            return lz4.frame.decompress(bytes(data))
-        raise McapFormatError(f"{self.path}: unsupported chunk compression {comp!r}")
+        if comp not in (_COMP_ZSTD, _COMP_LZ4):
+            raise McapFormatError(f"{self.path}: the chunk at offset {int(row['offset'])} "
+                                  f"has an unsupported compression")
+        try:
+            if comp == _COMP_ZSTD:
+                import zstandard
+                out = zstandard.ZstdDecompressor().decompress(
+                    data, max_output_size=int(row["usize"]))
+            else:
+                import lz4.frame
+                out = lz4.frame.decompress(data)
+        except Exception as exc:    # zstandard.ZstdError, lz4's RuntimeError
+            raise McapFormatError(f"{self.path}: the chunk at offset {int(row['offset'])} "
+                                  f"does not decompress ({exc})") from None
+        if len(out) != int(row["usize"]):
+            raise McapFormatError(f"{self.path}: the chunk at offset {int(row['offset'])} "
+                                  f"decompresses to {len(out)} bytes, not {int(row['usize'])}")
+        return out
+
+    def decompress_many(self, chunks: np.ndarray) -> np.ndarray:
+        """The uncompressed records of many chunks, concatenated, as one uint8 array
+        (zstd: decompressed by libzstd in two threads per batch)."""
+        out = np.empty(int(chunks["usize"].sum()), np.uint8)
+        pos = 0
+        for a in range(0, len(chunks), _BULK_BATCH):
+            part = chunks[a:a + _BULK_BATCH]
+            if np.all(part["compression"] == _COMP_ZSTD):
+                import zstandard
+                frames = [self.buf[int(o):int(o) + int(n)]
+                          for o, n in zip(part["data_offset"], part["data_length"])]
+                try:
+                    segs = zstandard.ZstdDecompressor().multi_decompress_to_buffer(
+                        frames, decompressed_sizes=part["usize"].astype("<u8").tobytes(),
+                        threads=2)
+                except zstandard.ZstdError as exc:
+                    raise McapFormatError(f"{self.path}: a chunk does not decompress "
+                                          f"({exc})") from None
+                segs = [segs[i] for i in range(len(segs))]
+            else:
+                segs = [self.decompress_one(r) for r in part]
+            for seg in segs:
+                m = memoryview(seg)
+                out[pos:pos + m.nbytes] = np.frombuffer(m, np.uint8)
+                pos += m.nbytes
+        if pos != len(out):
+            raise McapFormatError(f"{self.path}: chunks decompress to {pos} bytes, their "
+                                  f"headers say {len(out)}")
+        return out
 
     def records(self, buf: Any) -> Iterator[tuple[int, Any]]:
         """(opcode, body) of each record in a chunk's uncompressed records."""
@@ -520,88 +602,98 @@ class _Reader:
             pos += _REC_HEAD + n
 
 
-class McapFormatError(ValueError):
-    """The file is MCAP but a record inside it is malformed."""
-
-
 def _count(table: dict[str, int], topic: str, n: int) -> None:
     table[topic] = table.get(topic, 0) + n
 
 
-def _walk(path: pathlib.Path, res: ReadResult, fixed: set[str],
-          topics: set[str] | None) -> Iterator[tuple[str, Any, Any]]:
-    """The reader behind read_messages and read_records. Yields (topic, times, rows)
-    for fixed-size topics (a whole chunk at once) and (topic, log_time, data) for the
-    others, in file order."""
-    r = _Reader(path, res)
+def _truncation_warning(r: _Reader) -> None:
+    if r.res.warning is None and not r.complete:
+        r.res.warning = (f"{r.path}: log is truncated (no footer; crashed or still being "
+                         f"written): read up to the last whole chunk")
 
+
+def _plan(r: _Reader, fixed: set[str], topics: set[str] | None
+          ) -> tuple[dict[str, np.ndarray], list[Any]]:
+    """Split the file's chunks: per fixed topic, its single-channel chunks (decoded in
+    bulk); every other chunk holding a wanted or unknown channel, and every message
+    outside chunks, in file order (decoded one by one); the rest skipped, their
+    messages counted from the index."""
+    res = r.res
+    chunks, (channel, count), several = r.chunk_table()
+    wanted_ids = {cid for cid, (t, _e) in r.channels.items()
+                  if t in fixed or topics is None or t in topics}
+    known = np.zeros(65536 + 1, bool)
+    want = np.zeros(65536 + 1, bool)
+    known[list(r.channels)] = True
+    want[list(wanted_ids)] = True
+    single = channel >= 0
+    ch = np.where(single, channel, 65536)
+    skip = single & known[ch] & ~want[ch]
+    if np.any(skip):
+        for cid in np.unique(channel[skip]):
+            _count(res.all_counts, r.channels[int(cid)][0], int(count[skip & (channel == cid)].sum()))
+    bulk: dict[str, np.ndarray] = {}
+    fixed_ids = {cid: t for cid, (t, _e) in r.channels.items() if t in fixed}
+    generic_mask = ~skip
+    for cid, topic in fixed_ids.items():
+        sel = single & (channel == cid)
+        bulk[topic] = chunks[sel]
+        generic_mask &= ~sel
+    for i, counts in several:
+        if all(c in r.channels and c not in wanted_ids for c in counts):
+            generic_mask[i] = False
+            for c, n in counts.items():
+                _count(res.all_counts, r.channels[c][0], n)
+    generic = list(chunks[generic_mask])
+    generic += list(r.rows[r.rows["opcode"] == OP_MESSAGE])
+    generic.sort(key=lambda row: int(row["offset"]))
+    return bulk, generic
+
+
+def _bulk_records(r: _Reader, topic: str, chunks: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """All records of a fixed-size topic's chunks as (log times, payload rows), or
+    None when they are not all Message records of one size (then decoded one by one)."""
+    if not len(chunks):
+        return np.empty(0, "<u8"), np.empty((0, 0), np.uint8)
+    buf = r.decompress_many(chunks)
+    if len(buf) < _REC_HEAD + _MSG_HEAD:
+        return None
+    n0 = int(np.frombuffer(buf[1:9], "<u8")[0])
+    if n0 < _MSG_HEAD + len(CDR_LE) or len(buf) % (_REC_HEAD + n0):
+        return None
+    recs = buf.view(_msg_dtype(n0 - _MSG_HEAD))
+    cid = int(recs["channel"][0])
+    if not (np.all(recs["op"] == OP_MESSAGE) and np.all(recs["len"] == n0)
+            and np.all(recs["channel"] == cid)):
+        return None
+    if not np.all(recs["data"][:, :len(CDR_LE)] == np.frombuffer(CDR_LE, np.uint8)):
+        raise McapFormatError(f"{r.path}: {topic}: not little-endian CDR")
+    _count(r.res.all_counts, topic, len(recs))
+    _count(r.res.counts, topic, len(recs))
+    return recs["log_time"].copy(), recs["data"][:, len(CDR_LE):]   # a view: no copy
+
+
+def _generic(r: _Reader, items: list[Any], fixed: set[str], topics: set[str] | None
+             ) -> Iterator[tuple[str, Any, Any]]:
     def wanted(topic: str) -> bool:
         return topic in fixed or topics is None or topic in topics
 
-    try:
-        for buf in _buffers(r, wanted):
-            yield from _chunk_messages(r, buf, fixed, wanted)
-    except _Truncated:
-        res.warning = (f"{path}: log is truncated (no footer; crashed or still being "
-                       f"written): read up to the last whole chunk")
-    except (struct.error, UnicodeDecodeError, McapFormatError) as exc:
-        res.warning = f"{path}: log is damaged after the last good chunk ({exc})"
-    if res.warning is None and not res.complete:
-        res.warning = (f"{path}: log is truncated (no footer; crashed or still being "
-                       f"written): read up to the last whole chunk")
-
-
-def _buffers(r: _Reader, wanted: Any, lookahead: int = 8) -> Iterator[Any]:
-    """The uncompressed records of every chunk holding a wanted (or not yet known)
-    channel, in file order; chunks are decompressed by two threads ahead of the
-    consumer (zstd and lz4 release the GIL). Chunks of unwanted channels are counted
-    from their message index and never read."""
-    res = r.res
-    queue: deque = deque()
-    stop: Exception | None = None
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        try:
-            for compressed, body, ids, idx_counts in r.chunks():
-                if ids and all(i in r.channels for i in ids) and \
-                        not any(wanted(r.channels[i][0]) for i in ids):
-                    for i, n in idx_counts.items():
-                        _count(res.all_counts, r.channels[i][0], n)
-                    continue
-                queue.append(pool.submit(r.decompress, body) if compressed else body)
-                while len(queue) > lookahead:
-                    yield _done(queue.popleft())
-        except _Truncated as exc:
-            stop = exc
-        while queue:
-            yield _done(queue.popleft())
-    if stop is not None:
-        raise stop
-
-
-def _done(x: Any) -> Any:
-    return x.result() if isinstance(x, Future) else x
+    for row in items:
+        if int(row["opcode"]) == OP_MESSAGE:
+            o = int(row["offset"])
+            buf = r.buf[o:o + _REC_HEAD + int(row["length"])]
+        else:
+            if row["bad"]:
+                raise McapFormatError(f"{r.path}: a chunk record at offset "
+                                      f"{int(row['offset'])} is malformed")
+            buf = r.decompress_one(row)
+        yield from _chunk_messages(r, buf, fixed, wanted)
 
 
 def _chunk_messages(r: _Reader, buf: Any, fixed: set[str],
                     wanted: Any) -> Iterator[tuple[str, Any, Any]]:
     res = r.res
-    view = memoryview(buf)
-    # Fast path: the chunk is n Message records of one fixed-size channel.
-    if len(view) > _REC_HEAD + _MSG_HEAD and view[0] == OP_MESSAGE:
-        n0, cid = struct.unpack_from("<QH", view, 1)
-        topic = r.channels.get(cid, ("", ""))[0]
-        dt = _msg_dtype(n0 - _MSG_HEAD) if topic in fixed and n0 >= _MSG_HEAD + 4 else None
-        if dt is not None and len(view) % dt.itemsize == 0:
-            recs = np.frombuffer(view, dt)
-            if (np.all(recs["op"] == OP_MESSAGE) and np.all(recs["channel"] == cid)
-                    and np.all(recs["len"] == n0)):
-                if not np.all(recs["data"][:, :len(CDR_LE)] == np.frombuffer(CDR_LE, np.uint8)):
-                    raise McapFormatError(f"{r.path}: {topic}: not little-endian CDR")
-                _count(res.all_counts, topic, len(recs))
-                _count(res.counts, topic, len(recs))
-                yield topic, recs["log_time"], recs["data"][:, len(CDR_LE):]   # views
-                return
-    for op, body in r.records(view):
+    for op, body in r.records(memoryview(buf)):
         if op != OP_MESSAGE:
             r._definition(op, body)
             continue
@@ -625,6 +717,12 @@ def _chunk_messages(r: _Reader, buf: Any, fixed: set[str],
             yield topic, t, data
 
 
+def _open(path: str | os.PathLike, res: ReadResult) -> _Reader:
+    r = _Reader(pathlib.Path(path), res)
+    res.complete = r.complete
+    return r
+
+
 def read_messages(path: str | os.PathLike, topics: set[str] | None = None,
                   result: ReadResult | None = None) -> Iterator[tuple[str, int, Any]]:
     """Yield ``(topic, log_time_ns, message)`` in file order: JSON decoded, other
@@ -635,26 +733,47 @@ def read_messages(path: str | os.PathLike, topics: set[str] | None = None,
     ``NotMcapError`` for a file that does not start with the MCAP magic.
     """
     res = result if result is not None else ReadResult()
-    yield from _walk(pathlib.Path(path), res, set(), topics)
+    r = _open(path, res)
+    _bulk, items = _plan(r, set(), topics)
+    try:
+        yield from _generic(r, items, set(), topics)
+    except (struct.error, UnicodeDecodeError, McapFormatError) as exc:
+        res.warning = f"{r.path}: log is damaged after the last good chunk ({exc})"
+    _truncation_warning(r)
 
 
 def read_records(path: str | os.PathLike, fixed: set[str],
                  topics: set[str] | None = None, result: ReadResult | None = None
                  ) -> tuple[dict[str, Records], list[tuple[str, int, Any]]]:
-    """Read the fixed-size CDR topics ``fixed`` as NumPy arrays in one pass, and the
-    messages of ``topics`` (None: all others) as a list like ``read_messages`` yields
-    them. A topic of ``fixed`` absent from the file comes back with zero records;
-    records of one topic that differ in size raise ``McapFormatError``."""
+    """Read the fixed-size CDR topics ``fixed`` as NumPy arrays, and the messages of
+    ``topics`` (None: all others) as a list like ``read_messages`` yields them. A
+    topic of ``fixed`` absent from the file comes back with zero records; records of
+    one topic that differ in size raise ``McapFormatError``."""
     res = result if result is not None else ReadResult()
     fixed = set(fixed)
+    r = _open(path, res)
+    bulk, items = _plan(r, fixed, set(topics) if topics is not None else None)
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {t: [] for t in fixed}
+    for topic, chunks in bulk.items():
+        try:
+            got = _bulk_records(r, topic, chunks)
+        except McapFormatError:
+            got = None             # a damaged chunk: read one by one up to it
+        if got is None:            # or not uniform: decode those chunks one by one
+            items = sorted(items + list(chunks), key=lambda row: int(row["offset"]))
+        elif len(got[0]):
+            parts[topic].append(got)
     others: list[tuple[str, int, Any]] = []
-    for topic, t, m in _walk(pathlib.Path(path), res, fixed, set(topics or ())
-                             if topics is not None else None):
-        if topic in fixed:
-            parts[topic].append((t, m))
-        else:
-            others.append((topic, t, m))
+    try:
+        for topic, t, m in _generic(r, items, fixed, set(topics) if topics is not None
+                                    else None):
+            if topic in fixed:
+                parts[topic].append((t, m))
+            else:
+                others.append((topic, t, m))
+    except (struct.error, UnicodeDecodeError, McapFormatError) as exc:
+        res.warning = f"{r.path}: log is damaged after the last good chunk ({exc})"
+    _truncation_warning(r)
     out = {}
     for topic in fixed:
         ps = parts[topic]
@@ -662,7 +781,13 @@ def read_records(path: str | os.PathLike, fixed: set[str],
         if len(sizes) > 1:
             raise McapFormatError(f"{path}: {topic}: records of {sorted(sizes)} bytes in "
                                   f"one file")
-        out[topic] = Records(np.concatenate([p[0] for p in ps]) if ps else np.empty(0, "<u8"),
-                             np.concatenate([p[1] for p in ps]) if ps
-                             else np.empty((0, 0), np.uint8))
+        if not ps:
+            out[topic] = Records(np.empty(0, "<u8"), np.empty((0, 0), np.uint8))
+            continue
+        times = ps[0][0] if len(ps) == 1 else np.concatenate([p[0] for p in ps])
+        data = ps[0][1] if len(ps) == 1 else np.concatenate([p[1] for p in ps])
+        if len(ps) > 1 and np.any(np.diff(times.astype(np.int64)) < 0):
+            order = np.argsort(times, kind="stable")
+            times, data = times[order], data[order]
+        out[topic] = Records(times, data)
     return out, others

@@ -141,21 +141,18 @@ def open_log(path: str | pathlib.Path, *, frames: bool = False, topics: set[str]
             dtype = ls.tick_dtype(res.metadata["tick_layout"])
         except (KeyError, ValueError, TypeError) as exc:
             raise LogError(f"{path}: bad tick_layout metadata: {exc}") from None
-        rows = recs[ls.TOPIC_TICK].data
-        if len(rows) and rows.shape[1] != dtype.itemsize:
-            raise LogError(f"{path}: {ls.TOPIC_TICK} records are {rows.shape[1]} bytes, the "
-                           f"tick_layout says {dtype.itemsize}")
-        ticks = rows.reshape(-1).view(dtype) if len(rows) else np.zeros(0, dtype)
+        try:
+            ticks = recs[ls.TOPIC_TICK].view(dtype)
+        except ValueError as exc:
+            raise LogError(f"{path}: {ls.TOPIC_TICK}: {exc}") from None
         if need_ticks and not len(ticks):
             raise LogError(f"{path}: the log has no tick records")
     frame_arrays = {}
     for topic in (FRAME_TOPICS if frames else ()):
-        rows = recs[topic].data
-        fdt = ls.frame_dtype()
-        if len(rows) and rows.shape[1] != fdt.itemsize:
-            raise LogError(f"{path}: {topic} records are {rows.shape[1]} bytes, expected "
-                           f"{fdt.itemsize}")
-        frame_arrays[topic] = rows.reshape(-1).view(fdt) if len(rows) else np.zeros(0, fdt)
+        try:
+            frame_arrays[topic] = recs[topic].view(ls.frame_dtype())
+        except ValueError as exc:
+            raise LogError(f"{path}: {topic}: {exc}") from None
     events = [m for t, _, m in msgs if t == ls.TOPIC_EVENTS]
     dlog = [m for t, _, m in msgs if t == ls.TOPIC_LOG]
     return DaemonLog(path=path, ticks=ticks, metadata=res.metadata, counts=dict(res.all_counts),

@@ -108,9 +108,7 @@ def replay_log(dlog: Any, params: Any, table: dict[str, Any], out: pathlib.Path)
             log.write(ch[ls.TOPIC_EVENTS], int(e.get("t_ns") or 0), e)
         for line in dlog.daemon_log:
             log.write(ch[ls.TOPIC_LOG], 0, line)
-        rows = ticks.view(np.uint8).reshape(len(ticks), ticks.dtype.itemsize)
-        log.write_records(ch[ls.TOPIC_TICK], ticks["t_sched_ns"], rows)
+        log.write_records(ch[ls.TOPIC_TICK], ticks["t_sched_ns"], ticks)
         for topic, frames in dlog.frames.items():
-            log.write_records(ch[topic], frames["t_ns"],
-                              frames.view(np.uint8).reshape(len(frames), frames.dtype.itemsize))
+            log.write_records(ch[topic], frames["t_ns"], frames)
     return ticks

@@ -79,10 +79,6 @@ def walk(seconds: float, tick_hz: float = 1000.0, profile: list[tuple[float, flo
 _STATE = {"waiting": 0, "learning": 1, "ramp_in": 2, "assist": 3}
 
 
-def _rows(a: np.ndarray) -> np.ndarray:
-    return a.view(np.uint8).reshape(len(a), a.dtype.itemsize)
-
-
 def _frames(ticks: np.ndarray, db: Any) -> tuple[np.ndarray, np.ndarray]:
     """The SYNC sent and the two encoder TPDOs received in each tick, as /can/tx and
     /can/rx records (encoder payloads through the DBC's scale: 0.01 deg, int16 LE)."""
@@ -110,8 +106,10 @@ def _frames(ticks: np.ndarray, db: Any) -> tuple[np.ndarray, np.ndarray]:
 def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed: int = 0,
                     profile: list[tuple[float, float]] | None = None, frames: bool = True, truth: bool = True, truth_every: int = 2,
                     config_text: str | None = None, name: str = "run.mcap",
-                    tick_hz: float = 1000.0) -> dict[str, pathlib.Path]:
-    """Write a daemon log (and truth log) of a synthetic walk; returns their paths."""
+                    tick_hz: float = 1000.0, chunk_ticks: int = 0) -> dict[str, pathlib.Path]:
+    """Write a daemon log (and truth log) of a synthetic walk; returns their paths.
+    ``chunk_ticks``: close the chunks every that many ticks, like the daemon (50 at
+    its default 50 ms and 1 kHz); 0: 1 MiB chunks."""
     import cantools
 
     from gaitsync import logschema as ls
@@ -223,15 +221,17 @@ def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed:
                 "from_state": ls.STATE_NAMES[prev], "to_state": ls.STATE_NAMES[int(state[i])],
                 "joint": -1, "fault": "", "reaction": "none", "value": float(scale[i])})
             prev = int(state[i])
-        for a in range(0, n, 50_000):          # bounded memory for an hour
-            b = min(a + 50_000, n)
+        step = chunk_ticks or 50_000
+        for a in range(0, n, step):
+            b = min(a + step, n)
             part = ticks[a:b]
-            log.write_records(ch[ls.TOPIC_TICK], part["t_sched_ns"],
-                              part.view(np.uint8).reshape(b - a, dtype.itemsize))
+            log.write_records(ch[ls.TOPIC_TICK], part["t_sched_ns"], part)
             if frames:
                 sync, rx = _frames(part, db)
-                log.write_records(ch[ls.TOPIC_CAN_TX], sync["t_ns"], _rows(sync))
-                log.write_records(ch[ls.TOPIC_CAN_RX], rx["t_ns"], _rows(rx))
+                log.write_records(ch[ls.TOPIC_CAN_TX], sync["t_ns"], sync)
+                log.write_records(ch[ls.TOPIC_CAN_RX], rx["t_ns"], rx)
+            if chunk_ticks:
+                log.flush()         # close the chunks like the daemon does every chunk_ms
     paths["log"] = log_path
     if truth:
         tpath = out_dir / "truth.mcap"

@@ -30,7 +30,7 @@ def run(args) -> int:
     res: dict[str, list[float]] = {"read_s": [], "replay_s": [], "metrics_s": []}
     with tempfile.TemporaryDirectory(prefix="gs-bench-replay-") as tmp:
         t0 = time.perf_counter()
-        paths = write_synthetic(tmp, args.seconds, truth=False)
+        paths = write_synthetic(tmp, args.seconds, truth=False, chunk_ticks=50)
         gen_s = time.perf_counter() - t0
         n = 0
         for _ in range(args.repeats):
@@ -52,7 +52,8 @@ def run(args) -> int:
     med = {k: statistics.median(v) for k, v in res.items()}
     out = {
         "workload": f"synthetic daemon log, {args.seconds:g} s at 1 kHz = {n} ticks x 2 joints, "
-                    f"with /tick and 3 CAN frames a tick (SYNC, 2 encoders), {size / 1e6:.0f} MB; "
+                    f"with /tick and 3 CAN frames a tick (SYNC, 2 encoders), chunks closed every "
+                    f"50 ticks like the daemon's 50 ms, {size / 1e6:.0f} MB; "
                     f"medians of {args.repeats} runs",
         "ticks": n, "generate_s": gen_s, **med,
         "replay_ticks_per_s": n / med["replay_s"],

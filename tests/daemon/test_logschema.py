@@ -87,14 +87,14 @@ def test_ticks_and_frames_round_trip_bit_exact(tmp_path):
     res = ReadResult()
     recs, others = read_records(path, set(ls.CDR_TOPICS), {ls.TOPIC_EVENTS}, res)
     assert res.complete and res.warning is None
-    arr = recs[ls.TOPIC_TICK].data.reshape(-1).view(ls.tick_dtype(res.metadata["tick_layout"]))
+    arr = recs[ls.TOPIC_TICK].view(ls.tick_dtype(res.metadata["tick_layout"]))
     assert arr.shape == (120,)
     assert np.array_equal(arr["tick"], np.arange(120))
     assert np.array_equal(recs[ls.TOPIC_TICK].log_time, arr["t_sched_ns"])
     expected = np.array([ticks[k].joints[1].fed_angle_rad for k in range(120)])
     assert arr["joints.1.fed_angle_rad"].tobytes() == expected.tobytes()
     assert np.isnan(arr["joints.0.grf_n"]).all()
-    rx = recs[ls.TOPIC_CAN_RX].data.reshape(-1).view(ls.frame_dtype())
+    rx = recs[ls.TOPIC_CAN_RX].view(ls.frame_dtype())
     assert list(rx["can_id"][:3]) == [0x181, 0x183, 0x185]
     assert list(rx["data"][1][:2]) == [2, 0x12]
     assert len(recs[ls.TOPIC_CAN_TX].data) == 25

@@ -126,8 +126,7 @@ def _cdr_log(path, n, **kw):
         r = log.cdr_channel("/r", "t/msg/R", "uint64 i\nfloat64 x\n", 16)
         j = log.channel("/j", "gs.T", SCHEMA)
         for a in range(0, n, 10):
-            log.write_records(r, np.arange(a, min(n, a + 10)) * 1000,
-                              rows[a:a + 10].view(np.uint8).reshape(-1, 16))
+            log.write_records(r, np.arange(a, min(n, a + 10)) * 1000, rows[a:a + 10])
             log.write(j, a * 1000, {"x": float(a)})
             if a % 30 == 0:
                 log.flush()
@@ -143,7 +142,7 @@ def test_cdr_records_read_in_bulk_and_other_channels_skipped(tmp_path):
     res = ReadResult()
     recs, others = read_records(path, {"/r"}, set(), res)
     assert res.complete and res.warning is None
-    got = recs["/r"].data.reshape(-1).view(rows.dtype)
+    got = recs["/r"].view(rows.dtype)
     assert np.array_equal(got, rows)
     assert np.array_equal(recs["/r"].log_time, np.arange(95) * 1000)
     assert others == []
@@ -166,7 +165,7 @@ def test_cdr_records_from_a_truncated_file_are_a_prefix(tmp_path):
         cut.write_bytes(data[:n])
         res = ReadResult()
         recs, _ = read_records(cut, {"/r"}, None, res)
-        got = recs["/r"].data.reshape(-1).view(rows.dtype) if len(recs["/r"].data) else rows[:0]
+        got = recs["/r"].view(rows.dtype) if len(recs["/r"].data) else rows[:0]
         assert np.array_equal(got, rows[:len(got)])
         assert not res.complete and "truncated" in res.warning
 
@@ -178,3 +177,25 @@ def test_write_records_refuses_a_wrong_shape(tmp_path):
             log.write_records(r, [1, 2], bytes(24))
         with pytest.raises(ValueError, match="CDR channel: use write_records"):
             log.write(r, 1, {"x": 1})
+
+
+def test_a_damaged_chunk_reads_up_to_it_with_a_warning(tmp_path):
+    from gaitsync.mcaplog import read_records
+    path = tmp_path / "d.mcap"
+    rows = _cdr_log(path, 300)
+    from gaitsync.mcaplog import _Reader
+    r = _Reader(path, ReadResult())
+    chunks, (channel, _count), _ = r.chunk_table()
+    rid = next(c for c, (t, _e) in r.channels.items() if t == "/r")
+    victim = chunks[channel == rid][4]                  # the fifth /r chunk
+    data = bytearray(path.read_bytes())
+    o = int(victim["data_offset"])
+    data[o + 4:o + 40] = bytes(36)                       # garble its zstd frame
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    res = ReadResult()
+    recs, _ = read_records(bad, {"/r"}, None, res)
+    got = recs["/r"].view(rows.dtype)
+    assert 0 < len(got) < 300 and len(got) % 10 == 0     # whole chunks before the bad one
+    assert (got == rows[:len(got)]).all()
+    assert "damaged" in res.warning and "offset" in res.warning

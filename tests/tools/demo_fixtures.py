@@ -77,8 +77,6 @@ def rewrite():
 def rewrite_log(src, dst, ticks):
     """Write ``dst``: the log ``src`` with its tick records replaced by ``ticks``, every
     other message, schema, channel and metadata record kept."""
-    import numpy as np
-
     from gaitsync import logschema as ls
     from gaitsync.mcaplog import McapLog, ReadResult, read_records
     res = ReadResult()
@@ -88,9 +86,9 @@ def rewrite_log(src, dst, ticks):
         for topic in ls.CDR_TOPICS:
             r = recs[topic]
             if topic == ls.TOPIC_TICK:
-                r = type(r)(ticks["t_sched_ns"],
-                            ticks.view(np.uint8).reshape(len(ticks), ticks.dtype.itemsize))
-            log.write_records(ch[topic], r.log_time, r.data)
+                log.write_records(ch[topic], ticks["t_sched_ns"], ticks)
+            else:
+                log.write_records(ch[topic], r.log_time, r.data)
         extra = {}
         for topic, t, m in msgs:
             if topic not in ch:
