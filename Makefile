@@ -23,7 +23,13 @@ build: setup
 codec: setup
 	$(VENV)/bin/cantools generate_c_source --database-name gs_orthosis -o csrc config/orthosis.dbc
 
-test: build
+# Foxglove's own MCAP and ROS 2 CDR readers (npm, pinned by package-lock.json) for
+# tests/foxglove; a machine without Node.js or the registry skips that test, by name.
+FOXGLOVE_MODULES := tests/foxglove/node_modules/.package-lock.json
+$(FOXGLOVE_MODULES): tests/foxglove/package-lock.json
+	-command -v npm >/dev/null && npm ci --prefix tests/foxglove --no-audit --no-fund --silent
+
+test: build $(FOXGLOVE_MODULES)
 	$(VPY) -m pytest -q
 
 # The SocketCAN test classes (C checks and the Python cross-process class) run on

@@ -103,3 +103,19 @@ def ensure_debian(*specs: str) -> None:
     if r.returncode == 3:
         pytest.skip(r.stderr.strip().splitlines()[-1])
     assert r.returncode == 0, r.stderr
+
+
+# --- Foxglove's own JavaScript readers (tests/foxglove) --------------------------------
+FOXGLOVE_DIR = _ROOT / "tests" / "foxglove"
+
+
+def foxglove_node_or_skip() -> str:
+    """The node binary, with tests/foxglove/node_modules installed (``make test`` runs
+    ``npm ci`` there); skips where Node.js is absent or the install could not run."""
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("Node.js is not installed: Foxglove's MCAP/CDR readers cannot run")
+    if not (FOXGLOVE_DIR / "node_modules" / "@mcap" / "core").is_dir():
+        pytest.skip("tests/foxglove/node_modules is missing: `npm ci --prefix tests/foxglove` "
+                    "did not run or could not reach the npm registry")
+    return node

@@ -64,7 +64,7 @@ def run(args) -> int:
         print(json.dumps(out))
         return 0
     print(out["workload"])
-    print(f"  read (MCAP + base64 + frombuffer): {med['read_s']:.2f} s")
+    print(f"  read (MCAP scan + zstd + views): {med['read_s']:.2f} s")
     print(f"  replay --check (C estimator, 2 joints in 2 threads, bit compare): "
           f"{med['replay_s']:.2f} s = {out['replay_ticks_per_s'] / 1e6:.2f} M ticks/s "
           f"({out['replay_with_read_ticks_per_s'] / 1e6:.2f} M ticks/s with the read)")
