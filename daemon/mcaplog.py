@@ -30,9 +30,9 @@ CDR records of some topics as NumPy arrays, plus the messages of other topics) m
 file (``mmap``), list its top-level records in C (``gs_mcap_scan``: an hour of daemon
 log has ~430 k of them), decompress only the chunks holding a wanted channel (known
 from the message-index records after each chunk; zstd chunks of a fixed-size topic in
-batches by libzstd in two threads) and view the records in place. A truncated file
-(no summary/footer, e.g. after SIGKILL) is read as far as it goes and a damaged chunk
-ends the read there; ``ReadResult.warning`` says which.
+batches by libzstd in two threads, into one huge-page buffer) and view the records in
+place. A truncated file (no summary/footer, e.g. after SIGKILL) is read as far as it
+goes and a damaged chunk ends the read there; ``ReadResult.warning`` says which.
 """
 from __future__ import annotations
 
@@ -431,7 +431,7 @@ _SCAN_DTYPE = np.dtype([("offset", "<u8"), ("length", "<u8"), ("data_offset", "<
                         ("channel", "<u4"), ("compression", "<u4"), ("bad", "<u4")])
 _COMP_NONE, _COMP_ZSTD, _COMP_LZ4 = 0, 1, 2
 _SCAN_BATCH = 1 << 16
-_BULK_BATCH = 4096          # chunks decompressed per call (bounds the memory in flight)
+_BULK_BATCH = 1024          # chunks per libzstd call (bounds the memory in flight)
 
 
 class _Reader:
@@ -538,40 +538,45 @@ class _Reader:
         return chunks, np.stack([channel, count]), sorted(several.items())
 
     def decompress_one(self, row: Any) -> Any:
-        data = self.buf[int(row["data_offset"]):int(row["data_offset"]) + int(row["data_length"])]
-        comp = int(row["compression"])
+        return self._inflate(int(row["offset"]), int(row["data_offset"]),
+                             int(row["data_length"]), int(row["usize"]), int(row["compression"]))
+
+    def _inflate(self, rec_off: int, o: int, n: int, usize: int, comp: int) -> Any:
+        """A chunk's records, decompressed (a view of the file when stored plain)."""
+        data = self.buf[o:o + n]
         if comp == _COMP_NONE:
             return data
         if comp not in (_COMP_ZSTD, _COMP_LZ4):
-            raise McapFormatError(f"{self.path}: the chunk at offset {int(row['offset'])} "
+            raise McapFormatError(f"{self.path}: the chunk at offset {rec_off} "
                                   f"has an unsupported compression")
         try:
             if comp == _COMP_ZSTD:
                 import zstandard
-                out = zstandard.ZstdDecompressor().decompress(
-                    data, max_output_size=int(row["usize"]))
+                out = zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
             else:
                 import lz4.frame
                 out = lz4.frame.decompress(data)
         except Exception as exc:    # zstandard.ZstdError, lz4's RuntimeError
-            raise McapFormatError(f"{self.path}: the chunk at offset {int(row['offset'])} "
+            raise McapFormatError(f"{self.path}: the chunk at offset {rec_off} "
                                   f"does not decompress ({exc})") from None
-        if len(out) != int(row["usize"]):
-            raise McapFormatError(f"{self.path}: the chunk at offset {int(row['offset'])} "
-                                  f"decompresses to {len(out)} bytes, not {int(row['usize'])}")
+        if len(out) != usize:
+            raise McapFormatError(f"{self.path}: the chunk at offset {rec_off} "
+                                  f"decompresses to {len(out)} bytes, not {usize}")
         return out
 
     def decompress_many(self, chunks: np.ndarray) -> np.ndarray:
-        """The uncompressed records of many chunks, concatenated, as one uint8 array
-        (zstd: decompressed by libzstd in two threads per batch)."""
-        out = np.empty(int(chunks["usize"].sum()), np.uint8)
+        """The uncompressed records of many chunks, concatenated in file order, as one
+        uint8 array on huge pages (gaitsync.hugemem). zstd chunks go to libzstd in
+        batches, two threads each (``multi_decompress_to_buffer``); others one by one."""
+        from gaitsync import hugemem
+        out = hugemem.empty(int(chunks["usize"].sum()), np.uint8)
         pos = 0
         for a in range(0, len(chunks), _BULK_BATCH):
             part = chunks[a:a + _BULK_BATCH]
             if np.all(part["compression"] == _COMP_ZSTD):
                 import zstandard
-                frames = [self.buf[int(o):int(o) + int(n)]
-                          for o, n in zip(part["data_offset"], part["data_length"])]
+                frames = [self.buf[o:o + n] for o, n in zip(part["data_offset"].tolist(),
+                                                            part["data_length"].tolist())]
                 try:
                     segs = zstandard.ZstdDecompressor().multi_decompress_to_buffer(
                         frames, decompressed_sizes=part["usize"].astype("<u8").tobytes(),

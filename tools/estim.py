@@ -97,7 +97,8 @@ def run_joint(params: Any, theta: np.ndarray, ev: np.ndarray | None,
     dta = None if np.isscalar(dt) else np.ascontiguousarray(dt, dtype=np.float64)
     fields = list(fields)
     dtype = out_dtype()
-    res = {f: np.empty(n, dtype=dtype[f]) for f in fields}
+    from gaitsync import hugemem
+    res = {f: hugemem.empty(n, dtype[f]) for f in fields}
     s = ffi.new("gs_gait_t *")
     check(lib.gs_gait_init(s, params), "gs_gait_init")
     m = min(chunk, max(n, 1))

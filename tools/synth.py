@@ -106,7 +106,8 @@ def _frames(ticks: np.ndarray, db: Any) -> tuple[np.ndarray, np.ndarray]:
 def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed: int = 0,
                     profile: list[tuple[float, float]] | None = None, frames: bool = True, truth: bool = True, truth_every: int = 2,
                     config_text: str | None = None, name: str = "run.mcap",
-                    tick_hz: float = 1000.0, chunk_ticks: int = 0) -> dict[str, pathlib.Path]:
+                    tick_hz: float = 1000.0, chunk_ticks: int = 0,
+                    compression: str = "zstd") -> dict[str, pathlib.Path]:
     """Write a daemon log (and truth log) of a synthetic walk; returns their paths.
     ``chunk_ticks``: close the chunks every that many ticks, like the daemon (50 at
     its default 50 ms and 1 kHz); 0: 1 MiB chunks."""
@@ -210,7 +211,7 @@ def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed:
     paths: dict[str, pathlib.Path] = {}
     log_path = out_dir / name
     db = cantools.database.load_file(str(root / "config" / "orthosis.dbc")) if frames else None
-    with McapLog(log_path, metadata=meta, chunk_ms=1e6) as log:
+    with McapLog(log_path, metadata=meta, chunk_ms=1e6, compression=compression) as log:
         ch = ls.register_channels(log)
         # state changes
         changes = np.flatnonzero(np.diff(state)) + 1
