@@ -9,6 +9,7 @@
 #include <stdatomic.h>
 #include <string.h>
 #include <sys/mman.h>
+#include <sys/prctl.h>
 #include <time.h>
 
 #include "gs_can.h"
@@ -415,6 +416,22 @@ static void vent_all(gs_loop_t *L)
     }
 }
 
+/* Touch PREFAULT_STACK bytes of stack below the caller's frame, where tick_once's
+ * frames will live, so the first ticks take no page fault even without mlockall.
+ * noinline: the pages must lie below loop_main's frame, not inside it. */
+__attribute__((noinline)) static void prefault_stack(void)
+{
+    volatile unsigned char stack[PREFAULT_STACK];
+    for (size_t i = 0; i < sizeof stack; i += 4096)
+        stack[i] = 0;
+    stack[sizeof stack - 1] = 0;
+}
+
+/* First deadline: the second multiple of the period after now, so every deadline
+ * is a whole multiple of tick_ns on CLOCK_MONOTONIC (a known phase: a reference
+ * thread such as cyclictest --secaligned can be placed half a period away). */
+static uint64_t first_deadline(uint64_t now, uint64_t period) { return (now / period + 2) * period; }
+
 static void *loop_main(void *arg)
 {
     gs_loop_t *L = arg;
@@ -437,12 +454,14 @@ static void *loop_main(void *arg)
         L->mlock_ok = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
         L->mlock_errno = L->mlock_ok ? 0 : errno;
     }
-    volatile unsigned char stack[PREFAULT_STACK];
-    for (size_t i = 0; i < sizeof stack; i += 4096)
-        stack[i] = 0;
+    /* 1 ns timer slack: matters only when SCHED_FIFO was refused (the kernel
+     * ignores slack for RT threads); the default 50 us would be added to every
+     * wake-up of a SCHED_OTHER loop. */
+    prctl(PR_SET_TIMERSLACK, 1UL, 0UL, 0UL, 0UL);
+    prefault_stack();
 
     const uint64_t period = (uint64_t)L->p.tick_ns;
-    uint64_t t_next = now_ns() + period;
+    uint64_t t_next = first_deadline(now_ns(), period);
     atomic_store(&L->alive, 1);
     while (atomic_load_explicit(&L->running, memory_order_acquire)) {
         struct timespec ts = {.tv_sec = (time_t)(t_next / 1000000000ull),

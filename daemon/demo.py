@@ -25,7 +25,8 @@ import tempfile
 import time
 from typing import Any
 
-__all__ = ["register", "run", "summarize", "gaitsync_cmd", "write_config", "Processes"]
+__all__ = ["register", "run", "summarize", "gaitsync_cmd", "write_config", "Processes",
+           "set_process_affinity"]
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "config" / "gaitsync.toml"
@@ -60,15 +61,38 @@ def write_config(out: pathlib.Path, sock_dir: pathlib.Path, rate_hz: int = 1000,
     return path
 
 
+def set_process_affinity(pid: int, cpus: set[int]) -> None:
+    """Every thread of process ``pid`` onto ``cpus`` (threads it starts later inherit)."""
+    try:
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except FileNotFoundError:
+        return                                       # already gone
+    for tid in tids:
+        try:
+            os.sched_setaffinity(tid, cpus)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
 class Processes:
-    """hub + emulator + daemon, started in that order, stopped in reverse."""
+    """hub + emulator + daemon, started in that order, stopped in reverse.
+
+    ``rt_cpu``: the CPU of the daemon's RT thread (``loop.cpu``), as in a real
+    deployment: the hub, the emulator and the daemon's Python side run on the other
+    CPUs, so nothing but the RT thread (and a reference thread pinned there on
+    purpose, see ``gaitsync bench loop``) runs on it. None: no pinning."""
 
     def __init__(self, out: pathlib.Path, scenario: str, seed: int | None = None,
                  rate_hz: int = 1000, extra_config: str = "",
                  overrides: dict[str, str] | None = None,
-                 daemon_env: dict[str, str] | None = None):
+                 daemon_env: dict[str, str] | None = None, rt_cpu: int | None = None):
+        from gaitsync.rtloop import other_cpus
         self.out = out
         self.daemon_env = daemon_env
+        self.rt_cpu = rt_cpu
+        self.other_cpus = other_cpus(rt_cpu) if rt_cpu is not None else None
+        if rt_cpu is not None:
+            overrides = {**(overrides or {}), "cpu": str(rt_cpu)}
         self.sock_dir = pathlib.Path(tempfile.mkdtemp(prefix="gsdemo-"))
         self.config = write_config(out, self.sock_dir, rate_hz, extra_config,
                                    overrides=overrides)
@@ -86,6 +110,10 @@ class Processes:
         self.logs[name] = log
         p = subprocess.Popen(gaitsync_cmd() + args, stdout=log, stderr=subprocess.STDOUT,
                              env={**os.environ, **env} if env else None)
+        if self.other_cpus:
+            # Popen returns once the child has exec'd: the interpreter has not started
+            # any thread yet, and those it starts inherit this mask
+            set_process_affinity(p.pid, self.other_cpus)
         self.procs[name] = p
         return p
 

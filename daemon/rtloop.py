@@ -4,15 +4,21 @@
 loop's memory (allocated and zeroed once, before the thread starts), and gives
 batch access to the three rings. Nothing here runs per tick: Python drains the
 rings in batches of up to ``BATCH`` records per cffi call.
+
+With ``loop.cpu`` set, ``start`` first moves every thread of this process off that
+CPU (threads created later inherit the mask), then the RT thread pins itself to
+it: the RT CPU is left to the RT thread, so a wake-up never waits for the
+daemon's own Python side to leave the kernel (this kernel may be PREEMPT_NONE).
 """
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 from gaitsync._ffi import check, ffi, lib
 
-__all__ = ["RtLoop", "loop_params", "BATCH"]
+__all__ = ["RtLoop", "loop_params", "BATCH", "other_cpus", "keep_off_cpu"]
 
 BATCH = 512
 SIDES = {"left": 0, "right": 1}
@@ -57,6 +63,29 @@ def loop_params(conf: Any) -> Any:
     return p
 
 
+def other_cpus(cpu: int) -> set[int] | None:
+    """The CPUs this process may use other than ``cpu`` (None: no pinning asked, or
+    ``cpu`` is the only one allowed, so there is nowhere else to go)."""
+    if cpu < 0:
+        return None
+    rest = os.sched_getaffinity(0) - {cpu}
+    return rest or None
+
+
+def keep_off_cpu(cpu: int) -> set[int] | None:
+    """Move every thread of this process off ``cpu``; return the new mask (None:
+    nothing changed). Threads started later inherit the caller's mask."""
+    rest = other_cpus(cpu)
+    if rest is None:
+        return None
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), rest)
+        except (ProcessLookupError, PermissionError):
+            pass                                  # thread gone / not ours to move
+    return rest
+
+
 class RtLoop:
     """The C loop: init (opens the bus), start, command, drain, stop, close."""
 
@@ -74,6 +103,7 @@ class RtLoop:
         self.tick_size = ffi.sizeof("gs_tick_t")
 
     def start(self) -> None:
+        keep_off_cpu(self.params.cpu)
         check(lib.gs_loop_start(self.ptr), "starting the RT thread")
 
     def stop(self) -> None:

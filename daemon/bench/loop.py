@@ -1,40 +1,73 @@
 """``gaitsync bench loop``: the RT loop's timing with the daemon and emulator running,
-next to cyclictest with the same period and priority.
+next to cyclictest with the same period, priority, CPU and duration, at the same time.
 
 Workload: hub + emulator (nominal walking) + ``gaitsync run`` at ``--rate`` Hz
-(SCHED_FIFO ``--priority`` when permitted), for ``--seconds`` per run, ``--repeat``
-runs. During each run ``cyclictest -t1 -p PRIO -i PERIOD_US -D SECONDS -h`` measures
-the same machine's wake-up latency at the same time. From the daemon's own log
-(every tick record): wake-up latency p50/p99/max, compute p99, overruns, skipped
-ticks, and the integrity check that every skipped tick is accounted for: tick
-indices advance by exactly 1 + skipped_now, dt = period * (1 + skipped_now), so
-none is silently lost and none runs twice. Printed: medians over the runs, and the
-ratio of the p99 latencies (daemon / cyclictest; target <= 1.2).
+(SCHED_FIFO ``--priority`` when permitted), ``--repeat`` runs of ``--seconds``.
+In each run, while all three processes run, ``cyclictest -t1 -p PRIO -i PERIOD_US
+-D SECONDS -m -h`` measures the same machine's wake-up latency.
+
+Fair comparison (the reference is never made worse than a real deployment):
+- same priority, same period, same duration, at the same time (both see the same
+  load, the same host preemptions and the same PM QoS request cyclictest makes);
+- same affinity: with ``--cpu N`` (default: the last CPU) the daemon's RT thread
+  runs on CPU N (``loop.cpu``) and the hub, the emulator, the daemon's Python side,
+  this script and cyclictest's main thread on the others, as a deployment would;
+  cyclictest's measurement thread is pinned to CPU N too (``-a N``). ``--cpu -1``:
+  nothing pinned (the scheduler places both threads);
+- no collisions between the two threads: the daemon's deadlines are whole
+  multiples of the period on CLOCK_MONOTONIC and cyclictest's are put half a
+  period after them (``--secaligned``), so neither ever waits for the other.
+
+From the daemon's own log (every tick record, ``gaitsync.tools.logread``): wake-up
+latency p50/p99/max and compute p99 over the ticks during cyclictest's run,
+overruns, skipped ticks, and over the whole log the check that every skipped tick
+is accounted for: tick indices advance by exactly 1 + skipped_now and dt = period
+* (1 + skipped_now), so none is silently lost and none runs twice. Printed: each
+run's p99 ratio (daemon / cyclictest; target <= 1.2) and medians over the runs.
 """
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 import re
 import shutil
 import statistics
 import subprocess
 import tempfile
+import time
 from typing import Any
+
+
+def default_cpu() -> int:
+    """The last CPU this process may use, or -1 when there is only one."""
+    cpus = sorted(os.sched_getaffinity(0))
+    return cpus[-1] if len(cpus) > 1 else -1
 
 
 def add_arguments(parser: Any) -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="per run (default %(default)s)")
-    parser.add_argument("--repeat", type=int, default=3, help="runs (default %(default)s)")
+    parser.add_argument("--repeat", type=int, default=5, help="runs (default %(default)s)")
     parser.add_argument("--rate", type=int, default=1000, help="loop rate, Hz (default %(default)s)")
     parser.add_argument("--priority", type=int, default=80,
                         help="SCHED_FIFO priority of both (default %(default)s)")
+    parser.add_argument("--cpu", type=int, default=None,
+                        help="CPU of the RT thread and of cyclictest's thread; everything else "
+                             "runs on the other CPUs; -1: no pinning (default: the last CPU)")
     parser.add_argument("--out", help="keep the logs here (default: a temporary folder)")
 
 
-def _cyclictest_cmd(seconds: float, period_us: int, prio: int) -> list[str]:
-    return ["cyclictest", "-t1", "-p", str(prio), "-i", str(period_us), "-D", f"{int(seconds)}s",
-            "-m", "-q", "-h", "20000"]
+def cyclictest_cmd(seconds: float, period_us: int, prio: int, cpu: int = -1,
+                   others: set[int] | None = None) -> list[str]:
+    """cyclictest with the daemon's period, priority, duration and CPU, its deadlines
+    half a period after the daemon's (whole seconds + period/2 on CLOCK_MONOTONIC)."""
+    cmd = ["cyclictest", "-t1", "-p", str(prio), "-i", str(period_us), "-D", f"{int(seconds)}s",
+           "-m", "-q", "-h", "20000", "--secaligned", str(period_us // 2)]
+    if cpu >= 0:
+        cmd += ["-a", str(cpu)]
+        if others:
+            cmd += [f"--mainaffinity={','.join(str(c) for c in sorted(others))}"]
+    return cmd
 
 
 def parse_cyclictest(text: str) -> dict[str, float]:
@@ -77,36 +110,103 @@ def check_ticks(ticks: list[dict[str, Any]], period_s: float) -> dict[str, Any]:
             "bad_dt": bad_dt}
 
 
+def _pct(v: Any, q: float) -> float:
+    import numpy as np
+    return float(np.percentile(v, 100 * q, method="lower")) if len(v) else float("nan")
+
+
+def daemon_figures(ticks: Any, period_ns: int, t0_ns: int, t1_ns: int) -> dict[str, Any]:
+    """Latency and compute over the ticks scheduled in [t0_ns, t1_ns] (cyclictest's run);
+    the skipped-tick accounting over every tick of the log."""
+    import numpy as np
+    win = ticks[(ticks["t_sched_ns"] >= t0_ns) & (ticks["t_sched_ns"] <= t1_ns)]
+    if len(win) < 2:
+        raise RuntimeError("the daemon logged no ticks during cyclictest's run")
+    lat = win["latency_ns"] / 1e3
+    comp = win["compute_ns"] / 1e3
+    rows = [{"tick": int(t), "skipped_now": int(k), "dt_s": float(d)}
+            for t, k, d in zip(ticks["tick"], ticks["skipped_now"], ticks["dt_s"])]
+    return {"p50": _pct(lat, 0.5), "p99": _pct(lat, 0.99), "max": float(lat.max()),
+            "compute_p99": _pct(comp, 0.99), "samples": len(win),
+            "overruns": int(win["overruns"][-1] - win["overruns"][0]),
+            "skipped_in_window": int(win["skipped_now"][1:].sum()),
+            "on_grid": bool(np.all(ticks["t_sched_ns"] % period_ns == 0)),
+            **check_ticks(rows, period_ns * 1e-9)}
+
+
+def foreign_rt_threads(ours: set[int]) -> list[str]:
+    """SCHED_FIFO/RR threads of other processes (not ``ours``, not kernel threads):
+    on a shared machine they can take the RT CPU at a fixed phase and hurt either
+    thread of the comparison. "pid/tid comm" each."""
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        if int(pid) in ours:
+            continue
+        try:
+            tids = os.listdir(f"/proc/{pid}/task")
+            if not open(f"/proc/{pid}/cmdline", "rb").read():
+                continue                                  # kernel thread
+        except OSError:
+            continue
+        for tid in tids:
+            try:
+                stat = open(f"/proc/{pid}/task/{tid}/stat").read()
+            except OSError:
+                continue
+            fields = stat[stat.rindex(")") + 2:].split()
+            if len(fields) > 38 and int(fields[38]) in (1, 2):   # policy: 1 FIFO, 2 RR
+                found.append(f"{pid}/{tid} {stat[stat.index('(') + 1:stat.rindex(')')]}")
+    return found
+
+
 def one_run(out: pathlib.Path, args: Any) -> dict[str, Any]:
-    from gaitsync import logschema as ls
     from gaitsync.demo import Processes
-    from gaitsync.mcaplog import read_messages
+    from gaitsync.rtloop import other_cpus
+    from gaitsync.tools.logread import open_log
     out.mkdir(parents=True, exist_ok=True)
     period_us = round(1e6 / args.rate)
+    cpu = args.cpu
     with Processes(out, "nominal", seed=3, rate_hz=args.rate,
-                   overrides={"priority": str(args.priority)}) as procs:
-        ct = subprocess.run(_cyclictest_cmd(args.seconds, period_us, args.priority),
-                            capture_output=True, text=True, timeout=args.seconds + 30)
+                   overrides={"priority": str(args.priority)},
+                   rt_cpu=cpu if cpu >= 0 else None) as procs:
+        time.sleep(0.5)                          # start-up: nodes booting, first faults
+        cmd = cyclictest_cmd(args.seconds, period_us, args.priority, cpu, other_cpus(cpu))
+        ct = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        ours = {os.getpid(), ct.pid, *(p.pid for p in procs.procs.values())}
+        time.sleep(min(2.0, args.seconds / 2))
+        foreign = foreign_rt_threads(ours)
+        try:
+            stdout, stderr = ct.communicate(timeout=args.seconds + 30)
+        except subprocess.TimeoutExpired:
+            ct.kill()
+            stdout, stderr = ct.communicate()
+        t1 = time.monotonic_ns()
         procs.stop_daemon()
-    ticks = [m for _, _, m in read_messages(out / "run.mcap", {ls.TOPIC_TICK})]
-    # skip the first 0.5 s (start-up: page faults, nodes booting)
-    ticks = ticks[int(0.5 * args.rate):]
-    lat = sorted(t["latency_ns"] / 1e3 for t in ticks)
-    comp = sorted(t["compute_ns"] / 1e3 for t in ticks)
-
-    def pct(v: list[float], q: float) -> float:
-        return v[min(len(v) - 1, int(q * len(v)))]
-    daemon = {"p50": pct(lat, 0.5), "p99": pct(lat, 0.99), "max": lat[-1],
-              "compute_p99": pct(comp, 0.99), "overruns": ticks[-1]["overruns"] - ticks[0]["overruns"],
-              **check_ticks(ticks, 1.0 / args.rate)}
+    (out / "cyclictest.txt").write_text(" ".join(cmd) + "\n" + stdout + stderr)
     if ct.returncode != 0:
-        raise RuntimeError(f"cyclictest failed ({ct.returncode}): {ct.stderr.strip()[:200]}")
-    cyc = parse_cyclictest(ct.stdout)
-    return {"daemon": daemon, "cyclictest": cyc, "p99_ratio": daemon["p99"] / max(cyc["p99"], 1.0)}
+        raise RuntimeError(f"cyclictest failed ({ct.returncode}): {stderr.strip()[:200]}")
+    log = open_log(out / "run.mcap")
+    # cyclictest's samples are the last --seconds before it exits (it first waits for
+    # the next whole second): the daemon's ticks of that same window
+    daemon = daemon_figures(log.ticks, round(1e9 / args.rate), t1 - round(args.seconds * 1e9), t1)
+    cyc = parse_cyclictest(stdout)
+    return {"daemon": daemon, "cyclictest": cyc, "foreign_rt_threads": foreign,
+            "p99_ratio": daemon["p99"] / max(cyc["p99"], 1.0)}
+
+
+def workload(args: Any) -> str:
+    where = (f"RT thread and cyclictest's thread on CPU {args.cpu}, hub, emulator and "
+             f"the daemon's Python side on the other CPUs" if args.cpu >= 0 else
+             "nothing pinned")
+    return (f"hub + emulator (nominal walking) + daemon at {args.rate} Hz, SCHED_FIFO "
+            f"{args.priority}, {args.seconds:g} s x {args.repeat} runs; cyclictest -t1 -p "
+            f"{args.priority} -i {round(1e6 / args.rate)} -m at the same time, its deadlines "
+            f"half a period after the daemon's; {where}")
 
 
 def run(args: Any) -> int:
     from gaitsync.cli import CliError
+    from gaitsync.rtloop import keep_off_cpu
     if shutil.which("cyclictest") is None:
         script = pathlib.Path(__file__).resolve().parents[2] / "tests" / "deps" / "ensure-debian.sh"
         r = subprocess.run([str(script), "cyclictest:rt-tests"], capture_output=True, text=True) \
@@ -115,31 +215,48 @@ def run(args: Any) -> int:
             why = r.stderr.strip().splitlines()[-1] if r is not None and r.stderr.strip() else \
                 "install the Debian package rt-tests"
             raise CliError(f"cyclictest is not available: {why}")
+    if args.repeat < 1 or args.seconds < 2:
+        raise CliError("--repeat must be >= 1 and --seconds >= 2")
+    if args.cpu is None:
+        args.cpu = default_cpu()
+    allowed = os.sched_getaffinity(0)
+    if args.cpu >= 0 and args.cpu not in allowed:
+        raise CliError(f"--cpu {args.cpu}: not one of this process's CPUs "
+                       f"({','.join(str(c) for c in sorted(allowed))})")
+    if 1_000_000 % round(1e6 / args.rate):
+        raise CliError(f"--rate {args.rate}: the period must divide one second (whole "
+                       f"microseconds) so that cyclictest's deadlines can be placed between "
+                       f"the daemon's")
     base = pathlib.Path(args.out) if args.out else pathlib.Path(tempfile.mkdtemp(prefix="gsbench-"))
     runs = []
+    keep_off_cpu(args.cpu)                       # this script too stays off the RT CPU
     try:
         for r in range(args.repeat):
             runs.append(one_run(base / f"run{r}", args))
     finally:
+        os.sched_setaffinity(0, allowed)
         if not args.out:
             shutil.rmtree(base, ignore_errors=True)
 
     def med(path: tuple[str, str]) -> float:
         return statistics.median(x[path[0]][path[1]] for x in runs)
     summary = {
-        "workload": f"hub + emulator (nominal walking) + daemon at {args.rate} Hz, SCHED_FIFO "
-                    f"{args.priority}, {args.seconds:g} s x {args.repeat} runs; cyclictest "
-                    f"-t1 -p {args.priority} -i {round(1e6 / args.rate)} at the same time",
+        "workload": workload(args),
         "daemon_latency_us": {k: med(("daemon", k)) for k in ("p50", "p99", "max")},
         "daemon_compute_p99_us": med(("daemon", "compute_p99")),
         "daemon_overruns": [x["daemon"]["overruns"] for x in runs],
-        "daemon_skipped": [x["daemon"]["skipped"] for x in runs],
+        "daemon_skipped": [x["daemon"]["skipped_in_window"] for x in runs],
         "ticks_accounted": all(x["daemon"]["accounted"] and not x["daemon"]["bad_index_steps"]
                                and not x["daemon"]["bad_dt"] for x in runs),
+        "deadlines_on_grid": all(x["daemon"]["on_grid"] for x in runs),
         "cyclictest_latency_us": {k: med(("cyclictest", k)) for k in ("p50", "p99", "max")},
+        "p99_ratios": [round(x["p99_ratio"], 3) for x in runs],
+        "foreign_rt_threads": sorted({t for x in runs for t in x["foreign_rt_threads"]}),
         "p99_ratio": statistics.median(x["p99_ratio"] for x in runs),
         "runs": runs,
     }
+    if args.out:
+        (base / "summary.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -151,5 +268,9 @@ def run(args: Any) -> int:
         print(f"                  overruns {summary['daemon_overruns']}, skipped ticks "
               f"{summary['daemon_skipped']}, every tick accounted for: {summary['ticks_accounted']}")
         print(f"  cyclictest      p50 {c['p50']:.0f} us, p99 {c['p99']:.0f} us, max {c['max']:.0f} us")
-        print(f"  p99 ratio       {summary['p99_ratio']:.2f} (daemon / cyclictest; target <= 1.2)")
+        print(f"  p99 ratio       {summary['p99_ratio']:.2f} (median; daemon / cyclictest; target "
+              f"<= 1.2); per run {', '.join(f'{r:.2f}' for r in summary['p99_ratios'])}")
+        if summary["foreign_rt_threads"]:
+            print(f"  note            other processes' real-time threads ran meanwhile (they can "
+                  f"delay either thread): {', '.join(summary['foreign_rt_threads'][:6])}")
     return 0 if summary["ticks_accounted"] else 1
