@@ -103,3 +103,9 @@ def ensure_debian(*specs: str) -> None:
     if r.returncode == 3:
         pytest.skip(r.stderr.strip().splitlines()[-1])
     assert r.returncode == 0, r.stderr
+
+
+# --- CPU pinning -----------------------------------------------------------------------
+needs_two_cpus = pytest.mark.skipif(
+    len(os.sched_getaffinity(0)) < 2,
+    reason="this process may use only one CPU: nothing to keep off the RT CPU")

@@ -2,7 +2,7 @@
 the skipped-tick accounting (no timed assertions here)."""
 from __future__ import annotations
 
-from gaitsync.bench.loop import check_ticks, parse_cyclictest
+from gaitsync.bench.loop import check_ticks, cyclictest_cmd, daemon_figures, parse_cyclictest
 
 CYCLICTEST = """# /dev/cpu_dma_latency set to 0us
 000000 000000
@@ -37,3 +37,33 @@ def test_every_skipped_tick_is_accounted_for():
     assert not check_ticks(twice, 0.001)["accounted"] or check_ticks(twice, 0.001)["bad_index_steps"]
     wrong_dt = [_t(0, 0, 0.001), _t(3, 2, 0.001)]       # skipped but dt not stretched
     assert check_ticks(wrong_dt, 0.001)["bad_dt"] == 1
+
+
+def test_cyclictest_runs_like_the_daemon():
+    """Same priority, period, duration and CPU; its deadlines half a period after the
+    daemon's whole-period grid; its main thread with the daemon's Python side."""
+    cmd = cyclictest_cmd(10, 1000, 80, cpu=1, others={0})
+    assert cmd[:9] == ["cyclictest", "-t1", "-p", "80", "-i", "1000", "-D", "10s", "-m"]
+    assert cmd[cmd.index("--secaligned") + 1] == "500"
+    assert cmd[cmd.index("-a") + 1] == "1" and "--mainaffinity=0" in cmd
+    assert "-a" not in cyclictest_cmd(10, 2000, 80)        # nothing pinned: neither is pinned
+
+
+def test_daemon_figures_use_cyclictest_window_and_check_every_tick():
+    import numpy as np
+    dt = np.dtype([("tick", "u8"), ("skipped_now", "u4"), ("dt_s", "f8"), ("t_sched_ns", "u8"),
+                   ("latency_ns", "i8"), ("compute_ns", "i8"), ("overruns", "u8")])
+    n = 100
+    t = np.zeros(n, dtype=dt)
+    t["tick"] = np.arange(n) + np.where(np.arange(n) >= 50, 2, 0)   # 2 skipped before #50
+    t["skipped_now"][50] = 2
+    t["dt_s"] = 0.001 * (1 + t["skipped_now"])
+    t["t_sched_ns"] = 10**9 + 10**6 * (t["tick"] - t["skipped_now"])
+    t["latency_ns"] = 20_000
+    t["latency_ns"][:10] = 900_000                          # start-up, outside the window
+    t["latency_ns"][50] = 2_100_000
+    t["compute_ns"] = 30_000
+    f = daemon_figures(t, 10**6, 10**9 + 10 * 10**6, 10**9 + 200 * 10**6)
+    assert f["samples"] == n - 10 and f["p50"] == 20.0 and f["max"] == 2100.0
+    assert f["skipped_in_window"] == 2 and f["accounted"] and f["bad_dt"] == 0
+    assert f["on_grid"] and f["compute_p99"] == 30.0

@@ -1,0 +1,167 @@
+"""The RT thread's schedule, run for real (the C thread against a real hub):
+deadlines are whole multiples of the period on CLOCK_MONOTONIC; a late wake-up (the
+loop's process stopped with SIGSTOP for 40 ms) skips the passed deadlines, counts
+them, stretches dt for the estimators and keeps the schedule (no tick lost silently,
+none run twice, no burst of catch-up ticks); with ``loop.cpu`` the RT thread runs on
+that CPU and every other thread of the process off it. No latency is asserted."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from envskip import needs_two_cpus
+from gaitsync import config as cf
+from gaitsync.demo import set_process_affinity
+from gaitsync.rtloop import RtLoop, keep_off_cpu, other_cpus
+
+pytestmark = pytest.mark.timeout(60)
+
+RATE_HZ = 1000
+TICK_NS = 1_000_000
+STOP_S = 0.040
+
+# The loop in a process of its own, so that SIGSTOP stops its RT thread and nothing
+# else. It prints "running" once the thread ticks, runs for argv[3] seconds, then
+# writes the tick records' timing fields as JSON.
+CHILD = r"""
+import json, sys, time
+from gaitsync import config as cf
+from gaitsync.rtloop import RtLoop
+conf = cf.loads(f'[bus]\nurl = "unix:{sys.argv[1]}"\n[logging]\ndir = "/tmp"\n'
+                f'[loop]\nrate_hz = {sys.argv[4]}\n')
+loop = RtLoop(conf)
+loop.start()
+while loop.status().ticks == 0:
+    time.sleep(0.001)
+print("running", flush=True)
+time.sleep(float(sys.argv[3]))
+loop.stop()
+rows = []
+while True:
+    buf, n = loop.pop_ticks()
+    if not n:
+        break
+    for i in range(n):
+        t = buf[i]
+        rows.append([t.tick, t.skipped_now, t.dt_s, t.t_sched_ns, t.t_wake_ns, t.sync_counter,
+                     t.skipped] + [t.joints[j].fed_dt_s for j in range(t.n_joints)])
+s = loop.status()
+loop.close()
+json.dump({"rows": rows, "executed": s.executed, "skipped": s.skipped, "ticks": s.ticks,
+           "tick_dropped": s.tick_dropped}, open(sys.argv[2], "w"))
+"""
+
+
+def _run_child(hub, tmp_path, seconds, stops):
+    out = tmp_path / "ticks.json"
+    p = subprocess.Popen([sys.executable, "-c", CHILD, str(hub), str(out), str(seconds),
+                          str(RATE_HZ)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "running"
+        for at in stops:
+            time.sleep(at)
+            p.send_signal(signal.SIGSTOP)
+            time.sleep(STOP_S)
+            p.send_signal(signal.SIGCONT)
+        assert p.wait(30) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    return json.loads(out.read_text())
+
+
+def test_late_wakeups_skip_count_and_stretch_dt_on_the_period_grid(hub, tmp_path):
+    got = _run_child(hub, tmp_path, 0.6, stops=[0.15, 0.15])
+    r = np.array(got["rows"], dtype=np.float64)
+    tick, skipped_now, dt = r[:, 0].astype(np.int64), r[:, 1].astype(np.int64), r[:, 2]
+    t_sched = r[:, 3].astype(np.int64)
+    assert got["tick_dropped"] == 0 and len(r) == got["executed"]
+    # the schedule: every deadline a whole multiple of the period
+    assert np.all(t_sched % TICK_NS == 0)
+    # each stop of 40 ms skipped the deadlines it covered (>= 30 of them; the lower
+    # bound allows 10 ms for SIGSTOP to take effect), and they are all counted
+    late = skipped_now[skipped_now > 0]
+    assert (late >= 30).sum() >= 2
+    assert skipped_now.sum() == got["skipped"]
+    assert len(r) + skipped_now[1:].sum() == tick[-1] - tick[0] + 1
+    # none lost silently, none run twice: the index steps by exactly 1 + skipped_now
+    assert np.array_equal(np.diff(tick), 1 + skipped_now[1:])
+    # the schedule is kept (no drift, no catch-up burst): t_sched_ns is the deadline
+    # slept to (latency_ns = t_wake - t_sched, as cyclictest measures it); a late tick
+    # runs as tick t_sched + skipped_now periods, the next one sleeps to the deadline
+    # after that, so index and deadline stay in step
+    assert np.array_equal(np.diff(t_sched), TICK_NS * (1 + skipped_now[:-1]))
+    origin = t_sched + skipped_now * TICK_NS - tick * TICK_NS
+    assert np.all(origin == origin[0])
+    # the estimators' dt covers the skipped ticks (same IEEE expression as the C code)
+    want = TICK_NS * 1e-9 * (1 + skipped_now)
+    assert np.array_equal(dt, want)
+    for j in range(r.shape[1] - 7):
+        assert np.array_equal(r[:, 7 + j], want)
+    # the SYNC counter advances by 1 + skipped_now too (1..240, wrapping)
+    sync = r[:, 5].astype(np.int64)
+    assert np.array_equal((sync[1:] - sync[:-1]) % 240, (1 + skipped_now[1:]) % 240)
+
+
+@needs_two_cpus
+def test_rt_cpu_holds_only_the_rt_thread(hub):
+    cpu = max(os.sched_getaffinity(0))
+    before = {int(t): os.sched_getaffinity(int(t)) for t in os.listdir("/proc/self/task")}
+    stop = threading.Event()
+    helper = threading.Thread(target=stop.wait)      # a thread started before the loop
+    helper.start()
+    conf = cf.loads(f'[bus]\nurl = "unix:{hub}"\n[logging]\ndir = "/tmp"\n'
+                    f'[loop]\ncpu = {cpu}\n')
+    loop = RtLoop(conf)
+    try:
+        loop.start()
+        t0 = time.monotonic()
+        while loop.status().ticks == 0 and time.monotonic() - t0 < 5:
+            time.sleep(0.001)
+        assert loop.status().affinity_errno == 0
+        masks = {int(t): os.sched_getaffinity(int(t)) for t in os.listdir("/proc/self/task")}
+        rt = [t for t in masks if t not in before and t != helper.native_id]
+        assert len(rt) == 1 and masks[rt[0]] == {cpu}
+        assert all(cpu not in m for t, m in masks.items() if t != rt[0])
+        assert masks[helper.native_id] == other_cpus(cpu)
+    finally:
+        loop.close()
+        stop.set()
+        helper.join()
+        for tid, mask in before.items():
+            try:
+                os.sched_setaffinity(tid, mask)
+            except ProcessLookupError:
+                pass
+        os.sched_setaffinity(0, before[threading.get_native_id()])
+
+
+def test_no_pinning_asked_changes_nothing():
+    before = os.sched_getaffinity(0)
+    assert other_cpus(-1) is None and keep_off_cpu(-1) is None
+    assert os.sched_getaffinity(0) == before
+
+
+@needs_two_cpus
+def test_set_process_affinity_moves_every_thread_of_a_child():
+    cpu = min(os.sched_getaffinity(0))
+    code = "import threading, time; threading.Thread(target=time.sleep, args=(30,)).start(); " \
+           "print('up', flush=True); time.sleep(30)"
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "up"
+        set_process_affinity(p.pid, {cpu})
+        tids = os.listdir(f"/proc/{p.pid}/task")
+        assert len(tids) == 2 and all(os.sched_getaffinity(int(t)) == {cpu} for t in tids)
+    finally:
+        p.kill()
+        p.wait()
