@@ -73,7 +73,7 @@ DEFAULTS: dict[str, Any] = {
             "insole_sync_divider": 10, "heartbeat_ms": 100, "budget_limit": 0.60},
     "nodes": {},   # role = node id; roles and defaults from gaitsync.bus.protocol.NodeIds
     "loop": {"rate_hz": 1000, "priority": 80, "cpu": -1, "lock_memory": True,
-             "ring_ticks": 8192, "ring_frames": 65536},
+             "cpu_dma_latency_us": -1, "ring_ticks": 8192, "ring_frames": 65536},
     "hardware": {"tau_max_nm": 80.0, "force_max_n": 1000.0, "angle_min_deg": -45.0,
                  "angle_max_deg": 45.0},
     "estimator": {},   # gaitsync.params: [estimator.ao], .kernel, .phase, .kalman, .gait
@@ -238,6 +238,7 @@ def _validate(cfg: dict[str, Any]) -> None:
     _range(cfg, "loop.rate_hz", 10, 10000)
     _range(cfg, "loop.priority", 1, 99)
     _range(cfg, "loop.cpu", -1, 1023)
+    _range(cfg, "loop.cpu_dma_latency_us", -1, 100_000)
     for key, most in (("ring_ticks", 8192), ("ring_frames", 65536)):   # GS_MAX_*_RING
         n = cfg["loop"][key]
         if n < 64 or n > most or n & (n - 1):
@@ -494,10 +495,13 @@ def run(args: Any) -> int:
         conf = load(args.file)
     except ConfigError as exc:
         raise CliError(str(exc)) from None
-    a = conf["assist"]
+    a, lp = conf["assist"], conf["loop"]
     print(f"{conf.path}: OK (sha256 {conf.sha256[:16]})")
     rows = [("bus", conf["bus"]["url"]),
-            ("loop", f"{conf['loop']['rate_hz']} Hz, SCHED_FIFO priority {conf['loop']['priority']}"),
+            ("loop", f"{lp['rate_hz']} Hz, SCHED_FIFO priority {lp['priority']}"
+                     + (f", RT thread on CPU {lp['cpu']}" if lp["cpu"] >= 0 else "")
+                     + (f", CPU latency target {lp['cpu_dma_latency_us']} us"
+                        if lp["cpu_dma_latency_us"] >= 0 else "")),
             ("bus load", f"{100 * bus_load(conf.data):.1f} % (limit "
                          f"{100 * conf['bus']['budget_limit']:.0f} %)"),
             ("joints", ", ".join(f"{j}: {conf.joint_assist(j)['mode']}" for j in a["joints"])),

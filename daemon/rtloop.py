@@ -9,6 +9,8 @@ With ``loop.cpu`` set, ``start`` first moves every thread of this process off th
 CPU (threads created later inherit the mask), then the RT thread pins itself to
 it: the RT CPU is left to the RT thread, so a wake-up never waits for the
 daemon's own Python side to leave the kernel (this kernel may be PREEMPT_NONE).
+With ``loop.cpu_dma_latency_us`` >= 0 it also holds a PM QoS request on
+/dev/cpu_dma_latency (as cyclictest does) until ``close``.
 """
 from __future__ import annotations
 
@@ -18,7 +20,8 @@ from typing import Any
 
 from gaitsync._ffi import check, ffi, lib
 
-__all__ = ["RtLoop", "loop_params", "BATCH", "other_cpus", "keep_off_cpu"]
+__all__ = ["RtLoop", "loop_params", "BATCH", "other_cpus", "keep_off_cpu",
+           "request_cpu_latency"]
 
 BATCH = 512
 SIDES = {"left": 0, "right": 1}
@@ -86,6 +89,26 @@ def keep_off_cpu(cpu: int) -> set[int] | None:
     return rest
 
 
+PM_QOS_DEVICE = "/dev/cpu_dma_latency"
+
+
+def request_cpu_latency(us: int, device: str = PM_QOS_DEVICE) -> tuple[Any, str | None]:
+    """Hold a PM QoS request: no CPU idle state with an exit latency above ``us``
+    (0: idle CPUs poll) for as long as the returned file stays open. (file, None),
+    or (None, why not)."""
+    import struct
+    try:
+        f = open(os.open(device, os.O_WRONLY | os.O_CLOEXEC), "wb", buffering=0)  # no O_CREAT
+    except OSError as exc:
+        return None, f"{device}: {exc.strerror}"
+    try:
+        f.write(struct.pack("=i", us))
+    except OSError as exc:
+        f.close()
+        return None, f"{device}: {exc.strerror}"
+    return f, None
+
+
 class RtLoop:
     """The C loop: init (opens the bus), start, command, drain, stop, close."""
 
@@ -101,9 +124,21 @@ class RtLoop:
         self._events = ffi.new("gs_event_t[]", 64)
         self._status = ffi.new("gs_loop_status_t *")
         self.tick_size = ffi.sizeof("gs_tick_t")
+        self.cpu_dma_latency_us = conf["loop"]["cpu_dma_latency_us"]
+        self._pm_qos: Any = None
+        self.warnings: list[str] = []
 
     def start(self) -> None:
+        """Start the RT thread. ``warnings`` then lists what was asked and refused
+        (beyond the C loop's own status: SCHED_FIFO, mlockall, pinning)."""
         keep_off_cpu(self.params.cpu)
+        us = self.cpu_dma_latency_us
+        if us >= 0 and self._pm_qos is None:
+            self._pm_qos, why = request_cpu_latency(us)
+            if why:
+                self.warnings.append(f"loop.cpu_dma_latency_us = {us} not applied ({why}): "
+                                     f"CPUs may sleep in deep idle states; expect larger "
+                                     f"wake-up latencies")
         check(lib.gs_loop_start(self.ptr), "starting the RT thread")
 
     def stop(self) -> None:
@@ -111,6 +146,9 @@ class RtLoop:
 
     def close(self) -> None:
         lib.gs_loop_close(self.ptr)
+        if self._pm_qos is not None:
+            self._pm_qos.close()                 # drops the PM QoS request
+            self._pm_qos = None
 
     def command(self, bits: int) -> None:
         lib.gs_loop_command(self.ptr, bits)

@@ -204,6 +204,8 @@ class Daemon:
         if s.affinity_errno:
             self.say("warning", f"CPU pinning to {conf['loop']['cpu']} refused "
                                 f"({os.strerror(s.affinity_errno)})")
+        for warning in self.loop.warnings:
+            self.say("warning", warning)
         self.say("info", f"logging to {self.path}; control socket {conf['control']['socket']}")
         self.notify("READY=1\nSTATUS=waiting for nodes")
         last_ping_ticks, next_ping, next_status = 0, 0.0, 0.0

@@ -109,3 +109,7 @@ def ensure_debian(*specs: str) -> None:
 needs_two_cpus = pytest.mark.skipif(
     len(os.sched_getaffinity(0)) < 2,
     reason="this process may use only one CPU: nothing to keep off the RT CPU")
+
+PM_QOS_WRITABLE = os.access("/dev/cpu_dma_latency", os.W_OK)
+needs_pm_qos = pytest.mark.skipif(
+    not PM_QOS_WRITABLE, reason="/dev/cpu_dma_latency missing or not writable (needs root)")

@@ -17,10 +17,10 @@ import time
 import numpy as np
 import pytest
 
-from envskip import needs_two_cpus
+from envskip import needs_pm_qos, needs_two_cpus
 from gaitsync import config as cf
 from gaitsync.demo import set_process_affinity
-from gaitsync.rtloop import RtLoop, keep_off_cpu, other_cpus
+from gaitsync.rtloop import PM_QOS_DEVICE, RtLoop, keep_off_cpu, other_cpus, request_cpu_latency
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -165,3 +165,26 @@ def test_set_process_affinity_moves_every_thread_of_a_child():
     finally:
         p.kill()
         p.wait()
+
+
+@needs_pm_qos
+def test_pm_qos_request_is_held_until_close(hub):
+    """loop.cpu_dma_latency_us = 0: while the loop runs, the kernel's CPU latency
+    target (the minimum of all requests, read back from the device) is 0."""
+    import struct
+    conf = cf.loads(f'[bus]\nurl = "unix:{hub}"\n[logging]\ndir = "/tmp"\n'
+                    f'[loop]\ncpu_dma_latency_us = 0\n')
+    loop = RtLoop(conf)
+    try:
+        loop.start()
+        with open(PM_QOS_DEVICE, "rb") as f:
+            assert struct.unpack("=i", f.read(4))[0] == 0
+        assert loop.warnings == [] and loop._pm_qos is not None
+    finally:
+        loop.close()
+    assert loop._pm_qos is None
+
+
+def test_pm_qos_refusal_is_reported(tmp_path):
+    f, why = request_cpu_latency(0, str(tmp_path / "no-such-device"))
+    assert f is None and why.endswith("no-such-device: No such file or directory")
