@@ -86,7 +86,8 @@ int gs_loop_init(gs_loop_t *L, const gs_loop_params_t *p)
         return GS_E_PARAM;
     if (p->tick_ns < 100000 || p->tick_ns > 100000000 || p->n_joints < 1 ||
         p->n_joints > GS_MAX_JOINTS || p->hb_period_ticks < 1 || p->nmt_period_ticks < 1 ||
-        p->priority < 0 || p->priority > 99 || p->sup.n_joints != p->n_joints)
+        p->priority < 0 || p->priority > 99 || p->sup.n_joints != p->n_joints ||
+        p->phase_ns < -1 || p->phase_ns >= p->tick_ns)
         return GS_E_PARAM;
     if (!pow2_le(p->tick_ring, GS_MAX_TICK_RING) || !pow2_le(p->frame_ring, GS_MAX_FRAME_RING) ||
         !pow2_le(p->event_ring, GS_MAX_EVENT_RING))
@@ -427,10 +428,20 @@ __attribute__((noinline)) static void prefault_stack(void)
     stack[sizeof stack - 1] = 0;
 }
 
-/* First deadline: the second multiple of the period after now, so every deadline
- * is a whole multiple of tick_ns on CLOCK_MONOTONIC (a known phase: a reference
- * thread such as cyclictest --secaligned can be placed half a period away). */
-static uint64_t first_deadline(uint64_t now, uint64_t period) { return (now / period + 2) * period; }
+/* First deadline: with phase_ns >= 0, the first k * period + phase_ns at least one
+ * period after now, so that every deadline has a known phase on CLOCK_MONOTONIC (a
+ * reference thread such as cyclictest --secaligned can be placed half a period
+ * away, another RT task on the same CPU interleaved); else now + period. */
+static uint64_t first_deadline(uint64_t now, uint64_t period, int64_t phase_ns)
+{
+    if (phase_ns < 0)
+        return now + period;
+    uint64_t phase = (uint64_t)phase_ns;
+    uint64_t t = (now / period) * period + phase;
+    while (t < now + period)
+        t += period;
+    return t;
+}
 
 static void *loop_main(void *arg)
 {
@@ -461,7 +472,7 @@ static void *loop_main(void *arg)
     prefault_stack();
 
     const uint64_t period = (uint64_t)L->p.tick_ns;
-    uint64_t t_next = first_deadline(now_ns(), period);
+    uint64_t t_next = first_deadline(now_ns(), period, L->p.phase_ns);
     atomic_store(&L->alive, 1);
     while (atomic_load_explicit(&L->running, memory_order_acquire)) {
         struct timespec ts = {.tv_sec = (time_t)(t_next / 1000000000ull),

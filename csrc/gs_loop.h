@@ -31,6 +31,8 @@ typedef struct gs_loop gs_loop_t;
 typedef struct {
     char url[128];             /* bus URL ("unix:PATH", "socketcan:IFNAME") */
     int64_t tick_ns;           /* tick period, ns */
+    int64_t phase_ns;          /* deadlines at k * tick_ns + phase_ns on CLOCK_MONOTONIC, ns,
+                                  0..tick_ns-1 (-1: every tick_ns from start-up) */
     int32_t priority;          /* SCHED_FIFO priority (0: do not ask) */
     int32_t cpu;               /* CPU to pin the thread to (-1: none) */
     int32_t lock_memory;       /* 1: mlockall(MCL_CURRENT | MCL_FUTURE) */

@@ -73,7 +73,8 @@ DEFAULTS: dict[str, Any] = {
             "insole_sync_divider": 10, "heartbeat_ms": 100, "budget_limit": 0.60},
     "nodes": {},   # role = node id; roles and defaults from gaitsync.bus.protocol.NodeIds
     "loop": {"rate_hz": 1000, "priority": 80, "cpu": -1, "lock_memory": True,
-             "cpu_dma_latency_us": -1, "ring_ticks": 8192, "ring_frames": 65536},
+             "cpu_dma_latency_us": -1, "phase_us": -1, "ring_ticks": 8192,
+             "ring_frames": 65536},
     "hardware": {"tau_max_nm": 80.0, "force_max_n": 1000.0, "angle_min_deg": -45.0,
                  "angle_max_deg": 45.0},
     "estimator": {},   # gaitsync.params: [estimator.ao], .kernel, .phase, .kalman, .gait
@@ -239,6 +240,9 @@ def _validate(cfg: dict[str, Any]) -> None:
     _range(cfg, "loop.priority", 1, 99)
     _range(cfg, "loop.cpu", -1, 1023)
     _range(cfg, "loop.cpu_dma_latency_us", -1, 100_000)
+    period_us = 1e6 / cfg["loop"]["rate_hz"]
+    _range(cfg, "loop.phase_us", -1, math.ceil(period_us) - 1,
+           why=f"below the tick period, {period_us:g} us at loop.rate_hz = {cfg['loop']['rate_hz']}")
     for key, most in (("ring_ticks", 8192), ("ring_frames", 65536)):   # GS_MAX_*_RING
         n = cfg["loop"][key]
         if n < 64 or n > most or n & (n - 1):

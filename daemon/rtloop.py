@@ -41,6 +41,7 @@ def loop_params(conf: Any) -> Any:
     p.url = url
     hz = conf["loop"]["rate_hz"]
     p.tick_ns = round(1e9 / hz)
+    p.phase_ns = conf["loop"]["phase_us"] * 1000 if conf["loop"]["phase_us"] >= 0 else -1
     p.priority = conf["loop"]["priority"]
     p.cpu = conf["loop"]["cpu"]
     p.lock_memory = int(conf["loop"]["lock_memory"])

@@ -14,9 +14,11 @@ Fair comparison (the reference is never made worse than a real deployment):
   this script and cyclictest's main thread on the others, as a deployment would;
   cyclictest's measurement thread is pinned to CPU N too (``-a N``). ``--cpu -1``:
   nothing pinned (the scheduler places both threads);
-- no collisions between the two threads: the daemon's deadlines are whole
-  multiples of the period on CLOCK_MONOTONIC and cyclictest's are put half a
-  period after them (``--secaligned``), so neither ever waits for the other.
+- no collisions between the two threads: the daemon's deadlines are whole periods
+  plus a phase on CLOCK_MONOTONIC (``loop.phase_us``, drawn at random for each run)
+  and cyclictest's are half a period after them (``--secaligned``), so neither
+  waits for the other; the random phase makes any other periodic real-time load
+  on the machine (another engineer's daemon) hit either thread alike over the runs.
 
 From the daemon's own log (every tick record, ``gaitsync.tools.logread``): wake-up
 latency p50/p99/max and compute p99 over the ticks during cyclictest's run,
@@ -30,6 +32,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import random
 import re
 import shutil
 import statistics
@@ -58,11 +61,13 @@ def add_arguments(parser: Any) -> None:
 
 
 def cyclictest_cmd(seconds: float, period_us: int, prio: int, cpu: int = -1,
-                   others: set[int] | None = None) -> list[str]:
+                   others: set[int] | None = None, phase_us: int = 0) -> list[str]:
     """cyclictest with the daemon's period, priority, duration and CPU, its deadlines
-    half a period after the daemon's (whole seconds + period/2 on CLOCK_MONOTONIC)."""
+    half a period after the daemon's (whole seconds + offset on CLOCK_MONOTONIC; the
+    daemon's are whole periods + ``phase_us`` and the period divides a second)."""
+    offset = (phase_us + period_us // 2) % period_us
     cmd = ["cyclictest", "-t1", "-p", str(prio), "-i", str(period_us), "-D", f"{int(seconds)}s",
-           "-m", "-q", "-h", "20000", "--secaligned", str(period_us // 2)]
+           "-m", "-q", "-h", "20000", "--secaligned", str(offset)]
     if cpu >= 0:
         cmd += ["-a", str(cpu)]
         if others:
@@ -120,6 +125,7 @@ def daemon_figures(ticks: Any, period_ns: int, t0_ns: int, t1_ns: int) -> dict[s
     the skipped-tick accounting over every tick of the log."""
     import numpy as np
     win = ticks[(ticks["t_sched_ns"] >= t0_ns) & (ticks["t_sched_ns"] <= t1_ns)]
+    phase = ticks["t_sched_ns"] % period_ns
     if len(win) < 2:
         raise RuntimeError("the daemon logged no ticks during cyclictest's run")
     lat = win["latency_ns"] / 1e3
@@ -130,7 +136,7 @@ def daemon_figures(ticks: Any, period_ns: int, t0_ns: int, t1_ns: int) -> dict[s
             "compute_p99": _pct(comp, 0.99), "samples": len(win),
             "overruns": int(win["overruns"][-1] - win["overruns"][0]),
             "skipped_in_window": int(win["skipped_now"][1:].sum()),
-            "on_grid": bool(np.all(ticks["t_sched_ns"] % period_ns == 0)),
+            "phase_ns": int(phase[0]), "on_grid": bool(np.all(phase == phase[0])),
             **check_ticks(rows, period_ns * 1e-9)}
 
 
@@ -159,7 +165,7 @@ def foreign_rt_threads(ours: set[int]) -> list[str]:
     return found
 
 
-def one_run(out: pathlib.Path, args: Any) -> dict[str, Any]:
+def one_run(out: pathlib.Path, args: Any, phase_us: int) -> dict[str, Any]:
     from gaitsync.demo import Processes
     from gaitsync.rtloop import other_cpus
     from gaitsync.tools.logread import open_log
@@ -167,10 +173,11 @@ def one_run(out: pathlib.Path, args: Any) -> dict[str, Any]:
     period_us = round(1e6 / args.rate)
     cpu = args.cpu
     with Processes(out, "nominal", seed=3, rate_hz=args.rate,
-                   overrides={"priority": str(args.priority)},
+                   overrides={"priority": str(args.priority), "phase_us": str(phase_us)},
                    rt_cpu=cpu if cpu >= 0 else None) as procs:
         time.sleep(0.5)                          # start-up: nodes booting, first faults
-        cmd = cyclictest_cmd(args.seconds, period_us, args.priority, cpu, other_cpus(cpu))
+        cmd = cyclictest_cmd(args.seconds, period_us, args.priority, cpu, other_cpus(cpu),
+                             phase_us)
         ct = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ours = {os.getpid(), ct.pid, *(p.pid for p in procs.procs.values())}
         time.sleep(min(2.0, args.seconds / 2))
@@ -190,8 +197,10 @@ def one_run(out: pathlib.Path, args: Any) -> dict[str, Any]:
     # the next whole second): the daemon's ticks of that same window
     daemon = daemon_figures(log.ticks, round(1e9 / args.rate), t1 - round(args.seconds * 1e9), t1)
     cyc = parse_cyclictest(stdout)
+    if daemon["phase_ns"] != phase_us * 1000:
+        raise RuntimeError(f"the daemon's deadlines are not at phase {phase_us} us")
     return {"daemon": daemon, "cyclictest": cyc, "foreign_rt_threads": foreign,
-            "p99_ratio": daemon["p99"] / max(cyc["p99"], 1.0)}
+            "phase_us": phase_us, "p99_ratio": daemon["p99"] / max(cyc["p99"], 1.0)}
 
 
 def workload(args: Any) -> str:
@@ -201,7 +210,7 @@ def workload(args: Any) -> str:
     return (f"hub + emulator (nominal walking) + daemon at {args.rate} Hz, SCHED_FIFO "
             f"{args.priority}, {args.seconds:g} s x {args.repeat} runs; cyclictest -t1 -p "
             f"{args.priority} -i {round(1e6 / args.rate)} -m at the same time, its deadlines "
-            f"half a period after the daemon's; {where}")
+            f"half a period after the daemon's (daemon at a random phase each run); {where}")
 
 
 def run(args: Any) -> int:
@@ -229,10 +238,11 @@ def run(args: Any) -> int:
                        f"the daemon's")
     base = pathlib.Path(args.out) if args.out else pathlib.Path(tempfile.mkdtemp(prefix="gsbench-"))
     runs = []
+    period_us = round(1e6 / args.rate)
     keep_off_cpu(args.cpu)                       # this script too stays off the RT CPU
     try:
         for r in range(args.repeat):
-            runs.append(one_run(base / f"run{r}", args))
+            runs.append(one_run(base / f"run{r}", args, random.randrange(period_us)))
     finally:
         os.sched_setaffinity(0, allowed)
         if not args.out:

@@ -46,6 +46,8 @@ def test_cyclictest_runs_like_the_daemon():
     assert cmd[:9] == ["cyclictest", "-t1", "-p", "80", "-i", "1000", "-D", "10s", "-m"]
     assert cmd[cmd.index("--secaligned") + 1] == "500"
     assert cmd[cmd.index("-a") + 1] == "1" and "--mainaffinity=0" in cmd
+    cmd = cyclictest_cmd(10, 1000, 80, phase_us=700)       # daemon at 700 us: cyclictest at 200
+    assert cmd[cmd.index("--secaligned") + 1] == "200"
     assert "-a" not in cyclictest_cmd(10, 2000, 80)        # nothing pinned: neither is pinned
 
 
@@ -58,7 +60,7 @@ def test_daemon_figures_use_cyclictest_window_and_check_every_tick():
     t["tick"] = np.arange(n) + np.where(np.arange(n) >= 50, 2, 0)   # 2 skipped before #50
     t["skipped_now"][50] = 2
     t["dt_s"] = 0.001 * (1 + t["skipped_now"])
-    t["t_sched_ns"] = 10**9 + 10**6 * (t["tick"] - t["skipped_now"])
+    t["t_sched_ns"] = 10**9 + 250_000 + 10**6 * (t["tick"] - t["skipped_now"])
     t["latency_ns"] = 20_000
     t["latency_ns"][:10] = 900_000                          # start-up, outside the window
     t["latency_ns"][50] = 2_100_000
@@ -66,4 +68,4 @@ def test_daemon_figures_use_cyclictest_window_and_check_every_tick():
     f = daemon_figures(t, 10**6, 10**9 + 10 * 10**6, 10**9 + 200 * 10**6)
     assert f["samples"] == n - 10 and f["p50"] == 20.0 and f["max"] == 2100.0
     assert f["skipped_in_window"] == 2 and f["accounted"] and f["bad_dt"] == 0
-    assert f["on_grid"] and f["compute_p99"] == 30.0
+    assert f["on_grid"] and f["phase_ns"] == 250_000 and f["compute_p99"] == 30.0

@@ -1,5 +1,6 @@
 """The RT thread's schedule, run for real (the C thread against a real hub):
-deadlines are whole multiples of the period on CLOCK_MONOTONIC; a late wake-up (the
+with ``loop.phase_us`` the deadlines are whole periods plus that phase on
+CLOCK_MONOTONIC; a late wake-up (the
 loop's process stopped with SIGSTOP for 40 ms) skips the passed deadlines, counts
 them, stretches dt for the estimators and keeps the schedule (no tick lost silently,
 none run twice, no burst of catch-up ticks); with ``loop.cpu`` the RT thread runs on
@@ -27,6 +28,7 @@ pytestmark = pytest.mark.timeout(60)
 RATE_HZ = 1000
 TICK_NS = 1_000_000
 STOP_S = 0.040
+PHASE_US = 250
 
 # The loop in a process of its own, so that SIGSTOP stops its RT thread and nothing
 # else. It prints "running" once the thread ticks, runs for argv[3] seconds, then
@@ -36,7 +38,7 @@ import json, sys, time
 from gaitsync import config as cf
 from gaitsync.rtloop import RtLoop
 conf = cf.loads(f'[bus]\nurl = "unix:{sys.argv[1]}"\n[logging]\ndir = "/tmp"\n'
-                f'[loop]\nrate_hz = {sys.argv[4]}\n')
+                f'[loop]\nrate_hz = {sys.argv[4]}\nphase_us = {sys.argv[5]}\n')
 loop = RtLoop(conf)
 loop.start()
 while loop.status().ticks == 0:
@@ -63,7 +65,7 @@ json.dump({"rows": rows, "executed": s.executed, "skipped": s.skipped, "ticks": 
 def _run_child(hub, tmp_path, seconds, stops):
     out = tmp_path / "ticks.json"
     p = subprocess.Popen([sys.executable, "-c", CHILD, str(hub), str(out), str(seconds),
-                          str(RATE_HZ)], stdout=subprocess.PIPE, text=True)
+                          str(RATE_HZ), str(PHASE_US)], stdout=subprocess.PIPE, text=True)
     try:
         assert p.stdout.readline().strip() == "running"
         for at in stops:
@@ -85,8 +87,8 @@ def test_late_wakeups_skip_count_and_stretch_dt_on_the_period_grid(hub, tmp_path
     tick, skipped_now, dt = r[:, 0].astype(np.int64), r[:, 1].astype(np.int64), r[:, 2]
     t_sched = r[:, 3].astype(np.int64)
     assert got["tick_dropped"] == 0 and len(r) == got["executed"]
-    # the schedule: every deadline a whole multiple of the period
-    assert np.all(t_sched % TICK_NS == 0)
+    # the schedule: every deadline whole periods plus the configured phase
+    assert np.all(t_sched % TICK_NS == PHASE_US * 1000)
     # each stop of 40 ms skipped the deadlines it covered (>= 30 of them; the lower
     # bound allows 10 ms for SIGSTOP to take effect), and they are all counted
     late = skipped_now[skipped_now > 0]

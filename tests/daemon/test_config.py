@@ -61,6 +61,8 @@ def test_joint_override():
     ("[loop]\nring_ticks = 1000\n", "loop.ring_ticks", "power of two"),
     ("[loop]\nring_ticks = 16384\n", "loop.ring_ticks", "64..8192"),
     ("[loop]\ncpu = -2\n", "loop.cpu", ">= -1"),
+    ("[loop]\nphase_us = 1000\n", "loop.phase_us", "below the tick period"),
+    ("[loop]\nrate_hz = 500\nphase_us = -3\n", "loop.phase_us", ">= -1"),
     ("[loop]\ncpu_dma_latency_us = -2\n", "loop.cpu_dma_latency_us", ">= -1"),
     ("[loop]\ncpu_dma_latency_us = 'low'\n", "loop.cpu_dma_latency_us", "expected an integer"),
     ("[estimator.bogus]\nx = 1\n", "estimator.bogus", "unknown section"),
