@@ -25,8 +25,7 @@ import tempfile
 import time
 from typing import Any
 
-__all__ = ["register", "run", "summarize", "gaitsync_cmd", "write_config", "Processes",
-           "set_process_affinity"]
+__all__ = ["register", "run", "summarize", "gaitsync_cmd", "write_config", "Processes"]
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "config" / "gaitsync.toml"
@@ -59,19 +58,6 @@ def write_config(out: pathlib.Path, sock_dir: pathlib.Path, rate_hz: int = 1000,
     path = out / "gaitsync.toml"
     path.write_text(text)
     return path
-
-
-def set_process_affinity(pid: int, cpus: set[int]) -> None:
-    """Every thread of process ``pid`` onto ``cpus`` (threads it starts later inherit)."""
-    try:
-        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
-    except FileNotFoundError:
-        return                                       # already gone
-    for tid in tids:
-        try:
-            os.sched_setaffinity(tid, cpus)
-        except (ProcessLookupError, PermissionError):
-            pass
 
 
 class Processes:
@@ -111,6 +97,7 @@ class Processes:
         p = subprocess.Popen(gaitsync_cmd() + args, stdout=log, stderr=subprocess.STDOUT,
                              env={**os.environ, **env} if env else None)
         if self.other_cpus:
+            from gaitsync.rtloop import set_process_affinity
             # Popen returns once the child has exec'd: the interpreter has not started
             # any thread yet, and those it starts inherit this mask
             set_process_affinity(p.pid, self.other_cpus)

@@ -21,7 +21,7 @@ from typing import Any
 from gaitsync._ffi import check, ffi, lib
 
 __all__ = ["RtLoop", "loop_params", "BATCH", "other_cpus", "keep_off_cpu",
-           "request_cpu_latency"]
+           "set_process_affinity", "request_cpu_latency"]
 
 BATCH = 512
 SIDES = {"left": 0, "right": 1}
@@ -76,17 +76,26 @@ def other_cpus(cpu: int) -> set[int] | None:
     return rest or None
 
 
-def keep_off_cpu(cpu: int) -> set[int] | None:
-    """Move every thread of this process off ``cpu``; return the new mask (None:
-    nothing changed). Threads started later inherit the caller's mask."""
-    rest = other_cpus(cpu)
-    if rest is None:
-        return None
-    for tid in os.listdir("/proc/self/task"):
+def set_process_affinity(pid: int | str, cpus: set[int]) -> None:
+    """Every thread of process ``pid`` ("self": this one) onto ``cpus``; threads it
+    starts later inherit their creator's mask."""
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except FileNotFoundError:
+        return                                    # already gone
+    for tid in tids:
         try:
-            os.sched_setaffinity(int(tid), rest)
+            os.sched_setaffinity(int(tid), cpus)
         except (ProcessLookupError, PermissionError):
             pass                                  # thread gone / not ours to move
+
+
+def keep_off_cpu(cpu: int) -> set[int] | None:
+    """Move every thread of this process off ``cpu``; return the new mask (None:
+    nothing changed)."""
+    rest = other_cpus(cpu)
+    if rest is not None:
+        set_process_affinity("self", rest)
     return rest
 
 

@@ -20,8 +20,8 @@ import pytest
 
 from envskip import needs_pm_qos, needs_two_cpus
 from gaitsync import config as cf
-from gaitsync.demo import set_process_affinity
-from gaitsync.rtloop import PM_QOS_DEVICE, RtLoop, keep_off_cpu, other_cpus, request_cpu_latency
+from gaitsync.rtloop import (PM_QOS_DEVICE, RtLoop, keep_off_cpu, other_cpus, request_cpu_latency,
+                             set_process_affinity)
 
 pytestmark = pytest.mark.timeout(60)
 
