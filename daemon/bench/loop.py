@@ -165,6 +165,24 @@ def foreign_rt_threads(ours: set[int]) -> list[str]:
     return found
 
 
+def rt_thread_counters(pid: int) -> dict[str, int] | None:
+    """Page faults and context switches of ``pid``'s SCHED_FIFO thread (None: none)."""
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            if os.sched_getscheduler(int(tid)) != os.SCHED_FIFO:
+                continue
+            stat = open(f"/proc/{pid}/task/{tid}/stat").read()
+            fields = stat[stat.rindex(")") + 2:].split()
+            status = dict(line.split(":\t", 1) for line in
+                          open(f"/proc/{pid}/task/{tid}/status").read().splitlines()
+                          if ":\t" in line)
+            return {"minflt": int(fields[7]), "majflt": int(fields[9]),
+                    "nonvoluntary_ctxt_switches": int(status["nonvoluntary_ctxt_switches"])}
+    except (OSError, KeyError, ValueError):
+        pass
+    return None
+
+
 def one_run(out: pathlib.Path, args: Any, phase_us: int) -> dict[str, Any]:
     from gaitsync.demo import Processes
     from gaitsync.rtloop import other_cpus
@@ -180,6 +198,8 @@ def one_run(out: pathlib.Path, args: Any, phase_us: int) -> dict[str, Any]:
                              phase_us)
         ct = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ours = {os.getpid(), ct.pid, *(p.pid for p in procs.procs.values())}
+        daemon_pid = procs.procs["daemon"].pid
+        before = rt_thread_counters(daemon_pid)
         time.sleep(min(2.0, args.seconds / 2))
         foreign = foreign_rt_threads(ours)
         try:
@@ -188,14 +208,22 @@ def one_run(out: pathlib.Path, args: Any, phase_us: int) -> dict[str, Any]:
             ct.kill()
             stdout, stderr = ct.communicate()
         t1 = time.monotonic_ns()
+        after = rt_thread_counters(daemon_pid)
         procs.stop_daemon()
     (out / "cyclictest.txt").write_text(" ".join(cmd) + "\n" + stdout + stderr)
+    said = (out / "daemon.log").read_text()
+    refused = [ln for ln in said.splitlines() if "warning:" in ln and
+               ("SCHED_FIFO" in ln or "pinning" in ln or "mlockall" in ln)]
+    if refused:                                  # not the same priority/CPU as cyclictest
+        raise RuntimeError(f"no fair comparison: {refused[0]}")
     if ct.returncode != 0:
         raise RuntimeError(f"cyclictest failed ({ct.returncode}): {stderr.strip()[:200]}")
     log = open_log(out / "run.mcap")
     # cyclictest's samples are the last --seconds before it exits (it first waits for
     # the next whole second): the daemon's ticks of that same window
     daemon = daemon_figures(log.ticks, round(1e9 / args.rate), t1 - round(args.seconds * 1e9), t1)
+    if before and after:      # the RT thread while cyclictest ran (+ its 1..2 s start)
+        daemon.update({f"rt_thread_{k}": after[k] - before[k] for k in before})
     cyc = parse_cyclictest(stdout)
     if daemon["phase_ns"] != phase_us * 1000:
         raise RuntimeError(f"the daemon's deadlines are not at phase {phase_us} us")
@@ -243,6 +271,8 @@ def run(args: Any) -> int:
     try:
         for r in range(args.repeat):
             runs.append(one_run(base / f"run{r}", args, random.randrange(period_us)))
+    except RuntimeError as exc:
+        raise CliError(f"bench loop: {exc}") from None
     finally:
         os.sched_setaffinity(0, allowed)
         if not args.out:
@@ -259,6 +289,10 @@ def run(args: Any) -> int:
         "ticks_accounted": all(x["daemon"]["accounted"] and not x["daemon"]["bad_index_steps"]
                                and not x["daemon"]["bad_dt"] for x in runs),
         "deadlines_on_grid": all(x["daemon"]["on_grid"] for x in runs),
+        "rt_thread_page_faults": [x["daemon"].get("rt_thread_minflt", -1)
+                                  + x["daemon"].get("rt_thread_majflt", 0) for x in runs],
+        "rt_thread_preempted": [x["daemon"].get("rt_thread_nonvoluntary_ctxt_switches", -1)
+                                for x in runs],
         "cyclictest_latency_us": {k: med(("cyclictest", k)) for k in ("p50", "p99", "max")},
         "p99_ratios": [round(x["p99_ratio"], 3) for x in runs],
         "foreign_rt_threads": sorted({t for x in runs for t in x["foreign_rt_threads"]}),
@@ -277,6 +311,8 @@ def run(args: Any) -> int:
               f"{summary['daemon_compute_p99_us']:.0f} us")
         print(f"                  overruns {summary['daemon_overruns']}, skipped ticks "
               f"{summary['daemon_skipped']}, every tick accounted for: {summary['ticks_accounted']}")
+        print(f"                  RT thread page faults {summary['rt_thread_page_faults']}, "
+              f"preempted {summary['rt_thread_preempted']} times (per run)")
         print(f"  cyclictest      p50 {c['p50']:.0f} us, p99 {c['p99']:.0f} us, max {c['max']:.0f} us")
         print(f"  p99 ratio       {summary['p99_ratio']:.2f} (median; daemon / cyclictest; target "
               f"<= 1.2); per run {', '.join(f'{r:.2f}' for r in summary['p99_ratios'])}")

@@ -69,3 +69,10 @@ def test_daemon_figures_use_cyclictest_window_and_check_every_tick():
     assert f["samples"] == n - 10 and f["p50"] == 20.0 and f["max"] == 2100.0
     assert f["skipped_in_window"] == 2 and f["accounted"] and f["bad_dt"] == 0
     assert f["on_grid"] and f["phase_ns"] == 250_000 and f["compute_p99"] == 30.0
+
+
+def test_rt_thread_counters_need_a_fifo_thread():
+    import os
+
+    from gaitsync.bench.loop import rt_thread_counters
+    assert rt_thread_counters(os.getpid()) is None       # pytest has no SCHED_FIFO thread
