@@ -5,6 +5,10 @@ that a sample sent between two ticks is what the next tick decodes and feeds."""
 from __future__ import annotations
 
 import math
+import pathlib
+import signal
+import subprocess
+import tempfile
 import time
 
 import pytest
@@ -13,9 +17,23 @@ from gaitsync import config as cf
 from gaitsync._ffi import lib
 from gaitsync.bus.plugin import GaitsyncBus
 from gaitsync.bus.protocol import Protocol
+from gaitsync.demo import gaitsync_cmd
 from gaitsync.rtloop import RtLoop
 
 pytestmark = pytest.mark.timeout(60)
+
+
+@pytest.fixture
+def hub():
+    socks = pathlib.Path(tempfile.mkdtemp(prefix="gsloop-"))
+    path = socks / "bus.sock"
+    p = subprocess.Popen(gaitsync_cmd() + ["bus", "--socket", str(path)])
+    t0 = time.monotonic()
+    while not path.exists() and time.monotonic() - t0 < 10:
+        time.sleep(0.02)
+    yield path
+    p.send_signal(signal.SIGTERM)
+    p.wait(10)
 
 
 def _loop(path):

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from envskip import needs_pm_qos, needs_two_cpus
+from test_loop import hub  # noqa: F401  (the fixture: a real hub)
 from gaitsync import config as cf
 from gaitsync.rtloop import (PM_QOS_DEVICE, RtLoop, keep_off_cpu, other_cpus, request_cpu_latency,
                              set_process_affinity)
