@@ -9,6 +9,7 @@
 #include <stdatomic.h>
 #include <string.h>
 #include <sys/mman.h>
+#include <sys/prctl.h>
 #include <time.h>
 
 #include "gs_can.h"
@@ -85,7 +86,8 @@ int gs_loop_init(gs_loop_t *L, const gs_loop_params_t *p)
         return GS_E_PARAM;
     if (p->tick_ns < 100000 || p->tick_ns > 100000000 || p->n_joints < 1 ||
         p->n_joints > GS_MAX_JOINTS || p->hb_period_ticks < 1 || p->nmt_period_ticks < 1 ||
-        p->priority < 0 || p->priority > 99 || p->sup.n_joints != p->n_joints)
+        p->priority < 0 || p->priority > 99 || p->sup.n_joints != p->n_joints ||
+        p->phase_ns < -1 || p->phase_ns >= p->tick_ns)
         return GS_E_PARAM;
     if (!pow2_le(p->tick_ring, GS_MAX_TICK_RING) || !pow2_le(p->frame_ring, GS_MAX_FRAME_RING) ||
         !pow2_le(p->event_ring, GS_MAX_EVENT_RING))
@@ -415,6 +417,32 @@ static void vent_all(gs_loop_t *L)
     }
 }
 
+/* Touch PREFAULT_STACK bytes of stack below the caller's frame, where tick_once's
+ * frames will live, so the first ticks take no page fault even without mlockall.
+ * noinline: the pages must lie below loop_main's frame, not inside it. */
+__attribute__((noinline)) static void prefault_stack(void)
+{
+    volatile unsigned char stack[PREFAULT_STACK];
+    for (size_t i = 0; i < sizeof stack; i += 4096)
+        stack[i] = 0;
+    stack[sizeof stack - 1] = 0;
+}
+
+/* First deadline: with phase_ns >= 0, the first k * period + phase_ns at least one
+ * period after now, so that every deadline has a known phase on CLOCK_MONOTONIC (a
+ * reference thread such as cyclictest --secaligned can be placed half a period
+ * away, another RT task on the same CPU interleaved); else now + period. */
+static uint64_t first_deadline(uint64_t now, uint64_t period, int64_t phase_ns)
+{
+    if (phase_ns < 0)
+        return now + period;
+    uint64_t phase = (uint64_t)phase_ns;
+    uint64_t t = (now / period) * period + phase;
+    while (t < now + period)
+        t += period;
+    return t;
+}
+
 static void *loop_main(void *arg)
 {
     gs_loop_t *L = arg;
@@ -437,12 +465,14 @@ static void *loop_main(void *arg)
         L->mlock_ok = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
         L->mlock_errno = L->mlock_ok ? 0 : errno;
     }
-    volatile unsigned char stack[PREFAULT_STACK];
-    for (size_t i = 0; i < sizeof stack; i += 4096)
-        stack[i] = 0;
+    /* 1 ns timer slack: matters only when SCHED_FIFO was refused (the kernel
+     * ignores slack for RT threads); the default 50 us would be added to every
+     * wake-up of a SCHED_OTHER loop. */
+    prctl(PR_SET_TIMERSLACK, 1UL, 0UL, 0UL, 0UL);
+    prefault_stack();
 
     const uint64_t period = (uint64_t)L->p.tick_ns;
-    uint64_t t_next = now_ns() + period;
+    uint64_t t_next = first_deadline(now_ns(), period, L->p.phase_ns);
     atomic_store(&L->alive, 1);
     while (atomic_load_explicit(&L->running, memory_order_acquire)) {
         struct timespec ts = {.tv_sec = (time_t)(t_next / 1000000000ull),

@@ -105,6 +105,16 @@ def ensure_debian(*specs: str) -> None:
     assert r.returncode == 0, r.stderr
 
 
+# --- CPU pinning -----------------------------------------------------------------------
+needs_two_cpus = pytest.mark.skipif(
+    len(os.sched_getaffinity(0)) < 2,
+    reason="this process may use only one CPU: nothing to keep off the RT CPU")
+
+PM_QOS_WRITABLE = os.access("/dev/cpu_dma_latency", os.W_OK)
+needs_pm_qos = pytest.mark.skipif(
+    not PM_QOS_WRITABLE, reason="/dev/cpu_dma_latency missing or not writable (needs root)")
+
+
 # --- Foxglove's own JavaScript readers (tests/foxglove) --------------------------------
 FOXGLOVE_DIR = _ROOT / "tests" / "foxglove"
 
