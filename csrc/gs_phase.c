@@ -5,6 +5,10 @@
 
 #include "gs_math.h"
 
+/* A heel strike is placed at most this fraction of a period before its threshold crossing
+ * (loading response: initial contact to the first vGRF peak is ~12 % of the stride). */
+static const double hs_back_max_periods = 0.1;
+
 void gs_phase_params_yan(gs_phase_params_t *p)
 {
     p->event_mode = GS_EVENT_PEAK;
@@ -51,6 +55,12 @@ void gs_phase_reset(gs_phase_t *s)
     s->in_window = 0;
     s->contact = 0;
     s->have_contact = 0;
+    s->ev_last = NAN;
+    s->ev_last_t = 0.0;
+    s->ev_prev = NAN;
+    s->ev_prev_t = 0.0;
+    s->ev_base = NAN;
+    s->t_off = -1.0;
     s->events = 0;
     s->rejected = 0;
 }
@@ -79,6 +89,20 @@ static int candidate(gs_phase_t *s, double te, double phin, double phie, double 
     s->decay = gs_expd(-omega * (s->t - te));
     s->events++;
     return 1;
+}
+
+/* Initial contact of the heel strike detected now (s->ev_last, arrived at s->t, crossed
+ * hs_on): the line through the previous and this sample, followed back to the swing
+ * baseline (header); bounded to [t_off, t] and to hs_back_max_periods * T. */
+static double hs_onset_time(const gs_phase_t *s, double omega)
+{
+    const double t = s->t, f2 = s->ev_last, f1 = s->ev_prev, base = s->ev_base;
+    double te = t;
+    if (isfinite(f1) && isfinite(base) && f1 > base && f2 > f1 && t > s->ev_prev_t)
+        te = t - (f2 - base) * (t - s->ev_prev_t) / (f2 - f1);
+    double lo = t - hs_back_max_periods * GS_TWO_PI / omega;
+    if (s->t_off > lo) lo = s->t_off;
+    return te < lo ? (lo < t ? lo : t) : te;
 }
 
 void gs_phase_step(gs_phase_t *s, double phi1, double omega, double alpha0, double alpha1,
@@ -114,15 +138,27 @@ void gs_phase_step(gs_phase_t *s, double phi1, double omega, double alpha0, doub
                 event = candidate(s, s->run_max_t, s->run_max_phin, s->run_max_phie, omega);
             }
         } else if (s->p.event_mode == GS_EVENT_HEEL_STRIKE && isfinite(ev)) {
+            if (!(ev == s->ev_last)) {                /* a new sample arrived this tick */
+                s->ev_prev = s->ev_last;
+                s->ev_prev_t = s->ev_last_t;
+                s->ev_last = ev;
+                s->ev_last_t = s->t;
+            }
             if (!s->have_contact) {
                 s->contact = ev >= s->p.hs_on;
                 s->have_contact = 1;
+                if (!s->contact) s->ev_base = ev;
             } else if (!s->contact && ev >= s->p.hs_on) {
                 s->contact = 1;
-                event = candidate(s, s->t, phin, s->phi_e, omega);
+                const double te = hs_onset_time(s, omega);      /* initial contact */
+                event = candidate(s, te, gs_wrap_2pi(phin - omega * (s->t - te)), s->phi_e,
+                                  omega);
             } else if (s->contact && ev < s->p.hs_off) {
                 s->contact = 0;
+                s->t_off = s->t;
+                s->ev_base = ev;
             }
+            if (!s->contact && !(ev >= s->ev_base)) s->ev_base = ev;  /* swing baseline */
         }
     }
     if (!out) return;

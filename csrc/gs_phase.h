@@ -1,7 +1,17 @@
 /* GS_CDEF — continuous gait phase from the oscillator phase, Yan et al. 2017 eqs 6-11.
  * Event detector gated by rho*T (eq 6): hip-angle peaks inside the window
  * theta >= alpha0 + beta*|alpha1|, or heel strikes from a force/insole signal (rising
- * through a threshold with hysteresis). phi_n = phi_1 mod 2pi (eq 7), phase error at the
+ * through a threshold with hysteresis). A heel strike is timed at initial contact, where
+ * Yan 2017 section 2.3 puts it (the CoP turns finite: the foot's first load), not when the
+ * force reaches the threshold: the straight line through the two samples around the
+ * threshold crossing is followed back to the swing baseline (the lowest sample since the
+ * contact ended). Sample times are the ticks a new value arrived (a signal held between
+ * samples, e.g. a 100 Hz insole fed at 1 kHz, is timed by its own samples). If the sample
+ * before the crossing is still at the baseline (a flank steeper than one sample) the
+ * crossing sample's time is used. The estimate is bounded to [last contact end,
+ * crossing time] and to at most 0.1 period before the crossing (the loading flank ends
+ * at the first vGRF peak, ~12 % of the stride).
+ * phi_n = phi_1 mod 2pi (eq 7), phase error at the
  * event (eq 8) re-wrapped (eq 9), learnt by eq 10 (integrated exactly over each step for the
  * current omega), output phase eq 11 with the sign that makes it 0 at events:
  * phase = mod(phi_n + phi_e, 2pi) (eq 8 defines P_e = target - phi_n, so phi_n - phi_e as
@@ -46,6 +56,12 @@ typedef struct {
     int in_window;         /* peak detector: a candidate max is being tracked, 1 */
     int contact;           /* heel strike: contact state, 1 */
     int have_contact;      /* heel strike: contact state known (a finite sample seen), 1 */
+    double ev_last;        /* heel strike: newest distinct event sample, signal unit */
+    double ev_last_t;      /* time it arrived, s */
+    double ev_prev;        /* the distinct sample before it, signal unit (NaN: none) */
+    double ev_prev_t;      /* time that one arrived, s */
+    double ev_base;        /* lowest sample since contact ended (swing baseline), signal unit */
+    double t_off;          /* time contact last ended, s (-1: not seen) */
     unsigned events;       /* accepted events so far, 1 */
     unsigned rejected;     /* detections rejected by the rho*T gate, 1 */
 } gs_phase_t;

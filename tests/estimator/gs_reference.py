@@ -196,6 +196,8 @@ class RefPhase:
         self.res, self.prev_res = math.pi, math.pi
         self.in_win, self.run = False, (0.0, 0.0, 0.0, 0.0)
         self.contact, self.have_contact, self.events = False, False, 0
+        self.ev_last, self.ev_last_t, self.ev_prev, self.ev_prev_t = math.nan, 0.0, math.nan, 0.0
+        self.ev_base, self.t_off = math.nan, -1.0
 
     @classmethod
     def from_c(cls, p):
@@ -224,6 +226,17 @@ class RefPhase:
         self.events += 1
         return 1
 
+    def _onset(self, omega):
+        """Initial contact: the line through the last two samples back to the swing baseline,
+        bounded to [t_off, t] and to 0.1 period before the crossing."""
+        t, f2, f1, base = self.t, self.ev_last, self.ev_prev, self.ev_base
+        te = t
+        if math.isfinite(f1) and math.isfinite(base) and f1 > base and f2 > f1 \
+                and t > self.ev_prev_t:
+            te = t - (f2 - base) * (t - self.ev_prev_t) / (f2 - f1)
+        lo = max(t - 0.1 * TWO_PI / omega, self.t_off)
+        return min(lo, t) if te < lo else te
+
     def step(self, phi1, omega, alpha0, alpha1, theta, ev, dt):
         event = 0
         if not (omega > 0 and math.isfinite(omega)):
@@ -250,13 +263,23 @@ class RefPhase:
                     self.in_win = False
                     event = self._candidate(self.run[1], self.run[2], self.run[3], omega)
             elif self.mode == 2 and math.isfinite(ev):
+                if ev != self.ev_last:                                  # a new sample
+                    self.ev_prev, self.ev_prev_t = self.ev_last, self.ev_last_t
+                    self.ev_last, self.ev_last_t = ev, self.t
                 if not self.have_contact:
                     self.contact, self.have_contact = ev >= self.hs_on, True
+                    if not self.contact:
+                        self.ev_base = ev
                 elif not self.contact and ev >= self.hs_on:
                     self.contact = True
-                    event = self._candidate(self.t, phin, self.phi_e, omega)
+                    te = self._onset(omega)                             # initial contact
+                    event = self._candidate(te, wrap2pi(phin - omega * (self.t - te)),
+                                            self.phi_e, omega)
                 elif self.contact and ev < self.hs_off:
                     self.contact = False
+                    self.t_off, self.ev_base = self.t, ev
+                if not self.contact and not ev >= self.ev_base:
+                    self.ev_base = ev
         T = TWO_PI / omega
         locked = (self.events >= 2 and abs(self.res) < self.tol and abs(self.prev_res) < self.tol
                   and (self.t - self.t_k) < self.miss * T)

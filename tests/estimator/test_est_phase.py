@@ -61,6 +61,61 @@ def test_rho_gate_rejects_early_detections():
     assert s.rejected == 1
 
 
+def _flank_run(onsets, slope, rate=1000.0, sample_div=10, level=0.0, plateau=None, **kw):
+    """Heel strikes on a force sampled every sample_div ticks and held between samples (an
+    insole at 100 Hz fed at 1 kHz): force = level + slope (t - t0) from each onset t0 for
+    0.3 s (or a plateau at `plateau` once reached), level in swing. Returns t_k per event."""
+    s = phase_obj(event_mode=lib.GS_EVENT_HEEL_STRIKE, hs_on=150.0, hs_off=50.0, **kw)
+    o = ffi.new("gs_phase_out_t *")
+    dt, w = 1.0 / rate, 2 * math.pi / 1.2
+    held, out = level, []
+    for k in range(int((onsets[-1] + 0.6) * rate)):
+        t = (k + 1) * dt
+        if k % sample_div == 0:
+            held = level
+            for t0 in onsets:
+                if t0 <= t < t0 + 0.3:
+                    f = level + slope * (t - t0)
+                    held = min(f, plateau) if plateau is not None else f
+        lib.gs_phase_step(s, (w * t) % (2 * math.pi), w, 0.0, 1.0, math.nan, held, dt, o)
+        if o.event:
+            out.append((o.t_k, o.residual))
+    return out
+
+
+def test_heel_strike_is_timed_at_initial_contact_between_samples():
+    """Insole at 100 Hz, onsets at arbitrary sub-sample times, a 4400 N/s flank (75 kg at
+    2.4 km/h, devices/wearer.py): reaching hs_on = 150 N takes 34 ms (0.18 rad of a 1.2 s
+    stride) plus up to one 10 ms sample. The detector follows the flank back to the swing
+    baseline (here 12 N, an insole preload): t_k within 0.1 ms of the onset."""
+    onsets = [1.0 + 1.2 * i + 0.00137 * i for i in range(8)]
+    got = _flank_run(onsets, 4400.0, level=12.0)
+    assert len(got) == len(onsets)
+    err = np.array([tk for tk, _ in got]) - np.array(onsets)
+    assert np.max(np.abs(err)) < 1e-4, err
+    # the output phase is 0 at the onsets once learnt (eq 10)
+    assert abs(got[-1][1]) < 0.01
+
+
+def test_heel_strike_timing_bounds():
+    """A flank steeper than one sample (0 -> above hs_on between two samples): no slope to
+    follow, t_k is the crossing sample. A flank that stalls just under hs_on (tiny slope
+    between the two samples) is not followed back further than 0.1 period."""
+    onsets = [1.0033, 2.2033, 3.4033]
+    got = _flank_run(onsets, 1e6)                       # a step: crossing at the next sample
+    tks = [tk for tk, _ in got]
+    assert np.allclose(tks, [1.011, 2.211, 3.411], atol=1e-9)
+    # rises at 4400 N/s to 149 N, then 0.5 N per sample: the line would go back ~3 s
+    s = phase_obj(event_mode=lib.GS_EVENT_HEEL_STRIKE, hs_on=150.0, hs_off=50.0)
+    o = ffi.new("gs_phase_out_t *")
+    w = 2 * math.pi / 1.2
+    f = [0.0] * 50 + [min(149.0, 44.0 * i) for i in range(1, 5)] + [149.5, 150.0]
+    for k, v in enumerate(np.repeat(f, 10)):
+        lib.gs_phase_step(s, (w * (k + 1) * 1e-3) % (2 * math.pi), w, 0, 1, math.nan, v, 1e-3, o)
+    assert s.events == 1
+    assert s.t_k == pytest.approx(0.551 - 0.1 * 1.2, abs=1e-9)
+
+
 def test_phase_is_zero_at_detected_events_and_continuous():
     sig = hip_treadmill(segment_s=30.0, seed=4)
     out = GaitEstimator(EstimatorParams(TUNED)).run(sig.theta, dt=sig.dt)

@@ -23,6 +23,18 @@ def events(path, who, kind):
     return np.array([r["time_s"] for r in rows if r[col] == who and r["event"] == kind])
 
 
+def first_load(t, f, t_event, window_s=0.3, margin=5.0):
+    """Time of the first sample above the swing level (the lowest force in the window
+    before the event, + margin) on the rising flank that leads to the event at t_event."""
+    i = int(np.searchsorted(t, t_event))
+    a = int(np.searchsorted(t, t_event - window_s))
+    base = f[a:i].min()
+    k = i
+    while k > a and f[k - 1] > base + margin:
+        k -= 1
+    return t[k]
+
+
 @pytest.mark.parametrize("trial,side", [("tum_walk_4", "L"), ("tum_walk_4", "R"),
                                         ("tum_walk_5", "L"), ("tum_walk_5", "R")])
 def test_thigh_angle_imu(real_data, trial, side):
@@ -64,8 +76,14 @@ def test_insole_heel_strike(real_data, trial):
     # except around turns (isolated long strides): at least 90 %
     found = np.array([np.min(np.abs(det - h)) < 0.03 for h in hs])
     assert found.mean() > 0.9
-    # phase near 0 at the file's heel strikes once locked
-    idx = np.searchsorted(ticks, hs[hs > 30.0])
+    # phase near 0 at initial contact once locked: the detector times a heel strike at the
+    # foot's first load (Yan 2017 section 2.3, csrc/gs_phase.h), so the reference is the
+    # first sample above the swing level (+5 N) before each of the file's threshold events.
+    # Unbiased: |mean| 0.013 rad measured on both files (0.06 / 0.03 rad late when the
+    # event was the 40 N crossing sample)
+    contact = np.array([first_load(t, f, h) for h in hs[hs > 30.0]])
+    idx = np.searchsorted(ticks, contact)
     ph = wrap_pi(out["phase"][idx[idx < len(ticks)]])
     assert np.median(np.abs(ph)) < 0.12
+    assert abs(np.mean(ph)) < 0.03
     assert np.all(np.isfinite(out["omega"]))
