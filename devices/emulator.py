@@ -135,7 +135,9 @@ class Emulator:
         if scenario is not None:
             wcfg.update(scenario.wearer)
         self.profile = make_profile(wcfg["profile"], speed_kmh=wcfg["speed_kmh"],
-                                    time_scale=wcfg["time_scale"], seed=self.seed)
+                                    time_scale=wcfg["time_scale"], seed=self.seed,
+                                    hold_s=wcfg["hold_s"], ramp_s=wcfg["ramp_s"],
+                                    stand_s=wcfg["stand_s"])
         joint = cfg["emulator.encoder"]["joint"]
         self.joint_index = JOINTS.index(joint)
         self.wearer = Wearer(wcfg, self.profile, seed=self.seed, actuated_joint=joint,

@@ -179,7 +179,8 @@ class Scenario:
     faults: list[Fault] = field(default_factory=list)
 
 
-_WEARER_OVERRIDES = ("profile", "speed_kmh", "time_scale", "stride_cv", "amplitude_cv")
+_WEARER_OVERRIDES = ("profile", "speed_kmh", "time_scale", "hold_s", "ramp_s", "stand_s",
+                     "stride_cv", "amplitude_cv")
 
 
 def scenario_from_doc(doc: dict, name: str) -> Scenario:

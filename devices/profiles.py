@@ -10,6 +10,9 @@
   ramp 10, 2.4 for 120, stop, stand 10: 660 s.
 - ``free(seed)``: free walking, random speeds 0.6–1.5 m/s held 8–30 s, ramps 1–4 s.
 - ``stop_and_go(seed)``: stand, walk, stand, walk ... (stands 3–8 s, walks 10–25 s).
+  ``hold_s``, ``ramp_s`` and ``stand_s`` (config ``emulator.wearer``) change the three
+  durations; a shorter protocol with the paper's order of speeds, e.g. the demo's (see
+  config/scenarios/yan2017_fast.toml).
 - Every profile takes ``time_scale`` (< 1 compresses all durations, for tests).
 
 A speed of exactly 0 means standing; the wearer model makes stops and starts smooth.
@@ -128,12 +131,14 @@ def stop_and_go(seed: int = 0, time_scale: float = 1.0, duration_s: float = 300.
 
 
 def make_profile(name: str, *, speed_kmh: float = 3.4, time_scale: float = 1.0,
-                 seed: int = 0) -> SpeedProfile:
-    """Profile by its config name (``emulator.wearer.profile``)."""
+                 seed: int = 0, hold_s: float = 120.0, ramp_s: float = 10.0,
+                 stand_s: float = 10.0) -> SpeedProfile:
+    """Profile by its config name (``emulator.wearer.profile``); ``hold_s``, ``ramp_s``
+    and ``stand_s`` are the yan2017 durations (before ``time_scale``)."""
     if name == "constant":
         return constant(speed_kmh * KMH)
     if name == "yan2017":
-        return yan2017(time_scale)
+        return yan2017(time_scale, hold_s=hold_s, ramp_s=ramp_s, stand_s=stand_s)
     if name == "free":
         return free(seed, time_scale)
     if name == "stop_and_go":

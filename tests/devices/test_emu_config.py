@@ -32,6 +32,9 @@ def test_defaults():
     ({"emulator": {"encoder": {"resolution_bits": 14.5}}}, "resolution_bits: expected an int"),
     ({"emulator": {"autostart": 1}}, "emulator.autostart: expected true or false"),
     ({"emulator": {"pneumatics": {"torque_sign": 0}}}, "torque_sign: must be +1 or -1"),
+    ({"emulator": {"wearer": {"hold_s": 0.5}}}, "emulator.wearer.hold_s: 0.5 is below the minimum"),
+    ({"emulator": {"wearer": {"ramp_s": -1}}}, "emulator.wearer.ramp_s: -1.0 is below"),
+    ({"emulator": {"wearer": {"stand_s": "long"}}}, "emulator.wearer.stand_s: expected a number"),
     ({"bus": {"insole_sync_divider": 0}}, "bus.insole_sync_divider"),
 ])
 def test_bad_config_names_the_key(doc, words):
@@ -69,6 +72,7 @@ def test_every_scenario_loads_and_every_fault_type_has_one():
     ({"fault": [{"node": "enc_l", "type": "stuck", "end_s": 1, "duration_s": 1}]},
      "not both"),
     ({"wearer": {"mass": 3}}, "wearer.mass: unknown key"),
+    ({"wearer": {"ramp_s": 1e4}}, "x.toml: emulator.wearer.ramp_s: 10000.0 is above the maximum"),
 ])
 def test_bad_scenario_names_the_key(doc, words):
     with pytest.raises(FaultError) as e:
@@ -115,3 +119,21 @@ def test_rates_follow_the_controllers_tables():
     assert (cfg["heartbeat_s"], cfg["insole_sync_divider"], cfg["tick_s"]) == (0.05, 5, 0.002)
     with pytest.raises(ConfigError, match="loop.rate_hz: expected an integer 10..10000"):
         validate_config({"loop": {"rate_hz": 0}})
+
+
+def test_yan_protocol_durations_reach_the_emulators_profile():
+    """emulator.wearer.hold_s / ramp_s / stand_s shape the yan2017 profile (the paper's
+    120 / 10 / 10 s by default); a scenario can override them (the demo's yan2017_fast)."""
+    from gaitsync.devices.emulator import Emulator
+    from gaitsync.devices.profiles import KMH
+    emu = Emulator(validate_config({}), None)
+    assert emu.profile.duration == pytest.approx(10 + 5 * 120 + 4 * 10 + 10)
+    cfg = validate_config({"emulator": {"wearer": {"hold_s": 3.0, "ramp_s": 1.0,
+                                                   "stand_s": 0.5, "time_scale": 0.5}}})
+    prof = Emulator(cfg, None).profile
+    assert prof.duration == pytest.approx(0.5 * (0.5 + 5 * 3 + 4 * 1 + 0.5))
+    assert prof.speed(0.2) == 0.0 and prof.speed(0.3) == pytest.approx(2.4 * KMH)
+    assert prof.speed(0.25 + 1.5 + 0.25) == pytest.approx(2.9 * KMH)   # mid-ramp
+    fast = Emulator(validate_config({}), None, scenario="yan2017_fast").profile
+    assert fast.t[1:5] == [2.0, 2.0, 8.0, 10.5]
+    assert fast.speed(40.0) == pytest.approx(2.4 * KMH) and fast.speed(42.5) == 0.0
