@@ -1,8 +1,10 @@
 """``gaitsync demo``: the whole system as real processes, then a summary.
 
 Starts the userspace CAN hub (``gaitsync bus``), the emulated orthosis walking a
-time-compressed Yan 2017 treadmill protocol (``gaitsync emulate``, truth log) and
-the daemon (``gaitsync run``) on one config; asks for assistance (``ctl assist on``)
+shortened Yan 2017 treadmill protocol (``gaitsync emulate``, truth log) and
+the daemon (``gaitsync run``) on one config (the example's, assisting both ankles with
+its plantarflexion push-off profile, ``DEMO_ASSIST``, at ``--level``: 15 N m at the
+default 0.5); asks for assistance (``ctl assist on``)
 as soon as the supervisor reports the estimators converged, again after any
 fault-triggered fade; after ``--seconds`` sends SIGTERM (fade-out) and prints:
 strides, phase error against the truth, time in each supervisor state, faults,
@@ -30,6 +32,13 @@ __all__ = ["register", "run", "summarize", "gaitsync_cmd", "write_config", "Proc
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "config" / "gaitsync.toml"
 TWO_PI = 2 * math.pi
+DEMO_LEVEL = 0.5   # 15 N m push-off peak (config/gaitsync.toml profile_nm), ~3 deg at the ankle
+# The example's mode (oscillator_impedance, unshifted reference) pulls ~1 N m: the demo
+# shows the push-off profile instead, on both joints (per-joint tables overlay [assist]),
+# with a force loop that opens the valve fully for ~60 N of error (the example's 8 mV/N
+# delivers half the force; see config/gaitsync.toml).
+DEMO_ASSIST = "".join(f'[assist.{j}]\nmode = "phase_profile"\nkp_mv_n = 80.0\n'
+                      f'ki_mv_n_s = 10.0\n' for j in ("left", "right"))
 
 
 def gaitsync_cmd() -> list[str]:
@@ -354,6 +363,10 @@ def register(subparsers: Any) -> None:
                    help="emulator scenario (default %(default)s: Yan 2017 protocol, 20x faster)")
     p.add_argument("--out", default="demo-out", help="output folder (default %(default)s)")
     p.add_argument("--seed", type=int, default=1, help="emulator seed (default %(default)s)")
+    p.add_argument("--level", type=float, default=DEMO_LEVEL, metavar="KAPPA",
+                   help="support ratio while assisting (default %(default)s: the example's "
+                        "push-off profile peaks at 30 N m x KAPPA; the example config "
+                        "starts at 0.3)")
     p.add_argument("--rate", type=int, default=1000, metavar="HZ",
                    help="loop rate, the emulator ticks with it (default %(default)s; on a busy "
                         "machine the Python emulator answers some SYNCs late at 1 kHz, which the "
@@ -365,6 +378,8 @@ def run(args: Any) -> int:
     from gaitsync.cli import CliError
     if not args.seconds > 0:
         raise CliError(f"--seconds {args.seconds}: must be > 0")
+    if not 0.0 <= args.level <= 1.0:
+        raise CliError(f"--level {args.level}: must be within 0..1 (assist.level_max)")
     out = pathlib.Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     for old in list(out.glob("run*.mcap")) + [out / "truth.mcap"]:
@@ -373,7 +388,8 @@ def run(args: Any) -> int:
     print(f"gaitsync demo: hub + emulator ({args.scenario}) + daemon for {args.seconds:g} s ...",
           flush=True)
     try:
-        with Processes(out, args.scenario, args.seed, args.rate) as procs:
+        with Processes(out, args.scenario, args.seed, args.rate, extra_config=DEMO_ASSIST,
+                       overrides={"level": repr(float(args.level))}) as procs:
             drive(procs, args.seconds)
             rc = procs.stop_daemon()
     except RuntimeError as exc:

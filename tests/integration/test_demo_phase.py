@@ -1,0 +1,76 @@
+"""The phase the daemon assists with, against the emulator's truth, in a real short demo:
+``gaitsync demo --rate 500`` (hub + emulator walking the yan2017_fast protocol + daemon
+assisting both ankles, real processes over the userspace bus; 500 Hz as the other process
+tests, so a loaded machine does not turn late emulator answers into faults), its run.mcap
+read with ``open_log`` and aligned to truth.mcap by the SYNC counters (tools.metrics).
+
+Bounds (rad), from what was measured and what they must catch:
+- mean error while assisting |mean| < 0.08: the heel strike used to be timed when the
+  insole force reached hs_on = 150 N, 34 ms after initial contact plus up to one insole
+  sample, a lag of 0.15-0.20 rad (demo: mean -0.20); timed at initial contact
+  (csrc/gs_phase.h) the demo measures -0.03 to -0.04, the offline chain -0.01 at constant
+  speed and -0.02 to -0.05 on the protocol;
+- RMS while assisting < 0.25 (14 deg): the oscillators' frequency lags each 2.5 s speed ramp
+  and rings for a few strides; measured 0.17-0.18 rad in 40 s demos at 1 kHz, 0.13-0.18 in
+  the offline chain over 3 seeds; the old chain gave 0.26-0.29 (16.7 deg in the demo);
+- assistance is visible: the truth torque on each ankle reaches at least 5 N m of
+  plantarflexion (the push-off profile at the demo's level 0.5 commands 15 N m), and
+  the force loop never trips the supervisor's force fault.
+"""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+
+import numpy as np
+import pytest
+
+from gaitsync import logschema
+from gaitsync.demo import gaitsync_cmd
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+
+RATE = 500
+SECONDS = 34          # learning ends at ~17 s (ramp-in): > 10 s of assistance
+ASSIST = logschema.STATE_NAMES.index("assist")
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo_phase")
+    r = subprocess.run(gaitsync_cmd() + ["demo", "--seconds", str(SECONDS), "--rate", str(RATE),
+                                         "--out", str(out)],
+                       capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, f"gaitsync demo failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
+    from gaitsync.tools.logread import open_log, open_truth
+    return {"out": out, "log": open_log(out / "run.mcap"), "truth": open_truth(out / "truth.mcap"),
+            "summary": json.loads((out / "summary.json").read_text()), "stdout": r.stdout}
+
+
+@pytest.mark.parametrize("j", [0, 1], ids=["left", "right"])
+def test_phase_error_while_assisting(demo, j):
+    from gaitsync.tools.metrics import align_truth, wrap_pi
+    dlog = demo["log"]
+    al = align_truth(dlog, demo["truth"], j)
+    assert al["rms_rad"] < 0.01, "truth not aligned with the daemon's ticks"
+    err = wrap_pi(dlog.joint(j, "phase_rad") - al["cols"]["phase"])
+    m = (dlog.ticks["state"] == ASSIST) & np.isfinite(err) & (al["cols"]["speed"] > 0)
+    assert m.sum() >= 5 * RATE, f"only {m.sum() / RATE:.1f} s assisting:\n{demo['stdout']}"
+    mean, rms = float(np.mean(err[m])), float(np.sqrt(np.mean(err[m] ** 2)))
+    assert abs(mean) < 0.08, f"phase lags/leads the truth by {mean:+.3f} rad on average"
+    assert rms < 0.25, f"phase error RMS {rms:.3f} rad while assisting"
+    # the demo's own summary (what a user reads) says the same
+    name = dlog.joint_names[j]
+    assert demo["summary"]["phase_error_assist_rms_deg"][name] < math.degrees(0.25)
+
+
+def test_assistance_is_visible_and_the_force_loop_follows(demo):
+    tr = demo["truth"].joints
+    for side in ("l", "r"):
+        tau = tr[f"torque_{side}_nm"]
+        assert np.nanmin(tau) < -5.0, f"{side}: at most {-np.nanmin(tau):.1f} N m delivered"
+        assert np.nanmax(tau) <= 0.0                  # the muscle only plantarflexes
+    cmd = [demo["log"].joint(j, "tau_cmd_nm") for j in (0, 1)]
+    assert all(c.min() == pytest.approx(-15.0, abs=0.5) for c in cmd)   # 30 N m x level 0.5
+    assert "force" not in demo["summary"]["faults"]
