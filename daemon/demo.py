@@ -3,8 +3,8 @@
 Starts the userspace CAN hub (``gaitsync bus``), the emulated orthosis walking a
 shortened Yan 2017 treadmill protocol (``gaitsync emulate``, truth log) and
 the daemon (``gaitsync run``) on one config (the example's, assisting both ankles with
-its plantarflexion push-off profile, ``DEMO_ASSIST``, at ``--level``: 15 N m at the
-default 0.5); asks for assistance (``ctl assist on``)
+its plantarflexion push-off profile at ``--level``: 15 N m peak at the default 0.5);
+asks for assistance (``ctl assist on``)
 as soon as the supervisor reports the estimators converged, again after any
 fault-triggered fade; after ``--seconds`` sends SIGTERM (fade-out) and prints:
 strides, phase error against the truth, time in each supervisor state, faults,
@@ -360,7 +360,8 @@ def register(subparsers: Any) -> None:
         formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=40.0, help="run time (default %(default)s)")
     p.add_argument("--scenario", default="yan2017_fast",
-                   help="emulator scenario (default %(default)s: Yan 2017 protocol, 20x faster)")
+                   help="emulator scenario (default %(default)s: Yan 2017's speeds, 6 s each "
+                        "with 2.5 s ramps)")
     p.add_argument("--out", default="demo-out", help="output folder (default %(default)s)")
     p.add_argument("--seed", type=int, default=1, help="emulator seed (default %(default)s)")
     p.add_argument("--level", type=float, default=DEMO_LEVEL, metavar="KAPPA",

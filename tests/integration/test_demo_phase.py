@@ -74,3 +74,12 @@ def test_assistance_is_visible_and_the_force_loop_follows(demo):
     cmd = [demo["log"].joint(j, "tau_cmd_nm") for j in (0, 1)]
     assert all(c.min() == pytest.approx(-15.0, abs=0.5) for c in cmd)   # 30 N m x level 0.5
     assert "force" not in demo["summary"]["faults"]
+
+
+def test_bad_level_is_refused_before_anything_starts(tmp_path):
+    r = subprocess.run(gaitsync_cmd() + ["demo", "--level", "1.5", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1] == \
+        "gaitsync: error: --level 1.5: must be within 0..1 (assist.level_max)"
+    assert not (tmp_path / "run.mcap").exists()
