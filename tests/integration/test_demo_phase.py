@@ -7,12 +7,14 @@ read with ``open_log`` and aligned to truth.mcap by the SYNC counters (tools.met
 Bounds (rad), from what was measured and what they must catch:
 - mean error while assisting |mean| < 0.08: the heel strike used to be timed when the
   insole force reached hs_on = 150 N, 34 ms after initial contact plus up to one insole
-  sample, a lag of 0.15-0.20 rad (demo: mean -0.20); timed at initial contact
-  (csrc/gs_phase.h) the demo measures -0.03 to -0.04, the offline chain -0.01 at constant
-  speed and -0.02 to -0.05 on the protocol;
-- RMS while assisting < 0.25 (14 deg): the oscillators' frequency lags each 2.5 s speed ramp
-  and rings for a few strides; measured 0.17-0.18 rad in 40 s demos at 1 kHz, 0.13-0.18 in
-  the offline chain over 3 seeds; the old chain gave 0.26-0.29 (16.7 deg in the demo);
+  sample, a lag of 0.15-0.20 rad (old demo: mean -0.20; this protocol's logged inputs
+  replayed through the old detector: -0.15 / -0.16); timed at initial contact
+  (csrc/gs_phase.h) this test's demo measures -0.006 to -0.016, 40 s demos at 1 kHz
+  -0.017 to -0.023;
+- RMS while assisting < 0.20 (11.5 deg): what is left is the oscillators' frequency lagging
+  each 2.5 s speed ramp and ringing for a few strides: measured 0.116-0.126 rad here (two
+  runs), 0.132-0.143 in 40 s demos at 1 kHz; the old detector on the same inputs gave
+  0.22-0.23, the old demo (20x-compressed protocol) 0.26-0.29 (16.7 deg);
 - assistance is visible: the truth torque on each ankle reaches at least 5 N m of
   plantarflexion (the push-off profile at the demo's level 0.5 commands 15 N m), and
   the force loop never trips the supervisor's force fault.
@@ -59,10 +61,10 @@ def test_phase_error_while_assisting(demo, j):
     assert m.sum() >= 5 * RATE, f"only {m.sum() / RATE:.1f} s assisting:\n{demo['stdout']}"
     mean, rms = float(np.mean(err[m])), float(np.sqrt(np.mean(err[m] ** 2)))
     assert abs(mean) < 0.08, f"phase lags/leads the truth by {mean:+.3f} rad on average"
-    assert rms < 0.25, f"phase error RMS {rms:.3f} rad while assisting"
+    assert rms < 0.20, f"phase error RMS {rms:.3f} rad while assisting"
     # the demo's own summary (what a user reads) says the same
     name = dlog.joint_names[j]
-    assert demo["summary"]["phase_error_assist_rms_deg"][name] < math.degrees(0.25)
+    assert demo["summary"]["phase_error_assist_rms_deg"][name] < math.degrees(0.20)
 
 
 def test_assistance_is_visible_and_the_force_loop_follows(demo):
