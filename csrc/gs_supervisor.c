@@ -139,16 +139,20 @@ static int assisting(int32_t state)
 /* Per-joint detectors; returns the joint's active fault bits and the offending value. */
 static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
                              const gs_sup_joint_in_t *in, double dt, int check_est,
-                             int commanding, double *value)
+                             int commanding, int others_moving, double *value)
 {
     const gs_sup_params_t *p = &s->p;
     uint32_t f = 0;
     j->stale_run = in->angle_fresh ? 0 : j->stale_run + 1;
     j->fstale_run = in->force_fresh ? 0 : j->fstale_run + 1;
+    j->prev_age_s += dt;
+    if (j->stale_run >= p->stale_ticks)
+        j->stuck_run = -1;           /* no samples: STALE, not STUCK */
     if (in->angle_fresh) {
         double v = in->angle_rad;
         if (isnan(v) || isinf(v)) {
             j->invalid_run++;
+            j->stuck_run = -1;       /* an invalid sample: INVALID, not STUCK */
         } else {
             j->invalid_run = 0;
             int out_of_range = v < p->angle_min_rad || v > p->angle_max_rad;
@@ -156,9 +160,10 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
             if (j->have_prev) {
                 if (memcmp(&v, &j->prev_angle, sizeof v) != 0)
                     j->stuck_run = -1;   /* counted up to 0 below: ticks since the last change */
-                double rate = fabs(v - j->prev_angle) / dt;
+                double rate = fabs(v - j->prev_angle) / j->prev_age_s;
                 j->rate_run = rate > p->rate_max_rad_s ? j->rate_run + 1 : 0;
             }
+            j->prev_age_s = 0.0;
             if (fabs(v - j->anchor_angle) > p->stop_range_rad || !j->have_prev) {
                 j->anchor_angle = v;
                 j->still_run = 0;
@@ -178,9 +183,14 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
         j->finvalid_run++;
     }
     if (check_est) {
-        j->omega_run = (in->omega_rad_s < p->omega_min_rad_s || in->omega_rad_s > p->omega_max_rad_s ||
-                        isnan(in->omega_rad_s)) ? j->omega_run + 1 : 0;
-        j->ampl_run = !(in->amplitude_rad >= p->amp_min_rad) ? j->ampl_run + 1 : 0;
+        /* a joint that has not moved by stop_range for stuck_ticks holds the counts: the
+         * estimator of a still wearer is not diverging (STOPPED covers standing) */
+        int moving = j->still_run < p->stuck_ticks;
+        int bad_omega = in->omega_rad_s < p->omega_min_rad_s ||
+                        in->omega_rad_s > p->omega_max_rad_s || isnan(in->omega_rad_s);
+        int bad_ampl = !(in->amplitude_rad >= p->amp_min_rad);
+        j->omega_run = !bad_omega ? 0 : j->omega_run + moving;
+        j->ampl_run = !bad_ampl ? 0 : j->ampl_run + moving;
     } else {
         j->omega_run = j->ampl_run = 0;
     }
@@ -189,7 +199,7 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
     if (j->finvalid_run >= p->invalid_ticks) { f |= GS_FAULT_INVALID; *value = in->force_n; }
     if (j->range_run >= p->range_ticks) { f |= GS_FAULT_RANGE; *value = in->angle_rad; }
     if (j->frange_run >= p->range_ticks) { f |= GS_FAULT_RANGE; *value = in->force_n; }
-    if (check_est && j->stuck_run >= p->stuck_ticks) { f |= GS_FAULT_STUCK; *value = j->prev_angle; }
+    if (check_est && others_moving && j->stuck_run >= p->stuck_ticks) { f |= GS_FAULT_STUCK; *value = j->prev_angle; }
     if (j->rate_run >= p->rate_ticks) { f |= GS_FAULT_RATE; *value = in->angle_rad; }
     if (j->omega_run >= p->est_ticks) { f |= GS_FAULT_EST_OMEGA; *value = in->omega_rad_s; }
     if (j->ampl_run >= p->est_ticks) { f |= GS_FAULT_EST_AMPL; *value = in->amplitude_rad; }
@@ -281,11 +291,17 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
     uint32_t jf_all = 0;
     int check_est = assisting(s->state);
     int commanding = s->state != GS_SUP_WAITING && s->state != GS_SUP_SAFE_STOP;
+    uint32_t moving = 0;   /* joints that moved by stop_range within the last stuck_ticks */
+    for (int k = 0; k < p->n_joints; k++)
+        if (s->j[k].still_run < p->stuck_ticks)
+            moving |= 1u << k;
     for (int k = 0; k < p->n_joints; k++) {
         double v = 0;
         uint32_t jf = 0;
+        int others_moving = p->n_joints == 1 || (moving & ~(1u << k)) != 0;
         if (s->state != GS_SUP_WAITING)
-            jf = joint_detect(s, &s->j[k], &in->joints[k], dt, check_est, commanding, &v);
+            jf = joint_detect(s, &s->j[k], &in->joints[k], dt, check_est, commanding,
+                              others_moving, &v);
         out->joint_faults[k] = jf;
         jf_all |= jf;
         for (int b = 0; b < GS_N_FAULTS; b++)
@@ -305,8 +321,14 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
         faults |= GS_FAULT_BUS_OFF;
     if (in->bus_err_flags & (GS_CAN_ERR_CONTROLLER | GS_CAN_ERR_OTHER | GS_CAN_ERR_RESTARTED))
         faults |= GS_FAULT_BUS_ERROR;
-    if ((int64_t)in->overrun_run >= p->overrun_ticks)
+    /* missed deadlines: the previous tick overran, or ticks were skipped before this one */
+    int32_t skipped = (int32_t)floor(dt / p->tick_s + 0.5) - 1;
+    int32_t missed = (skipped > 0 ? skipped : 0) + (in->overrun_run > 0);
+    s->miss_run = missed ? s->miss_run + missed : 0;
+    if ((int64_t)in->overrun_run >= p->overrun_ticks || s->miss_run >= p->overrun_ticks) {
         faults |= GS_FAULT_OVERRUN;
+        values[10] = s->miss_run > (int32_t)in->overrun_run ? s->miss_run : (int32_t)in->overrun_run;
+    }
 
     /* Edges and reactions. */
     uint32_t raised = faults & ~prev_faults;

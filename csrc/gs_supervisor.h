@@ -12,13 +12,25 @@
  *   INVALID      invalid_ticks consecutive NaN / invalid-marker samples
  *   RANGE        range_ticks consecutive samples outside [angle_min, angle_max] or
  *                |force| > force_max
- *   STUCK        stuck_ticks since the angle last changed (bit-identical samples; while assisting)
- *   RATE         rate_ticks consecutive |d angle / dt| > rate_max
- *   EST_OMEGA    est_ticks consecutive omega outside [omega_min, omega_max] (after learning)
- *   EST_AMPL     est_ticks consecutive amplitude < amp_min (after learning)
+ *   STUCK        stuck_ticks since the angle last changed (bit-identical samples; while
+ *                assisting), once another joint has moved by stop_range within the last
+ *                stuck_ticks: a joint that reads a constant while every joint is still is
+ *                a wearer standing (STOPPED), not a stuck sensor (a real encoder on a
+ *                still joint reads a constant). With one joint: stuck_ticks alone. Missing
+ *                samples count; an invalid sample or an active STALE restarts the count.
+ *   RATE         rate_ticks consecutive samples with |change / time since the previous
+ *                sample| > rate_max (a missed sample does not double the rate)
+ *   EST_OMEGA    est_ticks consecutive omega outside [omega_min, omega_max] (while assisting)
+ *   EST_AMPL     est_ticks consecutive amplitude < amp_min (while assisting)
+ *                For both, ticks where the joint has not moved by stop_range within the
+ *                last stuck_ticks hold the count (neither add nor reset): a still
+ *                wearer's oscillator decays without diverging; that is STOPPED.
  *   STOPPED      stop_ticks without the angle moving by stop_range (while assisting)
  *   FORCE        force_ticks consecutive |force - command| > force_err while commanding
- *   OVERRUN      overrun_ticks deadline overruns in a row (from the loop)
+ *   OVERRUN      overrun_ticks missed deadlines in a row: ticks whose work ran past the
+ *                next deadline (overrun_run from the loop) plus ticks skipped after a late
+ *                wake-up (dt_s / tick_s - 1, e.g. the loop preempted); raised on the first
+ *                tick the loop runs after the overrun_ticks-th miss
  *   BUS_ERROR    1 tick (controller error flags)   BUS_OFF  1 tick (bus-off / hub gone)
  *   OP_STOP      1 tick                              TERM     1 tick (SIGTERM fade request)
  * Reactions (GS_REACT_*): FADE (smooth fade to transparent, phase reference kept
@@ -164,6 +176,7 @@ typedef struct {
     double prev_angle;         /* previous valid angle, rad */
     double anchor_angle;       /* angle at the last motion, rad */
     int32_t have_prev;         /* prev_angle valid */
+    double prev_age_s;         /* time since prev_angle was sampled, s */
     int32_t stale_run;         /* consecutive missing angle samples */
     int32_t fstale_run;        /* consecutive missing force samples */
     int32_t invalid_run;       /* consecutive invalid samples */
@@ -195,6 +208,7 @@ typedef struct {
     uint32_t node_seen_mask;   /* nodes whose heartbeat was ever seen */
     int64_t hb_last[GS_MAX_NODES]; /* tick of each node's last heartbeat (-1 never) */
     int32_t insole_stale_run;  /* ticks without an insole frame */
+    int32_t miss_run;          /* deadlines missed in a row (overruns + skipped ticks) */
     gs_sup_joint_state_t j[GS_MAX_JOINTS]; /* per-joint detector state */
 } gs_supervisor_t;
 

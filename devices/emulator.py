@@ -405,8 +405,9 @@ class Emulator:
             return
         send = self.bus.send
         for can_id, data in self.outbox:
-            try:
-                send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False,
+            try:   # CAN_ERR_FLAG in the id: an error frame (the bus_error fault)
+                send(can.Message(arbitration_id=can_id & 0x1FFFFFFF, data=data,
+                                 is_extended_id=False, is_error_frame=bool(can_id & 0x20000000),
                                  check=False))
                 self.stats["sent"] += 1
             except can.CanError:

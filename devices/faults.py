@@ -20,6 +20,16 @@ spike           sensors      +``amplitude`` on single samples at ``rate_hz`` [5]
                              (enc 20 deg, load 500 N, insole 1500 N)
 noise_burst     sensors      extra white noise ``sigma`` (enc 5 deg, load 50 N,
                              insole 100 N)
+chatter         sensors      +``amplitude`` on every other sample (a loose
+                             connector flickering a bit: an implausible rate
+                             every sample; enc 10 deg, load 300 N, insole 1000 N)
+vibration       sensors      + ``amplitude`` sin(2 pi ``freq_hz`` t) [4 Hz]: a
+                             loose mount resonating (enc 20 deg, load 200 N,
+                             insole 500 N); drags the oscillator's omega out of
+                             the gait band
+gain            sensors      value x ``scale`` [0.2]: a slipping strap, the
+                             sensor sees a fraction of the motion (the
+                             oscillator's amplitude collapses)
 drop            sensors      ``percent`` [10] of TPDOs not sent
 late            sensors      ``percent`` [10] of TPDOs sent only after the
                              ``delay_ticks``-th [1] next SYNC (a stale answer)
@@ -27,10 +37,19 @@ wrong_dlc       sensors      TPDO with ``dlc`` [8] data bytes (zero-padded/cut)
 babbling        any          ``per_tick`` [8] extra frames each tick on ``can_id``
                              [its TPDO id; valves their EMCY id], random data
 slow_valve      valves       spool time constant x ``factor`` [10]
+stuck_valve     valves       the spool freezes at ``opening`` [0: closed] in -1..1
+                             (> 0 fills, < 0 exhausts); RPDOs and the valve's own
+                             vent are ignored: the force no longer follows the
+                             command
 leak            valves       its muscle leaks ``rate_per_s`` [2.0] of its
                              pressure per second
 offset_drift    load cells   offset grows by ``rate_n_per_s`` [20] N/s from the
                              start (and stays when the fault ends)
+bus_error       any          error frames on the bus, as a CAN driver sends them
+                             when its controller reaches error passive (class
+                             CRTL|CNT, data[1] RX|TX passive, error counters
+                             ``tec``/``rec`` [128]): one at the start, then one
+                             every ``every_ticks`` [0 = only the first] ticks
 wearer_stop     wearer       the wearer stops walking (speed 0)
 =============== ============ ==================================================
 
@@ -65,7 +84,7 @@ from typing import Any
 from .config import NODE_NAMES, SCHEMA, ConfigError
 
 __all__ = ["Fault", "FaultError", "FAULT_TYPES", "Scenario", "load_scenario",
-           "parse_command", "FaultSchedule", "SCENARIO_DIR", "SENSOR_DEFAULTS"]
+           "parse_command", "FaultSchedule", "SCENARIO_DIR", "SENSOR_DEFAULTS", "TYPE_DEFAULTS"]
 
 SCENARIO_DIR = pathlib.Path(__file__).resolve().parent.parent / "config" / "scenarios"
 
@@ -90,6 +109,11 @@ FAULT_TYPES: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
     "slow_valve": (VALVES, {"factor": 10.0}),
     "leak": (VALVES, {"rate_per_s": 2.0}),
     "offset_drift": (LOADS, {"rate_n_per_s": 20.0}),
+    "chatter": (SENSORS, {"amplitude": None}),
+    "vibration": (SENSORS, {"amplitude": None, "freq_hz": 4.0}),
+    "gain": (SENSORS, {"scale": 0.2}),
+    "stuck_valve": (VALVES, {"opening": 0.0}),
+    "bus_error": (DEVICES, {"every_ticks": 0, "tec": 128, "rec": 128}),
     "wearer_stop": (("wearer",), {}),
 }
 # sensor kind -> param -> default physical value
@@ -98,12 +122,19 @@ SENSOR_DEFAULTS = {
     "load": {"value": 3000.0, "amplitude": 500.0, "sigma": 50.0},
     "insole": {"value": 4094.0, "amplitude": 1500.0, "sigma": 100.0},
 }
-_INT_PARAMS = {"raw", "delay_ticks", "dlc", "per_tick", "can_id"}
+# per-type overrides of the per-kind defaults above
+TYPE_DEFAULTS = {
+    "chatter": {"enc": 10.0, "load": 300.0, "insole": 1000.0},
+    "vibration": {"enc": 20.0, "load": 200.0, "insole": 500.0},
+}
+_INT_PARAMS = {"raw", "delay_ticks", "dlc", "per_tick", "can_id", "every_ticks", "tec", "rec"}
 _RANGES = {"percent": (0.0, 100.0), "dlc": (0, 8), "delay_ticks": (1, 100),
            "per_tick": (1, 200), "can_id": (0, 0x7FF), "factor": (1.0, 1e4),
            "rate_per_s": (0.0, 1e3), "rate_hz": (0.0, 1e4), "sigma": (0.0, 1e5),
            "amplitude": (-1e5, 1e5), "rate_n_per_s": (-1e4, 1e4), "raw": (-32768, 65535),
-           "value": (-1e6, 1e6)}
+           "value": (-1e6, 1e6), "freq_hz": (0.01, 1e3), "scale": (0.0, 10.0),
+           "opening": (-1.0, 1.0), "every_ticks": (0, 100000), "tec": (0, 255),
+           "rec": (0, 255)}
 
 
 class FaultError(ConfigError):

@@ -26,8 +26,8 @@ import math
 import random
 
 from . import frames as fr
-from .faults import SENSOR_DEFAULTS, Fault
-from .pneumatics import MODE_VENT, Actuator
+from .faults import SENSOR_DEFAULTS, TYPE_DEFAULTS, Fault
+from .pneumatics import CLOSED_MV, MODE_PROPORTIONAL, MODE_VENT, Actuator
 
 __all__ = ["Node", "EncoderNode", "LoadCellNode", "InsoleNode", "ValveNode",
            "EMCY_RESET", "EMCY_HARDWARE", "EMCY_RPDO_TIMEOUT", "EMCY_HEARTBEAT",
@@ -39,6 +39,9 @@ EMCY_RPDO_TIMEOUT = 0x8250  # CiA 301: RPDO timeout
 EMCY_HEARTBEAT = 0x8130  # CiA 301: life guard / heartbeat error
 EMCY_PDO_LENGTH = 0x8210  # CiA 301: PDO not processed due to length error
 ERR_GENERIC, ERR_COMM, ERR_DEVICE = 0x01, 0x10, 0x80
+# linux/can/error.h: what a SocketCAN driver sends when its controller goes error passive
+CAN_ERR_FLAG, CAN_ERR_CRTL, CAN_ERR_CNT = 0x20000000, 0x00000004, 0x00000200
+CAN_ERR_CRTL_RX_PASSIVE, CAN_ERR_CRTL_TX_PASSIVE = 0x10, 0x20
 
 
 class Node:
@@ -119,6 +122,9 @@ class Node:
             self.emit(self.hb_id, bytes((self.state,)))
 
     def babble(self) -> None:
+        """Per-tick extra traffic of the faults: babbling frames, bus error frames."""
+        if "bus_error" in self.faults:
+            self._bus_error(self.faults["bus_error"])
         f = self.faults.get("babbling")
         if f is None or "silence" in self.faults:
             return
@@ -131,8 +137,25 @@ class Node:
 
     babble_dlc = 8
 
+    def _bus_error(self, f: Fault) -> None:
+        """An error frame (``CAN_ERR_FLAG`` in the id: the emulator sends it as one) on the
+        fault's first tick, then every ``every_ticks`` ticks."""
+        n = self._bus_error_ticks
+        self._bus_error_ticks += 1
+        every = f.params["every_ticks"]
+        if n and not (every and n % every == 0):
+            return
+        data = bytes((0, CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE, 0, 0, 0, 0,
+                      f.params["tec"], f.params["rec"]))
+        self.out.append((CAN_ERR_FLAG | CAN_ERR_CRTL | CAN_ERR_CNT, data))
+        self.events.append(("bus_error", {"node": self.name, "data": data.hex()}))
+
+    _bus_error_ticks = 0
+
     def fault_started(self, f: Fault) -> None:
         self.faults[f.type] = f
+        if f.type == "bus_error":
+            self._bus_error_ticks = 0
 
     def fault_ended(self, f: Fault) -> None:
         if self.faults.get(f.type) is f:
@@ -156,6 +179,8 @@ class SensorNode(Node):
         self.late_q: list[tuple[int, bytes]] = []  # (SYNCs still to wait, data)
         self.sync_count = 0
         self._spike_next = 0.0
+        self._samples = 0            # samples taken (chatter: every other one)
+        self._vib_t = 0.0            # vibration time, s
 
     def _value_faults(self, v: float, dt: float) -> float:
         """Apply invalid / out-of-range / spike / noise faults to a physical value."""
@@ -165,6 +190,21 @@ class SensorNode(Node):
         d = SENSOR_DEFAULTS[self.sensor]
         if "invalid" in fs:
             return math.nan
+        f = fs.get("gain")
+        if f is not None:
+            v *= f.params["scale"]
+        f = fs.get("vibration")
+        if f is not None:
+            amp = f.params["amplitude"]
+            amp = TYPE_DEFAULTS["vibration"][self.sensor] if amp is None else amp
+            self._vib_t += dt
+            v += amp * math.sin(2.0 * math.pi * f.params["freq_hz"] * self._vib_t)
+        f = fs.get("chatter")
+        if f is not None:
+            self._samples += 1
+            if self._samples % 2:
+                amp = f.params["amplitude"]
+                v += TYPE_DEFAULTS["chatter"][self.sensor] if amp is None else amp
         f = fs.get("out_of_range")
         if f is not None and f.params["raw"] is None:
             return f.params["value"] if f.params["value"] is not None else d["value"]
@@ -386,7 +426,7 @@ class ValveNode(Node):
             self.rpdo_bad += 1
             return
         self.last_counter = counter
-        if self.latched:
+        if self.latched or "stuck_valve" in self.faults:
             return
         self.rpdo_ok += 1
         self.last_valid = now
@@ -406,7 +446,8 @@ class ValveNode(Node):
 
     def _trip(self, cause: str, code: int, silent_s: float) -> None:
         self.latched = cause
-        self.act.set_command(MODE_VENT, 0)
+        if "stuck_valve" not in self.faults:      # a stuck spool cannot vent either
+            self.act.set_command(MODE_VENT, 0)
         self.events.append(("watchdog", {"node": self.name, "action": "vent", "cause": cause,
                                          "silent_s": silent_s}))
         self.emcy(code, ERR_GENERIC | ERR_COMM, int(silent_s * 1e6))
@@ -417,6 +458,10 @@ class ValveNode(Node):
             self.act.slow_factor = f.params["factor"]
         elif f.type == "leak":
             self.act.leak = f.params["rate_per_s"]
+        elif f.type == "stuck_valve":   # the spool held at the fault's opening
+            mv = CLOSED_MV + f.params["opening"] * (CLOSED_MV - self.act.deadband)
+            mv += math.copysign(self.act.deadband, f.params["opening"]) if f.params["opening"] else 0
+            self.act.set_command(MODE_PROPORTIONAL, mv)
 
     def fault_ended(self, f: Fault) -> None:
         super().fault_ended(f)

@@ -103,3 +103,36 @@ def ensure_debian(*specs: str) -> None:
     if r.returncode == 3:
         pytest.skip(r.stderr.strip().splitlines()[-1])
     assert r.returncode == 0, r.stderr
+
+
+# --- SCHED_FIFO on a second CPU (the fault tests' stall of the RT loop) --------------
+def _fifo_two_cpus() -> str | None:
+    """None when a process may go SCHED_FIFO and two CPUs are usable, else why not."""
+    import os
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return f"only {len(cpus)} usable CPU: the RT loop and the test cannot be kept apart"
+    try:
+        subprocess.run(["chrt", "-f", "1", "true"], check=True, capture_output=True, timeout=10)
+    except FileNotFoundError:
+        pass   # no chrt: try it in-process below
+    except subprocess.CalledProcessError as exc:
+        return f"SCHED_FIFO not permitted here (chrt: {exc.stderr.decode().strip()})"
+    pid = os.fork()
+    if pid == 0:   # child: try and report by exit status
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            os._exit(0)
+        except OSError:
+            os._exit(1)
+    _, status = os.waitpid(pid, 0)
+    return None if os.waitstatus_to_exitcode(status) == 0 else "SCHED_FIFO not permitted here (EPERM)"
+
+
+def fifo_or_skip() -> list[int]:
+    """The usable CPUs (>= 2) when SCHED_FIFO is permitted; skip with the reason if not."""
+    import os
+    why = _fifo_two_cpus()
+    if why:
+        pytest.skip(why)
+    return sorted(os.sched_getaffinity(0))

@@ -273,3 +273,86 @@ def test_level_is_rate_limited_and_clamped():
     assert h.out.level == pytest.approx(0.2, abs=1e-9)   # 2 /s for 0.1 s
     h.run(1000)
     assert h.out.level == 0.8
+
+
+def _faults_raised(h, bit, after=0):
+    return [e for e in h.events if e["kind"] == lib.GS_EV_FAULT and e["fault"] == bit
+            and e["tick"] > after]
+
+
+def test_a_standing_wearer_is_stopped_not_stuck():
+    """Both encoders read a bit-identical constant (a real encoder on a still joint
+    does) and the oscillators' amplitude decays: STOPPED fires at its bound and fades;
+    no STUCK (a sensor fault) and no EST_AMPL (the estimator did not diverge)."""
+    h = Harness(stop_ticks=800)
+    h.assisting()
+    inject = h.k
+
+    def stand(h, i):
+        for j in range(2):
+            i.joints[j].angle_rad = 0.05
+            if h.k > inject + 200:                  # still for more than stuck_ticks
+                i.joints[j].amplitude_rad = 0.01
+    h.mutate = stand
+    h.run(800 + 600)
+    assert not _faults_raised(h, lib.GS_FAULT_STUCK)
+    assert not _faults_raised(h, lib.GS_FAULT_EST_AMPL)
+    ev = _faults_raised(h, lib.GS_FAULT_STOPPED)
+    assert ev and ev[0]["tick"] - (inject + 1) < 800 and ev[0]["reaction"] == lib.GS_REACT_FADE
+    assert h.out.state == lib.GS_SUP_TRANSPARENT
+
+
+def test_a_frozen_encoder_is_stuck_while_the_other_leg_walks_and_alone_with_one_joint():
+    for n_joints in (2, 1):
+        h = Harness(n_joints=n_joints)
+        h.assisting()
+        inject = h.k
+        h.mutate = fault_case("stuck")[0]
+        h.run(200)
+        ev = _faults_raised(h, lib.GS_FAULT_STUCK)
+        assert ev and ev[0]["tick"] - (inject + 1) < lib.gs_sup_bound_ticks(h.p, lib.GS_FAULT_STUCK)
+
+
+def test_invalid_or_missing_samples_are_not_also_stuck():
+    """A NaN run is INVALID and a silent encoder STALE; neither turns into STUCK later."""
+    for name, bit in (("nan", lib.GS_FAULT_INVALID), ("stale", lib.GS_FAULT_STALE)):
+        h = Harness()
+        h.assisting()
+        h.mutate = fault_case(name)[0]
+        h.run(3 * h.p.stuck_ticks)
+        assert _faults_raised(h, bit), name
+        assert not _faults_raised(h, lib.GS_FAULT_STUCK), name
+
+
+def test_rate_is_measured_over_the_time_since_the_previous_sample():
+    """Every other encoder answer missing: the change over two ticks is not a rate over
+    one (the walking ankle, 1.9 rad/s, would read 3.8 rad/s against a 2.5 rad/s bound)."""
+    h = Harness(rate_max_rad_s=2.5)
+    h.assisting()
+    h.mutate = lambda h, i: setattr(i.joints[0], "angle_fresh", h.k % 2)
+    h.run(2000)
+    assert not _faults_raised(h, lib.GS_FAULT_RATE)
+
+
+def test_skipped_ticks_are_missed_deadlines():
+    """A late wake-up that skipped overrun_ticks (5) ticks raises OVERRUN on the tick the
+    loop runs again; fewer skipped ticks do not; skips in consecutive ticks add up; a
+    punctual tick starts the count again."""
+    def late(skips):
+        def m(h, i):
+            if h.k - h.start < len(skips):
+                i.dt_s = TICK * (1 + skips[h.k - h.start])
+        return m
+    for skips, raised_at in (([5], 0), ([4], None), ([0, 4], None), ([2, 3], 1),
+                             ([3, 0, 3], None)):
+        h = Harness()
+        h.assisting()
+        h.start = h.k
+        h.mutate = late(skips)
+        h.run(len(skips) + 2)
+        ev = _faults_raised(h, lib.GS_FAULT_OVERRUN)
+        if raised_at is None:
+            assert not ev, skips
+        else:
+            assert ev and ev[0]["tick"] == h.start + 1 + raised_at, skips
+            assert ev[0]["reaction"] == lib.GS_REACT_FADE

@@ -36,6 +36,10 @@ RATE = 500
 FADE_S = 0.5
 RAMP_S = 0.5
 SLEW = 400.0            # assist.tau_slew_nm_s of the example config
+# missed deadlines in a row -> overrun fault: on this shared machine the SCHED_FIFO loop
+# is sometimes stalled for up to ~35 ms (17 ticks at 500 Hz) by other work; these tests
+# are not about that (test_faults.py injects a stall on purpose)
+OVERRUN_TICKS = 50
 # wall-clock slack: the emulator polls its control socket every 10 ms and, being Python
 # on a shared machine, its answers lag the SYNC by up to tens of ms
 SLACK_S = 0.060
@@ -52,7 +56,9 @@ FAULTS = [
     ("enc_l", "silence", "", "stale", "fade", 0.050),
     ("enc_r", "out_of_range", "", "range", "safe_stop", 2 / RATE),
     ("valve_r", "heartbeat_loss", "", "hb_lost", "safe_stop", 0.300 + 0.100),
-    ("wearer", "wearer_stop", "", "stuck|stopped", "fade", 2.5),
+    # standing still is STOPPED (not STUCK: a still joint's encoder reads a constant),
+    # stop_ms after the last motion; the wearer takes 0.8 s to come to a stand
+    ("wearer", "wearer_stop", "", "stopped", "fade", 2.5 + 0.8),
 ]
 
 
@@ -108,7 +114,8 @@ def session(tmp_path_factory):
     listener = threading.Thread(target=listen, daemon=True)
     listener.start()
     procs = Processes(out, "nominal", seed=2, rate_hz=RATE,
-                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S)},
+                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S),
+                                 "overrun_ticks": str(OVERRUN_TICKS)},
                       daemon_env={"NOTIFY_SOCKET": str(notify_dir / "notify.sock"),
                                   "WATCHDOG_USEC": "200000"})
     with procs:
