@@ -16,12 +16,8 @@ from __future__ import annotations
 import math
 import os
 import pathlib
-import shutil
 import signal
-import socket
 import subprocess
-import tempfile
-import threading
 import time
 
 import pytest
@@ -29,6 +25,10 @@ import pytest
 from gaitsync import logschema as ls
 from gaitsync.demo import Processes, gaitsync_cmd, write_config
 from gaitsync.mcaplog import ReadResult, read_messages
+
+from .rig import NotifyListener
+from .rig import status as _status
+from .rig import wait_assist as _wait_assist
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
@@ -62,28 +62,6 @@ FAULTS = [
 ]
 
 
-def _status(procs):
-    try:
-        return procs.ctl_request({"cmd": "status"})
-    except OSError:
-        return {}
-
-
-def _wait_assist(procs, timeout):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        st = _status(procs)
-        if st.get("state") == "assist":
-            return time.monotonic() - t0
-        if st.get("state") == "safe_stop":
-            procs.ctl_request({"cmd": "reset"})
-        elif st.get("ready") and not st.get("assist_requested") and \
-                st.get("state") in ("learning", "transparent"):
-            procs.ctl_request({"cmd": "assist", "arg": "on"})
-        time.sleep(0.05)
-    raise AssertionError(f"not assisting within {timeout} s: {_status(procs)}")
-
-
 def _another_daemon(procs, out, name, settle_s):
     """Start one more daemon on the session's bus, logging to out/name; let it run."""
     (out / name).mkdir()
@@ -98,25 +76,11 @@ def session(tmp_path_factory):
     out = pathlib.Path(keep) if keep else tmp_path_factory.mktemp("daemon")
     out.mkdir(parents=True, exist_ok=True)
     timeline = {"faults": []}
-    notify_dir = pathlib.Path(tempfile.mkdtemp(prefix="gsnotify-"))
-    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    notify.bind(str(notify_dir / "notify.sock"))
-    notify.settimeout(0.2)
-    timeline["notify"] = []
-    stop_listening = threading.Event()
-
-    def listen():   # systemd reads continuously; a full datagram queue would drop pings
-        while not stop_listening.is_set():
-            try:
-                timeline["notify"].append(notify.recv(4096).decode())
-            except (TimeoutError, OSError):
-                continue
-    listener = threading.Thread(target=listen, daemon=True)
-    listener.start()
+    notify = NotifyListener()
     procs = Processes(out, "nominal", seed=2, rate_hz=RATE,
                       overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S),
                                  "overrun_ticks": str(OVERRUN_TICKS)},
-                      daemon_env={"NOTIFY_SOCKET": str(notify_dir / "notify.sock"),
+                      daemon_env={"NOTIFY_SOCKET": str(notify.path),
                                   "WATCHDOG_USEC": "200000"})
     with procs:
         t_start = time.monotonic()
@@ -136,10 +100,8 @@ def session(tmp_path_factory):
         timeline["term_ns"] = time.monotonic_ns()
         timeline["term_rc"] = procs.stop_daemon(signal.SIGTERM)
         time.sleep(0.3)
-        stop_listening.set()
-        listener.join()
         notify.close()
-        shutil.rmtree(notify_dir, ignore_errors=True)
+        timeline["notify"] = notify.texts()
 
         # SIGKILL: a second daemon on the same bus, killed hard after 3 s
         kill = _another_daemon(procs, out, "kill", settle_s=3.0)
@@ -224,6 +186,9 @@ def test_fault_detected_and_reacted(session, k):
     delay = (ev["t_ns"] - t_inj) * 1e-9
     assert delay <= bound + SLACK_S, f"{node} {ftype}: detected after {delay:.3f} s > {bound} s"
     assert ev["reaction"] == reaction
+    if ftype == "wearer_stop":   # a still joint reading a constant is not a stuck sensor
+        assert not [e for e in session["log"]["events"] if e["kind"] == "fault" and
+                    "stuck" in e["fault"] and t_inj <= e["t_ns"] <= t_inj + 3_500_000_000]
     if expect in TICK_BOUNDS:
         first = _first_bad_tick(session["log"]["ticks"], expect, JOINT_OF[node], t_inj, ev["tick"])
         assert first is not None, f"{node} {ftype}: no bad sample before the detection"

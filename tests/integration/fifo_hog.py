@@ -1,0 +1,53 @@
+"""A bounded SCHED_FIFO busy loop pinned to one CPU: stalls whatever runs there at a
+lower real-time priority (the daemon's RT loop) for a known time.
+
+    python fifo_hog.py --cpu 1 --priority 90 --seconds 0.04
+
+Prints one JSON line {"t0_ns", "t1_ns", "cpu", "priority"} (CLOCK_MONOTONIC of the
+busy loop's start and end) and exits 0; exits 3 with one line on stderr when
+SCHED_FIFO or the pinning is not permitted. The kernel's RT throttling
+(sched_rt_runtime_us, 95 % by default) bounds it anyway; --seconds is capped at 1.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+
+def hog(cpu: int, priority: int, seconds: float) -> dict:
+    """Pin, go SCHED_FIFO, spin for ``seconds``; raises PermissionError/OSError if refused."""
+    os.sched_setaffinity(0, {cpu})
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    t0 = time.monotonic_ns()
+    end = t0 + int(seconds * 1e9)
+    while time.monotonic_ns() < end:
+        pass
+    t1 = time.monotonic_ns()
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return {"t0_ns": t0, "t1_ns": t1, "cpu": cpu, "priority": priority}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cpu", type=int, required=True)
+    ap.add_argument("--priority", type=int, default=90)
+    ap.add_argument("--seconds", type=float, required=True)
+    a = ap.parse_args(argv)
+    if not 0 < a.seconds <= 1.0:
+        print(f"fifo_hog: --seconds {a.seconds}: must be in (0, 1]", file=sys.stderr)
+        return 2
+    try:
+        rec = hog(a.cpu, a.priority, a.seconds)
+    except OSError as exc:
+        print(f"fifo_hog: SCHED_FIFO {a.priority} on CPU {a.cpu} refused: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 3
+    print(json.dumps(rec), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,70 @@
+"""What the integration tests share to drive the real processes (hub + emulator + daemon
+of ``gaitsync.demo.Processes``): the daemon's status, waiting for assistance, and a
+systemd NOTIFY_SOCKET listener (an AF_UNIX datagram socket, as systemd's)."""
+from __future__ import annotations
+
+import pathlib
+import shutil
+import socket
+import tempfile
+import threading
+import time
+
+__all__ = ["status", "wait_assist", "NotifyListener"]
+
+
+def status(procs) -> dict:
+    """``gaitsync ctl status`` as a dict ({} while the socket does not answer)."""
+    try:
+        return procs.ctl_request({"cmd": "status"})
+    except OSError:
+        return {}
+
+
+def wait_assist(procs, timeout: float) -> float:
+    """Reset a safe stop, ask for assistance once ready; seconds until ``assist``."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        st = status(procs)
+        if st.get("state") == "assist":
+            return time.monotonic() - t0
+        if st.get("state") == "safe_stop":
+            procs.ctl_request({"cmd": "reset"})
+        elif st.get("ready") and not st.get("assist_requested") and \
+                st.get("state") in ("learning", "transparent"):
+            procs.ctl_request({"cmd": "assist", "arg": "on"})
+        time.sleep(0.05)
+    raise AssertionError(f"not assisting within {timeout} s: {status(procs)}")
+
+
+class NotifyListener:
+    """A NOTIFY_SOCKET that reads continuously (a full datagram queue would drop pings);
+    ``messages`` holds (CLOCK_MONOTONIC ns of receipt, text)."""
+
+    def __init__(self) -> None:
+        self._dir = pathlib.Path(tempfile.mkdtemp(prefix="gsnotify-"))
+        self.path = self._dir / "notify.sock"
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._sock.bind(str(self.path))
+        self._sock.settimeout(0.2)
+        self.messages: list[tuple[int, str]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._listen, daemon=True)
+        self._thread.start()
+
+    def _listen(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self._sock.recv(4096)
+            except (TimeoutError, OSError):
+                continue
+            self.messages.append((time.monotonic_ns(), data.decode()))
+
+    def texts(self) -> list[str]:
+        return [m for _, m in self.messages]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._sock.close()
+        shutil.rmtree(self._dir, ignore_errors=True)

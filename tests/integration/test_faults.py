@@ -1,0 +1,305 @@
+"""The faults of issue 5 not covered by test_daemon.py, injected end to end through
+real processes (hub, emulator, daemon; one daemon run, 500 Hz) and checked in the
+daemon's own log (``gaitsync.tools.logread.open_log``):
+
+- ``rate``: the left encoder chatters (``chatter``: +10 deg on every other sample);
+- ``est_amplitude``: the right strap slips (``gain`` 0.2: the oscillator's amplitude
+  collapses below ``amp_min_deg`` while the joint still moves);
+- ``bus_error``: error-passive error frames on the bus (``bus_error``, as a CAN driver
+  sends them; the hub carries CAN_ERR_FLAG frames);
+- ``overrun``: a SCHED_FIFO busy loop (priority 90 > the loop's 80) pinned to the RT
+  loop's CPU for 100 ms: the loop misses 50 deadlines in a row;
+- ``force``: the right valve's spool sticks 5 % open (``stuck_valve``): the muscle fills
+  whatever the command (safe stop);
+- ``est_omega``: the left encoder loses the gait (``gain`` 0) and reads a slow 0.2 Hz
+  +-20 deg sway (``vibration``): the oscillator's omega is dragged below the band;
+- the systemd watchdog: the same hog for 400 ms; the daemon's main thread (kept on the
+  other CPU) keeps running but sends no WATCHDOG=1 while the tick counter stands still.
+
+For each: detected within its bound in ticks from the first bad sample (the bounds of
+csrc/gs_supervisor.h with this config), the reaction taken (fade: |dtau/dt| <= the slew
+limit and zero torque within fade_s; safe stop: valves vented in the same tick), the
+event in /supervisor/events.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from gaitsync.demo import Processes
+from gaitsync.tools.logread import joint_field, open_log
+
+from .rig import NotifyListener, status, wait_assist
+from .test_daemon import FADE_S, RAMP_S, RATE, SLEW
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
+
+HOG = pathlib.Path(__file__).with_name("fifo_hog.py")
+OVERRUN_TICKS = 30          # 60 ms at 500 Hz (the machine itself stalls the loop ~35 ms)
+HOG_OVERRUN_S = 0.100
+HOG_WATCHDOG_S = 0.400
+WATCHDOG_USEC = 200000      # the daemon pings every 100 ms while the loop ticks
+DEG = math.pi / 180
+# the example config's supervisor values (config/gaitsync.toml) at RATE
+RATE_MAX = 1500.0 * DEG
+RATE_TICKS = 3
+EST_TICKS = round(0.200 * RATE)
+AMP_MIN = 2.0 * DEG
+OMEGA_BAND = (2.0, 15.0)
+STOP_RANGE = 2.0 * DEG
+STUCK_TICKS = round(0.300 * RATE)
+FORCE_ERR = 150.0
+FORCE_TICKS = round(0.300 * RATE)
+GS_CAN_ERR_CONTROLLER = 2
+
+# name -> (live emulator commands or a hog duration, seconds to let it act, fault, reaction)
+STEPS = {
+    "rate": (["fault enc_l chatter duration_s=2"], 2.5, "rate", "fade"),
+    "est_amplitude": (["fault enc_r gain scale=0.2 duration_s=6"], 6.5, "est_amplitude", "fade"),
+    "bus_error": (["fault valve_l bus_error duration_s=0.5"], 1.5, "bus_error", "fade"),
+    "overrun": (HOG_OVERRUN_S, 1.5, "overrun", "fade"),
+    "force": (["fault valve_r stuck_valve opening=0.05 duration_s=2"], 2.5, "force", "safe_stop"),
+    # last: the oscillator may stay locked on a sub-harmonic of the gait afterwards
+    "est_omega": (["fault enc_l gain scale=0 duration_s=5",
+                   "fault enc_l vibration amplitude=20 freq_hz=0.2 duration_s=5"], 5.0,
+                  "est_omega", "fade"),
+}
+
+
+def _hog(cpu: int, seconds: float) -> dict:
+    r = subprocess.run([sys.executable, str(HOG), "--cpu", str(cpu), "--seconds", str(seconds)],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    from tests.envskip import fifo_or_skip
+    cpus = fifo_or_skip()
+    rt_cpu, main_cpu = cpus[-1], cpus[0]
+    keep = os.environ.get("GAITSYNC_TEST_OUT")
+    out = pathlib.Path(keep) / "faults" if keep else tmp_path_factory.mktemp("faults")
+    out.mkdir(parents=True, exist_ok=True)
+    notify = NotifyListener()
+    procs = Processes(out, "nominal", seed=3, rate_hz=RATE,
+                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S),
+                                 "overrun_ticks": str(OVERRUN_TICKS), "cpu": str(rt_cpu)},
+                      daemon_env={"NOTIFY_SOCKET": str(notify.path),
+                                  "WATCHDOG_USEC": str(WATCHDOG_USEC)})
+    timeline: dict = {"inject": {}, "rt_cpu": rt_cpu}
+    try:
+        with procs:
+            # the RT thread pinned itself to rt_cpu; keep the main thread off it so that
+            # it runs (and could ping) while the loop is stalled
+            os.sched_setaffinity(procs.procs["daemon"].pid, {main_cpu})
+            wait_assist(procs, 40.0)
+            timeline["sched_fifo"] = status(procs).get("sched_fifo")
+            for name, (action, act_s, _f, _r) in STEPS.items():
+                wait_assist(procs, 30.0)
+                time.sleep(0.5)
+                t_inj = time.monotonic_ns()
+                if isinstance(action, float):
+                    timeline["inject"][name] = (t_inj, _hog(rt_cpu, action))
+                else:
+                    for cmd in action:
+                        reply = procs.emulator_command(cmd)
+                        assert reply.startswith("ok"), reply
+                    timeline["inject"][name] = (t_inj, None)
+                time.sleep(act_s)
+                procs.emulator_command("clear all")
+            # the watchdog: stall the loop for longer than the ping interval
+            time.sleep(0.5)
+            timeline["ticks_before"] = status(procs).get("ticks")
+            timeline["stall"] = _hog(rt_cpu, HOG_WATCHDOG_S)
+            time.sleep(0.5)
+            timeline["ticks_after"] = status(procs).get("ticks")
+            timeline["rc"] = procs.stop_daemon()
+    finally:
+        notify.close()
+    return {"log": open_log(out / "run.mcap"), "tl": timeline, "notify": notify.messages}
+
+
+def _event(log, fault, after_ns):
+    for e in log.events:
+        if e["kind"] == "fault" and e["t_ns"] >= after_ns and fault in e["fault"].split(","):
+            return e
+    raise AssertionError(f"no {fault} fault logged after the injection")
+
+
+def _rows(log, first_tick, last_tick):
+    t = log.ticks
+    return t[(t["tick"] >= first_tick) & (t["tick"] <= last_tick)]
+
+
+def _index(log, tick):
+    return int(np.searchsorted(log.ticks["tick"], tick))
+
+
+def _check_reaction(log, ev, reaction):
+    t = log.ticks
+    i = _index(log, ev["tick"])
+    assert t["tick"][i] == ev["tick"]
+    if reaction == "safe_stop":
+        assert t["state"][i] == 6, "not in safe stop at the detection tick"
+        for j in range(log.n_joints):
+            assert t[joint_field(j, "valve_mode")][i] == 0
+            assert t[joint_field(j, "tau_cmd_nm")][i] == 0.0
+        return
+    end = i
+    while t["t_sched_ns"][end] < t["t_sched_ns"][i] + (FADE_S + 2.0 / RATE) * 1e9:
+        end += 1
+    w = slice(max(0, i - 10), end + 1)
+    for j in range(log.n_joints):
+        tau = t[joint_field(j, "tau_cmd_nm")][w]
+        rate = np.abs(np.diff(tau)) / t["dt_s"][w][1:]
+        assert rate.max() <= SLEW + 1e-6, f"joint {j}: |dtau/dt| {rate.max():.1f} > {SLEW}"
+        assert abs(tau[-1]) < 1e-9, f"joint {j}: {tau[-1]} Nm after fade_s"
+    assert t["state"][end] == 5, "not transparent after fade_s"
+
+
+def _fresh_angles(rows, j):
+    """(tick, angle) of the valid encoder samples of joint j in rows."""
+    a = rows[joint_field(j, "meas_angle_rad")]
+    ok = ~np.isnan(a)
+    return rows["tick"][ok], a[ok], rows["t_sched_ns"][ok]
+
+
+def test_sched_fifo_was_granted(run):
+    assert run["tl"]["sched_fifo"] is True
+
+
+def test_rate_of_change(run):
+    """Detected at the rate_ticks-th implausible sample (|change| / time since the
+    previous sample > rate_max_deg_s) in a row: missing samples do not count."""
+    log, (t_inj, _) = run["log"], run["tl"]["inject"]["rate"]
+    ev = _event(log, "rate", t_inj)
+    assert ev["joint"] == 0 and ev["reaction"] == "fade"
+    rows = log.ticks[(log.ticks["t_wake_ns"] >= t_inj - 50_000_000) &
+                     (log.ticks["tick"] <= ev["tick"])]
+    ticks, a, t_ns = _fresh_angles(rows, 0)
+    rates = np.abs(np.diff(a)) / (np.diff(t_ns) * 1e-9)
+    bad = rates > RATE_MAX
+    assert bad[-RATE_TICKS:].all(), "the detection did not follow rate_ticks bad samples"
+    assert ticks[-1] == ev["tick"]
+    _check_reaction(log, ev, "fade")
+
+
+def _still_runs(log, j):
+    """The supervisor's still_run per tick (ticks since joint j moved by stop_range)."""
+    t = log.ticks
+    a = t[joint_field(j, "meas_angle_rad")]
+    out = np.zeros(len(t), dtype=np.int64)
+    anchor, still = None, 0
+    for k, v in enumerate(a):
+        if not math.isnan(v) and (anchor is None or abs(v - anchor) > STOP_RANGE):
+            anchor, still = v, 0
+        still += 1
+        out[k] = still
+    return out
+
+
+def _check_estimator_fault(run, step, joint, bad_of):
+    """Detected est_ms (est_ticks) after the estimator output went out of its band
+    (``bad_of(ticks)``), not counting ticks where the joint had been still (held)."""
+    log, (t_inj, _) = run["log"], run["tl"]["inject"][step]
+    ev = _event(log, step, t_inj)
+    assert ev["joint"] == joint and ev["reaction"] == "fade"
+    t = log.ticks
+    i_ev = _index(log, ev["tick"])
+    bad = bad_of(t)
+    i = i_ev
+    while i > 0 and bad[i - 1]:
+        i -= 1
+    assert t["t_wake_ns"][i] >= t_inj, "already out of band before the injection"
+    moving = _still_runs(log, joint)[i:i_ev + 1] < STUCK_TICKS
+    assert moving.sum() <= EST_TICKS, f"{moving.sum()} moving ticks below amp_min"
+    assert ev["tick"] - t["tick"][i] <= EST_TICKS + (~moving).sum() + 1
+    _check_reaction(log, ev, "fade")
+
+
+def test_estimator_amplitude_collapse(run):
+    _check_estimator_fault(run, "est_amplitude", 1,
+                           lambda t: np.abs(t[joint_field(1, "amplitude_rad")]) < AMP_MIN)
+
+
+def test_estimator_omega_out_of_band(run):
+    def bad(t):
+        w = t[joint_field(0, "omega_rad_s")]
+        return (w < OMEGA_BAND[0]) | (w > OMEGA_BAND[1])
+    _check_estimator_fault(run, "est_omega", 0, bad)
+
+
+def test_bus_error_frames(run):
+    """The error frame is seen (bus_err_flags) and the fault raised in the same tick."""
+    log, (t_inj, _) = run["log"], run["tl"]["inject"]["bus_error"]
+    ev = _event(log, "bus_error", t_inj)
+    t = log.ticks
+    seen = t[(t["t_wake_ns"] >= t_inj) & ((t["bus_err_flags"] & GS_CAN_ERR_CONTROLLER) != 0)]
+    assert len(seen) and seen["tick"][0] == ev["tick"]
+    assert (ev["t_ns"] - t_inj) * 1e-9 < 0.1
+    _check_reaction(log, ev, "fade")
+
+
+def test_deadline_overruns_from_a_fifo_hog(run):
+    """A 100 ms stall: the first tick the loop runs afterwards has skipped ~50 ticks
+    (>= overrun_ticks missed deadlines) and raises overrun, fading out."""
+    log, (t_inj, hog) = run["log"], run["tl"]["inject"]["overrun"]
+    ev = _event(log, "overrun", hog["t0_ns"])
+    t = log.ticks
+    i = _index(log, ev["tick"])
+    assert t["skipped_now"][i] >= OVERRUN_TICKS or t["overrun_run"][i - 1] >= OVERRUN_TICKS
+    stalled_s = (hog["t1_ns"] - hog["t0_ns"]) * 1e-9
+    # the late tick woke when the hog ended: it skipped about the stall's length
+    assert t["t_wake_ns"][i] >= hog["t1_ns"] - 2_000_000
+    assert t["skipped_now"][i] * (1.0 / RATE) >= stalled_s - 0.01
+    assert (ev["t_ns"] - hog["t1_ns"]) * 1e-9 < 0.01   # on the first tick after the stall
+    _check_reaction(log, ev, "fade")
+
+
+def test_force_not_following_command(run):
+    """Detected force_ms after |force - previous tick's command| first exceeded
+    force_err_n (counting fresh load-cell samples), then a safe stop."""
+    log, (t_inj, _) = run["log"], run["tl"]["inject"]["force"]
+    ev = _event(log, "force", t_inj)
+    assert ev["joint"] == 1 and ev["reaction"] == "safe_stop"
+    t = log.ticks
+    i_ev = _index(log, ev["tick"])
+    f = t[joint_field(1, "force_n")]
+    cmd_prev = np.concatenate([[np.nan], t[joint_field(1, "force_cmd_n")][:-1]])
+    i = i_ev
+    while i > 0 and (np.isnan(f[i - 1]) or abs(f[i - 1] - cmd_prev[i - 1]) > FORCE_ERR):
+        i -= 1
+    assert t["t_wake_ns"][i] >= t_inj
+    fresh = ~np.isnan(f[i:i_ev + 1])
+    assert fresh.sum() <= FORCE_TICKS, f"{fresh.sum()} bad force samples before detection"
+    _check_reaction(log, ev, "safe_stop")
+
+
+def test_watchdog_pings_stop_while_the_loop_is_stalled(run):
+    """WATCHDOG=1 only while the tick counter advances: none during a 400 ms stall of the
+    RT loop (the main thread, on the other CPU, kept running), pings again after."""
+    tl, msgs = run["tl"], run["notify"]
+    t0, t1 = tl["stall"]["t0_ns"], tl["stall"]["t1_ns"]
+    assert (t1 - t0) * 1e-9 >= HOG_WATCHDOG_S - 0.01
+    pings = [t for t, m in msgs if m == "WATCHDOG=1"]
+    interval = WATCHDOG_USEC / 2 * 1e3
+    before = [p for p in pings if p < t0]
+    during = [p for p in pings if t0 + 2_000_000 + interval < p < t1]
+    after = [p for p in pings if p > t1]
+    assert before and after, "pings before and after the stall"
+    assert not during, f"{len(during)} pings while the loop was stalled"
+    assert after[0] - t1 <= 2 * interval + 50_000_000, "pings did not resume"
+    # the loop stood still during the stall and ran on afterwards
+    assert tl["ticks_after"] > tl["ticks_before"]
+    ev = _event(run["log"], "overrun", t0)
+    assert (ev["t_ns"] - t1) * 1e-9 < 0.01
+    assert tl["rc"] == 0
