@@ -239,3 +239,57 @@ def test_read_truth(tmp_path):
     assert tr.fault_windows() == [("wearer", "wearer_stop", 4.0, 7.0)]
     assert tr.metadata["emulator"]["scenario"] == "wearer_stops.toml"
     assert tr.warning is None
+
+
+def test_chatter(tmp_path):
+    r = Run("enc_chatter", tmp_path, 6.0)
+    err = [value(m) - s["ankle"][0] for _, m, s in r.frames_of(0x191)]
+    assert len(err) > 1900
+    # +10 deg on every other sample exactly (the encoder's 0.022 deg quantisation aside)
+    assert all(abs(e - (10.0 if k % 2 == 0 else 0.0)) < 0.03 for k, e in enumerate(err))
+    assert max(abs(value(m) - s["ankle"][0]) for _, m, s in r.frames_of(0x191, inside=False)) \
+        < 0.03
+    r.check_truth_log()
+
+
+def test_gain_and_vibration_sway(tmp_path):
+    """enc_sway: the gait is gone (gain 0) and a 0.2 Hz +-20 deg sway is all it reads."""
+    r = Run("enc_sway", tmp_path, 8.5)
+    f = r.fault
+    got = [(t, value(m)) for t, m, _ in r.frames_of(0x192)]
+    assert len(got) > 4900
+    for t, v in got:
+        assert v == pytest.approx(20.0 * math.sin(2 * math.pi * 0.2 * (t - f.start_s)), abs=0.15)
+    assert max(abs(value(m) - s["ankle"][1]) for _, m, s in r.frames_of(0x192, inside=False)) \
+        < 0.03
+
+
+def test_gain(tmp_path):
+    r = Run("enc_gain", tmp_path, 5.0)
+    for _, m, s in r.frames_of(0x191):
+        assert value(m) == pytest.approx(0.2 * s["ankle"][0], abs=0.03)
+    r.check_truth_log()
+
+
+def test_stuck_valve_fills_whatever_the_command(tmp_path):
+    """valve_stuck (valve_r 5 % open from 3 to 6 s): the right muscle fills although the
+    controller commands venting; the left one follows the command."""
+    r = Run("valve_stuck", tmp_path, 5.0, valve_fn=lambda t: 0)
+    s = [s for t, _, s in r.ticks if abs(t - 4.9) < 0.0005][0]
+    assert s["p"][0] == 0.0 and s["p"][1] > 200.0
+    before = [s for t, _, s in r.ticks if abs(t - 2.9) < 0.0005][0]
+    assert before["p"][1] == 0.0
+    r.check_truth_log()
+
+
+def test_bus_error_frames(tmp_path):
+    """bus_error (valve_l, 3 to 5 s, every 500 ticks): error frames as a SocketCAN driver
+    sends them on error passive: CAN_ERR_FLAG | CAN_ERR_CRTL | CAN_ERR_CNT, data[1] RX|TX
+    passive, data[6..7] the error counters; 4 of them (3.0, 3.5, 4.0, 4.5 s)."""
+    r = Run("bus_error", tmp_path, 6.0)
+    errs = [(t, m) for t, frames, _ in r.ticks for m in frames if m.is_error_frame]
+    assert [round(t, 3) for t, _ in errs] == [3.0, 3.5, 4.0, 4.5]
+    for _, m in errs:
+        assert m.arbitration_id == 0x204 and not m.is_extended_id
+        assert bytes(m.data) == bytes((0, 0x30, 0, 0, 0, 0, 128, 128))
+    r.check_truth_log()
