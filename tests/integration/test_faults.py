@@ -119,7 +119,17 @@ def run(tmp_path_factory):
             # the watchdog: stall the loop for longer than the ping interval
             time.sleep(0.5)
             timeline["ticks_before"] = status(procs).get("ticks")
-            timeline["stall"] = _hog(rt_cpu, HOG_WATCHDOG_S)
+            hog = subprocess.Popen([sys.executable, str(HOG), "--cpu", str(rt_cpu),
+                                    "--seconds", str(HOG_WATCHDOG_S)],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            replies = []   # the main thread answers while the loop stands still
+            while hog.poll() is None:
+                replies.append((time.monotonic_ns(), status(procs).get("ticks")))
+                time.sleep(0.02)
+            hog_out, hog_err = hog.communicate()
+            assert hog.returncode == 0, hog_err
+            timeline["stall"] = json.loads(hog_out)
+            timeline["replies"] = replies
             time.sleep(0.5)
             timeline["ticks_after"] = status(procs).get("ticks")
             timeline["rc"] = procs.stop_daemon()
@@ -298,8 +308,11 @@ def test_watchdog_pings_stop_while_the_loop_is_stalled(run):
     assert before and after, "pings before and after the stall"
     assert not during, f"{len(during)} pings while the loop was stalled"
     assert after[0] - t1 <= 2 * interval + 50_000_000, "pings did not resume"
-    # the loop stood still during the stall and ran on afterwards
-    assert tl["ticks_after"] > tl["ticks_before"]
+    # the main thread answered the control socket during the stall, with a tick
+    # counter standing still; the loop ran on afterwards
+    inside = [ticks for t, ticks in tl["replies"] if t0 + 20_000_000 < t < t1 - 20_000_000]
+    assert len(inside) >= 5 and len(set(inside)) == 1, inside
+    assert tl["ticks_after"] > inside[0]
     ev = _event(run["log"], "overrun", t0)
     assert (ev["t_ns"] - t1) * 1e-9 < 0.01
     assert tl["rc"] == 0
