@@ -53,6 +53,15 @@ bus_error       any          error frames on the bus, as a CAN driver sends them
 wearer_stop     wearer       the wearer stops walking (speed 0)
 =============== ============ ==================================================
 
+What the daemon's supervisor makes of them (bounds in ticks: csrc/gs_supervisor.h;
+each checked end to end in tests/integration/): silence -> stale then hb_lost;
+heartbeat_loss -> hb_lost; stuck -> stuck; invalid -> invalid; out_of_range -> range;
+chatter -> rate (a lone spike is not: rate needs rate_ticks in a row); gain 0.2 ->
+est_amplitude; gain 0 + vibration 0.2 Hz 20 deg (enc_sway) -> est_omega; stuck_valve
+open -> force; bus_error -> bus_error; wearer_stop -> stopped (not stuck). Deadline
+overruns and a stalled loop are host faults, not the orthosis': a pinned SCHED_FIFO
+busy loop (tests/integration/fifo_hog.py) injects them.
+
 Scenario file (``config/scenarios/NAME.toml``; ``--scenario NAME`` or a path)::
 
     description = "left encoder freezes for 2 s"

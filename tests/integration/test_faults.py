@@ -135,6 +135,8 @@ def run(tmp_path_factory):
             timeline["rc"] = procs.stop_daemon()
     finally:
         notify.close()
+    (out / "timeline.json").write_text(json.dumps({"timeline": timeline,
+                                                   "notify": notify.messages}))
     return {"log": open_log(out / "run.mcap"), "tl": timeline, "notify": notify.messages}
 
 
