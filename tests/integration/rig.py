@@ -10,7 +10,15 @@ import tempfile
 import threading
 import time
 
-__all__ = ["status", "wait_assist", "NotifyListener"]
+__all__ = ["status", "wait_assist", "NotifyListener", "RATE", "FADE_S", "RAMP_S", "SLEW"]
+
+# The runs' config: the example config with these overrides. 500 Hz: the Python
+# emulator cannot answer every 1 ms reliably on this shared machine (the C loop itself
+# runs 1 kHz in the benches).
+RATE = 500
+FADE_S = 0.5
+RAMP_S = 0.5
+SLEW = 400.0            # assist.tau_slew_nm_s of the example config
 
 
 def status(procs) -> dict:

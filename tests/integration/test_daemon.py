@@ -26,16 +26,12 @@ from gaitsync import logschema as ls
 from gaitsync.demo import Processes, gaitsync_cmd, write_config
 from gaitsync.mcaplog import ReadResult, read_messages
 
-from .rig import NotifyListener
+from .rig import FADE_S, RAMP_S, RATE, SLEW, NotifyListener
 from .rig import status as _status
 from .rig import wait_assist as _wait_assist
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
-RATE = 500
-FADE_S = 0.5
-RAMP_S = 0.5
-SLEW = 400.0            # assist.tau_slew_nm_s of the example config
 # missed deadlines in a row -> overrun fault: on this shared machine the SCHED_FIFO loop
 # is sometimes stalled for up to ~35 ms (17 ticks at 500 Hz) by other work; these tests
 # are not about that (test_faults.py injects a stall on purpose)

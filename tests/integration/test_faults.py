@@ -8,7 +8,7 @@ daemon's own log (``gaitsync.tools.logread.open_log``):
 - ``bus_error``: error-passive error frames on the bus (``bus_error``, as a CAN driver
   sends them; the hub carries CAN_ERR_FLAG frames);
 - ``overrun``: a SCHED_FIFO busy loop (priority 90 > the loop's 80) pinned to the RT
-  loop's CPU for 100 ms: the loop misses 50 deadlines in a row;
+  loop's CPU for 150 ms: the loop misses 75 deadlines in a row;
 - ``force``: the right valve's spool sticks 5 % open (``stuck_valve``): the muscle fills
   whatever the command (safe stop);
 - ``est_omega``: the left encoder loses the gait (``gain`` 0) and reads a slow 0.2 Hz
@@ -37,14 +37,13 @@ import pytest
 from gaitsync.demo import Processes
 from gaitsync.tools.logread import joint_field, open_log
 
-from .rig import NotifyListener, status, wait_assist
-from .test_daemon import FADE_S, RAMP_S, RATE, SLEW
+from .rig import FADE_S, RAMP_S, RATE, SLEW, NotifyListener, status, wait_assist
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
 HOG = pathlib.Path(__file__).with_name("fifo_hog.py")
-OVERRUN_TICKS = 30          # 60 ms at 500 Hz (the machine itself stalls the loop ~35 ms)
-HOG_OVERRUN_S = 0.100
+OVERRUN_TICKS = 40          # 80 ms at 500 Hz (the machine itself stalls the loop ~35 ms)
+HOG_OVERRUN_S = 0.150
 HOG_WATCHDOG_S = 0.400
 WATCHDOG_USEC = 200000      # the daemon pings every 100 ms while the loop ticks
 DEG = math.pi / 180
@@ -159,7 +158,7 @@ def _index(log, tick):
 def _check_reaction(log, ev, reaction):
     t = log.ticks
     i = _index(log, ev["tick"])
-    assert t["tick"][i] == ev["tick"]
+    assert t["tick"][i] == ev["tick"], "the detection tick is not in the log"
     if reaction == "safe_stop":
         assert t["state"][i] == 6, "not in safe stop at the detection tick"
         for j in range(log.n_joints):
@@ -224,7 +223,7 @@ def _check_estimator_fault(run, step, joint, bad_of):
     (``bad_of(ticks)``), not counting ticks where the joint had been still (held)."""
     log, (t_inj, _) = run["log"], run["tl"]["inject"][step]
     ev = _event(log, step, t_inj)
-    assert ev["joint"] == joint and ev["reaction"] == "fade"
+    assert (ev["joint"], ev["reaction"]) == (joint, "fade")
     t = log.ticks
     i_ev = _index(log, ev["tick"])
     bad = bad_of(t)
@@ -233,8 +232,10 @@ def _check_estimator_fault(run, step, joint, bad_of):
         i -= 1
     assert t["t_wake_ns"][i] >= t_inj, "already out of band before the injection"
     moving = _still_runs(log, joint)[i:i_ev + 1] < STUCK_TICKS
-    assert moving.sum() <= EST_TICKS, f"{moving.sum()} moving ticks below amp_min"
-    assert ev["tick"] - t["tick"][i] <= EST_TICKS + (~moving).sum() + 1
+    assert moving.sum() <= EST_TICKS, f"{moving.sum()} moving ticks out of band"
+    # executed ticks (the supervisor counts those; a skipped tick is not a sample)
+    assert i_ev - i <= EST_TICKS + (~moving).sum(), \
+        f"{i_ev - i} ticks out of band, {(~moving).sum()} of them still"
     _check_reaction(log, ev, "fade")
 
 
@@ -262,7 +263,7 @@ def test_bus_error_frames(run):
 
 
 def test_deadline_overruns_from_a_fifo_hog(run):
-    """A 100 ms stall: the first tick the loop runs afterwards has skipped ~50 ticks
+    """A 150 ms stall: the first tick the loop runs afterwards has skipped ~75 ticks
     (>= overrun_ticks missed deadlines) and raises overrun, fading out."""
     log, (t_inj, hog) = run["log"], run["tl"]["inject"]["overrun"]
     ev = _event(log, "overrun", hog["t0_ns"])
