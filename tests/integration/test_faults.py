@@ -13,7 +13,7 @@ daemon's own log (``gaitsync.tools.logread.open_log``):
   whatever the command (safe stop);
 - ``est_omega``: the left encoder loses the gait (``gain`` 0) and reads a slow 0.2 Hz
   +-20 deg sway (``vibration``): the oscillator's omega is dragged below the band;
-- the systemd watchdog: the same hog for 400 ms; the daemon's main thread (kept on the
+- the systemd watchdog: the same hog for 600 ms; the daemon's main thread (kept on the
   other CPU) keeps running but sends no WATCHDOG=1 while the tick counter stands still.
 
 For each: detected within its bound in ticks from the first bad sample (the bounds of
@@ -44,7 +44,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 HOG = pathlib.Path(__file__).with_name("fifo_hog.py")
 OVERRUN_TICKS = 40          # 80 ms at 500 Hz (the machine itself stalls the loop ~35 ms)
 HOG_OVERRUN_S = 0.150
-HOG_WATCHDOG_S = 0.400
+HOG_WATCHDOG_S = 0.600
 WATCHDOG_USEC = 200000      # the daemon pings every 100 ms while the loop ticks
 DEG = math.pi / 180
 # the example config's supervisor values (config/gaitsync.toml) at RATE
@@ -118,6 +118,8 @@ def run(tmp_path_factory):
             # the watchdog: stall the loop for longer than the ping interval
             time.sleep(0.5)
             timeline["ticks_before"] = status(procs).get("ticks")
+            mine = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, {main_cpu})      # this poller must not wait for the hog
             hog = subprocess.Popen([sys.executable, str(HOG), "--cpu", str(rt_cpu),
                                     "--seconds", str(HOG_WATCHDOG_S)],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -125,6 +127,7 @@ def run(tmp_path_factory):
             while hog.poll() is None:
                 replies.append((time.monotonic_ns(), status(procs).get("ticks")))
                 time.sleep(0.02)
+            os.sched_setaffinity(0, mine)
             hog_out, hog_err = hog.communicate()
             assert hog.returncode == 0, hog_err
             timeline["stall"] = json.loads(hog_out)
@@ -298,18 +301,21 @@ def test_force_not_following_command(run):
 
 
 def test_watchdog_pings_stop_while_the_loop_is_stalled(run):
-    """WATCHDOG=1 only while the tick counter advances: none during a 400 ms stall of the
-    RT loop (the main thread, on the other CPU, kept running), pings again after."""
+    """WATCHDOG=1 only while the tick counter advances: during a 600 ms stall of the RT
+    loop (the main thread, on the other CPU, kept running) at most the one ping that
+    carries the ticks made just before it, then none until the loop runs again."""
     tl, msgs = run["tl"], run["notify"]
     t0, t1 = tl["stall"]["t0_ns"], tl["stall"]["t1_ns"]
     assert (t1 - t0) * 1e-9 >= HOG_WATCHDOG_S - 0.01
     pings = [t for t, m in msgs if m == "WATCHDOG=1"]
     interval = WATCHDOG_USEC / 2 * 1e3
     before = [p for p in pings if p < t0]
-    during = [p for p in pings if t0 + 2_000_000 + interval < p < t1]
+    during = [p for p in pings if t0 < p < t1]
     after = [p for p in pings if p > t1]
     assert before and after, "pings before and after the stall"
-    assert not during, f"{len(during)} pings while the loop was stalled"
+    assert len(during) <= 1, f"{len(during)} pings while the loop was stalled"
+    last = during[-1] if during else before[-1]
+    assert after[0] - last >= (t1 - t0) - interval - 50_000_000, "no gap in the pings"
     assert after[0] - t1 <= 2 * interval + 50_000_000, "pings did not resume"
     # the main thread answered the control socket during the stall, with a tick
     # counter standing still; the loop ran on afterwards
