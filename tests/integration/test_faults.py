@@ -73,6 +73,22 @@ STEPS = {
 }
 
 
+# the sway drags omega out of band in most runs; in some the oscillator slips first and
+# its amplitude collapses (est_amplitude, a fade as well): then the step is repeated
+ATTEMPTS = {"est_omega": 3}
+
+
+def _watch(procs, seconds: float) -> set[str]:
+    """The faults the daemon reports active (ctl status, every 20 ms) for seconds."""
+    seen: set[str] = set()
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        faults = status(procs).get("faults", "-")
+        seen |= {f for f in faults.split(",") if f != "-"}
+        time.sleep(0.02)
+    return seen
+
+
 def _hog(cpu: int, seconds: float) -> dict:
     r = subprocess.run([sys.executable, str(HOG), "--cpu", str(cpu), "--seconds", str(seconds)],
                        capture_output=True, text=True, timeout=30)
@@ -102,19 +118,24 @@ def run(tmp_path_factory):
             os.sched_setaffinity(procs.procs["daemon"].pid, {main_cpu})
             wait_assist(procs, 40.0)
             timeline["sched_fifo"] = status(procs).get("sched_fifo")
-            for name, (action, act_s, _f, _r) in STEPS.items():
-                wait_assist(procs, 30.0)
-                time.sleep(0.5)
-                t_inj = time.monotonic_ns()
-                if isinstance(action, float):
-                    timeline["inject"][name] = (t_inj, _hog(rt_cpu, action))
-                else:
+            for name, (action, act_s, fault, _r) in STEPS.items():
+                for attempt in range(ATTEMPTS.get(name, 1)):
+                    wait_assist(procs, 30.0)
+                    time.sleep(0.5)
+                    t_inj = time.monotonic_ns()
+                    if isinstance(action, float):
+                        timeline["inject"][name] = (t_inj, _hog(rt_cpu, action))
+                        time.sleep(act_s)
+                        break
                     for cmd in action:
                         reply = procs.emulator_command(cmd)
                         assert reply.startswith("ok"), reply
                     timeline["inject"][name] = (t_inj, None)
-                time.sleep(act_s)
-                procs.emulator_command("clear all")
+                    seen = _watch(procs, act_s)
+                    procs.emulator_command("clear all")
+                    timeline.setdefault("attempts", {})[name] = (attempt + 1, sorted(seen))
+                    if fault in seen or attempt + 1 == ATTEMPTS.get(name, 1):
+                        break
             # the watchdog: stall the loop for longer than the ping interval
             time.sleep(0.5)
             timeline["ticks_before"] = status(procs).get("ticks")
