@@ -16,12 +16,8 @@ from __future__ import annotations
 import math
 import os
 import pathlib
-import shutil
 import signal
-import socket
 import subprocess
-import tempfile
-import threading
 import time
 
 import pytest
@@ -30,12 +26,16 @@ from gaitsync import logschema as ls
 from gaitsync.demo import Processes, gaitsync_cmd, write_config
 from gaitsync.tools.logread import open_log
 
+from .rig import FADE_S, RAMP_S, RATE, SLEW, NotifyListener
+from .rig import status as _status
+from .rig import wait_assist as _wait_assist
+
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
-RATE = 500
-FADE_S = 0.5
-RAMP_S = 0.5
-SLEW = 400.0            # assist.tau_slew_nm_s of the example config
+# missed deadlines in a row -> overrun fault: on this shared machine the SCHED_FIFO loop
+# is sometimes stalled for up to ~35 ms (17 ticks at 500 Hz) by other work; these tests
+# are not about that (test_faults.py injects a stall on purpose)
+OVERRUN_TICKS = 50
 # wall-clock slack: the emulator polls its control socket every 10 ms and, being Python
 # on a shared machine, its answers lag the SYNC by up to tens of ms
 SLACK_S = 0.060
@@ -52,30 +52,10 @@ FAULTS = [
     ("enc_l", "silence", "", "stale", "fade", 0.050),
     ("enc_r", "out_of_range", "", "range", "safe_stop", 2 / RATE),
     ("valve_r", "heartbeat_loss", "", "hb_lost", "safe_stop", 0.300 + 0.100),
-    ("wearer", "wearer_stop", "", "stuck|stopped", "fade", 2.5),
+    # standing still is STOPPED (not STUCK: a still joint's encoder reads a constant),
+    # stop_ms after the last motion; the wearer takes 0.8 s to come to a stand
+    ("wearer", "wearer_stop", "", "stopped", "fade", 2.5 + 0.8),
 ]
-
-
-def _status(procs):
-    try:
-        return procs.ctl_request({"cmd": "status"})
-    except OSError:
-        return {}
-
-
-def _wait_assist(procs, timeout):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        st = _status(procs)
-        if st.get("state") == "assist":
-            return time.monotonic() - t0
-        if st.get("state") == "safe_stop":
-            procs.ctl_request({"cmd": "reset"})
-        elif st.get("ready") and not st.get("assist_requested") and \
-                st.get("state") in ("learning", "transparent"):
-            procs.ctl_request({"cmd": "assist", "arg": "on"})
-        time.sleep(0.05)
-    raise AssertionError(f"not assisting within {timeout} s: {_status(procs)}")
 
 
 def _another_daemon(procs, out, name, settle_s):
@@ -92,24 +72,11 @@ def session(tmp_path_factory):
     out = pathlib.Path(keep) if keep else tmp_path_factory.mktemp("daemon")
     out.mkdir(parents=True, exist_ok=True)
     timeline = {"faults": []}
-    notify_dir = pathlib.Path(tempfile.mkdtemp(prefix="gsnotify-"))
-    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    notify.bind(str(notify_dir / "notify.sock"))
-    notify.settimeout(0.2)
-    timeline["notify"] = []
-    stop_listening = threading.Event()
-
-    def listen():   # systemd reads continuously; a full datagram queue would drop pings
-        while not stop_listening.is_set():
-            try:
-                timeline["notify"].append(notify.recv(4096).decode())
-            except (TimeoutError, OSError):
-                continue
-    listener = threading.Thread(target=listen, daemon=True)
-    listener.start()
+    notify = NotifyListener()
     procs = Processes(out, "nominal", seed=2, rate_hz=RATE,
-                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S)},
-                      daemon_env={"NOTIFY_SOCKET": str(notify_dir / "notify.sock"),
+                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S),
+                                 "overrun_ticks": str(OVERRUN_TICKS)},
+                      daemon_env={"NOTIFY_SOCKET": str(notify.path),
                                   "WATCHDOG_USEC": "200000"})
     with procs:
         t_start = time.monotonic()
@@ -129,10 +96,8 @@ def session(tmp_path_factory):
         timeline["term_ns"] = time.monotonic_ns()
         timeline["term_rc"] = procs.stop_daemon(signal.SIGTERM)
         time.sleep(0.3)
-        stop_listening.set()
-        listener.join()
         notify.close()
-        shutil.rmtree(notify_dir, ignore_errors=True)
+        timeline["notify"] = notify.texts()
 
         # SIGKILL: a second daemon on the same bus, killed hard after 3 s
         kill = _another_daemon(procs, out, "kill", settle_s=3.0)
@@ -236,6 +201,9 @@ def test_fault_detected_and_reacted(session, k):
     delay = (ev["t_ns"] - t_inj) * 1e-9
     assert delay <= bound + SLACK_S, f"{node} {ftype}: detected after {delay:.3f} s > {bound} s"
     assert ev["reaction"] == reaction
+    if ftype == "wearer_stop":   # a still joint reading a constant is not a stuck sensor
+        assert not [e for e in session["log"]["events"] if e["kind"] == "fault" and
+                    "stuck" in e["fault"] and t_inj <= e["t_ns"] <= t_inj + 3_500_000_000]
     if expect in TICK_BOUNDS:
         first = _first_bad_tick(session["log"]["ticks"], expect, JOINT_OF[node], t_inj, ev["tick"])
         assert first is not None, f"{node} {ftype}: no bad sample before the detection"
