@@ -34,6 +34,8 @@ struct gs_loop {
     double grf[2];                        /* last insole force per side, N (NaN: none yet) */
     int32_t contact[2];                   /* last insole contact per side (-1: unknown) */
     uint32_t hb_op_mask;                  /* nodes last reporting OPERATIONAL */
+    uint32_t emcy_mask;                   /* nodes that sent a non-zero EMCY this tick */
+    uint32_t emcy_code;                   /* the last such EMCY's error code */
     uint64_t index;                       /* index of the next tick */
     uint64_t executed_n;                  /* ticks executed */
     uint64_t overruns_n;                  /* overruns */
@@ -198,6 +200,12 @@ static void drain(gs_loop_t *L, int32_t *angle_fresh, int32_t *force_fresh, int3
             }
             *insole_fresh = 1;
             break;
+        case GS_MSG_EMCY:
+            if (pd.emcy_code != 0) {      /* 0x0000 is "error reset", not an error */
+                L->emcy_mask |= node_bit(pd.node);
+                L->emcy_code = pd.emcy_code;
+            }
+            break;
         case GS_MSG_HB: {
             uint32_t bit = node_bit(pd.node);
             *hb_rx |= bit;
@@ -243,6 +251,7 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     int32_t insole_fresh = 0;
     uint32_t hb_rx = 0, bus_err = 0;
 
+    L->emcy_mask = L->emcy_code = 0;
     L->index += skipped_now;
     memset(rec, 0, sizeof *rec);
     rec->tick = L->index;
@@ -284,6 +293,8 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     in->dt_s = dt;
     in->hb_rx_mask = hb_rx;
     in->hb_op_mask = L->hb_op_mask;
+    in->emcy_mask = L->emcy_mask;
+    in->emcy_code = L->emcy_code;
     in->insole_fresh = insole_fresh;
     in->bus_err_flags = bus_err;
     in->overrun_run = L->overrun_run;

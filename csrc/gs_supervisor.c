@@ -18,6 +18,7 @@ uint32_t gs_sup_reaction(uint32_t fault, int32_t valve_node)
 {
     switch (fault) {
     case GS_FAULT_HB_LOST:
+    case GS_FAULT_EMCY:
         return valve_node ? GS_REACT_SAFE_STOP : GS_REACT_FADE;
     case GS_FAULT_RANGE:
     case GS_FAULT_FORCE:
@@ -60,7 +61,8 @@ int32_t gs_sup_bound_ticks(const gs_sup_params_t *p, uint32_t fault)
     case GS_FAULT_BUS_ERROR:
     case GS_FAULT_BUS_OFF:
     case GS_FAULT_OP_STOP:
-    case GS_FAULT_TERM: return 1;
+    case GS_FAULT_TERM:
+    case GS_FAULT_EMCY: return 1;
     default: return -1;
     }
 }
@@ -286,6 +288,17 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
             all_up = 0;
     }
 
+    /* Emergency messages: a node reporting its own error (a valve that vented itself
+     * cannot assist until it is started again: safe stop, then an operator reset, whose
+     * WAITING state sends NMT START). */
+    uint32_t emcy_valve = 0;
+    uint32_t nodes = p->n_nodes >= 32 ? 0xFFFFFFFFu : (1u << p->n_nodes) - 1;
+    if (in->emcy_mask & nodes) {
+        faults |= GS_FAULT_EMCY;
+        values[15] = in->emcy_code;
+        emcy_valve = (in->emcy_mask & p->valve_node_mask) != 0;
+    }
+
     /* Process data and estimator, per joint (not while waiting for the nodes). */
     int ready = 1;
     uint32_t jf_all = 0;
@@ -336,7 +349,9 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
     for (int b = 0; b < GS_N_FAULTS; b++) {
         uint32_t bit = 1u << b;
         if (raised & bit) {
-            uint32_t r = gs_sup_reaction(bit, bit == GS_FAULT_HB_LOST ? (int32_t)lost_valve : 0);
+            int32_t valve = bit == GS_FAULT_HB_LOST ? (int32_t)lost_valve
+                          : bit == GS_FAULT_EMCY ? (int32_t)emcy_valve : 0;
+            uint32_t r = gs_sup_reaction(bit, valve);
             int joint = -1;
             for (int k = 0; k < p->n_joints; k++)
                 if (out->joint_faults[k] & bit) { joint = k; break; }

@@ -33,6 +33,9 @@
  *                tick the loop runs after the overrun_ticks-th miss
  *   BUS_ERROR    1 tick (controller error flags)   BUS_OFF  1 tick (bus-off / hub gone)
  *   OP_STOP      1 tick                              TERM     1 tick (SIGTERM fade request)
+ *   EMCY         1 tick: a node sent an emergency message with a non-zero error code
+ *                (e.g. a valve that vented on its own RPDO or heartbeat watchdog and now
+ *                ignores set-points until an NMT start; error-reset code 0 is not a fault)
  * Reactions (GS_REACT_*): FADE (smooth fade to transparent, phase reference kept
  * running on the oscillators' memory for joints whose input is bad, Yan 2017 §4.3)
  * or SAFE_STOP (vent now, latched). See gs_sup_reaction(). */
@@ -68,7 +71,8 @@
 #define GS_FAULT_BUS_OFF 4096
 #define GS_FAULT_OP_STOP 8192
 #define GS_FAULT_TERM 16384
-#define GS_N_FAULTS 15
+#define GS_FAULT_EMCY 32768
+#define GS_N_FAULTS 16
 
 #define GS_REACT_NONE 0
 #define GS_REACT_FADE 1
@@ -97,7 +101,7 @@ typedef struct {
     double level_rate_per_s;   /* support ratio slew limit, 1/s */
     int32_t n_joints;          /* assisted joints, 1..GS_MAX_JOINTS */
     int32_t n_nodes;           /* supervised nodes, 1..GS_MAX_NODES */
-    uint32_t valve_node_mask;  /* bit n: node n is a valve (heartbeat loss -> safe stop) */
+    uint32_t valve_node_mask;  /* bit n: node n is a valve (heartbeat loss, EMCY -> safe stop) */
     int32_t hb_timeout_ticks;  /* heartbeat timeout, ticks */
     int32_t hb_boot_ticks;     /* grace for a never-seen node after start, ticks */
     int32_t insole_used;       /* 1: the insole node is required for contact */
@@ -138,6 +142,8 @@ typedef struct {
     double dt_s;               /* time since previous tick, s */
     uint32_t hb_rx_mask;       /* bit n: node n's heartbeat arrived this tick */
     uint32_t hb_op_mask;       /* bit n: node n last reported OPERATIONAL */
+    uint32_t emcy_mask;        /* bit n: node n sent an EMCY with a non-zero code this tick */
+    uint32_t emcy_code;        /* error code of the last such EMCY this tick */
     int32_t insole_fresh;      /* 1: insole frame arrived this tick */
     uint32_t bus_err_flags;    /* GS_CAN_ERR_* seen this tick */
     uint32_t overrun_run;      /* consecutive overruns so far */

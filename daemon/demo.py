@@ -55,15 +55,22 @@ def write_config(out: pathlib.Path, sock_dir: pathlib.Path, rate_hz: int = 1000,
 
     The emulator is Python on a shared 2-core machine: its answers are often a tick
     late and it can stall for tens of ms, so the demo's staleness bound is 50 ms of
-    missed answers (the example's 5 ticks is for real nodes)."""
+    missed answers (the example's 5 ticks is for real nodes). The same machines (VMs)
+    also stall the RT loop itself for up to ~50 ms now and then: the demo allows 50 ms
+    of missed deadlines (the example: 10 ticks) and its emulated valves 200 ms without
+    a set-point (real valves: 50 ms), so a stall of the host is not a demo fault. The
+    fault tests use the real bounds."""
     import re
     text = EXAMPLE.read_text()
     subs = {"url": f'"unix:{sock_dir / "bus.sock"}"', "dir": f'"{out}"',
             "socket": f'"{sock_dir / "ctl.sock"}"', "rate_hz": str(rate_hz),
-            "stale_ticks": str(max(1, round(0.05 * rate_hz))), **(overrides or {})}
+            "stale_ticks": str(max(1, round(0.05 * rate_hz))),
+            "overrun_ticks": str(max(1, round(0.05 * rate_hz))), **(overrides or {})}
     for key, value in subs.items():
         text = re.sub(rf"(?m)^{key} = [^#\n]*", f"{key} = {value}  ", text)
-    text += f"\n[emulator]\ntruth_every = {truth_every}\n" + extra   # ticks at loop.rate_hz
+    text += (f"\n[emulator]\ntruth_every = {truth_every}\n"   # ticks at loop.rate_hz
+             + ("" if "[emulator.valve]" in extra else "[emulator.valve]\nwatchdog_s = 0.2\n")
+             + extra)
     path = out / "gaitsync.toml"
     path.write_text(text)
     return path

@@ -47,6 +47,7 @@ class Harness:
         self.history: list[tuple[int, int, float, int]] = []   # tick, state, scale, faults
         self.events: list[dict] = []
         self.mutate = None
+        self.t_inj = -1          # tick of a one-off injection (fault_case)
 
     def step(self, cmd: int = 0):
         i = self.inp
@@ -164,18 +165,26 @@ def fault_case(name):
                        lib.GS_FAULT_HB_LOST, lib.GS_REACT_FADE),
         "hb_valve": (lambda h, i: setattr(i, "hb_rx_mask", i.hb_rx_mask & ~(1 << 4)),
                      lib.GS_FAULT_HB_LOST, lib.GS_REACT_SAFE_STOP),
+        # EMCY 0x8250 (RPDO timeout) from node 4, a valve that vented itself; from node 0
+        # (an encoder) a fade; both once, as a node sends it
+        "emcy_valve": (lambda h, i: (setattr(i, "emcy_mask", 1 << 4 if h.k == h.t_inj else 0),
+                                     setattr(i, "emcy_code", 0x8250)),
+                       lib.GS_FAULT_EMCY, lib.GS_REACT_SAFE_STOP),
+        "emcy_encoder": (lambda h, i: (setattr(i, "emcy_mask", 1 if h.k == h.t_inj else 0),
+                                       setattr(i, "emcy_code", 0x5000)),
+                         lib.GS_FAULT_EMCY, lib.GS_REACT_FADE),
     }
     return cases[name]
 
 
 @pytest.mark.parametrize("name", ["stale", "nan", "range", "stuck", "rate", "omega",
                                   "amplitude", "force", "overrun", "bus_error", "bus_off",
-                                  "hb_encoder", "hb_valve"])
+                                  "hb_encoder", "hb_valve", "emcy_valve", "emcy_encoder"])
 def test_fault_detected_within_bound_with_its_reaction(name):
     mutate, bit, reaction = fault_case(name)
     h = Harness()
     h.assisting()
-    inject = h.k
+    inject = h.t_inj = h.k
     h.mutate = mutate
     bound = lib.gs_sup_bound_ticks(h.p, bit)
     # heartbeats: the last one arrived at the latest multiple of 100 before injection
@@ -356,3 +365,4 @@ def test_skipped_ticks_are_missed_deadlines():
         else:
             assert ev and ev[0]["tick"] == h.start + 1 + raised_at, skips
             assert ev[0]["reaction"] == lib.GS_REACT_FADE
+

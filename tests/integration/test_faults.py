@@ -108,6 +108,8 @@ def run(tmp_path_factory):
     procs = Processes(out, "nominal", seed=3, rate_hz=RATE,
                       overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S),
                                  "overrun_ticks": str(OVERRUN_TICKS), "cpu": str(rt_cpu)},
+                      # real valves' 50 ms set-point watchdog (the demo relaxes it)
+                      extra_config="[emulator.valve]\nwatchdog_s = 0.05\n",
                       daemon_env={"NOTIFY_SOCKET": str(notify.path),
                                   "WATCHDOG_USEC": str(WATCHDOG_USEC)})
     timeline: dict = {"inject": {}, "rt_cpu": rt_cpu}
@@ -288,7 +290,10 @@ def test_bus_error_frames(run):
 
 def test_deadline_overruns_from_a_fifo_hog(run):
     """A 150 ms stall: the first tick the loop runs afterwards has skipped ~75 ticks
-    (>= overrun_ticks missed deadlines) and raises overrun, fading out."""
+    (>= overrun_ticks missed deadlines) and raises overrun, fading out. The valves saw
+    no set-point for longer than their 50 ms watchdog: they vented themselves and said
+    so (EMCY 0x8250, RPDO timeout); the daemon takes that as a safe stop instead of
+    assisting on through vented valves."""
     log, (t_inj, hog) = run["log"], run["tl"]["inject"]["overrun"]
     ev = _event(log, "overrun", hog["t0_ns"])
     t = log.ticks
@@ -299,7 +304,11 @@ def test_deadline_overruns_from_a_fifo_hog(run):
     assert t["t_wake_ns"][i] >= hog["t1_ns"] - 2_000_000
     assert t["skipped_now"][i] * (1.0 / RATE) >= stalled_s - 0.01
     assert (ev["t_ns"] - hog["t1_ns"]) * 1e-9 < 0.01   # on the first tick after the stall
-    _check_reaction(log, ev, "fade")
+    assert ev["reaction"] == "fade"
+    emcy = _event(log, "emcy", hog["t0_ns"])
+    assert emcy["value"] == 0x8250 and emcy["reaction"] == "safe_stop"
+    assert (emcy["t_ns"] - hog["t1_ns"]) * 1e-9 < 0.05  # the valves' EMCY, once they run
+    _check_reaction(log, emcy, "safe_stop")
 
 
 def test_force_not_following_command(run):
