@@ -92,3 +92,20 @@ uint64_t gs_mcap_scan(const uint8_t *buf, uint64_t len, uint64_t pos, gs_mcap_re
     *next = pos;
     return n_out;
 }
+
+uint64_t gs_mcap_check_messages(const uint8_t *buf, uint64_t len, uint64_t rec_size,
+                                uint32_t channel, const uint8_t *hdr)
+{
+    /* Message body: channel u16, sequence u32, log time u64, publish time u64, data */
+    const uint64_t head = 9 + 2 + 4 + 8 + 8;
+    if (rec_size < head + 4)
+        return 0;
+    uint64_t n = len / rec_size;
+    for (uint64_t i = 0; i < n; i++) {
+        const uint8_t *r = buf + i * rec_size;
+        if (r[0] != OP_MESSAGE || rd64(r + 1) != rec_size - 9 || rd16(r + 9) != channel ||
+            memcmp(r + head, hdr, 4) != 0)
+            return i;
+    }
+    return n;
+}

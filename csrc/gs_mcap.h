@@ -36,4 +36,11 @@ typedef struct {
 uint64_t gs_mcap_scan(const uint8_t *buf, uint64_t len, uint64_t pos, gs_mcap_rec_t *out,
                       uint64_t max, uint64_t *next);
 
+/* Check that buf (len bytes, a multiple of rec_size) holds len / rec_size Message
+ * records of channel, each rec_size bytes in all (opcode and length included), whose
+ * data starts with the 4 bytes of hdr (e.g. the CDR encapsulation header). Returns the
+ * number of records when all are, else the index of the first that is not. */
+uint64_t gs_mcap_check_messages(const uint8_t *buf, uint64_t len, uint64_t rec_size,
+                                uint32_t channel, const uint8_t *hdr);
+
 #endif

@@ -29,9 +29,8 @@ Reading: ``read_messages`` (a generator, any channel) and ``read_records`` (fixe
 CDR records of some topics as NumPy arrays, plus the messages of other topics) map the
 file (``mmap``), list its top-level records in C (``gs_mcap_scan``: an hour of daemon
 log has ~430 k of them), decompress only the chunks holding a wanted channel (known
-from the message-index records after each chunk; zstd chunks of a fixed-size topic in
-batches by libzstd in two threads, into one huge-page buffer) and view the records in
-place. A truncated file (no summary/footer, e.g. after SIGKILL) is read as far as it
+from the message-index records after each chunk; a fixed-size topic's chunks by two
+threads straight into one huge-page buffer) and view the records in place. A truncated file (no summary/footer, e.g. after SIGKILL) is read as far as it
 goes and a damaged chunk ends the read there; ``ReadResult.warning`` says which.
 """
 from __future__ import annotations
@@ -431,7 +430,6 @@ _SCAN_DTYPE = np.dtype([("offset", "<u8"), ("length", "<u8"), ("data_offset", "<
                         ("channel", "<u4"), ("compression", "<u4"), ("bad", "<u4")])
 _COMP_NONE, _COMP_ZSTD, _COMP_LZ4 = 0, 1, 2
 _SCAN_BATCH = 1 << 16
-_BULK_BATCH = 1024          # chunks per libzstd call (bounds the memory in flight)
 
 
 class _Reader:
@@ -566,34 +564,51 @@ class _Reader:
 
     def decompress_many(self, chunks: np.ndarray) -> np.ndarray:
         """The uncompressed records of many chunks, concatenated in file order, as one
-        uint8 array on huge pages (gaitsync.hugemem). zstd chunks go to libzstd in
-        batches, two threads each (``multi_decompress_to_buffer``); others one by one."""
+        uint8 array on huge pages (gaitsync.hugemem). Two threads, each with its own
+        zstd context, decompress halves of the chunks straight into their places
+        (libzstd releases the GIL). Measured on the hour's ticks: 1.45 s, against 1.95 s
+        for libzstd's batch API plus a copy into place."""
+        from concurrent.futures import ThreadPoolExecutor
+
         from gaitsync import hugemem
-        out = hugemem.empty(int(chunks["usize"].sum()), np.uint8)
-        pos = 0
-        for a in range(0, len(chunks), _BULK_BATCH):
-            part = chunks[a:a + _BULK_BATCH]
-            if np.all(part["compression"] == _COMP_ZSTD):
-                import zstandard
-                frames = [self.buf[o:o + n] for o, n in zip(part["data_offset"].tolist(),
-                                                            part["data_length"].tolist())]
+        sizes = chunks["usize"].astype(np.int64)
+        ends = np.cumsum(sizes)
+        out = hugemem.empty(int(ends[-1]) if len(ends) else 0, np.uint8)
+        view = memoryview(out)
+        rows = list(zip(chunks["offset"].tolist(), chunks["data_offset"].tolist(),
+                        chunks["data_length"].tolist(), sizes.tolist(), ends.tolist(),
+                        chunks["compression"].tolist()))
+
+        def work(lo: int, hi: int) -> None:
+            import zstandard
+            dctx = zstandard.ZstdDecompressor()
+            for rec_off, o, n, usize, end, comp in rows[lo:hi]:
+                dst = view[end - usize:end]
+                if comp != _COMP_ZSTD:
+                    dst[:] = memoryview(self._inflate(rec_off, o, n, usize, comp))
+                    continue
+                got = 0
                 try:
-                    segs = zstandard.ZstdDecompressor().multi_decompress_to_buffer(
-                        frames, decompressed_sizes=part["usize"].astype("<u8").tobytes(),
-                        threads=2)
+                    with dctx.stream_reader(self.buf[o:o + n], read_size=n + 16) as src:
+                        while got < usize:
+                            k = src.readinto(dst[got:])
+                            if k == 0:
+                                break
+                            got += k
                 except zstandard.ZstdError as exc:
-                    raise McapFormatError(f"{self.path}: a chunk does not decompress "
-                                          f"({exc})") from None
-                segs = [segs[i] for i in range(len(segs))]
-            else:
-                segs = [self.decompress_one(r) for r in part]
-            for seg in segs:
-                m = memoryview(seg)
-                out[pos:pos + m.nbytes] = np.frombuffer(m, np.uint8)
-                pos += m.nbytes
-        if pos != len(out):
-            raise McapFormatError(f"{self.path}: chunks decompress to {pos} bytes, their "
-                                  f"headers say {len(out)}")
+                    raise McapFormatError(f"{self.path}: the chunk at offset {rec_off} "
+                                          f"does not decompress ({exc})") from None
+                if got != usize:
+                    raise McapFormatError(f"{self.path}: the chunk at offset {rec_off} "
+                                          f"decompresses to {got} bytes, not {usize}")
+
+        half = len(rows) // 2
+        if half < 32:
+            work(0, len(rows))
+        else:
+            with ThreadPoolExecutor(max_workers=2) as pool:
+                for f in [pool.submit(work, 0, half), pool.submit(work, half, len(rows))]:
+                    f.result()          # re-raises a damaged chunk's McapFormatError
         return out
 
     def records(self, buf: Any) -> Iterator[tuple[int, Any]]:
@@ -660,19 +675,24 @@ def _bulk_records(r: _Reader, topic: str, chunks: np.ndarray) -> tuple[np.ndarra
     None when they are not all Message records of one size (then decoded one by one)."""
     if not len(chunks):
         return np.empty(0, "<u8"), np.empty((0, 0), np.uint8)
+    from gaitsync._ffi import ffi, lib
     buf = r.decompress_many(chunks)
     if len(buf) < _REC_HEAD + _MSG_HEAD:
         return None
     n0 = int(np.frombuffer(buf[1:9], "<u8")[0])
-    if n0 < _MSG_HEAD + len(CDR_LE) or len(buf) % (_REC_HEAD + n0):
+    size = _REC_HEAD + n0
+    if n0 < _MSG_HEAD + len(CDR_LE) or len(buf) % size:
         return None
     recs = buf.view(_msg_dtype(n0 - _MSG_HEAD))
     cid = int(recs["channel"][0])
-    if not (np.all(recs["op"] == OP_MESSAGE) and np.all(recs["len"] == n0)
-            and np.all(recs["channel"] == cid)):
+    # one pass in C over every record: opcode, length, channel, CDR header
+    first_bad = lib.gs_mcap_check_messages(ffi.from_buffer("uint8_t[]", buf), len(buf), size,
+                                           cid, CDR_LE)
+    if first_bad != len(recs):
+        bad = recs[first_bad]
+        if bad["op"] == OP_MESSAGE and bad["len"] == n0 and bad["channel"] == cid:
+            raise McapFormatError(f"{r.path}: {topic}: not little-endian CDR")
         return None
-    if not np.all(recs["data"][:, :len(CDR_LE)] == np.frombuffer(CDR_LE, np.uint8)):
-        raise McapFormatError(f"{r.path}: {topic}: not little-endian CDR")
     _count(r.res.all_counts, topic, len(recs))
     _count(r.res.counts, topic, len(recs))
     return recs["log_time"].copy(), recs["data"][:, len(CDR_LE):]   # a view: no copy

@@ -55,24 +55,57 @@ def _bits(a: np.ndarray) -> np.ndarray:
     return a.astype(np.int64)
 
 
+def _check_joint(dlog: Any, params: Any, j: int) -> dict[str, tuple[int, int, float]]:
+    """Replay joint j chunk by chunk and compare each chunk while it is in cache:
+    {logged field: (first differing index, number of differing ticks, replayed value)}
+    for the fields that differ."""
+    from gaitsync._ffi import check as ok, ffi, lib
+    from gaitsync.tools.estim import CHUNK, out_dtype
+    theta, ev, dt = (dlog.joint(j, k) for k in ("fed_angle_rad", "fed_ev", "fed_dt_s"))
+    logged = {name: dlog.joint(j, name) for name in CHECKED}
+    n = len(theta)
+    g = ffi.new("gs_gait_t *")
+    ok(lib.gs_gait_init(g, params), "gs_gait_init")
+    out = ffi.new("gs_gait_out_t[]", CHUNK)
+    view = np.frombuffer(ffi.buffer(out), dtype=out_dtype())
+    found: dict[str, tuple[int, int, float]] = {}
+    for a in range(0, n, CHUNK):
+        b = min(a + CHUNK, n)
+        th, e, d = (np.ascontiguousarray(x[a:b], dtype=np.float64) for x in (theta, ev, dt))
+        lib.gs_gait_run(g, ffi.from_buffer("double[]", th), ffi.from_buffer("double[]", e),
+                        ffi.from_buffer("double[]", d), 0.0, b - a, out)
+        for name, out_name in CHECKED.items():
+            got = view[out_name][:b - a]
+            diff = _bits(logged[name][a:b]) != _bits(got)
+            if diff.any():
+                idx = np.flatnonzero(diff)
+                first, count, value = found.get(name, (a + int(idx[0]), 0,
+                                                       float(got[idx[0]])))
+                found[name] = (first, count + len(idx), value)
+    return found
+
+
 def check(dlog: Any, params: Any = None) -> tuple[Mismatch | None, int]:
-    """Compare replayed and logged outputs; (first mismatch or None, ticks compared)."""
+    """Replay every joint (one thread each: the C estimator and NumPy's compares
+    release the GIL) and compare with the logged outputs bit for bit; (first
+    mismatch or None, ticks compared)."""
+    from concurrent.futures import ThreadPoolExecutor
     if params is None:
         params = dlog.estimator_params()
-    reps = replay_outputs(dlog, params)
+    with ThreadPoolExecutor(max_workers=max(1, dlog.n_joints)) as pool:
+        per_joint = list(pool.map(lambda j: _check_joint(dlog, params, j),
+                                  range(dlog.n_joints)))
     first: Mismatch | None = None
-    for j, rep in enumerate(reps):
-        for logged_name, out_name in CHECKED.items():
-            logged = dlog.joint(j, logged_name)
-            got = rep[out_name]
-            diff = _bits(logged) != _bits(got)
-            idx = np.flatnonzero(diff)
-            if len(idx) and (first is None or idx[0] < first["index"]):
-                i = int(idx[0])
+    for j, found in enumerate(per_joint):
+        for name in CHECKED:               # field order breaks ties at one tick
+            if name not in found:
+                continue
+            i, count, value = found[name]
+            if first is None or i < first["index"]:
                 first = Mismatch(index=i, tick=int(dlog.ticks["tick"][i]), joint=j,
-                                 joint_name=dlog.joint_names[j], field=logged_name,
-                                 logged=float(logged[i]), replayed=float(got[i]),
-                                 count=int(len(idx)))
+                                 joint_name=dlog.joint_names[j], field=name,
+                                 logged=float(dlog.joint(j, name)[i]), replayed=value,
+                                 count=count)
     return first, len(dlog.ticks)
 
 
