@@ -21,10 +21,9 @@ import numpy as np
 from gaitsync import logschema as ls
 
 __all__ = ["LogError", "DaemonLog", "TruthLog", "open_log", "open_truth", "FRAME_TOPICS",
-           "DAEMON_TOPICS", "joint_field"]
+           "joint_field"]
 
 FRAME_TOPICS = (ls.TOPIC_CAN_RX, ls.TOPIC_CAN_TX)
-DAEMON_TOPICS = (*ls.CDR_TOPICS, ls.TOPIC_EVENTS, ls.TOPIC_LOG)
 
 
 class LogError(ValueError):
