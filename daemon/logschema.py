@@ -281,21 +281,25 @@ def tick_layout() -> dict[str, str]:
     return {"itemsize": str(size), "fields": json.dumps(fields)}
 
 
+def _dtype(fields: list[list[Any]], itemsize: int):
+    """NumPy structured dtype of flattened ``[name, numpy format, offset]`` fields."""
+    import numpy as np
+    return np.dtype({"names": [f[0] for f in fields], "formats": [f[1] for f in fields],
+                     "offsets": [f[2] for f in fields], "itemsize": itemsize})
+
+
 def tick_dtype(layout: dict[str, str]):
     """NumPy structured dtype from a ``tick_layout`` metadata record. Joint fields are
     named ``joints.0.phase_rad`` etc."""
-    import numpy as np
-    fields = json.loads(layout["fields"])
-    return np.dtype({"names": [f[0] for f in fields], "formats": [f[1] for f in fields],
-                     "offsets": [f[2] for f in fields], "itemsize": int(layout["itemsize"])})
+    return _dtype(json.loads(layout["fields"]), int(layout["itemsize"]))
 
 
 def frame_dtype():
     """NumPy structured dtype of a ``/can/rx`` or ``/can/tx`` record."""
-    import numpy as np
-    fields, size = cdr_layout("gs_frame_rec_t")
-    return np.dtype({"names": [f[0] for f in fields], "formats": [f[1] for f in fields],
-                     "offsets": [f[2] for f in fields], "itemsize": size})
+    return _dtype(*cdr_layout("gs_frame_rec_t"))
+
+
+_C_DTYPES: dict[str, Any] = {}
 
 
 def c_view(cdata: Any, n: int, ctype_name: str):
@@ -304,9 +308,9 @@ def c_view(cdata: Any, n: int, ctype_name: str):
     import numpy as np
 
     from gaitsync._ffi import ffi
-    fields, _size = cdr_layout(ctype_name)
-    dt = np.dtype({"names": [f[0] for f in fields], "formats": [f[1] for f in fields],
-                   "offsets": [f[2] for f in fields], "itemsize": ffi.sizeof(ctype_name)})
+    if ctype_name not in _C_DTYPES:
+        _C_DTYPES[ctype_name] = _dtype(cdr_layout(ctype_name)[0], ffi.sizeof(ctype_name))
+    dt = _C_DTYPES[ctype_name]
     return np.frombuffer(ffi.buffer(cdata, n * dt.itemsize), dt)
 
 

@@ -116,7 +116,6 @@ class _Channel:
     seq: int = 0
     pending: list = field(default_factory=list)   # JSON: (t, bytes); CDR: (times, rows)
     pending_bytes: int = 0
-    pending_count: int = 0
 
 
 class McapLog:
@@ -266,7 +265,7 @@ class McapLog:
                 parts.append(r)
             data = b"".join(parts)
         ch.seq += n
-        ch.pending, ch.pending_bytes, ch.pending_count = [], 0, 0
+        ch.pending, ch.pending_bytes = [], 0
         t0, t1 = int(times.min()), int(times.max())
         packed = self._compress(data)
         chunk = _rec(OP_CHUNK, struct.pack("<QQQI", t0, t1, len(data), zlib.crc32(data))
@@ -348,7 +347,6 @@ class McapLog:
             self._queued(ch, len(times), rows.nbytes)
 
     def _queued(self, ch: _Channel, n: int, nbytes: int) -> None:
-        ch.pending_count += n
         ch.pending_bytes += nbytes
         self.messages += n
         if ch.pending_bytes >= self.chunk_bytes:
@@ -649,9 +647,8 @@ def _plan(r: _Reader, fixed: set[str], topics: set[str] | None
     single = channel >= 0
     ch = np.where(single, channel, 65536)
     skip = single & known[ch] & ~want[ch]
-    if np.any(skip):
-        for cid in np.unique(channel[skip]):
-            _count(res.all_counts, r.channels[int(cid)][0], int(count[skip & (channel == cid)].sum()))
+    for cid in np.unique(channel[skip]):
+        _count(res.all_counts, r.channels[int(cid)][0], int(count[skip & (channel == cid)].sum()))
     bulk: dict[str, np.ndarray] = {}
     fixed_ids = {cid: t for cid, (t, _e) in r.channels.items() if t in fixed}
     generic_mask = ~skip
@@ -776,8 +773,9 @@ def read_records(path: str | os.PathLike, fixed: set[str],
     one topic that differ in size raise ``McapFormatError``."""
     res = result if result is not None else ReadResult()
     fixed = set(fixed)
+    topics = set(topics) if topics is not None else None
     r = _open(path, res)
-    bulk, items = _plan(r, fixed, set(topics) if topics is not None else None)
+    bulk, items = _plan(r, fixed, topics)
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {t: [] for t in fixed}
     for topic, chunks in bulk.items():
         try:
@@ -790,8 +788,7 @@ def read_records(path: str | os.PathLike, fixed: set[str],
             parts[topic].append(got)
     others: list[tuple[str, int, Any]] = []
     try:
-        for topic, t, m in _generic(r, items, fixed, set(topics) if topics is not None
-                                    else None):
+        for topic, t, m in _generic(r, items, fixed, topics):
             if topic in fixed:
                 parts[topic].append((t, m))
             else:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import pathlib
 from gaitsync.tomlfile import read_toml
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, Iterable
+from typing import Any, Iterable, Iterator
 
 import numpy as np
 
@@ -86,33 +86,40 @@ def params_toml(cdata: Any) -> str:
     return gp.EstimatorParams(params_values(cdata)).to_toml()
 
 
-def run_joint(params: Any, theta: np.ndarray, ev: np.ndarray | None,
-              dt: np.ndarray | float, fields: Iterable[str] = OUT_FIELDS,
-              chunk: int = CHUNK) -> dict[str, np.ndarray]:
-    """Run one gs_gait estimator over the arrays; returns {field: array}."""
+def run_chunks(params: Any, theta: np.ndarray, ev: np.ndarray | None,
+               dt: np.ndarray | float, chunk: int = CHUNK) -> Iterator[tuple[int, int, np.ndarray]]:
+    """Run one gs_gait estimator over the arrays, ``chunk`` ticks per C call; yields
+    ``(a, b, out)``: the outputs of ticks a..b-1 as a ``gs_gait_out_t`` structured view
+    (valid until the next chunk). Inputs may be strided (each chunk is copied)."""
     from gaitsync._ffi import check, ffi, lib
-    theta = np.ascontiguousarray(theta, dtype=np.float64)
     n = len(theta)
-    evc = None if ev is None else np.ascontiguousarray(ev, dtype=np.float64)
-    dta = None if np.isscalar(dt) else np.ascontiguousarray(dt, dtype=np.float64)
-    fields = list(fields)
-    dtype = out_dtype()
-    from gaitsync import hugemem
-    res = {f: hugemem.empty(n, dtype[f]) for f in fields}
+    scalar_dt = np.isscalar(dt)
     s = ffi.new("gs_gait_t *")
     check(lib.gs_gait_init(s, params), "gs_gait_init")
     m = min(chunk, max(n, 1))
     out = ffi.new("gs_gait_out_t[]", m)
-    view = np.frombuffer(ffi.buffer(out), dtype=dtype)
+    view = np.frombuffer(ffi.buffer(out), dtype=out_dtype())
+
+    def buf(x: Any, a: int, b: int) -> Any:
+        return ffi.from_buffer("double[]", np.ascontiguousarray(x[a:b], dtype=np.float64))
     for a in range(0, n, m):
         b = min(a + m, n)
-        k = b - a
-        th = ffi.from_buffer("double[]", theta[a:b])
-        e = ffi.NULL if evc is None else ffi.from_buffer("double[]", evc[a:b])
-        d = ffi.NULL if dta is None else ffi.from_buffer("double[]", dta[a:b])
-        lib.gs_gait_run(s, th, e, d, float(dt) if dta is None else 0.0, k, out)
-        for f in fields:
-            res[f][a:b] = view[f][:k]
+        e = ffi.NULL if ev is None else buf(ev, a, b)
+        d = ffi.NULL if scalar_dt else buf(dt, a, b)
+        lib.gs_gait_run(s, buf(theta, a, b), e, d, float(dt) if scalar_dt else 0.0, b - a, out)
+        yield a, b, view[:b - a]
+
+
+def run_joint(params: Any, theta: np.ndarray, ev: np.ndarray | None,
+              dt: np.ndarray | float, fields: Iterable[str] = OUT_FIELDS,
+              chunk: int = CHUNK) -> dict[str, np.ndarray]:
+    """Run one gs_gait estimator over the arrays; returns {field: array}."""
+    from gaitsync import hugemem
+    dtype = out_dtype()
+    res = {f: hugemem.empty(len(theta), dtype[f]) for f in fields}
+    for a, b, out in run_chunks(params, theta, ev, dt, chunk):
+        for f in res:
+            res[f][a:b] = out[f]
     return res
 
 

@@ -59,23 +59,13 @@ def _check_joint(dlog: Any, params: Any, j: int) -> dict[str, tuple[int, int, fl
     """Replay joint j chunk by chunk and compare each chunk while it is in cache:
     {logged field: (first differing index, number of differing ticks, replayed value)}
     for the fields that differ."""
-    from gaitsync._ffi import check as ok, ffi, lib
-    from gaitsync.tools.estim import CHUNK, out_dtype
-    theta, ev, dt = (dlog.joint(j, k) for k in ("fed_angle_rad", "fed_ev", "fed_dt_s"))
+    from gaitsync.tools.estim import run_chunks
     logged = {name: dlog.joint(j, name) for name in CHECKED}
-    n = len(theta)
-    g = ffi.new("gs_gait_t *")
-    ok(lib.gs_gait_init(g, params), "gs_gait_init")
-    out = ffi.new("gs_gait_out_t[]", CHUNK)
-    view = np.frombuffer(ffi.buffer(out), dtype=out_dtype())
     found: dict[str, tuple[int, int, float]] = {}
-    for a in range(0, n, CHUNK):
-        b = min(a + CHUNK, n)
-        th, e, d = (np.ascontiguousarray(x[a:b], dtype=np.float64) for x in (theta, ev, dt))
-        lib.gs_gait_run(g, ffi.from_buffer("double[]", th), ffi.from_buffer("double[]", e),
-                        ffi.from_buffer("double[]", d), 0.0, b - a, out)
+    for a, b, out in run_chunks(params, dlog.joint(j, "fed_angle_rad"), dlog.joint(j, "fed_ev"),
+                                dlog.joint(j, "fed_dt_s")):
         for name, out_name in CHECKED.items():
-            got = view[out_name][:b - a]
+            got = out[out_name]
             diff = _bits(logged[name][a:b]) != _bits(got)
             if diff.any():
                 idx = np.flatnonzero(diff)
