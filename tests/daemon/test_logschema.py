@@ -122,7 +122,7 @@ def test_an_independent_ros2_decoder_and_the_mcap_reader_agree(tmp_path):
             ls.TOPIC_TICK, ls.TOPIC_CAN_RX, ls.TOPIC_CAN_TX, ls.TOPIC_EVENTS, ls.TOPIC_LOG}
         got = [(ch.topic, msg) for _s, ch, _m, msg in
                reader.iter_decoded_messages(topics=[ls.TOPIC_TICK, ls.TOPIC_CAN_TX])]
-        assert set(reader.get_summary().metadata_indexes[0].name for _ in [0]) <= {"tick_layout"}
+        assert [m.name for m in summary.metadata_indexes] == ["tick_layout"]
     tick_msgs = [m for t, m in got if t == ls.TOPIC_TICK]
     assert len(tick_msgs) == 60
     for k, m in enumerate(tick_msgs):

@@ -50,17 +50,20 @@ def demo(tmp_path_factory):
             "summary": json.loads((out / "summary.json").read_text()), "stdout": r.stdout}
 
 
-def _before_host_stall(dlog):
-    """Ticks before the first stall of the host of 20 ms or more (skipped ticks). Shared
-    VMs stall the RT loop for up to ~50 ms now and then; after such a stall the tools
-    re-align the emulator's truth with the daemon's ticks piece by piece, and a short
-    last piece can be placed a few ticks off (seen once: angle RMS 0.058 rad over the
-    last 1.5 s of a CI run), which would be judged as phase error. Such a stall is not
-    the estimator's doing: the test judges the ticks before it."""
-    stall = np.flatnonzero(dlog.ticks["skipped_now"] * (1.0 / RATE) >= 0.020)
-    keep = np.ones(len(dlog.ticks), bool)
-    if len(stall):
-        keep[stall[0]:] = False
+def _aligned(meas, truth_angle, window=RATE // 2):
+    """Ticks in 0.5 s windows where the truth, as the tools align it, matches the
+    encoder (angle RMS < 0.01 rad). Shared VMs stall the RT loop for tens of ms now
+    and then; after such a stall the tools re-align the emulator's truth with the
+    daemon's ticks piece by piece, and a short piece can be placed a few ticks off
+    (seen once: angle RMS 0.058 rad over the last 1.5 s of a CI run after a 47 ms
+    stall), which would be read as phase error. The encoder angle does not depend on
+    the estimator, so leaving those windows out hides no estimator error."""
+    e = meas - truth_angle
+    keep = np.zeros(len(e), bool)
+    for a in range(0, len(e), window):
+        w = e[a:a + window]
+        w = w[np.isfinite(w)]
+        keep[a:a + window] = len(w) > 0 and float(np.sqrt(np.mean(w ** 2))) < 0.01
     return keep
 
 
@@ -69,11 +72,8 @@ def test_phase_error_while_assisting(demo, j):
     from gaitsync.tools.metrics import align_truth, wrap_pi
     dlog = demo["log"]
     al = align_truth(dlog, demo["truth"], j)
-    keep = _before_host_stall(dlog)
-    meas = dlog.joint(j, "meas_angle_rad")
-    ok = keep & np.isfinite(meas) & np.isfinite(al["cols"]["rad"])
-    mismatch = float(np.sqrt(np.mean((meas[ok] - al["cols"]["rad"][ok]) ** 2)))
-    assert mismatch < 0.01, "truth not aligned with the daemon's ticks"
+    keep = _aligned(dlog.joint(j, "meas_angle_rad"), al["cols"]["rad"])
+    assert keep.mean() > 0.9, f"truth aligned with the daemon's ticks for {keep.mean():.0%} only"
     err = wrap_pi(dlog.joint(j, "phase_rad") - al["cols"]["phase"])
     m = keep & (dlog.ticks["state"] == ASSIST) & np.isfinite(err) & (al["cols"]["speed"] > 0)
     assert m.sum() >= 5 * RATE, f"only {m.sum() / RATE:.1f} s assisting:\n{demo['stdout']}"
