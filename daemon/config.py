@@ -90,7 +90,8 @@ DEFAULTS: dict[str, Any] = {
     "logging": {"dir": "/var/log/gaitsync", "file": "run.mcap", "chunk_ms": 50,
                 "rotate_mb": 1024, "rotate_minutes": 60, "compression": "zstd",
                 "frames": True},
-    "control": {"socket": "/run/gaitsync/ctl.sock", "mode": "0660", "allowed_uids": []},
+    "control": {"socket": "/run/gaitsync/ctl.sock", "mode": "0660", "allowed_uids": [],
+                "group": "", "operator_group": ""},
 }
 
 # Keys whose value may be any of these Python types (int accepted for floats).
@@ -317,6 +318,12 @@ def _validate(cfg: dict[str, Any]) -> None:
             for u in c["allowed_uids"]):
         raise ConfigError(f"control.allowed_uids = {c['allowed_uids']!r}: expected a list of uids")
     c["allowed_uids"] = [int(u) for u in c["allowed_uids"]]
+    from gaitsync.ctl import CtlError, resolve_group
+    for key in ("group", "operator_group"):
+        try:
+            resolve_group(c[key], f"control.{key}")
+        except CtlError as exc:
+            raise ConfigError(str(exc)) from None
 
     load = bus_load(cfg)
     if load > cfg["bus"]["budget_limit"]:

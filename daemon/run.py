@@ -60,7 +60,7 @@ class Daemon:
     def __init__(self, conf: Any):
         from gaitsync import __version__ as version
         from gaitsync import logschema as ls
-        from gaitsync.ctl import CtlServer
+        from gaitsync.ctl import Access, CtlServer, resolve_group
         from gaitsync.mcaplog import McapLog
         from gaitsync.rtloop import RtLoop
         self.conf = conf
@@ -83,7 +83,11 @@ class Daemon:
         self.ch = ls.register_channels(self.log)
         self.loop = RtLoop(conf)
         c = conf["control"]
-        self.ctl = CtlServer(c["socket"], int(c["mode"], 8), c["allowed_uids"], self._handle,
+        access = Access(os.getuid(), frozenset(c["allowed_uids"]),
+                        resolve_group(c["group"], "control.group"),
+                        resolve_group(c["operator_group"], "control.operator_group"),
+                        c["group"], c["operator_group"])
+        self.ctl = CtlServer(c["socket"], int(c["mode"], 8), access, self._handle,
                              conf["assist"]["level_max"])
         self.level = conf["assist"]["level"]
         self.last_tick: dict[str, Any] = {}

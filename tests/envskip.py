@@ -162,3 +162,10 @@ def fifo_or_skip() -> list[int]:
     if why:
         pytest.skip(why)
     return sorted(os.sched_getaffinity(0))
+
+
+# --- root -----------------------------------------------------------------------------
+def root_or_skip(why: str) -> None:
+    """Skip unless root (tests that run a peer as a second uid, mount a filesystem...)."""
+    if os.geteuid() != 0:
+        pytest.skip(f"not root: {why}")

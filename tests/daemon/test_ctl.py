@@ -1,5 +1,6 @@
 """The control socket alone (no daemon): malformed requests get an error reply and
-reach no handler; peer credentials decide who may do what; stop is always accepted."""
+reach no handler; peer credentials (a second and third uid, run as real processes)
+decide who is admitted and who may operate; stop is always accepted."""
 from __future__ import annotations
 
 import json
@@ -8,14 +9,15 @@ import socket
 
 import pytest
 
-from gaitsync.ctl import CtlError, CtlServer, parse_words, request
+from gaitsync.ctl import (COMMANDS, OBSERVE, OPERATE, PERMISSIONS, STOP, Access, CtlError,
+                          CtlServer, parse_words, request)
 
 
 @pytest.fixture
 def server(tmp_path):
     calls = []
-    srv = CtlServer(str(tmp_path / "ctl.sock"), 0o660, [], lambda req: calls.append(req) or {"done": 1},
-                    level_max=0.8)
+    srv = CtlServer(str(tmp_path / "ctl.sock"), 0o660, None,
+                    lambda req: calls.append(req) or {"done": 1}, level_max=0.8)
     yield srv, calls
     srv.close()
 
@@ -60,23 +62,6 @@ def test_good_requests_reach_the_handler(server):
     assert [c["cmd"] for c in calls] == ["level", "stop"]
 
 
-def test_other_uid_may_only_stop_or_read_status(server):
-    srv, calls = server
-    assert srv._peer_uid.__name__ == "_peer_uid"        # the real SO_PEERCRED read ...
-    c = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-    c.connect(srv.path)
-    srv.poll()
-    assert srv._peer_uid(srv.clients[0]) == os.getuid()   # ... sees this process
-    c.close()
-    srv.poll()
-    srv._peer_uid = lambda conn: 65534                     # a peer that is not allowed
-    assist = _ask(srv, b'{"cmd": "assist", "arg": "on"}')
-    assert assist["ok"] is False and "uid 65534 may only" in assist["error"]
-    assert _ask(srv, b'{"cmd": "stop"}')["ok"] is True     # a stop is always accepted
-    assert _ask(srv, b'{"cmd": "status"}')["ok"] is True
-    assert [c["cmd"] for c in calls] == ["stop", "status"]
-
-
 def test_parse_words():
     assert parse_words(["assist", "on"]) == {"cmd": "assist", "arg": "on"}
     assert parse_words(["level", "0.4"]) == {"cmd": "level", "arg": 0.4}
@@ -88,3 +73,146 @@ def test_parse_words():
 def test_request_to_nobody_raises(tmp_path):
     with pytest.raises(FileNotFoundError):
         request(str(tmp_path / "none.sock"), {"cmd": "status"})
+
+
+def test_every_command_declares_one_permission():
+    """One table: each command's permission, and exactly the commands that move the
+    orthosis or change what it does need ``operate``."""
+    assert all(c.permission in PERMISSIONS for c in COMMANDS.values())
+    assert {n for n, c in COMMANDS.items() if c.permission == OPERATE} == \
+        {"assist", "level", "reset"}
+    assert COMMANDS["stop"].permission == STOP and COMMANDS["status"].permission == OBSERVE
+
+
+# -- real peers of other uids --------------------------------------------------------------
+VIEWER_GID, OPERATOR_GID = 61101, 61102    # groups made up for the test (gids need no name)
+VIEWER, OPERATOR, STRANGER = 61001, 61002, 61003
+
+
+def as_peer(uid, groups, path, reqs, serve=None):
+    """Each request from a forked process running as ``uid`` with ``groups`` (a real
+    second uid: setgroups, setgid, setuid), while ``serve()`` runs here; its replies
+    ({"connect": error class} when it could not even connect)."""
+    import time
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                    # the peer
+        try:
+            os.close(r)
+            os.setgroups(groups)
+            os.setgid(groups[0] if groups else uid)
+            os.setuid(uid)
+            out = []
+            for req in reqs:
+                s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+                try:
+                    s.connect(path)
+                except OSError as exc:
+                    out.append({"connect": exc.__class__.__name__})
+                    continue
+                s.settimeout(5)
+                try:
+                    s.send(req.encode())
+                except OSError:
+                    pass
+                try:
+                    data = s.recv(4096)
+                    out.append(json.loads(data) if data else {"closed": True})
+                except OSError as exc:
+                    out.append({"recv": exc.__class__.__name__})
+                s.close()
+            os.write(w, json.dumps(out).encode())
+        except BaseException as exc:
+            os.write(w, json.dumps([{"peer": repr(exc)}]).encode())
+        finally:
+            os._exit(0)
+    os.close(w)
+    t0 = time.monotonic()
+    while os.waitpid(pid, os.WNOHANG) == (0, 0) and time.monotonic() - t0 < 20:
+        if serve is not None:
+            serve()
+        time.sleep(0.002)
+    data = b""
+    while chunk := os.read(r, 65536):
+        data += chunk
+    os.close(r)
+    return json.loads(data)
+
+
+@pytest.fixture
+def shared_server(tmp_path):
+    from tests.envskip import root_or_skip
+    root_or_skip("a peer of another uid needs setuid")
+    import tempfile
+    d = tempfile.mkdtemp(prefix="gsctl-")
+    os.chmod(d, 0o755)
+    calls = []
+    access = Access(os.getuid(), group_gid=VIEWER_GID, operator_gid=OPERATOR_GID,
+                    group_name="viewers", operator_name="operators")
+    srv = CtlServer(os.path.join(d, "ctl.sock"), 0o660, access,
+                    lambda req: calls.append(req) or {"done": 1}, level_max=0.8)
+    yield srv, calls
+    srv.close()
+    os.rmdir(d)
+
+
+def _ask_as(srv, uid, groups, *reqs):
+    return as_peer(uid, groups, srv.path, reqs, serve=srv.poll)
+
+
+def test_socket_file_gets_the_group(shared_server):
+    srv, _ = shared_server
+    st = os.stat(srv.path)
+    assert st.st_gid == VIEWER_GID and st.st_mode & 0o777 == 0o660
+
+
+def test_viewer_group_may_observe_and_stop_but_not_operate(shared_server):
+    srv, calls = shared_server
+    status, assist, level, stop = _ask_as(
+        srv, VIEWER, [VIEWER_GID], '{"cmd": "status"}', '{"cmd": "assist", "arg": "on"}',
+        '{"cmd": "level", "arg": 0.5}', '{"cmd": "stop"}')
+    assert status == {"ok": True, "done": 1} and stop["ok"] is True
+    for r in (assist, level):
+        assert r["ok"] is False and f"uid {VIEWER} is not root" in r["error"]
+        assert "'operators'" in r["error"] and "moves the orthosis" in r["error"]
+    assert [c["cmd"] for c in calls] == ["status", "stop"]
+
+
+def test_operator_group_may_operate(shared_server):
+    """A supplementary group counts (SO_PEERGROUPS), not only the primary one."""
+    srv, calls = shared_server
+    replies = _ask_as(srv, OPERATOR, [VIEWER_GID, OPERATOR_GID],
+                      '{"cmd": "assist", "arg": "on"}', '{"cmd": "level", "arg": 0.5}',
+                      '{"cmd": "reset"}')
+    assert all(r["ok"] for r in replies), replies
+    assert [c["cmd"] for c in calls] == ["assist", "level", "reset"]
+
+
+def test_a_stranger_is_refused_by_the_file_mode_and_by_its_credentials(shared_server):
+    srv, calls = shared_server
+    assert _ask_as(srv, STRANGER, [], '{"cmd": "status"}') == [{"connect": "PermissionError"}]
+    os.chmod(srv.path, 0o666)         # a socket file opened up by mistake: the peer check holds
+    (reply,) = _ask_as(srv, STRANGER, [], '{"cmd": "stop"}')
+    assert reply["ok"] is False and f"uid {STRANGER} is not root" in reply["error"]
+    assert "control.group 'viewers'" in reply["error"]
+    assert calls == [] and srv.refused == 1 and srv.clients == []
+
+
+def test_too_many_connections_are_refused_not_fatal(server):
+    srv, calls = server
+    from gaitsync.ctl import MAX_CLIENTS
+    idle = []
+    for _ in range(MAX_CLIENTS + 5):
+        c = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        c.connect(srv.path)
+        idle.append(c)
+        srv.poll()                    # the daemon polls every 10 ms while they connect
+    assert sum(why is None for *_, why in srv.clients) == MAX_CLIENTS and srv.refused == 5
+    idle[-1].send(b'{"cmd": "status"}')
+    srv.poll()
+    assert "too many connections" in json.loads(idle[-1].recv(4096))["error"]
+    for c in idle:
+        c.close()
+    srv.poll()
+    assert srv.clients == []
+    assert _ask(srv, b'{"cmd": "status"}')["ok"] is True
