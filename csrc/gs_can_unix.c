@@ -40,6 +40,10 @@ static int wait_welcome(int fd)
             return -1;
         if (gs_hub_is_welcome(buf, (size_t)n))
             return 0;
+        if (gs_hub_refusal_reason(buf, (size_t)n)) {
+            errno = EACCES;   /* the hub's peer-credential check refused us */
+            return -1;
+        }
     }
 }
 

@@ -49,6 +49,37 @@ int gs_hub_is_welcome(const void *buf, size_t len)
     return w.magic == GS_HUB_WELCOME_MAGIC;
 }
 
+int gs_hub_refusal_reason(const void *buf, size_t len)
+{
+    gs_hub_refusal_t r;
+    if (len != sizeof r)
+        return 0;
+    memcpy(&r, buf, sizeof r);
+    return r.magic == GS_HUB_REFUSAL_MAGIC ? (r.reason ? r.reason : -1) : 0;
+}
+
+int gs_hub_classify(const void *buf, size_t len, int truncated, struct can_frame *frame,
+                    gs_hub_hello_t *hello)
+{
+    if (truncated || len == 0)
+        return GS_HUB_DG_GARBAGE;
+    if (len == sizeof(struct can_frame)) {
+        memcpy(frame, buf, sizeof *frame);
+        return frame->len <= CAN_MAX_DLEN ? GS_HUB_DG_FRAME : GS_HUB_DG_GARBAGE;
+    }
+    /* a hello is valid when its size matches its filter count */
+    if (len < GS_HUB_HELLO_HEAD || len > sizeof *hello)
+        return GS_HUB_DG_GARBAGE;
+    memset(hello, 0, sizeof *hello);
+    memcpy(hello, buf, len);
+    if (hello->magic != GS_HUB_HELLO_MAGIC || hello->version != GS_HUB_HELLO_VERSION ||
+        hello->n_filters > GS_MAX_CAN_FILTERS ||
+        len != GS_HUB_HELLO_HEAD + hello->n_filters * sizeof(gs_can_filter_t) ||
+        (hello->flags & ~GS_HUB_HELLO_OWN_ECHO))
+        return GS_HUB_DG_GARBAGE;
+    return GS_HUB_DG_HELLO;
+}
+
 uint32_t gs_hub_frame_bits(const struct can_frame *frame)
 {
     uint32_t n = (frame->can_id & CAN_RTR_FLAG) ? 0u : (frame->len > 8 ? 8u : frame->len);
@@ -61,6 +92,7 @@ void gs_hub_params_default(gs_hub_params_t *params)
 {
     memset(params, 0, sizeof(*params));
     params->mode = 0660;
+    params->group_gid = -1;
 }
 
 static uint64_t now_ns(void) { return gs_can_now_ns(); }
@@ -119,8 +151,10 @@ int gs_hub_init(gs_hub_t *hub, const gs_hub_params_t *params)
     for (int i = 0; i < GS_MAX_HUB_MEMBERS; i++)
         hub->members[i].fd = -1;
     size_t len = strnlen(params->path, sizeof(params->path));
-    if (len == 0 || len >= sizeof(params->path) || params->mode > 0777)
+    if (len == 0 || len >= sizeof(params->path) || params->mode > 0777 ||
+        params->group_gid > (int64_t)UINT32_MAX - 1)
         return GS_E_PARAM;
+    hub->owner_uid = (uint32_t)geteuid();
     hub->params = *params;
     if (hub->params.sndbuf == 0)
         hub->params.sndbuf = DEFAULT_SNDBUF;
@@ -146,6 +180,8 @@ int gs_hub_init(gs_hub_t *hub, const gs_hub_params_t *params)
     if (brc < 0)
         goto fail;
     struct stat st;
+    if (params->group_gid >= 0 && chown(params->path, (uid_t)-1, (gid_t)params->group_gid) < 0)
+        goto fail_unlink;
     if (chmod(params->path, (mode_t)params->mode) < 0 || stat(params->path, &st) < 0)
         goto fail_unlink;
     hub->sock_dev = (uint64_t)st.st_dev;
@@ -182,6 +218,31 @@ static void drop_member(gs_hub_t *hub, int i, int garbage)
         hub->garbage++;
 }
 
+/* 0 when the connected peer may join, else GS_HUB_REFUSED_* (see gs_hub.h). */
+static int peer_refused(const gs_hub_t *hub, int fd, uint32_t *uid)
+{
+    struct ucred cr;
+    socklen_t n = sizeof cr;
+    if (getsockopt(fd, SOL_SOCKET, SO_PEERCRED, &cr, &n) < 0)
+        return GS_HUB_REFUSED_CREDENTIALS;
+    *uid = (uint32_t)cr.uid;
+    if (cr.uid == 0 || (uint32_t)cr.uid == hub->owner_uid)
+        return 0;
+    if (hub->params.group_gid < 0)
+        return GS_HUB_REFUSED_CREDENTIALS;
+    gid_t want = (gid_t)hub->params.group_gid;
+    if (cr.gid == want)
+        return 0;
+    gid_t groups[GS_HUB_PEER_GROUPS];
+    socklen_t gl = sizeof groups;
+    if (getsockopt(fd, SOL_SOCKET, SO_PEERGROUPS, groups, &gl) < 0)
+        return GS_HUB_REFUSED_CREDENTIALS;   /* also ERANGE: more groups than we look at */
+    for (size_t k = 0; k < gl / sizeof groups[0]; k++)
+        if (groups[k] == want)
+            return 0;
+    return GS_HUB_REFUSED_CREDENTIALS;
+}
+
 static void accept_all(gs_hub_t *hub)
 {
     for (;;) {
@@ -205,6 +266,9 @@ static void accept_all(gs_hub_t *hub)
         memset(m, 0, sizeof(*m));
         m->fd = fd;
         m->serial = hub->next_serial++;
+        m->refused = peer_refused(hub, fd, &m->peer_uid);
+        if (m->refused)
+            hub->refused_cred++;
         if (ep_add(hub, fd, slot) < 0) {
             close(fd);
             m->fd = -1;
@@ -281,7 +345,7 @@ static void route(gs_hub_t *hub, int src, const struct can_frame *frames, unsign
     const struct can_frame *sel[BATCH];
     for (int i = 0; i < GS_MAX_HUB_MEMBERS; i++) {
         gs_hub_member_t *m = &hub->members[i];
-        if (m->fd < 0 || (i == src && !m->own_echo))
+        if (m->fd < 0 || m->refused || (i == src && !m->own_echo))
             continue;
         unsigned k = 0;
         for (unsigned j = 0; j < n; j++)
@@ -386,25 +450,6 @@ static void enqueue(gs_hub_t *hub, int i, const struct can_frame *frames, unsign
     }
 }
 
-/* A hello is valid when its size matches its filter count. */
-static int take_hello(gs_hub_member_t *m, const unsigned char *buf, size_t len)
-{
-    gs_hub_hello_t h;
-    if (len < GS_HUB_HELLO_HEAD || len > sizeof h)
-        return 0;
-    memset(&h, 0, sizeof h);
-    memcpy(&h, buf, len);
-    if (h.magic != GS_HUB_HELLO_MAGIC || h.version != GS_HUB_HELLO_VERSION ||
-        h.n_filters > GS_MAX_CAN_FILTERS ||
-        len != GS_HUB_HELLO_HEAD + h.n_filters * sizeof(gs_can_filter_t) ||
-        (h.flags & ~GS_HUB_HELLO_OWN_ECHO))
-        return 0;
-    m->own_echo = (h.flags & GS_HUB_HELLO_OWN_ECHO) ? 1 : 0;
-    m->n_filters = h.n_filters;
-    memcpy(m->filters, h.filters, sizeof h.filters);
-    return 1;
-}
-
 /* Frames received from member i: on the wire queue (wire mode) or to the others. */
 static void accept_frames(gs_hub_t *hub, int i, const struct can_frame *frames, unsigned nf)
 {
@@ -444,28 +489,40 @@ static void serve_member(gs_hub_t *hub, int i, uint32_t events)
             drop_member(hub, i, 0);
             return;
         }
+        if (m->refused) {
+            /* its first datagram (the hello, usually) has been read: tell it why, then
+             * close (closing with it unread would reset the connection first) */
+            gs_hub_refusal_t r = {GS_HUB_REFUSAL_MAGIC, GS_HUB_HELLO_VERSION,
+                                  (uint16_t)m->refused, m->peer_uid};
+            if (n > 0 && send(m->fd, &r, sizeof r, MSG_DONTWAIT | MSG_NOSIGNAL) < 0) {
+                /* it does not read: nothing more to tell it */
+            }
+            drop_member(hub, i, 0);
+            return;
+        }
         unsigned nf = 0;
         int bad = 0, eof = 0;
         for (int j = 0; j < n && !bad && !eof; j++) {
             size_t len = vec[j].msg_len;
-            if (len == 0) {
+            gs_hub_hello_t hello;
+            int kind = len == 0 ? -1 : gs_hub_classify(bufs[j], len,
+                                                       (vec[j].msg_hdr.msg_flags & MSG_TRUNC) != 0,
+                                                       &frames[nf], &hello);
+            if (kind < 0) {
                 eof = 1;
-            } else if (vec[j].msg_hdr.msg_flags & MSG_TRUNC) {
+            } else if (kind == GS_HUB_DG_FRAME) {
+                nf++;
+            } else if (kind == GS_HUB_DG_GARBAGE) {
                 bad = 1;
-            } else if (len == sizeof(struct can_frame)) {
-                memcpy(&frames[nf], bufs[j], sizeof(struct can_frame));
-                if (frames[nf].len > CAN_MAX_DLEN)
-                    bad = 1;
-                else
-                    nf++;
             } else {
                 /* a hello changes what this member receives from now on: route what
                  * came before it under the old settings */
                 accept_frames(hub, i, frames, nf);
                 nf = 0;
-                if (!take_hello(m, bufs[j], len)) {
-                    bad = 1;
-                } else {
+                m->own_echo = (hello.flags & GS_HUB_HELLO_OWN_ECHO) ? 1 : 0;
+                m->n_filters = hello.n_filters;
+                memcpy(m->filters, hello.filters, sizeof hello.filters);
+                {
                     gs_hub_welcome_t w = {GS_HUB_WELCOME_MAGIC, GS_HUB_HELLO_VERSION, 0,
                                           m->serial};
                     if (send(m->fd, &w, sizeof w, MSG_DONTWAIT | MSG_NOSIGNAL) < 0) {

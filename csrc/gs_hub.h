@@ -10,7 +10,16 @@
  *     is) and drops whatever came before the welcome;
  *   - otherwise only exact `struct can_frame` datagrams (CAN_MTU = 16 bytes).
  * Anything else (another size, len > 8, a bad hello) is garbage: the member is
- * disconnected and counted, the others carry on.
+ * disconnected and counted, the others carry on (gs_hub_classify says which is which).
+ *
+ * Who may join (peer credentials, SO_PEERCRED / SO_PEERGROUPS, on top of the socket
+ * file's mode): root, the hub's own uid and, when params.group_gid >= 0, members of
+ * that group (primary or supplementary; the socket file gets that group). Anyone
+ * else may connect (if the file mode lets it) but is refused: its first datagram is
+ * answered with a gs_hub_refusal_t (GS_HUB_REFUSED_CREDENTIALS) and it is
+ * disconnected, counted in refused_cred; it never sees or sends a frame. Every
+ * member can move the orthosis (valve set-points are frames), so the bus has no
+ * read-only class.
  *
  * vcan semantics: a frame goes to every other member whose filters match (and back
  * to its sender when it asked for own echo). Error frames pass a member's filters
@@ -45,6 +54,14 @@
 #define GS_HUB_HELLO_HEAD 12             /* bytes before the filters */
 #define GS_HUB_PATH_MAX 108              /* sizeof sun_path */
 #define GS_HUB_WELCOME_MAGIC 0x57485347  /* "GSHW" little-endian */
+#define GS_HUB_REFUSAL_MAGIC 0x52485347  /* "GSHR" little-endian */
+#define GS_HUB_REFUSED_CREDENTIALS 1     /* the peer's uid / groups may not join */
+#define GS_HUB_PEER_GROUPS 256           /* supplementary groups of a peer looked at */
+
+/* What gs_hub_classify makes of one datagram from a member. */
+#define GS_HUB_DG_GARBAGE 0              /* neither: the member is disconnected */
+#define GS_HUB_DG_FRAME 1                /* an exact struct can_frame, len <= 8 */
+#define GS_HUB_DG_HELLO 2                /* a valid hello */
 
 /* The hello datagram (only the first GS_HUB_HELLO_HEAD + 8 * n_filters bytes are sent). */
 typedef struct {
@@ -63,16 +80,27 @@ typedef struct {
     uint32_t serial;                       /* the member's join number at the hub */
 } gs_hub_welcome_t;
 
+/* The hub's answer to a member it refuses (sent once, then the connection closes). */
+typedef struct {
+    uint32_t magic;                        /* GS_HUB_REFUSAL_MAGIC */
+    uint16_t version;                      /* GS_HUB_HELLO_VERSION */
+    uint16_t reason;                       /* GS_HUB_REFUSED_* */
+    uint32_t uid;                          /* the refused peer's uid, as the hub saw it */
+} gs_hub_refusal_t;
+
 typedef struct {
     char path[GS_HUB_PATH_MAX];            /* socket path */
     uint32_t mode;                         /* socket file permission bits (default 0660) */
     uint32_t bitrate;                      /* wire mode bit rate, bit/s; 0 = vcan (no timing) */
     uint32_t sndbuf;                       /* send buffer per member socket, bytes (0 = 4 MiB) */
+    int64_t group_gid;                     /* members of this group may join too; -1: nobody else */
 } gs_hub_params_t;
 
 typedef struct {
     int fd;                                /* connection, -1 = free slot */
     uint32_t serial;                       /* join number (1, 2, ...), for reports */
+    int refused;                           /* GS_HUB_REFUSED_* (0: a member): told on its first datagram, then dropped */
+    uint32_t peer_uid;                     /* uid of the connected process (SO_PEERCRED) */
     int own_echo;                          /* 1: gets its own frames back */
     uint32_t n_filters;                    /* receive filters (0 = all) */
     gs_can_filter_t filters[GS_MAX_CAN_FILTERS]; /* SocketCAN semantics */
@@ -106,6 +134,8 @@ typedef struct {
     uint64_t left;                         /* members that disconnected (any reason) */
     uint64_t rejected;                     /* connections refused: GS_MAX_HUB_MEMBERS reached */
     uint64_t garbage;                      /* members disconnected for sending garbage */
+    uint64_t refused_cred;                 /* connections refused: uid / groups may not join */
+    uint32_t owner_uid;                    /* the hub's effective uid (may always join) */
     int wire_busy;                         /* wire mode: a frame is on the wire */
     int wire_from;                         /* wire mode: slot of its sender */
     uint32_t wire_from_serial;             /* wire mode: serial of its sender */
@@ -124,16 +154,25 @@ size_t gs_hub_hello_make(gs_hub_hello_t *hello, const gs_can_filter_t *filters,
 /* 1 if buf[0..len) is a gs_hub_welcome_t (members skip it), else 0. */
 int gs_hub_is_welcome(const void *buf, size_t len);
 
+/* GS_HUB_REFUSED_* if buf[0..len) is a gs_hub_refusal_t, else 0. */
+int gs_hub_refusal_reason(const void *buf, size_t len);
+
+/* One datagram of len bytes from a member (truncated: the kernel cut it, MSG_TRUNC):
+ * GS_HUB_DG_FRAME (copied to *frame), GS_HUB_DG_HELLO (parsed into *hello, unused
+ * filters zeroed) or GS_HUB_DG_GARBAGE. Pure: no I/O, any bytes accepted. */
+int gs_hub_classify(const void *buf, size_t len, int truncated, struct can_frame *frame,
+                    gs_hub_hello_t *hello);
+
 /* Worst-case length of a classic frame on the wire, stuff bits and intermission
  * included: base 47 + 8n + floor((34 + 8n - 1) / 4), extended 67 + 8n +
  * floor((54 + 8n - 1) / 4); n = 0 for remote frames (config/BUS_BUDGET.md). */
 uint32_t gs_hub_frame_bits(const struct can_frame *frame);
 
-/* Defaults: mode 0660, bitrate 0, sndbuf 0; path empty. */
+/* Defaults: mode 0660, bitrate 0, sndbuf 0, group_gid -1; path empty. */
 void gs_hub_params_default(gs_hub_params_t *params);
 
-/* Create the socket at params->path with params->mode. A stale socket file (no hub
- * answering) is replaced. GS_OK; GS_E_PARAM (empty/too long path, mode > 0777);
+/* Create the socket at params->path with params->mode (and group params->group_gid).
+ * A stale socket file (no hub answering) is replaced. GS_OK; GS_E_PARAM (empty/too long path, mode > 0777);
  * GS_E_STATE (a hub already answers there, or the path is not a socket; errno
  * EADDRINUSE / EEXIST); GS_E_IO (errno). */
 int gs_hub_init(gs_hub_t *hub, const gs_hub_params_t *params);

@@ -50,6 +50,10 @@ def register(subparsers) -> None:
                    help="socket path the hub listens on (a stale socket file is replaced)")
     p.add_argument("--mode", type=_mode, default=0o660, metavar="OCTAL",
                    help="permission bits of the socket file (default 0660)")
+    p.add_argument("--group", default="", metavar="NAME|GID",
+                   help="members of this group may join (the socket file gets it); "
+                        "root and the hub's own uid always may, anyone else is refused by "
+                        "its peer credentials (default: nobody else)")
     p.add_argument("--bitrate", type=int, default=0, metavar="BIT/S",
                    help="wire mode: serialise frames in arbitration order at this bit rate "
                         "(worst-case stuffed length) and report the bus load; 0 = vcan (default)")
@@ -80,7 +84,8 @@ def set_rt_priority(priority: int, who: str) -> str | None:
 class Hub:
     """The C hub, owned by Python (for the CLI, tests and the bench)."""
 
-    def __init__(self, path: str, mode: int = 0o660, bitrate: int = 0, sndbuf: int = 0):
+    def __init__(self, path: str, mode: int = 0o660, bitrate: int = 0, sndbuf: int = 0,
+                 group_gid: int | None = None):
         from gaitsync._ffi import ffi, lib
         self._ffi, self._lib = ffi, lib
         raw = os.fsencode(path)
@@ -96,6 +101,7 @@ class Hub:
         params.mode = mode
         params.bitrate = bitrate
         params.sndbuf = sndbuf
+        params.group_gid = -1 if group_gid is None else group_gid
         self.hub = ffi.new("gs_hub_t *")
         rc = lib.gs_hub_init(self.hub, params)
         if rc != 0:
@@ -128,12 +134,13 @@ class Hub:
         elapsed = (self._lib.gs_can_now_ns() - h.t_start_ns) * 1e-9
         out = {
             "members": h.n_members, "joined": h.joined, "left": h.left,
-            "rejected": h.rejected, "garbage": h.garbage, "frames_in": h.frames_in,
+            "rejected": h.rejected, "garbage": h.garbage, "refused": h.refused_cred,
+            "frames_in": h.frames_in,
             "deliveries": h.deliveries, "dropped": h.dropped, "elapsed_s": elapsed,
             "per_member": [
                 {"serial": m.serial, "rx": m.rx_frames, "tx": m.tx_frames,
                  "dropped": m.dropped, "wire_dropped": m.wire_dropped}
-                for m in h.members if m.fd >= 0],
+                for m in h.members if m.fd >= 0 and not m.refused],
         }
         if self.bitrate:
             out.update(wire_frames=h.wire_frames, wire_bits=h.wire_bits,
@@ -153,7 +160,7 @@ LOAD_WARN = 0.60     # sound-practice bus load limit (config/BUS_BUDGET.md)
 def _report(hub: Hub, prev: dict | None) -> tuple[str, dict]:
     s = hub.stats()
     line = (f"members {s['members']} (joined {s['joined']}, left {s['left']}, "
-            f"garbage {s['garbage']}) frames in {s['frames_in']} delivered {s['deliveries']} "
+            f"garbage {s['garbage']}, refused {s['refused']}) frames in {s['frames_in']} delivered {s['deliveries']} "
             f"dropped {s['dropped']}")
     if hub.bitrate:
         dt = s["elapsed_s"] - (prev["elapsed_s"] if prev else 0.0)
@@ -176,8 +183,13 @@ def run(args) -> int:
     def on_signal(signum, _frame):
         stop["sig"] = signum
 
+    from gaitsync.ctl import CtlError, resolve_group
     try:
-        hub = Hub(args.socket, mode=args.mode, bitrate=args.bitrate, sndbuf=args.sndbuf)
+        gid = resolve_group(args.group, "--group")
+        hub = Hub(args.socket, mode=args.mode, bitrate=args.bitrate, sndbuf=args.sndbuf,
+                  group_gid=gid)
+    except CtlError as exc:
+        raise CliError(str(exc)) from None
     except (OSError, ValueError) as exc:
         raise CliError(str(exc).split("] ", 1)[-1]) from None
     try:
@@ -188,7 +200,8 @@ def run(args) -> int:
     if note:
         print(note, file=sys.stderr, flush=True)
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
-    print(f"gaitsync bus: hub on {args.socket} (mode {args.mode:04o}, "
+    print(f"gaitsync bus: hub on {args.socket} (mode {args.mode:04o}"
+          + (f", group {args.group}" if args.group else "") + ", "
           + (f"wire {args.bitrate} bit/s" if args.bitrate else "vcan semantics") + ")",
           file=sys.stderr, flush=True)
     prev = None

@@ -33,6 +33,7 @@ __all__ = [
     "HELLO_OWN_ECHO",
     "HELLO_VERSION",
     "WELCOME_MAGIC",
+    "REFUSAL_MAGIC",
     "GaitsyncBus",
     "is_welcome",
     "pack_frame",
@@ -54,6 +55,7 @@ HELLO_MAGIC = 0x42485347                    # "GSHB" little-endian
 HELLO_VERSION = 1
 HELLO_OWN_ECHO = 1
 WELCOME_MAGIC = 0x57485347                  # "GSHW": the hub's answer to a hello
+REFUSAL_MAGIC = 0x52485347                  # "GSHR": the hub refuses this peer (gs_hub.h)
 WELCOME_TIMEOUT_S = 2.0
 _HELLO = struct.Struct("=IHHI")
 _FILTER = struct.Struct("=II")
@@ -120,6 +122,14 @@ def pack_hello(filters: Sequence[dict] | None, own_echo: bool) -> bytes:
 def is_welcome(raw: bytes) -> bool:
     """The hub's 12-byte answer to a hello (gs_hub_welcome_t)."""
     return len(raw) == _HELLO.size and _HELLO.unpack(raw)[0] == WELCOME_MAGIC
+
+
+def refused_uid(raw: bytes) -> int | None:
+    """The uid named by the hub's refusal (gs_hub_refusal_t), None if ``raw`` is not one."""
+    if len(raw) != _HELLO.size:
+        return None
+    magic, _version, _reason, uid = _HELLO.unpack(raw)
+    return uid if magic == REFUSAL_MAGIC else None
 
 
 class GaitsyncBus(can.BusABC):
@@ -196,6 +206,11 @@ class GaitsyncBus(can.BusABC):
                     f"gaitsync hub {self._path} refused the connection (full?)")
             if is_welcome(raw):
                 return
+            uid = refused_uid(raw)
+            if uid is not None:
+                raise can.CanInitializationError(
+                    f"gaitsync hub {self._path} refused uid {uid}: not root, the hub's uid or "
+                    f"in its group (gaitsync bus --group)", error_code=errno.EACCES)
 
     def _apply_filters(self, filters: Sequence[dict] | None) -> None:
         # The hub filters (kernel-filter semantics); python-can re-checks in software,

@@ -300,6 +300,7 @@ def test_plugin_constants_match_the_c_header():
     assert plugin.HELLO_OWN_ECHO == lib.GS_HUB_HELLO_OWN_ECHO
     assert plugin.MAX_FILTERS == lib.GS_MAX_CAN_FILTERS
     assert plugin.WELCOME_MAGIC == lib.GS_HUB_WELCOME_MAGIC
+    assert plugin.REFUSAL_MAGIC == lib.GS_HUB_REFUSAL_MAGIC
     assert len(pack_hello([], False)) == lib.GS_HUB_HELLO_HEAD
 
 
@@ -390,3 +391,83 @@ def test_python_member_learns_its_drops(inproc_hub):
     assert dropped > 0
     assert got[0].is_error_frame and got[1].arbitration_id == 0x101
     assert slow.rx_dropped == dropped
+
+
+# -- who may join: peer credentials of real other uids -----------------------------------
+def _join_as(h, uid, groups, send_first=None):
+    """A member of ``uid`` joins ``h`` (C transport, then the python-can plugin) and
+    sends one frame; what each said."""
+    from tests.uid_peer import as_uid
+
+    def member():
+        out = {}
+        try:
+            c = CBus(f"unix:{h.path}")
+            c.write(0x123, b"\x07")
+            c.close()
+            out["c"] = "joined"
+        except GsError as exc:
+            out["c"] = str(exc)
+        try:
+            b = can.Bus(interface="gaitsync", channel=h.path)
+            b.shutdown()
+            out["py"] = "joined"
+        except can.CanInitializationError as exc:
+            out["py"] = str(exc)
+        if send_first is not None:                  # a frame before any hello
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            try:
+                s.connect(h.path)
+                s.settimeout(2)
+                s.send(send_first)
+                out["raw"] = s.recv(64).hex()
+            except OSError as exc:
+                out["raw"] = exc.__class__.__name__
+        return out
+    return as_uid(uid, groups, member)
+
+
+@pytest.fixture
+def group_hub(inproc_hub):
+    from tests.envskip import root_or_skip
+    from tests.uid_peer import VIEWER_GID
+    root_or_skip("a member of another uid needs setuid")
+    h = inproc_hub(group_gid=VIEWER_GID)
+    os.chmod(os.path.dirname(h.path), 0o755)
+    listener = CBus(f"unix:{h.path}")
+    yield h, listener
+    listener.close()
+
+
+def test_group_socket_file(group_hub):
+    from tests.uid_peer import VIEWER_GID
+    h, _ = group_hub
+    st = os.stat(h.path)
+    assert st.st_gid == VIEWER_GID and stat.S_IMODE(st.st_mode) == 0o660
+
+
+def test_a_member_of_the_group_joins(group_hub):
+    """A supplementary group counts (SO_PEERGROUPS)."""
+    from tests.uid_peer import OPERATOR, VIEWER_GID
+    h, listener = group_hub
+    assert _join_as(h, OPERATOR, [OPERATOR + 100, VIEWER_GID]) == {"c": "joined", "py": "joined"}
+    assert listener.read(2.0)[0::2] == (0x123, b"\x07")
+    assert h.stop()["refused"] == 0
+
+
+def test_a_stranger_is_refused_by_mode_then_by_credentials(group_hub):
+    from tests.uid_peer import STRANGER
+    h, listener = group_hub
+    out = _join_as(h, STRANGER, [])
+    assert "Permission denied" in out["c"] and "Permission denied" in out["py"]
+    os.chmod(h.path, 0o666)                 # opened up by mistake: the peer check holds
+    frame = FRAME.pack(0x321, 1, b"\x01" + bytes(7))
+    out = _join_as(h, STRANGER, [], send_first=frame)
+    assert "GS_E_IO" in out["c"] and "Permission denied" in out["c"]     # errno EACCES
+    assert f"refused uid {STRANGER}" in out["py"]
+    raw = bytes.fromhex(out["raw"])         # the refusal (gs_hub_refusal_t) names the uid
+    magic, _v, reason, uid = struct.unpack("=IHHI", raw)
+    assert (magic, reason, uid) == (lib.GS_HUB_REFUSAL_MAGIC, lib.GS_HUB_REFUSED_CREDENTIALS,
+                                    STRANGER)
+    assert listener.read(0.3) is None       # its frames reached nobody
+    assert h.stop()["refused"] == 3

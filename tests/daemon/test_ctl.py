@@ -85,58 +85,8 @@ def test_every_command_declares_one_permission():
 
 
 # -- real peers of other uids --------------------------------------------------------------
-VIEWER_GID, OPERATOR_GID = 61101, 61102    # groups made up for the test (gids need no name)
-VIEWER, OPERATOR, STRANGER = 61001, 61002, 61003
-
-
-def as_peer(uid, groups, path, reqs, serve=None):
-    """Each request from a forked process running as ``uid`` with ``groups`` (a real
-    second uid: setgroups, setgid, setuid), while ``serve()`` runs here; its replies
-    ({"connect": error class} when it could not even connect)."""
-    import time
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:                                    # the peer
-        try:
-            os.close(r)
-            os.setgroups(groups)
-            os.setgid(groups[0] if groups else uid)
-            os.setuid(uid)
-            out = []
-            for req in reqs:
-                s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-                try:
-                    s.connect(path)
-                except OSError as exc:
-                    out.append({"connect": exc.__class__.__name__})
-                    continue
-                s.settimeout(5)
-                try:
-                    s.send(req.encode())
-                except OSError:
-                    pass
-                try:
-                    data = s.recv(4096)
-                    out.append(json.loads(data) if data else {"closed": True})
-                except OSError as exc:
-                    out.append({"recv": exc.__class__.__name__})
-                s.close()
-            os.write(w, json.dumps(out).encode())
-        except BaseException as exc:
-            os.write(w, json.dumps([{"peer": repr(exc)}]).encode())
-        finally:
-            os._exit(0)
-    os.close(w)
-    t0 = time.monotonic()
-    while os.waitpid(pid, os.WNOHANG) == (0, 0) and time.monotonic() - t0 < 20:
-        if serve is not None:
-            serve()
-        time.sleep(0.002)
-    data = b""
-    while chunk := os.read(r, 65536):
-        data += chunk
-    os.close(r)
-    return json.loads(data)
+from tests.uid_peer import (OPERATOR, OPERATOR_GID, STRANGER, VIEWER,  # noqa: E402
+                            VIEWER_GID, as_uid, seqpacket_requests)
 
 
 @pytest.fixture
@@ -157,7 +107,8 @@ def shared_server(tmp_path):
 
 
 def _ask_as(srv, uid, groups, *reqs):
-    return as_peer(uid, groups, srv.path, reqs, serve=srv.poll)
+    return as_uid(uid, groups, lambda: seqpacket_requests(srv.path, [r.encode() for r in reqs]),
+                  serve=srv.poll)
 
 
 def test_socket_file_gets_the_group(shared_server):
