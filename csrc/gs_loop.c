@@ -36,6 +36,7 @@ struct gs_loop {
     uint32_t hb_op_mask;                  /* nodes last reporting OPERATIONAL */
     uint32_t emcy_mask;                   /* nodes that sent a non-zero EMCY this tick */
     uint32_t emcy_code;                   /* the last such EMCY's error code */
+    uint32_t spoof_rx;                    /* frames received this tick on our own ids */
     uint64_t index;                       /* index of the next tick */
     uint64_t executed_n;                  /* ticks executed */
     uint64_t overruns_n;                  /* overruns */
@@ -176,6 +177,10 @@ static void drain(gs_loop_t *L, int32_t *angle_fresh, int32_t *force_fresh, int3
         }
         L->rec.rx_count++;
         log_frame(L, &rx.frame, rx.t_ns, 0);
+        if (gs_protocol_is_own_id(&L->proto, &rx.frame)) {
+            L->spoof_rx++;            /* someone else sends on our ids (SPOOF) */
+            continue;
+        }
         if (gs_protocol_decode(&L->proto, &rx.frame, &pd) != 1)
             continue;
         switch (pd.kind) {
@@ -251,7 +256,7 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     int32_t insole_fresh = 0;
     uint32_t hb_rx = 0, bus_err = 0;
 
-    L->emcy_mask = L->emcy_code = 0;
+    L->emcy_mask = L->emcy_code = L->spoof_rx = 0;
     L->index += skipped_now;
     memset(rec, 0, sizeof *rec);
     rec->tick = L->index;
@@ -295,6 +300,7 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     in->hb_op_mask = L->hb_op_mask;
     in->emcy_mask = L->emcy_mask;
     in->emcy_code = L->emcy_code;
+    in->spoof_rx = L->spoof_rx;
     in->insole_fresh = insole_fresh;
     in->bus_err_flags = bus_err;
     in->overrun_run = L->overrun_run;

@@ -280,6 +280,25 @@ int gs_protocol_controller_filters(const gs_protocol_t *p, gs_can_filter_t *out,
     return n;
 }
 
+int gs_protocol_is_own_id(const gs_protocol_t *p, const struct can_frame *frame)
+{
+    canid_t id = frame->can_id;
+    if ((id & (CAN_EFF_FLAG | CAN_ERR_FLAG)) || (id & CAN_SFF_MASK) != (id & ~CAN_RTR_FLAG))
+        return 0;
+    unsigned sid = id & CAN_SFF_MASK;
+    switch (p->kind_of_id[sid]) {
+    case GS_MSG_NMT:
+    case GS_MSG_SYNC:
+    case GS_MSG_VALVE:
+        return 1;
+    case GS_MSG_HB:
+    case GS_MSG_EMCY:
+        return p->node_of_id[sid] == GS_NODE_CONTROLLER;
+    default:
+        return 0;
+    }
+}
+
 uint8_t gs_protocol_sync_next(uint8_t counter)
 {
     return (counter >= GS_SYNC_COUNTER_MAX || counter == 0) ? 1 : (uint8_t)(counter + 1);

@@ -131,9 +131,15 @@ int gs_protocol_frame_id(const gs_protocol_t *p, int kind, int node);
  * Sentinels give NaN plus a status flag; values are in SI units (rad, N, m, V). */
 int gs_protocol_decode(gs_protocol_t *p, const struct can_frame *frame, gs_pd_t *out);
 
+/* 1 when frame is a standard frame on an identifier the controller itself sends
+ * (NMT, SYNC, the valve RPDOs, its own heartbeat and EMCY), else 0. Received, it was
+ * sent by someone else: another master, or a node spoofing the controller. */
+int gs_protocol_is_own_id(const gs_protocol_t *p, const struct can_frame *frame);
+
 /* Receive filters (exact ids) for what the controller consumes: sensor TPDOs,
  * heartbeats and EMCYs of all nodes. Returns the number written (<= max) or
- * GS_E_RANGE if max is too small. */
+ * GS_E_RANGE if max is too small. (The RT loop itself opens the bus unfiltered: it
+ * also watches its own transmit ids, gs_protocol_is_own_id.) */
 int gs_protocol_controller_filters(const gs_protocol_t *p, gs_can_filter_t *out, size_t max);
 
 /* Next SYNC counter: 1..240, 240 wraps to 1 (0 gives 1). */

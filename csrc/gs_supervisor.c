@@ -24,6 +24,7 @@ uint32_t gs_sup_reaction(uint32_t fault, int32_t valve_node)
     case GS_FAULT_FORCE:
     case GS_FAULT_BUS_OFF:
     case GS_FAULT_OP_STOP:
+    case GS_FAULT_SPOOF:
         return GS_REACT_SAFE_STOP;
     case GS_FAULT_STALE:
     case GS_FAULT_INVALID:
@@ -62,7 +63,8 @@ int32_t gs_sup_bound_ticks(const gs_sup_params_t *p, uint32_t fault)
     case GS_FAULT_BUS_OFF:
     case GS_FAULT_OP_STOP:
     case GS_FAULT_TERM:
-    case GS_FAULT_EMCY: return 1;
+    case GS_FAULT_EMCY:
+    case GS_FAULT_SPOOF: return 1;
     default: return -1;
     }
 }
@@ -332,6 +334,10 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
     }
     if (in->bus_err_flags & (GS_CAN_ERR_BUSOFF | GS_CAN_ERR_PEER_GONE))
         faults |= GS_FAULT_BUS_OFF;
+    if (in->spoof_rx) {
+        faults |= GS_FAULT_SPOOF;
+        values[16] = in->spoof_rx;
+    }
     if (in->bus_err_flags & (GS_CAN_ERR_CONTROLLER | GS_CAN_ERR_OTHER | GS_CAN_ERR_RESTARTED))
         faults |= GS_FAULT_BUS_ERROR;
     /* missed deadlines: the previous tick overran, or ticks were skipped before this one */

@@ -36,9 +36,15 @@
  *   EMCY         1 tick: a node sent an emergency message with a non-zero error code
  *                (e.g. a valve that vented on its own RPDO or heartbeat watchdog and now
  *                ignores set-points until an NMT start; error-reset code 0 is not a fault)
- * Reactions (GS_REACT_*): FADE (smooth fade to transparent, phase reference kept
- * running on the oscillators' memory for joints whose input is bad, Yan 2017 §4.3)
- * or SAFE_STOP (vent now, latched). See gs_sup_reaction(). */
+ *   SPOOF        1 tick: a frame arrived on an identifier the controller itself sends
+ *                (NMT, SYNC, valve RPDO, its heartbeat or EMCY): another master on the
+ *                bus, or a node spoofing the controller; the valves may follow it
+ * Reactions (GS_REACT_*, gs_sup_reaction()): FADE (smooth fade to transparent, phase
+ * reference kept running on the oscillators' memory for joints whose input is bad,
+ * Yan 2017 §4.3) or SAFE_STOP (vent now, latched):
+ *   SAFE_STOP    RANGE, FORCE, BUS_OFF, OP_STOP, SPOOF; HB_LOST and EMCY of a valve node
+ *   FADE         STALE, INVALID, STUCK, RATE, EST_OMEGA, EST_AMPL, STOPPED, OVERRUN,
+ *                BUS_ERROR, TERM; HB_LOST and EMCY of a sensor node */
 #ifndef GS_SUPERVISOR_H
 #define GS_SUPERVISOR_H
 
@@ -72,7 +78,8 @@
 #define GS_FAULT_OP_STOP 8192
 #define GS_FAULT_TERM 16384
 #define GS_FAULT_EMCY 32768
-#define GS_N_FAULTS 16
+#define GS_FAULT_SPOOF 65536
+#define GS_N_FAULTS 17
 
 #define GS_REACT_NONE 0
 #define GS_REACT_FADE 1
@@ -144,6 +151,7 @@ typedef struct {
     uint32_t hb_op_mask;       /* bit n: node n last reported OPERATIONAL */
     uint32_t emcy_mask;        /* bit n: node n sent an EMCY with a non-zero code this tick */
     uint32_t emcy_code;        /* error code of the last such EMCY this tick */
+    uint32_t spoof_rx;         /* frames received this tick on the controller's own ids */
     int32_t insole_fresh;      /* 1: insole frame arrived this tick */
     uint32_t bus_err_flags;    /* GS_CAN_ERR_* seen this tick */
     uint32_t overrun_run;      /* consecutive overruns so far */

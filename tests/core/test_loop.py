@@ -99,3 +99,31 @@ def test_a_sample_between_ticks_is_fed_next_tick(hub):
     finally:
         loop.close()
         node.shutdown()
+
+
+@pytest.mark.parametrize("spoof", ["sync", "valve", "controller_heartbeat", "sensor_only"])
+def test_frames_on_the_controllers_own_ids_are_a_spoof(hub, spoof):
+    """Another sender on an id the controller sends (a second master, a node spoofing
+    it) is SPOOF in the next tick; a sensor's own TPDO is not."""
+    node = GaitsyncBus(channel=str(hub))
+    proto = Protocol()
+    loop = _loop(hub)
+    frames = {"sync": proto.sync(5), "valve": proto.valve_rpdo("l", 5000.0, 2, counter=7),
+              "controller_heartbeat": proto.heartbeat("controller", "OPERATIONAL"),
+              "sensor_only": proto.enc_tpdo("l", angle_deg=1.0)}
+    try:
+        lib.gs_loop_run_ticks(loop.ptr, 1)
+        node.send(frames[spoof])
+        time.sleep(0.05)
+        lib.gs_loop_run_ticks(loop.ptr, 1)
+        buf, n = loop.pop_events()
+        raised = [buf[i] for i in range(n) if buf[i].kind == lib.GS_EV_FAULT]
+        spoofs = [e for e in raised if e.fault == lib.GS_FAULT_SPOOF]
+        if spoof == "sensor_only":
+            assert not spoofs
+        else:
+            assert len(spoofs) == 1 and spoofs[0].tick == 1 and spoofs[0].value == 1
+            assert spoofs[0].reaction == lib.GS_REACT_SAFE_STOP
+    finally:
+        loop.close()
+        node.shutdown()

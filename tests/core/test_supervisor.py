@@ -173,13 +173,17 @@ def fault_case(name):
         "emcy_encoder": (lambda h, i: (setattr(i, "emcy_mask", 1 if h.k == h.t_inj else 0),
                                        setattr(i, "emcy_code", 0x5000)),
                          lib.GS_FAULT_EMCY, lib.GS_REACT_FADE),
+        # one frame on the controller's own ids (another master, a spoofer)
+        "spoof": (lambda h, i: setattr(i, "spoof_rx", 1 if h.k == h.t_inj else 0),
+                  lib.GS_FAULT_SPOOF, lib.GS_REACT_SAFE_STOP),
     }
     return cases[name]
 
 
 @pytest.mark.parametrize("name", ["stale", "nan", "range", "stuck", "rate", "omega",
                                   "amplitude", "force", "overrun", "bus_error", "bus_off",
-                                  "hb_encoder", "hb_valve", "emcy_valve", "emcy_encoder"])
+                                  "hb_encoder", "hb_valve", "emcy_valve", "emcy_encoder",
+                                  "spoof"])
 def test_fault_detected_within_bound_with_its_reaction(name):
     mutate, bit, reaction = fault_case(name)
     h = Harness()
