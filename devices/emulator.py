@@ -281,7 +281,13 @@ class Emulator:
         return self.schedule.add(fault)
 
     def command(self, line: str) -> str:
-        """A live command (see faults.py). Returns 'ok ...' or 'error: ...'."""
+        """A live command (see faults.py), or ``truth`` (the true gait state now, for
+        timing an injection at a point of the stride). Returns 'ok ...' or 'error: ...'."""
+        if line.strip() == "truth":
+            w = self.wearer.truth_phase()
+            return (f"ok t_s={self.t:.6f} tick={self.tick_count} phase_l={w['phase_l_rad']:.6f} "
+                    f"phase_r={w['phase_r_rad']:.6f} freq_hz={w['freq_hz']:.6f} "
+                    f"stance={w['stance_fraction']:.6f} walking={int(bool(w['walking']))}")
         try:
             kind, arg = parse_command(line, self.t)
         except FaultError as exc:

@@ -79,6 +79,7 @@ Live command (one line, to the emulator's --control socket)::
     fault enc_l spike duration_s=2 amplitude=30
     clear enc_l            # every live or scenario fault of that node
     clear all
+    truth                  # -> "ok t_s=... phase_l=... phase_r=... freq_hz=... stance=..."
 
 Every start and end goes to the truth log topic /truth/faults.
 """
