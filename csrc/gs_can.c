@@ -64,7 +64,8 @@ int gs_can_open(gs_can_bus_t *bus, const char *url, const gs_can_filter_t *filte
     return GS_OK;
 }
 
-int gs_can_reopen(gs_can_bus_t *bus)
+/* Reopen with the bus's own URL, filters and echo: join (no wait) or open. */
+static int reconnect(gs_can_bus_t *bus, int join)
 {
     char url[sizeof(bus->url)];
     gs_can_filter_t filters[GS_MAX_CAN_FILTERS];
@@ -74,16 +75,33 @@ int gs_can_reopen(gs_can_bus_t *bus)
     url[sizeof url - 1] = '\0';
     memcpy(filters, bus->filters, sizeof filters);
     gs_can_close(bus);
-    int rc = gs_can_open(bus, url, n ? filters : NULL, n, own_echo);
+    static const char ux[] = "unix:";
+    int rc;
+    if (join && strncmp(url, ux, sizeof(ux) - 1) == 0) {
+        bus_clear(bus);
+        rc = gs_can_unix_join(bus, url + sizeof(ux) - 1, n ? filters : NULL, n, own_echo);
+        if (rc == GS_OK)
+            memcpy(bus->url, url, sizeof url);
+    } else {
+        rc = gs_can_open(bus, url, n ? filters : NULL, n, own_echo);
+    }
     if (rc != GS_OK) {
         /* keep what a later reopen needs */
+        bus->fd = -1;
         memcpy(bus->url, url, sizeof url);
         memcpy(bus->filters, filters, sizeof filters);
         bus->n_filters = (uint32_t)n;
         bus->own_echo = own_echo;
+    } else {
+        memcpy(bus->filters, filters, sizeof filters);
+        bus->n_filters = (uint32_t)n;
     }
     return rc;
 }
+
+int gs_can_rejoin(gs_can_bus_t *bus) { return reconnect(bus, 1); }
+
+int gs_can_reopen(gs_can_bus_t *bus) { return reconnect(bus, 0); }
 
 static int peer_gone(gs_can_bus_t *bus)
 {
@@ -141,8 +159,18 @@ int gs_can_read(gs_can_bus_t *bus, gs_can_rx_t *out)
         }
         if (n == 0)
             return peer_gone(bus);     /* SOCK_SEQPACKET: orderly close of the hub */
-        if (gs_hub_is_welcome(u.raw, (size_t)n))
+        if (gs_hub_is_welcome(u.raw, (size_t)n)) {
+            bus->joining = 0;          /* subscribed: frames from now on are ours */
             continue;                  /* the hub's answer to a hello: not a frame */
+        }
+        if (bus->joining) {
+            if (gs_hub_refusal_reason(u.raw, (size_t)n)) {
+                gs_can_close(bus);     /* refused (peer credentials): try again later */
+                errno = EACCES;
+                return peer_gone(bus);
+            }
+            continue;                  /* from before our hello took effect */
+        }
         struct can_frame f = u.f;
         if ((size_t)n != sizeof f || (msg.msg_flags & MSG_TRUNC) || f.len > CAN_MAX_DLEN) {
             bus->rx_malformed++;

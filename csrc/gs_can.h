@@ -51,6 +51,7 @@ typedef struct {
     uint64_t rx_error_frames;      /* error frames seen (SocketCAN) */
     uint64_t rx_malformed;         /* reads that were not a whole struct can_frame */
     uint32_t err_flags;            /* GS_CAN_ERR_* latched since last clear */
+    int joining;                   /* 1: rejoined (gs_can_rejoin), the hub's welcome not read yet: frames before it are dropped */
     uint32_t n_filters;            /* receive filters it was opened with (for gs_can_reopen) */
     gs_can_filter_t filters[GS_MAX_CAN_FILTERS]; /* those filters */
 } gs_can_bus_t;
@@ -82,6 +83,14 @@ int gs_can_wait(gs_can_bus_t *bus, int64_t timeout_ns);
  * away: GS_E_CLOSED). Counters restart at zero (a new connection). Same returns as
  * gs_can_open; on failure the bus stays closed and can be reopened later. */
 int gs_can_reopen(gs_can_bus_t *bus);
+
+/* Like gs_can_reopen, but never blocks (the RT loop's slow path after GS_E_CLOSED):
+ * unix, a new connection and its hello sent without waiting; reads return 0 until
+ * the hub's welcome has arrived (joining), then frames as usual; a refusal closes it
+ * again (GS_E_CLOSED, errno EACCES). socketcan: gs_can_open (socket + bind). GS_OK
+ * (joining or joined) or GS_E_IO (no hub / interface yet: try again later); on
+ * failure the bus stays closed and keeps what the next attempt needs. */
+int gs_can_rejoin(gs_can_bus_t *bus);
 
 /* Close the bus (idempotent). */
 void gs_can_close(gs_can_bus_t *bus);

@@ -42,6 +42,12 @@ int gs_can_socketcan_open(gs_can_bus_t *bus, const char *ifname,
 int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
                      const gs_can_filter_t *filters, size_t n_filters, int own_echo);
 
+/* gs_can_unix_open without waiting for the welcome: the hello is sent on a
+ * non-blocking connection and bus->joining set (gs_can_read drops what comes before
+ * the welcome). For gs_can_rejoin. Same returns. */
+int gs_can_unix_join(gs_can_bus_t *bus, const char *path,
+                     const gs_can_filter_t *filters, size_t n_filters, int own_echo);
+
 /* SocketCAN read (implemented in gs_can_socketcan.c): the shared read rules above,
  * plus the kernel's receive timestamp (SO_TIMESTAMPNS, CLOCK_REALTIME converted to
  * CLOCK_MONOTONIC). The control buffer is sized for the timestamp and the

@@ -51,8 +51,9 @@ static int wait_welcome(int fd)
  * at the hub from this member (the hub drains them at once). */
 #define GS_CAN_UNIX_SNDBUF (256 * 1024)
 
-int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
-                     const gs_can_filter_t *filters, size_t n_filters, int own_echo)
+/* Connect, send the hello; wait for the welcome (wait) or leave it to gs_can_read. */
+static int unix_connect(gs_can_bus_t *bus, const char *path, const gs_can_filter_t *filters,
+                        size_t n_filters, int own_echo, int wait)
 {
     struct sockaddr_un addr;
     bus->fd = -1;
@@ -63,7 +64,7 @@ int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
     gs_hub_hello_t hello;
     size_t hello_len = gs_hub_hello_make(&hello, filters, n_filters, own_echo);
 
-    int fd = socket(AF_UNIX, SOCK_SEQPACKET | SOCK_CLOEXEC, 0);
+    int fd = socket(AF_UNIX, SOCK_SEQPACKET | SOCK_CLOEXEC | (wait ? 0 : SOCK_NONBLOCK), 0);
     if (fd < 0)
         return GS_E_IO;
     memset(&addr, 0, sizeof addr);
@@ -74,18 +75,24 @@ int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
     /* receive stamps: when the hub queued each frame for us (gs_can_read) */
     if (setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on) < 0)
         goto fail;
+    /* AF_UNIX connects at once (or fails: no hub, EAGAIN when its backlog is full) */
     if (connect(fd, (struct sockaddr *)&addr, sizeof addr) < 0)
         goto fail;
-    /* blocking send of the hello: the connection is new, its queue is empty */
-    if (send(fd, &hello, hello_len, MSG_NOSIGNAL) != (ssize_t)hello_len ||
-        wait_welcome(fd) < 0)
+    /* the hello: the connection is new, its queue is empty */
+    if (send(fd, &hello, hello_len, MSG_NOSIGNAL | (wait ? 0 : MSG_DONTWAIT)) !=
+        (ssize_t)hello_len)
         goto fail;
-    int fl = fcntl(fd, F_GETFL);
-    if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) < 0)
-        goto fail;
+    if (wait) {
+        if (wait_welcome(fd) < 0)
+            goto fail;
+        int fl = fcntl(fd, F_GETFL);
+        if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) < 0)
+            goto fail;
+    }
     bus->fd = fd;
     bus->kind = GS_CAN_KIND_UNIX;
     bus->own_echo = own_echo ? 1 : 0;
+    bus->joining = wait ? 0 : 1;
     return GS_OK;
 
 fail:;
@@ -93,4 +100,16 @@ fail:;
     close(fd);
     errno = saved;
     return GS_E_IO;
+}
+
+int gs_can_unix_open(gs_can_bus_t *bus, const char *path,
+                     const gs_can_filter_t *filters, size_t n_filters, int own_echo)
+{
+    return unix_connect(bus, path, filters, n_filters, own_echo, 1);
+}
+
+int gs_can_unix_join(gs_can_bus_t *bus, const char *path,
+                     const gs_can_filter_t *filters, size_t n_filters, int own_echo)
+{
+    return unix_connect(bus, path, filters, n_filters, own_echo, 0);
 }

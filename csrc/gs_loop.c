@@ -37,6 +37,8 @@ struct gs_loop {
     uint32_t emcy_mask;                   /* nodes that sent a non-zero EMCY this tick */
     uint32_t emcy_code;                   /* the last such EMCY's error code */
     uint32_t spoof_rx;                    /* frames received this tick on our own ids */
+    int bus_gone;                         /* the hub went away: rejoin every GS_LOOP_REJOIN_NS */
+    uint64_t rejoin_ns;                   /* when the last rejoin was tried, CLOCK_MONOTONIC ns */
     uint64_t index;                       /* index of the next tick */
     uint64_t executed_n;                  /* ticks executed */
     uint64_t overruns_n;                  /* overruns */
@@ -169,8 +171,10 @@ static void drain(gs_loop_t *L, int32_t *angle_fresh, int32_t *force_fresh, int3
         if (rc == 0)
             break;
         if (rc < 0) {
-            if (rc == GS_E_CLOSED)
+            if (rc == GS_E_CLOSED) {
                 *bus_err |= GS_CAN_ERR_PEER_GONE;
+                L->bus_gone = 1;
+            }
             else
                 *bus_err |= GS_CAN_ERR_OTHER;
             break;
@@ -266,6 +270,16 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     rec->skipped_now = skipped_now;
     rec->dt_s = dt;
     rec->n_joints = p->n_joints;
+
+    /* 0. slow path: the hub went away; a non-blocking reconnect now and then (the
+     * supervisor is in a latched safe stop meanwhile: BUS_OFF) */
+    if (L->bus_gone && t_wake - L->rejoin_ns >= GS_LOOP_REJOIN_NS) {
+        L->rejoin_ns = t_wake;
+        if (gs_can_rejoin(&L->bus) == GS_OK)
+            L->bus_gone = 0;
+        else
+            bus_err |= GS_CAN_ERR_PEER_GONE;
+    }
 
     /* 1. receive the answers to the previous SYNC */
     drain(L, angle_fresh, force_fresh, &insole_fresh, &hb_rx, &bus_err);

@@ -10,8 +10,11 @@
  * deadlines passed are skipped and counted (tick index, SYNC counter and the
  * estimators' dt advance by 1 + skipped), never run twice, never burst. Python sets
  * commands through atomics (gs_loop_command, gs_loop_set_level) and drains the rings
- * in batches (gs_loop_pop_*). The loop object is opaque (C11 atomics, pthread):
- * allocate gs_loop_sizeof() bytes, zeroed. */
+ * in batches (gs_loop_pop_*). When the bus goes away (the hub stopped: BUS_OFF, a
+ * latched safe stop), the loop tries a non-blocking rejoin (gs_can_rejoin: socket,
+ * connect, hello) every GS_LOOP_REJOIN_NS and ticks on meanwhile; an operator reset
+ * after the bus is back starts over from waiting for nodes. The loop object is
+ * opaque (C11 atomics, pthread): allocate gs_loop_sizeof() bytes, zeroed. */
 #ifndef GS_LOOP_H
 #define GS_LOOP_H
 
@@ -27,6 +30,8 @@
 #include "gs_tick.h"
 
 typedef struct gs_loop gs_loop_t;
+
+#define GS_LOOP_REJOIN_NS 100000000   /* rejoin a bus that went away this often, ns */
 
 typedef struct {
     char url[128];             /* bus URL ("unix:PATH", "socketcan:IFNAME") */

@@ -77,9 +77,11 @@ _dumps = json.JSONEncoder(separators=(",", ":")).encode
 
 
 def open_bus(url: str) -> can.BusABC:
-    """A python-can bus from a gaitsync bus URL (``gaitsync.bus.url``)."""
+    """A python-can bus from a gaitsync bus URL (``gaitsync.bus.url``). On the
+    userspace hub the nodes carry on when the hub goes away and join it again when it
+    is back (``rejoin``), as nodes on a cable that was unplugged and plugged in."""
     from gaitsync.bus.url import open_bus as _open
-    return _open(url)
+    return _open(url, rejoin=True) if url.startswith("unix:") else _open(url)
 
 
 def protocol_ids(nodes: dict[str, int]) -> dict[str, dict[str, int]]:

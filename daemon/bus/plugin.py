@@ -57,6 +57,7 @@ HELLO_OWN_ECHO = 1
 WELCOME_MAGIC = 0x57485347                  # "GSHW": the hub's answer to a hello
 REFUSAL_MAGIC = 0x52485347                  # "GSHR": the hub refuses this peer (gs_hub.h)
 WELCOME_TIMEOUT_S = 2.0
+REJOIN_S = 0.1                               # rejoin=True: try a gone hub again this often
 _HELLO = struct.Struct("=IHHI")
 _FILTER = struct.Struct("=II")
 _TIMESPEC = struct.Struct("=qq")
@@ -136,7 +137,13 @@ class GaitsyncBus(can.BusABC):
     """A python-can bus on the gaitsync userspace hub (AF_UNIX SOCK_SEQPACKET)."""
 
     def __init__(self, channel: str, can_filters: Sequence[dict] | None = None,
-                 receive_own_messages: bool = False, **kwargs: Any) -> None:
+                 receive_own_messages: bool = False, rejoin: bool = False,
+                 **kwargs: Any) -> None:
+        """``rejoin``: when the hub goes away, keep going like a node on a cable that
+        was unplugged: ``recv`` returns nothing, ``send`` drops (counted in
+        ``tx_lost``), and every REJOIN_S the bus tries to join a hub at the same path
+        again (``rejoined`` counts the successes). Without it (default) the loss is a
+        ``CanOperationError``."""
         if not channel:
             raise can.CanInitializationError(
                 "gaitsync interface needs channel=PATH of the hub socket")
@@ -144,6 +151,11 @@ class GaitsyncBus(can.BusABC):
         self.channel_info = f"gaitsync hub {self._path}"
         self._own_echo = bool(receive_own_messages)
         self.rx_dropped = 0          # frames the hub dropped for this member (its notices)
+        self._rejoin = bool(rejoin)
+        self._away = False           # rejoin: the hub went away, not joined again yet
+        self._next_try = 0.0
+        self.tx_lost = 0             # rejoin: frames sent while away
+        self.rejoined = 0
         self._hub_filters: Sequence[dict] | None = can_filters
         self._sock: socket.socket | None = None
         self._sock = self._connect()
@@ -182,17 +194,17 @@ class GaitsyncBus(can.BusABC):
                 f"{exc.strerror or exc}") from None
         self._hello_sent = True
 
-    def _wait_welcome(self) -> None:
+    def _wait_welcome(self, timeout: float = WELCOME_TIMEOUT_S) -> None:
         # Once the hub answers, this member is subscribed with its filters (as a bound
         # vcan socket is); frames before the answer predate the filters: dropped.
-        deadline = time.monotonic() + WELCOME_TIMEOUT_S
+        deadline = time.monotonic() + timeout
         while True:
             remaining = deadline - time.monotonic()
             ready = select.select([self._sock], [], [], max(0.0, remaining))[0]
             if not ready:
                 self._sock.close()
                 raise can.CanInitializationError(
-                    f"gaitsync hub {self._path} did not answer within {WELCOME_TIMEOUT_S} s")
+                    f"gaitsync hub {self._path} did not answer within {timeout} s")
             try:
                 raw = self._sock.recv(256)
             except BlockingIOError:
@@ -225,7 +237,40 @@ class GaitsyncBus(can.BusABC):
     def _gone(self, what: str) -> can.CanOperationError:
         return can.CanOperationError(f"gaitsync hub {self._path} went away ({what})")
 
+    def _lost(self, what: str) -> None:
+        """The hub went away: raise, or (rejoin) carry on without it."""
+        if not self._rejoin:
+            raise self._gone(what)
+        if self._sock is not None:
+            self._sock.close()
+        self._sock = None
+        self._away = True
+        self._next_try = time.monotonic()
+
+    def _try_rejoin(self) -> bool:
+        """One attempt (at most every REJOIN_S) to join a hub at the path again."""
+        now = time.monotonic()
+        if now < self._next_try:
+            return False
+        self._next_try = now + REJOIN_S
+        try:
+            self._sock = self._connect()
+            self._send_hello()
+            self._wait_welcome(REJOIN_S)
+        except can.CanInitializationError:
+            if self._sock is not None:
+                self._sock.close()
+            self._sock = None
+            return False
+        self._away = False
+        self.rejoined += 1
+        return True
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._away and not self._try_rejoin():
+            wait = REJOIN_S if timeout is None else min(timeout, REJOIN_S)
+            time.sleep(max(0.0, min(wait, self._next_try - time.monotonic())))
+            return None, False
         if self._sock is None:
             raise can.CanOperationError("bus is shut down")
         deadline = None if timeout is None else time.monotonic() + timeout
@@ -244,9 +289,11 @@ class GaitsyncBus(can.BusABC):
                     return None, False
                 continue
             except OSError as exc:
-                raise self._gone(exc.strerror or str(exc)) from None
+                self._lost(exc.strerror or str(exc))
+                return None, False
             if not raw:
-                raise self._gone("connection closed")
+                self._lost("connection closed")
+                return None, False
             if is_welcome(raw):
                 continue                     # answer to a later hello (set_filters)
             if len(raw) != CAN_MTU:
@@ -265,6 +312,9 @@ class GaitsyncBus(can.BusABC):
             return msg, False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self._away and not self._try_rejoin():
+            self.tx_lost += 1
+            return
         if self._sock is None:
             raise can.CanOperationError("bus is shut down")
         raw = pack_frame(msg)
@@ -284,10 +334,13 @@ class GaitsyncBus(can.BusABC):
                 except InterruptedError:
                     pass
             except OSError as exc:
-                raise self._gone(exc.strerror or str(exc)) from None
+                self._lost(exc.strerror or str(exc))
+                self.tx_lost += 1
+                return
 
     def shutdown(self) -> None:
         super().shutdown()
+        self._away = False
         if self._sock is not None:
             self._sock.close()
             self._sock = None

@@ -471,3 +471,61 @@ def test_a_stranger_is_refused_by_mode_then_by_credentials(group_hub):
                                     STRANGER)
     assert listener.read(0.3) is None       # its frames reached nobody
     assert h.stop()["refused"] == 3
+
+
+def test_members_that_rejoin_carry_on_across_a_hub_restart(sock_dir):
+    """rejoin (the emulated nodes): recv gives nothing and sends are lost (counted)
+    while the hub is gone, then the member is on the new hub at the same path."""
+    path = os.path.join(sock_dir, "j.sock")
+    hub = HubProcess(path)
+    node = can.Bus(interface="gaitsync", channel=path, rejoin=True)
+    try:
+        hub.proc.kill()
+        hub.proc.wait()
+        assert node.recv(0.3) is None
+        node.send(can.Message(arbitration_id=0x181, is_extended_id=False, data=b"\x01"))
+        assert node.tx_lost == 1 and node.rejoined == 0
+        hub = HubProcess(path)
+        with can.Bus(interface="gaitsync", channel=path) as other:
+            t0 = time.monotonic()
+            while node.rejoined == 0 and time.monotonic() - t0 < 3:
+                node.recv(0.05)
+            assert node.rejoined == 1
+            node.send(can.Message(arbitration_id=0x182, is_extended_id=False, data=b"\x02"))
+            msg = other.recv(2.0)
+            assert (msg.arbitration_id, bytes(msg.data)) == (0x182, b"\x02")
+    finally:
+        node.shutdown()
+        hub.stop()
+
+
+def test_c_rejoin_never_waits_then_joins_the_new_hub(sock_dir):
+    """gs_can_rejoin (the RT loop's slow path): GS_E_IO at once while no hub listens;
+    with one, joining until the welcome, then frames."""
+    from conftest import InprocHub
+    path = os.path.join(sock_dir, "rj.sock")
+    h = InprocHub(path)
+    c = CBus(f"unix:{path}")
+    other = CBus(f"unix:{path}")
+    try:
+        h.close()
+        with pytest.raises(GsError, match="GS_E_CLOSED"):
+            c.read(0.5)
+        t0 = time.monotonic()
+        assert lib.gs_can_rejoin(c.bus) == lib.GS_E_IO           # nobody listens
+        assert time.monotonic() - t0 < 0.05
+        h = InprocHub(path)                                      # a new hub, same path
+        assert lib.gs_can_rejoin(c.bus) == lib.GS_OK
+        assert c.bus.joining == 1
+        other.close()
+        other = CBus(f"unix:{h.path}")
+        t0 = time.monotonic()
+        got = None
+        while got is None and time.monotonic() - t0 < 2:
+            other.write(0x321, b"\x09")
+            got = c.read(0.05)
+        assert got[0::2] == (0x321, b"\x09") and c.bus.joining == 0
+    finally:
+        c.close()
+        other.close()
+        h.close()

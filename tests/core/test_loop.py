@@ -127,3 +127,39 @@ def test_frames_on_the_controllers_own_ids_are_a_spoof(hub, spoof):
     finally:
         loop.close()
         node.shutdown()
+
+
+def test_the_loop_rejoins_a_hub_that_came_back(tmp_path):
+    """The hub goes away: BUS_OFF (safe stop) in the next tick; the loop ticks on and,
+    within GS_LOOP_REJOIN_NS of a new hub on the same path, sends to it again."""
+    socks = pathlib.Path(tempfile.mkdtemp(prefix="gsloop-"))
+    path = socks / "bus.sock"
+
+    def start_hub():
+        p = subprocess.Popen(gaitsync_cmd() + ["bus", "--socket", str(path)])
+        t0 = time.monotonic()
+        while not path.exists() and time.monotonic() - t0 < 10:
+            time.sleep(0.02)
+        return p
+    hub = start_hub()
+    loop = _loop(path)
+    try:
+        lib.gs_loop_run_ticks(loop.ptr, 2)
+        hub.kill()
+        hub.wait()
+        lib.gs_loop_run_ticks(loop.ptr, 1)
+        buf, n = loop.pop_events()
+        assert any(buf[i].kind == lib.GS_EV_FAULT and buf[i].fault == lib.GS_FAULT_BUS_OFF
+                   for i in range(n))
+        path.unlink()
+        hub = start_hub()
+        node = GaitsyncBus(channel=str(path))
+        time.sleep(lib.GS_LOOP_REJOIN_NS * 1e-9 * 1.5)
+        lib.gs_loop_run_ticks(loop.ptr, 3)            # rejoin, welcome, SYNC
+        names = _drain(node, Protocol())
+        assert any(name == "SYNC" for name, _ in names), names
+        node.shutdown()
+    finally:
+        loop.close()
+        hub.send_signal(signal.SIGTERM)
+        hub.wait(10)
