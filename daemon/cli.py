@@ -24,6 +24,7 @@ COMMANDS = {
     "log": "gaitsync.tools.log",
     "tune": "gaitsync.tools.tune",
     "bench": "gaitsync.bench",
+    "durability": "gaitsync.reliability.durability",
 }
 
 

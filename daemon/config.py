@@ -89,7 +89,7 @@ DEFAULTS: dict[str, Any] = {
                    "amp_min_deg": 2.0, "stop_range_deg": 2.0},
     "logging": {"dir": "/var/log/gaitsync", "file": "run.mcap", "chunk_ms": 50,
                 "rotate_mb": 1024, "rotate_minutes": 60, "compression": "zstd",
-                "frames": True},
+                "frames": True, "backlog_mb": 8.0},
     "control": {"socket": "/run/gaitsync/ctl.sock", "mode": "0660", "allowed_uids": [],
                 "group": "", "operator_group": ""},
 }
@@ -299,6 +299,8 @@ def _validate(cfg: dict[str, Any]) -> None:
     _range(cfg, "logging.chunk_ms", 1, 100, why="a SIGKILL may lose at most 100 ms")
     _range(cfg, "logging.rotate_mb", 0)
     _range(cfg, "logging.rotate_minutes", 0)
+    _range(cfg, "logging.backlog_mb", 0.1, 1024.0,
+           why="log data held in locked memory while the disk does not take it")
     if lg["compression"] not in ("zstd", "lz4", "none"):
         raise ConfigError(f"logging.compression = {lg['compression']!r}: expected zstd, lz4 or none")
     if not lg["file"] or "/" in lg["file"]:

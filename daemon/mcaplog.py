@@ -118,14 +118,317 @@ class _Channel:
     pending_bytes: int = 0
 
 
+RETRY_S = 1.0        # a writer that failed (disk full, I/O error) tries again this often
+STALL_S = 0.5        # a write that has not returned for this long is a stalled disk
+
+
+class _FileSink:
+    """Writes records to one file at a time and keeps what depends on where they land:
+    offsets, the chunk and metadata indexes, the statistics, the summary. Records are
+    written whole or not at all: a failed write (ENOSPC, EIO, ...) cuts the file back to
+    the end of the last whole record, so the file stays a valid (if truncated) MCAP
+    whatever the disk does. Unbuffered (os.write): a chunk is in the kernel once
+    ``chunk`` returns."""
+
+    def __init__(self) -> None:
+        self.fd = -1
+        self.pos = 0
+        self.path: pathlib.Path | None = None
+
+    def open(self, path: pathlib.Path, prologue: bytes, meta: list[tuple[str, bytes]],
+             defs: bytes) -> None:
+        """Start the next file with its prologue (magic, header), metadata and the
+        schemas and channels registered so far."""
+        self.close()
+        self.path = path
+        self.pos = 0
+        self.chunk_index: list[bytes] = []
+        self.meta_index: list[bytes] = []
+        self.counts: dict[int, int] = {}
+        self.t_range = [0, 0]
+        self.n_messages = 0
+        self.n_chunks = 0
+        # not yet written: (metadata name or None, records)
+        self.pending: list[tuple[str | None, bytes]] = [(None, prologue), *meta, (None, defs)]
+        self._ensure_open()
+
+    def _ensure_open(self) -> None:
+        """Open the file if not yet (or not after a failure) and write what is pending."""
+        if self.fd < 0:
+            assert self.path is not None
+            self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC,
+                              0o644)
+        self._flush_pending()
+
+    def _write(self, data: bytes) -> int:
+        """Append data; returns its offset. On an error the file is cut back to where
+        it was (the error propagates)."""
+        start = self.pos
+        view, done = memoryview(data), 0
+        try:
+            while done < len(data):
+                done += os.write(self.fd, view[done:])
+        except OSError:
+            try:
+                os.ftruncate(self.fd, start)
+                os.lseek(self.fd, start, os.SEEK_SET)
+            except OSError:
+                pass                 # a FIFO or a dead disk: nothing to cut back
+            raise
+        self.pos = start + len(data)
+        return start
+
+    def _flush_pending(self) -> None:
+        """The file's prologue, metadata and definitions, once (retried after a failure)."""
+        if self.pending:
+            pos = self._write(b"".join(rec for _, rec in self.pending))
+            for name, rec in self.pending:
+                if name is not None:
+                    self.meta_index.append(_rec(OP_METADATA_INDEX,
+                                                struct.pack("<QQ", pos, len(rec)) + _s(name)))
+                pos += len(rec)
+            self.pending = []
+
+    def raw(self, data: bytes) -> None:
+        """Records outside chunks (a channel registered later)."""
+        if self.pending or self.fd < 0:
+            self.pending.append((None, data))
+            return
+        self._write(data)
+
+    def metadata(self, name: str, rec: bytes) -> None:
+        if self.pending or self.fd < 0:
+            self.pending.append((name, rec))
+            return
+        pos = self._write(rec)
+        self.meta_index.append(_rec(OP_METADATA_INDEX, struct.pack("<QQ", pos, len(rec))
+                                    + _s(name)))
+
+    def chunk(self, c: "_ChunkItem") -> None:
+        self._ensure_open()
+        start = self._write(c.chunk + c.index)
+        self.chunk_index.append(_rec(OP_CHUNK_INDEX, struct.pack(
+            "<QQQQ", c.t0, c.t1, start, len(c.chunk)) + _map_u16_u64({c.channel: start + len(c.chunk)})
+            + struct.pack("<Q", len(c.index)) + _s(c.compression)
+            + struct.pack("<QQ", c.packed_size, c.size)))
+        self.n_chunks += 1
+        self.counts[c.channel] = self.counts.get(c.channel, 0) + c.n
+        self.t_range = [c.t0 if not self.n_messages else min(self.t_range[0], c.t0),
+                        max(self.t_range[1], c.t1)]
+        self.n_messages += c.n
+
+    def finish(self, schemas: list[bytes], channels: list[bytes], n_channels: int) -> None:
+        """Data end, the summary and the footer; then close."""
+        try:
+            self._ensure_open()
+            parts: list[bytes] = [_rec(OP_DATA_END, struct.pack("<I", 0))]
+            summary_start = self.pos + len(parts[0])
+            pos = summary_start
+            groups: list[tuple[int, int, int]] = []
+
+            def group(op: int, records: list[bytes]) -> None:
+                nonlocal pos
+                if records:
+                    body = b"".join(records)
+                    groups.append((op, pos, len(body)))
+                    parts.append(body)
+                    pos += len(body)
+
+            group(OP_SCHEMA, schemas)
+            group(OP_CHANNEL, channels)
+            counts = b"".join(struct.pack("<HQ", cid, n) for cid, n in sorted(self.counts.items()))
+            group(OP_STATISTICS, [_rec(OP_STATISTICS, struct.pack(
+                "<QHIIIIQQ", self.n_messages, n_channels, n_channels, 0,
+                len(self.meta_index), self.n_chunks, *self.t_range)
+                + struct.pack("<I", len(counts)) + counts)])
+            group(OP_CHUNK_INDEX, self.chunk_index)
+            group(OP_METADATA_INDEX, self.meta_index)
+            offsets_start = pos
+            parts.append(b"".join(_rec(OP_SUMMARY_OFFSET, struct.pack("<BQQ", *g))
+                                  for g in groups))
+            parts.append(_rec(OP_FOOTER, struct.pack("<QQI", summary_start, offsets_start, 0))
+                         + MAGIC)
+            self._write(b"".join(parts))
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+@dataclass
+class _ChunkItem:
+    """One channel's closed chunk, ready to be placed in a file."""
+
+    channel: int
+    topic: str
+    n: int
+    t0: int
+    t1: int
+    chunk: bytes               # the Chunk record
+    index: bytes               # its MessageIndex record (offsets inside the chunk)
+    compression: str
+    packed_size: int
+    size: int
+    droppable: bool            # fixed-size records (ticks, frames): dropped first
+
+
+class _Writer:
+    """The file sink behind a thread and a bounded backlog, for the daemon: the caller
+    never waits for the disk. When the disk is full or failing, chunks are dropped
+    (counted per topic) and the write is retried every RETRY_S; when the disk stalls,
+    the backlog fills to ``backlog_bytes`` and then fixed-size chunks are dropped
+    (events and log lines only beyond twice that). ``state()`` says which."""
+
+    def __init__(self, backlog_bytes: int) -> None:
+        import threading
+        self.sink = _FileSink()
+        self.backlog_limit = backlog_bytes
+        self.backlog = 0
+        self.queue: list[tuple[str, Any]] = []
+        self.cv = threading.Condition()
+        self.dropped: dict[str, int] = {}
+        self.error: str | None = None        # the failing write's error, while it fails
+        self.failed_since = 0                # monotonic ns of the first failure
+        self.retry_ns = 0
+        self.write_since = 0                 # monotonic ns a write started (0: none running)
+        self.episodes: list[dict[str, Any]] = []   # degraded periods that ended
+        self._drops_at_start: dict[str, int] = {}
+        self.thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
+        self.thread.start()
+
+    # caller side ------------------------------------------------------------------
+    def put(self, kind: str, item: Any, size: int = 0) -> None:
+        with self.cv:
+            if kind == "chunk":
+                limit = self.backlog_limit * (1 if item.droppable else 2)
+                if self.backlog + size > limit:
+                    self._drop(item)
+                    return
+            self.queue.append((kind, item))
+            self.backlog += size
+            self.cv.notify()
+
+    def _drop(self, item: _ChunkItem) -> None:
+        if not self.dropped.get("_episode"):
+            self._drops_at_start = {k: v for k, v in self.dropped.items() if k != "_episode"}
+            self.dropped["_episode"] = 1
+            if not self.failed_since:
+                self.failed_since = time.monotonic_ns()
+        self.dropped[item.topic] = self.dropped.get(item.topic, 0) + item.n
+
+    def state(self) -> dict[str, Any]:
+        """What logging is doing: ok, disk full / failing (error), or stalled."""
+        now = time.monotonic_ns()
+        with self.cv:
+            busy = self.write_since and now - self.write_since > STALL_S * 1e9
+            st: dict[str, Any] = {"state": "ok", "backlog_bytes": self.backlog,
+                                  "dropped": {k: v for k, v in self.dropped.items()
+                                              if k != "_episode"}}
+            if self.error is not None:
+                st.update(state="failing", error=self.error,
+                          since_s=(now - self.failed_since) * 1e-9)
+            elif busy:
+                st.update(state="stalled", since_s=(now - self.write_since) * 1e-9)
+            elif self.dropped.get("_episode"):
+                st.update(state="dropping", since_s=(now - self.failed_since) * 1e-9)
+            return st
+
+    def take_episodes(self) -> list[dict[str, Any]]:
+        with self.cv:
+            out, self.episodes = self.episodes, []
+            return out
+
+    def close(self, timeout: float) -> bool:
+        """Finish the file; False when the disk did not let it within timeout."""
+        with self.cv:
+            self.queue.append(("stop", None))
+            self.cv.notify()
+        self.thread.join(timeout)
+        return not self.thread.is_alive()
+
+    # writer thread ------------------------------------------------------------------
+    def _run(self) -> None:
+        held: list[_ChunkItem] = []     # event / log-line chunks kept while the disk fails
+        held_bytes = 0
+        while True:
+            with self.cv:
+                while not self.queue:
+                    self.cv.wait()
+                kind, item = self.queue.pop(0)
+            if kind == "stop":
+                return
+            size = len(item.chunk) + len(item.index) if kind == "chunk" else 0
+            failing = self.error is not None and time.monotonic_ns() < self.retry_ns
+            if kind == "chunk" and failing:
+                with self.cv:
+                    self.backlog -= size
+                    if not item.droppable and held_bytes + size <= self.backlog_limit:
+                        held.append(item)
+                        held_bytes += size
+                    else:
+                        self._drop(item)
+                continue
+            self.write_since = time.monotonic_ns()
+            try:
+                while held and kind in ("chunk", "finish"):   # what was held, in order, first
+                    self.sink.chunk(held[0])
+                    held_bytes -= len(held[0].chunk) + len(held[0].index)
+                    held.pop(0)
+                getattr(self.sink, kind)(*item) if kind != "chunk" else self.sink.chunk(item)
+                ok = True
+            except OSError as exc:
+                ok = False
+                err = f"{exc.strerror or exc} (errno {exc.errno})"
+            with self.cv:
+                self.write_since = 0
+                self.backlog -= size
+                if ok:
+                    self._recovered()
+                else:
+                    if self.error is None and not self.dropped.get("_episode"):
+                        self.failed_since = time.monotonic_ns()
+                    self.error = err
+                    self.retry_ns = time.monotonic_ns() + int(RETRY_S * 1e9)
+                    if kind == "chunk" and not item.droppable and \
+                            held_bytes + size <= self.backlog_limit:
+                        held.append(item)
+                        held_bytes += size
+                    elif kind == "chunk":
+                        self._drop(item)
+
+    def _recovered(self) -> None:
+        if self.error is None and not self.dropped.get("_episode"):
+            return
+        if self.backlog > self.backlog_limit // 2 and self.error is None:
+            return                   # still catching up after a stall
+        now = time.monotonic_ns()
+        lost = {k: v - self._drops_at_start.get(k, 0) for k, v in self.dropped.items()
+                if k != "_episode" and v - self._drops_at_start.get(k, 0)}
+        self.episodes.append({"error": self.error or "writes stalled", "lost": lost,
+                              "seconds": (now - self.failed_since) * 1e-9})
+        self.error = None
+        self.dropped.pop("_episode", None)
+        self.failed_since = 0
+
+
 class McapLog:
     """An MCAP writer: JSON and CDR channels, one channel per chunk, time-bounded
-    chunks, rotation by size or duration."""
+    chunks, rotation by size or duration.
+
+    ``background``: write from a thread behind a backlog of at most ``backlog_bytes``
+    (the daemon), never waiting for the disk and never raising for it: a full, failing
+    or stalled disk drops chunks (counted in ``status()``) and logging resumes when
+    the disk does; each file stays valid MCAP (cut at its last whole record). Without
+    it (tools), writes happen in the caller and errors raise."""
 
     def __init__(self, path: str | os.PathLike, *, chunk_ms: float = 50.0,
                  rotate_bytes: int = 0, rotate_seconds: float = 0.0,
                  metadata: dict[str, dict[str, str]] | None = None,
-                 compression: str = "zstd", chunk_bytes: int = 1 << 20):
+                 compression: str = "zstd", chunk_bytes: int = 1 << 20,
+                 background: bool = False, backlog_bytes: int = 8 << 20):
         if chunk_ms <= 0:
             raise ValueError("chunk_ms must be > 0")
         if compression not in ("zstd", "lz4", "none"):
@@ -148,7 +451,20 @@ class McapLog:
         self.files: list[pathlib.Path] = []
         self.messages = 0
         self._chans: list[_Channel] = []
+        self._closed = False
+        self._writer = _Writer(int(backlog_bytes)) if background else None
+        self._sink = self._writer.sink if self._writer else _FileSink()
+        self._written = 0          # bytes handed to the sink for the current file
         self._open_file()
+
+    def _put(self, kind: str, *args: Any) -> None:
+        """To the sink: now (foreground) or through the writer thread (background)."""
+        if self._writer is None:
+            getattr(self._sink, kind)(*args)
+        elif kind == "chunk":
+            self._writer.put(kind, args[0], len(args[0].chunk) + len(args[0].index))
+        else:
+            self._writer.put(kind, args)
 
     # -- file management ---------------------------------------------------
     def _next_path(self) -> pathlib.Path:
@@ -159,32 +475,17 @@ class McapLog:
 
     def _open_file(self) -> None:
         path = self._next_path()
-        self._stream = open(path, "wb")
+        if self._writer is not None and not os.access(path.parent, os.W_OK):
+            raise PermissionError(13, f"cannot write the log in {path.parent}", str(path))
         self.files.append(path)
         self._opened_ns = time.monotonic_ns()
         self._last_flush_ns = self._opened_ns
-        self._chunk_index: list[bytes] = []
-        self._meta_index: list[bytes] = []
-        self._counts: dict[int, int] = {}
-        self._t_range = [0, 0]
-        self._n_messages = 0
-        self._n_chunks = 0
-        self._out(MAGIC + _rec(OP_HEADER, _s("") + _s("gaitsync")))
-        for name, data in self.metadata.items():
-            self._write_metadata(name, data)
-        for ch in self._chans:
-            self._out(self._schema_rec(ch) + self._channel_rec(ch))
-
-    def _out(self, data: bytes) -> int:
-        pos = self._stream.tell()
-        self._stream.write(data)
-        return pos
-
-    def _write_metadata(self, name: str, data: dict[str, str]) -> None:
-        rec = _rec(OP_METADATA, _s(name) + _map(data))
-        pos = self._out(rec)
-        self._meta_index.append(_rec(OP_METADATA_INDEX,
-                                     struct.pack("<QQ", pos, len(rec)) + _s(name)))
+        meta = [(name, _rec(OP_METADATA, _s(name) + _map(data)))
+                for name, data in self.metadata.items()]
+        defs = b"".join(self._schema_rec(ch) + self._channel_rec(ch) for ch in self._chans)
+        prologue = MAGIC + _rec(OP_HEADER, _s("") + _s("gaitsync"))
+        self._written = len(prologue) + sum(len(r) for _, r in meta) + len(defs)
+        self._put("open", path, prologue, meta, defs)
 
     @staticmethod
     def _schema_rec(ch: _Channel) -> bytes:
@@ -198,7 +499,7 @@ class McapLog:
 
     def _maybe_rotate(self) -> None:
         now = time.monotonic_ns()
-        too_big = self.rotate_bytes and self._stream.tell() >= self.rotate_bytes
+        too_big = self.rotate_bytes and self._written >= self.rotate_bytes
         too_old = self.rotate_ns and now - self._opened_ns >= self.rotate_ns
         if too_big or too_old:
             self._finish_file()
@@ -206,36 +507,14 @@ class McapLog:
 
     def _finish_file(self) -> None:
         self._close_chunks()
-        out = self._out
-        out(_rec(OP_DATA_END, struct.pack("<I", 0)))
-        summary_start = self._stream.tell()
-        groups: list[tuple[int, int, int]] = []
-
-        def group(op: int, records: list[bytes]) -> None:
-            if records:
-                start = out(b"".join(records))
-                groups.append((op, start, self._stream.tell() - start))
-
-        group(OP_SCHEMA, [self._schema_rec(ch) for ch in self._chans])
-        group(OP_CHANNEL, [self._channel_rec(ch) for ch in self._chans])
-        counts = b"".join(struct.pack("<HQ", cid, n) for cid, n in sorted(self._counts.items()))
-        group(OP_STATISTICS, [_rec(OP_STATISTICS, struct.pack(
-            "<QHIIIIQQ", self._n_messages, len(self._chans), len(self._chans), 0,
-            len(self._meta_index), self._n_chunks, *self._t_range)
-            + struct.pack("<I", len(counts)) + counts)])
-        group(OP_CHUNK_INDEX, self._chunk_index)
-        group(OP_METADATA_INDEX, self._meta_index)
-        offsets_start = self._stream.tell()
-        out(b"".join(_rec(OP_SUMMARY_OFFSET, struct.pack("<BQQ", *g)) for g in groups))
-        self._out(_rec(OP_FOOTER, struct.pack("<QQI", summary_start, offsets_start, 0)) + MAGIC)
-        self._stream.close()
+        self._put("finish", [self._schema_rec(ch) for ch in self._chans],
+                  [self._channel_rec(ch) for ch in self._chans], len(self._chans))
 
     # -- chunks --------------------------------------------------------------
     def _close_chunks(self) -> None:
         for ch in self._chans:
             if ch.pending:
                 self._write_chunk(ch)
-        self._stream.flush()
 
     def _write_chunk(self, ch: _Channel) -> None:
         if ch.record_size:
@@ -270,25 +549,19 @@ class McapLog:
         packed = self._compress(data)
         chunk = _rec(OP_CHUNK, struct.pack("<QQQI", t0, t1, len(data), zlib.crc32(data))
                      + _s(self.compression) + struct.pack("<Q", len(packed)) + packed)
-        start = self._out(chunk)
         index = np.empty(n, [("t", "<u8"), ("off", "<u8")])
         index["t"], index["off"] = times, offsets
         mi = _rec(OP_MESSAGE_INDEX, struct.pack("<HI", ch.id, index.nbytes) + index.tobytes())
-        mi_start = self._out(mi)
-        self._chunk_index.append(_rec(OP_CHUNK_INDEX, struct.pack(
-            "<QQQQ", t0, t1, start, len(chunk)) + _map_u16_u64({ch.id: mi_start})
-            + struct.pack("<Q", len(mi)) + _s(self.compression)
-            + struct.pack("<QQ", len(packed), len(data))))
-        self._n_chunks += 1
-        self._counts[ch.id] = self._counts.get(ch.id, 0) + n
-        self._t_range = [t0 if not self._n_messages else min(self._t_range[0], t0),
-                         max(self._t_range[1], t1)]
-        self._n_messages += n
+        self._written += len(chunk) + len(mi)
+        self._put("chunk", _ChunkItem(ch.id, ch.topic, n, t0, t1, chunk, mi, self.compression,
+                                      len(packed), len(data), ch.record_size > 0))
 
     # -- public API ----------------------------------------------------------
     def _add(self, ch: _Channel) -> int:
         self._chans.append(ch)
-        self._out(self._schema_rec(ch) + self._channel_rec(ch))
+        rec = self._schema_rec(ch) + self._channel_rec(ch)
+        self._written += len(rec)
+        self._put("raw", rec)
         return len(self._chans) - 1
 
     def channel(self, topic: str, schema_name: str, schema: dict) -> int:
@@ -308,7 +581,9 @@ class McapLog:
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """Metadata record, repeated in every rotated file."""
         self.metadata[name] = dict(data)
-        self._write_metadata(name, dict(data))
+        rec = _rec(OP_METADATA, _s(name) + _map(dict(data)))
+        self._written += len(rec)
+        self._put("metadata", name, rec)
 
     def write(self, handle: int, log_time_ns: int, obj: Any) -> None:
         """Write one message (a JSON-able object) on the JSON channel ``handle``."""
@@ -361,14 +636,32 @@ class McapLog:
             self._maybe_rotate()
 
     def flush(self) -> None:
-        """Close every channel's pending chunk and flush the stream (no fsync)."""
+        """Close every channel's pending chunk and hand it to the kernel (no fsync)."""
         self._close_chunks()
         self._last_flush_ns = time.monotonic_ns()
 
-    def close(self) -> None:
-        if self._stream.closed:
-            return
+    def status(self) -> dict[str, Any]:
+        """What logging is doing (background writer): ``state`` ok | failing (``error``,
+        e.g. disk full) | stalled (a write has not returned for STALL_S) | dropping
+        (the backlog was full), ``since_s``, ``backlog_bytes``, ``dropped`` messages per
+        topic since start."""
+        if self._writer is None:
+            return {"state": "ok", "backlog_bytes": 0, "dropped": {}}
+        return self._writer.state()
+
+    def recoveries(self) -> list[dict[str, Any]]:
+        """Degraded periods that ended since the last call: error, seconds, lost per topic."""
+        return self._writer.take_episodes() if self._writer is not None else []
+
+    def close(self, timeout: float = 10.0) -> bool:
+        """Finish the file (summary, footer). Background: waits up to ``timeout`` for the
+        disk; False when it did not answer (the file is then left as it is: readable up
+        to its last whole chunk)."""
+        if self._closed:
+            return True
+        self._closed = True
         self._finish_file()
+        return self._writer.close(timeout) if self._writer is not None else True
 
     def __enter__(self) -> "McapLog":
         return self

@@ -29,6 +29,8 @@ from typing import Any
 __all__ = ["Daemon", "register", "run", "sd_notify", "DRAIN_S"]
 
 DRAIN_S = 0.010
+LOG_REPORT_S = 5.0      # a status line this often while logging is degraded
+LOG_CLOSE_S = 5.0       # at exit, wait this long for a stalled disk to take the log's end
 
 
 class _Notifier:
@@ -79,7 +81,10 @@ class Daemon:
         }
         self.log = McapLog(self.path, chunk_ms=lg["chunk_ms"], rotate_bytes=lg["rotate_mb"] * 10**6,
                            rotate_seconds=lg["rotate_minutes"] * 60.0, metadata=meta,
-                           compression=lg["compression"])
+                           compression=lg["compression"], background=True,
+                           backlog_bytes=int(lg["backlog_mb"] * 1e6))
+        self.log_state = "ok"          # last logging state reported (LOG_REPORT_S)
+        self.next_log_report = 0.0
         self.ch = ls.register_channels(self.log)
         self.loop = RtLoop(conf)
         c = conf["control"]
@@ -137,6 +142,47 @@ class Daemon:
             self.counts["events"] += n
         log.tick()
 
+    def log_status(self) -> tuple[str, dict[str, Any]]:
+        """One line for logging's state, and the status fields."""
+        from gaitsync.mcaplog import RETRY_S
+        st = self.log.status()
+        dropped = st["dropped"]
+        ticks = dropped.get(self.ls.TOPIC_TICK, 0)
+        frames = sum(dropped.get(t, 0) for t in (self.ls.TOPIC_CAN_RX, self.ls.TOPIC_CAN_TX))
+        other = sum(dropped.values()) - ticks - frames
+        state = st["state"]
+        if state == "failing":
+            line = (f"log writes fail ({st['error']}) for {st['since_s']:.1f} s: dropping "
+                    f"ticks and frames, retrying every {RETRY_S:g} s")
+        elif state == "stalled":
+            line = (f"log writes stalled {st['since_s']:.1f} s (the disk does not answer): "
+                    f"{st['backlog_bytes'] / 1e6:.1f} MB held, dropping beyond "
+                    f"{self.log._writer.backlog_limit / 1e6:.1f} MB")
+        elif state == "dropping":
+            line = f"log backlog full for {st['since_s']:.1f} s: dropping ticks and frames"
+        else:
+            line = "ok"
+        if state != "ok":
+            line += f"; dropped so far: {ticks} ticks, {frames} frames, {other} other"
+        fields = {"log_state": state, "log_status": line, "log_dropped_ticks": ticks,
+                  "log_dropped_frames": frames, "log_dropped_other": other,
+                  "log_backlog_mb": round(st["backlog_bytes"] / 1e6, 3)}
+        return line, fields
+
+    def watch_log(self, now: float) -> None:
+        """Status lines when logging degrades, every LOG_REPORT_S while it is, and when
+        it recovers (with what was lost)."""
+        line, fields = self.log_status()
+        state = self.log.status()["state"]
+        if state != "ok" and (self.log_state == "ok" or now >= self.next_log_report):
+            self.say("warning", line)
+            self.next_log_report = now + LOG_REPORT_S
+        for ep in self.log.recoveries():
+            lost = ", ".join(f"{n} {t}" for t, n in sorted(ep["lost"].items())) or "nothing"
+            self.say("warning", f"logging resumed after {ep['seconds']:.1f} s "
+                                f"({ep['error']}): lost {lost}")
+        self.log_state = state
+
     # -- control ----------------------------------------------------------------------
     def _handle(self, req: dict[str, Any]) -> dict[str, Any]:
         from gaitsync._ffi import lib
@@ -165,7 +211,8 @@ class Daemon:
                 "scale": t.get("scale", 0.0), "ticks": s.ticks, "overruns": s.overruns,
                 "skipped": s.skipped, "max_latency_us": s.max_latency_ns / 1e3,
                 "sched_fifo": bool(s.rt_ok), "mlock": bool(s.mlock_ok),
-                "log": str(self.path), "ticks_logged": self.counts["ticks"]}
+                "log": str(self.log.files[-1]), "ticks_logged": self.counts["ticks"],
+                **self.log_status()[1]}
 
     # -- main -------------------------------------------------------------------------
     def _on_signal(self, signum: int, frame: Any) -> None:
@@ -212,6 +259,7 @@ class Daemon:
             self.drain()
             self.ctl.poll()
             now = time.monotonic()
+            self.watch_log(now)
             st = self.loop.status()
             if self.notify.watchdog_s and now >= next_ping:
                 if st.ticks != last_ping_ticks and st.running:   # only while the loop ticks
@@ -220,9 +268,11 @@ class Daemon:
                 next_ping = now + self.notify.watchdog_s
             if now >= next_status:
                 t = self.last_tick
+                log_line = self.log_status()[0]
                 self.notify(f"STATUS={t.get('state_name', '?')}, tick {st.ticks}, faults "
                             f"{','.join(self.ls.fault_names(t.get('faults', 0))) or '-'}, "
-                            f"overruns {st.overruns}")
+                            f"overruns {st.overruns}"
+                            + ("" if log_line == "ok" else f", LOG: {log_line}"))
                 next_status = now + 1.0
             if self.signals >= 2:
                 self.loop.command(lib.GS_CMD_STOP)
@@ -249,7 +299,10 @@ class Daemon:
             self.say("info", f"stopped after {self.counts['ticks']} ticks; log {self.path}")
         finally:
             self.ctl.close()
-            self.log.close()
+            if not self.log.close(timeout=LOG_CLOSE_S):
+                print(f"gaitsync run: warning: the log's disk did not take its last writes "
+                      f"within {LOG_CLOSE_S:g} s: {self.log.files[-1]} ends at its last "
+                      f"whole chunk", file=sys.stderr, flush=True)
             self.loop.close()
         return code
 
