@@ -384,8 +384,12 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
     }
     switch (s->state) {
     case GS_SUP_WAITING:
-        if (all_up)
+        if (all_up) {
             set_state(s, out, GS_SUP_LEARNING);
+            /* the insole's staleness counts from here: what it was before a reset
+             * (e.g. through a bus outage) is not this start's */
+            s->insole_stale_run = 0;
+        }
         break;
     case GS_SUP_LEARNING:
     case GS_SUP_TRANSPARENT:

@@ -370,3 +370,29 @@ def test_skipped_ticks_are_missed_deadlines():
             assert ev and ev[0]["tick"] == h.start + 1 + raised_at, skips
             assert ev[0]["reaction"] == lib.GS_REACT_FADE
 
+
+
+def test_an_insole_silent_before_a_reset_is_not_stale_after_it():
+    """An outage (the insole silent while safe-stopped, e.g. the bus gone) ends while the
+    supervisor waits for the nodes after an operator reset: its staleness counts from
+    the new start, not from before the reset (its answers come every
+    insole_period_ticks, so the first tick of learning may have none)."""
+    h = Harness(insole_used=1)
+    h.assisting()
+    period = h.p.insole_period_ticks
+    h.t_inj = h.k
+
+    def outage(h, i):
+        i.insole_fresh = 0 if h.k < h.t_inj + 305 else int(h.k % period == 3)
+    h.mutate = outage
+    h.run(100)
+    h.step(lib.GS_CMD_STOP)
+    h.run(200)
+    assert h.out.state == lib.GS_SUP_SAFE_STOP
+    h.step(lib.GS_CMD_RESET)                  # still silent: the reset comes first
+    assert h.out.state == lib.GS_SUP_WAITING
+    n0 = len(h.events)
+    h.run(600)
+    stale = [e for e in h.events[n0:] if e["kind"] == lib.GS_EV_FAULT and
+             e["fault"] == lib.GS_FAULT_STALE]
+    assert h.out.state == lib.GS_SUP_LEARNING and not stale
