@@ -24,6 +24,8 @@ COMMANDS = {
     "log": "gaitsync.tools.log",
     "tune": "gaitsync.tools.tune",
     "bench": "gaitsync.bench",
+    "faultcheck": "gaitsync.reliability.faultcheck",
+    "soak": "gaitsync.reliability.soak",
     "durability": "gaitsync.reliability.durability",
 }
 

@@ -33,7 +33,7 @@ import tempfile
 import time
 from typing import Any
 
-__all__ = ["kills", "disk_full", "disk_stall", "register", "run", "check_log",
+__all__ = ["kills", "disk_full", "disk_stall", "register", "run", "check_log", "valve_vents",
            "LOSS_BOUND_S", "VENT_SLACK_S"]
 
 LOSS_BOUND_S = 0.100      # the README's bound on what a SIGKILL loses (logging.chunk_ms <= 100)
@@ -86,6 +86,36 @@ def check_log(path: pathlib.Path) -> dict[str, Any]:
     return out
 
 
+def valve_vents(truth_path: pathlib.Path, kills_real_ns: list[int]
+                ) -> list[tuple[dict[str, float | None], dict[str, float | None]]]:
+    """For each kill (CLOCK_REALTIME ns): per valve, how long after the kill the
+    emulator logged its first vent, and how long it had been without a set-point then
+    (its watchdog's own measure); 0 and 0 when it had vented already (e.g. on a host
+    stall during the life) and waited for the next daemon's NMT start; None: no vent."""
+    import numpy as np
+
+    from gaitsync.devices.truth import read_truth
+    from gaitsync.mcaplog import read_messages
+    truth = read_truth(truth_path)
+    events = [(m["node"], t_ns, float(m.get("silent_s") or 0.0))
+              for _topic, t_ns, m in read_messages(truth_path, {"/truth/nodes"})
+              if m.get("event") == "watchdog" and m.get("action") == "vent"]
+    out = []
+    for t_kill in kills_real_ns:
+        vent: dict[str, float | None] = {}
+        silent: dict[str, float | None] = {}
+        k = int(np.searchsorted(truth.log_time_ns, t_kill)) - 1
+        for node, leg in (("valve_l", "l"), ("valve_r", "r")):
+            if k >= 0 and truth.tick[f"vented_{leg}"][k]:
+                vent[node], silent[node] = 0.0, 0.0
+                continue
+            after = [(t, sil) for nd, t, sil in events if nd == node and t >= t_kill]
+            vent[node] = None if not after else round((after[0][0] - t_kill) * 1e-6, 1)
+            silent[node] = None if not after else round(after[0][1] * 1e3, 1)
+        out.append((vent, silent))
+    return out
+
+
 # -- SIGKILL at random moments ------------------------------------------------------------
 def kills(out: pathlib.Path, n: int = 20, seed: int = 1, max_life_s: float = 3.0,
           base: pathlib.Path | None = None, progress: Any = None) -> dict[str, Any]:
@@ -108,17 +138,9 @@ def kills(out: pathlib.Path, n: int = 20, seed: int = 1, max_life_s: float = 3.0
                 progress(f"kill {k + 1}/{n} after {life_s:.2f} s")
         time.sleep(0.3)
     watchdog_s = walk.emu_conf["emulator.valve"]["watchdog_s"]
-    import numpy as np
-
-    from gaitsync.devices.truth import read_truth
-    from gaitsync.mcaplog import read_messages
-    truth = read_truth(out / "truth.mcap")
-    # the valves' own vents: (node, CLOCK_REALTIME when logged, time without a set-point)
-    vent_times = [(m["node"], t_ns, float(m.get("silent_s") or 0.0))
-                  for _topic, t_ns, m in read_messages(out / "truth.mcap", {"/truth/nodes"})
-                  if m.get("event") == "watchdog" and m.get("action") == "vent"]
+    vents = valve_vents(out / "truth.mcap", [k[1] for k in kills_at])
     rows = []
-    for life, (t_mono, t_real_kill, life_s) in zip(walk.lives, kills_at):
+    for life, (t_mono, _t_real_kill, life_s) in zip(walk.lives, kills_at):
         r: dict[str, Any] = {"life": life.n, "life_s": round(life_s, 3)}
         try:
             c = check_log(life.log)
@@ -129,19 +151,7 @@ def kills(out: pathlib.Path, n: int = 20, seed: int = 1, max_life_s: float = 3.0
         lost = (t_mono - c["last_wake_ns"]) * 1e-9 if c["last_wake_ns"] else None
         r.update(ticks=c["ticks"], lost_ms=None if lost is None else round(lost * 1e3, 1),
                  mcap_error=c["mcap_error"], mcap_messages=sum(c["mcap"].values()))
-        # each valve's first vent after the kill: how long it had been without a set-point
-        # (its watchdog's measure) and when the emulator logged it, after the kill
-        # (0: it had vented already, e.g. on a stall of the host during the life, and was
-        # waiting for the next daemon's NMT start)
-        vent, silent = {}, {}
-        k = int(np.searchsorted(truth.log_time_ns, t_real_kill)) - 1
-        for node, leg in (("valve_l", "l"), ("valve_r", "r")):
-            if k >= 0 and truth.tick[f"vented_{leg}"][k]:
-                vent[node], silent[node] = 0.0, 0.0
-                continue
-            after = [(t, sil) for nd, t, sil in vent_times if nd == node and t >= t_real_kill]
-            vent[node] = None if not after else round((after[0][0] - t_real_kill) * 1e-6, 1)
-            silent[node] = None if not after else round(after[0][1] * 1e3, 1)
+        vent, silent = vents[life.n]
         r["vent_ms"], r["silent_ms"] = vent, silent
         why = []
         if c["mcap_error"]:

@@ -1,7 +1,7 @@
 """A bounded SCHED_FIFO busy loop pinned to one CPU: stalls whatever runs there at a
 lower real-time priority (the daemon's RT loop) for a known time.
 
-    python fifo_hog.py --cpu 1 --priority 90 --seconds 0.04
+    python -m gaitsync.reliability.hog --cpu 1 --priority 90 --seconds 0.04
 
 Prints one JSON line {"t0_ns", "t1_ns", "cpu", "priority"} (CLOCK_MONOTONIC of the
 busy loop's start and end) and exits 0; exits 3 with one line on stderr when
@@ -31,18 +31,19 @@ def hog(cpu: int, priority: int, seconds: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m gaitsync.reliability.hog",
+                                 description=__doc__.split("\n\n")[0])
     ap.add_argument("--cpu", type=int, required=True)
     ap.add_argument("--priority", type=int, default=90)
     ap.add_argument("--seconds", type=float, required=True)
     a = ap.parse_args(argv)
     if not 0 < a.seconds <= 1.0:
-        print(f"fifo_hog: --seconds {a.seconds}: must be in (0, 1]", file=sys.stderr)
+        print(f"hog: --seconds {a.seconds}: must be in (0, 1]", file=sys.stderr)
         return 2
     try:
         rec = hog(a.cpu, a.priority, a.seconds)
     except OSError as exc:
-        print(f"fifo_hog: SCHED_FIFO {a.priority} on CPU {a.cpu} refused: {exc.strerror or exc}",
+        print(f"hog: SCHED_FIFO {a.priority} on CPU {a.cpu} refused: {exc.strerror or exc}",
               file=sys.stderr)
         return 3
     print(json.dumps(rec), flush=True)

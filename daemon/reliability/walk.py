@@ -158,12 +158,12 @@ class Walk(Processes):
         return self.procs["hub" if self.hubs == 0 else f"hub.{self.hubs}"]
 
     def kill_hub(self) -> int:
-        """The hub goes away (SIGKILL: the kernel closes every member's connection)."""
+        """The hub goes away (SIGKILL: the kernel closes every member's connection);
+        CLOCK_MONOTONIC ns once it is gone."""
         p = self.hub_proc()
-        t = time.monotonic_ns()
         p.send_signal(signal.SIGKILL)
         p.wait(10)
-        return t
+        return time.monotonic_ns()           # dead: its sockets are closed by now
 
     def start_hub(self) -> int:
         """A new hub on the same socket path; its members join it again."""

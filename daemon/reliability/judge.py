@@ -1,0 +1,623 @@
+"""Judging one injection from the logs: the daemon's (ticks, supervisor events, CAN
+frames) and the emulator's truth, against what ``csrc/gs_supervisor.h`` documents.
+
+For each injection (``Injection``: a row of ``matrix`` at a point of the stride) the
+judge computes the columns of the faultcheck table and says PASS or why not:
+
+- *injected at*: the true stride fraction at the injection (emulator truth) must be
+  within POINT_TOL of the point's;
+- *detected*: every fault raised from the injection to the end of its reaction must
+  be *justified* (its documented condition is visible in the logged inputs: a run of
+  missing / invalid / out-of-range / unchanged / implausible samples, the estimator
+  out of band, the node's heartbeats missing, an EMCY frame, error flags, a frame on
+  the controller's ids, missed deadlines ...) and the first must be one the row
+  expects (``Row.expect``; for a physical row, whatever the inputs justify; none);
+- *latency*: from the first bad sample of the justifying run (or the injection, for
+  the host's faults) to the detection, against ``matrix.bound_ticks`` (+ one tick:
+  the loop uses tick k-1's samples at tick k) plus the documented delay of the
+  path (HOST_PATH_S);
+- *reaction*: the event's, against ``matrix.reaction_of``; a fade reaches zero torque
+  within fade_s, with |dtau/dt| <= assist.tau_slew_nm_s and |d scale/dt| <=
+  pi / (2 fade_s); a safe stop vents and zeroes the torque in the same tick;
+- *overshoot*: the largest |commanded torque| from the injection to zero torque,
+  beyond the largest of the stride before, against one tick of slew;
+- *phase*: the phase of every joint stays finite and continuous (per tick within
+  PHASE_JUMP_RAD of omega * dt) through the reaction, on the oscillators' memory;
+- *logged*: the fault is in /supervisor/events (and the injection in the truth log);
+- *back*: no ramp-in after the detection before an operator's ``assist on`` (after a
+  safe stop: before ``reset`` and then ``assist on``), and assistance came back once
+  the operator asked.
+
+Faults a row does not expect but the logs justify -- typically ``stale`` because the
+Python emulator answered late on a loaded machine -- fail the row, named as such
+(``late_answers``), so the table shows which rows the host's load affected.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .matrix import Row, bound_ticks, joint_of, reaction_of
+
+__all__ = ["Injection", "Context", "judge", "PHASE_JUMP_RAD", "POINT_TOL", "HOST_PATH_S"]
+
+TWO_PI = 2 * math.pi
+# a phase step at most a quarter of the push-off profile's 6.25 % sample spacing
+# (2 pi / 16 / 4 = 0.098 rad) moves the profile torque by at most a quarter step
+PHASE_JUMP_RAD = TWO_PI / 16 / 4
+# the stride points span their gait phase +- 5 % (loading response is 0-12 %)
+POINT_TOL = 0.05
+DRAIN_S = 0.010           # gaitsync run's main loop period (run.DRAIN_S)
+# the documented delay from the host's action to the loop's tick, beyond bound_ticks
+HOST_PATH_S = {
+    "op_stop": 2 * DRAIN_S,     # the control socket is served once per main-loop pass
+    "term": 2 * DRAIN_S,        # the signal handler runs, the next pass queues TERM
+    "bus_off": 0.0, "spoof": 0.0, "overrun": 0.0,
+}
+# missed deadlines the host causes anyway (VM stalls of up to ~50 ms: demo.write_config)
+HOST_STALL_S = 0.050
+
+
+@dataclass
+class Injection:
+    """What the walk did for one row at one point (all times CLOCK_MONOTONIC ns)."""
+
+    row: Row
+    point: str
+    target: float                      # stride fraction aimed at
+    seed: int
+    life: int                          # daemon life (log) at the injection
+    t_inj: int
+    t_clear: int = 0                   # the fault was ended (or the host's action over)
+    t_end: int = 0                     # recovery over (or given up)
+    recovered_s: float | None = None   # operator asked -> assisting again
+    truth_q: dict[str, float] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)   # hog t0/t1, rc, spoof ids...
+    error: str | None = None           # the walk could not do it
+
+
+@dataclass
+class Context:
+    """What the judge needs from the config: the supervisor's parameters (as the
+    daemon builds them), ticks, slew limits, CAN ids of the nodes."""
+
+    sup: Any
+    tick_s: float
+    fade_s: float
+    slew: list[float]
+    joints: list[str]
+    ids: dict[str, dict[str, int]]     # node -> {"hb", "emcy", "tpdo"/"rpdo"}
+    own_ids: set[int]                  # the controller's transmit ids
+    valve_mask: int
+    node_bits: dict[str, int]          # node -> supervisor node index
+    watchdog_s: float
+
+    @classmethod
+    def of(cls, walk: Any) -> "Context":
+        """From a Walk or a faultcheck.WalkRecord (``conf``, ``emu_conf``)."""
+        from gaitsync import config as cf
+        from gaitsync.devices.emulator import protocol_ids
+        conf = walk.conf
+        sup = cf.sup_params(conf)[0]
+        ids = protocol_ids(dict(conf["nodes"]))
+        own = {ids["_sync"]["sync"], ids["_sync"]["nmt"], ids["controller"]["hb"],
+               ids["valve_l"]["rpdo"], ids["valve_r"]["rpdo"], ids["_sync"]["sync"] + 1}
+        order = ["enc_l", "enc_r", "load_l", "load_r", "valve_l", "valve_r", "insole"]
+        return cls(sup=sup, tick_s=1.0 / conf["loop"]["rate_hz"],
+                   fade_s=conf["supervisor"]["fade_s"],
+                   slew=[conf.joint_assist(j)["tau_slew_nm_s"] for j in conf["assist"]["joints"]],
+                   joints=list(conf["assist"]["joints"]), ids=ids, own_ids=own,
+                   valve_mask=int(sup.valve_node_mask),
+                   node_bits={n: i for i, n in enumerate(order)},
+                   watchdog_s=walk.emu_conf["emulator.valve"]["watchdog_s"])
+
+
+# -- the logs, as arrays ---------------------------------------------------------------------
+class Logs:
+    """One daemon life's log and the walk's truth, with lookups by time."""
+
+    def __init__(self, lg: Any, truth: Any, walk_offset_ns: int, ctx: Context):
+        from gaitsync import logschema as ls
+        self.lg, self.tr, self.ctx = lg, truth, ctx
+        self.t = lg.ticks
+        self.wake = self.t["t_wake_ns"].astype(np.int64)
+        self.events = lg.events
+        self.rx = lg.frames.get(ls.TOPIC_CAN_RX) if lg.frames else None
+        self.offset = walk_offset_ns
+        self.truth_mono = truth.log_time_ns - walk_offset_ns if truth is not None else None
+        self.state_names = ls.STATE_NAMES
+
+    def index(self, t_ns: int) -> int:
+        """First tick waking at or after t_ns."""
+        return int(np.searchsorted(self.wake, t_ns))
+
+    def jf(self, j: int, name: str) -> np.ndarray:
+        return self.t[f"joints.{j}.{name}"]
+
+    def truth_at(self, t_mono: int, key: str) -> float:
+        tm = self.truth_mono
+        if tm is None or not len(tm):
+            return math.nan
+        k = int(np.searchsorted(tm, t_mono))
+        k = min(max(k, 1), len(tm) - 1)
+        a, b = self.tr.tick[key][k - 1], self.tr.tick[key][k]
+        if key.startswith("phase_"):           # interpolate the wrapped phase
+            d = (b - a + math.pi) % TWO_PI - math.pi
+            w = (t_mono - tm[k - 1]) / max(1, tm[k] - tm[k - 1])
+            return float((a + d * min(max(w, 0.0), 1.0)) % TWO_PI)
+        return float(a)
+
+    def rx_of(self, can_id: int, t0: int, t1: int) -> np.ndarray:
+        """Receive times (CLOCK_MONOTONIC ns) of frames with this id in [t0, t1]."""
+        if self.rx is None or not len(self.rx):
+            return np.zeros(0, np.int64)
+        sel = (self.rx["can_id"] == can_id) & (self.rx["t_ns"] >= t0) & (self.rx["t_ns"] <= t1)
+        return self.rx["t_ns"][sel].astype(np.int64)
+
+
+# -- is a detection justified by the logged inputs, and from when ----------------------------
+def _run_start(bad: np.ndarray, end: int, allow_gaps: np.ndarray | None = None) -> int | None:
+    """Start of the run of ``bad`` ticks ending at index ``end`` (inclusive); None if
+    ``bad[end]`` is false. ``allow_gaps``: ticks that neither break nor extend it."""
+    if end < 0 or end >= len(bad):
+        return None
+    k = end
+    if not bad[k]:
+        return None
+    while k > 0 and (bad[k - 1] or (allow_gaps is not None and allow_gaps[k - 1])):
+        k -= 1
+    return k
+
+
+def onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
+          hb_node: int | None = None) -> tuple[int | None, str]:
+    """(tick index of the first bad sample of the run that justifies ``fault``
+    detected at tick index d, or None if the logs do not justify it; a note)."""
+    c, t, sup = L.ctx, L.t, L.ctx.sup
+    j = joint if joint is not None and joint >= 0 else 0
+    lo = max(0, d - 20000)
+    if fault == "stale":
+        for n in (f"enc_{'lr'[j]}", f"load_{'lr'[j]}"):
+            bit = 1 << c.node_bits[n]
+            miss = (t["missing_mask"][lo:d + 1] & bit) != 0   # this tick's samples missing
+            k = _run_start(miss, len(miss) - 1)
+            if k is not None and len(miss) - k >= sup.stale_ticks:
+                return lo + k, n
+        # the insole: frames in the log
+        tp = c.ids["insole"]["tpdo"]
+        last = L.rx_of(tp, int(L.wake[max(0, d - 5000)]), int(L.wake[d]))
+        gap = (L.wake[d] - (last[-1] if len(last) else L.wake[max(0, d - 5000)])) * 1e-9
+        if gap >= (sup.stale_ticks * sup.insole_period_ticks - 1) * c.tick_s:
+            start = last[-1] if len(last) else L.wake[max(0, d - 5000)]
+            return L.index(int(start) + 1), "insole"
+        return None, "no run of missing samples"
+    if fault in ("invalid", "range", "rate", "stuck", "force"):
+        a = L.jf(j, "meas_angle_rad")[lo:d + 1]
+        f = L.jf(j, "force_n")[lo:d + 1]
+        miss_a = (t["missing_mask"][lo:d + 1] & (1 << c.node_bits[f"enc_{'lr'[j]}"])) != 0
+        miss_f = (t["missing_mask"][lo:d + 1] & (1 << c.node_bits[f"load_{'lr'[j]}"])) != 0
+        e = len(a) - 1
+        if fault == "invalid":
+            for bad, what in ((np.isnan(a) & ~miss_a, "angle"), (np.isnan(f) & ~miss_f, "force")):
+                k = _run_start(bad, e, allow_gaps=miss_a if what == "angle" else miss_f)
+                if k is not None and bad[k:e + 1].sum() >= sup.invalid_ticks:
+                    return lo + k, f"{what} NaN"
+            return None, "no run of invalid samples"
+        if fault == "range":
+            bad_a = (a < sup.angle_min_rad) | (a > sup.angle_max_rad)
+            bad_f = np.abs(f) > sup.force_max_n
+            for bad, what in ((bad_a, "angle"), (bad_f, "force")):
+                k = _run_start(bad, e, allow_gaps=np.isnan(a) if what == "angle" else np.isnan(f))
+                if k is not None and bad[k:e + 1].sum() >= sup.range_ticks:
+                    return lo + k, what
+            return None, "no run of out-of-range samples"
+        if fault == "rate":
+            ok = ~np.isnan(a)
+            idx = np.flatnonzero(ok)
+            if len(idx) < 2:
+                return None, "no samples"
+            tw = L.wake[lo:d + 1][idx]
+            r = np.abs(np.diff(a[idx])) / np.maximum(np.diff(tw) * 1e-9, 1e-9)
+            bad = r > sup.rate_max_rad_s
+            k = _run_start(bad, len(bad) - 1)
+            if k is not None and len(bad) - k >= sup.rate_ticks:
+                return lo + int(idx[k + 1]), f"{len(bad) - k} implausible rates"
+            return None, "no run of implausible rates"
+        if fault == "stuck":
+            ok = ~np.isnan(a)
+            idx = np.flatnonzero(ok)
+            if not len(idx):
+                return None, "no samples"
+            last_change = idx[0]
+            for p, q in zip(idx[:-1], idx[1:]):
+                if a[q] != a[p]:
+                    last_change = q
+            if e - last_change >= sup.stuck_ticks - 1:
+                return lo + int(last_change) + 1, "unchanged angle"
+            return None, f"the angle changed {e - last_change} ticks before"
+        # force: |force - previous tick's command| > force_err on fresh samples
+        cmd = L.jf(j, "force_cmd_n")[lo:d + 1]
+        prev = np.concatenate([[np.nan], cmd[:-1]])
+        bad = ~np.isnan(f) & (np.abs(f - prev) > sup.force_err_n)
+        k = _run_start(bad, e, allow_gaps=np.isnan(f))
+        if k is not None and bad[k:e + 1].sum() >= sup.force_ticks:
+            return lo + k, "force not following"
+        return None, "no run of force errors"
+    if fault in ("est_omega", "est_amplitude"):
+        w = L.jf(j, "omega_rad_s")[lo:d + 1]
+        amp = np.abs(L.jf(j, "amplitude_rad")[lo:d + 1])
+        bad = ((w < sup.omega_min_rad_s) | (w > sup.omega_max_rad_s) | np.isnan(w)) \
+            if fault == "est_omega" else ~(amp >= sup.amp_min_rad)
+        k = _run_start(bad, len(bad) - 1)
+        if k is not None and len(bad) - k >= sup.est_ticks:
+            return lo + k, "estimator out of band"
+        return None, "estimator in band"
+    if fault == "stopped":
+        # the anchor (the angle at the last motion) depends on every sample since the
+        # supervisor's last reset: start there
+        lo = _last_reset(L, d)
+        a = L.jf(j, "meas_angle_rad")[lo:d + 1]
+        ok = np.flatnonzero(~np.isnan(a))
+        if not len(ok):
+            return None, "no samples"
+        anchor, moved = a[ok[0]], ok[0]
+        for k in ok:
+            if abs(a[k] - anchor) > sup.stop_range_rad:
+                anchor, moved = a[k], k
+        if len(a) - 1 - moved >= sup.stop_ticks - 1:
+            return lo + int(moved) + 1, "no motion"
+        return None, "the joint moved"
+    if fault == "hb_lost":
+        # the event names the node (its supervisor index) in ``value``: hb_node
+        names = {i: k for k, i in c.node_bits.items()}
+        cand = [names[hb_node]] if hb_node is not None and hb_node in names else list(c.node_bits)
+        for n in cand:
+            if n is None or n not in c.ids:
+                continue
+            hb = L.rx_of(c.ids[n]["hb"], int(L.wake[lo]), int(L.wake[d]))
+            since = (L.wake[d] - (hb[-1] if len(hb) else L.wake[lo])) * 1e-9
+            if since > sup.hb_timeout_ticks * c.tick_s - c.tick_s:
+                return L.index(int(hb[-1]) + 1) if len(hb) else lo, f"{n}: no heartbeat"
+        return None, "heartbeats arrived"
+    if fault == "emcy":
+        for n, i in c.ids.items():
+            if "emcy" in i and n in c.node_bits:
+                got = L.rx_of(i["emcy"], int(L.wake[max(0, d - 2)]), int(L.wake[d]))
+                if len(got):
+                    return L.index(int(got[0])), n
+        return None, "no EMCY frame"
+    if fault == "bus_error":
+        return (d, "error flags") if t["bus_err_flags"][d] & (2 | 4 | 8) else (None, "no flags")
+    if fault == "bus_off":
+        return (d, "peer gone") if t["bus_err_flags"][d] & (1 | 16) else (None, "no flags")
+    if fault == "spoof":
+        for i in c.own_ids:
+            got = L.rx_of(i, int(L.wake[max(0, d - 2)]), int(L.wake[d]))
+            if len(got):
+                return L.index(int(got[0])), f"id 0x{i:03x}"
+        return None, "no frame on our ids"
+    if fault == "overrun":
+        miss = t["skipped_now"][max(0, d - 1):d + 1].sum() + t["overrun_run"][max(0, d - 1)]
+        return (d, "missed deadlines") if miss >= sup.overrun_ticks else (None, "no misses")
+    if fault in ("op_stop", "term"):
+        return d, "command"
+    return None, f"no rule for {fault}"
+
+
+def _last_reset(L: Logs, d: int) -> int:
+    """Index of the first tick the supervisor looked at the joints after it last
+    started from scratch (the log's start or an operator reset out of a safe stop,
+    then waiting for the nodes: it looks at no sample while waiting), at or before d."""
+    waiting = L.state_names.index("waiting")
+    st = L.t["state"][:d + 1]
+    k = np.flatnonzero((st[1:] != waiting) & (st[:-1] == waiting))
+    return int(k[-1]) + 1 if len(k) else 0
+
+
+def _is_valve(L: Logs, fault: str, ev: dict[str, Any], d: int) -> bool:
+    c = L.ctx
+    if fault == "hb_lost":
+        return bool(c.valve_mask & (1 << int(ev["value"])))
+    if fault == "emcy":
+        for n in ("valve_l", "valve_r"):
+            if len(L.rx_of(c.ids[n]["emcy"], int(L.wake[max(0, d - 2)]), int(L.wake[d]))):
+                return True
+    return False
+
+
+# -- the judge ---------------------------------------------------------------------------------
+def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]:
+    """The table row of one injection; ``L`` the log of the life injected into,
+    ``L_next`` the next life's (sigterm / sigkill)."""
+    row, c = inj.row, L.ctx
+    res: dict[str, Any] = {"fault": row.name, "point": inj.point, "seed": inj.seed,
+                           "target": round(inj.target, 3), "source": row.source}
+    why: list[str] = []
+    if inj.error:
+        res.update(result="FAIL", why=inj.error)
+        return res
+    # the stride point, from the truth
+    leg = "r" if row.node.endswith("_r") else "l"
+    ph = L.truth_at(inj.t_inj, f"phase_{leg}_rad")
+    frac = ph / TWO_PI if math.isfinite(ph) else math.nan
+    res["injected_at"] = round(frac, 3)
+    miss = abs((frac - inj.target + 0.5) % 1.0 - 0.5) if math.isfinite(frac) else math.inf
+    if miss > POINT_TOL:
+        why.append(f"injected at {frac:.2f} of the stride, not {inj.target:.2f}")
+    i0 = L.index(inj.t_inj)
+    s_names = L.state_names
+    if 0 < i0 <= len(L.t) and s_names[L.t["state"][i0 - 1]] != "assist":
+        why.append(f"not assisting at the injection ({s_names[L.t['state'][i0 - 1]]})")
+    if row.kind == "sigkill":
+        return _judge_kill(inj, L, L_next, res, why)
+    if i0 >= len(L.t) or i0 == 0:
+        res.update(result="FAIL", why="the injection is outside the daemon's log")
+        return res
+    t_obs_end = inj.t_clear + int((c.fade_s + 0.5) * 1e9)
+
+    # detections from the injection to the end of the reaction
+    evs = [e for e in L.events if e["kind"] == "fault" and inj.t_inj - c.tick_s * 1e9 <= e["t_ns"]
+           <= t_obs_end]
+    detected: list[dict[str, Any]] = []
+    for e in evs:
+        for name in e["fault"].split(","):
+            detected.append({**e, "fault": name})
+    res["detected"] = ",".join(dict.fromkeys(e["fault"] for e in detected)) or "-"
+    justified, unjustified, late = [], [], []
+    for e in detected:
+        d = L.index(int(e["t_ns"]))
+        k, note = onset(L, e["fault"], d, e["joint"], row.node or None,
+                        int(e["value"]) if e["fault"] == "hb_lost" else None)
+        e["onset"], e["note"], e["d"] = k, note, d
+        (justified if k is not None else unjustified).append(e)
+    for e in unjustified:
+        why.append(f"{e['fault']} raised without its condition in the log ({e['note']})")
+    first = detected[0] if detected else None
+    expect = set(row.expect)
+    if row.physical:
+        expect = {e["fault"] for e in justified}
+    if first is None:
+        if row.expect:
+            why.append(f"nothing detected (expected {' or '.join(row.expect)})")
+    else:
+        same_tick = [e for e in detected if e["d"] == first["d"]]
+        if not expect & {e["fault"] for e in same_tick}:
+            culprit = same_tick[0]
+            if culprit["fault"] == "stale" and culprit["note"] not in (row.node,):
+                late.append(culprit["note"])
+                why.append(f"late_answers: stale {culprit['note']} (the emulator answered "
+                           f"late) before what the row expects "
+                           f"({' or '.join(row.expect) or 'nothing'})")
+            else:
+                why.append(f"{culprit['fault']} detected, expected "
+                           f"{' or '.join(sorted(expect)) or 'nothing'}")
+    res["late_answers"] = bool(late)
+
+    # the primary detection: the first expected one
+    prim = next((e for e in detected if e["fault"] in expect), None)
+    if prim is not None:
+        d = prim["d"]
+        f = prim["fault"]
+        host = row.kind not in ("emulator",)
+        # + 1: a sample answering SYNC k is the input of tick k + 1
+        b_ticks = bound_ticks(c.sup, f) + 1
+        if f == "stale" and prim["note"] != "insole":
+            b_ticks = c.sup.stale_ticks + 1         # the insole's bound is the longer one
+        if host:
+            # from the host's action, in wall-clock time; the path's own documented delay
+            # on top (for the hub: the time the kernel took to take it down, measured)
+            t0 = inj.t_inj
+            bound_s = b_ticks * c.tick_s + HOST_PATH_S.get(f, 0.0) + \
+                max(0, inj.extra.get("t_action", t0) - t0) * 1e-9
+            if row.kind == "hog":
+                t0, bound_s = inj.t_inj, (inj.extra["t1"] - inj.t_inj) * 1e-9 + b_ticks * c.tick_s
+            lat = (int(L.wake[d]) - t0) * 1e-9
+            late = lat > bound_s + 1e-9
+        else:
+            # from the first bad sample, in the supervisor's ticks (executed ticks: a tick
+            # the loop skipped after a host stall is not a sample)
+            k0 = prim["onset"] if prim["onset"] is not None else d   # unjustified: said above
+            lat = (d - k0) * c.tick_s
+            bound_s = b_ticks * c.tick_s
+            late = d - k0 > b_ticks
+            res["latency_wall_ms"] = round((int(L.wake[d]) - int(L.wake[k0])) * 1e-6, 1)
+        res["latency_ms"] = round(lat * 1e3, 1)
+        res["bound_ms"] = round(bound_s * 1e3, 1)
+        res["from_injection_ms"] = round((int(L.wake[d]) - inj.t_inj) * 1e-6, 1)
+        if late:
+            why.append(f"{f} detected {lat * 1e3:.1f} ms after its first bad sample, bound "
+                       f"{bound_s * 1e3:.1f} ms")
+        want = reaction_of(f, _is_valve(L, f, prim, d))
+        # the strongest reaction of that tick is what the supervisor did
+        got = "safe_stop" if any(e["reaction"] == "safe_stop" for e in detected
+                                 if e["d"] == d) else prim["reaction"]
+        res["reaction"] = got
+        if prim["reaction"] != want:
+            why.append(f"{f}: reaction {prim['reaction']}, documented {want}")
+        why += _reaction(L, d, got, res)
+    elif not row.expect and not expect:
+        res["reaction"] = "none"
+        why += _no_reaction(L, i0, L.index(inj.t_clear), res)
+    # the log holds it
+    logged = prim is not None or not (row.expect or expect)
+    if row.kind == "emulator" and inj.extra.get("truth_faults") == 0:
+        why.append("the truth log does not hold the injected fault")
+        logged = False
+    res["logged"] = logged
+    # phase continuity through the reaction
+    z = res.pop("_zero_index", None)
+    end = z if z is not None else L.index(inj.t_clear)
+    res["phase"] = _phase_ok(L, max(0, i0 - 1), max(i0, end))
+    if res["phase"] != "ok":
+        why.append(f"phase: {res['phase']}")
+    # overshoot (commanded torque)
+    freq = inj.truth_q.get("freq_hz", 1.0) or 1.0
+    i_prev = L.index(inj.t_inj - int(1e9 / freq))
+    prev_peak = float(np.max(np.abs(np.stack([L.jf(j, "tau_cmd_nm")[i_prev:i0]
+                                                for j in range(len(c.joints))])))) \
+        if i0 > i_prev else 0.0
+    win = slice(i0, max(i0 + 1, end + 1))
+    peak = float(np.max(np.abs(np.stack([L.jf(j, "tau_cmd_nm")[win] for j in range(len(c.joints))]))))
+    over = max(0.0, peak - prev_peak)
+    res["overshoot_nm"] = round(over, 2)
+    if over > max(c.slew) * c.tick_s + 1e-9:
+        why.append(f"torque overshoot {over:.2f} N m over the stride before")
+    # back only when it should
+    if prim is not None and row.kind not in ("sigterm",):
+        why += _came_back(inj, L, prim, res)
+    elif row.kind == "sigterm":
+        if inj.extra.get("rc") != 0:
+            why.append(f"the daemon exited {inj.extra.get('rc')} after SIGTERM")
+        why += _new_life_waits(inj, L_next, res)
+    elif inj.recovered_s is None and not row.expect and prim is None and not expect:
+        res["back"] = "never left"
+    res.update(result="PASS" if not why else "FAIL", why="; ".join(why))
+    return res
+
+
+def _reaction(L: Logs, d: int, got: str, res: dict[str, Any]) -> list[str]:
+    c, t, why = L.ctx, L.t, []
+    n = len(c.joints)
+    tau = np.stack([L.jf(j, "tau_cmd_nm") for j in range(n)])
+    if got == "safe_stop":
+        vents = all(L.jf(j, "valve_mode")[d] == 0 for j in range(n))
+        if L.state_names[t["state"][d]] != "safe_stop" or not vents or np.any(tau[:, d] != 0):
+            why.append("safe stop: not vented with zero torque in the detection tick")
+        res["to_zero_ms"] = 0.0
+        res["_zero_index"] = d
+        res["max_dtau"] = 0.0
+        return why
+    # zero for good: faded out (transparent, or a safe stop that came on top)
+    done = np.isin(t["state"][d:], [L.state_names.index("transparent"),
+                                    L.state_names.index("safe_stop")])
+    zero = np.flatnonzero(np.all(np.abs(tau[:, d:]) <= 1e-9, axis=0) & done)
+    if not len(zero):
+        why.append("fade: the torque never reached zero")
+        return why
+    z = d + int(zero[0])
+    res["_zero_index"] = z
+    res["to_zero_ms"] = round((L.wake[z] - L.wake[d]) * 1e-6, 1)
+    if (L.wake[z] - L.wake[d]) * 1e-9 > c.fade_s + 2 * c.tick_s:
+        why.append(f"fade: zero torque {res['to_zero_ms']} ms after the detection, "
+                   f"fade_s {c.fade_s * 1e3:.0f} ms")
+    w = slice(max(0, d - 10), z + 1)
+    dt = t["dt_s"][w][1:]
+    rates = np.abs(np.diff(tau[:, w], axis=1)) / dt
+    res["max_dtau"] = round(float(rates.max()) if rates.size else 0.0, 1)
+    res["slew_bound"] = max(c.slew)
+    for j in range(n):
+        if rates[j].size and rates[j].max() > c.slew[j] + 1e-6:
+            why.append(f"fade: |dtau/dt| {rates[j].max():.1f} > {c.slew[j]:g} N m/s ({c.joints[j]})")
+    sc = t["scale"][d:z + 1]
+    srate = np.abs(np.diff(sc)) / t["dt_s"][d + 1:z + 1] if len(sc) > 1 else np.zeros(0)
+    if srate.size and srate.max() > math.pi / (2 * c.fade_s) * (1 + 1e-6) + 1e-9:
+        why.append(f"fade: |d scale/dt| {srate.max():.3f} > pi / (2 fade_s)")
+    return why
+
+
+def _no_reaction(L: Logs, i0: int, i1: int, res: dict[str, Any]) -> list[str]:
+    t = L.t
+    sc = t["scale"][i0:i1 + 1]
+    st = t["state"][i0:i1 + 1]
+    res["to_zero_ms"] = None
+    if len(sc) and (sc.min() < 0.999 or np.any(st != L.state_names.index("assist"))):
+        return [f"assistance changed without a fault (scale down to {sc.min():.2f})"]
+    return []
+
+
+def _phase_ok(L: Logs, i0: int, i1: int) -> str:
+    t = L.t
+    for j in range(len(L.ctx.joints)):
+        ph = L.jf(j, "phase_rad")[i0:i1 + 1]
+        w = L.jf(j, "omega_rad_s")[i0:i1 + 1]
+        if not np.all(np.isfinite(ph)):
+            return f"{L.ctx.joints[j]}: NaN phase"
+        if len(ph) < 2:
+            continue
+        dev = (np.diff(ph) + math.pi) % TWO_PI - math.pi - w[1:] * t["dt_s"][i0 + 1:i1 + 1]
+        if np.max(np.abs(dev)) > PHASE_JUMP_RAD:
+            return f"{L.ctx.joints[j]}: jump of {np.max(np.abs(dev)):.3f} rad"
+    return "ok"
+
+
+def _commands(L: Logs, after_ns: int) -> list[tuple[int, str]]:
+    return [(int(e["t_ns"]), e["fault"]) for e in L.events
+            if e["kind"] == "command" and e["t_ns"] >= after_ns]
+
+
+def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any]) -> list[str]:
+    t, d = L.t, prim["d"]
+    assisting = np.isin(t["state"][d + 1:], [L.state_names.index("ramp_in"),
+                                             L.state_names.index("assist")])
+    cmds = _commands(L, int(L.wake[d]))
+    if inj.recovered_s is None:
+        res["back"] = "no"
+        return [f"assistance did not come back within {inj.extra.get('recover_timeout_s')} s "
+                f"of the operator's script"]
+    if not assisting.any():
+        return ["the walk recovered but this log shows no ramp-in"]
+    k = d + 1 + int(np.flatnonzero(assisting)[0])
+    t_back = int(L.wake[k])
+    on = [c for c in cmds if c[1] == "assist_on" and c[0] <= t_back]
+    reset = [c for c in cmds if c[1] == "reset" and c[0] <= t_back]
+    safe = L.state_names[t["state"][d]] == "safe_stop" or res.get("reaction") == "safe_stop"
+    why = []
+    if not on:
+        why.append("assistance came back without an operator's assist on")
+    elif safe and not (reset and reset[0][0] <= on[-1][0]):
+        why.append("assistance came back after a safe stop without an operator's reset")
+    res["back"] = "operator" if not why else "by itself"
+    if inj.recovered_s is not None:
+        res["back_s"] = round(inj.recovered_s, 1)
+    return why
+
+
+def _new_life_waits(inj: Injection, L_next: Logs | None, res: dict[str, Any]) -> list[str]:
+    """After a restart: the new daemon assists only after an assist on."""
+    if L_next is None:
+        return ["no log of the daemon started after it"]
+    t = L_next.t
+    assisting = np.flatnonzero(np.isin(t["state"], [L_next.state_names.index("ramp_in"),
+                                                    L_next.state_names.index("assist")]))
+    if not len(assisting):
+        res["back"] = "no"
+        return ["the restarted daemon never assisted"]
+    t_back = int(L_next.wake[assisting[0]])
+    on = [c for c in _commands(L_next, 0) if c[1] == "assist_on" and c[0] <= t_back]
+    res["back"] = "operator" if on else "by itself"
+    if inj.recovered_s is not None:
+        res["back_s"] = round(inj.recovered_s, 1)
+    return [] if on else ["the restarted daemon assisted without an operator's assist on"]
+
+
+def _judge_kill(inj: Injection, L: Logs, L_next: Logs | None, res: dict[str, Any],
+                why: list[str]) -> dict[str, Any]:
+    """SIGKILL: no detection in the daemon (it is gone); the valves' own watchdog vents
+    them; the log is readable with at most LOSS_BOUND_S lost; the next life waits."""
+    from .durability import LOSS_BOUND_S, VENT_SLACK_S
+    c = L.ctx
+    lost = (inj.t_inj - int(L.wake[-1])) * 1e-9
+    res["detected"] = "valves' watchdog"
+    res["lost_ms"] = round(lost * 1e3, 1)
+    if lost > LOSS_BOUND_S:
+        why.append(f"the log lost {lost * 1e3:.0f} ms > {LOSS_BOUND_S * 1e3:.0f} ms")
+    if inj.extra.get("mcap_error"):
+        why.append(f"mcap's reader: {inj.extra['mcap_error']}")
+    vent = inj.extra.get("vent_silent_ms", {})
+    res["latency_ms"] = max(vent.values()) if vent and None not in vent.values() else None
+    res["bound_ms"] = round((c.watchdog_s + VENT_SLACK_S) * 1e3, 1)
+    res["reaction"] = "vent"
+    res["to_zero_ms"] = inj.extra.get("vent_after_kill_ms")
+    if not vent or None in vent.values():
+        why.append("the valves did not vent on their own")
+    elif max(vent.values()) > res["bound_ms"]:
+        why.append(f"a valve vented {max(vent.values())} ms after its last set-point")
+    res["logged"] = inj.extra.get("mcap_error") is None
+    res["phase"] = _phase_ok(L, max(0, L.index(inj.t_inj) - 200), len(L.t) - 1)
+    res["overshoot_nm"] = 0.0
+    why += _new_life_waits(inj, L_next, res)
+    res.update(result="PASS" if not why else "FAIL", why="; ".join(why))
+    return res
