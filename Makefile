@@ -41,11 +41,26 @@ test-socketcan-vm: build
 	    tests/bus/test_socketcan_vm.py::TestFramePathNative \
 	    tests/bus/test_socketcan_vm.py::TestFramePathSocketCAN
 
-# Fuzz the CAN frame decoder longer than the suite's 20 s (corpus kept in .cache/fuzz).
+# Fuzz longer than the suite does: each libFuzzer harness of csrc/fuzz for FUZZ_SECONDS
+# (corpora kept in .cache/fuzz/TARGET), then the Python harnesses of tests/fuzz with
+# FUZZ_EXAMPLES examples each (the hub's member input, the control socket, the config
+# loader and config check, the log tools' MCAP input; hypothesis keeps what it finds in
+# .hypothesis/). Prints how long each ran.
 FUZZ_SECONDS ?= 300
-fuzz: setup
-	$(VPY) csrc/fuzz/make_seeds.py .cache/fuzz/seeds
-	bash csrc/fuzz/run-fuzz.sh --seconds $(FUZZ_SECONDS) .cache/fuzz/seeds
+FUZZ_EXAMPLES ?= 20000
+FUZZ_TARGETS := protocol_decode hub_datagram mcap_scan
+fuzz: build
+	@for t in $(FUZZ_TARGETS); do \
+	    $(VPY) csrc/fuzz/make_seeds.py .cache/fuzz/seeds-$$t $$t || exit 1; \
+	    bash csrc/fuzz/run-fuzz.sh --target $$t --seconds $(FUZZ_SECONDS) --out .cache/fuzz/$$t \
+	        .cache/fuzz/seeds-$$t > .cache/fuzz/$$t.log 2>&1; rc=$$?; \
+	    grep -E "^(run-fuzz:|Done )" .cache/fuzz/$$t.log; \
+	    if [ $$rc -ne 0 ]; then tail -30 .cache/fuzz/$$t.log; \
+	        echo "make fuzz: $$t found a problem (.cache/fuzz/$$t/crash-*)"; exit 1; fi; \
+	done
+	GS_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(VPY) -m pytest -q -p no:cacheprovider --durations=0 \
+	    -o timeout=0 tests/fuzz/test_fuzz_hub.py tests/fuzz/test_fuzz_ctl.py \
+	    tests/fuzz/test_fuzz_config.py tests/fuzz/test_fuzz_mcap.py
 
 demo: build
 	$(VENV)/bin/gaitsync demo --out demo-out

@@ -33,7 +33,12 @@ __all__ = ["ConfigError", "Config", "load", "loads", "DEFAULTS", "bus_load",
 
 
 class ConfigError(ValueError):
-    """A config problem: one line naming the key."""
+    """A config problem: one line naming the key. Control characters that came from
+    the file (a key or value with a newline in it) are escaped: it stays one line."""
+
+    def __init__(self, message: object = ""):
+        text = str(message)
+        super().__init__("".join(c if c.isprintable() else repr(c)[1:-1] for c in text))
 
 
 ASSIST_MODES = {"transparent": 0, "phase_profile": 1, "impedance": 2,

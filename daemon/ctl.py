@@ -320,6 +320,7 @@ class CtlServer:
         self.clients.append((conn, peer, why))
 
     def poll(self) -> None:
+        self._serve_clients()         # first: who hung up frees its place
         while True:
             try:
                 conn, _ = self.sock.accept()
@@ -328,6 +329,9 @@ class CtlServer:
             except OSError:       # EMFILE / ENFILE / ENOBUFS: serve who is here, retry later
                 break
             self._admit(conn)
+        self._serve_clients()
+
+    def _serve_clients(self) -> None:
         for client in list(self.clients):
             conn, peer, why = client
             try:

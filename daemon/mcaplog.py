@@ -720,6 +720,9 @@ _SCAN_DTYPE = np.dtype([("offset", "<u8"), ("length", "<u8"), ("data_offset", "<
                         ("data_length", "<u8"), ("usize", "<u8"), ("opcode", "<u4"),
                         ("channel", "<u4"), ("compression", "<u4"), ("bad", "<u4")])
 _COMP_NONE, _COMP_ZSTD, _COMP_LZ4 = 0, 1, 2
+# the most a compressed chunk can expand: a zstd RLE block is 4 bytes for a 128 KiB
+# block (x 32768); lz4 is below that (x ~255)
+_MAX_RATIO, _MAX_BLOCK = 32768, 128 * 1024
 _SCAN_BATCH = 1 << 16
 
 
@@ -742,7 +745,13 @@ class _Reader:
         self.damaged = bool(np.any(self.rows["bad"]))
         for i in np.flatnonzero(np.isin(self.rows["opcode"], (OP_SCHEMA, OP_CHANNEL,
                                                                  OP_METADATA))):
-            self._definition(int(self.rows["opcode"][i]), self._body(self.rows[i]))
+            try:
+                self._definition(int(self.rows["opcode"][i]), self._body(self.rows[i]))
+            except McapFormatError as exc:
+                # one damaged definition (they are repeated in the summary) does not
+                # make the rest unreadable: what it defined may still be known
+                if res.warning is None:
+                    res.warning = f"{exc} at offset {int(self.rows['offset'][i])}: ignored"
 
     def _scan(self, size: int) -> tuple[np.ndarray, int]:
         from gaitsync._ffi import ffi, lib
@@ -862,9 +871,25 @@ class _Reader:
         from concurrent.futures import ThreadPoolExecutor
 
         from gaitsync import hugemem
-        sizes = chunks["usize"].astype(np.int64)
-        ends = np.cumsum(sizes)
-        out = hugemem.empty(int(ends[-1]) if len(ends) else 0, np.uint8)
+        sizes = chunks["usize"].astype(np.uint64)
+        packed = chunks["data_length"].astype(np.uint64)
+        # what a chunk claims before anything is allocated for it: stored plain, its
+        # size; compressed, at most what zstd / lz4 can expand it to
+        stored = chunks["compression"] == _COMP_NONE
+        bad = np.flatnonzero(np.where(stored, sizes != packed,
+                                      sizes > packed * _MAX_RATIO + _MAX_BLOCK))
+        if len(bad):
+            row = chunks[bad[0]]
+            raise McapFormatError(f"{self.path}: the chunk at offset {int(row['offset'])} claims "
+                                  f"{int(row['usize'])} bytes uncompressed from "
+                                  f"{int(row['data_length'])}: impossible")
+        ends = np.cumsum(sizes.astype(np.int64))
+        total = int(ends[-1]) if len(ends) else 0
+        try:
+            out = hugemem.empty(total, np.uint8)
+        except (MemoryError, OSError) as exc:
+            raise McapFormatError(f"{self.path}: its chunks claim {total / 1e9:.1f} GB "
+                                  f"uncompressed, more than can be mapped here ({exc})") from None
         view = memoryview(out)
         rows = list(zip(chunks["offset"].tolist(), chunks["data_offset"].tolist(),
                         chunks["data_length"].tolist(), sizes.tolist(), ends.tolist(),

@@ -15,7 +15,8 @@
  *     length, with kind GS_MSG_FOREIGN;
  *   - decoded values are in their DBC ranges, NaN exactly when a sentinel flag says so;
  *   - messages the controller sends (SYNC, NMT, valve RPDO, its heartbeat and EMCY)
- *     re-encode, when in range, to a frame that decodes to the same values.
+ *     re-encode, when in range, to a frame that decodes to the same values;
+ *   - gs_protocol_is_own_id is 1 exactly for those ids (what SPOOF watches).
  * A violated property aborts (a finding), like a sanitizer report.
  *
  * Build and run: csrc/fuzz/run-fuzz.sh SECONDS (tests/fuzz/test_fuzz_protocol.py).
@@ -179,6 +180,12 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
                     owner_kind = kind;
                     owner_node = node;
                 }
+        /* the controller's own transmit ids: what a spoofer would use (SPOOF) */
+        int own = owner_kind == GS_MSG_NMT || owner_kind == GS_MSG_SYNC ||
+                  owner_kind == GS_MSG_VALVE ||
+                  ((owner_kind == GS_MSG_HB || owner_kind == GS_MSG_EMCY) &&
+                   owner_node == GS_NODE_CONTROLLER);
+        REQUIRE(gs_protocol_is_own_id(&p, &f) == own);
         if (rc == 0) {
             REQUIRE(owner_kind == GS_MSG_FOREIGN);
             continue;

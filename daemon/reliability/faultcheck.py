@@ -78,6 +78,9 @@ def _observe(walk: Walk, row: Row, t_inj: float) -> None:
     """Watch an emulator fault: until its reaction is over (faded or safe-stopped) and
     SETTLE_S more, or its duration and a fade."""
     t_end = t_inj + row.duration_s + walk.conf["supervisor"]["fade_s"] + 0.5
+    if row.restore:                   # its whole length: the undo must cancel it exactly
+        time.sleep(max(0.0, t_inj + row.duration_s + 0.05 - time.monotonic()))
+        return
     reacted_at = None
     left_assist = False
     while time.monotonic() < t_end:
@@ -109,28 +112,82 @@ def _spoof(walk: Walk, member: Any, seconds: float) -> dict[str, Any]:
     return {"spoof_t0": t0, "spoofed": sent}
 
 
-def _hog(walk: Walk, seconds: float) -> dict[str, Any]:
-    """A SCHED_FIFO busy loop on the RT CPU; the emulated nodes and the hub (other
-    hardware, on a real orthosis) are kept off that CPU meanwhile."""
-    import os
+class _Hog:
+    """A SCHED_FIFO busy loop for the RT CPU, started ahead (interpreter start-up takes
+    ~0.1 s on a loaded machine) and triggered at the stride point; the emulated nodes
+    and the hub (other hardware on a real orthosis) are kept off that CPU meanwhile."""
 
-    from gaitsync.rtloop import other_cpus, set_process_affinity
-    cpu = walk.conf["loop"]["cpu"]
-    away = [walk.procs["emulator"].pid, walk.hub_proc().pid]
-    every = os.sched_getaffinity(0)
-    for pid in away:
-        set_process_affinity(pid, other_cpus(cpu) or every)
-    try:
-        r = subprocess.run([sys.executable, "-m", "gaitsync.reliability.hog", "--cpu", str(cpu),
-                            "--seconds", str(seconds)], capture_output=True, text=True,
-                           timeout=30)
-    finally:
-        for pid in away:
-            set_process_affinity(pid, every)
-    if r.returncode != 0:
-        raise WalkError(f"CPU hog: {r.stderr.strip()}")
-    h = json.loads(r.stdout)
-    return {"t0": h["t0_ns"], "t1": h["t1_ns"]}
+    def __init__(self, walk: Walk, seconds: float):
+        cpu = walk.conf["loop"]["cpu"]
+        self.p = subprocess.Popen([sys.executable, "-m", "gaitsync.reliability.hog", "--cpu",
+                                   str(cpu), "--seconds", str(seconds), "--on-stdin"],
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        ready = self.p.stdout.readline().strip()
+        if ready != "READY":
+            raise WalkError(f"CPU hog: {self.p.communicate(timeout=10)[1].strip()}")
+        import os
+
+        from gaitsync.rtloop import other_cpus, set_process_affinity
+        self.away = [walk.procs["emulator"].pid, walk.hub_proc().pid]
+        self.every = os.sched_getaffinity(0)
+        self.set_affinity = set_process_affinity
+        for pid in self.away:
+            set_process_affinity(pid, other_cpus(cpu) or self.every)
+
+    def run(self) -> dict[str, Any]:
+        try:
+            out, err = self.p.communicate("go\n", timeout=30)
+        finally:
+            for pid in self.away:
+                self.set_affinity(pid, self.every)
+        if self.p.returncode != 0:
+            raise WalkError(f"CPU hog: {err.strip()}")
+        h = json.loads(out)
+        return {"t0": h["t0_ns"], "t1": h["t1_ns"]}
+
+    def cancel(self) -> None:
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait()
+        for pid in self.away:
+            self.set_affinity(pid, self.every)
+
+
+def act(walk: Walk, row: Row, inj: Injection, hog: "_Hog | None", member: Any) -> None:
+    """Inject ``row`` now (sets inj.t_inj), watch it, end it (sets inj.t_clear)."""
+    inj.t_inj = time.monotonic_ns()
+    t_inj = time.monotonic()
+    if row.kind == "emulator":
+        for cmd in row.commands:
+            reply = walk.emulator_command(cmd)
+            if not reply.startswith("ok"):
+                raise WalkError(f"emulator refused {cmd!r}: {reply}")
+        _observe(walk, row, t_inj)
+        walk.emulator_command("clear all")
+        for cmd in row.restore:
+            walk.emulator_command(cmd)
+        time.sleep(row.duration_s if row.restore else 0.0)
+    elif row.kind == "operator_stop":
+        walk.command("stop")
+        time.sleep(0.3)
+    elif row.kind in ("sigterm", "sigkill"):
+        inj.extra["rc"] = walk.end_life(row.kind)
+        inj.extra["t_kill_real"] = walk.mono_to_real_ns(inj.t_inj)
+    elif row.kind == "hub":
+        inj.extra["t_action"] = walk.kill_hub()
+        time.sleep(row.duration_s)
+        walk.start_hub()
+        inj.extra["hub_back"] = True
+    elif row.kind == "spoof":
+        inj.extra.update(_spoof(walk, member, row.duration_s))
+        time.sleep(0.3)
+    elif row.kind == "hog":
+        assert hog is not None
+        inj.extra.update(hog.run())
+        inj.t_inj = inj.extra["t0"]
+        time.sleep(0.5)
+    inj.t_clear = time.monotonic_ns()
 
 
 def inject(walk: Walk, row: Row, point: str, seed: int, lock: _Lock) -> Injection:
@@ -139,6 +196,7 @@ def inject(walk: Walk, row: Row, point: str, seed: int, lock: _Lock) -> Injectio
     leg = leg_of(row.node)
     inj = Injection(row, point, 0.0, seed, walk.life.n, 0)
     member = walk.member() if row.kind == "spoof" else None
+    hog = None
     for attempt in range(ATTEMPTS):
         try:
             walk.assist_steadily(ASSIST_TIMEOUT_S, HOLD_S)
@@ -146,8 +204,16 @@ def inject(walk: Walk, row: Row, point: str, seed: int, lock: _Lock) -> Injectio
             inj.error = f"before the injection: {exc}"
             if member is not None:
                 member.shutdown()
+            _restart(walk)             # as an operator would, for the rows that follow
             return inj
         lock.acquire(row.exclusive)
+        if row.kind == "hog":
+            try:
+                hog = _Hog(walk, row.duration_s)
+            except WalkError as exc:
+                lock.release(row.exclusive)
+                inj.error = str(exc)
+                return inj
         q = walk.truth()
         inj.target = point_fraction(point, q["stance"])
         early = EMU_POLL_S / 2 if row.kind == "emulator" else 0.0
@@ -155,6 +221,8 @@ def inject(walk: Walk, row: Row, point: str, seed: int, lock: _Lock) -> Injectio
         st = walk.status()
         if st.get("state") == "assist" and st.get("scale", 0) >= 0.999:
             break                    # still assisting: inject now
+        if row.kind == "hog":
+            hog.cancel()
         lock.release(row.exclusive)  # a fault of the walk's own came first: again
         inj.extra.setdefault("retries", []).append(st.get("faults_latched"))
     else:
@@ -164,33 +232,7 @@ def inject(walk: Walk, row: Row, point: str, seed: int, lock: _Lock) -> Injectio
         return inj
     try:
         inj.life = walk.life.n
-        inj.t_inj = time.monotonic_ns()
-        t_inj = time.monotonic()
-        if row.kind == "emulator":
-            for cmd in row.commands:
-                reply = walk.emulator_command(cmd)
-                if not reply.startswith("ok"):
-                    raise WalkError(f"emulator refused {cmd!r}: {reply}")
-            _observe(walk, row, t_inj)
-            walk.emulator_command("clear all")
-        elif row.kind == "operator_stop":
-            walk.command("stop")
-            time.sleep(0.3)
-        elif row.kind in ("sigterm", "sigkill"):
-            inj.extra["rc"] = walk.end_life(row.kind)
-            inj.extra["t_kill_real"] = walk.mono_to_real_ns(inj.t_inj)
-        elif row.kind == "hub":
-            inj.extra["t_action"] = walk.kill_hub()
-            time.sleep(row.duration_s)
-            walk.start_hub()
-            inj.extra["hub_back"] = True
-        elif row.kind == "spoof":
-            inj.extra.update(_spoof(walk, member, row.duration_s))
-            time.sleep(0.3)
-        elif row.kind == "hog":
-            inj.extra.update(_hog(walk, row.duration_s))
-            time.sleep(0.5)
-        inj.t_clear = time.monotonic_ns()
+        act(walk, row, inj, hog, member)
     except WalkError as exc:
         inj.error = str(exc)
     finally:
@@ -209,11 +251,20 @@ def inject(walk: Walk, row: Row, point: str, seed: int, lock: _Lock) -> Injectio
     except WalkError as exc:
         inj.recovered_s = None
         inj.extra["recover_error"] = str(exc)
-        # as an operator would: restart the daemon (a fresh estimator) for what follows
-        walk.end_life("sigterm")
-        walk.start_daemon()
+        _restart(walk)
     inj.t_end = time.monotonic_ns()
     return inj
+
+
+def _restart(walk: Walk) -> None:
+    """As an operator would when assistance does not come back: restart the daemon (a
+    fresh estimator) and wait for it to learn."""
+    walk.end_life("sigterm")
+    walk.start_daemon()
+    try:
+        walk.assist_steadily(LEARN_TIMEOUT_S, HOLD_S)
+    except WalkError:
+        pass
 
 
 class WalkRecord:

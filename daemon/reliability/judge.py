@@ -300,8 +300,17 @@ def onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
                 return L.index(int(got[0])), f"id 0x{i:03x}"
         return None, "no frame on our ids"
     if fault == "overrun":
-        miss = t["skipped_now"][max(0, d - 1):d + 1].sum() + t["overrun_run"][max(0, d - 1)]
-        return (d, "missed deadlines") if miss >= sup.overrun_ticks else (None, "no misses")
+        # missed deadlines in a row: ticks skipped before each tick, plus one for a
+        # previous tick whose work overran (gs_supervisor.h OVERRUN)
+        lo2 = max(1, d - 2 * sup.overrun_ticks - 2)
+        sk = t["skipped_now"][lo2:d + 1].astype(np.int64)
+        ov = (t["overrun_run"][lo2 - 1:d] > 0).astype(np.int64)
+        m = sk + ov
+        k = _run_start(m > 0, len(m) - 1)
+        if k is not None and (m[k:].sum() >= sup.overrun_ticks or
+                              t["overrun_run"][d - 1] >= sup.overrun_ticks):
+            return lo2 + k, f"{int(m[k:].sum())} missed deadlines"
+        return None, "no run of missed deadlines"
     if fault in ("op_stop", "term"):
         return d, "command"
     return None, f"no rule for {fault}"
@@ -337,7 +346,10 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
                            "target": round(inj.target, 3), "source": row.source}
     why: list[str] = []
     if inj.error:
-        res.update(result="FAIL", why=inj.error)
+        # the walk could not assist steadily before it: the emulator's late answers
+        # (stale) are what stops it on a loaded machine
+        res.update(result="FAIL", why=inj.error,
+                   late_answers="stale" in inj.error and "before the injection" in inj.error)
         return res
     # the stride point, from the truth
     leg = "r" if row.node.endswith("_r") else "l"
@@ -401,7 +413,9 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     if prim is not None:
         d = prim["d"]
         f = prim["fault"]
-        host = row.kind not in ("emulator",)
+        # the host's faults are timed from the action, except a spoofer's frames: from
+        # the first one the daemon received (its log has them)
+        host = row.kind not in ("emulator", "spoof")
         # + 1: a sample answering SYNC k is the input of tick k + 1
         b_ticks = bound_ticks(c.sup, f) + 1
         if f == "stale" and prim["note"] != "insole":

@@ -96,6 +96,7 @@ class Row:
     physical: bool = False             # expected only where the inputs show the condition
     duration_s: float = 0.0            # how long the fault lasts
     source: str = ""                   # where the row comes from
+    restore: tuple[str, ...] = ()      # emulator commands that undo a lasting effect
     params: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
 
     @property
@@ -192,6 +193,16 @@ def _command(node: str, ftype: str, duration_s: float, params: dict[str, Any]) -
     return " ".join(words)
 
 
+def _restore(node: str, ftype: str, duration_s: float, params: dict[str, Any]) -> tuple[str, ...]:
+    """A load cell's drifted offset stays when the fault ends (faults.py): the same
+    drift backwards, as long, brings it back (the walk's next rows need a true cell)."""
+    if ftype != "offset_drift":
+        return ()
+    from gaitsync.devices.faults import FAULT_TYPES
+    rate = float(params.get("rate_n_per_s", FAULT_TYPES["offset_drift"][1]["rate_n_per_s"]))
+    return (_command(node, ftype, duration_s, {**params, "rate_n_per_s": -rate}),)
+
+
 def _scenario_rows() -> list[Row]:
     from gaitsync.devices.faults import SCENARIO_DIR, list_scenarios
     out = []
@@ -201,13 +212,14 @@ def _scenario_rows() -> list[Row]:
         for f in doc.get("fault", []):
             groups.setdefault(float(f.get("start_s", 0.0)), []).append(f)
         for i, (_start, faults) in enumerate(sorted(groups.items())):
-            cmds, kinds = [], set()
+            cmds, kinds, undo = [], set(), []
             for f in faults:
                 params = {k: v for k, v in f.items()
                           if k not in ("node", "type", "start_s", "duration_s", "end_s")}
                 dur = f.get("duration_s", f.get("end_s", math.inf) - f.get("start_s", 0.0))
                 dur = min(float(dur), MAX_FAULT_S)
                 cmds.append(_command(f["node"], f["type"], dur, params))
+                undo += _restore(f["node"], f["type"], dur, params)
                 kinds.add((f["type"], _kind(f["node"])))
             node = faults[0]["node"]
             row_name = name if len(groups) == 1 else f"{name}.{i + 1}-{node}-{faults[0]['type']}"
@@ -216,7 +228,8 @@ def _scenario_rows() -> list[Row]:
                 expect = _EXPECT[(faults[0]["type"], _kind(node))]
             out.append(Row(row_name, "emulator", tuple(cmds), node, expect or (),
                            physical=expect is None, duration_s=dur,
-                           source=f"scenario {name}", params={"kinds": sorted(kinds)}))
+                           source=f"scenario {name}", restore=tuple(undo),
+                           params={"kinds": sorted(kinds)}))
     return out
 
 
@@ -235,7 +248,8 @@ def _type_rows(covered: set[tuple[str, str]]) -> list[Row]:
             expect = _EXPECT[(ftype, kind)]
             out.append(Row(f"{ftype}@{node}", "emulator", (_command(node, ftype, dur, params),),
                            node, expect or (), physical=expect is None, duration_s=dur,
-                           source="fault type (defaults)"))
+                           source="fault type (defaults)",
+                           restore=_restore(node, ftype, dur, params)))
     return out
 
 

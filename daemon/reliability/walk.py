@@ -102,6 +102,7 @@ class Walk(Processes):
         self.lives: list[Life] = []
         self.hubs = 0
         self.operator_log = Operator()
+        self._last_reset = 0.0
         # the emulator and the first life read this one (OUT/gaitsync.toml)
         self.config.write_text(self._config_text(self.out / "life-0"))
         self.conf = cf.load(self.config)          # validated, defaults filled in
@@ -246,20 +247,24 @@ class Walk(Processes):
         safe stop, ``assist on`` once ready and not assisting. The last status."""
         t_end = time.monotonic() + seconds
         st: dict[str, Any] = {}
-        last_reset = 0.0
         while time.monotonic() < t_end:
             st = self.status()
             if until is not None and st and until(st):
                 return st
-            now = time.monotonic()
-            if st.get("state") == "safe_stop" and now - last_reset > 0.5:
-                self.command("reset")
-                last_reset = now
-            elif st.get("ready") and not st.get("assist_requested") and \
-                    st.get("state") in ("learning", "transparent"):
-                self.command("assist", "on")
+            self.operator_step(st)
             time.sleep(POLL_S)
         return st
+
+    def operator_step(self, st: dict[str, Any]) -> None:
+        """One step of the operator's script on the status ``st``: reset a safe stop
+        (at most every 0.5 s), ``assist on`` when ready and not asked yet."""
+        now = time.monotonic()
+        if st.get("state") == "safe_stop" and now - self._last_reset > 0.5:
+            self.command("reset")
+            self._last_reset = now
+        elif st.get("ready") and not st.get("assist_requested") and \
+                st.get("state") in ("learning", "transparent"):
+            self.command("assist", "on")
 
     def assist_steadily(self, timeout: float, hold_s: float) -> float:
         """The operator's script until the daemon has assisted at full scale for

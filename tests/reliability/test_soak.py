@@ -1,0 +1,27 @@
+"""gaitsync soak for one minute (the suite's share of it; `gaitsync soak --minutes 60`
+is the figure): the stop_and_go wearer, random faults at random moments, the operator's
+script. Asserted here what must hold however loaded the machine is: every process
+alive, nothing dropped by the RT loop's rings or the log writer, every detection
+justified by the logged inputs, assistance never back without the operator, the
+figures reported."""
+from __future__ import annotations
+
+import pytest
+
+from gaitsync.reliability import soak as sk
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+
+
+def test_one_minute_soak(tmp_path):
+    f = sk.soak(tmp_path / "soak", minutes=1.0, seed=3)
+    assert all(f["processes_alive"].values()), f["processes_alive"]
+    assert f["ring_dropped"] == {"ticks": 0, "frames": 0}
+    assert not any(f["log_dropped"].values()), f["log_dropped"]
+    assert f["injections"] >= 3
+    assert f["unjustified_detections"] == 0, [r["why"] for r in f["rows"]]
+    assert f["assisted_by_itself"] == 0, [r["why"] for r in f["rows"]]
+    assert f["log"]["mb"] > 0 and f["log"]["files"] == 1
+    for name in ("hub", "emulator", "daemon"):
+        assert f["memory"][name]["end_kb"] > 0
+    assert f["missed_deadlines"]["ticks"] > 50_000          # the loop ran the minute at 1 kHz
