@@ -112,6 +112,33 @@ def _spoof(walk: Walk, member: Any, seconds: float) -> dict[str, Any]:
     return {"spoof_t0": t0, "spoofed": sent}
 
 
+class _Flood:
+    """Another member flooding the bus (gaitsync.reliability.flood), joined ahead and
+    triggered at the stride point."""
+
+    def __init__(self, walk: Walk, seconds: float):
+        from .matrix import FLOOD_ID
+        self.p = subprocess.Popen([sys.executable, "-m", "gaitsync.reliability.flood", "--bus",
+                                   str(walk.bus), "--seconds", str(seconds), "--per-ms", "8",
+                                   "--id", str(FLOOD_ID), "--on-stdin"],
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        if self.p.stdout.readline().strip() != "READY":
+            raise WalkError(f"flood: {self.p.communicate(timeout=10)[1].strip()}")
+
+    def run(self) -> dict[str, Any]:
+        out, err = self.p.communicate("go\n", timeout=60)
+        if self.p.returncode != 0:
+            raise WalkError(f"flood: {err.strip()}")
+        f = json.loads(out)
+        return {"t0": f["t0_ns"], "t1": f["t1_ns"], "flood_sent": f["sent"]}
+
+    def cancel(self) -> None:
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait()
+
+
 class _Hog:
     """A SCHED_FIFO busy loop for the RT CPU, started ahead (interpreter start-up takes
     ~0.1 s on a loaded machine) and triggered at the stride point; the emulated nodes
@@ -182,8 +209,8 @@ def act(walk: Walk, row: Row, inj: Injection, hog: "_Hog | None", member: Any) -
     elif row.kind == "spoof":
         inj.extra.update(_spoof(walk, member, row.duration_s))
         time.sleep(0.3)
-    elif row.kind == "hog":
-        assert hog is not None
+    elif row.kind in ("hog", "flood"):
+        assert hog is not None            # the hog or the flood, started ahead
         inj.extra.update(hog.run())
         inj.t_inj = inj.extra["t0"]
         time.sleep(0.5)
@@ -207,9 +234,9 @@ def inject(walk: Walk, row: Row, point: str, seed: int, lock: _Lock) -> Injectio
             _restart(walk)             # as an operator would, for the rows that follow
             return inj
         lock.acquire(row.exclusive)
-        if row.kind == "hog":
+        if row.kind in ("hog", "flood"):
             try:
-                hog = _Hog(walk, row.duration_s)
+                hog = (_Hog if row.kind == "hog" else _Flood)(walk, row.duration_s)
             except WalkError as exc:
                 lock.release(row.exclusive)
                 inj.error = str(exc)
@@ -221,7 +248,7 @@ def inject(walk: Walk, row: Row, point: str, seed: int, lock: _Lock) -> Injectio
         st = walk.status()
         if st.get("state") == "assist" and st.get("scale", 0) >= 0.999:
             break                    # still assisting: inject now
-        if row.kind == "hog":
+        if hog is not None:
             hog.cancel()
         lock.release(row.exclusive)  # a fault of the walk's own came first: again
         inj.extra.setdefault("retries", []).append(st.get("faults_latched"))

@@ -94,6 +94,7 @@ class Context:
     valve_mask: int
     node_bits: dict[str, int]          # node -> supervisor node index
     watchdog_s: float
+    insole_len: int = 6                # bytes of an insole TPDO (config/orthosis.dbc)
 
     @classmethod
     def of(cls, walk: Any) -> "Context":
@@ -150,12 +151,23 @@ class Logs:
             return float((a + d * min(max(w, 0.0), 1.0)) % TWO_PI)
         return float(a)
 
-    def rx_of(self, can_id: int, t0: int, t1: int) -> np.ndarray:
-        """Receive times (CLOCK_MONOTONIC ns) of frames with this id in [t0, t1]."""
+    def rx_of(self, can_id: int, t0: int, t1: int, length: int | None = None) -> np.ndarray:
+        """Receive times (CLOCK_MONOTONIC ns) of frames with this id (and length) in
+        [t0, t1]."""
         if self.rx is None or not len(self.rx):
             return np.zeros(0, np.int64)
         sel = (self.rx["can_id"] == can_id) & (self.rx["t_ns"] >= t0) & (self.rx["t_ns"] <= t1)
+        if length is not None:
+            sel &= self.rx["len"] == length
         return self.rx["t_ns"][sel].astype(np.int64)
+
+    def rx_first_data(self, can_id: int, t0: int, t1: int) -> bytes | None:
+        """The data of the first frame with this id in [t0, t1]."""
+        if self.rx is None or not len(self.rx):
+            return None
+        sel = np.flatnonzero((self.rx["can_id"] == can_id) & (self.rx["t_ns"] >= t0) &
+                             (self.rx["t_ns"] <= t1))
+        return bytes(self.rx["data"][sel[0]]) if len(sel) else None
 
 
 # -- is a detection justified by the logged inputs, and from when ----------------------------
@@ -173,9 +185,17 @@ def _run_start(bad: np.ndarray, end: int, allow_gaps: np.ndarray | None = None) 
 
 
 def onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
-          hb_node: int | None = None) -> tuple[int | None, str]:
+          hb_node: int | None = None) -> tuple[int | None, str, int]:
     """(tick index of the first bad sample of the run that justifies ``fault``
-    detected at tick index d, or None if the logs do not justify it; a note)."""
+    detected at tick index d, or None if the logs do not justify it; a note; what the
+    detector had counted at d: bad samples, or ticks for the faults counted in ticks --
+    the figure its bound is about)."""
+    k, note, count = _onset(L, fault, d, joint, node, hb_node)
+    return k, note, (d - k + 1 if count is None and k is not None else (count or 0))
+
+
+def _onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
+           hb_node: int | None) -> tuple[int | None, str, int | None]:
     c, t, sup = L.ctx, L.t, L.ctx.sup
     j = joint if joint is not None and joint >= 0 else 0
     lo = max(0, d - 20000)
@@ -185,15 +205,15 @@ def onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
             miss = (t["missing_mask"][lo:d + 1] & bit) != 0   # this tick's samples missing
             k = _run_start(miss, len(miss) - 1)
             if k is not None and len(miss) - k >= sup.stale_ticks:
-                return lo + k, n
-        # the insole: frames in the log
+                return lo + k, n, len(miss) - k
+        # the insole: its frames in the log (of the right length: a wrong one is no sample)
         tp = c.ids["insole"]["tpdo"]
-        last = L.rx_of(tp, int(L.wake[max(0, d - 5000)]), int(L.wake[d]))
+        last = L.rx_of(tp, int(L.wake[max(0, d - 5000)]), int(L.wake[d]), c.insole_len)
         gap = (L.wake[d] - (last[-1] if len(last) else L.wake[max(0, d - 5000)])) * 1e-9
         if gap >= (sup.stale_ticks * sup.insole_period_ticks - 1) * c.tick_s:
             start = last[-1] if len(last) else L.wake[max(0, d - 5000)]
-            return L.index(int(start) + 1), "insole"
-        return None, "no run of missing samples"
+            return L.index(int(start) + 1), "insole", None
+        return None, "no run of missing samples", None
     if fault in ("invalid", "range", "rate", "stuck", "force"):
         a = L.jf(j, "meas_angle_rad")[lo:d + 1]
         f = L.jf(j, "force_n")[lo:d + 1]
@@ -204,72 +224,73 @@ def onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
             for bad, what in ((np.isnan(a) & ~miss_a, "angle"), (np.isnan(f) & ~miss_f, "force")):
                 k = _run_start(bad, e, allow_gaps=miss_a if what == "angle" else miss_f)
                 if k is not None and bad[k:e + 1].sum() >= sup.invalid_ticks:
-                    return lo + k, f"{what} NaN"
-            return None, "no run of invalid samples"
+                    return lo + k, f"{what} NaN", int(bad[k:e + 1].sum())
+            return None, "no run of invalid samples", None
         if fault == "range":
             bad_a = (a < sup.angle_min_rad) | (a > sup.angle_max_rad)
             bad_f = np.abs(f) > sup.force_max_n
             for bad, what in ((bad_a, "angle"), (bad_f, "force")):
                 k = _run_start(bad, e, allow_gaps=np.isnan(a) if what == "angle" else np.isnan(f))
                 if k is not None and bad[k:e + 1].sum() >= sup.range_ticks:
-                    return lo + k, what
-            return None, "no run of out-of-range samples"
+                    return lo + k, what, int(bad[k:e + 1].sum())
+            return None, "no run of out-of-range samples", None
         if fault == "rate":
             ok = ~np.isnan(a)
             idx = np.flatnonzero(ok)
             if len(idx) < 2:
-                return None, "no samples"
+                return None, "no samples", None
             tw = L.wake[lo:d + 1][idx]
             r = np.abs(np.diff(a[idx])) / np.maximum(np.diff(tw) * 1e-9, 1e-9)
             bad = r > sup.rate_max_rad_s
             k = _run_start(bad, len(bad) - 1)
             if k is not None and len(bad) - k >= sup.rate_ticks:
-                return lo + int(idx[k + 1]), f"{len(bad) - k} implausible rates"
-            return None, "no run of implausible rates"
+                return lo + int(idx[k + 1]), f"{len(bad) - k} implausible rates", len(bad) - k
+            return None, "no run of implausible rates", None
         if fault == "stuck":
             ok = ~np.isnan(a)
             idx = np.flatnonzero(ok)
             if not len(idx):
-                return None, "no samples"
+                return None, "no samples", None
             last_change = idx[0]
             for p, q in zip(idx[:-1], idx[1:]):
                 if a[q] != a[p]:
                     last_change = q
             if e - last_change >= sup.stuck_ticks - 1:
-                return lo + int(last_change) + 1, "unchanged angle"
-            return None, f"the angle changed {e - last_change} ticks before"
+                return lo + int(last_change) + 1, "unchanged angle", None
+            return None, f"the angle changed {e - last_change} ticks before", None
         # force: |force - previous tick's command| > force_err on fresh samples
         cmd = L.jf(j, "force_cmd_n")[lo:d + 1]
         prev = np.concatenate([[np.nan], cmd[:-1]])
         bad = ~np.isnan(f) & (np.abs(f - prev) > sup.force_err_n)
         k = _run_start(bad, e, allow_gaps=np.isnan(f))
         if k is not None and bad[k:e + 1].sum() >= sup.force_ticks:
-            return lo + k, "force not following"
-        return None, "no run of force errors"
+            return lo + k, "force not following", int(bad[k:e + 1].sum())
+        return None, "no run of force errors", None
     if fault in ("est_omega", "est_amplitude"):
-        w = L.jf(j, "omega_rad_s")[lo:d + 1]
+        # the estimator's outputs of tick k-1 are the supervisor's inputs at tick k; a
+        # tick where the joint had not moved by stop_range within stuck_ticks holds the
+        # count (gs_supervisor.h): count the moving ones
+        lo = _last_reset(L, d)
+        w = L.jf(j, "omega_rad_s")[lo:d + 1]     # what the supervisor saw in each tick
         amp = np.abs(L.jf(j, "amplitude_rad")[lo:d + 1])
         bad = ((w < sup.omega_min_rad_s) | (w > sup.omega_max_rad_s) | np.isnan(w)) \
             if fault == "est_omega" else ~(amp >= sup.amp_min_rad)
+        moving = _still_runs(L, j, lo, d + 1) < sup.stuck_ticks
         k = _run_start(bad, len(bad) - 1)
-        if k is not None and len(bad) - k >= sup.est_ticks:
-            return lo + k, "estimator out of band"
-        return None, "estimator in band"
+        if k is None:
+            return None, "estimator in band", None
+        counted = int(moving[k:].sum())
+        if counted >= sup.est_ticks:
+            return lo + k, "estimator out of band", counted
+        return None, f"out of band {counted} moving ticks only", None
     if fault == "stopped":
         # the anchor (the angle at the last motion) depends on every sample since the
         # supervisor's last reset: start there
         lo = _last_reset(L, d)
-        a = L.jf(j, "meas_angle_rad")[lo:d + 1]
-        ok = np.flatnonzero(~np.isnan(a))
-        if not len(ok):
-            return None, "no samples"
-        anchor, moved = a[ok[0]], ok[0]
-        for k in ok:
-            if abs(a[k] - anchor) > sup.stop_range_rad:
-                anchor, moved = a[k], k
-        if len(a) - 1 - moved >= sup.stop_ticks - 1:
-            return lo + int(moved) + 1, "no motion"
-        return None, "the joint moved"
+        still = _still_runs(L, j, lo, d + 1)
+        if still[-1] >= sup.stop_ticks:
+            return d - int(still[-1]) + 1, "no motion", int(still[-1])
+        return None, f"the joint moved {int(still[-1])} ticks before", None
     if fault == "hb_lost":
         # the event names the node (its supervisor index) in ``value``: hb_node
         names = {i: k for k, i in c.node_bits.items()}
@@ -280,25 +301,25 @@ def onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
             hb = L.rx_of(c.ids[n]["hb"], int(L.wake[lo]), int(L.wake[d]))
             since = (L.wake[d] - (hb[-1] if len(hb) else L.wake[lo])) * 1e-9
             if since > sup.hb_timeout_ticks * c.tick_s - c.tick_s:
-                return L.index(int(hb[-1]) + 1) if len(hb) else lo, f"{n}: no heartbeat"
-        return None, "heartbeats arrived"
+                return L.index(int(hb[-1]) + 1) if len(hb) else lo, f"{n}: no heartbeat", None
+        return None, "heartbeats arrived", None
     if fault == "emcy":
         for n, i in c.ids.items():
             if "emcy" in i and n in c.node_bits:
                 got = L.rx_of(i["emcy"], int(L.wake[max(0, d - 2)]), int(L.wake[d]))
                 if len(got):
-                    return L.index(int(got[0])), n
-        return None, "no EMCY frame"
+                    return L.index(int(got[0])), n, None
+        return None, "no EMCY frame", None
     if fault == "bus_error":
-        return (d, "error flags") if t["bus_err_flags"][d] & (2 | 4 | 8) else (None, "no flags")
+        return (d, "error flags", 1) if t["bus_err_flags"][d] & (2 | 4 | 8) else (None, "no flags", None)
     if fault == "bus_off":
-        return (d, "peer gone") if t["bus_err_flags"][d] & (1 | 16) else (None, "no flags")
+        return (d, "peer gone", 1) if t["bus_err_flags"][d] & (1 | 16) else (None, "no flags", None)
     if fault == "spoof":
         for i in c.own_ids:
             got = L.rx_of(i, int(L.wake[max(0, d - 2)]), int(L.wake[d]))
             if len(got):
-                return L.index(int(got[0])), f"id 0x{i:03x}"
-        return None, "no frame on our ids"
+                return L.index(int(got[0])), f"id 0x{i:03x}", None
+        return None, "no frame on our ids", None
     if fault == "overrun":
         # missed deadlines in a row: ticks skipped before each tick, plus one for a
         # previous tick whose work overran (gs_supervisor.h OVERRUN)
@@ -309,11 +330,11 @@ def onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
         k = _run_start(m > 0, len(m) - 1)
         if k is not None and (m[k:].sum() >= sup.overrun_ticks or
                               t["overrun_run"][d - 1] >= sup.overrun_ticks):
-            return lo2 + k, f"{int(m[k:].sum())} missed deadlines"
-        return None, "no run of missed deadlines"
+            return lo2 + k, f"{int(m[k:].sum())} missed deadlines", None
+        return None, "no run of missed deadlines", None
     if fault in ("op_stop", "term"):
-        return d, "command"
-    return None, f"no rule for {fault}"
+        return d, "command", None
+    return None, f"no rule for {fault}", None
 
 
 def _last_reset(L: Logs, d: int) -> int:
@@ -323,7 +344,35 @@ def _last_reset(L: Logs, d: int) -> int:
     waiting = L.state_names.index("waiting")
     st = L.t["state"][:d + 1]
     k = np.flatnonzero((st[1:] != waiting) & (st[:-1] == waiting))
-    return int(k[-1]) + 1 if len(k) else 0
+    # the tick that left waiting (logged with its new state) still looked at no sample:
+    # the supervisor detects with the state it had at the start of the tick
+    return int(k[-1]) + 2 if len(k) else 0
+
+
+def _still_runs(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
+    """The supervisor's still_run of joint j for ticks lo..hi-1 (ticks since the joint
+    last moved by stop_range), from lo on (a start of the supervisor: _last_reset)."""
+    a = L.jf(j, "meas_angle_rad")[lo:hi]
+    out = np.zeros(len(a), np.int64)
+    anchor, have, still = 0.0, False, 0
+    rng = L.ctx.sup.stop_range_rad
+    for k, v in enumerate(a.tolist()):
+        if v == v and (not have or abs(v - anchor) > rng):
+            anchor, have, still = v, True, 0
+        still += 1
+        out[k] = still
+    return out
+
+
+def _emcy_code(L: Logs, ev: dict[str, Any]) -> int | None:
+    """The error code of the EMCY frame that raised ``ev`` (bytes 0-1, little-endian)."""
+    d = ev["d"]
+    for n, i in L.ctx.ids.items():
+        if "emcy" in i:
+            data = L.rx_first_data(i["emcy"], int(L.wake[max(0, d - 2)]), int(L.wake[d]))
+            if data:
+                return data[0] | data[1] << 8
+    return None
 
 
 def _is_valve(L: Logs, fault: str, ev: dict[str, Any], d: int) -> bool:
@@ -381,14 +430,21 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     justified, unjustified, late = [], [], []
     for e in detected:
         d = L.index(int(e["t_ns"]))
-        k, note = onset(L, e["fault"], d, e["joint"], row.node or None,
-                        int(e["value"]) if e["fault"] == "hb_lost" else None)
-        e["onset"], e["note"], e["d"] = k, note, d
+        k, note, count = onset(L, e["fault"], d, e["joint"], row.node or None,
+                               int(e["value"]) if e["fault"] == "hb_lost" else None)
+        e["onset"], e["note"], e["d"], e["count"] = k, note, d, count
         (justified if k is not None else unjustified).append(e)
     for e in unjustified:
         why.append(f"{e['fault']} raised without its condition in the log ({e['note']})")
     first = detected[0] if detected else None
     expect = set(row.expect)
+    if row.kind == "hog":
+        # what a stall of this length must raise with this config: overrun once it is
+        # longer than overrun_ticks; the valves' EMCY too once longer than their watchdog
+        stall = (inj.extra.get("t1", inj.t_inj) - inj.t_inj) * 1e-9
+        expect = ({"overrun"} if stall >= c.sup.overrun_ticks * c.tick_s else set()) | \
+                 ({"emcy"} if stall > c.watchdog_s else set())
+        res["expect"] = ",".join(sorted(expect)) or "none"
     if row.physical:
         expect = {e["fault"] for e in justified}
     if first is None:
@@ -398,11 +454,18 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
         same_tick = [e for e in detected if e["d"] == first["d"]]
         if not expect & {e["fault"] for e in same_tick}:
             culprit = same_tick[0]
+            code = _emcy_code(L, culprit) if culprit["fault"] == "emcy" else None
             if culprit["fault"] == "stale" and culprit["note"] not in (row.node,):
                 late.append(culprit["note"])
                 why.append(f"late_answers: stale {culprit['note']} (the emulator answered "
                            f"late) before what the row expects "
-                           f"({' or '.join(row.expect) or 'nothing'})")
+                           f"({' or '.join(sorted(expect)) or 'nothing'})")
+            elif code in (0x8250, 0x8130):
+                late.append("valve watchdog")
+                why.append(f"late_answers: a valve's own watchdog (EMCY 0x{code:04x}: no set-"
+                           f"point or controller heartbeat within its watchdog: the host or the emulator "
+                           f"stalled) before what the row expects "
+                           f"({' or '.join(sorted(expect)) or 'nothing'})")
             else:
                 why.append(f"{culprit['fault']} detected, expected "
                            f"{' or '.join(sorted(expect)) or 'nothing'}")
@@ -434,9 +497,9 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
             # from the first bad sample, in the supervisor's ticks (executed ticks: a tick
             # the loop skipped after a host stall is not a sample)
             k0 = prim["onset"] if prim["onset"] is not None else d   # unjustified: said above
-            lat = (d - k0) * c.tick_s
+            lat = prim["count"] * c.tick_s
             bound_s = b_ticks * c.tick_s
-            late = d - k0 > b_ticks
+            late = prim["count"] > b_ticks
             res["latency_wall_ms"] = round((int(L.wake[d]) - int(L.wake[k0])) * 1e-6, 1)
         res["latency_ms"] = round(lat * 1e3, 1)
         res["bound_ms"] = round(bound_s * 1e3, 1)
@@ -455,6 +518,14 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     elif not row.expect and not expect:
         res["reaction"] = "none"
         why += _no_reaction(L, i0, L.index(inj.t_clear), res)
+    if row.kind == "flood":
+        # the loop kept its deadlines under the flood (beyond what the host stalls anyway)
+        i1 = L.index(inj.extra.get("t1", inj.t_clear))
+        missed = int(L.t["skipped"][i1 - 1] - L.t["skipped"][i0] +
+                     L.t["overruns"][i1 - 1] - L.t["overruns"][i0]) if i1 > i0 else 0
+        res["missed_deadlines"] = missed
+        if missed > HOST_STALL_S / c.tick_s:
+            why.append(f"{missed} deadlines missed under the flood")
     # the log holds it
     logged = prim is not None or not (row.expect or expect)
     if row.kind == "emulator" and inj.extra.get("truth_faults") == 0:

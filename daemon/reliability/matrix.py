@@ -10,8 +10,9 @@ Rows (``rows()``):
   (encoder, load cell, insole, valve, wearer) that no scenario covers, with the type's
   defaults (``type@node``);
 - the host's: ``operator_stop`` (ctl stop), ``sigterm``, ``sigkill`` (the daemon), ``hub``
-  (the hub goes away for HUB_AWAY_S and comes back), ``flood`` (a node babbling 8
-  frames a tick, the bus's capacity at 1 Mbit/s, on an id nobody uses), ``spoof``
+  (the hub goes away for HUB_AWAY_S and comes back), ``flood`` (another member of the
+  bus babbling 8 frames a ms, the bus's capacity at 1 Mbit/s, on an id nobody uses: the
+  nodes go on answering), ``spoof``
   (another member sending SYNC and valve set-points on the controller's ids),
   ``cpu_hog`` (a SCHED_FIFO busy loop above the loop's priority on its CPU, shorter
   than the valves' watchdog) and ``cpu_hog_long`` (longer than it).
@@ -89,7 +90,7 @@ class Row:
 
     name: str
     kind: str                          # emulator | operator_stop | sigterm | sigkill | hub |
-                                       # spoof | hog
+                                       # spoof | flood | hog
     commands: tuple[str, ...] = ()     # emulator: live fault commands
     node: str = ""                     # faulted node (its leg is the stride's reference)
     expect: tuple[str, ...] = ()       # the first fault detected is one of these; () none
@@ -130,8 +131,10 @@ def _kind(node: str) -> str:
 # What a fault type on a kind of node must raise first (gs_supervisor.h), or None:
 # physical (depends on the walk: the judge checks the documented conditions).
 _EXPECT: dict[tuple[str, str], tuple[str, ...] | None] = {
-    ("silence", "enc"): ("stale",), ("silence", "load"): ("stale",),
-    ("silence", "insole"): ("stale",), ("silence", "valve"): ("hb_lost",),
+    # a silent sensor: STALE, or its heartbeat first where hb_timeout is the shorter
+    # bound (stale_ticks x the insole's period can be longer than it)
+    ("silence", "enc"): ("stale", "hb_lost"), ("silence", "load"): ("stale", "hb_lost"),
+    ("silence", "insole"): ("stale", "hb_lost"), ("silence", "valve"): ("hb_lost",),
     **{("heartbeat_loss", k): ("hb_lost",) for k in ("enc", "load", "insole", "valve")},
     ("stuck", "enc"): ("stuck",), ("stuck", "load"): None, ("stuck", "insole"): None,
     # the node announces the sentinel by EMCY 0x5000 first
@@ -139,7 +142,8 @@ _EXPECT: dict[tuple[str, str], tuple[str, ...] | None] = {
     ("invalid", "insole"): ("emcy",),
     ("out_of_range", "enc"): ("range",), ("out_of_range", "load"): ("range",),
     ("out_of_range", "insole"): (),          # the insole's force is not range-checked
-    ("spike", "enc"): (), ("spike", "load"): None, ("spike", "insole"): None,
+    # single-sample spikes: nothing, unless two come back to back (rate_ticks in a row)
+    ("spike", "enc"): None, ("spike", "load"): None, ("spike", "insole"): None,
     ("noise_burst", "enc"): ("rate",), ("noise_burst", "load"): None,
     ("noise_burst", "insole"): None,
     **{("drop", k): None for k in ("enc", "load", "insole")},
@@ -155,7 +159,9 @@ _EXPECT: dict[tuple[str, str], tuple[str, ...] | None] = {
     ("gain", "enc"): ("est_amplitude",), ("gain", "load"): None, ("gain", "insole"): None,
     ("stuck_valve", "valve"): ("emcy", "force"),
     **{("bus_error", k): ("bus_error",) for k in ("enc", "load", "insole", "valve")},
-    ("wearer_stop", "wearer"): ("stopped",),
+    # STOPPED; or, while the wearer slows down (still moving), the oscillator's amplitude
+    # collapsing first (EST_AMPL: a fade as well)
+    ("wearer_stop", "wearer"): ("stopped", "est_amplitude"),
 }
 # the scenarios' own parameter choices that change what is expected
 _SCENARIO_EXPECT = {
@@ -175,9 +181,8 @@ HOST_ROWS = (
     Row("sigkill", "sigkill", source="host: SIGKILL to the daemon (the valves' watchdog)"),
     Row("hub", "hub", expect=("bus_off",), duration_s=HUB_AWAY_S,
         source=f"host: the hub goes away for {HUB_AWAY_S:g} s and comes back"),
-    Row("flood", "emulator", (f"fault insole babbling duration_s=1 per_tick=8 can_id={FLOOD_ID}",),
-        node="insole", expect=(), duration_s=1.0,
-        source="host: a node floods the bus (8 frames a tick on an unused id)"),
+    Row("flood", "flood", node="insole", expect=(), duration_s=1.0,
+        source="host: another member floods the bus (8 frames a ms on an unused id)"),
     Row("spoof", "spoof", expect=("spoof",), duration_s=SPOOF_S,
         source="host: SYNC and valve set-points on the controller's ids"),
     Row("cpu_hog", "hog", expect=("overrun",), duration_s=HOG_S,

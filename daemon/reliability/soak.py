@@ -39,7 +39,7 @@ RSS_EVERY_S = 10.0
 # the daemon's largest legitimate buffer is the log backlog (logging.backlog_mb, 8 MB):
 # more growth than twice that over a soak is a leak, not a buffer filling up
 RSS_GROWTH_MAX_KB = 16 * 1024
-SOAK_KINDS = ("emulator", "operator_stop", "spoof", "hog")
+SOAK_KINDS = ("emulator", "operator_stop", "spoof", "flood", "hog")
 
 
 def _soak_rows() -> list[Any]:
@@ -50,7 +50,7 @@ def soak(out: pathlib.Path, minutes: float, seed: int = 1, base: pathlib.Path | 
          progress: Any = None) -> dict[str, Any]:
     from gaitsync.demo import EXAMPLE
 
-    from .faultcheck import _Hog
+    from .faultcheck import _Flood, _Hog
     import os
     rng = random.Random(seed)
     candidates = _soak_rows()
@@ -76,7 +76,8 @@ def soak(out: pathlib.Path, minutes: float, seed: int = 1, base: pathlib.Path | 
                 last_status = st
             if now >= next_inject and now + 8.0 < t_stop:
                 row = rng.choice(candidates)
-                inj = _inject_now(walk, row, st, seed, _Hog)
+                inj = _inject_now(walk, row, st, seed,
+                                  _Hog if row.kind == "hog" else _Flood)
                 injections.append(inj)
                 if progress:
                     progress(f"{(now - t_start) / 60:5.1f} min: {row.name}"
@@ -101,7 +102,7 @@ def _inject_now(walk: Walk, row: Any, st: dict[str, Any], seed: int, hog_cls: An
     inj.extra["assisting"] = st.get("state") == "assist" and st.get("scale", 0) >= 0.999
     hog = member = None
     try:
-        if row.kind == "hog":
+        if row.kind in ("hog", "flood"):
             hog = hog_cls(walk, row.duration_s)
         if row.kind == "spoof":
             member = walk.member()
