@@ -304,7 +304,7 @@ def _degraded_figures(d: _Daemon, base: list[dict], bad: list[dict], after: list
 
 
 def disk_full(out: pathlib.Path, size_mb: float = 4.0, full_s: float = 3.0,
-              mount_dir: pathlib.Path | None = None) -> dict[str, Any]:
+              mount_dir: pathlib.Path | None = None, baseline_s: float = 2.0) -> dict[str, Any]:
     """Fill the log's filesystem for ``full_s``, then make room again."""
     out.mkdir(parents=True, exist_ok=True)
     mounted = None
@@ -320,7 +320,7 @@ def disk_full(out: pathlib.Path, size_mb: float = 4.0, full_s: float = 3.0,
     filler = mount_dir / "filler"
     try:
         d = _Daemon(out, log_dir)
-        base = _watch(d, 2.0)
+        base = _watch(d, baseline_s)
         with open(filler, "wb") as f:           # the disk fills up
             try:
                 while True:
@@ -346,7 +346,8 @@ def disk_full(out: pathlib.Path, size_mb: float = 4.0, full_s: float = 3.0,
 RETRY_WAIT_S = 5.0      # recovery must show within this (a few of mcaplog.RETRY_S)
 
 
-def disk_stall(out: pathlib.Path, stall_s: float = 5.0, backlog_mb: float = 0.3) -> dict[str, Any]:
+def disk_stall(out: pathlib.Path, stall_s: float = 5.0, backlog_mb: float = 0.3,
+               baseline_s: float = 2.0) -> dict[str, Any]:
     """The log file is a FIFO drained by ``cat`` into OUT/run.mcap; ``cat`` is stopped
     for ``stall_s`` (writes block once the pipe's 64 KiB are full)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -357,7 +358,7 @@ def disk_stall(out: pathlib.Path, stall_s: float = 5.0, backlog_mb: float = 0.3)
     reader = subprocess.Popen(["cat", str(fifo)], stdout=open(copy, "wb"))
     try:
         d = _Daemon(out, log_dir, sets={"logging": {"backlog_mb": backlog_mb}})
-        base = _watch(d, 2.0)
+        base = _watch(d, baseline_s)
         reader.send_signal(signal.SIGSTOP)      # the disk stops answering
         bad = _watch(d, stall_s)
         reader.send_signal(signal.SIGCONT)

@@ -499,8 +499,9 @@ def print_table(results: list[dict[str, Any]], file: Any = sys.stdout) -> None:
     print(f"\n{len(results) - len(bad)}/{len(results)} rows pass", file=file)
     late = [r for r in bad if r.get("late_answers")]
     if late:
-        print(f"{len(late)} of the failures: the emulator answered late (stale) before what "
-              f"the row expects", file=file)
+        print(f"{len(late)} of the failures: the machine, not the fault (the emulator answered "
+              f"late, the host stalled the loop or a valve's watchdog) came first: "
+              f"{', '.join(sorted({r['fault'] for r in late}))}", file=file)
     for r in bad:
         print(f"  FAIL {r['fault']} at {r['point']} (seed {r['seed']}): {r['why']}", file=file)
 

@@ -28,9 +28,11 @@ judge computes the columns of the faultcheck table and says PASS or why not:
   safe stop: before ``reset`` and then ``assist on``), and assistance came back once
   the operator asked.
 
-Faults a row does not expect but the logs justify -- typically ``stale`` because the
-Python emulator answered late on a loaded machine -- fail the row, named as such
-(``late_answers``), so the table shows which rows the host's load affected.
+Faults a row does not expect but the logs justify, and that come from the machine
+rather than the fault -- ``stale`` because the Python emulator answered late, an
+``overrun`` because the host stalled the RT loop, a valve's own watchdog EMCY because
+it got no set-point in time -- fail the row, named as such (``late_answers``), so the
+table shows which rows the host's load affected.
 """
 from __future__ import annotations
 
@@ -459,6 +461,11 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
                 late.append(culprit["note"])
                 why.append(f"late_answers: stale {culprit['note']} (the emulator answered "
                            f"late) before what the row expects "
+                           f"({' or '.join(sorted(expect)) or 'nothing'})")
+            elif culprit["fault"] == "overrun" and row.kind != "hog":
+                late.append("host stall")
+                why.append(f"late_answers: overrun ({culprit['note']}: the host stalled the "
+                           f"RT loop) before what the row expects "
                            f"({' or '.join(sorted(expect)) or 'nothing'})")
             elif code in (0x8250, 0x8130):
                 late.append("valve watchdog")

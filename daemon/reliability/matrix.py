@@ -154,6 +154,8 @@ _EXPECT: dict[tuple[str, str], tuple[str, ...] | None] = {
     ("babbling", "load"): ("range", "invalid", "force"),
     ("babbling", "insole"): None, ("babbling", "valve"): ("emcy",),
     ("slow_valve", "valve"): None, ("leak", "valve"): None, ("offset_drift", "load"): None,
+    # a sensor's offset (a lost tare, a re-mounted encoder): range or force, if at all
+    ("offset", "enc"): None, ("offset", "load"): None, ("offset_drift", "enc"): None,
     ("chatter", "enc"): ("rate",), ("chatter", "load"): None, ("chatter", "insole"): None,
     ("vibration", "enc"): None, ("vibration", "load"): None, ("vibration", "insole"): None,
     ("gain", "enc"): ("est_amplitude",), ("gain", "load"): None, ("gain", "insole"): None,
@@ -179,7 +181,9 @@ HOST_ROWS = (
     Row("operator_stop", "operator_stop", expect=("op_stop",), source="host: gaitsync ctl stop"),
     Row("sigterm", "sigterm", expect=("term",), source="host: SIGTERM to the daemon"),
     Row("sigkill", "sigkill", source="host: SIGKILL to the daemon (the valves' watchdog)"),
-    Row("hub", "hub", expect=("bus_off",), duration_s=HUB_AWAY_S,
+    # the hub's frames stop before the kernel has closed its sockets: the nodes' samples
+    # can go missing (STALE, a fade) a few ticks before the daemon reads the end (BUS_OFF)
+    Row("hub", "hub", expect=("bus_off", "stale"), duration_s=HUB_AWAY_S,
         source=f"host: the hub goes away for {HUB_AWAY_S:g} s and comes back"),
     Row("flood", "flood", node="insole", expect=(), duration_s=1.0,
         source="host: another member floods the bus (8 frames a ms on an unused id)"),
@@ -198,14 +202,19 @@ def _command(node: str, ftype: str, duration_s: float, params: dict[str, Any]) -
     return " ".join(words)
 
 
+# the drift rate parameter of offset_drift, per kind of sensor
+_DRIFT_RATE = {"load": "rate_n_per_s", "enc": "rate_deg_per_s"}
+
+
 def _restore(node: str, ftype: str, duration_s: float, params: dict[str, Any]) -> tuple[str, ...]:
-    """A load cell's drifted offset stays when the fault ends (faults.py): the same
-    drift backwards, as long, brings it back (the walk's next rows need a true cell)."""
+    """A sensor's drifted offset stays when the fault ends (faults.py): the same drift
+    backwards, as long, brings it back (the walk's next rows need a true sensor)."""
     if ftype != "offset_drift":
         return ()
     from gaitsync.devices.faults import FAULT_TYPES
-    rate = float(params.get("rate_n_per_s", FAULT_TYPES["offset_drift"][1]["rate_n_per_s"]))
-    return (_command(node, ftype, duration_s, {**params, "rate_n_per_s": -rate}),)
+    key = _DRIFT_RATE[_kind(node)]
+    rate = float(params.get(key, FAULT_TYPES["offset_drift"][1].get(key, 0.0)))
+    return (_command(node, ftype, duration_s, {**params, key: -rate}),)
 
 
 def _scenario_rows() -> list[Row]:
@@ -230,7 +239,7 @@ def _scenario_rows() -> list[Row]:
             row_name = name if len(groups) == 1 else f"{name}.{i + 1}-{node}-{faults[0]['type']}"
             expect = _SCENARIO_EXPECT.get(name)
             if expect is None:
-                expect = _EXPECT[(faults[0]["type"], _kind(node))]
+                expect = _EXPECT.get((faults[0]["type"], _kind(node)))
             out.append(Row(row_name, "emulator", tuple(cmds), node, expect or (),
                            physical=expect is None, duration_s=dur,
                            source=f"scenario {name}", restore=tuple(undo),
@@ -250,7 +259,7 @@ def _type_rows(covered: set[tuple[str, str]]) -> list[Row]:
                 continue          # error frames are the bus's, whichever node sends them
             dur = 5.0 if ftype in ("gain", "vibration") else 1.0
             params = {"every_ticks": 100} if ftype == "bus_error" else {}
-            expect = _EXPECT[(ftype, kind)]
+            expect = _EXPECT.get((ftype, kind))      # not stated: judged as physical
             out.append(Row(f"{ftype}@{node}", "emulator", (_command(node, ftype, dur, params),),
                            node, expect or (), physical=expect is None, duration_s=dur,
                            source="fault type (defaults)",

@@ -34,6 +34,7 @@ from .walk import TWO_PI, Walk, WalkError
 __all__ = ["soak", "register", "run", "RSS_GROWTH_MAX_KB"]
 
 INJECT_EVERY_S = 6.0        # mean time between injections
+WAIT_ASSIST_S = 5.0         # a due fault waits this long for the daemon to assist
 WARMUP_S = 30.0             # memory is compared from here (imports, first chunks, learning)
 RSS_EVERY_S = 10.0
 # the daemon's largest legitimate buffer is the log backlog (logging.backlog_mb, 8 MB):
@@ -74,7 +75,11 @@ def soak(out: pathlib.Path, minutes: float, seed: int = 1, base: pathlib.Path | 
             st = walk.status()
             if st:
                 last_status = st
-            if now >= next_inject and now + 8.0 < t_stop:
+            assisting = st.get("state") == "assist" and st.get("scale", 0) >= 0.999
+            # a fault is due: inject while assisting if that comes within WAIT_ASSIST_S
+            # (what the judge can judge), else anyway (robustness in any state)
+            if now >= next_inject and now + 8.0 < t_stop and \
+                    (assisting or now >= next_inject + WAIT_ASSIST_S):
                 row = rng.choice(candidates)
                 inj = _inject_now(walk, row, st, seed,
                                   _Hog if row.kind == "hog" else _Flood)

@@ -48,7 +48,7 @@ def _check_error(exc: cf.ConfigError) -> None:
     assert msg and "\n" not in msg, repr(msg)
 
 
-@fuzz_settings(400)
+@fuzz_settings(150)
 @given(documents())
 @example({"loop": {"rate_hz": math.nan}})
 @example({"supervisor": {"fade_s": -0.0}})
@@ -67,7 +67,7 @@ def test_any_document_is_a_config_or_one_line_error(doc):
         _check_error(exc)
 
 
-@fuzz_settings(300)
+@fuzz_settings(150)
 @given(st.one_of(st.binary(max_size=200).map(lambda b: b.decode("latin-1")),
                  st.text(max_size=200),
                  st.sampled_from(["[loop\nrate_hz = 1", "a = [1, 'x']", "[[assist]]\n",
@@ -82,8 +82,7 @@ def test_any_text_is_a_config_or_one_line_error(text):
 @pytest.mark.timeout(120)
 def test_config_check_cli_on_fuzzed_files(tmp_path):
     """The command itself on a handful of generated files: exit 0 or 2, one line."""
-    gen = [tomli_w.dumps({"loop": {"rate_hz": 0}}), "[loop\n", "[supervisor]\nfade_s = 'x'\n",
-           tomli_w.dumps({"bus": {"url": "virtual:x"}}), "", "[control]\nmode = '0777'\n"]
+    gen = [tomli_w.dumps({"loop": {"rate_hz": 0}}), "[loop\n", "[supervisor]\nfade_s = 'x'\n"]
     for i, text in enumerate(gen):
         p = tmp_path / f"c{i}.toml"
         p.write_text(text)

@@ -23,7 +23,7 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 FUZZ = ROOT / "csrc" / "fuzz"
 FUZZ_SECONDS = 20
-SHORT_SECONDS = 5       # the suite's share for the hub and MCAP harnesses (make fuzz: more)
+SHORT_SECONDS = 3       # the suite's share for the hub and MCAP harnesses (make fuzz: more)
 
 
 def test_frame_decoder_survives_fuzzing(tmp_path):

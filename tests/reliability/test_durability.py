@@ -1,4 +1,4 @@
-"""gaitsync durability, as the suite runs it: 20 SIGKILLs at random moments of the
+"""gaitsync durability, as the suite runs it: 10 SIGKILLs at random moments of the
 daemon's lives (hub + emulator + daemon), a full disk (a 4 MB tmpfs mounted here) and
 a disk that stalls (the log written through a FIFO whose reader is SIGSTOPped). The
 figures come from gaitsync.reliability.durability, which judges them (``why``); these
@@ -12,13 +12,15 @@ import pytest
 from gaitsync.reliability import durability as du
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
+KILLS = 10
 
 
-def test_sigkill_at_20_random_moments(tmp_path):
-    r = du.kills(tmp_path / "kill", n=20, seed=7, max_life_s=0.5)
+def test_sigkill_at_random_moments(tmp_path):
+    """10 here (the suite's time); `gaitsync durability kill --kills 50` for the figure."""
+    r = du.kills(tmp_path / "kill", n=KILLS, seed=7, max_life_s=0.5)
     bad = [row for row in r["rows"] if not row["ok"]]
     assert not bad, [row["why"] for row in bad]
-    assert len(r["rows"]) == 20
+    assert len(r["rows"]) == KILLS
     for row in r["rows"]:
         assert row["lost_ms"] <= du.LOSS_BOUND_S * 1e3           # what the README says
         assert row["mcap_error"] is None and row["mcap_messages"] > 0
@@ -43,12 +45,12 @@ def _check_degraded(r, state):
 def test_disk_full_drops_counted_and_logging_resumes(tmp_path):
     from tests.envskip import root_or_skip
     root_or_skip("a full disk is a small tmpfs mounted by the test")
-    r = du.disk_full(tmp_path / "full", full_s=2.0)
+    r = du.disk_full(tmp_path / "full", full_s=1.5, baseline_s=1.0)
     _check_degraded(r, "failing")
 
 
 def test_disk_stall_drops_counted_and_logging_resumes(tmp_path):
-    r = du.disk_stall(tmp_path / "stall", stall_s=3.0, backlog_mb=0.2)
+    r = du.disk_stall(tmp_path / "stall", stall_s=2.5, backlog_mb=0.15, baseline_s=1.0)
     _check_degraded(r, "stalled")
     assert r["rc"] == 0
     assert pathlib.Path(tmp_path / "stall" / "run.mcap").stat().st_size > 0

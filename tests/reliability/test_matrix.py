@@ -25,6 +25,14 @@ def test_every_scenario_fault_and_every_fault_type_has_a_row():
     assert len({r.name for r in rs}) == len(rs), "row names are unique (--only)"
 
 
+def test_every_fault_type_on_every_kind_of_node_has_an_expectation():
+    """A new fault type or target is judged as physical until someone says what the
+    supervisor must make of it: this test says it is missing."""
+    missing = [(t, mx._kind(n)) for t, (targets, _d) in FAULT_TYPES.items() for n in targets
+               if (t, mx._kind(n)) not in mx._EXPECT]
+    assert not missing, missing
+
+
 def test_the_host_faults_of_the_issue_are_rows():
     names = {r.name for r in mx.rows()}
     assert {"operator_stop", "sigterm", "sigkill", "hub", "flood", "spoof", "cpu_hog"} <= names

@@ -18,7 +18,9 @@ def test_one_minute_soak(tmp_path):
     assert all(f["processes_alive"].values()), f["processes_alive"]
     assert f["ring_dropped"] == {"ticks": 0, "frames": 0}
     assert not any(f["log_dropped"].values()), f["log_dropped"]
-    assert f["injections"] >= 3
+    # learning takes ~15 s, then a fault every INJECT_EVERY_S (6 s) on average, each
+    # watched for its length and a fade: a few in the minute
+    assert f["injections"] >= 2
     assert f["unjustified_detections"] == 0, [r["why"] for r in f["rows"]]
     assert f["assisted_by_itself"] == 0, [r["why"] for r in f["rows"]]
     assert f["log"]["mb"] > 0 and f["log"]["files"] == 1
