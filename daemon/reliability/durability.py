@@ -321,13 +321,16 @@ def disk_full(out: pathlib.Path, size_mb: float = 4.0, full_s: float = 3.0,
     try:
         d = _Daemon(out, log_dir)
         base = _watch(d, baseline_s)
-        with open(filler, "wb") as f:           # the disk fills up
+        with open(filler, "wb") as f:           # the disk fills up ...
             try:
                 while True:
                     f.write(b"\0" * (1 << 16))
                     f.flush()
             except OSError:
                 pass
+        # ... but for a page or so: the next chunk is written in part before ENOSPC (the
+        # writer must cut it back, or the file has a torn record in it)
+        os.truncate(filler, max(0, filler.stat().st_size - 6000))
         bad = _watch(d, 10.0, until=lambda s: s["log_state"] != "ok")
         bad += _watch(d, full_s)
         filler.unlink()                         # room again

@@ -1,8 +1,8 @@
 """The control socket of a running daemon, fuzzed (hypothesis): requests of any bytes,
 any JSON, commands known and not with arguments of any type, over-long messages,
 connections that send nothing. Every request gets one JSON reply: ``ok`` exactly when
-the request is well formed (gaitsync.ctl.validate) -- this test runs as root, which may
-send everything -- and otherwise a one-line ``error``; nothing but the valid requests
+the request is well formed as gaitsync.ctl's docstring says (written here again, an
+oracle of its own) -- this test runs as root, which may send everything -- and otherwise a one-line ``error``; nothing but the valid requests
 changes the daemon (its level target is the last valid ``level``), and it keeps
 running (hub + daemon without nodes: it waits for them)."""
 from __future__ import annotations
@@ -21,7 +21,7 @@ from budget import fuzz_settings
 from hypothesis import example, given
 from hypothesis import strategies as st
 
-from gaitsync.ctl import COMMANDS, MAX_MSG, CtlError, validate
+from gaitsync.ctl import COMMANDS, MAX_MSG
 from gaitsync.demo import EXAMPLE, gaitsync_cmd
 from gaitsync.reliability.walk import walk_config
 
@@ -82,10 +82,24 @@ requests = st.one_of(
 
 
 def _sent_is_valid(payload: bytes) -> dict | None:
+    """The request as the control socket's docstring specifies it (written here again,
+    not gaitsync.ctl.validate: an oracle of its own), or None if it must be refused."""
     try:
-        return validate(json.loads(payload[:MAX_MSG].decode("utf-8")), LEVEL_MAX)
-    except (CtlError, UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+        req = json.loads(payload[:MAX_MSG].decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
         return None
+    if not isinstance(req, dict) or set(req) - {"cmd", "arg"}:
+        return None
+    cmd, arg = req.get("cmd"), req.get("arg")
+    if cmd in ("status", "stop", "reset"):
+        return req if arg is None else None
+    if cmd == "assist":
+        return req if arg in ("on", "off") else None
+    if cmd == "level":
+        ok = isinstance(arg, (int, float)) and not isinstance(arg, bool) and \
+            arg == arg and 0.0 <= arg <= LEVEL_MAX
+        return req if ok else None
+    return None
 
 
 @fuzz_settings(200)
