@@ -97,11 +97,21 @@ static double mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *
     }
 }
 
+double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in)
+{
+    return mode_torque(p, in);
+}
+
 int gs_assist_step(gs_assist_t *a, const gs_assist_input_t *in, gs_assist_output_t *out)
+{
+    return gs_assist_step_raw(a, in, mode_torque(&a->p, in), out);
+}
+
+int gs_assist_step_raw(gs_assist_t *a, const gs_assist_input_t *in, double raw,
+                       gs_assist_output_t *out)
 {
     const gs_assist_params_t *p = &a->p;
     double dt = in->dt_s > 0 ? in->dt_s : 1e-3;
-    double raw = mode_torque(p, in);
     if (!isfinite(raw))
         raw = 0.0;
     out->tau_raw_nm = raw;

@@ -93,6 +93,14 @@ int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p);
 /* One tick (equations in the header comment). */
 int gs_assist_step(gs_assist_t *a, const gs_assist_input_t *in, gs_assist_output_t *out);
 
+/* The mode torque at support ratio 1 of params p for this input (tau_raw of a step). */
+double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in);
+
+/* One tick with the mode torque given instead of computed (the bumpless parameter
+ * switch, gs_switch.h, passes the cross-fade of two params' mode torques). */
+int gs_assist_step_raw(gs_assist_t *a, const gs_assist_input_t *in, double tau_raw_nm,
+                       gs_assist_output_t *out);
+
 /* Clear torque, integrator and valve state (valve back to closed); keep params. */
 void gs_assist_reset(gs_assist_t *a);
 

@@ -26,6 +26,12 @@ struct gs_loop {
     gs_gait_out_t gout[GS_MAX_JOINTS];    /* estimator outputs of the last tick */
     gs_assist_t assist[GS_MAX_JOINTS];    /* assistance */
     gs_assist_output_t aout[GS_MAX_JOINTS]; /* assistance outputs of the last tick */
+    gs_switch_t sw[GS_MAX_JOINTS];        /* bumpless parameter switch per joint */
+    gs_assist_params_t req_assist[GS_MAX_JOINTS]; /* posted change: assist params */
+    gs_gait_params_t req_gait;            /* posted change: estimator gains */
+    uint32_t req_mask;                    /* posted change: joints whose assist changes */
+    int32_t req_gait_set;                 /* posted change: 1 if the gains change */
+    uint32_t param_changes_n;             /* changes applied */
     gs_supervisor_t sup;                  /* supervisor */
     gs_sup_input_t sin;                   /* supervisor input being built */
     gs_sup_output_t sout;                 /* supervisor output of the last tick */
@@ -67,6 +73,13 @@ struct gs_loop {
     _Atomic int64_t a_max_latency;        /* published max latency, ns */
     _Atomic int a_state;                  /* published supervisor state */
     _Atomic int exit_reason;              /* why the thread ended */
+    _Atomic int req_posted;               /* 1: req_* written by Python, not yet taken */
+    _Atomic uint32_t a_param_changes;     /* published changes applied */
+    _Atomic uint64_t a_param_tick;        /* published tick of the last change */
+    _Atomic uint32_t a_fading;            /* published mask of joints cross-fading */
+    _Atomic uint32_t vent_req;            /* tare vent mask from Python */
+    _Atomic uint32_t a_vent;              /* published vent mask in force */
+    _Atomic uint64_t offset_bits[GS_MAX_JOINTS][2]; /* angle (rad), force (N) offsets (double bits) */
     int rt_ok, rt_errno, mlock_ok, mlock_errno, affinity_errno; /* start-up results */
 };
 
@@ -77,6 +90,20 @@ static uint64_t now_ns(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
+}
+
+static uint64_t dbits(double x)
+{
+    uint64_t b;
+    memcpy(&b, &x, sizeof b);
+    return b;
+}
+
+static double bitsd(uint64_t b)
+{
+    double x;
+    memcpy(&x, &b, sizeof x);
+    return x;
 }
 
 static int pow2_le(uint32_t n, uint32_t max) { return n >= 2 && n <= max && !(n & (n - 1)); }
@@ -110,6 +137,8 @@ int gs_loop_init(gs_loop_t *L, const gs_loop_params_t *p)
         if ((rc = gs_gait_init(&L->gait[j], &p->gait)) != GS_OK)
             return rc;
         if ((rc = gs_assist_init(&L->assist[j], &p->assist[j])) != GS_OK)
+            return rc;
+        if ((rc = gs_switch_init(&L->sw[j], p->switch_fade_s)) != GS_OK)
             return rc;
         L->angle[j] = L->force[j] = NAN;
     }
@@ -184,11 +213,14 @@ static void drain(gs_loop_t *L, int32_t *angle_fresh, int32_t *force_fresh, int3
             for (int j = 0; j < L->p.n_joints; j++) {
                 if (L->p.joint_side[j] != pd.side)
                     continue;
-                if (pd.kind == GS_MSG_ENC) {
-                    L->angle[j] = pd.value;
+                /* calibration offsets (NaN, an invalid sample, stays NaN) */
+                int k = pd.kind == GS_MSG_ENC ? 0 : 1;
+                double off = bitsd(atomic_load_explicit(&L->offset_bits[j][k], memory_order_relaxed));
+                if (k == 0) {
+                    L->angle[j] = pd.value - off;
                     angle_fresh[j] = 1;
                 } else {
-                    L->force[j] = pd.value;
+                    L->force[j] = pd.value - off;
                     force_fresh[j] = 1;
                 }
             }
@@ -241,6 +273,25 @@ static void push_events(gs_loop_t *L, uint64_t t_wake)
     }
 }
 
+/* Take a parameter change posted by gs_loop_set_params (checked there). */
+static void take_params(gs_loop_t *L)
+{
+    if (!atomic_load_explicit(&L->req_posted, memory_order_acquire))
+        return;
+    for (int j = 0; j < L->p.n_joints; j++)
+        if ((L->req_mask >> j) & 1u)
+            gs_switch_start(&L->sw[j], &L->assist[j], &L->req_assist[j]);
+    if (L->req_gait_set) {
+        for (int j = 0; j < L->p.n_joints; j++)
+            gs_switch_gait_gains(&L->gait[j], &L->req_gait);
+        gs_switch_merge_gains(&L->p.gait, &L->req_gait);
+    }
+    L->param_changes_n++;
+    atomic_store_explicit(&L->a_param_tick, L->index, memory_order_relaxed);
+    atomic_store_explicit(&L->a_param_changes, L->param_changes_n, memory_order_relaxed);
+    atomic_store_explicit(&L->req_posted, 0, memory_order_release);
+}
+
 /* One tick of work (see gs_loop.h); t_sched is the deadline slept to. */
 static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t skipped_now)
 {
@@ -270,7 +321,10 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         force[j] = force_fresh[j] ? L->force[j] : NAN;
     }
 
-    /* 2. estimators, fed tick k-1's process data (NaN: run on the oscillators' memory) */
+    /* 2. a posted parameter change takes effect before this tick's estimators */
+    take_params(L);
+
+    /* estimators, fed tick k-1's process data (NaN: run on the oscillators' memory) */
     for (int j = 0; j < p->n_joints; j++) {
         int side = p->joint_side[j];
         double theta = L->sout.use_memory[j] ? NAN : angle[j];
@@ -313,7 +367,11 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     gs_supervisor_step(&L->sup, in, &L->sout);
     push_events(L, t_wake);
 
-    /* 4. assist */
+    /* 4. assist (through the bumpless switch); a tare vents while not assisting */
+    int assisting = L->sout.state == GS_SUP_RAMP_IN || L->sout.state == GS_SUP_ASSIST ||
+                    L->sout.state == GS_SUP_FADE_OUT;
+    uint32_t vent = assisting ? 0 : atomic_load_explicit(&L->vent_req, memory_order_relaxed);
+    uint32_t fading = 0;
     for (int j = 0; j < p->n_joints; j++) {
         const gs_gait_out_t *g = &L->gout[j];
         gs_assist_input_t ai;
@@ -329,9 +387,13 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         ai.dq_ref_rad_s = g->dq_ref;
         ai.level = L->sout.level;
         ai.scale = L->sout.scale;
-        ai.vent = L->sout.vent;
-        gs_assist_step(&L->assist[j], &ai, &L->aout[j]);
+        ai.vent = L->sout.vent || ((vent >> j) & 1u);
+        gs_switch_step(&L->sw[j], &L->assist[j], &ai, &L->aout[j]);
+        if (L->sw[j].active)
+            fading |= 1u << j;
     }
+    atomic_store_explicit(&L->a_fading, fading, memory_order_relaxed);
+    atomic_store_explicit(&L->a_vent, vent, memory_order_relaxed);
 
     /* 5. encode and send: SYNC, valve RPDOs, heartbeat, NMT START while waiting */
     struct can_frame f;
@@ -376,6 +438,7 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         tj->dq_ref_rad_s = g->dq_ref;
         tj->tau_raw_nm = L->aout[j].tau_raw_nm;
         tj->tau_cmd_nm = L->aout[j].tau_cmd_nm;
+        tj->tau_meas_nm = L->assist[j].p.pull_sign * force[j] * L->assist[j].p.lever_m;
         tj->force_cmd_n = L->aout[j].force_cmd_n;
         tj->valve_mv = L->aout[j].valve_mv;
         tj->valve_mode = L->aout[j].valve_mode;
@@ -551,6 +614,54 @@ void gs_loop_set_level(gs_loop_t *L, double level)
     atomic_store_explicit(&L->level_bits, bits, memory_order_relaxed);
 }
 
+void gs_loop_set_offsets(gs_loop_t *L, int32_t joint, double angle_offset_rad,
+                         double force_offset_n)
+{
+    if (joint < 0 || joint >= GS_MAX_JOINTS)
+        return;
+    atomic_store_explicit(&L->offset_bits[joint][0], dbits(angle_offset_rad), memory_order_relaxed);
+    atomic_store_explicit(&L->offset_bits[joint][1], dbits(force_offset_n), memory_order_relaxed);
+}
+
+void gs_loop_set_vent(gs_loop_t *L, uint32_t mask)
+{
+    atomic_store_explicit(&L->vent_req, mask, memory_order_relaxed);
+}
+
+int gs_loop_set_params(gs_loop_t *L, uint32_t joint_mask, const gs_assist_params_t *assist,
+                       const gs_gait_params_t *gait)
+{
+    if (atomic_load_explicit(&L->req_posted, memory_order_acquire) ||
+        atomic_load_explicit(&L->a_fading, memory_order_relaxed) & joint_mask)
+        return GS_E_STATE;
+    if (joint_mask >> L->p.n_joints)
+        return GS_E_PARAM;
+    gs_assist_t a;
+    for (int j = 0; j < L->p.n_joints; j++) {
+        if (!((joint_mask >> j) & 1u))
+            continue;
+        int rc = gs_assist_init(&a, &assist[j]);
+        if (rc != GS_OK)
+            return rc;
+        L->req_assist[j] = assist[j];
+    }
+    if (gait) {
+        /* L->p.gait holds the gains in force; the RT thread changes it only in
+         * take_params, before its release of req_posted, which was acquired above */
+        gs_gait_params_t merged = L->p.gait;
+        gs_switch_merge_gains(&merged, gait);
+        gs_ao_t ao;
+        gs_phase_t ph;
+        if (gs_ao_init(&ao, &merged.ao) != GS_OK || gs_phase_init(&ph, &merged.phase) != GS_OK)
+            return GS_E_PARAM;
+        L->req_gait = *gait;
+    }
+    L->req_mask = joint_mask;
+    L->req_gait_set = gait != NULL;
+    atomic_store_explicit(&L->req_posted, 1, memory_order_release);
+    return GS_OK;
+}
+
 void gs_loop_status(gs_loop_t *L, gs_loop_status_t *out)
 {
     out->ticks = atomic_load_explicit(&L->a_ticks, memory_order_acquire);
@@ -569,6 +680,10 @@ void gs_loop_status(gs_loop_t *L, gs_loop_status_t *out)
     out->mlock_errno = L->mlock_errno;
     out->affinity_errno = L->affinity_errno;
     out->exit_reason = atomic_load(&L->exit_reason);
+    out->param_changes = atomic_load_explicit(&L->a_param_changes, memory_order_relaxed);
+    out->param_tick = atomic_load_explicit(&L->a_param_tick, memory_order_relaxed);
+    out->fading_mask = atomic_load_explicit(&L->a_fading, memory_order_relaxed);
+    out->vent_mask = atomic_load_explicit(&L->a_vent, memory_order_relaxed);
 }
 
 size_t gs_loop_pop_ticks(gs_loop_t *L, gs_tick_t *out, size_t max)

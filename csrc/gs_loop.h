@@ -24,6 +24,7 @@
 #include "gs_gait.h"
 #include "gs_protocol.h"
 #include "gs_supervisor.h"
+#include "gs_switch.h"
 #include "gs_tick.h"
 
 typedef struct gs_loop gs_loop_t;
@@ -48,6 +49,7 @@ typedef struct {
     gs_gait_params_t gait;     /* estimator of every joint */
     gs_assist_params_t assist[GS_MAX_JOINTS]; /* assistance per joint */
     gs_sup_params_t sup;       /* supervisor */
+    double switch_fade_s;      /* cross-fade of a runtime parameter change (gs_switch), s */
 } gs_loop_params_t;
 
 typedef struct {
@@ -67,6 +69,10 @@ typedef struct {
     int32_t mlock_errno;       /* errno of the refused mlockall (0: none) */
     int32_t affinity_errno;    /* errno of a refused CPU pinning (0: none) */
     int32_t exit_reason;       /* 0 running / stopped by gs_loop_stop, else a gs_err_t */
+    uint32_t param_changes;    /* parameter changes (gs_loop_set_params) applied */
+    uint64_t param_tick;       /* tick whose step first used the last change */
+    uint32_t fading_mask;      /* bit j: joint j's assistance is cross-fading (gs_switch) */
+    uint32_t vent_mask;        /* bit j: joint j's valve vented for a tare (gs_loop_set_vent) */
 } gs_loop_status_t;
 
 /* Bytes to allocate for one gs_loop_t (zeroed). */
@@ -90,6 +96,27 @@ void gs_loop_command(gs_loop_t *loop, uint32_t cmd);
 
 /* Set the support ratio target (atomic). */
 void gs_loop_set_level(gs_loop_t *loop, double level);
+
+/* Sensor offsets of joint j (calibration), subtracted from every decoded sample from
+ * the next tick on (atomic): encoder angle - angle_offset_rad, load cell - force_offset_n.
+ * The logged meas_angle_rad / force_n are the corrected values; /can/rx keeps the raw. */
+void gs_loop_set_offsets(gs_loop_t *loop, int32_t joint, double angle_offset_rad,
+                         double force_offset_n);
+
+/* Vent the valves of the joints in mask (bit j) for a load-cell tare, from the next
+ * tick on (atomic; 0 ends it). Honoured only while the supervisor is not assisting
+ * (waiting, learning, transparent, safe stop): once it ramps in, the valves follow
+ * the assistance again and the status shows the mask cleared. */
+void gs_loop_set_vent(gs_loop_t *loop, uint32_t mask);
+
+/* Post a parameter change for the next tick: the joints in joint_mask take assist[j]
+ * through a cross-fade (gs_switch), and, when gait is not NULL, every joint's
+ * estimator takes its no-re-learning gains (gs_switch_gait_gains). Parameters are
+ * checked here (GS_E_PARAM / GS_E_RANGE, nothing posted). GS_E_STATE while the
+ * previous change is not yet taken or a joint still cross-fades. The status's
+ * param_changes / param_tick tell when it was applied. */
+int gs_loop_set_params(gs_loop_t *loop, uint32_t joint_mask, const gs_assist_params_t *assist,
+                       const gs_gait_params_t *gait);
 
 /* Snapshot of the counters and flags. */
 void gs_loop_status(gs_loop_t *loop, gs_loop_status_t *out);

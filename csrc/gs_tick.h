@@ -29,6 +29,7 @@ typedef struct {
     double dq_ref_rad_s;       /* reference angular velocity, rad/s */
     double tau_raw_nm;         /* assistance torque of the mode at level 1 before supervision, N m */
     double tau_cmd_nm;         /* torque commanded after level, supervisor scale and slew, N m */
+    double tau_meas_nm;        /* torque delivered: pull_sign x load-cell force x lever, N m (NaN: no sample) */
     double force_cmd_n;        /* muscle force set-point of the force loop, N */
     double valve_mv;           /* valve set-point sent, mV (5000 closed) */
     int32_t valve_mode;        /* valve mode sent: 0 vent, 1 hold, 2 proportional */

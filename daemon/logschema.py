@@ -28,6 +28,11 @@ Topics
                         taken or refused: ``EVENT_FIELDS``, JSON + JSON Schema.
 ``/daemon/log``         the daemon's own log lines (``level``, ``message``), JSON, e.g.
                         "SCHED_FIFO not permitted, running SCHED_OTHER".
+``/marks``              operator marks (``gaitsync ctl mark TEXT``): ``MARK_FIELDS``, JSON;
+                        log time = the mark's CLOCK_MONOTONIC.
+``/daemon/params``      every runtime change (``ctl set``, ``ctl tare``, ``ctl zero``): the
+                        key, its old and new value, the tick it took effect; JSON.
+``/daemon/status``      the ``ctl status`` summary at ``live.status_hz``, JSON.
 
 Metadata records
 ----------------
@@ -38,6 +43,8 @@ Metadata records
                 of a record, so tools need no ROS 2 parser.
 ``clock``       ``monotonic_ns`` and ``realtime_ns`` read together at start.
 ``names``       ``states`` and ``faults``: JSON lists, index / bit -> name.
+``calibration`` the sensor offsets in force at start (``file`` and, per joint,
+                ``JOINT.load_offset_n`` / ``JOINT.angle_offset_deg``; gaitsync.calibration).
 
 Why binary ticks
 ----------------
@@ -58,7 +65,8 @@ __all__ = [
     "STATE_NAMES", "FAULT_NAMES", "EVENT_KINDS", "REACTIONS", "COMMAND_NAMES",
     "fault_names", "event_schema", "log_schema", "cdr_layout", "msgdef", "record_size",
     "tick_layout", "tick_dtype", "frame_dtype", "c_view", "c_rows", "register_channels", "tick_dict",
-    "event_message",
+    "event_message", "TOPIC_MARKS", "TOPIC_PARAMS", "TOPIC_STATUS", "MARK_FIELDS",
+    "PARAM_FIELDS", "json_channels",
 ]
 
 TOPIC_TICK = "/tick"
@@ -66,6 +74,9 @@ TOPIC_CAN_RX = "/can/rx"
 TOPIC_CAN_TX = "/can/tx"
 TOPIC_EVENTS = "/supervisor/events"
 TOPIC_LOG = "/daemon/log"
+TOPIC_MARKS = "/marks"
+TOPIC_PARAMS = "/daemon/params"
+TOPIC_STATUS = "/daemon/status"
 CDR_TOPICS = (TOPIC_TICK, TOPIC_CAN_RX, TOPIC_CAN_TX)   # fixed-size binary records
 
 # Supervisor states (index = GS_SUP_*), fault bits (bit i = 1 << i of GS_FAULT_*).
@@ -127,6 +138,8 @@ JOINT_FIELDS: list[tuple[str, str, str]] = [
     ("dq_ref_rad_s", "rad/s", "reference angular velocity"),
     ("tau_raw_nm", "N m", "assistance torque of the mode at level 1"),
     ("tau_cmd_nm", "N m", "torque commanded after level, scale and slew limit"),
+    ("tau_meas_nm", "N m", "torque delivered: pull_sign x load-cell force x lever (NaN: no "
+     "sample)"),
     ("force_cmd_n", "N", "muscle force set-point of the force loop"),
     ("valve_mv", "mV", "valve set-point sent (5000 closed)"),
     ("valve_mode", "", "valve mode sent: 0 vent, 1 hold, 2 proportional"),
@@ -146,9 +159,31 @@ EVENT_FIELDS: list[tuple[str, str, str, str]] = [
 ]
 
 
+MARK_FIELDS: list[tuple[str, str, str, str]] = [
+    ("n", "integer", "", "mark number in this run, from 1"),
+    ("text", "string", "", "the operator's text (may be empty)"),
+    ("tick", "integer", "", "RT tick index reached when the mark was taken"),
+    ("monotonic_ns", "integer", "ns", "CLOCK_MONOTONIC of the mark (the log's time base)"),
+    ("realtime_ns", "integer", "ns", "CLOCK_REALTIME of the mark (wall clock, e.g. for motion "
+     "capture)"),
+]
+
+PARAM_FIELDS: list[tuple[str, str, str, str]] = [
+    ("key", "string", "", "config key, e.g. assist.mode, calibration.left.load_offset_n"),
+    ("old", "any", "", "value before"),
+    ("new", "any", "", "value after"),
+    ("tick", "integer", "", "first RT tick that used the new value"),
+    ("t_ns", "integer", "ns", "CLOCK_MONOTONIC when it was applied"),
+    ("source", "string", "", "ctl set | ctl tare | ctl zero | ctl level"),
+]
+
+
 def _props(fields: list[tuple[str, str, str, str]]) -> dict[str, Any]:
-    return {name: {"type": [kind, "null"] if kind == "number" else kind,
-                   "description": f"{meaning}" + (f" [{unit}]" if unit else "")}
+    def typ(kind: str) -> Any:
+        if kind == "any":
+            return ["number", "string", "boolean", "array", "null"]
+        return [kind, "null"] if kind == "number" else kind
+    return {name: {"type": typ(kind), "description": f"{meaning}" + (f" [{unit}]" if unit else "")}
             for name, kind, unit, meaning in fields}
 
 
@@ -357,10 +392,30 @@ def event_message(rec: Any) -> dict[str, Any]:
             "value": rec.value}
 
 
+def status_schema() -> dict[str, Any]:
+    return {"title": "gaitsync.Status", "type": "object", "description":
+            "the `gaitsync ctl status` summary (state, faults, level, loop timing, live view, "
+            "calibration, parameters in force)", "additionalProperties": True}
+
+
+def json_channels() -> dict[str, tuple[str, dict[str, Any]]]:
+    """The JSON topics: topic -> (schema name, JSON Schema)."""
+    return {
+        TOPIC_EVENTS: ("gaitsync.SupervisorEvent", event_schema()),
+        TOPIC_LOG: ("gaitsync.LogLine", log_schema()),
+        TOPIC_MARKS: ("gaitsync.Mark", {"title": "gaitsync.Mark", "type": "object",
+                                        "properties": _props(MARK_FIELDS)}),
+        TOPIC_PARAMS: ("gaitsync.ParamChange", {"title": "gaitsync.ParamChange",
+                                                "type": "object",
+                                                "properties": _props(PARAM_FIELDS)}),
+        TOPIC_STATUS: ("gaitsync.Status", status_schema()),
+    }
+
+
 def register_channels(log: Any) -> dict[str, int]:
     """Register every daemon topic on an McapLog; returns topic -> channel handle."""
     h = {topic: log.cdr_channel(topic, name, msgdef(topic), record_size(topic))
          for topic, (name, _c, _k) in _MESSAGES.items()}
-    h[TOPIC_EVENTS] = log.channel(TOPIC_EVENTS, "gaitsync.SupervisorEvent", event_schema())
-    h[TOPIC_LOG] = log.channel(TOPIC_LOG, "gaitsync.LogLine", log_schema())
+    for topic, (name, schema) in json_channels().items():
+        h[topic] = log.channel(topic, name, schema)
     return h

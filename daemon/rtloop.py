@@ -64,6 +64,7 @@ def loop_params(conf: Any) -> Any:
     p.nodes.insole = ids.insole
     p.gait = cf.gait_params(conf["estimator"])[0]
     p.sup = cf.sup_params(conf)[0]
+    p.switch_fade_s = conf["supervisor"]["fade_s"]   # `ctl set` cross-fades like a fade-out
     return p
 
 
@@ -167,6 +168,21 @@ class RtLoop:
         if not math.isfinite(level):
             raise ValueError("level must be finite")
         lib.gs_loop_set_level(self.ptr, float(level))
+
+    def set_offsets(self, joint: int, angle_offset_rad: float, force_offset_n: float) -> None:
+        """Calibration offsets of a joint, from the next tick on."""
+        lib.gs_loop_set_offsets(self.ptr, joint, float(angle_offset_rad), float(force_offset_n))
+
+    def set_vent(self, mask: int) -> None:
+        """Vent these joints' valves for a tare (bit j; 0 ends it)."""
+        lib.gs_loop_set_vent(self.ptr, mask)
+
+    def set_params(self, mask: int, assist: list[Any], gait: Any) -> int:
+        """Post a runtime parameter change (gs_loop_set_params); returns its gs_err_t."""
+        arr = ffi.new("gs_assist_params_t[]", max(1, len(assist)))
+        for j, p in enumerate(assist):
+            arr[j] = p[0]
+        return lib.gs_loop_set_params(self.ptr, mask, arr, gait if gait is not None else ffi.NULL)
 
     def status(self) -> Any:
         lib.gs_loop_status(self.ptr, self._status)

@@ -87,10 +87,14 @@ def params_toml(cdata: Any) -> str:
 
 
 def run_chunks(params: Any, theta: np.ndarray, ev: np.ndarray | None,
-               dt: np.ndarray | float, chunk: int = CHUNK) -> Iterator[tuple[int, int, np.ndarray]]:
+               dt: np.ndarray | float, chunk: int = CHUNK,
+               changes: list[tuple[int, Any]] | None = None) -> Iterator[tuple[int, int, np.ndarray]]:
     """Run one gs_gait estimator over the arrays, ``chunk`` ticks per C call; yields
     ``(a, b, out)``: the outputs of ticks a..b-1 as a ``gs_gait_out_t`` structured view
-    (valid until the next chunk). Inputs may be strided (each chunk is copied)."""
+    (valid until the next chunk). Inputs may be strided (each chunk is copied).
+    ``changes``: (index, gs_gait_params_t *) in order: the no-re-learning gains the
+    daemon changed while running (``ctl set``), applied before that index's step as
+    the RT loop applies them (``gs_switch_gait_gains``)."""
     from gaitsync._ffi import check, ffi, lib
     n = len(theta)
     scalar_dt = np.isscalar(dt)
@@ -102,33 +106,41 @@ def run_chunks(params: Any, theta: np.ndarray, ev: np.ndarray | None,
 
     def buf(x: Any, a: int, b: int) -> Any:
         return ffi.from_buffer("double[]", np.ascontiguousarray(x[a:b], dtype=np.float64))
-    for a in range(0, n, m):
-        b = min(a + m, n)
+    todo = sorted(changes or [], key=lambda c: c[0])
+    a = 0
+    while a < n:
+        while todo and todo[0][0] <= a:
+            check(lib.gs_switch_gait_gains(s, todo.pop(0)[1]), "gs_switch_gait_gains")
+        b = min(a + m, n, todo[0][0] if todo else n)
         e = ffi.NULL if ev is None else buf(ev, a, b)
         d = ffi.NULL if scalar_dt else buf(dt, a, b)
         lib.gs_gait_run(s, buf(theta, a, b), e, d, float(dt) if scalar_dt else 0.0, b - a, out)
         yield a, b, view[:b - a]
+        a = b
 
 
 def run_joint(params: Any, theta: np.ndarray, ev: np.ndarray | None,
               dt: np.ndarray | float, fields: Iterable[str] = OUT_FIELDS,
-              chunk: int = CHUNK) -> dict[str, np.ndarray]:
+              chunk: int = CHUNK, changes: list[tuple[int, Any]] | None = None
+              ) -> dict[str, np.ndarray]:
     """Run one gs_gait estimator over the arrays; returns {field: array}."""
     from gaitsync import hugemem
     dtype = out_dtype()
     res = {f: hugemem.empty(len(theta), dtype[f]) for f in fields}
-    for a, b, out in run_chunks(params, theta, ev, dt, chunk):
+    for a, b, out in run_chunks(params, theta, ev, dt, chunk, changes):
         for f in res:
             res[f][a:b] = out[f]
     return res
 
 
 def run_joints(params: Any, inputs: list[tuple[np.ndarray, np.ndarray | None, Any]],
-               fields: Iterable[str] = OUT_FIELDS) -> list[dict[str, np.ndarray]]:
+               fields: Iterable[str] = OUT_FIELDS,
+               changes: list[tuple[int, Any]] | None = None) -> list[dict[str, np.ndarray]]:
     """``run_joint`` for each (theta, ev, dt) in parallel threads (GIL released in C)."""
     fields = list(fields)
     if len(inputs) == 1:
-        return [run_joint(params, *inputs[0], fields)]
+        return [run_joint(params, *inputs[0], fields, changes=changes)]
     with ThreadPoolExecutor(max_workers=len(inputs)) as pool:
-        futs = [pool.submit(run_joint, params, th, ev, dt, fields) for th, ev, dt in inputs]
+        futs = [pool.submit(run_joint, params, th, ev, dt, fields, CHUNK, changes)
+                for th, ev, dt in inputs]
         return [f.result() for f in futs]
