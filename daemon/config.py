@@ -91,6 +91,14 @@ DEFAULTS: dict[str, Any] = {
                 "rotate_mb": 1024, "rotate_minutes": 60, "compression": "zstd",
                 "frames": True},
     "control": {"socket": "/run/gaitsync/ctl.sock", "mode": "0660", "allowed_uids": []},
+    # sensor offsets (`gaitsync ctl tare` / `ctl zero`): the file lives in the unit's
+    # StateDirectory; offsets beyond the limits are refused (gaitsync.calibration)
+    "calibration": {"path": "/var/lib/gaitsync/calibration.toml", "load_offset_max_n": 50.0,
+                    "angle_offset_max_deg": 10.0, "window_s": 1.0, "tare_settle_s": 0.5,
+                    "tare_still_n": 2.0, "zero_still_deg": 0.5},
+    # the live view over Foxglove's WebSocket protocol (gaitsync.live)
+    "live": {"enabled": False, "host": "127.0.0.1", "port": 8765, "tick_hz": 100.0,
+             "status_hz": 2.0, "queue": 4096, "client_backlog": 1024},
 }
 
 # Keys whose value may be any of these Python types (int accepted for floats).
@@ -318,6 +326,8 @@ def _validate(cfg: dict[str, Any]) -> None:
         raise ConfigError(f"control.allowed_uids = {c['allowed_uids']!r}: expected a list of uids")
     c["allowed_uids"] = [int(u) for u in c["allowed_uids"]]
 
+    _validate_trial(cfg)
+
     load = bus_load(cfg)
     if load > cfg["bus"]["budget_limit"]:
         raise ConfigError(
@@ -325,6 +335,35 @@ def _validate(cfg: dict[str, Any]) -> None:
             f"{100 * load:.1f} % exceeds bus.budget_limit = {100 * cfg['bus']['budget_limit']:.0f} % "
             f"(loop.rate_hz = {cfg['loop']['rate_hz']}, bus.bitrate = {cfg['bus']['bitrate']}; "
             f"see config/BUS_BUDGET.md)")
+
+
+def _validate_trial(cfg: dict[str, Any]) -> None:
+    """[calibration] and [live]."""
+    import ipaddress
+    c = cfg["calibration"]
+    if not c["path"].strip():
+        raise ConfigError("calibration.path = '': expected a path (in the unit's StateDirectory)")
+    _range(cfg, "calibration.load_offset_max_n", 0.0, LOAD_RANGE_N, lo_open=True,
+           why="the load cell's range in the DBC")
+    _range(cfg, "calibration.angle_offset_max_deg", 0.0, 30.0, lo_open=True,
+           why="a larger offset is a sensor that slipped: re-mount it")
+    _range(cfg, "calibration.window_s", 0.1, 10.0)
+    _range(cfg, "calibration.tare_settle_s", 0.0, 10.0)
+    _range(cfg, "calibration.tare_still_n", 0.0, lo_open=True)
+    _range(cfg, "calibration.zero_still_deg", 0.0, lo_open=True)
+    lv = cfg["live"]
+    if lv["host"] != "localhost":
+        try:
+            ipaddress.ip_address(lv["host"])
+        except ValueError:
+            raise ConfigError(f"live.host = {lv['host']!r}: expected an IP address or "
+                              f"\"localhost\"") from None
+    _range(cfg, "live.port", 0, 65535, why="0: any free port, printed at start")
+    _range(cfg, "live.tick_hz", 0.0, float(cfg["loop"]["rate_hz"]), lo_open=True,
+           why="at most loop.rate_hz: the ticks are decimated")
+    _range(cfg, "live.status_hz", 0.1, 10.0)
+    _range(cfg, "live.queue", 16, 1_000_000)
+    _range(cfg, "live.client_backlog", 16, 1_000_000)
 
 
 def _check_assist(scope: str, t: dict[str, Any], hw: dict[str, Any]) -> None:

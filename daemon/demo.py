@@ -64,6 +64,7 @@ def write_config(out: pathlib.Path, sock_dir: pathlib.Path, rate_hz: int = 1000,
     text = EXAMPLE.read_text()
     subs = {"url": f'"unix:{sock_dir / "bus.sock"}"', "dir": f'"{out}"',
             "socket": f'"{sock_dir / "ctl.sock"}"', "rate_hz": str(rate_hz),
+            "path": f'"{out / "calibration.toml"}"',   # [calibration]: never the system's
             "stale_ticks": str(max(1, round(0.05 * rate_hz))),
             "overrun_ticks": str(max(1, round(0.05 * rate_hz))), **(overrides or {})}
     for key, value in subs.items():
@@ -398,7 +399,22 @@ def register(subparsers: Any) -> None:
                    help="loop rate, the emulator ticks with it (default %(default)s; on a busy "
                         "machine the Python emulator answers some SYNCs late at 1 kHz, which the "
                         "summary shows as stale faults: --rate 500 halves its load)")
+    p.add_argument("--live-port", type=int, default=8765, metavar="PORT",
+                   help="port of the live view (Foxglove WebSocket, localhost; default "
+                        "%(default)s, 0: any free port)")
     p.set_defaults(func=run)
+
+
+def _live_url(procs: Processes, timeout: float = 5.0) -> str | None:
+    """The daemon's live view URL (ctl status), once it answers."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        try:
+            url = procs.ctl_request({"cmd": "status"}).get("live")
+            return url if url and url != "off" else None
+        except OSError:
+            time.sleep(0.05)
+    return None
 
 
 def run(args: Any) -> int:
@@ -416,7 +432,13 @@ def run(args: Any) -> int:
           flush=True)
     try:
         with Processes(out, args.scenario, args.seed, args.rate, extra_config=DEMO_ASSIST,
-                       overrides={"level": repr(float(args.level))}) as procs:
+                       overrides={"level": repr(float(args.level)), "enabled": "true",
+                                  "port": str(args.live_port)}) as procs:
+            url = _live_url(procs)
+            if url:
+                print(f"gaitsync demo: live view on {url}: in Foxglove, Open connection -> "
+                      f"Foxglove WebSocket -> {url}; layout: {ROOT / 'config' / 'foxglove-layout.json'}",
+                      flush=True)
             drive(procs, args.seconds)
             rc = procs.stop_daemon()
     except RuntimeError as exc:

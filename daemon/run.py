@@ -14,6 +14,12 @@ at once. The RT thread blocks every signal; only this thread sees them.
 
 The daemon never assists on its own after a start: assistance needs an operator
 ``gaitsync ctl assist on`` once the estimators have converged.
+
+The trial workflow (``ctl mark``, ``tare``, ``zero``, ``set``, ``get``) and the live view
+are served here too: sensor offsets from ``calibration.path`` are applied before the
+loop starts (gaitsync.calibration), runtime parameter changes go through
+gaitsync.settings, and with ``[live] enabled`` every log channel but the CAN frames is
+also published to Foxglove (gaitsync.live), off the RT path.
 """
 from __future__ import annotations
 
@@ -23,6 +29,8 @@ import select
 import signal
 import socket
 import sys
+import json
+import math
 import time
 from typing import Any
 
@@ -59,12 +67,22 @@ def sd_notify(msg: str) -> None:
 class Daemon:
     def __init__(self, conf: Any):
         from gaitsync import __version__ as version
+        from gaitsync import calibration as cal
         from gaitsync import logschema as ls
         from gaitsync.ctl import CtlServer
         from gaitsync.mcaplog import McapLog
         from gaitsync.rtloop import RtLoop
+        from gaitsync.settings import Settings
         self.conf = conf
         self.ls = ls
+        self.joints = list(conf["assist"]["joints"])
+        self.cal_path = pathlib.Path(conf["calibration"]["path"])
+        self.offsets = cal.load(self.cal_path, self.joints, conf["calibration"])
+        self.settings = Settings(conf)
+        self.live: Any = None
+        self.marks = 0
+        self.proc: Any = None               # the tare / zero running
+        self.live_reported = 0
         lg = conf["logging"]
         self.log_dir = pathlib.Path(lg["dir"])
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -76,12 +94,19 @@ class Daemon:
             "tick_layout": ls.tick_layout(),
             "clock": {"monotonic_ns": str(time.monotonic_ns()), "realtime_ns": str(time.time_ns())},
             "names": {"states": ",".join(ls.STATE_NAMES), "faults": ",".join(ls.FAULT_NAMES)},
+            "calibration": cal.metadata(self.cal_path, self.offsets),
         }
         self.log = McapLog(self.path, chunk_ms=lg["chunk_ms"], rotate_bytes=lg["rotate_mb"] * 10**6,
                            rotate_seconds=lg["rotate_minutes"] * 60.0, metadata=meta,
                            compression=lg["compression"])
         self.ch = ls.register_channels(self.log)
         self.loop = RtLoop(conf)
+        for j, name in enumerate(self.joints):
+            o = self.offsets[name]
+            self.loop.set_offsets(j, math.radians(o.angle_offset_deg), o.load_offset_n)
+        if conf["live"]["enabled"]:
+            from gaitsync.live import LiveView
+            self.live = LiveView(conf["live"], conf["loop"]["rate_hz"])
         c = conf["control"]
         self.ctl = CtlServer(c["socket"], int(c["mode"], 8), c["allowed_uids"], self._handle,
                              conf["assist"]["level_max"])
@@ -92,10 +117,17 @@ class Daemon:
         self.counts = {"ticks": 0, "frames": 0, "events": 0}
 
     # -- logging ---------------------------------------------------------------------
+    def publish(self, topic: str, t_ns: int, obj: Any) -> None:
+        """One JSON message to the log and, when it runs, the live view."""
+        from gaitsync.mcaplog import sanitize
+        data = json.dumps(sanitize(obj), separators=(",", ":"), allow_nan=False).encode()
+        self.log.write_raw(self.ch[topic], t_ns, data)
+        if self.live is not None:
+            self.live.put(topic, t_ns, data)
+
     def say(self, level: str, message: str) -> None:
         print(f"gaitsync run: {level}: {message}", file=sys.stderr, flush=True)
-        self.log.write(self.ch[self.ls.TOPIC_LOG], time.monotonic_ns(),
-                       {"level": level, "message": message})
+        self.publish(self.ls.TOPIC_LOG, time.monotonic_ns(), {"level": level, "message": message})
 
     def drain(self) -> None:
         ls, log, loop = self.ls, self.log, self.loop
@@ -103,8 +135,12 @@ class Daemon:
             buf, n = loop.pop_ticks()
             if not n:
                 break
-            log.write_records(self.ch[ls.TOPIC_TICK], ls.c_view(buf, n, "gs_tick_t")["t_sched_ns"],
-                              ls.c_rows(buf, n, "gs_tick_t"))
+            view, rows = ls.c_view(buf, n, "gs_tick_t"), ls.c_rows(buf, n, "gs_tick_t")
+            log.write_records(self.ch[ls.TOPIC_TICK], view["t_sched_ns"], rows)
+            if self.live is not None:
+                self.live.ticks(view["tick"], view["t_sched_ns"], rows)
+            if self.proc is not None:
+                self.proc.feed(view, ls.STATE_NAMES)
             self.last_tick = ls.tick_dict(buf[n - 1])
             self.counts["ticks"] += n
         while True:
@@ -122,7 +158,7 @@ class Daemon:
                 break
             for i in range(n):
                 msg = ls.event_message(buf[i])
-                log.write(self.ch[ls.TOPIC_EVENTS], buf[i].t_ns, msg)
+                self.publish(ls.TOPIC_EVENTS, buf[i].t_ns, msg)
                 if msg["kind"] in ("fault", "state", "refused"):
                     what = (f"{msg['from_state']} -> {msg['to_state']}" if msg["kind"] == "state"
                             else f"{msg['fault']} ({msg['reaction']}, joint {msg['joint']}, "
@@ -131,18 +167,28 @@ class Daemon:
                     print(f"gaitsync run: tick {msg['tick']}: {msg['kind']}: {what}",
                           file=sys.stderr, flush=True)
             self.counts["events"] += n
+        if self.live is not None:
+            for level, line in self.live.lines():
+                self.say(level, line)
         log.tick()
 
     # -- control ----------------------------------------------------------------------
-    def _handle(self, req: dict[str, Any]) -> dict[str, Any]:
+    def _handle(self, req: dict[str, Any]) -> Any:
         from gaitsync._ffi import lib
+        from gaitsync import trial
         cmd = req["cmd"]
         if cmd == "status":
             return self.status()
         if cmd == "level":
-            self.level = float(req["arg"])
-            self.loop.set_level(self.level)
-            return {"level": self.level}
+            return trial.set_params(self, {"assist.level": float(req["arg"])}, "ctl level")
+        if cmd == "mark":
+            return trial.mark(self, req.get("arg") or "")
+        if cmd in ("tare", "zero"):
+            return trial.calibrate(self, cmd, req["arg"])
+        if cmd == "set":
+            return trial.set_params(self, req["arg"], "ctl set")
+        if cmd == "get":
+            return trial.get(self, req.get("arg"))
         bits = {"stop": lib.GS_CMD_STOP, "reset": lib.GS_CMD_RESET}.get(cmd)
         if cmd == "assist":
             bits = lib.GS_CMD_ASSIST_ON if req["arg"] == "on" else lib.GS_CMD_ASSIST_OFF
@@ -161,7 +207,12 @@ class Daemon:
                 "scale": t.get("scale", 0.0), "ticks": s.ticks, "overruns": s.overruns,
                 "skipped": s.skipped, "max_latency_us": s.max_latency_ns / 1e3,
                 "sched_fifo": bool(s.rt_ok), "mlock": bool(s.mlock_ok),
-                "log": str(self.path), "ticks_logged": self.counts["ticks"]}
+                "log": str(self.path), "ticks_logged": self.counts["ticks"],
+                **self._trial_status(s)}
+
+    def _trial_status(self, s: Any) -> dict[str, Any]:
+        from gaitsync import trial
+        return trial.status(self, s)
 
     # -- main -------------------------------------------------------------------------
     def _on_signal(self, signum: int, frame: Any) -> None:
@@ -197,7 +248,10 @@ class Daemon:
             self.say("warning", warning)
         self.say("info", f"logging to {self.path}; control socket {conf['control']['socket']}")
         self.notify("READY=1\nSTATUS=waiting for nodes")
-        last_ping_ticks, next_ping, next_status = 0, 0.0, 0.0
+        last_ping_ticks, next_ping, next_status, next_live_status = 0, 0.0, 0.0, 0.0
+        if self.live is not None:
+            self.say("info", f"live view on {self.live.url} (Foxglove: Open connection -> "
+                             f"Foxglove WebSocket; layout config/foxglove-layout.json)")
         term_deadline = None
         fading_states = {lib.GS_SUP_RAMP_IN, lib.GS_SUP_ASSIST, lib.GS_SUP_FADE_OUT}
         while True:
@@ -214,6 +268,10 @@ class Daemon:
                     self.notify("WATCHDOG=1")
                     last_ping_ticks = st.ticks
                 next_ping = now + self.notify.watchdog_s
+            if now >= next_live_status:
+                from gaitsync import trial
+                trial.periodic(self)
+                next_live_status = now + 1.0 / conf["live"]["status_hz"]
             if now >= next_status:
                 t = self.last_tick
                 self.notify(f"STATUS={t.get('state_name', '?')}, tick {st.ticks}, faults "
@@ -240,11 +298,14 @@ class Daemon:
 
     def _shutdown(self, code: int) -> int:
         try:
+            self.loop.set_vent(0)
             self.loop.stop()
             self.drain()
             self.say("info", f"stopped after {self.counts['ticks']} ticks; log {self.path}")
         finally:
             self.ctl.close()
+            if self.live is not None:
+                self.live.close()
             self.log.close()
             self.loop.close()
         return code
@@ -262,13 +323,18 @@ def register(subparsers: Any) -> None:
 def run(args: Any) -> int:
     from gaitsync import config as cf
     from gaitsync._ffi import GsError
+    from gaitsync.calibration import CalibrationError
     from gaitsync.cli import CliError
+    from gaitsync.live import LiveError
     try:
         conf = cf.load(args.config)
     except cf.ConfigError as exc:
         raise CliError(str(exc)) from None
     try:
         daemon = Daemon(conf)
+    except (CalibrationError, LiveError) as exc:
+        raise CliError(f"calibration.path {exc}" if isinstance(exc, CalibrationError)
+                       else str(exc)) from None
     except GsError as exc:
         raise CliError(f"bus.url = {conf['bus']['url']!r}: {exc}") from None
     except OSError as exc:

@@ -119,7 +119,8 @@ def test_an_independent_ros2_decoder_and_the_mcap_reader_agree(tmp_path):
         assert summary.statistics.message_count == 60 + 20 + 1
         assert summary.statistics.channel_message_counts[1] == 60
         assert {c.topic for c in summary.channels.values()} == {
-            ls.TOPIC_TICK, ls.TOPIC_CAN_RX, ls.TOPIC_CAN_TX, ls.TOPIC_EVENTS, ls.TOPIC_LOG}
+            ls.TOPIC_TICK, ls.TOPIC_CAN_RX, ls.TOPIC_CAN_TX, ls.TOPIC_EVENTS, ls.TOPIC_LOG,
+            ls.TOPIC_MARKS, ls.TOPIC_PARAMS, ls.TOPIC_STATUS}
         got = [(ch.topic, msg) for _s, ch, _m, msg in
                reader.iter_decoded_messages(topics=[ls.TOPIC_TICK, ls.TOPIC_CAN_TX])]
         assert [m.name for m in summary.metadata_indexes] == ["tick_layout"]
