@@ -188,3 +188,56 @@ class LiveView:
             pass
         for ch in self.channels.values():
             ch.close()
+
+
+# -- the Foxglove layout shipped as config/foxglove-layout.json ---------------------------
+def foxglove_layout() -> str:
+    """The layout for the live view and the logs (both have the same topics): phase of
+    both joints over the strides, commanded vs delivered torque, supervisor state and
+    faults, loop latency, marks and parameter changes. ``python -m gaitsync.live``
+    prints it; tests/daemon/test_live.py keeps config/foxglove-layout.json equal to it."""
+    import json
+
+    import foxglove.layouts as fl
+
+    def plot(title: str, series: list[tuple[str, str]], ylabel: str) -> Any:
+        return fl.PlotPanel(title=title, config=fl.PlotConfig(
+            paths=[fl.PlotSeries(value=v, label=lab, timestamp_method="receiveTime")
+                   for v, lab in series],
+            show_legend=True, legend_display="top", y_axis_label=ylabel,
+            time_window_mode="sliding", following_view_width=10.0, is_synced=True))
+
+    def split(direction: str, *items: tuple[float, Any]) -> Any:
+        return fl.SplitContainer(direction=direction, items=[
+            fl.SplitItem(proportion=p, content=c) for p, c in items])
+
+    joints = (("left", 0), ("right", 1))
+    phase = plot("gait phase over the strides (0 at heel strike)",
+                 [(f"/tick.joints[{j}].phase_rad", f"{n} phase [rad]") for n, j in joints],
+                 "rad")
+    torque = plot("torque: commanded vs delivered",
+                  [s for n, j in joints for s in (
+                      (f"/tick.joints[{j}].tau_cmd_nm", f"{n} commanded [N m]"),
+                      (f"/tick.joints[{j}].tau_meas_nm", f"{n} delivered [N m]"))], "N m")
+    latency = plot("RT loop: wake-up latency and compute time",
+                   [("/tick.latency_ns", "wake-up latency [ns]"),
+                    ("/tick.compute_ns", "compute [ns]")], "ns")
+    states = fl.StateTransitionsPanel(title="supervisor", config=fl.StateTransitionsConfig(
+        paths=[fl.StateTransitionsSeries(value="/daemon/status.state", label="state"),
+               fl.StateTransitionsSeries(value="/daemon/status.faults", label="faults"),
+               fl.StateTransitionsSeries(value="/daemon/status.modes", label="assist mode")],
+        time_window_mode="sliding", is_synced=True))
+    marks = fl.RawMessagesPanel(title="marks", config=fl.RawMessagesConfig(topic_path="/marks"))
+    params = fl.RawMessagesPanel(title="parameter changes",
+                                 config=fl.RawMessagesConfig(topic_path="/daemon/params"))
+    status = fl.RawMessagesPanel(title="status", config=fl.RawMessagesConfig(
+        topic_path="/daemon/status", expansion="all"))
+    layout = fl.Layout(content=split(
+        "row",
+        (3, split("column", (1, phase), (1, torque), (0.6, states), (0.6, latency))),
+        (1, split("column", (1, status), (0.5, marks), (0.5, params)))))
+    return json.dumps(json.loads(layout.to_json()), indent=2) + "\n"
+
+
+if __name__ == "__main__":
+    print(foxglove_layout(), end="")

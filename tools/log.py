@@ -7,6 +7,7 @@ Examples::
     gaitsync log plot run.mcap --truth truth.mcap -o run.png
     gaitsync log export run.mcap --format csv -o ticks.csv
     gaitsync log export run.mcap --format candump --topics /can/rx -o rx.log
+    gaitsync log export run.mcap --format csv --from-mark 2 --to-mark 3 -o condition_b.csv
     gaitsync log replay run.mcap --check
     gaitsync log replay run.mcap --params tuned.toml -o tuned.mcap
 """
@@ -114,6 +115,27 @@ def info_text(dlog) -> str:
         else:
             lines.append(f"  {rel(es[0]):9.3f} s  {kind}: {what}{js}, reaction {reaction}: "
                          f"{len(es)} times, last at {rel(es[-1]):.3f} s")
+    lines.append(f"marks: {len(dlog.marks)}")
+    for m in dlog.marks:
+        k = int(np.searchsorted(tk["tick"], int(m.get("tick", 0))))
+        at = t[min(k, len(t) - 1)] if len(t) else 0.0
+        real = int(m.get("realtime_ns") or 0)
+        wall = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(real // 10**9)) + \
+            f".{(real // 10**6) % 1000:03d}Z"
+        lines.append(f"  {m.get('n'):>3}  {at:9.3f} s  tick {m.get('tick')}  {wall}  "
+                     f"{m.get('text') or ''}")
+    if dlog.params:
+        lines.append(f"parameter changes: {len(dlog.params)}")
+        for pc in dlog.params[:40]:
+            k = int(np.searchsorted(tk["tick"], int(pc.get("tick", 0))))
+            at = t[min(k, len(t) - 1)] if len(t) else 0.0
+            lines.append(f"  {at:9.3f} s  tick {pc.get('tick')}  {pc.get('key')}: "
+                         f"{pc.get('old')!r} -> {pc.get('new')!r} ({pc.get('source')})")
+    cal = dlog.metadata.get("calibration")
+    if cal:
+        lines.append("calibration at start: " + ", ".join(
+            f"{k} {float(v):+.4g}" for k, v in cal.items() if k != "file") +
+            f" ({cal.get('file', '?')})")
     latched = int(np.bitwise_or.reduce(tk["faults_latched"])) if len(tk) else 0
     if latched:
         lines.append(f"  faults latched during the run: {', '.join(ls.fault_names(latched))}")
@@ -192,7 +214,10 @@ def _cmd_export(args) -> int:
         if bad:
             raise CliError(f"--topics {bad[0]}: candump exports CAN frames: "
                            f"{' or '.join(FRAME_TOPICS)}")
-        dlog = _open(args.file, frames=True, topics=set(topics), need_ticks=False)
+        dlog = _open(args.file, frames=True, topics=set(topics),
+                     need_ticks=bool(args.from_mark or args.to_mark))
+    if args.from_mark or args.to_mark:
+        _cut(dlog, args.from_mark, args.to_mark, frames=args.format == "candump")
     tmp = out.with_name(out.name + ".part")
     with open(tmp, "w") as f:
         n = write_csv(dlog, f) if args.format == "csv" else write_candump(dlog, f, topics,
@@ -200,6 +225,30 @@ def _cmd_export(args) -> int:
     tmp.replace(out)
     print(f"wrote {n} {'rows' if args.format == 'csv' else 'frames'} to {out}")
     return 0
+
+
+def _cut(dlog, from_mark: str | None, to_mark: str | None, frames: bool) -> None:
+    """Keep the ticks (and frames) from mark A's tick to mark B's tick, inclusive."""
+    from gaitsync.cli import CliError
+    from gaitsync.tools.logread import LogError
+    try:
+        a = int(dlog.mark(from_mark)["tick"]) if from_mark else None
+        b = int(dlog.mark(to_mark)["tick"]) if to_mark else None
+    except LogError as exc:
+        raise CliError(str(exc)) from None
+    if a is not None and b is not None and b < a:
+        raise CliError(f"--to-mark {to_mark} (tick {b}) is before --from-mark {from_mark} "
+                       f"(tick {a})")
+    lo = a if a is not None else -1
+    hi = b if b is not None else 2**63
+
+    def keep(ticks):
+        k = ticks.astype("int64")
+        return (k >= lo) & (k <= hi)
+    if len(dlog.ticks):
+        dlog.ticks = dlog.ticks[keep(dlog.ticks["tick"])]
+    if frames:
+        dlog.frames = {t: f[keep(f["tick"])] for t, f in dlog.frames.items()}
 
 
 # -- replay -------------------------------------------------------------------------------
@@ -288,6 +337,9 @@ def register(subparsers) -> None:
     e.add_argument("--topics", nargs="+", metavar="TOPIC",
                    help="csv: /tick (default); candump: /can/rx and/or /can/tx (default both)")
     e.add_argument("--channel", default="can0", help="interface name in candump lines")
+    e.add_argument("--from-mark", metavar="MARK", help="start at this mark's tick (its number "
+                   "in `log info`, or its text)")
+    e.add_argument("--to-mark", metavar="MARK", help="end at this mark's tick (inclusive)")
     e.add_argument("-o", "--output", required=True)
     e.set_defaults(func=_cmd_export)
     r = sub.add_parser("replay", help="rerun the logged estimator inputs through the C estimator",

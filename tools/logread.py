@@ -45,6 +45,8 @@ class DaemonLog:
     events: list[dict[str, Any]] = field(default_factory=list)
     frames: dict[str, np.ndarray] = field(default_factory=dict)   # logschema.frame_dtype()
     daemon_log: list[dict[str, Any]] = field(default_factory=list)
+    marks: list[dict[str, Any]] = field(default_factory=list)      # /marks, in order
+    params: list[dict[str, Any]] = field(default_factory=list)     # /daemon/params
     warning: str | None = None
     complete: bool = True
 
@@ -88,6 +90,40 @@ class DaemonLog:
             raise LogError(f"{self.path}: config metadata is not valid TOML: {exc}") from None
         return dict(doc.get("estimator", {}))
 
+    def estimator_changes(self) -> list[tuple[int, Any]]:
+        """The estimator gains changed while running (``/daemon/params``), as
+        (record index of the tick it took effect, ``gs_gait_params_t *`` with every
+        change so far) in order; [] when there were none."""
+        changes = [p for p in self.params if str(p.get("key", "")).startswith("estimator.")]
+        if not changes:
+            return []
+        table = self.estimator_table()
+        out = []
+        for p in changes:
+            _, sec, key = p["key"].split(".")
+            table.setdefault(sec, {})[key] = p["new"]
+            from gaitsync.config import ConfigError
+            from gaitsync.tools.estim import params_from_table
+            try:
+                cdata = params_from_table(table)
+            except ConfigError as exc:
+                raise LogError(f"{self.path}: logged change {p['key']} refused: {exc}") from None
+            idx = int(np.searchsorted(self.ticks["tick"], int(p["tick"])))
+            out.append((idx, cdata))
+        return out
+
+    def mark(self, which: str) -> dict[str, Any]:
+        """A mark by number (``2``) or by its text; LogError naming the marks there are."""
+        for m in self.marks:
+            if str(m.get("n")) == which:
+                return m
+        found = [m for m in self.marks if m.get("text") == which]
+        if len(found) == 1:
+            return found[0]
+        have = ", ".join(f"{m.get('n')} {m.get('text')!r}" for m in self.marks) or "none"
+        why = "more than one mark has that text: use its number" if found else "no such mark"
+        raise LogError(f"{self.path}: mark {which!r}: {why} (marks: {have})")
+
     def estimator_params(self) -> Any:
         from gaitsync.config import ConfigError
         from gaitsync.tools.estim import params_from_table
@@ -115,7 +151,8 @@ def open_log(path: str | pathlib.Path, *, frames: bool = False, topics: set[str]
     fixed = {ls.TOPIC_TICK, *(FRAME_TOPICS if frames else ())}
     res = ReadResult()
     try:
-        recs, msgs = read_records(path, fixed, {ls.TOPIC_EVENTS, ls.TOPIC_LOG}, res)
+        recs, msgs = read_records(path, fixed, {ls.TOPIC_EVENTS, ls.TOPIC_LOG, ls.TOPIC_MARKS,
+                                                ls.TOPIC_PARAMS}, res)
     except NotMcapError:
         raise LogError(f"{path}: not an MCAP file (bad magic)") from None
     except (OSError, ValueError, KeyError) as exc:
@@ -154,9 +191,11 @@ def open_log(path: str | pathlib.Path, *, frames: bool = False, topics: set[str]
             raise LogError(f"{path}: {topic}: {exc}") from None
     events = [m for t, _, m in msgs if t == ls.TOPIC_EVENTS]
     dlog = [m for t, _, m in msgs if t == ls.TOPIC_LOG]
+    marks = [m for t, _, m in msgs if t == ls.TOPIC_MARKS]
+    params = [m for t, _, m in msgs if t == ls.TOPIC_PARAMS]
     return DaemonLog(path=path, ticks=ticks, metadata=res.metadata, counts=dict(res.all_counts),
                      topics=res.topics, events=events, frames=frame_arrays, daemon_log=dlog,
-                     warning=res.warning, complete=res.complete)
+                     marks=marks, params=params, warning=res.warning, complete=res.complete)
 
 
 # -- the emulator's truth log (devices/emulator.py) ------------------------------------------

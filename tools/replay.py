@@ -3,7 +3,8 @@
 The daemon logs, per joint and tick, the three arguments of ``gs_gait_step``
 (``fed_angle_rad``, ``fed_ev``, ``fed_dt_s``) and the estimator's outputs. Replaying the
 inputs from a fresh ``gs_gait_init`` with the logged parameters (the config metadata's
-``[estimator]`` table) must give the same outputs bit for bit: ``check`` compares the
+``[estimator]`` table, and the gains changed while running, ``/daemon/params``, at the
+ticks they took effect) must give the same outputs bit for bit: ``check`` compares the
 64-bit patterns of every field in ``CHECKED`` and names the first differing tick and field.
 
 With other parameters (``--params P.toml``), ``replay_log`` writes a new log: the same
@@ -43,7 +44,7 @@ def replay_outputs(dlog: Any, params: Any, fields=tuple(CHECKED.values())) -> li
     from gaitsync.tools.estim import run_joints
     inputs = [(dlog.joint(j, "fed_angle_rad"), dlog.joint(j, "fed_ev"), dlog.joint(j, "fed_dt_s"))
               for j in range(dlog.n_joints)]
-    return run_joints(params, inputs, fields)
+    return run_joints(params, inputs, fields, dlog.estimator_changes())
 
 
 def _bits(a: np.ndarray) -> np.ndarray:
@@ -63,7 +64,7 @@ def _check_joint(dlog: Any, params: Any, j: int) -> dict[str, tuple[int, int, fl
     logged = {name: dlog.joint(j, name) for name in CHECKED}
     found: dict[str, tuple[int, int, float]] = {}
     for a, b, out in run_chunks(params, dlog.joint(j, "fed_angle_rad"), dlog.joint(j, "fed_ev"),
-                                dlog.joint(j, "fed_dt_s")):
+                                dlog.joint(j, "fed_dt_s"), changes=dlog.estimator_changes()):
         for name, out_name in CHECKED.items():
             got = out[out_name]
             diff = _bits(logged[name][a:b]) != _bits(got)

@@ -77,3 +77,16 @@ def test_a_stalled_publisher_never_blocks_the_producer_and_drops_the_oldest(live
         threading.Event().wait(0.01)
     # what is left is the newest: drop-oldest
     assert got == [b"first"] + [str(i).encode() for i in range(5000 - 16, 5000)]
+
+
+def test_the_shipped_layout_is_generated_and_its_tick_paths_exist():
+    import pathlib
+    from gaitsync.live import foxglove_layout
+    from integration.foxglove_ws import layout_paths
+    shipped = (pathlib.Path(__file__).resolve().parents[2] / "config" / "foxglove-layout.json")
+    assert shipped.read_text() == foxglove_layout(), "regenerate: python -m gaitsync.live"
+    names = set(ls.tick_dtype(ls.tick_layout()).names)
+    tick_paths = [f for t, f in layout_paths(shipped.read_text()) if t == ls.TOPIC_TICK]
+    assert len(tick_paths) >= 8
+    for f in tick_paths:
+        assert f.replace("[", ".").replace("]", "") in names, f
