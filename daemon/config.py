@@ -551,7 +551,10 @@ def run(args: Any) -> int:
             ("level", f"{a['level']} (max {a['level_max']})"),
             ("fade / ramp", f"{conf['supervisor']['fade_s']} s / {conf['supervisor']['ramp_s']} s"),
             ("log", str(pathlib.Path(conf['logging']['dir']) / conf['logging']['file'])),
-            ("control", f"{conf['control']['socket']} mode {conf['control']['mode']}")]
+            ("control", f"{conf['control']['socket']} mode {conf['control']['mode']}"),
+            ("calibration", conf["calibration"]["path"]),
+            ("live view", (f"ws://{conf['live']['host']}:{conf['live']['port']}, /tick at "
+                           f"{conf['live']['tick_hz']:g} Hz") if conf["live"]["enabled"] else "off")]
     for k, v in rows:
         print(f"  {k:<12} {v}")
     return 0

@@ -405,13 +405,27 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _free_or_any(port: int) -> int:
+    """``port`` when nothing listens on it on localhost, else 0 (any free port): a
+    second demo, or a Foxglove bridge on 8765, must not stop this one."""
+    import socket
+    s = socket.socket()
+    try:
+        s.bind(("127.0.0.1", port))
+        return port
+    except OSError:
+        return 0
+    finally:
+        s.close()
+
+
 def _live_url(procs: Processes, timeout: float = 5.0) -> str | None:
     """The daemon's live view URL (ctl status), once it answers."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         try:
             url = procs.ctl_request({"cmd": "status"}).get("live")
-            return url if url and url != "off" else None
+            return url if url and url.startswith("ws://") else None
         except OSError:
             time.sleep(0.05)
     return None
@@ -433,7 +447,7 @@ def run(args: Any) -> int:
     try:
         with Processes(out, args.scenario, args.seed, args.rate, extra_config=DEMO_ASSIST,
                        overrides={"level": repr(float(args.level)), "enabled": "true",
-                                  "port": str(args.live_port)}) as procs:
+                                  "port": str(_free_or_any(args.live_port))}) as procs:
             url = _live_url(procs)
             if url:
                 print(f"gaitsync demo: live view on {url}: in Foxglove, Open connection -> "

@@ -94,7 +94,8 @@ class LiveView:
         self._next_tick: int | None = None
         sdk_log = logging.getLogger("foxglove")
         sdk_log.propagate = False
-        sdk_log.addHandler(_SdkLog(self))
+        self._handler = _SdkLog(self)
+        sdk_log.addHandler(self._handler)
         sdk_log.setLevel(logging.INFO)
         if not logging.getLogger().handlers:      # set_log_level would basicConfig the root
             logging.getLogger().addHandler(logging.NullHandler())
@@ -105,6 +106,7 @@ class LiveView:
                 name=name, host=live["host"], port=live["port"], server_listener=self.listener,
                 message_backlog_size=int(live["client_backlog"]))
         except Exception as exc:                 # the SDK raises its own error type
+            sdk_log.removeHandler(self._handler)
             raise LiveError(f"live.host:port = {live['host']}:{live['port']}: cannot serve "
                             f"the live view: {exc}") from None
         self.host = live["host"]
@@ -188,6 +190,7 @@ class LiveView:
             pass
         for ch in self.channels.values():
             ch.close()
+        logging.getLogger("foxglove").removeHandler(self._handler)
 
 
 # -- the Foxglove layout shipped as config/foxglove-layout.json ---------------------------

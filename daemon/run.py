@@ -104,9 +104,13 @@ class Daemon:
         for j, name in enumerate(self.joints):
             o = self.offsets[name]
             self.loop.set_offsets(j, math.radians(o.angle_offset_deg), o.load_offset_n)
+        self.live_error = ""
         if conf["live"]["enabled"]:
-            from gaitsync.live import LiveView
-            self.live = LiveView(conf["live"], conf["loop"]["rate_hz"])
+            from gaitsync.live import LiveError, LiveView
+            try:
+                self.live = LiveView(conf["live"], conf["loop"]["rate_hz"])
+            except LiveError as exc:      # the orthosis runs without its viewer
+                self.live_error = str(exc)
         c = conf["control"]
         self.ctl = CtlServer(c["socket"], int(c["mode"], 8), c["allowed_uids"], self._handle,
                              conf["assist"]["level_max"])
@@ -252,6 +256,8 @@ class Daemon:
         if self.live is not None:
             self.say("info", f"live view on {self.live.url} (Foxglove: Open connection -> "
                              f"Foxglove WebSocket; layout config/foxglove-layout.json)")
+        elif self.live_error:
+            self.say("warning", f"{self.live_error}; running without the live view")
         term_deadline = None
         fading_states = {lib.GS_SUP_RAMP_IN, lib.GS_SUP_ASSIST, lib.GS_SUP_FADE_OUT}
         while True:
@@ -325,16 +331,14 @@ def run(args: Any) -> int:
     from gaitsync._ffi import GsError
     from gaitsync.calibration import CalibrationError
     from gaitsync.cli import CliError
-    from gaitsync.live import LiveError
     try:
         conf = cf.load(args.config)
     except cf.ConfigError as exc:
         raise CliError(str(exc)) from None
     try:
         daemon = Daemon(conf)
-    except (CalibrationError, LiveError) as exc:
-        raise CliError(f"calibration.path {exc}" if isinstance(exc, CalibrationError)
-                       else str(exc)) from None
+    except CalibrationError as exc:
+        raise CliError(f"calibration.path {exc}") from None
     except GsError as exc:
         raise CliError(f"bus.url = {conf['bus']['url']!r}: {exc}") from None
     except OSError as exc:

@@ -182,7 +182,7 @@ def status(d: Any, s: Any) -> dict[str, Any]:
         out.update({"live": st["url"], "live_clients": st["clients"], "live_sent": st["sent"],
                     "live_dropped": st["dropped"], "live_client_overflows": st["client_overflows"]})
     else:
-        out["live"] = "off"
+        out["live"] = f"off ({d.live_error})" if d.live_error else "off"
     return out
 
 

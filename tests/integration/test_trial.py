@@ -34,6 +34,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 ZERO_OFFSET_DEG = 4.0        # emulator.encoder.zero_offset_deg (both encoders)
 LOAD_OFFSET_N = 12.0         # emulator.load_cell.offset_n (both load cells)
+RIGHT_EXTRA_N = -7.0         # + an 'offset' fault on load_r: the right cell is 5 N off
 RIGHT_POSTURE_DEG = 2.0      # `ctl zero right --angle 2`
 STAND_S = 6.0                # the wearer stands this long, then walks 2.4 km/h
 LIVE_TICK_HZ = 250.0         # decimation 2 of RATE; the issue asks >= 100 msg/s
@@ -59,7 +60,9 @@ def trial(tmp_path_factory):
     out = tmp_path_factory.mktemp("trial")
     scenario = out / "stand_walk.toml"
     scenario.write_text(f'description = "stand {STAND_S} s, then walk 2.4 km/h"\n[wearer]\n'
-                        f'profile = "yan2017"\nstand_s = {STAND_S}\nhold_s = 600.0\n')
+                        f'profile = "yan2017"\nstand_s = {STAND_S}\nhold_s = 600.0\n'
+                        f'[[fault]]\nnode = "load_r"\ntype = "offset"\nstart_s = 0.0\n'
+                        f'value = {RIGHT_EXTRA_N}\n')
     extra = (DEMO_ASSIST + f"[emulator.encoder]\nzero_offset_deg = {ZERO_OFFSET_DEG}\n"
              f"[emulator.load_cell]\noffset_n = {LOAD_OFFSET_N}\n")
     procs = Processes(out, str(scenario), seed=3, rate_hz=RATE, extra_config=extra,
@@ -104,6 +107,12 @@ def trial(tmp_path_factory):
             time.sleep(FADE_S + 1.0)
             r["replies"]["get"] = req({"cmd": "get", "arg": "assist.mode"})
             r["replies"]["mark2"] = req({"cmd": "mark", "arg": "condition B"})
+            # a drifting load cell is not tared: fade out, drift, tare -> refused
+            req({"cmd": "assist", "arg": "off"})
+            _wait_state(procs, ("transparent",), 5.0)
+            assert procs.emulator_command("fault load_l offset_drift rate_n_per_s=20")\
+                .startswith("ok")
+            r["replies"]["tare_drifting"] = req({"cmd": "tare", "arg": "left"})
             # the stuck viewer's outbox fills once the server's socket buffers are full
             # (a few MB, ~20 s of 250 msg/s): wait for the SDK to report it
             t0 = time.monotonic()
@@ -218,11 +227,15 @@ def test_zero_sets_the_encoder_offsets_at_the_held_posture(trial):
 def test_tare_recovers_the_load_cell_offsets_and_is_refused_while_assisting(trial):
     rt = trial["replies"]["tare"]
     assert rt["ok"], rt
-    for name in ("left", "right"):
+    for name, injected in (("left", LOAD_OFFSET_N), ("right", LOAD_OFFSET_N + RIGHT_EXTRA_N)):
         # the issue: within 1 % of the injected offset
-        assert abs(rt[name]["load_offset_n"] - LOAD_OFFSET_N) <= 0.01 * LOAD_OFFSET_N, rt
+        assert abs(rt[name]["load_offset_n"] - injected) <= 0.01 * abs(injected), rt
+    truth = open_truth(trial["out"] / "truth.mcap").joints
+    assert set(np.round(truth["load_r_offset_n"], 6)) == {LOAD_OFFSET_N + RIGHT_EXTRA_N}
     refused = trial["replies"]["tare_assisting"]
-    assert not refused["ok"] and "assist" in refused["error"], refused
+    assert not refused["ok"] and "supervisor is assist" in refused["error"], refused
+    drifting = trial["replies"]["tare_drifting"]
+    assert not drifting["ok"] and "left load cell not still" in drifting["error"], drifting
     # the offsets are in the file, and the restarted daemon applies them at start-up
     text = (trial["out"] / "calibration.toml").read_text()
     assert f"load_offset_n = {rt['left']['load_offset_n']!r}" in text
