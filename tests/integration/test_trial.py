@@ -34,7 +34,10 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 ZERO_OFFSET_DEG = 4.0        # emulator.encoder.zero_offset_deg (both encoders)
 LOAD_OFFSET_N = 12.0         # emulator.load_cell.offset_n (both load cells)
-RIGHT_EXTRA_N = -7.0         # + an 'offset' fault on load_r: the right cell is 5 N off
+RIGHT_EXTRA_N = 8.0          # + an 'offset' fault on load_r: the right cell is 20 N off
+# muscle pretension above both offsets: a tare that forgot to vent would read the force
+# loop's set-point (it closes on the load cell) instead of the unloaded cell
+PRETENSION_N = 30.0
 RIGHT_POSTURE_DEG = 2.0      # `ctl zero right --angle 2`
 STAND_S = 6.0                # the wearer stands this long, then walks 2.4 km/h
 LIVE_TICK_HZ = 250.0         # decimation 2 of RATE; the issue asks >= 100 msg/s
@@ -68,6 +71,7 @@ def trial(tmp_path_factory):
     procs = Processes(out, str(scenario), seed=3, rate_hz=RATE, extra_config=extra,
                       overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S),
                                  "overrun_ticks": str(OVERRUN_TICKS), "level": "0.5",
+                                 "pretension_n": str(PRETENSION_N),
                                  "enabled": "true", "port": "0", "tick_hz": str(LIVE_TICK_HZ)})
     r: dict = {"out": out, "replies": {}}
     with procs:
@@ -218,10 +222,14 @@ def test_zero_sets_the_encoder_offsets_at_the_held_posture(trial):
         assert len(window) > 10
         expect = math.degrees(float(np.mean(window))) + ZERO_OFFSET_DEG - posture
         assert abs(reply[name]["angle_offset_deg"] - expect) <= ZERO_TOL_DEG, (name, reply, expect)
-    # from the next tick on the daemon reads the held posture as the given angle
+    # from the next tick on the daemon reads the encoder minus the offset: the true angle
+    # + mounting offset - offset (the posture may still creep under the pretension)
     k = int(np.searchsorted(dlog.ticks["tick"], pc["calibration.left.angle_offset_deg"]["tick"]))
-    after = np.degrees(dlog.joint(0, "meas_angle_rad")[k + 5:k + 100])
-    assert abs(np.nanmean(after)) <= ZERO_TOL_DEG
+    after = slice(k + 5, k + 100)
+    t0, t1 = (int(dlog.ticks["t_sched_ns"][i]) + to_real for i in (after.start, after.stop))
+    true_after = math.degrees(float(np.mean([m["ankle_l_rad"] for t, m in truth if t0 <= t <= t1])))
+    meas = float(np.nanmean(np.degrees(dlog.joint(0, "meas_angle_rad")[after])))
+    assert abs(meas - (true_after + ZERO_OFFSET_DEG - rz["left"]["angle_offset_deg"])) <= ZERO_TOL_DEG
 
 
 def test_tare_recovers_the_load_cell_offsets_and_is_refused_while_assisting(trial):
