@@ -24,10 +24,15 @@ every decoded sample, ``gs_loop_set_offsets``) and writes them to the log's
 - zero (``ctl zero JOINT [--angle DEG]``): the encoder is averaged over ``window_s``
   while the wearer holds a known posture; offset = mean raw angle - DEG.
 
+Both take consecutive windows of ``window_s`` and use the first one whose mean agrees
+with the window before it (within 3 standard errors of the difference): a muscle still
+emptying or a posture still creeping is waited for, up to ``MAX_WINDOWS``, then refused.
+
 Either is refused, with the reason, unless the supervisor is in a non-assisting state
 (learning, transparent, safe stop) for the whole window and the signal is still
 (standard deviation over the window at most ``tare_still_n`` / ``zero_still_deg``),
-at least half of the window's ticks carry a valid sample (the mean is over those),
+at least ``MIN_SAMPLES`` ticks of the window carry a valid sample (the mean is over
+those),
 and the new offset is within its limit. A
 refused procedure changes nothing. An accepted one is applied from the next tick,
 written to the file (atomically: a temporary file renamed over it) and logged on
@@ -48,6 +53,12 @@ import numpy as np
 __all__ = ["CalibrationError", "Offsets", "load", "save", "check_offset", "Procedure",
            "NON_ASSISTING", "metadata"]
 
+# fewest valid samples a window's mean is taken over (the standard error of the mean of
+# a signal with sd <= the stillness bound is then <= a tenth of that bound)
+MIN_SAMPLES = 100
+# a tare / zero averages the last of at least two consecutive windows whose means agree
+# (settled); it gives up after this many
+MAX_WINDOWS = 4
 # supervisor states in which a tare or zero may run (logschema.STATE_NAMES)
 NON_ASSISTING = ("learning", "transparent", "safe_stop")
 KEYS = {"load_offset_n": float, "angle_offset_deg": float, "load_tared": str,
@@ -164,6 +175,8 @@ class Procedure:
     settle_s: float = 0.0
     window_s: float = 1.0
     samples: dict[int, list[np.ndarray]] = field(default_factory=dict)
+    times: list[np.ndarray] = field(default_factory=list)
+    windows_done: int = 0
     start_tick: int | None = None
     result: tuple[str, Any] | None = None
 
@@ -191,34 +204,58 @@ class Procedure:
                 self._refuse(why)
                 return
         t = (ticks["tick"].astype(np.int64) - self.start_tick) / self.tick_hz
-        sel = (t >= self.settle_s) & (t < self.settle_s + self.window_s)
+        sel = t >= self.settle_s
         field_name = "force_n" if self.kind == "tare" else "meas_angle_rad"
         for j in self.joints:
             v = ticks[f"joints.{j}.{field_name}"][sel].astype(np.float64)
             self.samples.setdefault(j, []).append(v)
-        if t[-1] >= self.settle_s + self.window_s:
-            self._finish()
+        self.times.append(t[sel])
+        k = int((t[-1] - self.settle_s) // self.window_s)   # whole windows so far
+        if k > self.windows_done:
+            self.windows_done = k
+            if k >= 2:
+                self._judge(k)
 
-    def _finish(self) -> None:
+    def _window(self, j: int, k: int) -> np.ndarray:
+        """The samples of joint j in window k (0-based), in the sensor's unit."""
+        t = np.concatenate(self.times)
+        v = np.concatenate(self.samples[j])
+        sel = (t >= self.settle_s + k * self.window_s) & (t < self.settle_s + (k + 1) * self.window_s)
+        v = v[sel]
+        return np.degrees(v) if self.kind == "zero" else v
+
+    def _judge(self, k: int) -> None:
+        """After window k-1 closed: accept it if every joint is still, has enough samples
+        and its mean agrees with window k-2's (settled); refuse on a failure; else wait
+        for another window, up to MAX_WINDOWS."""
         still = self.limits["tare_still_n" if self.kind == "tare" else "zero_still_deg"]
         unit = "N" if self.kind == "tare" else "deg"
         sensor = "load cell" if self.kind == "tare" else "encoder"
+        limit_key = "tare_still_n" if self.kind == "tare" else "zero_still_deg"
         new: dict[str, tuple[float, float, float, int]] = {}
+        settling = []
         for j, name in zip(self.joints, self.names):
-            v = np.concatenate(self.samples.get(j, [np.zeros(0)]))
-            if self.kind == "zero":
-                v = np.degrees(v)
-            ticks = len(v)
-            v = v[np.isfinite(v)]          # NaN: no fresh (or no valid) sample that tick
-            # a sensor answering fewer than half the SYNCs is not one to calibrate on
-            if len(v) < max(2, ticks // 2):
+            raw = self._window(j, k - 1)
+            v = raw[np.isfinite(raw)]      # NaN: no fresh (or no valid) sample that tick
+            # MIN_SAMPLES: the mean's standard error is then at most still / 10; a busy
+            # emulator answers ~1 SYNC in 3 at 500 Hz (measured), a real node all of them
+            if len(v) < MIN_SAMPLES:
                 return self._refuse(f"{name} {sensor}: only {len(v)} valid samples in "
-                                    f"{ticks} ticks of the {self.window_s:g} s window")
+                                    f"{len(raw)} ticks of the {self.window_s:g} s window")
             sd = float(np.std(v))
             if sd > still:
-                limit_key = "tare_still_n" if self.kind == "tare" else "zero_still_deg"
                 return self._refuse(f"{name} {sensor} not still: sd {sd:.3g} {unit} over "
                                     f"{self.window_s:g} s > calibration.{limit_key} = {still:g}")
+            prev = self._window(j, k - 2)
+            prev = prev[np.isfinite(prev)]
+            # settled: the two windows' means agree within 3 standard errors of their
+            # difference (a muscle still emptying, a posture still creeping do not),
+            # or within still / 20 where the signal is quantised to a constant
+            diff = float(np.mean(v) - np.mean(prev)) if len(prev) else math.inf
+            tol = max(3.0 * sd * math.sqrt(1.0 / len(v) + 1.0 / max(len(prev), 1)), still / 20)
+            if abs(diff) > tol:
+                settling.append((name, diff, tol))
+                continue
             old = self.old[name]
             # the samples are corrected by the old offset: raw = sample + old
             value = float(np.mean(v)) + old - (self.angle_deg if self.kind == "zero" else 0.0)
@@ -227,4 +264,13 @@ class Procedure:
             except CalibrationError as exc:
                 return self._refuse(str(exc))
             new[name] = (old, value, sd, len(v))
+        if settling:
+            if k >= MAX_WINDOWS:
+                name, diff, tol = settling[0]
+                return self._refuse(f"{name} {sensor} still settling: its mean moved "
+                                    f"{diff:+.3g} {unit} between the last two {self.window_s:g} s "
+                                    f"windows (more than {tol:.2g}) after {k} windows"
+                                    + (" (a muscle that does not empty? a leaking valve?)"
+                                       if self.kind == "tare" else " (hold the posture still)"))
+            return
         self.result = ("ok", new)

@@ -94,7 +94,7 @@ DEFAULTS: dict[str, Any] = {
     # sensor offsets (`gaitsync ctl tare` / `ctl zero`): the file lives in the unit's
     # StateDirectory; offsets beyond the limits are refused (gaitsync.calibration)
     "calibration": {"path": "/var/lib/gaitsync/calibration.toml", "load_offset_max_n": 50.0,
-                    "angle_offset_max_deg": 10.0, "window_s": 1.0, "tare_settle_s": 1.0,
+                    "angle_offset_max_deg": 10.0, "window_s": 1.0, "tare_settle_s": 0.5,
                     "tare_still_n": 2.0, "zero_still_deg": 0.5},
     # the live view over Foxglove's WebSocket protocol (gaitsync.live)
     "live": {"enabled": False, "host": "127.0.0.1", "port": 8765, "tick_hz": 100.0,

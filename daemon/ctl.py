@@ -44,7 +44,7 @@ USAGE = ("status | assist on|off | level X | stop | reset | mark [TEXT] | tare [
          "zero JOINT [--angle DEG] | set KEY VALUE [KEY VALUE ...] | get [KEY]")
 JOINTS = ("left", "right")
 # seconds a client waits for a reply: tare and zero answer after their window
-REPLY_TIMEOUT_S = {"tare": 15.0, "zero": 15.0, "set": 5.0}
+REPLY_TIMEOUT_S = {"tare": 20.0, "zero": 20.0, "set": 5.0}
 
 
 class Pending:

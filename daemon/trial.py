@@ -68,12 +68,13 @@ def calibrate(d: Any, kind: str, arg: Any) -> Pending:
     d.proc = proc
     if kind == "tare":
         d.loop.set_vent(sum(1 << j for j in joints))
-    deadline = time.monotonic() + proc.settle_s + proc.window_s + 5.0
+    span = proc.settle_s + cal.MAX_WINDOWS * proc.window_s
+    deadline = time.monotonic() + span + 5.0
 
     def poll() -> dict[str, Any] | None:
         if proc.result is None and time.monotonic() > deadline:
             proc.result = ("refused", f"{kind} refused: no tick records for "
-                                      f"{proc.settle_s + proc.window_s + 5.0:g} s")
+                                      f"{span + 5.0:g} s")
         if proc.result is None:
             return None
         d.proc = None

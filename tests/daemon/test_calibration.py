@@ -37,7 +37,7 @@ def _feed(p, tk, batch=37):
 
 def test_tare_is_the_mean_raw_force_after_the_settle_time():
     rng = np.random.default_rng(1)
-    n = int(1.6 * HZ)
+    n = int(2.6 * HZ)
     force = 7.0 + rng.normal(0, 0.5, n)          # samples already corrected by old = 3 N
     force[: int(0.5 * HZ)] += 40.0                # the muscle still emptying: not averaged
     force[::7] = np.nan                           # late answers: no sample that tick
@@ -48,10 +48,26 @@ def test_tare_is_the_mean_raw_force_after_the_settle_time():
 
 
 def test_zero_takes_the_posture_angle_and_the_old_offset_into_account():
-    n = int(1.2 * HZ)
+    n = int(2.2 * HZ)
     angle = np.full(n, np.radians(5.0))           # read with an old offset of 1 deg
     status, new = _feed(_proc("zero", old=1.0, angle_deg=2.0), _ticks(n, 0.0, angle))
     assert status == "ok" and abs(new["right"][1] - (5.0 + 1.0 - 2.0)) < 1e-9
+
+
+def test_tare_waits_for_the_muscle_to_empty_and_gives_up_on_one_that_does_not():
+    rng = np.random.default_rng(2)
+    n = int(5.0 * HZ)
+    t = np.arange(n) / HZ
+    noise = rng.normal(0, 0.5, n)
+    # still emptying after the settle time: 30 N of pretension with a 0.5 s exhaust (the
+    # first window's mean is 0.65 N high, the third's 0.012 N)
+    decaying = 12.0 + 30.0 * np.exp(-t / 0.5) + noise
+    status, new = _feed(_proc("tare"), _ticks(n, decaying, 0.0))
+    assert status == "ok" and abs(new["left"][1] - 12.0) < 0.12, new     # the 1 %
+    # a slow leak into the cell: 0.4 N/s is still (sd 0.12 N per window), never settled
+    leaking = 12.0 + 0.4 * t + noise
+    status, why = _feed(_proc("tare"), _ticks(n, leaking, 0.0))
+    assert status == "refused" and "left load cell still settling" in why, why
 
 
 @pytest.mark.parametrize("case, why", [
@@ -61,7 +77,7 @@ def test_zero_takes_the_posture_angle_and_the_old_offset_into_account():
     ("beyond", "beyond calibration.load_offset_max_n = 50 N"),
 ])
 def test_tare_refusals_say_why(case, why):
-    n = int(1.6 * HZ)
+    n = int(2.6 * HZ)
     t = np.arange(n) / HZ
     force = np.full(n, 5.0)
     state = "learning"
@@ -70,8 +86,7 @@ def test_tare_refusals_say_why(case, why):
     elif case == "assist":
         state = "assist"
     elif case == "missing":
-        force[::2] = np.nan
-        force[1::4] = np.nan
+        force[np.arange(n) % 6 != 0] = np.nan      # 1 in 6: 83 samples in 500 ticks
     elif case == "beyond":
         force = np.full(n, 60.0)
     status, reason = _feed(_proc("tare"), _ticks(n, force, 0.0, state))

@@ -1,7 +1,7 @@
 """A walking trial as a lab runs it, with real processes (hub, emulator, daemon at
 500 Hz) and real Foxglove-protocol clients on the live view:
 
-the wearer stands (6 s) with a 4 deg encoder mounting offset and 12 N load-cell
+the wearer stands (8 s) with a 4 deg encoder mounting offset and 12 N load-cell
 offsets (emulator.encoder.zero_offset_deg, emulator.load_cell.offset_n) -> zero both
 encoders (the right one at a posture of 2 deg) -> tare both load cells -> walk ->
 assist (phase_profile push-off) -> a tare is refused while assisting -> mark 1 ->
@@ -39,7 +39,7 @@ RIGHT_EXTRA_N = 8.0          # + an 'offset' fault on load_r: the right cell is 
 # loop's set-point (it closes on the load cell) instead of the unloaded cell
 PRETENSION_N = 30.0
 RIGHT_POSTURE_DEG = 2.0      # `ctl zero right --angle 2`
-STAND_S = 6.0                # the wearer stands this long, then walks 2.4 km/h
+STAND_S = 8.0                # the wearer stands this long (two zeros of >= 2 s), then walks
 LIVE_TICK_HZ = 250.0         # decimation 2 of RATE; the issue asks >= 100 msg/s
 OVERRUN_TICKS = 50           # as test_daemon: host stalls of up to ~35 ms are not the test's
 # encoder LSB = 360 / 2**14 deg (emulator.encoder.resolution_bits): a mean over a still
@@ -113,7 +113,8 @@ def trial(tmp_path_factory):
             r["replies"]["mark2"] = req({"cmd": "mark", "arg": "condition B"})
             # a drifting load cell is not tared: fade out, drift, tare -> refused
             req({"cmd": "assist", "arg": "off"})
-            _wait_state(procs, ("transparent",), 5.0)
+            # (a host stall may have safe-stopped it: a tare may run there too)
+            _wait_state(procs, ("transparent", "safe_stop"), 5.0)
             assert procs.emulator_command("fault load_l offset_drift rate_n_per_s=20")\
                 .startswith("ok")
             r["replies"]["tare_drifting"] = req({"cmd": "tare", "arg": "left"})
