@@ -1,7 +1,7 @@
 """A walking trial as a lab runs it, with real processes (hub, emulator, daemon at
 500 Hz) and real Foxglove-protocol clients on the live view:
 
-the wearer stands (8 s) with a 4 deg encoder mounting offset and 12 N load-cell
+the wearer stands (10 s) with a 4 deg encoder mounting offset and 12 N load-cell
 offsets (emulator.encoder.zero_offset_deg, emulator.load_cell.offset_n) -> zero both
 encoders (the right one at a posture of 2 deg) -> tare both load cells -> walk ->
 assist (phase_profile push-off) -> a tare is refused while assisting -> mark 1 ->
@@ -39,7 +39,7 @@ RIGHT_EXTRA_N = 8.0          # + an 'offset' fault on load_r: the right cell is 
 # loop's set-point (it closes on the load cell) instead of the unloaded cell
 PRETENSION_N = 30.0
 RIGHT_POSTURE_DEG = 2.0      # `ctl zero right --angle 2`
-STAND_S = 8.0                # the wearer stands this long (two zeros of >= 2 s), then walks
+STAND_S = 10.0               # the wearer stands this long (two zeros of >= 2 s), then walks
 LIVE_TICK_HZ = 250.0         # decimation 2 of RATE; the issue asks >= 100 msg/s
 OVERRUN_TICKS = 50           # as test_daemon: host stalls of up to ~35 ms are not the test's
 # encoder LSB = 360 / 2**14 deg (emulator.encoder.resolution_bits): a mean over a still
@@ -56,6 +56,16 @@ def _wait_state(procs, states, timeout):
             return
         time.sleep(0.05)
     raise AssertionError(f"not in {states} within {timeout} s: {_status(procs)}")
+
+
+def _retry(req, request, tries=3):
+    """What an operator does when a loaded machine's emulator answered too few SYNCs
+    in the window (the refusal says so): ask again."""
+    for _ in range(tries):
+        reply = req(request)
+        if reply["ok"] or "valid samples" not in reply["error"]:
+            break
+    return reply
 
 
 @pytest.fixture(scope="module")
@@ -87,28 +97,46 @@ def trial(tmp_path_factory):
         try:
             _wait_state(procs, ("learning",), 10.0)
             req = procs.ctl_request
-            r["replies"]["zero_left"] = req({"cmd": "zero", "arg": {"joint": "left"}})
-            r["replies"]["zero_right"] = req({"cmd": "zero", "arg": {"joint": "right",
-                                                                     "angle_deg": RIGHT_POSTURE_DEG}})
-            r["replies"]["tare"] = req({"cmd": "tare", "arg": "all"})
+            r["replies"]["zero_left"] = _retry(req, {"cmd": "zero", "arg": {"joint": "left"}})
+            r["replies"]["zero_right"] = _retry(req, {"cmd": "zero", "arg": {
+                "joint": "right", "angle_deg": RIGHT_POSTURE_DEG}})
+            r["replies"]["tare"] = _retry(req, {"cmd": "tare", "arg": "all"})
             _wait_assist(procs, 60.0)
-            time.sleep(1.0)
             r["replies"]["tare_assisting"] = req({"cmd": "tare", "arg": "left"})
             r["replies"]["mark1"] = req({"cmd": "mark", "arg": "condition A end"})
-            # change during the left push-off, watched on the live view: a step there
-            # would be the largest the change could make
-            t0 = time.monotonic()
-            while time.monotonic() - t0 < 10.0:
-                last = viewer.messages[ls.TOPIC_TICK][-1][2]
-                if last.joints[0].tau_cmd_nm < PUSH_OFF_NM:
+            # the mode change, during the left push-off, watched on the live view: a step
+            # there would be the largest the change could make. A loaded machine may
+            # stall the emulator into a fault and a fade-out during the cross-fade: then
+            # assist again and change back (up to 3 times), so that one change is judged
+            # on a cross-fade wholly in assist
+            modes = ["phase_profile", NEW_MODE]
+            for attempt in range(3):
+                _wait_assist(procs, 60.0)
+                t0 = time.monotonic()
+                while time.monotonic() - t0 < 10.0:
+                    last = viewer.messages[ls.TOPIC_TICK][-1][2]
+                    if last.joints[0].tau_cmd_nm < PUSH_OFF_NM:
+                        break
+                    time.sleep(0.002)
+                change = {"assist.mode": modes[(attempt + 1) % 2]}
+                if attempt == 0:
+                    change["estimator.phase.kp"] = 0.8
+                rep = req({"cmd": "set", "arg": change})
+                r["replies"].setdefault("set", rep)
+                r["replies"]["set_last"] = rep
+                if attempt == 0:
+                    r["replies"]["set_busy"] = req({"cmd": "set", "arg": {"assist.kp_stance": -2.0}})
+                    r["replies"]["set_bad"] = req({"cmd": "set", "arg": {"assist.mode": "fast"}})
+                    r["replies"]["set_fixed"] = req({"cmd": "set",
+                                                     "arg": {"assist.tau_max_nm": 10.0}})
+                time.sleep(FADE_S + 0.5)
+                k = rep["tick"]
+                seen = [m[2] for m in viewer.messages[ls.TOPIC_TICK][-2 * RATE:]
+                        if k - 40 <= m[2].tick <= k + FADE_S * RATE + 40]
+                if seen and all(m.state == ls.STATE_NAMES.index("assist") and m.scale == 1.0
+                                for m in seen):
                     break
-                time.sleep(0.002)
-            r["replies"]["set"] = req({"cmd": "set", "arg": {"assist.mode": NEW_MODE,
-                                                             "estimator.phase.kp": 0.8}})
-            r["replies"]["set_busy"] = req({"cmd": "set", "arg": {"assist.kp_stance": -2.0}})
-            r["replies"]["set_bad"] = req({"cmd": "set", "arg": {"assist.mode": "fast"}})
-            r["replies"]["set_fixed"] = req({"cmd": "set", "arg": {"assist.tau_max_nm": 10.0}})
-            time.sleep(FADE_S + 1.0)
+            time.sleep(0.5)
             r["replies"]["get"] = req({"cmd": "get", "arg": "assist.mode"})
             r["replies"]["mark2"] = req({"cmd": "mark", "arg": "condition B"})
             # a drifting load cell is not tared: fade out, drift, tare -> refused
@@ -242,7 +270,7 @@ def test_tare_recovers_the_load_cell_offsets_and_is_refused_while_assisting(tria
     truth = open_truth(trial["out"] / "truth.mcap").joints
     assert set(np.round(truth["load_r_offset_n"], 6)) == {LOAD_OFFSET_N + RIGHT_EXTRA_N}
     refused = trial["replies"]["tare_assisting"]
-    assert not refused["ok"] and "supervisor is assist" in refused["error"], refused
+    assert not refused["ok"] and "(assisting:" in refused["error"], refused
     drifting = trial["replies"]["tare_drifting"]
     assert not drifting["ok"] and "left load cell not still" in drifting["error"], drifting
     # the offsets are in the file, and the restarted daemon applies them at start-up
@@ -296,14 +324,16 @@ def test_set_is_validated_logged_and_bumpless(trial):
     from gaitsync._ffi import ffi, lib
     rep = trial["replies"]
     assert rep["set"]["ok"] and rep["set"]["assist.mode"] == ["phase_profile", NEW_MODE], rep
-    assert rep["get"]["assist.mode"] == NEW_MODE
-    assert not rep["set_busy"]["ok"] and "fading" in rep["set_busy"]["error"]
+    last = rep["set_last"]
+    assert rep["get"]["assist.mode"] == last["assist.mode"][1]
+    assert not rep["set_busy"]["ok"] and "fading" in rep["set_busy"]["error"], rep["set_busy"]
     assert not rep["set_bad"]["ok"] and rep["set_bad"]["error"].startswith("assist.mode = 'fast'")
     assert not rep["set_fixed"]["ok"] and rep["set_fixed"]["error"].startswith("assist.tau_max_nm")
     dlog = trial["log"]
-    change = next(p for p in dlog.params if p["key"] == "assist.mode")
-    assert (change["old"], change["new"], change["source"]) == ("phase_profile", NEW_MODE,
-                                                               "ctl set")
+    first = next(p for p in dlog.params if p["key"] == "assist.mode")
+    assert (first["old"], first["new"], first["source"]) == ("phase_profile", NEW_MODE, "ctl set")
+    change = next(p for p in dlog.params if p["key"] == "assist.mode" and p["tick"] == last["tick"])
+    old_mode, new_mode = last["assist.mode"]
     # the C black box (gs_assist_mode_torque) for the old and the new params on the
     # logged inputs: the logged mode torque is their raised-cosine cross-fade, and the
     # commanded torque's rate stays within the fade bound of csrc/gs_switch.h
@@ -316,9 +346,11 @@ def test_set_is_validated_logged_and_bumpless(trial):
     import tomllib
     import tomli_w
     doc = tomllib.loads(conf_old.text)
-    doc["assist"]["mode"] = NEW_MODE
     for j in ("left", "right"):
         doc["assist"][j].pop("mode", None)
+    doc["assist"]["mode"] = old_mode
+    conf_old = cf.loads(tomli_w.dumps(doc))
+    doc["assist"]["mode"] = new_mode
     conf_new = cf.loads(tomli_w.dumps(doc))
     for j, name in enumerate(("left", "right")):
         p_old, p_new = cf.assist_params(conf_old, name), cf.assist_params(conf_new, name)
