@@ -36,7 +36,10 @@ that caused the tick (0 in free run). Topics:
     ``spool_{leg}`` opening [-1, 1], ``pressure_{leg}_kpa``, ``force_{leg}_n`` muscle
     force (what the load cell measures before its offset and noise),
     ``torque_{leg}_nm`` on the joint, ``dev_{leg}_rad`` deviation of the actuated
-    joint from the nominal pattern, ``vented_{leg}`` watchdog latched.
+    joint from the nominal pattern, ``vented_{leg}`` watchdog latched;
+  - sensor offsets in force: ``enc_{leg}_offset_deg`` (added to the true angle:
+    ``zero_offset_deg`` + offset_drift + offset fault) and ``load_{leg}_offset_n``
+    (added to the true force before noise: ``offset_n`` + drift + offset fault).
 - ``/truth/faults`` at each fault start and end: ``event`` ("start" | "end"),
   ``t_s, tick, id, node, type, source`` ("scenario" | "live"), ``start_s, end_s``
   (null = open), ``params``.
@@ -166,6 +169,8 @@ class Emulator:
                                  cfg=cfg["emulator.insole"],
                                  divider=cfg["insole_sync_divider"], **common)
         self.sensors = [*self.enc, *self.load, self.insole]
+        self._offset_nodes = (*self.enc, *self.load)
+        self._offset_keys = tuple(f"{n.name}_offset_{n.unit}" for n in self._offset_nodes)
         self.nodes = {n.name: n for n in (*self.sensors, *self.valves)}
         self.by_node_id = {n.node_id: n for n in self.nodes.values()}
         self.rpdo_to_valve = {v.rpdo: v for v in self.valves}
@@ -208,6 +213,7 @@ class Emulator:
         for keys in _ACT_KEYS:
             tf.update({k: "number" for k in keys[:-1]})
             tf[keys[-1]] = "boolean"
+        tf.update({k: "number" for k in self._offset_keys})
         ff = {"event": "string", "t_s": "number", "tick": "integer", "id": "integer",
               "node": "string", "type": "string", "source": "string",
               "start_s": "number", "end_s": "number", "params": "object"}
@@ -231,6 +237,8 @@ class Emulator:
             a = self.actuators[i]
             rec.update(zip(keys, (a.command_mv, a.y, a.p_kpa, a.force_n, a.torque_nm, w.e[i],
                                   self.valves[i].latched is not None)))
+        for k, n in zip(self._offset_keys, self._offset_nodes):
+            rec[k] = n.offset_in_force()
         return rec
 
     def _write_truth(self, sync: int, rec: dict) -> None:

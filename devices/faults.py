@@ -43,8 +43,13 @@ stuck_valve     valves       the spool freezes at ``opening`` [0: closed] in -1.
                              command
 leak            valves       its muscle leaks ``rate_per_s`` [2.0] of its
                              pressure per second
-offset_drift    load cells   offset grows by ``rate_n_per_s`` [20] N/s from the
-                             start (and stays when the fault ends)
+offset          encoders,    + ``value`` [enc 5 deg, load 20 N] on every sample
+                load cells   from the start until the fault ends or is cleared
+                             (a re-mounted encoder, a load cell that lost its
+                             tare); for ``gaitsync ctl tare / zero``
+offset_drift    encoders,    offset grows by ``rate_deg_per_s`` [1] deg/s
+                load cells   (encoders) or ``rate_n_per_s`` [20] N/s (load cells)
+                             from the start, and stays when the fault ends
 bus_error       any          error frames on the bus, as a CAN driver sends them
                              when its controller reaches error passive (class
                              CRTL|CNT, data[1] RX|TX passive, error counters
@@ -100,6 +105,7 @@ SCENARIO_DIR = pathlib.Path(__file__).resolve().parent.parent / "config" / "scen
 SENSORS = ("enc_l", "enc_r", "load_l", "load_r", "insole")
 VALVES = ("valve_l", "valve_r")
 LOADS = ("load_l", "load_r")
+ENCODERS = ("enc_l", "enc_r")
 DEVICES = tuple(n for n in NODE_NAMES if n != "controller")
 
 # type -> (allowed targets, {param: default}); None default = per-sensor-kind default
@@ -117,7 +123,8 @@ FAULT_TYPES: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
     "babbling": (DEVICES, {"per_tick": 8, "can_id": None}),
     "slow_valve": (VALVES, {"factor": 10.0}),
     "leak": (VALVES, {"rate_per_s": 2.0}),
-    "offset_drift": (LOADS, {"rate_n_per_s": 20.0}),
+    "offset": (ENCODERS + LOADS, {"value": None}),
+    "offset_drift": (ENCODERS + LOADS, {"rate_n_per_s": 20.0, "rate_deg_per_s": 1.0}),
     "chatter": (SENSORS, {"amplitude": None}),
     "vibration": (SENSORS, {"amplitude": None, "freq_hz": 4.0}),
     "gain": (SENSORS, {"scale": 0.2}),
@@ -135,12 +142,17 @@ SENSOR_DEFAULTS = {
 TYPE_DEFAULTS = {
     "chatter": {"enc": 10.0, "load": 300.0, "insole": 1000.0},
     "vibration": {"enc": 20.0, "load": 200.0, "insole": 500.0},
+    "offset": {"enc": 5.0, "load": 20.0},
 }
+# parameters that belong to one kind of target only: (type, key) -> the nodes it is for
+_TARGET_PARAMS = {("offset_drift", "rate_n_per_s"): LOADS,
+                  ("offset_drift", "rate_deg_per_s"): ENCODERS}
 _INT_PARAMS = {"raw", "delay_ticks", "dlc", "per_tick", "can_id", "every_ticks", "tec", "rec"}
 _RANGES = {"percent": (0.0, 100.0), "dlc": (0, 8), "delay_ticks": (1, 100),
            "per_tick": (1, 200), "can_id": (0, 0x7FF), "factor": (1.0, 1e4),
            "rate_per_s": (0.0, 1e3), "rate_hz": (0.0, 1e4), "sigma": (0.0, 1e5),
-           "amplitude": (-1e5, 1e5), "rate_n_per_s": (-1e4, 1e4), "raw": (-32768, 65535),
+           "amplitude": (-1e5, 1e5), "rate_n_per_s": (-1e4, 1e4),
+           "rate_deg_per_s": (-1e3, 1e3), "raw": (-32768, 65535),
            "value": (-1e6, 1e6), "freq_hz": (0.01, 1e3), "scale": (0.0, 10.0),
            "opening": (-1.0, 1.0), "every_ticks": (0, 100000), "tec": (0, 255),
            "rec": (0, 255)}
@@ -193,10 +205,14 @@ def make_fault(spec: dict, where: str, source: str = "scenario", now: float = 0.
     end_s = (start + dur) if dur is not None else (end if end is not None else math.inf)
     if end_s < start:
         raise FaultError(f"{where}.end_s: {end_s} is before start_s {start}")
-    params = dict(defaults)
+    params = {k: v for k, v in defaults.items()
+              if node in _TARGET_PARAMS.get((ftype, k), (node,))}
     for k, v in spec.items():
+        if k in defaults and k not in params:
+            raise FaultError(f"{where}.{k}: fault {ftype!r} on {node!r} takes "
+                             f"{', '.join(params)}, not {k}")
         if k not in defaults:
-            known = ", ".join(["node", "type", "start_s", "duration_s", "end_s", *defaults])
+            known = ", ".join(["node", "type", "start_s", "duration_s", "end_s", *params])
             raise FaultError(f"{where}.{k}: unknown key for fault {ftype!r} (known: {known})")
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise FaultError(f"{where}.{k}: expected a number, got {v!r}")

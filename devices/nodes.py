@@ -44,6 +44,12 @@ CAN_ERR_FLAG, CAN_ERR_CRTL, CAN_ERR_CNT = 0x20000000, 0x00000004, 0x00000200
 CAN_ERR_CRTL_RX_PASSIVE, CAN_ERR_CRTL_TX_PASSIVE = 0x10, 0x20
 
 
+def fault_offset(f: Fault, sensor: str) -> float:
+    """The ``offset`` fault's value in the sensor's unit (its default when not given)."""
+    v = f.params["value"]
+    return TYPE_DEFAULTS["offset"][sensor] if v is None else v
+
+
 class Node:
     kind = "node"
     has_tpdo = False
@@ -290,30 +296,46 @@ class SensorNode(Node):
 
 
 class EncoderNode(SensorNode):
-    """Absolute joint encoder: angle [deg] quantised to 2**bits counts per turn."""
+    """Absolute joint encoder: angle [deg] + offset (zero_offset_deg, offset and
+    offset_drift faults), quantised to 2**bits counts per turn."""
 
     kind = "encoder"
     sensor = "enc"
+    unit = "deg"
 
     def __init__(self, *args, leg: int, joint_index: int, wearer, cfg: dict, **kw):
         super().__init__(*args, **kw)
         self.leg, self.j, self.wearer = leg, joint_index, wearer
         self.lsb_deg = 360.0 / (1 << cfg["resolution_bits"])
         self.offset_deg = cfg["zero_offset_deg"]
+        self.drift = 0.0             # offset_drift fault, deg (stays after the fault)
 
-    def measure(self) -> float:
-        deg = math.degrees(self.wearer.q[self.leg][self.j]) + self.offset_deg
+    def measure(self, dt: float = 0.0) -> float:
+        f = self.faults.get("offset_drift")
+        if f is not None:
+            self.drift += f.params["rate_deg_per_s"] * dt
+        deg = math.degrees(self.wearer.q[self.leg][self.j]) + self.offset_deg + self.drift
+        f = self.faults.get("offset")
+        if f is not None:
+            deg += fault_offset(f, self.sensor)
         return round(deg / self.lsb_deg) * self.lsb_deg
 
+    def offset_in_force(self) -> float:
+        """What is added to the true angle now [deg]: mounting + drift + offset fault."""
+        f = self.faults.get("offset")
+        return self.offset_deg + self.drift + (fault_offset(f, self.sensor) if f else 0.0)
+
     def encode(self, dt: float) -> bytes:
-        return fr.pack_i16(self._value_faults(self.measure(), dt), 0.01)
+        return fr.pack_i16(self._value_faults(self.measure(dt), dt), 0.01)
 
 
 class LoadCellNode(SensorNode):
-    """Tendon load cell: muscle force + offset (+ drift fault) + white noise [N]."""
+    """Tendon load cell: muscle force + offset (offset_n, offset and offset_drift
+    faults) + white noise [N]."""
 
     kind = "load_cell"
     sensor = "load"
+    unit = "n"
 
     def __init__(self, *args, actuator: Actuator, cfg: dict, **kw):
         super().__init__(*args, **kw)
@@ -327,9 +349,18 @@ class LoadCellNode(SensorNode):
         if f is not None:
             self.drift += f.params["rate_n_per_s"] * dt
         v = self.act.force_n + self.offset + self.drift
+        f = self.faults.get("offset")
+        if f is not None:
+            v += fault_offset(f, self.sensor)
         if self.noise:
             v += self.rng.gauss(0.0, self.noise)
         return v
+
+    def offset_in_force(self) -> float:
+        """What is added to the true force now [N] (before noise): offset_n + drift +
+        offset fault."""
+        f = self.faults.get("offset")
+        return self.offset + self.drift + (fault_offset(f, self.sensor) if f else 0.0)
 
     def encode(self, dt: float) -> bytes:
         return fr.pack_i16(self._value_faults(self.measure(dt), dt), 0.1)

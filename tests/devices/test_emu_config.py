@@ -71,6 +71,11 @@ def test_every_scenario_loads_and_every_fault_type_has_one():
     ({"fault": [{"node": "enc_l", "type": "stuck", "start_s": -1}]}, "start_s: expected a"),
     ({"fault": [{"node": "enc_l", "type": "stuck", "end_s": 1, "duration_s": 1}]},
      "not both"),
+    ({"fault": [{"node": "load_l", "type": "offset_drift", "rate_deg_per_s": 1}]},
+     "fault 'offset_drift' on 'load_l' takes rate_n_per_s, not rate_deg_per_s"),
+    ({"fault": [{"node": "enc_r", "type": "offset_drift", "rate_n_per_s": 1}]},
+     "fault 'offset_drift' on 'enc_r' takes rate_deg_per_s, not rate_n_per_s"),
+    ({"fault": [{"node": "insole", "type": "offset"}]}, "fault 'offset' applies to enc_l"),
     ({"wearer": {"mass": 3}}, "wearer.mass: unknown key"),
     ({"wearer": {"ramp_s": 1e4}}, "x.toml: emulator.wearer.ramp_s: 10000.0 is above the maximum"),
 ])

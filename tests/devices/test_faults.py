@@ -205,6 +205,63 @@ def test_offset_drift(tmp_path):
     r.check_truth_log()
 
 
+def test_offset_drift_params_follow_the_node():
+    sc = load_scenario("sensor_offsets")
+    drift = [f for f in sc.faults if f.type == "offset_drift"][0]
+    assert drift.params == {"rate_deg_per_s": 2.0}          # no load-cell key on an encoder
+    assert load_scenario("load_offset_drift").faults[0].params == {"rate_n_per_s": 20.0}
+
+
+def test_sensor_offsets_on_the_bus_and_in_the_truth(tmp_path):
+    """offset (enc_l +4 deg, load_l +30 N, 2..5 s) and offset_drift (enc_r 2 deg/s,
+    2..4 s, stays): each frame carries the truth plus the offset the truth log says is
+    in force, and the truth's offsets step / ramp exactly as the scenario says."""
+    r = Run("sensor_offsets", tmp_path, 6.0)
+    ticks = [m for topic, _, m in r.truth if topic == "/truth/tick"]
+    by_t = {round(m["t_s"], 6): m for m in ticks}
+
+    def offsets(t):
+        return by_t[round(t, 6)]
+
+    lsb = 360.0 / (1 << 14)
+    for can_id, key, ang in ((0x191, "enc_l_offset_deg", 0), (0x192, "enc_r_offset_deg", 1)):
+        for t, frames, snap in r.ticks:
+            m = [f for f in frames if f.arbitration_id == can_id]
+            off = offsets(t)[key]
+            # the frame: true angle + offset in force, quantised to the LSB and 0.01 deg
+            assert value(m[0]) == pytest.approx(snap["ankle"][ang] + off, abs=lsb + 0.006)
+    for t, frames, snap in r.ticks:
+        m = [f for f in frames if f.arbitration_id == 0x1A1][0]
+        off = offsets(t)["load_l_offset_n"]
+        assert value(m) - snap["force"][0] == pytest.approx(off, abs=3)   # 6 sigma of 0.5 N
+    assert offsets(1.0)["enc_l_offset_deg"] == 0.0 and offsets(3.0)["enc_l_offset_deg"] == 4.0
+    assert offsets(5.5)["enc_l_offset_deg"] == 0.0                       # ended: gone
+    assert offsets(1.0)["load_l_offset_n"] == 2.0                        # offset_n
+    assert offsets(3.0)["load_l_offset_n"] == 32.0 and offsets(5.5)["load_l_offset_n"] == 2.0
+    assert offsets(3.0)["enc_r_offset_deg"] == pytest.approx(2.0, abs=0.003)   # 2 deg/s x 1 s
+    assert offsets(5.5)["enc_r_offset_deg"] == pytest.approx(4.0, abs=0.003)   # drift stays
+    assert offsets(1.0)["load_r_offset_n"] == 2.0
+
+
+def test_live_offset_until_cleared(tmp_path):
+    r = Rig(truth=str(tmp_path / "t.mcap"))
+    try:
+        for _ in range(100):
+            r.sync()
+        assert r.emu.command("fault load_r offset value=-15").startswith("ok")
+        for _ in range(100):
+            r.sync()
+        assert r.emu.load[1].offset_in_force() == -13.0
+        assert r.emu.command("clear load_r").startswith("ok")
+        r.sync()
+        assert r.emu.load[1].offset_in_force() == 2.0
+    finally:
+        r.close()
+    ticks = [m for topic, _, m in read_messages(tmp_path / "t.mcap") if topic == "/truth/tick"]
+    assert [m["load_r_offset_n"] for m in ticks[99:102]] == [2.0, -13.0, -13.0]
+    assert ticks[-1]["load_r_offset_n"] == 2.0
+
+
 def test_wearer_stop(tmp_path):
     r = Run("wearer_stops", tmp_path, 8.0)
     speeds = {s["speed"] for _, _, s in r.window()}
