@@ -212,6 +212,43 @@ int gs_can_write(gs_can_bus_t *bus, const struct can_frame *frame)
     }
 }
 
+int gs_can_write_batch(gs_can_bus_t *bus, const struct can_frame *frames, size_t n)
+{
+    enum { BATCH = 64 };
+    size_t i = 0;
+    int accepted = 0;
+    while (i < n) {
+        if (bus->fd < 0)
+            return GS_E_CLOSED;
+        struct mmsghdr mm[BATCH];
+        struct iovec iov[BATCH];
+        unsigned k = 0;
+        while (k < BATCH && i + k < n && frames[i + k].len <= CAN_MAX_DLEN) {
+            iov[k].iov_base = (void *)&frames[i + k];
+            iov[k].iov_len = sizeof frames[0];
+            memset(&mm[k], 0, sizeof mm[k]);
+            mm[k].msg_hdr.msg_iov = &iov[k];
+            mm[k].msg_hdr.msg_iovlen = 1;
+            k++;
+        }
+        int sent = k ? sendmmsg(bus->fd, mm, k, MSG_DONTWAIT | MSG_NOSIGNAL) : 0;
+        if (sent > 0) {
+            bus->tx_frames += (uint64_t)sent;
+            accepted += sent;
+            i += (size_t)sent;
+            continue;
+        }
+        /* frame i did not go: gs_can_write retries, counts and classifies it */
+        int rc = gs_can_write(bus, &frames[i]);
+        if (rc == GS_OK)
+            accepted++;
+        else if (rc != GS_E_AGAIN && rc != GS_E_FRAME)
+            return rc;
+        i++;
+    }
+    return accepted;
+}
+
 int gs_can_wait(gs_can_bus_t *bus, int64_t timeout_ns)
 {
     if (bus->fd < 0)

@@ -74,6 +74,12 @@ int gs_can_read_batch(gs_can_bus_t *bus, gs_can_rx_t *out, size_t max);
  * in tx_dropped), GS_E_FRAME (len > 8), GS_E_CLOSED or GS_E_IO. */
 int gs_can_write(gs_can_bus_t *bus, const struct can_frame *frame);
 
+/* Write frames[0..n) in order, up to 64 per system call (sendmmsg), for callers that
+ * answer with several frames at once (the emulator's node engine). A frame the
+ * transport refuses (full: counted in tx_dropped; len > 8) is skipped, as gs_can_write
+ * would. Returns how many were accepted, or GS_E_CLOSED / GS_E_IO. */
+int gs_can_write_batch(gs_can_bus_t *bus, const struct can_frame *frames, size_t n);
+
 /* Wait up to timeout_ns for a frame to be readable (for tools and tests, never the
  * RT loop). Returns 1 readable, 0 timeout, GS_E_IO. */
 int gs_can_wait(gs_can_bus_t *bus, int64_t timeout_ns);

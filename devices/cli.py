@@ -16,6 +16,11 @@ examples:
 
 Time advances one tick (1 / loop.rate_hz) per SYNC from the controller; --free-run
 ticks on the wall clock instead (no controller needed; nodes start OPERATIONAL).
+The nodes run in the C node engine (csrc/gs_emu.c); on unix: and socketcan: URLs it
+also does the frame I/O (--io c), on virtual: it goes through python-can (--io python
+forces that on any URL). --engine python runs the Python reference instead (same
+frames for a seed, ~10x the CPU). --nodes N (7..32) adds the bench's extra joints and
+muscles (gaitsync.devices.layout); the controller knows the standard 7 only.
 Live commands (--send): "fault NODE TYPE [key=value ...]", "clear NODE|all".
 """
 
@@ -42,6 +47,12 @@ def register(subparsers) -> None:
     p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="run with SCHED_FIFO priority N (1..99) when permitted (default 0: "
                         "normal scheduling)")
+    p.add_argument("--engine", choices=("c", "python"), default="c",
+                   help="node engine: c (default) or the Python reference")
+    p.add_argument("--io", choices=("auto", "c", "python"), default="auto",
+                   help="frame I/O: C on unix:/socketcan: (auto, default), or python-can")
+    p.add_argument("--nodes", type=int, default=7, metavar="N",
+                   help="emulated nodes, 7 (the orthosis of the DBC, default) .. 32")
     p.add_argument("--list-scenarios", action="store_true", help="list scenario names")
     p.set_defaults(func=run)
 
@@ -95,16 +106,46 @@ def run(args) -> int:
         raise CliError("--bus URL is required (unix:PATH, socketcan:IFNAME or virtual:CH)")
     import can
 
+    from gaitsync.bus.url import BusUrlError, parse_url
+
     from .emulator import Emulator, open_bus
     try:
-        emu = Emulator(args.config, None, scenario=args.scenario, seed=args.seed,
-                       truth=None, free_run=args.free_run)
+        scheme, _ = parse_url(args.bus)
+    except BusUrlError as exc:
+        raise CliError(f"--bus {args.bus}: {exc}") from None
+    c_io = args.io == "c" or (args.io == "auto" and args.engine == "c"
+                              and scheme in ("unix", "socketcan"))
+    if c_io and (scheme == "virtual" or args.engine == "python"):
+        raise CliError("--io c: needs --engine c and a unix: or socketcan: bus "
+                       "(virtual: is python-can's, in-process)")
+    if args.nodes != 7 and args.engine == "python":
+        raise CliError("--nodes: the Python reference emulates the standard 7 nodes only")
+    try:
+        if args.engine == "python":
+            emu = Emulator(args.config, None, scenario=args.scenario, seed=args.seed,
+                           truth=None, free_run=args.free_run)
+        else:
+            from .engine import NodeEngine
+            from .layout import bench_layout
+            try:
+                layout = None if args.nodes == 7 else bench_layout(args.nodes)
+            except ValueError as exc:
+                raise CliError(str(exc)) from None
+            emu = NodeEngine(args.config, None, scenario=args.scenario, seed=args.seed,
+                             truth=None, free_run=args.free_run, layout=layout)
     except ConfigError as exc:
         raise CliError(str(exc)) from None
-    try:
-        bus = open_bus(args.bus)
-    except Exception as exc:  # python-can / our plugin: one line naming the URL
-        raise CliError(f"--bus {args.bus}: cannot open ({exc})") from None
+    bus = None
+    if c_io:
+        try:
+            emu.open_bus(args.bus)
+        except OSError as exc:
+            raise CliError(f"--bus {args.bus}: cannot open ({exc})") from None
+    else:
+        try:
+            bus = open_bus(args.bus)
+        except Exception as exc:  # python-can / our plugin: one line naming the URL
+            raise CliError(f"--bus {args.bus}: cannot open ({exc})") from None
     emu.bus = bus
     if args.rt_priority:
         import os
@@ -131,16 +172,18 @@ def run(args) -> int:
         if args.control:
             emu.open_control(args.control)
         sc = emu.scenario.name if emu.scenario else "none"
+        io = "C frame I/O" if c_io else "python-can"
         print(f"gaitsync emulate: bus {args.bus}, scenario {sc}, seed {emu.seed}, "
-              f"{'free run' if args.free_run else 'SYNC-driven'}", file=sys.stderr,
-              flush=True)
+              f"{'free run' if args.free_run else 'SYNC-driven'}, {args.engine} engine, "
+              f"{io}", file=sys.stderr, flush=True)
         try:
             stats = emu.run(duration_s=args.duration, stop=stop)
         except can.CanError as exc:  # e.g. the hub went away: one line, truth kept
             raise CliError(f"--bus {args.bus}: {exc}") from None
     finally:
-        emu.close()
-        bus.shutdown()
+        emu.close()       # (the C engine's own bus too)
+        if bus is not None:
+            bus.shutdown()
     print("gaitsync emulate: " + ", ".join(f"{k} {v}" for k, v in stats.items()),
           file=sys.stderr)
     return 0

@@ -110,6 +110,28 @@ def _schema(title: str, fields: dict[str, str]) -> dict:
     return {"title": title, "type": "object", "properties": props}
 
 
+def open_truth_log(path: str, emu, tick_fields: dict[str, str], compression: str = "zstd"):
+    """The truth MCAP (topics and metadata: module docstring) and its channel handles
+    {"tick", "faults", "nodes"}; ``tick_fields``: /truth/tick field -> JSON type."""
+    from gaitsync.mcaplog import McapLog
+    meta = {"seed": str(emu.seed), "tick_s": repr(emu.tick_s),
+            "scenario": emu.scenario.name if emu.scenario else "",
+            "profile": emu.profile.name, "free_run": str(emu.free_run),
+            "config": json.dumps(emu.cfg, default=str)}
+    log = McapLog(path, metadata={"emulator": meta}, compression=compression)
+    ff = {"event": "string", "t_s": "number", "tick": "integer", "id": "integer",
+          "node": "string", "type": "string", "source": "string",
+          "start_s": "number", "end_s": "number", "params": "object"}
+    nf = {"event": "string", "node": "string", "t_s": "number", "tick": "integer"}
+    return log, {
+        "tick": log.channel("/truth/tick", "gaitsync.truth.Tick",
+                            _schema("truth per tick", tick_fields)),
+        "faults": log.channel("/truth/faults", "gaitsync.truth.Fault", _schema("fault", ff)),
+        "nodes": log.channel("/truth/nodes", "gaitsync.truth.NodeEvent",
+                             _schema("node event", nf)),
+    }
+
+
 class Emulator:
     """All nodes of two legs on one bus. ``run()`` until stopped; ``tick()`` for tests."""
 
@@ -197,12 +219,6 @@ class Emulator:
 
     # -- truth log -------------------------------------------------------------
     def _open_truth(self, path: str) -> None:
-        from gaitsync.mcaplog import McapLog
-        meta = {"seed": str(self.seed), "tick_s": repr(self.tick_s),
-                "scenario": self.scenario.name if self.scenario else "",
-                "profile": self.profile.name, "free_run": str(self.free_run),
-                "config": json.dumps(self.cfg, default=str)}
-        self.truth = McapLog(path, metadata={"emulator": meta})
         tf = {"t_s": "number", "tick": "integer", "sync": "integer"}
         tf.update({k: "number" for k in self.wearer.truth_joints()})
         tf.update({k: "number" for k in self.wearer.truth_phase()})
@@ -214,18 +230,7 @@ class Emulator:
             tf.update({k: "number" for k in keys[:-1]})
             tf[keys[-1]] = "boolean"
         tf.update({k: "number" for k in self._offset_keys})
-        ff = {"event": "string", "t_s": "number", "tick": "integer", "id": "integer",
-              "node": "string", "type": "string", "source": "string",
-              "start_s": "number", "end_s": "number", "params": "object"}
-        nf = {"event": "string", "node": "string", "t_s": "number", "tick": "integer"}
-        self._ch = {
-            "tick": self.truth.channel("/truth/tick", "gaitsync.truth.Tick",
-                                       _schema("truth per tick", tf)),
-            "faults": self.truth.channel("/truth/faults", "gaitsync.truth.Fault",
-                                         _schema("fault", ff)),
-            "nodes": self.truth.channel("/truth/nodes", "gaitsync.truth.NodeEvent",
-                                        _schema("node event", nf)),
-        }
+        self.truth, self._ch = open_truth_log(path, self, tf)
 
     def _snapshot(self) -> dict:
         """The truth record of this tick (built now, encoded and written after flush)."""

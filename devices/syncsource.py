@@ -6,7 +6,8 @@ another process and measure, per SYNC, when each expected answer arrived::
     python -m gaitsync.devices.syncsource --bus unix:/tmp/gs.sock --ticks 5000 --json
 
 Per tick k: wait for the absolute deadline t0 + k * period, send SYNC (counter 1..240),
-both valve RPDOs (PROPORTIONAL, a slow sine around 5000 mV, counter +1) and every
+both valve RPDOs (PROPORTIONAL, a slow sine around 5000 mV, counter +1; every valve of
+``--nodes N``) and every
 100th tick the controller heartbeat (OPERATIONAL); then receive until one period
 after the send (or the next deadline, if later). Latency of SYNC k = arrival of its
 last expected TPDO minus the send; "complete" = all of them within one period of the
@@ -29,13 +30,17 @@ __all__ = ["run_sync_source", "summarize"]
 
 def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
                     nodes: dict[str, int] | None = None, start_nmt: bool = True,
-                    divider: int = 10, warmup: int = 50, on_start=None) -> dict:
-    """Drive ``ticks`` SYNCs; returns counts and per-SYNC latencies [s]."""
-    from .config import DEFAULT_NODES
+                    divider: int = 10, warmup: int = 50, on_start=None,
+                    n_nodes: int = 7) -> dict:
+    """Drive ``ticks`` SYNCs; returns counts and per-SYNC latencies [s]. ``n_nodes``:
+    the emulator's ``--nodes`` (devices.layout.bench_layout): which TPDOs to expect
+    and which valves to command."""
+    from .config import DEFAULT_NODES, validate_config
+    from .layout import bench_layout
     ids = dict(DEFAULT_NODES, **(nodes or {}))
-    sensors = {fr.tpdo_id(ids[n]) for n in ("enc_l", "enc_r", "load_l", "load_r")}
-    insole = fr.tpdo_id(ids["insole"])
-    rpdo_l, rpdo_r = fr.rpdo_id(ids["valve_l"]), fr.rpdo_id(ids["valve_r"])
+    lay = bench_layout(n_nodes, validate_config({"nodes": ids}))
+    sensors, insoles = lay.sensor_tpdos()
+    rpdos = lay.valve_rpdos()
     hb = fr.hb_id(ids["controller"])
     msg = can.Message
     if start_nmt:
@@ -58,7 +63,7 @@ def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
             m = bus.recv(deadline - now) if deadline - now > 0.0002 else None
             if m is not None:
                 others += 1  # stragglers of the previous tick count as late below
-                if m.arbitration_id in sensors or m.arbitration_id == insole:
+                if m.arbitration_id in sensors or m.arbitration_id in insoles:
                     late += 1 if k > warmup else 0
             now = time.monotonic()
         if now - deadline > period_s:
@@ -68,13 +73,13 @@ def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
         bus.send(msg(arbitration_id=fr.SYNC_ID, data=[counter], is_extended_id=False))
         mv = int(5000 + 2000 * math.sin(2 * math.pi * k * period_s))
         data = fr.pack_valve(mv, 2, k & 0xF)
-        bus.send(msg(arbitration_id=rpdo_l, data=data, is_extended_id=False))
-        bus.send(msg(arbitration_id=rpdo_r, data=data, is_extended_id=False))
+        for rpdo in rpdos:
+            bus.send(msg(arbitration_id=rpdo, data=data, is_extended_id=False))
         if k % 100 == 0:
             bus.send(msg(arbitration_id=hb, data=[fr.HB_OPERATIONAL], is_extended_id=False))
         want = set(sensors)
         if counter % divider == 0:  # the gateway answers SYNCs whose counter % divider == 0
-            want.add(insole)
+            want |= insoles
         # answers count as "within the tick" if they arrive within one period of this
         # SYNC (not just before the next deadline: when this source itself runs late,
         # that would charge its own lateness to the emulator)
@@ -125,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ticks", type=int, default=2000)
     ap.add_argument("--period", type=float, default=0.001, metavar="S")
     ap.add_argument("--no-nmt", action="store_true", help="do not send NMT START first")
+    ap.add_argument("--nodes", type=int, default=7, help="the emulator's --nodes (7..32)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--ready", action="store_true",
                     help="print 'ready' (flushed) just before the first SYNC")
@@ -134,7 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ready = (lambda: print("ready", flush=True)) if args.ready else None
         res = summarize(run_sync_source(bus, args.ticks, args.period,
-                                        start_nmt=not args.no_nmt, on_start=ready))
+                                        start_nmt=not args.no_nmt, on_start=ready,
+                                        n_nodes=args.nodes))
     finally:
         bus.shutdown()
     from gaitsync.mcaplog import sanitize

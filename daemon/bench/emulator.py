@@ -1,14 +1,19 @@
 """``gaitsync bench emulator``: emulator CPU per tick at 1 kHz and answer latency after SYNC.
 
 Workload: three processes on the userspace bus (``gaitsync bus`` hub, C) -- the
-emulator (``gaitsync emulate``: all 7 nodes of two legs, wearer and pneumatics, truth
-MCAP on unless --no-truth) and a SYNC source (``python -m gaitsync.devices.syncsource``:
-SYNC + 2 valve RPDOs every tick, controller heartbeat every 100 ms, as the controller
-does). Per run: ``--ticks`` SYNCs at ``--rate`` Hz. Emulator CPU = utime + stime of
+emulator (``gaitsync emulate``: the 7 nodes of two legs, or ``--nodes N`` up to 32 of
+gaitsync.devices.layout, wearer and pneumatics, truth MCAP on unless --no-truth; the C
+node engine with C frame I/O unless ``--engine python`` / ``--io python``) and a SYNC
+source (``python -m gaitsync.devices.syncsource``:
+SYNC + every valve's RPDO each tick, controller heartbeat every 100 ms, as the
+controller does). Per run: ``--ticks`` SYNCs at ``--rate`` Hz. Emulator CPU = utime + stime of
 its process (from /proc) over the SYNC source's run, divided by ticks (µs/tick) and
 by wall time (% of one core). Latency = from sending SYNC to the arrival of the last
 of the four sensor TPDOs, measured in the SYNC source; an answer set is "within the
-tick" when complete within one period of its SYNC. Medians over ``--repeat`` runs.
+tick" when complete within one period of its SYNC (p50/p90/p99 over all SYNCs, an
+incomplete one counting as infinitely late; max over the complete ones). Medians over
+``--repeat`` runs. With several ``--nodes`` it fits cpu = a + b x nodes (linearity: the
+worst residual).
 """
 from __future__ import annotations
 
@@ -29,6 +34,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-truth", action="store_true", help="emulator without truth MCAP")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="run the emulator with SCHED_FIFO priority N (when permitted)")
+    parser.add_argument("--nodes", default="7", metavar="N[,N...]",
+                        help="emulated nodes, 7..32 (gaitsync.devices.layout); a list "
+                             "(e.g. 7,12,17,22,27,32) runs each and prints the cost per "
+                             "node (default 7)")
+    parser.add_argument("--engine", choices=("c", "python"), default="c",
+                        help="the emulator's node engine (python: the reference, 7 nodes)")
+    parser.add_argument("--io", choices=("auto", "python"), default="auto",
+                        help="the emulator's frame I/O (auto: C on the hub; python: "
+                             "python-can)")
 
 
 def _cpu_s(pid: int) -> float:
@@ -45,7 +59,8 @@ def _wait_for(path: str, proc: subprocess.Popen, what: str, timeout: float = 10.
         time.sleep(0.02)
 
 
-def one_run(ticks: int, rate: float, truth: bool, rt_priority: int = 0) -> dict:
+def one_run(ticks: int, rate: float, truth: bool, rt_priority: int = 0, nodes: int = 7,
+            engine: str = "c", io: str = "auto") -> dict:
     py = sys.executable
     gs = os.path.join(os.path.dirname(py), "gaitsync")
     with tempfile.TemporaryDirectory(prefix="gs-bench-emu-") as d:
@@ -56,7 +71,7 @@ def one_run(ticks: int, rate: float, truth: bool, rt_priority: int = 0) -> dict:
         try:
             _wait_for(sock, hub, "the hub")
             cmd = [gs, "emulate", "--bus", f"unix:{sock}", "--scenario", "nominal",
-                   "--control", ctl]
+                   "--control", ctl, "--nodes", str(nodes), "--engine", engine, "--io", io]
             if truth:
                 cmd += ["--truth", os.path.join(d, "truth.mcap")]
             if rt_priority:
@@ -66,7 +81,8 @@ def one_run(ticks: int, rate: float, truth: bool, rt_priority: int = 0) -> dict:
             time.sleep(0.3)
             src = subprocess.Popen([py, "-m", "gaitsync.devices.syncsource", "--bus",
                                     f"unix:{sock}", "--ticks", str(ticks), "--period",
-                                    repr(1.0 / rate), "--json", "--ready"],
+                                    repr(1.0 / rate), "--json", "--ready",
+                                    "--nodes", str(nodes)],
                                    stdout=subprocess.PIPE, text=True)
             if src.stdout.readline().strip() != "ready":
                 raise RuntimeError("the SYNC source did not start")
@@ -91,32 +107,69 @@ def one_run(ticks: int, rate: float, truth: bool, rt_priority: int = 0) -> dict:
     return res
 
 
+KEYS = ("cpu_us_per_tick", "cpu_percent", "latency_p50_us", "latency_p90_us",
+        "latency_p99_us", "latency_max_complete_us", "within_tick_percent",
+        "missing_answers", "overruns")
+
+
+def _nodes(text: str) -> list[int]:
+    from gaitsync.cli import CliError
+    try:
+        out = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise CliError(f"--nodes {text!r}: expected N or N,N,... (7..32)") from None
+    if not out or any(not 7 <= n <= 32 for n in out):
+        raise CliError(f"--nodes {text!r}: each N must be within 7..32")
+    return out
+
+
+def measure(args, nodes: int) -> dict:
+    runs = [one_run(args.ticks, args.rate, not args.no_truth, args.rt_priority, nodes,
+                    args.engine, args.io) for _ in range(args.repeat)]
+    med = {k: statistics.median(r[k] for r in runs) for k in KEYS}
+    return {"nodes": nodes, **med, "runs": [{k: r[k] for k in KEYS} for r in runs]}
+
+
 def run(args) -> int:
-    runs = [one_run(args.ticks, args.rate, not args.no_truth, args.rt_priority)
-            for _ in range(args.repeat)]
-    keys = ("cpu_us_per_tick", "cpu_percent", "latency_p50_us", "latency_p90_us",
-            "latency_p99_us",
-            "within_tick_percent", "missing_answers", "overruns")
-    med = {k: statistics.median(r[k] for r in runs) for k in keys}
+    from gaitsync.cli import CliError
+    counts = _nodes(args.nodes)
+    if args.engine == "python" and counts != [7]:
+        raise CliError("--engine python: the reference emulates 7 nodes only")
+    results = [measure(args, n) for n in counts]
     rt = f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""
-    workload = (f"emulator (7 nodes, wearer, pneumatics, truth {'off' if args.no_truth else 'on'}"
-                f"{rt})"
-                f" driven by a SYNC source in another process over the userspace hub, "
-                f"{args.ticks} SYNCs at {args.rate:g} Hz, {args.repeat} runs, medians; "
-                f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    io = "python-can" if args.io == "python" or args.engine == "python" else "C frame I/O"
+    workload = (f"emulator ({','.join(map(str, counts))} nodes, {args.engine} engine, {io}, "
+                f"wearer, pneumatics, truth "
+                f"{'off' if args.no_truth else 'on'}{rt}) driven by a SYNC source in another "
+                f"process over the userspace hub, {args.ticks} SYNCs at {args.rate:g} Hz, "
+                f"{args.repeat} runs, medians; load average {os.getloadavg()[0]:.2f} on "
+                f"{os.cpu_count()} CPUs")
+    fit = None
+    if len(results) >= 2:     # least squares cpu = a + b * nodes, and its worst residual
+        xs = [r["nodes"] for r in results]
+        ys = [r["cpu_us_per_tick"] for r in results]
+        mx, my = statistics.fmean(xs), statistics.fmean(ys)
+        b = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
+        a = my - b * mx
+        fit = {"us_per_tick_fixed": a, "us_per_tick_per_node": b,
+               "max_residual_us": max(abs(y - a - b * x) for x, y in zip(xs, ys))}
     if args.json:
         from gaitsync.mcaplog import sanitize  # inf (answers missing) -> null
-        print(json.dumps(sanitize({"workload": workload,
-                                   **{f"emulator.{k}": v for k, v in med.items()},
-                                   "runs": [{k: r[k] for k in keys} for r in runs]})))
+        first = {f"emulator.{k}": results[0][k] for k in KEYS}
+        print(json.dumps(sanitize({"workload": workload, **first, "results": results,
+                                   "fit": fit})))
         return 0
     print(workload)
-    print(f"  emulator CPU per tick   {med['cpu_us_per_tick']:8.1f} µs   "
-          f"({med['cpu_percent']:.1f} % of one core; target <= 30 %)")
-    print(f"  answer latency p50      {med['latency_p50_us']:8.1f} µs")
-    print(f"  answer latency p90      {med['latency_p90_us']:8.1f} µs")
-    print(f"  answer latency p99      {med['latency_p99_us']:8.1f} µs   "
-          "(inf = more than 1 % of SYNCs lacked an answer within the period)")
-    print(f"  answers within the tick {med['within_tick_percent']:8.2f} %")
-    print(f"  SYNC source overruns    {med['overruns']:8.0f}")
+    for r in results:
+        print(f"  {r['nodes']:2d} nodes: emulator CPU {r['cpu_us_per_tick']:7.1f} µs/tick "
+              f"({r['cpu_percent']:.1f} % of one core; target <= 30 %)")
+        print(f"            answer latency p50 {r['latency_p50_us']:.0f} µs, p90 "
+              f"{r['latency_p90_us']:.0f} µs, p99 {r['latency_p99_us']:.0f} µs, max "
+              f"{r['latency_max_complete_us']:.0f} µs (inf: > 1 % of SYNCs lacked an answer "
+              "within the period)")
+        print(f"            answers within the tick {r['within_tick_percent']:.2f} %, missing "
+              f"answers {r['missing_answers']:.0f}, SYNC source overruns {r['overruns']:.0f}")
+    if fit:
+        print(f"  cost ~ {fit['us_per_tick_fixed']:.1f} µs + {fit['us_per_tick_per_node']:.2f} "
+              f"µs x nodes per tick (worst residual {fit['max_residual_us']:.1f} µs)")
     return 0

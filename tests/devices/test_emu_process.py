@@ -212,11 +212,37 @@ def test_hub_going_away_is_one_error_line_and_truth_is_kept(tmp_path):
 def test_bench_emulator_runs_and_reports_its_keys():
     """Smoke test of the benchmark's plumbing (figures are not asserted: not a timed test)."""
     import json
-    r = subprocess.run(PY + ["bench", "emulator", "--ticks", "300", "--repeat", "1", "--json"],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(PY + ["bench", "emulator", "--ticks", "300", "--repeat", "1", "--json",
+                             "--nodes", "7,32"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     for k in ("cpu_us_per_tick", "cpu_percent", "latency_p50_us", "latency_p99_us",
               "within_tick_percent"):
         assert f"emulator.{k}" in out
-    assert out["emulator.cpu_us_per_tick"] > 0 and "7 nodes" in out["workload"]
+    assert out["emulator.cpu_us_per_tick"] > 0 and "7,32 nodes" in out["workload"]
+    assert [r["nodes"] for r in out["results"]] == [7, 32]
+    assert out["results"][1]["within_tick_percent"] > 0      # 32 nodes answered at all
+    assert set(out["fit"]) == {"us_per_tick_fixed", "us_per_tick_per_node", "max_residual_us"}
+
+
+def test_same_answers_through_c_io_python_can_and_the_reference(hub, tmp_path):
+    """One seed, the same SYNCs: the C engine with its own frame I/O (the default on a
+    unix: hub), the C engine behind python-can (--io python: any BusABC) and the Python
+    reference (--engine python) answer with the same bytes."""
+    got = []
+    for i, extra in enumerate(([], ["--io", "python"], ["--engine", "python"])):
+        d = tmp_path / f"run{i}"
+        d.mkdir()
+        emu, _ = start_emulator(hub, d, "--seed", "5", "--scenario", "nominal", *extra)
+        bus = open_bus(f"unix:{hub}")
+        try:
+            bus.send(fr_msg(fr.NMT_ID, bytes((fr.NMT_START, 0))))
+            time.sleep(0.1)
+            _, data, _ = lockstep(bus, 300)
+        finally:
+            bus.shutdown()
+        err = stop(emu)
+        assert ("C frame I/O" if not extra else "python-can") in err.splitlines()[0]
+        got.append(data)
+    assert got[0] == got[1] == got[2]
+    assert len({d[0x191] for d in got[0]}) > 50

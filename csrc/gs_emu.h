@@ -1,0 +1,272 @@
+/* GS_CDEF — the emulator's node engine: every emulated CAN node of the orthosis, the
+ * fault schedule and the truth records in C, with batched frame I/O on a gs_can bus.
+ *
+ * The C twin of devices/emulator.py + nodes.py (the Python reference): NMT state
+ * machines, heartbeats and EMCY; sensor nodes that answer each SYNC with a TPDO
+ * (encoders, load cells, the insole gateway); valves with RPDO checks and watchdogs;
+ * every fault type of devices/faults.py; the wearer (gs_emu_wearer.h) and the muscles
+ * (gs_emu_muscle.h). Same random draws in the same order, same doubles, so one seed
+ * gives the same frames and the same truth bytes on both paths (tests/devices/
+ * test_emu_engine.py replays every scenario through both).
+ *
+ * Python (devices/engine.py) fills the parameters, boots the nodes, adds faults
+ * (FaultSchedule's rules: pending by start_s, started / ended at each tick), drains
+ * the events and truth records into the truth MCAP, and either
+ * - calls gs_emu_handle / gs_emu_tick / gs_emu_housekeeping and sends the outbox
+ *   itself (any python-can bus), or
+ * - lets gs_emu_serve run the loop on a gs_can bus (unix: hub, socketcan:) for a
+ *   slice of wall time: wait, read every pending frame, handle them, send every
+ *   answer, heartbeats and watchdogs each millisecond, free-run ticks.
+ * Times: now_s = CLOCK_MONOTONIC seconds (Python's time.monotonic); t_s = tick x
+ * tick_s (emulator time).
+ */
+#ifndef GS_EMU_H
+#define GS_EMU_H
+
+#include <stdint.h>
+
+#include "gs_can.h"
+#include "gs_emu_muscle.h"
+#include "gs_emu_rng.h"
+#include "gs_emu_wearer.h"
+
+#define GS_EMU_MAX_NODES 40
+#define GS_EMU_MAX_MUSCLES 16
+#define GS_EMU_MAX_FAULTS 512
+#define GS_EMU_MAX_LATE 128            /* late fault: TPDOs held per node */
+#define GS_EMU_OUTBOX 4096             /* frames queued between two sends */
+#define GS_EMU_MAX_EVENTS 1024
+#define GS_EMU_TRUTH_BYTES 524288      /* truth records buffered for Python (~1 kB each at 7 nodes) */
+#define GS_EMU_TRUTH_RECORDS 512
+#define GS_EMU_MAX_TRUTH_FIELDS 192
+#define GS_EMU_KEY_MAX 40
+
+/* node kinds */
+#define GS_EMU_ENCODER 1
+#define GS_EMU_LOAD_CELL 2
+#define GS_EMU_INSOLE 3
+#define GS_EMU_VALVE 4
+
+/* fault types: the order of devices/faults.py FAULT_TYPES (engine.py checks it) */
+#define GS_EMU_F_SILENCE 0
+#define GS_EMU_F_HEARTBEAT_LOSS 1
+#define GS_EMU_F_STUCK 2
+#define GS_EMU_F_INVALID 3
+#define GS_EMU_F_OUT_OF_RANGE 4
+#define GS_EMU_F_SPIKE 5
+#define GS_EMU_F_NOISE_BURST 6
+#define GS_EMU_F_DROP 7
+#define GS_EMU_F_LATE 8
+#define GS_EMU_F_WRONG_DLC 9
+#define GS_EMU_F_BABBLING 10
+#define GS_EMU_F_SLOW_VALVE 11
+#define GS_EMU_F_LEAK 12
+#define GS_EMU_F_OFFSET 13
+#define GS_EMU_F_OFFSET_DRIFT 14
+#define GS_EMU_F_CHATTER 15
+#define GS_EMU_F_VIBRATION 16
+#define GS_EMU_F_GAIN 17
+#define GS_EMU_F_STUCK_VALVE 18
+#define GS_EMU_F_BUS_ERROR 19
+#define GS_EMU_F_WEARER_STOP 20
+#define GS_EMU_N_FAULT_TYPES 21
+#define GS_EMU_WEARER (-1)             /* fault target: the wearer */
+#define GS_EMU_ALL (-2)                /* clear target: every node */
+
+/* events for the truth log (/truth/nodes, /truth/faults) */
+#define GS_EMU_EV_NMT 1                /* a = from, b = to */
+#define GS_EMU_EV_EMCY 2               /* a = code, b = register, c = detail */
+#define GS_EMU_EV_WATCHDOG_VENT 3      /* a = cause, x = silent_s */
+#define GS_EMU_EV_WATCHDOG_REENABLED 4 /* a = cause */
+#define GS_EMU_EV_BUS_ERROR 5          /* data[8] */
+#define GS_EMU_EV_FAULT_START 6        /* fault = its id */
+#define GS_EMU_EV_FAULT_END 7          /* fault = its id, x = end_s */
+#define GS_EMU_CAUSE_RPDO_TIMEOUT 1
+#define GS_EMU_CAUSE_CONTROLLER_HB 2
+
+/* truth field sources (gs_emu_truth_field_t.src) */
+#define GS_EMU_T_T_S 1
+#define GS_EMU_T_TICK 2
+#define GS_EMU_T_SYNC 3
+#define GS_EMU_T_Q 4                   /* leg, index = joint */
+#define GS_EMU_T_QD 5
+#define GS_EMU_T_QDD 6
+#define GS_EMU_T_PHASE 7               /* leg */
+#define GS_EMU_T_STRIDE 8              /* leg: floor(p + 0.5 leg), integer */
+#define GS_EMU_T_FREQ 9
+#define GS_EMU_T_SPEED 10
+#define GS_EMU_T_WALKING 11
+#define GS_EMU_T_STANCE 12
+#define GS_EMU_T_GRF 13                /* leg */
+#define GS_EMU_T_COP 14                /* leg (null = no contact) */
+#define GS_EMU_T_CONTACT 15            /* leg */
+#define GS_EMU_T_CMD 16                /* index = muscle */
+#define GS_EMU_T_SPOOL 17
+#define GS_EMU_T_PRESSURE 18
+#define GS_EMU_T_FORCE 19
+#define GS_EMU_T_TORQUE 20
+#define GS_EMU_T_DEV 21
+#define GS_EMU_T_VENTED 22
+#define GS_EMU_T_OFFSET 23             /* index = node */
+
+#define GS_EMU_HB_BOOTUP 0
+#define GS_EMU_HB_STOPPED 4
+#define GS_EMU_HB_OPERATIONAL 5
+#define GS_EMU_HB_PREOP 127
+
+typedef struct {
+    int32_t id;                    /* FaultSchedule id */
+    int32_t node;                  /* node index, GS_EMU_WEARER */
+    int32_t type;                  /* GS_EMU_F_* */
+    int32_t state;                 /* 0 pending, 1 active, 2 over */
+    double start_s, end_s;         /* emulator time; end_s may be +inf */
+    double p[4];                   /* parameters, defaults resolved (engine.py _params) */
+} gs_emu_fault_t;
+
+typedef struct {
+    int32_t n;                     /* SYNCs still to wait */
+    int32_t len;
+    uint8_t data[8];
+} gs_emu_late_t;
+
+typedef struct {
+    /* parameters */
+    int32_t kind;                  /* GS_EMU_ENCODER .. GS_EMU_VALVE */
+    int32_t node_id;               /* CANopen node id */
+    uint32_t hb_id, emcy_id, tpdo_id, rpdo_id;   /* frame ids */
+    int32_t leg, joint;            /* encoder: what it measures */
+    int32_t muscle;                /* load cell, valve: its muscle */
+    int32_t divider;               /* sensor: answers every divider-th SYNC */
+    int32_t dlc;                   /* sensor: TPDO length */
+    double lsb_deg;                /* encoder: one count [deg] */
+    double offset;                 /* encoder zero_offset_deg [deg], load cell offset_n [N] */
+    double noise;                  /* load cell / insole noise sigma [N] */
+    double threshold_n;            /* insole contact threshold [N] */
+    double watchdog_s, hb_timeout_s;   /* valve */
+    /* state */
+    int32_t state;                 /* NMT state (heartbeat byte) */
+    double next_hb;                /* wall time of the next heartbeat [s] */
+    int32_t fault[GS_EMU_N_FAULT_TYPES];   /* active fault index per type, -1 none */
+    int32_t n_faults;              /* types with an active fault */
+    uint64_t emcy_sent, sent_tpdo;
+    int32_t bus_error_ticks;
+    uint8_t last_data[8];
+    int32_t last_len;
+    uint8_t stuck_data[8];
+    int32_t stuck_len;             /* -1: None */
+    int32_t n_late;
+    gs_emu_late_t late[GS_EMU_MAX_LATE];
+    int64_t sync_count, samples;
+    double vib_t;
+    double drift;                  /* offset_drift [deg | N] */
+    int32_t latched;               /* valve: GS_EMU_CAUSE_* or 0 */
+    int32_t has_counter, last_counter;
+    int32_t has_valid;
+    double last_valid;
+    int32_t has_ctrl_hb;
+    double last_ctrl_hb;
+    uint64_t rpdo_ok, rpdo_bad;
+} gs_emu_node_t;
+
+typedef struct {
+    int32_t kind;                  /* GS_EMU_EV_* */
+    int32_t node;                  /* node index (-1: none) */
+    int32_t a, b;
+    uint32_t c;
+    int32_t fault;                 /* fault id */
+    double x;
+    double t_s;                    /* emulator time when it was logged */
+    int64_t tick;
+    uint8_t data[8];
+    int32_t stamped;               /* 1: t_s / tick set (the old path's drain points) */
+} gs_emu_event_t;
+
+typedef struct {
+    uint32_t can_id;               /* with CAN_ERR_FLAG for error frames */
+    uint8_t len;
+    uint8_t data[8];
+} gs_emu_frame_t;
+
+typedef struct {
+    int32_t src;                   /* GS_EMU_T_* */
+    int32_t leg, index;
+    char key[GS_EMU_KEY_MAX];      /* "name": with quotes and colon */
+} gs_emu_truth_field_t;
+
+typedef struct {
+    uint32_t offset, len;          /* into truth_buf */
+    int64_t log_time_ns;           /* CLOCK_REALTIME when made */
+} gs_emu_truth_rec_t;
+
+typedef struct {
+    /* parameters */
+    double tick_s;                 /* 1 / loop.rate_hz */
+    int32_t truth_every;           /* 0: no truth records */
+    int32_t free_run;              /* tick on the wall clock, ignore SYNC */
+    uint32_t ctrl_hb_id;           /* the controller's heartbeat id */
+    double hb_period_s;
+    int32_t autostart;
+    int32_t n_nodes;               /* sensors first, then valves (emulator.py's order) */
+    gs_emu_node_t nodes[GS_EMU_MAX_NODES];
+    int32_t n_muscles;
+    gs_emu_muscle_t muscle[GS_EMU_MAX_MUSCLES];
+    int32_t muscle_leg[GS_EMU_MAX_MUSCLES], muscle_joint[GS_EMU_MAX_MUSCLES];
+    int32_t muscle_valve[GS_EMU_MAX_MUSCLES];   /* node index of its valve */
+    gs_emu_wearer_t wearer;
+    gs_emu_rng_t rng;              /* the nodes' shared generator */
+    int32_t n_truth_fields;
+    gs_emu_truth_field_t truth_fields[GS_EMU_MAX_TRUTH_FIELDS];
+    /* state */
+    int64_t tick;                  /* ticks since start */
+    double t_s;                    /* tick * tick_s */
+    int32_t has_last_sync, last_sync;
+    double next_tick_s, next_hk_s; /* free run / housekeeping, wall clock */
+    int32_t n_faults;
+    gs_emu_fault_t faults[GS_EMU_MAX_FAULTS];
+    int32_t n_pending, n_active;
+    int32_t pending[GS_EMU_MAX_FAULTS], active[GS_EMU_MAX_FAULTS];   /* fault indices */
+    int32_t n_out;
+    gs_emu_frame_t out[GS_EMU_OUTBOX];
+    int32_t n_events, n_stamped;
+    gs_emu_event_t events[GS_EMU_MAX_EVENTS];
+    int32_t n_truth;
+    uint32_t truth_used;
+    gs_emu_truth_rec_t truth[GS_EMU_TRUTH_RECORDS];
+    char truth_buf[GS_EMU_TRUTH_BYTES];
+    /* counters (Emulator.stats) */
+    uint64_t n_sync, sync_gaps, send_errors, sent, rx, foreign_sync;
+    uint64_t out_dropped, events_dropped, truth_dropped;
+} gs_emu_t;
+
+/* After the parameters (nodes, muscles, wearer, truth fields) are set: checks them,
+ * initialises the wearer and the muscles and clears the state. GS_OK or GS_E_PARAM. */
+int gs_emu_init(gs_emu_t *emu);
+/* Power on every node (boot-up heartbeat, NMT state) and stagger the heartbeats. */
+void gs_emu_boot(gs_emu_t *emu, double now_s);
+/* Dispatch one received frame (SYNC, valve RPDO, controller heartbeat, NMT). */
+void gs_emu_handle(gs_emu_t *emu, uint32_t can_id, const uint8_t *data, int len, double now_s);
+/* One tick (free run, or one SYNC with counter sync). */
+void gs_emu_tick(gs_emu_t *emu, int sync);
+/* Heartbeats and valve watchdogs at wall time now_s. */
+void gs_emu_housekeeping(gs_emu_t *emu, double now_s);
+/* Add a fault (pending until its start_s); returns its index or GS_E_RANGE. */
+int gs_emu_fault_add(gs_emu_t *emu, const gs_emu_fault_t *f);
+/* Start and end faults due at the current t_s (FaultSchedule.update). */
+void gs_emu_fault_update(gs_emu_t *emu);
+/* End now every active fault of node (or GS_EMU_WEARER, GS_EMU_ALL) and drop its
+ * pending ones (FaultSchedule.clear). */
+void gs_emu_fault_clear(gs_emu_t *emu, int node);
+/* Stamp the unstamped events with the current t_s and tick (a drain point). */
+void gs_emu_stamp_events(gs_emu_t *emu);
+/* Drop the first n events / truth records (Python has written them). */
+void gs_emu_events_consumed(gs_emu_t *emu, int n);
+void gs_emu_truth_consumed(gs_emu_t *emu);
+/* Send the outbox on bus (all of it, in order); returns frames sent or a gs_err_t
+ * (GS_E_CLOSED, GS_E_IO) when the bus failed. */
+int gs_emu_flush(gs_emu_t *emu, gs_can_bus_t *bus);
+/* Serve bus until CLOCK_MONOTONIC until_ns, or earlier when events or truth records
+ * wait for Python, or tick reaches max_ticks (< 0: no limit). Returns 0, or a gs_err_t
+ * from the bus (the hub went away: GS_E_CLOSED). */
+int gs_emu_serve(gs_emu_t *emu, gs_can_bus_t *bus, uint64_t until_ns, int64_t max_ticks);
+
+#endif
