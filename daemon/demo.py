@@ -53,31 +53,39 @@ def write_config(out: pathlib.Path, sock_dir: pathlib.Path, rate_hz: int = 1000,
     """The demo's config: the example with the bus, log and control paths moved, the
     loop (and the emulator's tick) at ``rate_hz``, and ``extra`` TOML appended.
 
-    The emulator is Python on a shared 2-core machine: its answers are often a tick
-    late and it can stall for tens of ms, so the demo's staleness bound is 50 ms of
-    missed answers (the example's 5 ticks is for real nodes). The same machines (VMs)
-    also stall the RT loop itself for up to ~50 ms now and then: the demo allows 50 ms
-    of missed deadlines (the example: 10 ticks) and its emulated valves 200 ms without
-    a set-point (real valves: 50 ms), so a stall of the host is not a demo fault. The
-    fault tests use the real bounds."""
+    The safety bounds are the example's (staleness 5 ticks, overrun 10 ticks, the
+    valves' 50 ms set-point watchdog): the emulated nodes (the C node engine) answer
+    within the tick like real ones, and whatever the host's own stalls still cause is
+    counted in the summary (overruns, skipped ticks, stale faults), not hidden by a
+    wider bound. ``overrides`` replaces keys of the example for a test that needs to."""
     import re
     text = EXAMPLE.read_text()
     subs = {"url": f'"unix:{sock_dir / "bus.sock"}"', "dir": f'"{out}"',
             "socket": f'"{sock_dir / "ctl.sock"}"', "rate_hz": str(rate_hz),
-            "stale_ticks": str(max(1, round(0.05 * rate_hz))),
-            "overrun_ticks": str(max(1, round(0.05 * rate_hz))), **(overrides or {})}
+            **(overrides or {})}
     for key, value in subs.items():
         text = re.sub(rf"(?m)^{key} = [^#\n]*", f"{key} = {value}  ", text)
     text += (f"\n[emulator]\ntruth_every = {truth_every}\n"   # ticks at loop.rate_hz
-             + ("" if "[emulator.valve]" in extra else "[emulator.valve]\nwatchdog_s = 0.2\n")
              + extra)
     path = out / "gaitsync.toml"
     path.write_text(text)
     return path
 
 
+# SCHED_FIFO priority of the hub and the emulated nodes when permitted (below the
+# daemon's loop, [loop] priority 80): the bus and the nodes of a real orthosis are
+# hardware that no other program delays. Under normal scheduling on this 2-core
+# machine shared by a test suite (load average 7-8) the hub or the emulator were
+# descheduled for > 5 ms 174 times in a 40 s demo (stale faults) and for > 50 ms once
+# (both valves' watchdogs vented: a safe stop for the rest of the run).
+NODES_PRIORITY = 60
+
+
 class Processes:
     """hub + emulator + daemon, started in that order, stopped in reverse.
+
+    ``nodes_priority``: SCHED_FIFO for the hub and the emulator (0: normal
+    scheduling; not permitted: they say so in their logs and run normally).
 
     ``rt_cpu``: the CPU of the daemon's RT thread (``loop.cpu``), as in a real
     deployment: the hub, the emulator and the daemon's Python side run on the other
@@ -87,9 +95,11 @@ class Processes:
     def __init__(self, out: pathlib.Path, scenario: str, seed: int | None = None,
                  rate_hz: int = 1000, extra_config: str = "",
                  overrides: dict[str, str] | None = None,
-                 daemon_env: dict[str, str] | None = None, rt_cpu: int | None = None):
+                 daemon_env: dict[str, str] | None = None, rt_cpu: int | None = None,
+                 nodes_priority: int = NODES_PRIORITY):
         from gaitsync.rtloop import other_cpus
         self.out = out
+        self.nodes_priority = nodes_priority
         self.daemon_env = daemon_env
         self.rt_cpu = rt_cpu
         self.other_cpus = other_cpus(rt_cpu) if rt_cpu is not None else None
@@ -131,11 +141,12 @@ class Processes:
             time.sleep(0.02)
 
     def start(self) -> None:
-        self._start("hub", ["bus", "--socket", str(self.bus)])
+        rt = ["--rt-priority", str(self.nodes_priority)] if self.nodes_priority else []
+        self._start("hub", ["bus", "--socket", str(self.bus), *rt])
         self._wait_for(self.bus, "hub")
         args = ["emulate", "--bus", f"unix:{self.bus}", "--config", str(self.config),
                 "--scenario", self.scenario, "--truth", str(self.out / "truth.mcap"),
-                "--control", str(self.emu_ctl)]
+                "--control", str(self.emu_ctl), *rt]
         if self.seed is not None:
             args += ["--seed", str(self.seed)]
         self._start("emulator", args)
@@ -241,6 +252,28 @@ def _pct(sorted_vals: list[float], q: float) -> float:
     return sorted_vals[min(len(sorted_vals) - 1, int(q * len(sorted_vals)))]
 
 
+def host_stalls(tk: Any, stale_ticks: int, overrun_ticks: int, dt: float) -> dict[str, Any]:
+    """What the host's stalls did, from the ticks: the loop's late wake-ups (ticks
+    skipped: the daemon was not run) and the node silences (ticks in a row with no
+    frame received while every sensor was expected: the hub or the emulator was not
+    run), each counted, the longest, and how many reached the bound that faults them
+    (overrun_ticks, stale_ticks)."""
+    import numpy as np
+    skipped = np.asarray(tk["skipped_now"], np.int64)
+    late = skipped[skipped > 0]
+    quiet = (np.asarray(tk["rx_count"]) == 0) & (np.asarray(tk["missing_mask"]) != 0)
+    runs: list[int] = []
+    if quiet.any():
+        edges = np.diff(np.concatenate(([0], quiet.astype(np.int8), [0])))
+        runs = (np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)).tolist()
+    return {"loop_late_wakeups": int(len(late)),
+            "loop_longest_ms": float((late.max() + 1) * dt * 1e3) if len(late) else 0.0,
+            "loop_at_overrun_bound": int((late >= overrun_ticks).sum()),
+            "node_silences": len(runs),
+            "node_longest_ms": float(max(runs) * dt * 1e3) if runs else 0.0,
+            "node_at_stale_bound": sum(r >= stale_ticks for r in runs)}
+
+
 def summarize(out: pathlib.Path) -> dict[str, Any]:
     """Figures from OUT/run.mcap (+ rotated parts) and OUT/truth.mcap."""
     import numpy as np
@@ -277,6 +310,8 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
             faults[e["fault"]] = faults.get(e["fault"], 0) + 1
     lat = sorted((tk["latency_ns"] / 1e3).tolist())
     comp = sorted((tk["compute_ns"] / 1e3).tolist())
+    stalls = host_stalls(tk, conf["supervisor"]["stale_ticks"],
+                         conf["supervisor"]["overrun_ticks"], dt)
 
     # phase error against the truth: the estimate of tick j used the sample taken at
     # the SYNC sent in tick j-1; match that SYNC counter in the truth, nearest in time
@@ -346,6 +381,7 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
         "overruns": int(tk["overruns"][-1]),
         "skipped": int(tk["skipped"][-1]),
         "ring_dropped": int(tk["ring_dropped"][-1]),
+        "host_stalls": stalls,
         "frames": frames,
         "bus_load": bits / duration / conf["bus"]["bitrate"],
         "bus_budget": budget,
@@ -371,6 +407,11 @@ def print_summary(s: dict[str, Any], out: pathlib.Path) -> None:
     print(f"  loop           wake-up latency p50 {lt['p50']:.0f} us, p99 {lt['p99']:.0f} us, "
           f"max {lt['max']:.0f} us; compute p99 {s['compute_us_p99']:.0f} us; overruns "
           f"{s['overruns']}, skipped {s['skipped']}, ring drops {s['ring_dropped']}")
+    h = s["host_stalls"]
+    print(f"  host stalls    loop woke late {h['loop_late_wakeups']} times (longest "
+          f"{h['loop_longest_ms']:.0f} ms, {h['loop_at_overrun_bound']} >= the overrun bound); "
+          f"no node heard {h['node_silences']} times (longest {h['node_longest_ms']:.0f} ms, "
+          f"{h['node_at_stale_bound']} >= the stale bound)")
     print(f"  frames         rx {s['frames']['rx']}, tx {s['frames']['tx']}; bus load "
           f"{100 * s['bus_load']:.1f} % (budget {100 * s['bus_budget']:.0f} %)")
     print(f"  log            run.mcap {s['log_bytes'] / 1e6:.1f} MB, truth.mcap "

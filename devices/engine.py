@@ -420,46 +420,10 @@ class NodeEngine:
             return self._run_c(duration_s, max_ticks, stop)
         return self._run_python(duration_s, max_ticks, stop, poll_s)
 
+    # the python-can loop is the reference's, on this class's handle / tick / flush
     def _run_python(self, duration_s, max_ticks, stop, poll_s) -> dict[str, Any]:
-        import gc
-        gc.freeze()
-        bus, clock, c = self.bus, self.clock, self.c
-        t_end = clock() + duration_s if duration_s is not None else math.inf
-        c.next_tick_s = clock() + self.tick_s
-        next_ctl = 0.0
-        self.flush()
-        handle, lib = self._lib.gs_emu_handle, self._lib
-        try:
-            while True:
-                now = clock()
-                if now >= t_end or (stop is not None and stop.is_set()):
-                    break
-                if max_ticks is not None and c.tick >= max_ticks:
-                    break
-                timeout = poll_s
-                if self.free_run:
-                    timeout = min(poll_s, max(0.0, c.next_tick_s - now))
-                msg = bus.recv(timeout)
-                now = clock()
-                if msg is not None and not msg.is_error_frame and not msg.is_remote_frame:
-                    data = bytes(msg.data)
-                    handle(c, msg.arbitration_id, data, len(data), now)
-                    self.flush()
-                if self.free_run and now >= c.next_tick_s:
-                    lib.gs_emu_tick(c, 0)
-                    c.next_tick_s += self.tick_s
-                    if c.next_tick_s < now - 0.1:
-                        c.next_tick_s = now + self.tick_s
-                if now >= c.next_hk_s:
-                    lib.gs_emu_housekeeping(c, now)
-                    self.flush()
-                    c.next_hk_s = now + 0.001
-                if self._control is not None and now >= next_ctl:
-                    self._poll_control()
-                    next_ctl = now + 0.01
-        finally:
-            self.flush()
-        return dict(self.stats, ticks=self.tick_count, t_s=self.t)
+        return Emulator.run(self, duration_s=duration_s, max_ticks=max_ticks, stop=stop,
+                            poll_s=poll_s)
 
     def _run_c(self, duration_s, max_ticks, stop) -> dict[str, Any]:
         import gc

@@ -12,10 +12,9 @@ import time
 
 __all__ = ["status", "wait_assist", "NotifyListener", "RATE", "FADE_S", "RAMP_S", "SLEW"]
 
-# The runs' config: the example config with these overrides. 500 Hz: the Python
-# emulator cannot answer every 1 ms reliably on this shared machine (the C loop itself
-# runs 1 kHz in the benches).
-RATE = 500
+# The runs' config: the example config (its safety bounds too) with these overrides, at
+# the example's 1 kHz: the emulated nodes (C node engine) answer within the tick.
+RATE = 1000
 FADE_S = 0.5
 RAMP_S = 0.5
 SLEW = 400.0            # assist.tau_slew_nm_s of the example config

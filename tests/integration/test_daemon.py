@@ -1,7 +1,6 @@
 """The daemon with real processes over the userspace bus: hub (gaitsync bus), the
 emulated orthosis (gaitsync emulate, constant 3.4 km/h walking, live fault commands)
-and gaitsync run, at 500 Hz (the Python emulator cannot answer every 1 ms reliably
-on this shared machine; the C loop itself runs 1 kHz in the benches).
+and gaitsync run, at the example config's 1 kHz and safety bounds.
 
 One session, in order: learn then assist (ramp-in within 25 s of start: about 20
 strides at ~0.85 Hz); then each fault is injected live while assisting, must be
@@ -32,16 +31,12 @@ from .rig import wait_assist as _wait_assist
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
-# missed deadlines in a row -> overrun fault: on this shared machine the SCHED_FIFO loop
-# is sometimes stalled for up to ~35 ms (17 ticks at 500 Hz) by other work; these tests
-# are not about that (test_faults.py injects a stall on purpose)
-OVERRUN_TICKS = 50
-# wall-clock slack: the emulator polls its control socket every 10 ms and, being Python
-# on a shared machine, its answers lag the SYNC by up to tens of ms
+# wall-clock slack: the emulator polls its control socket every 10 ms, and a host stall
+# (the daemon's loop was stalled up to 38 ms in 40 s demos on this shared machine) can
+# delay a detection by as much
 SLACK_S = 0.060
-# first bad sample -> detection, in ticks (the supervisor's bounds at RATE)
-TICK_BOUNDS = {"stuck": round(0.300 * RATE) + 1, "invalid": 3, "stale": round(0.050 * RATE),
-               "range": 2}
+# first bad sample -> detection, in ticks (the example config's supervisor bounds)
+TICK_BOUNDS = {"stuck": round(0.300 * RATE) + 1, "invalid": 3, "stale": 5, "range": 2}
 JOINT_OF = {"enc_l": 0, "enc_r": 1}
 
 # (node, type, params, expected fault, reaction, bound in s). Faults seen in the
@@ -49,7 +44,7 @@ JOINT_OF = {"enc_l": 0, "enc_r": 1}
 FAULTS = [
     ("enc_l", "stuck", "", "stuck", "fade", 0.300),
     ("enc_r", "invalid", "", "invalid", "fade", 3 / RATE),
-    ("enc_l", "silence", "", "stale", "fade", 0.050),
+    ("enc_l", "silence", "", "stale", "fade", 5 / RATE),
     ("enc_r", "out_of_range", "", "range", "safe_stop", 2 / RATE),
     ("valve_r", "heartbeat_loss", "", "hb_lost", "safe_stop", 0.300 + 0.100),
     # standing still is STOPPED (not STUCK: a still joint's encoder reads a constant),
@@ -74,8 +69,7 @@ def session(tmp_path_factory):
     timeline = {"faults": []}
     notify = NotifyListener()
     procs = Processes(out, "nominal", seed=2, rate_hz=RATE,
-                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S),
-                                 "overrun_ticks": str(OVERRUN_TICKS)},
+                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S)},
                       daemon_env={"NOTIFY_SOCKET": str(notify.path),
                                   "WATCHDOG_USEC": "200000"})
     with procs:
@@ -285,7 +279,7 @@ def test_demo_summary_of_the_session(session):
     for joint in ("left", "right"):
         assert s["phase_samples_assist"][joint] > 100
         assert s["phase_error_assist_rms_deg"][joint] < 45.0    # against the emulator's truth
-    assert 0.2 < s["bus_load"] < s["bus_budget"]               # 500 Hz: about 28 %
+    assert 0.2 < s["bus_load"] < s["bus_budget"]               # 1 kHz: about 55 %
     assert s["faults"].get("term") == 1
     assert s["log_bytes"] > 0 and s["truth_bytes"] > 0
 

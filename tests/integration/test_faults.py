@@ -1,5 +1,6 @@
 """The faults of issue 5 not covered by test_daemon.py, injected end to end through
-real processes (hub, emulator, daemon; one daemon run, 500 Hz) and checked in the
+real processes (hub, emulator, daemon; one daemon run, 1 kHz, the example config's
+bounds) and checked in the
 daemon's own log (``gaitsync.tools.logread.open_log``):
 
 - ``rate``: the left encoder chatters (``chatter``: +10 deg on every other sample);
@@ -42,7 +43,7 @@ from .rig import FADE_S, RAMP_S, RATE, SLEW, NotifyListener, status, wait_assist
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
 HOG = pathlib.Path(__file__).with_name("fifo_hog.py")
-OVERRUN_TICKS = 40          # 80 ms at 500 Hz (the machine itself stalls the loop ~35 ms)
+OVERRUN_TICKS = 10          # supervisor.overrun_ticks of the example config
 HOG_OVERRUN_S = 0.150
 HOG_WATCHDOG_S = 0.600
 WATCHDOG_USEC = 200000      # the daemon pings every 100 ms while the loop ticks
@@ -107,9 +108,7 @@ def run(tmp_path_factory):
     notify = NotifyListener()
     procs = Processes(out, "nominal", seed=3, rate_hz=RATE,
                       overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S),
-                                 "overrun_ticks": str(OVERRUN_TICKS), "cpu": str(rt_cpu)},
-                      # real valves' 50 ms set-point watchdog (the demo relaxes it)
-                      extra_config="[emulator.valve]\nwatchdog_s = 0.05\n",
+                                 "cpu": str(rt_cpu)},
                       daemon_env={"NOTIFY_SOCKET": str(notify.path),
                                   "WATCHDOG_USEC": str(WATCHDOG_USEC)})
     timeline: dict = {"inject": {}, "rt_cpu": rt_cpu}
