@@ -436,9 +436,7 @@ def register(subparsers: Any) -> None:
                         "push-off profile peaks at 30 N m x KAPPA; the example config "
                         "starts at 0.3)")
     p.add_argument("--rate", type=int, default=1000, metavar="HZ",
-                   help="loop rate, the emulator ticks with it (default %(default)s; on a busy "
-                        "machine the Python emulator answers some SYNCs late at 1 kHz, which the "
-                        "summary shows as stale faults: --rate 500 halves its load)")
+                   help="loop rate, the emulator ticks with it (default %(default)s)")
     p.set_defaults(func=run)
 
 

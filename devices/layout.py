@@ -16,8 +16,9 @@ insole gateways. The extra nodes use the standard nodes' frame layouts (encoder 
 load-cell TPDO 2 bytes, valve RPDO 3 bytes, insole 6 bytes) with CANopen ids from the
 free ranges next to them (encoders 0x13-0x16, load cells 0x23-0x2C, valves 0x33-0x3C,
 insole 0x41). They are a workload for the emulator's cost; the DBC and the daemon
-know the standard 7 only (and 32 nodes at 1 kHz carry about 1.7 Mbit/s of frames: more
-than one classic CAN bus at 1 Mbit/s, see config/BUS_BUDGET.md).
+know the standard 7 only (and 32 nodes at 1 kHz need about 2460 bit times per tick,
+worst-case stuffing as in config/BUS_BUDGET.md: 18 sensor TPDOs x 75 + 12 RPDOs x 85 +
+SYNC + insoles, 2.5 classic CAN buses at 1 Mbit/s; the hub in vcan mode carries them).
 """
 from __future__ import annotations
 

@@ -131,11 +131,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--period", type=float, default=0.001, metavar="S")
     ap.add_argument("--no-nmt", action="store_true", help="do not send NMT START first")
     ap.add_argument("--nodes", type=int, default=7, help="the emulator's --nodes (7..32)")
+    ap.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                    help="SCHED_FIFO priority N when permitted (a controller's loop is RT)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--ready", action="store_true",
                     help="print 'ready' (flushed) just before the first SYNC")
     args = ap.parse_args(argv)
     from gaitsync.bus.url import open_bus
+    if args.rt_priority:
+        from gaitsync.bus.hub import set_rt_priority
+        note = set_rt_priority(args.rt_priority, "syncsource")
+        if note:
+            print(note, file=sys.stderr)
     bus = open_bus(args.bus)
     try:
         ready = (lambda: print("ready", flush=True)) if args.ready else None

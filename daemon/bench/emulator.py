@@ -33,7 +33,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--repeat", type=int, default=3, help="runs (median reported)")
     parser.add_argument("--no-truth", action="store_true", help="emulator without truth MCAP")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                        help="run the emulator with SCHED_FIFO priority N (when permitted)")
+                        help="run the hub, the emulator and the SYNC source with SCHED_FIFO "
+                             "priority N (when permitted; the source at N + 10, as the "
+                             "daemon's loop is above the demo's nodes)")
     parser.add_argument("--nodes", default="7", metavar="N[,N...]",
                         help="emulated nodes, 7..32 (gaitsync.devices.layout); a list "
                              "(e.g. 7,12,17,22,27,32) runs each and prints the cost per "
@@ -65,7 +67,8 @@ def one_run(ticks: int, rate: float, truth: bool, rt_priority: int = 0, nodes: i
     gs = os.path.join(os.path.dirname(py), "gaitsync")
     with tempfile.TemporaryDirectory(prefix="gs-bench-emu-") as d:
         sock, ctl = os.path.join(d, "bus.sock"), os.path.join(d, "emu.ctl")
-        hub = subprocess.Popen([gs, "bus", "--socket", sock],
+        rt = ["--rt-priority", str(rt_priority)] if rt_priority else []
+        hub = subprocess.Popen([gs, "bus", "--socket", sock, *rt],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         emu = None
         try:
@@ -82,7 +85,9 @@ def one_run(ticks: int, rate: float, truth: bool, rt_priority: int = 0, nodes: i
             src = subprocess.Popen([py, "-m", "gaitsync.devices.syncsource", "--bus",
                                     f"unix:{sock}", "--ticks", str(ticks), "--period",
                                     repr(1.0 / rate), "--json", "--ready",
-                                    "--nodes", str(nodes)],
+                                    "--nodes", str(nodes)]
+                                   + (["--rt-priority", str(rt_priority + 10)] if rt_priority
+                                      else []),
                                    stdout=subprocess.PIPE, text=True)
             if src.stdout.readline().strip() != "ready":
                 raise RuntimeError("the SYNC source did not start")
@@ -136,7 +141,8 @@ def run(args) -> int:
     if args.engine == "python" and counts != [7]:
         raise CliError("--engine python: the reference emulates 7 nodes only")
     results = [measure(args, n) for n in counts]
-    rt = f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""
+    rt = (f", hub and emulator SCHED_FIFO {args.rt_priority}, source {args.rt_priority + 10}"
+          if args.rt_priority else "")
     io = "python-can" if args.io == "python" or args.engine == "python" else "C frame I/O"
     workload = (f"emulator ({','.join(map(str, counts))} nodes, {args.engine} engine, {io}, "
                 f"wearer, pneumatics, truth "
