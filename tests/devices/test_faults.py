@@ -238,7 +238,8 @@ def test_sensor_offsets_on_the_bus_and_in_the_truth(tmp_path):
     assert offsets(5.5)["enc_l_offset_deg"] == 0.0                       # ended: gone
     assert offsets(1.0)["load_l_offset_n"] == 2.0                        # offset_n
     assert offsets(3.0)["load_l_offset_n"] == 32.0 and offsets(5.5)["load_l_offset_n"] == 2.0
-    assert offsets(3.0)["enc_r_offset_deg"] == pytest.approx(2.0, abs=0.003)   # 2 deg/s x 1 s
+    # 2 deg/s x 1 s; tolerance: the drift integrates per sample, one tick (2 mdeg) either way
+    assert offsets(3.0)["enc_r_offset_deg"] == pytest.approx(2.0, abs=0.003)
     assert offsets(5.5)["enc_r_offset_deg"] == pytest.approx(4.0, abs=0.003)   # drift stays
     assert offsets(1.0)["load_r_offset_n"] == 2.0
 
