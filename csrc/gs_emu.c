@@ -680,7 +680,8 @@ static void truth_record(gs_emu_t *emu, int sync)
         return;
     }
     const gs_emu_wearer_t *w = &emu->wearer;
-    char *start = emu->truth_buf + emu->truth_used, *o = start;
+    char *rec = emu->truth_buf + emu->truth_used;
+    char *start = rec + GS_EMU_MCAP_HEAD, *o = start;   /* the JSON after the header */
     *o++ = '{';
     for (int i = 0; i < emu->n_truth_fields; i++) {
         const gs_emu_truth_field_t *fd = &emu->truth_fields[i];
@@ -729,8 +730,21 @@ static void truth_record(gs_emu_t *emu, int sync)
     *o++ = '}';
     gs_emu_truth_rec_t *r = &emu->truth[emu->n_truth++];
     r->offset = emu->truth_used;
-    r->len = (uint32_t)(o - start);
+    r->len = (uint32_t)(o - rec);
     r->log_time_ns = realtime_ns();
+    /* the MCAP Message record: opcode, record length, channel id, sequence, log and
+     * publish time (little-endian), then the JSON */
+    uint64_t body = (uint64_t)(o - start) + 22, t = (uint64_t)r->log_time_ns;
+    uint32_t seq = emu->truth_seq++;
+    rec[0] = 0x05;
+    for (int i = 0; i < 8; i++) {
+        rec[1 + i] = (char)(body >> (8 * i));
+        rec[15 + i] = rec[23 + i] = (char)(t >> (8 * i));
+    }
+    rec[9] = (char)(emu->truth_channel & 0xFF);
+    rec[10] = (char)(emu->truth_channel >> 8);
+    for (int i = 0; i < 4; i++)
+        rec[11 + i] = (char)(seq >> (8 * i));
     emu->truth_used += r->len;
 }
 

@@ -40,6 +40,7 @@
 #define GS_EMU_TRUTH_RECORDS 512
 #define GS_EMU_MAX_TRUTH_FIELDS 192
 #define GS_EMU_KEY_MAX 40
+#define GS_EMU_MCAP_HEAD 31            /* MCAP Message record header before each truth JSON */
 
 /* node kinds */
 #define GS_EMU_ENCODER 1
@@ -194,7 +195,7 @@ typedef struct {
 } gs_emu_truth_field_t;
 
 typedef struct {
-    uint32_t offset, len;          /* into truth_buf */
+    uint32_t offset, len;          /* the MCAP Message record (header + JSON) in truth_buf */
     int64_t log_time_ns;           /* CLOCK_REALTIME when made */
 } gs_emu_truth_rec_t;
 
@@ -229,6 +230,8 @@ typedef struct {
     gs_emu_frame_t out[GS_EMU_OUTBOX];
     int32_t n_events, n_stamped;
     gs_emu_event_t events[GS_EMU_MAX_EVENTS];
+    uint16_t truth_channel;        /* MCAP channel id of /truth/tick */
+    uint32_t truth_seq;            /* its next message sequence number */
     int32_t n_truth;
     uint32_t truth_used;
     gs_emu_truth_rec_t truth[GS_EMU_TRUTH_RECORDS];

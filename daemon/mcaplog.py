@@ -114,8 +114,8 @@ class _Channel:
     message_encoding: str
     record_size: int = 0                      # CDR channels: payload bytes after CDR_LE
     seq: int = 0
-    pending: list = field(default_factory=list)   # JSON: (t, bytes) or (times, data, ends)
-                                                  # of write_raw_batch; CDR: (times, rows)
+    pending: list = field(default_factory=list)   # JSON: (t, bytes) or (times, records,
+                                                  # offsets); CDR: (times, rows)
     pending_bytes: int = 0
 
 
@@ -265,8 +265,12 @@ class McapLog:
                 pos += len(r)
                 parts.append(r)
             data = b"".join(parts)
-        else:                                   # batches of write_raw_batch among them
-            times, data, offsets = _json_records(ch)
+        else:                                   # records of write_message_records
+            times = np.concatenate([p[0] for p in ch.pending])
+            ends = np.cumsum([len(p[1]) for p in ch.pending])
+            offsets = np.concatenate([p[2] + np.uint64(e - len(p[1]))
+                                      for p, e in zip(ch.pending, ends)])
+            data = b"".join(p[1] for p in ch.pending)
             n = len(times)
         ch.seq += n
         ch.pending, ch.pending_bytes = [], 0
@@ -328,21 +332,27 @@ class McapLog:
         ch.pending.append((int(log_time_ns), bytes(data)))
         self._queued(ch, 1, len(data))
 
-    def write_raw_batch(self, handle: int, log_times_ns: Any, data: bytes, ends: Any) -> None:
-        """Write ``n`` messages already encoded by the caller on the JSON channel
-        ``handle`` in one call: message i is ``data[ends[i - 1]:ends[i]]`` (from 0 for
-        the first), logged at ``log_times_ns[i]``. The chunk's message records are then
-        built with NumPy, not one by one (the emulator's truth ticks, 1 kHz)."""
+    def channel_id(self, handle: int) -> int:
+        """The MCAP channel id of ``handle`` (for records built by the caller)."""
+        return self._chans[handle].id
+
+    def write_message_records(self, handle: int, log_times_ns: Any, data: bytes,
+                              offsets: Any) -> None:
+        """Write ``n`` complete MCAP Message records built by the caller on the JSON
+        channel ``handle``: ``data`` holds them back to back (opcode, length, this
+        channel's id, the caller's sequence numbers, log and publish time, JSON), record
+        i starting at ``offsets[i]``, logged at ``log_times_ns[i]``. For a producer
+        that encodes in C at the loop rate (the emulator's truth ticks); the channel
+        must get no ``write`` / ``write_raw`` messages in the same chunk."""
         ch = self._chans[handle]
         if ch.record_size:
             raise ValueError(f"{ch.topic} is a CDR channel: use write_records")
         times = np.array(log_times_ns, "<u8").reshape(-1)
-        ends = np.array(ends, "<u8").reshape(-1)
-        if len(times) != len(ends) or (len(ends) and int(ends[-1]) != len(data)):
-            raise ValueError(f"{ch.topic}: {len(times)} log times, {len(ends)} message ends "
-                             f"for {len(data)} bytes")
+        offs = np.array(offsets, "<u8").reshape(-1)
+        if len(times) != len(offs):
+            raise ValueError(f"{ch.topic}: {len(times)} log times for {len(offs)} records")
         if len(times):
-            ch.pending.append((times, bytes(data), ends))
+            ch.pending.append((times, bytes(data), offs))
             self._queued(ch, len(times), len(data))
 
     def write_records(self, handle: int, log_times_ns: Any, rows: Any) -> None:
@@ -396,49 +406,6 @@ class McapLog:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-_JSON_HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("channel", "<u2"), ("seq", "<u4"),
-                       ("log_time", "<u8"), ("publish_time", "<u8")])
-
-
-def _json_records(ch: _Channel) -> tuple[np.ndarray, bytes, np.ndarray]:
-    """(log times, Message records, record offsets) of a JSON channel's pending
-    messages, singles (t, bytes) and batches (times, data, ends) alike."""
-    times, blobs, lens = [], [], []
-    for p in ch.pending:
-        if len(p) == 2:
-            times.append(np.array([p[0]], "<u8"))
-            blobs.append(p[1])
-            lens.append(np.array([len(p[1])], "<u8"))
-        else:
-            t, d, ends = p
-            times.append(t)
-            blobs.append(d)
-            lens.append(np.diff(ends, prepend=np.uint64(0)).astype("<u8"))
-    t = np.concatenate(times)
-    size = np.concatenate(lens).astype(np.int64)
-    payload = np.frombuffer(b"".join(blobs), np.uint8)
-    n = len(t)
-    head = np.empty(n, _JSON_HEAD)
-    head["op"] = OP_MESSAGE
-    head["len"] = _MSG_HEAD + size
-    head["channel"] = ch.id
-    head["seq"] = (np.arange(ch.seq, ch.seq + n) & 0xFFFFFFFF).astype("<u4")
-    head["log_time"] = t
-    head["publish_time"] = t
-    hs = _JSON_HEAD.itemsize
-    rec_len = hs + size
-    offsets = np.zeros(n, np.int64)
-    np.cumsum(rec_len[:-1], out=offsets[1:])
-    out = np.empty(int(rec_len.sum()), np.uint8)
-    # every byte of out is a header byte or a payload byte: mark the headers' places
-    is_head = np.zeros(len(out), bool)
-    idx = (offsets[:, None] + np.arange(hs)).ravel()
-    is_head[idx] = True
-    out[idx] = head.view(np.uint8)
-    out[~is_head] = payload
-    return t, out.tobytes(), offsets.astype("<u8")
 
 
 def _map_u16_u64(d: dict[int, int]) -> bytes:

@@ -232,6 +232,8 @@ class NodeEngine:
         # engine's CPU at 1 kHz (perf, gaitsync bench emulator) for 1.6x smaller chunks
         self.truth, self._ch = open_truth_log(path, self, tf, compression="lz4")
         self.c.truth_every = self.truth_every
+        self.c.truth_channel = self.truth.channel_id(self._ch["tick"])
+        self._rec_size = self._ffi.sizeof("gs_emu_truth_rec_t")
         import numpy as np
         ffi = self._ffi
         self._rec_dtype = np.dtype({"names": ["offset", "len", "log_time_ns"],
@@ -281,11 +283,11 @@ class NodeEngine:
         if c.n_truth:
             if self.truth is not None:
                 import numpy as np
-                recs = np.frombuffer(ffi.buffer(c.truth, c.n_truth * ffi.sizeof(
-                    "gs_emu_truth_rec_t")), self._rec_dtype)
-                self.truth.write_raw_batch(self._ch["tick"], recs["log_time_ns"],
-                                           ffi.buffer(c.truth_buf, c.truth_used)[:],
-                                           recs["offset"].astype(np.uint64) + recs["len"])
+                recs = np.frombuffer(ffi.buffer(c.truth, c.n_truth * self._rec_size),
+                                     self._rec_dtype)
+                self.truth.write_message_records(self._ch["tick"], recs["log_time_ns"],
+                                                 ffi.buffer(c.truth_buf, c.truth_used)[:],
+                                                 recs["offset"])
             self._lib.gs_emu_truth_consumed(c)
 
     # -- faults --------------------------------------------------------------------------------
