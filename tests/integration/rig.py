@@ -12,9 +12,12 @@ import time
 
 __all__ = ["status", "wait_assist", "NotifyListener", "RATE", "FADE_S", "RAMP_S", "SLEW"]
 
-# The runs' config: the example config (its safety bounds too) with these overrides, at
-# the example's 1 kHz: the emulated nodes (C node engine) answer within the tick.
-RATE = 1000
+# The runs' config: the example config (its safety bounds too, in ticks) with these
+# overrides. 500 Hz, not the example's 1 kHz: the emulated nodes (C node engine) keep up
+# at 1 kHz, but at 1 kHz test_faults failed 2 of 4 runs on this machine under other
+# suites (load 8-11): host stalls of the loop of 149 ticks and 271 ms, after which the
+# oscillators did not re-converge within 30 s; the 1 kHz process test is claims' (#16).
+RATE = 500
 FADE_S = 0.5
 RAMP_S = 0.5
 SLEW = 400.0            # assist.tau_slew_nm_s of the example config

@@ -1,6 +1,6 @@
 """The daemon with real processes over the userspace bus: hub (gaitsync bus), the
 emulated orthosis (gaitsync emulate, constant 3.4 km/h walking, live fault commands)
-and gaitsync run, at the example config's 1 kHz and safety bounds.
+and gaitsync run, at 500 Hz (rig.RATE) with the example config's safety bounds.
 
 One session, in order: learn then assist (ramp-in within 25 s of start: about 20
 strides at ~0.85 Hz); then each fault is injected live while assisting, must be
@@ -279,7 +279,7 @@ def test_demo_summary_of_the_session(session):
     for joint in ("left", "right"):
         assert s["phase_samples_assist"][joint] > 100
         assert s["phase_error_assist_rms_deg"][joint] < 45.0    # against the emulator's truth
-    assert 0.2 < s["bus_load"] < s["bus_budget"]               # 1 kHz: about 55 %
+    assert 0.2 < s["bus_load"] < s["bus_budget"]               # 500 Hz: about 28 %
     assert s["faults"].get("term") == 1
     assert s["log_bytes"] > 0 and s["truth_bytes"] > 0
 

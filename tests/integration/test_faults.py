@@ -1,5 +1,5 @@
 """The faults of issue 5 not covered by test_daemon.py, injected end to end through
-real processes (hub, emulator, daemon; one daemon run, 1 kHz, the example config's
+real processes (hub, emulator, daemon; one daemon run, 500 Hz, the example config's
 bounds) and checked in the
 daemon's own log (``gaitsync.tools.logread.open_log``):
 
