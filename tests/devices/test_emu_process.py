@@ -69,8 +69,8 @@ def stop(p):
     return err
 
 
-def lockstep(bus, n, counter0=0):
-    """SYNC, then wait (<= 50 ms) for the four sensor answers; latencies and data."""
+def lockstep(bus, n, counter0=0, wait_s=0.05):
+    """SYNC, then wait (<= wait_s) for the four sensor answers; latencies and data."""
     lat, data = [], []
     c = counter0
     for k in range(n):
@@ -78,8 +78,8 @@ def lockstep(bus, n, counter0=0):
         t0 = time.monotonic()
         bus.send(fr_msg(fr.SYNC_ID, bytes((c,))))
         want, got = set(SENSORS), {}
-        while want and time.monotonic() - t0 < 0.05:
-            m = bus.recv(0.05)
+        while want and time.monotonic() - t0 < wait_s:
+            m = bus.recv(wait_s)
             if m is not None and m.arbitration_id in want:
                 want.discard(m.arbitration_id)
                 got[m.arbitration_id] = bytes(m.data)
@@ -238,7 +238,8 @@ def test_same_answers_through_c_io_python_can_and_the_reference(hub, tmp_path):
         try:
             bus.send(fr_msg(fr.NMT_ID, bytes((fr.NMT_START, 0))))
             time.sleep(0.1)
-            _, data, _ = lockstep(bus, 300)
+            # bytes, not timing: wait out host stalls (up to 271 ms seen under other suites)
+            _, data, _ = lockstep(bus, 300, wait_s=2.0)
         finally:
             bus.shutdown()
         err = stop(emu)
