@@ -114,7 +114,8 @@ class _Channel:
     message_encoding: str
     record_size: int = 0                      # CDR channels: payload bytes after CDR_LE
     seq: int = 0
-    pending: list = field(default_factory=list)   # JSON: (t, bytes); CDR: (times, rows)
+    pending: list = field(default_factory=list)   # JSON: (t, bytes) or (times, records,
+                                                  # offsets); CDR: (times, rows)
     pending_bytes: int = 0
 
 
@@ -253,7 +254,7 @@ class McapLog:
             recs["data"][:, len(CDR_LE):] = rows
             data = recs.tobytes()
             offsets = np.arange(n, dtype="<u8") * recs.dtype.itemsize
-        else:
+        elif all(len(p) == 2 for p in ch.pending):
             times = np.fromiter((t for t, _ in ch.pending), "<u8", len(ch.pending))
             n = len(times)
             parts, offsets, pos = [], np.empty(n, "<u8"), 0
@@ -264,6 +265,13 @@ class McapLog:
                 pos += len(r)
                 parts.append(r)
             data = b"".join(parts)
+        else:                                   # records of write_message_records
+            times = np.concatenate([p[0] for p in ch.pending])
+            ends = np.cumsum([len(p[1]) for p in ch.pending])
+            offsets = np.concatenate([p[2] + np.uint64(e - len(p[1]))
+                                      for p, e in zip(ch.pending, ends)])
+            data = b"".join(p[1] for p in ch.pending)
+            n = len(times)
         ch.seq += n
         ch.pending, ch.pending_bytes = [], 0
         t0, t1 = int(times.min()), int(times.max())
@@ -323,6 +331,29 @@ class McapLog:
             raise ValueError(f"{ch.topic} is a CDR channel: use write_records")
         ch.pending.append((int(log_time_ns), bytes(data)))
         self._queued(ch, 1, len(data))
+
+    def channel_id(self, handle: int) -> int:
+        """The MCAP channel id of ``handle`` (for records built by the caller)."""
+        return self._chans[handle].id
+
+    def write_message_records(self, handle: int, log_times_ns: Any, data: bytes,
+                              offsets: Any) -> None:
+        """Write ``n`` complete MCAP Message records built by the caller on the JSON
+        channel ``handle``: ``data`` holds them back to back (opcode, length, this
+        channel's id, the caller's sequence numbers, log and publish time, JSON), record
+        i starting at ``offsets[i]``, logged at ``log_times_ns[i]``. For a producer
+        that encodes in C at the loop rate (the emulator's truth ticks); the channel
+        must get no ``write`` / ``write_raw`` messages in the same chunk."""
+        ch = self._chans[handle]
+        if ch.record_size:
+            raise ValueError(f"{ch.topic} is a CDR channel: use write_records")
+        times = np.array(log_times_ns, "<u8").reshape(-1)
+        offs = np.array(offsets, "<u8").reshape(-1)
+        if len(times) != len(offs):
+            raise ValueError(f"{ch.topic}: {len(times)} log times for {len(offs)} records")
+        if len(times):
+            ch.pending.append((times, bytes(data), offs))
+            self._queued(ch, len(times), len(data))
 
     def write_records(self, handle: int, log_times_ns: Any, rows: Any) -> None:
         """Write ``n`` CDR records on ``handle``: ``log_times_ns`` (n,) and ``rows`` in

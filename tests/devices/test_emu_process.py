@@ -69,8 +69,8 @@ def stop(p):
     return err
 
 
-def lockstep(bus, n, counter0=0):
-    """SYNC, then wait (<= 50 ms) for the four sensor answers; latencies and data."""
+def lockstep(bus, n, counter0=0, wait_s=0.05):
+    """SYNC, then wait (<= wait_s) for the four sensor answers; latencies and data."""
     lat, data = [], []
     c = counter0
     for k in range(n):
@@ -78,8 +78,8 @@ def lockstep(bus, n, counter0=0):
         t0 = time.monotonic()
         bus.send(fr_msg(fr.SYNC_ID, bytes((c,))))
         want, got = set(SENSORS), {}
-        while want and time.monotonic() - t0 < 0.05:
-            m = bus.recv(0.05)
+        while want and time.monotonic() - t0 < wait_s:
+            m = bus.recv(wait_s)
             if m is not None and m.arbitration_id in want:
                 want.discard(m.arbitration_id)
                 got[m.arbitration_id] = bytes(m.data)
@@ -212,11 +212,38 @@ def test_hub_going_away_is_one_error_line_and_truth_is_kept(tmp_path):
 def test_bench_emulator_runs_and_reports_its_keys():
     """Smoke test of the benchmark's plumbing (figures are not asserted: not a timed test)."""
     import json
-    r = subprocess.run(PY + ["bench", "emulator", "--ticks", "300", "--repeat", "1", "--json"],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(PY + ["bench", "emulator", "--ticks", "300", "--repeat", "1", "--json",
+                             "--nodes", "7,32"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     for k in ("cpu_us_per_tick", "cpu_percent", "latency_p50_us", "latency_p99_us",
               "within_tick_percent"):
         assert f"emulator.{k}" in out
-    assert out["emulator.cpu_us_per_tick"] > 0 and "7 nodes" in out["workload"]
+    assert out["emulator.cpu_us_per_tick"] > 0 and "7,32 nodes" in out["workload"]
+    assert [r["nodes"] for r in out["results"]] == [7, 32]
+    assert out["results"][1]["within_tick_percent"] > 0      # 32 nodes answered at all
+    assert set(out["fit"]) == {"us_per_tick_fixed", "us_per_tick_per_node", "max_residual_us"}
+
+
+def test_same_answers_through_c_io_python_can_and_the_reference(hub, tmp_path):
+    """One seed, the same SYNCs: the C engine with its own frame I/O (the default on a
+    unix: hub), the C engine behind python-can (--io python: any BusABC) and the Python
+    reference (--engine python) answer with the same bytes."""
+    got = []
+    for i, extra in enumerate(([], ["--io", "python"], ["--engine", "python"])):
+        d = tmp_path / f"run{i}"
+        d.mkdir()
+        emu, _ = start_emulator(hub, d, "--seed", "5", "--scenario", "nominal", *extra)
+        bus = open_bus(f"unix:{hub}")
+        try:
+            bus.send(fr_msg(fr.NMT_ID, bytes((fr.NMT_START, 0))))
+            time.sleep(0.1)
+            # bytes, not timing: wait out host stalls (up to 271 ms seen under other suites)
+            _, data, _ = lockstep(bus, 300, wait_s=2.0)
+        finally:
+            bus.shutdown()
+        err = stop(emu)
+        assert ("C frame I/O" if not extra else "python-can") in err.splitlines()[0]
+        got.append(data)
+    assert got[0] == got[1] == got[2]
+    assert len({d[0x191] for d in got[0]}) > 50
