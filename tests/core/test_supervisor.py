@@ -1,6 +1,7 @@
 """The safety supervisor through cffi with synthetic inputs, fault by fault: each
 fault is detected within its stated bound in ticks, gets its reaction, and a fade
-is smooth (|dscale/dt| <= pi / (2 fade_s) + 1e-9) and ends at zero within fade_s."""
+is smooth (|dscale/dt| <= pi / (2 fade_s) + 1e-9) and ends at zero within fade_s;
+ramp-in and fades are raised cosines, sample by sample."""
 from __future__ import annotations
 
 import math
@@ -366,3 +367,63 @@ def test_skipped_ticks_are_missed_deadlines():
             assert ev and ev[0]["tick"] == h.start + 1 + raised_at, skips
             assert ev[0]["reaction"] == lib.GS_REACT_FADE
 
+
+
+def _raised_cosine_run(h, dts, cmd):
+    """Step with the given dt's, ``cmd`` on the first step; (dt, state, scale) per step."""
+    rows = []
+    for m, dt in enumerate(dts):
+        def set_dt(h, i, dt=dt):
+            i.dt_s = dt
+        h.mutate = set_dt
+        o = h.step(cmd if m == 0 else 0)
+        rows.append((dt, o.state, o.scale))
+    h.mutate = None
+    return rows
+
+
+# progress accumulates one dt/duration per tick (<= 2000 additions): rounding stays below
+# 2000 * 2**-53 relative, 1e-12 absolute is 4 orders above it and 11 below a linear ramp's
+# largest deviation from the raised cosine (0.105 at p = 0.22)
+SHAPE_TOL = 1e-12
+
+
+def _assert_raised_cosine(rows, duration, start, during, after):
+    """The README's fade shape, computed here from its definition: progress p = (time since
+    the transition) / duration; scale = (1 - cos(pi p)) / 2 on a ramp-in (start 0),
+    start * (1 + cos(pi p)) / 2 on a fade; the state ``during`` until p >= 1, where the
+    scale is exactly 1 (ramp-in) or 0 (fade) and the state ``after``."""
+    rising = during == lib.GS_SUP_RAMP_IN
+    p = 0.0
+    for k, (dt, state, scale) in enumerate(rows):
+        p += dt / duration
+        if p >= 1.0:
+            assert (state, scale) == (after, 1.0 if rising else 0.0), k
+            return
+        want = 0.5 * (1.0 - math.cos(math.pi * p)) if rising \
+            else start * 0.5 * (1.0 + math.cos(math.pi * p))
+        assert state == during and abs(scale - want) <= SHAPE_TOL, (k, scale, want)
+    raise AssertionError(f"not over after {len(rows)} steps")
+
+
+def test_ramp_in_and_fade_out_are_raised_cosines_sample_by_sample():
+    """README: fades are raised-cosine. Every sample of a ramp-in, a fade from full
+    assistance and a fade from a partial ramp is 0.5 (1 -/+ cos(pi t / T)) of its start,
+    with t the time since the transition (dt stretched by skipped ticks included), and the
+    transition ends exactly when t reaches T."""
+    # dt of 1 ms with a 2- and a 3-tick late wake-up (skipped ticks: dt grows, < overrun_ticks)
+    dts = [TICK * (3 if k == 37 else 4 if k == 211 else 1) for k in range(700)]
+    h = Harness()
+    h.run(600)
+    assert h.out.state == lib.GS_SUP_LEARNING and h.out.ready
+    ramp = _raised_cosine_run(h, dts[:int(RAMP_S / TICK) + 5], lib.GS_CMD_ASSIST_ON)
+    _assert_raised_cosine(ramp, RAMP_S, 0.0, lib.GS_SUP_RAMP_IN, lib.GS_SUP_ASSIST)
+    h.run(50)
+    fade = _raised_cosine_run(h, dts[:int(FADE_S / TICK) + 5], lib.GS_CMD_ASSIST_OFF)
+    _assert_raised_cosine(fade, FADE_S, 1.0, lib.GS_SUP_FADE_OUT, lib.GS_SUP_TRANSPARENT)
+    # assistance switched off half-way up the ramp fades from where the ramp was
+    h.run(int(RAMP_S / 2 / TICK), cmd_first=lib.GS_CMD_ASSIST_ON)
+    start = h.out.scale
+    assert h.out.state == lib.GS_SUP_RAMP_IN and 0.3 < start < 0.7
+    fade = _raised_cosine_run(h, [TICK] * (int(FADE_S / TICK) + 5), lib.GS_CMD_ASSIST_OFF)
+    _assert_raised_cosine(fade, FADE_S, start, lib.GS_SUP_FADE_OUT, lib.GS_SUP_TRANSPARENT)
