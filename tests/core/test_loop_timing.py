@@ -170,22 +170,55 @@ def test_set_process_affinity_moves_every_thread_of_a_child():
         p.wait()
 
 
-@needs_pm_qos
-def test_pm_qos_request_is_held_until_close(hub):
-    """loop.cpu_dma_latency_us = 0: while the loop runs, the kernel's CPU latency
-    target (the minimum of all requests, read back from the device) is 0."""
+def _cpu_latency_target() -> int:
+    """The kernel's CPU latency target: the minimum of every process's PM QoS request
+    (reading opens a request at the default value, which changes no minimum)."""
     import struct
+    with open(PM_QOS_DEVICE, "rb") as f:
+        return struct.unpack("=i", f.read(4))[0]
+
+
+def _pm_qos_fds(pid: str = "self") -> list[str]:
+    """The file descriptors of process ``pid`` open on the PM QoS device, from /proc."""
+    fds = []
+    try:
+        names = os.listdir(f"/proc/{pid}/fd")
+    except OSError:              # gone, or not ours to read
+        return []
+    for fd in names:
+        try:
+            if os.readlink(f"/proc/{pid}/fd/{fd}") == PM_QOS_DEVICE:
+                fds.append(fd)
+        except OSError:          # closed since the listing
+            pass
+    return fds
+
+
+@needs_pm_qos
+def test_pm_qos_request_is_held_until_close_and_released_then(hub):
+    """loop.cpu_dma_latency_us = 0: while the loop runs, the kernel's CPU latency
+    target (the minimum of all requests, read back from the device) is 0; after close
+    the request is gone (the kernel drops it with the last descriptor: none is left in
+    /proc/self/fd) and the target is what it was before, unless another process holds
+    a request of its own (the machine is shared; cyclictest holds one)."""
     conf = cf.loads(f'[bus]\nurl = "unix:{hub}"\n[logging]\ndir = "/tmp"\n'
                     f'[loop]\ncpu_dma_latency_us = 0\n')
+    before = _cpu_latency_target()
+    assert _pm_qos_fds() == []
     loop = RtLoop(conf)
     try:
         loop.start()
-        with open(PM_QOS_DEVICE, "rb") as f:
-            assert struct.unpack("=i", f.read(4))[0] == 0
-        assert loop.warnings == [] and loop._pm_qos is not None
+        assert _cpu_latency_target() == 0
+        assert loop.warnings == [] and len(_pm_qos_fds()) == 1
     finally:
         loop.close()
-    assert loop._pm_qos is None
+    assert _pm_qos_fds() == [], "the PM QoS request is still open after close"
+    after = _cpu_latency_target()
+    if after != before:          # only another process's request may explain it
+        me = str(os.getpid())
+        others = [p for p in os.listdir("/proc") if p.isdigit() and p != me and _pm_qos_fds(p)]
+        assert others, f"CPU latency target {after} us after close, {before} us before, " \
+                       f"and no other process holds a request"
 
 
 def test_pm_qos_refusal_is_reported(tmp_path):
