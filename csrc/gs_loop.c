@@ -460,6 +460,8 @@ static void *loop_main(void *arg)
     sigset_t all;
     sigfillset(&all);
     pthread_sigmask(SIG_BLOCK, &all, NULL);
+    /* a name for ps -L, top -H, chrt -p and the tests reading /proc/PID/task/TID */
+    pthread_setname_np(pthread_self(), GS_LOOP_THREAD_NAME);
     if (L->p.cpu >= 0) {
         cpu_set_t set;
         CPU_ZERO(&set);

@@ -69,6 +69,10 @@ typedef struct {
     int32_t exit_reason;       /* 0 running / stopped by gs_loop_stop, else a gs_err_t */
 } gs_loop_status_t;
 
+/* The RT thread's name (ps -L, top -H, /proc/PID/task/TID/comm); gaitsync.rtloop
+ * RT_THREAD_NAME. */
+#define GS_LOOP_THREAD_NAME "gaitsync-rt"
+
 /* Bytes to allocate for one gs_loop_t (zeroed). */
 size_t gs_loop_sizeof(void);
 

@@ -21,7 +21,7 @@ from typing import Any
 from gaitsync._ffi import check, ffi, lib
 
 __all__ = ["RtLoop", "loop_params", "BATCH", "other_cpus", "keep_off_cpu",
-           "set_process_affinity", "request_cpu_latency"]
+           "set_process_affinity", "request_cpu_latency", "PM_QOS_DEVICE", "RT_THREAD_NAME"]
 
 BATCH = 512
 SIDES = {"left": 0, "right": 1}
@@ -100,6 +100,7 @@ def keep_off_cpu(cpu: int) -> set[int] | None:
 
 
 PM_QOS_DEVICE = "/dev/cpu_dma_latency"
+RT_THREAD_NAME = "gaitsync-rt"      # the RT thread's comm (csrc/gs_loop.h GS_LOOP_THREAD_NAME)
 
 
 def request_cpu_latency(us: int, device: str = PM_QOS_DEVICE) -> tuple[Any, str | None]:
