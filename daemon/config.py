@@ -401,12 +401,16 @@ def _check_emulator(given: dict[str, Any], emulator: Any) -> None:
 
 
 def load(path: str | pathlib.Path) -> Config:
-    """Read and validate a config file."""
+    """Read and validate a config file. Its text is the file's bytes decoded as UTF-8
+    (TOML's encoding) with the line ends as they are, so that ``sha256`` is the file's
+    own (``sha256sum FILE``; a text-mode read would turn CRLF into LF first)."""
     p = pathlib.Path(path)
     try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: cannot read: {exc}") from None
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 (TOML files are): byte {exc.start}") from None
     return loads(text, str(p))
 
 

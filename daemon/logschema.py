@@ -31,13 +31,14 @@ Topics
 
 Metadata records
 ----------------
-``config``      ``toml`` (the config file's text), ``sha256`` (of that text), ``path``.
+``config``      ``toml`` (the config file's text), ``sha256`` (of the file: of that text in
+                UTF-8), ``path`` (absolute).
 ``gaitsync``    ``version``, ``tick_hz``, ``joints`` (comma-separated names).
 ``tick_layout`` ``itemsize`` (bytes of a /tick record after the CDR header) and
                 ``fields`` (JSON list of [name, numpy format, offset]): the NumPy view
                 of a record, so tools need no ROS 2 parser.
 ``clock``       ``monotonic_ns`` and ``realtime_ns`` read together at start.
-``names``       ``states`` and ``faults``: JSON lists, index / bit -> name.
+``names``       ``states`` and ``faults``: comma-separated, index / bit -> name.
 
 Why binary ticks
 ----------------

@@ -70,7 +70,8 @@ class Daemon:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.path = self.log_dir / lg["file"]
         meta = {
-            "config": {"toml": conf.text, "sha256": conf.sha256, "path": conf.path},
+            "config": {"toml": conf.text, "sha256": conf.sha256,
+                       "path": os.path.abspath(conf.path)},   # the file, from any cwd
             "gaitsync": {"version": version, "tick_hz": str(conf["loop"]["rate_hz"]),
                          "joints": ",".join(conf["assist"]["joints"])},
             "tick_layout": ls.tick_layout(),

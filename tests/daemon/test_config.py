@@ -24,8 +24,28 @@ def test_example_is_valid_and_fills_defaults():
     assert len(conf.sha256) == 64
 
 
-def test_emulator_section_is_accepted():
-    cf.loads("[emulator]\ntruth_every = 5\n")
+def test_emulator_section_is_accepted_and_checked_by_the_emulator():
+    """[emulator] belongs to gaitsync emulate: accepted in the daemon's file, kept in its
+    text for the emulator, and validated by the emulator's schema (a typo is an error)."""
+    text = "[emulator]\ntruth_every = 5\n"
+    conf = cf.loads(text)
+    assert conf.text == text and "emulator" not in conf.data
+    with pytest.raises(cf.ConfigError, match="truth_evry"):
+        cf.loads("[emulator]\ntruth_evry = 5\n")
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n"])
+def test_sha256_is_the_config_files_own(tmp_path, newline):
+    """README: the config and its sha256 are log metadata. The sha256 is the file's, as
+    `sha256sum FILE` prints it (CRLF line ends and UTF-8 comments included), and the text
+    is the file's exactly, so the two recompute from each other."""
+    import hashlib
+    path = tmp_path / "gaitsync.toml"
+    data = EXAMPLE.read_text().replace("\n", newline).encode() + "# gepr\u00fcft\n".encode()
+    path.write_bytes(data)
+    conf = cf.load(path)
+    assert conf.sha256 == hashlib.sha256(data).hexdigest()
+    assert conf.text.encode() == data
 
 
 def test_empty_file_is_all_defaults():
@@ -95,3 +115,11 @@ def test_cli_check(tmp_path):
     missing = subprocess.run([GAITSYNC, "config", "check",
                               str(tmp_path / "nope.toml")], capture_output=True, text=True)
     assert missing.returncode == 2 and "cannot read" in missing.stderr
+
+
+def test_a_file_that_is_not_utf8_is_one_line_naming_it(tmp_path):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes("# gepr\u00fcft\n[loop]\nrate_hz = 1000\n".encode("latin-1"))
+    with pytest.raises(cf.ConfigError) as e:
+        cf.load(path)
+    assert str(e.value) == f"{path}: not UTF-8 (TOML files are): byte 6"
