@@ -49,21 +49,62 @@ def test_replay_with_params_writes_new_log_and_metric_change(run_logs, tmp_path,
     assert main(["log", "replay", str(out), "--params", str(params), "-o", str(out)]) == 2
 
 
-def test_csv_export_equals_the_log(run_logs, dlog, tmp_path):
+def _assert_csv_is_the_log(log_path, tmp_path):
+    """README: `log export --format csv`: every tick, doubles exact. Every tick is a row,
+    every field of the tick record a column (joint fields for the joints in use), every
+    value equal to the log's: integers exactly, doubles to the bit (the sign of zero
+    included), NaN as NaN; t_s first, seconds since the first tick."""
+    from gaitsync.tools.logread import open_log
+    dlog = open_log(log_path)
     out = tmp_path / "ticks.csv"
-    assert main(["log", "export", str(run_logs["log"]), "--format", "csv", "-o", str(out)]) == 0
-    with open(out) as f:
-        rows = list(csv.DictReader(f))
-    assert len(rows) == len(dlog.ticks)
-    for i in (0, len(rows) // 2, len(rows) - 1):
-        for name in ("tick", "t_sched_ns", "state", "joints.0.phase_rad", "joints.0.fed_angle_rad",
-                     "joints.0.dtheta_hat_rad_s", f"joints.{dlog.n_joints - 1}.tau_cmd_nm"):
-            want = dlog.ticks[name][i]
-            got = float(rows[i][name]) if dlog.ticks.dtype[name].kind == "f" else int(rows[i][name])
-            if isinstance(got, float) and math.isnan(got):
-                assert math.isnan(want)
-            else:
-                assert got == want, (name, i)
+    assert main(["log", "export", str(log_path), "--format", "csv", "-o", str(out)]) == 0
+    with open(out, newline="") as f:
+        header, *rows = list(csv.reader(f))
+    tk = dlog.ticks
+    fields = [n for n in tk.dtype.names
+              if not n.startswith("joints.") or int(n.split(".")[1]) < dlog.n_joints]
+    assert header == ["t_s"] + fields
+    assert len(rows) == len(tk) and all(len(r) == len(header) for r in rows)
+    columns = list(zip(*rows))
+    checked = 0
+    for name, text in zip(header, columns):
+        want = dlog.t_s if name == "t_s" else tk[name]
+        if want.dtype.kind == "f":
+            got = np.array([float(x) for x in text])
+            nan = np.isnan(want)
+            assert np.array_equal(np.isnan(got), nan), name
+            bad = np.flatnonzero(got[~nan].view(np.uint64) != want[~nan].astype(np.float64).view(np.uint64))
+            assert not len(bad), f"{name}: row {np.flatnonzero(~nan)[bad[0]]}: {text[bad[0]]}"
+        else:
+            assert [int(x) for x in text] == want.tolist(), name
+        checked += len(text)
+    assert checked == len(tk) * len(header)
+
+
+def test_csv_export_is_every_value_of_the_log(run_logs, tmp_path):
+    _assert_csv_is_the_log(run_logs["log"], tmp_path)
+
+
+def test_csv_export_keeps_the_doubles_that_print_badly(run_logs, dlog, tmp_path, rewrite):
+    """Values a demo never logs: -0.0, subnormals, infinities, the largest double, NaN,
+    0.1 + 0.2 (17 digits needed), and the largest integers of their fields; the log's
+    ticks twice over (more rows than the exporter formats in one block)."""
+    first = dlog.ticks
+    n = len(first)
+    ticks = np.empty(2 * n, first.dtype)        # the record's layout, padding included
+    ticks[:n], ticks[n:] = first, first
+    span = int(first["t_sched_ns"][-1]) - int(first["t_sched_ns"][0]) + 1_000_000
+    ticks["t_sched_ns"][n:] += span
+    ticks["tick"][n:] += int(first["tick"][-1]) + 1
+    edge = [-0.0, 5e-324, -2.2250738585072014e-308, math.inf, -math.inf,
+            1.7976931348623157e308, math.nan, 0.1 + 0.2]
+    for j, name in enumerate(("joints.0.phase_rad", "scale", "joints.0.tau_cmd_nm")):
+        ticks[name][j:j + len(edge)] = edge
+    for name in ("faults", "overruns", "latency_ns"):
+        ticks[name][3] = np.iinfo(ticks[name].dtype).max
+    bad = tmp_path / "edge.mcap"
+    rewrite(run_logs["log"], bad, ticks)
+    _assert_csv_is_the_log(bad, tmp_path)
 
 
 def test_candump_export_reads_back_with_python_can(run_logs, dlog, tmp_path):
