@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 
 __all__ = ["threads", "status", "kib", "sched", "blocked_signals", "blockable_signals",
-           "unlocked_mappings"]
+           "unlocked_mappings", "busy_ns", "sigkill_after_a_chunk"]
 
 SCHED_FIFO = 1      # the policy field of /proc/PID/task/TID/stat (sched.h)
 
@@ -75,3 +76,40 @@ def unlocked_mappings(pid: int | str) -> list[str]:
             elif not line[:1].isupper():
                 head = line.strip()
     return out
+
+
+def busy_ns(pid: int | str, tid: int | str | None = None) -> int:
+    """Nanoseconds a thread (default: the main thread) has spent on a CPU or waiting for
+    one (/proc/PID/task/TID/schedstat: run time + run-queue wait), i.e. not asleep."""
+    with open(f"/proc/{pid}/task/{tid or pid}/schedstat") as f:
+        run, wait, _ = f.read().split()
+    return int(run) + int(wait)
+
+
+def sigkill_after_a_chunk(proc, path, delay_s: float, timeout_s: float = 5.0) -> dict[str, int]:
+    """SIGKILL ``proc`` ``delay_s`` after its log ``path`` grew (for a writer that writes
+    only when it closes a chunk, a growth is a chunk closed), so that the kill lands
+    where a writer closing its chunks later than ``delay_s`` loses more than that.
+
+    Returns ``kill_ns`` (CLOCK_MONOTONIC just before the signal), ``closed_after_ns`` (the
+    chunk was closed after this: the size seen before the growth was read then) and
+    ``busy_ns``: how long the writer's main thread ran or waited for a CPU from then to
+    the kill, i.e. was not asleep between its drains (on a loaded machine, the part of a
+    loss that is the machine's, not the writer's period)."""
+    closed_after_ns, busy_at_closed = time.monotonic_ns(), busy_ns(proc.pid)
+    size = os.stat(path).st_size
+    t_end = time.monotonic() + timeout_s
+    while True:
+        time.sleep(0.0005)
+        before_ns, busy0 = time.monotonic_ns(), busy_ns(proc.pid)
+        if os.stat(path).st_size != size:
+            break
+        if time.monotonic() > t_end:
+            raise AssertionError(f"{path} did not grow within {timeout_s} s ({size} bytes)")
+        closed_after_ns, busy_at_closed = before_ns, busy0
+    time.sleep(max(0.0, delay_s - (time.monotonic_ns() - closed_after_ns) * 1e-9))
+    busy = busy_ns(proc.pid) - busy_at_closed
+    kill_ns = time.monotonic_ns()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    return {"kill_ns": kill_ns, "closed_after_ns": closed_after_ns, "busy_ns": busy}

@@ -52,10 +52,11 @@ def test_rotation_by_size_repeats_channels_and_metadata(tmp_path):
     assert total == 2000
 
 
+CHUNK_MS = 50
 WRITER = r"""
 import sys, time
 from gaitsync.mcaplog import McapLog
-log = McapLog(sys.argv[1], chunk_ms=50)
+log = McapLog(sys.argv[1], chunk_ms=float(sys.argv[2]))
 ch = log.channel("/t", "gs.T", {"type": "object"})
 i = 0
 while True:
@@ -65,23 +66,30 @@ while True:
         print("started", flush=True)
     time.sleep(0.001)
 """
+# the writer's drain period: it writes (and so may close a chunk) every 1 ms of sleep plus
+# the default 50 us timer slack of a SCHED_OTHER thread; its run time is in busy_ns
+WRITER_PERIOD_NS = 1_050_000
 
 
-def test_sigkill_loses_at_most_chunk_time(tmp_path):
+def test_sigkill_loses_at_most_chunk_ms_plus_the_drain_period(tmp_path):
+    """Killed 30 ms past chunk_ms after a chunk closed (where closing at 1.8 x chunk_ms
+    would lose 80 ms), the log reads back to at most chunk_ms + the writer's period + the
+    time the machine kept the writer busy or waiting (from /proc, 0 on an idle machine)."""
+    from procinfo import sigkill_after_a_chunk
     path = tmp_path / "k.mcap"
-    p = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE)
+    p = subprocess.Popen([sys.executable, "-c", WRITER, str(path), str(CHUNK_MS)],
+                         stdout=subprocess.PIPE)
     assert p.stdout.readline().strip() == b"started"
-    time.sleep(0.5)
-    killed_at = time.monotonic_ns()
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
+    time.sleep(0.2)
+    k = sigkill_after_a_chunk(p, path, delay_s=(CHUNK_MS + 30) * 1e-3)
     res = ReadResult()
     got = list(read_messages(path, result=res))
     assert not res.complete and "truncated" in res.warning
-    assert len(got) > 200
-    lost_ms = (killed_at - got[-1][1]) / 1e6
-    # 50 ms chunk bound plus scheduling slack on a loaded 2-core machine
-    assert lost_ms <= 100, lost_ms
+    assert len(got) > 200 and [m["i"] for _, _, m in got] == list(range(len(got)))
+    lost_ns = k["kill_ns"] - got[-1][1]
+    bound_ns = CHUNK_MS * 1_000_000 + WRITER_PERIOD_NS + k["busy_ns"]
+    assert lost_ns <= bound_ns, f"lost {lost_ns / 1e6:.1f} ms > {bound_ns / 1e6:.1f} ms " \
+                                f"(writer busy {k['busy_ns'] / 1e6:.1f} ms)"
 
 
 def test_all_counts_include_filtered_topics(tmp_path):
