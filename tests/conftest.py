@@ -15,3 +15,12 @@ def real_data() -> pathlib.Path:
     if not REAL_DATA.is_dir():
         pytest.skip(f"recorded walking data not found at {REAL_DATA}")
     return REAL_DATA
+
+
+@pytest.fixture(scope="session")
+def demo_1khz(tmp_path_factory) -> dict:
+    """The demo as it runs by default, 1 kHz, on the example's safety bounds, once per
+    session (tests/demo_run.py): its output folder, the daemon's exit status and what
+    /proc said about the live daemon."""
+    from demo_run import run_demo_1khz
+    return run_demo_1khz(tmp_path_factory.mktemp("demo_1khz"))

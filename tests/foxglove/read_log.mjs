@@ -1,6 +1,7 @@
 // Read a gaitsync MCAP log with Foxglove's own libraries and print what it sees as JSON:
-// the channels with their schema encodings, message counts per topic, and the decoded
-// /tick and /can/rx messages at the indexes given (Foxglove Studio opens files with
+// the channels with their schema encodings, message counts per topic, every message
+// decoded (columns of the CDR topics, the JSON messages) and the messages of every topic
+// at the indexes given (Foxglove Studio opens files with
 // these packages: @mcap/core's indexed reader, @foxglove/rosmsg's ros2msg parser and
 // @foxglove/rosmsg2-serialization's CDR reader).
 // usage: node read_log.mjs FILE.mcap INDEX...
@@ -36,21 +37,38 @@ for (const ch of reader.channelsById.values()) {
     decoders.set(ch.id, new MessageReader(defs));
   }
 }
+// every message of every topic is read and decoded: CDR by the ros2msg definition, JSON
+// by JSON.parse (as Foxglove does); per CDR topic a few scalar columns of every message
+// (and the CAN payloads as hex), every JSON message as parsed, and the messages at the
+// indexes given decoded in full
+const COLUMNS = { "/tick": ["tick", "t_sched_ns", "state"],
+                  "/can/rx": ["t_ns", "tick", "can_id", "len"],
+                  "/can/tx": ["t_ns", "tick", "can_id", "len"] };
+const plain = (msg) => JSON.parse(JSON.stringify(msg, (k, v) =>
+  typeof v === "bigint" ? v.toString() : v instanceof Uint8Array ? Array.from(v) : v));
 const counts = {};
 const picked = { "/tick": {}, "/can/rx": {} };
-for await (const m of reader.readMessages({ topics: ["/tick", "/can/rx", "/supervisor/events"],
-                                            validateCrcs: true })) {
-  const topic = reader.channelsById.get(m.channelId).topic;
+const columns = {};
+const json = {};
+for await (const m of reader.readMessages({ validateCrcs: true })) {
+  const ch = reader.channelsById.get(m.channelId);
+  const topic = ch.topic;
   const i = counts[topic] ?? 0;
   counts[topic] = i + 1;
-  if (topic in picked && want.has(i)) {
-    const msg = decoders.get(m.channelId).readMessage(m.data);
-    picked[topic][i] = JSON.parse(JSON.stringify(msg, (k, v) =>
-      typeof v === "bigint" ? v.toString() : v instanceof Uint8Array ? Array.from(v) : v));
+  let msg;
+  if (ch.messageEncoding === "json") {
+    msg = JSON.parse(new TextDecoder().decode(m.data));
+    (json[topic] ??= []).push(msg);
+  } else {
+    msg = decoders.get(m.channelId).readMessage(m.data);
+    const cols = (columns[topic] ??= {});
+    for (const name of COLUMNS[topic] ?? []) (cols[name] ??= []).push(String(msg[name]));
+    if ("data" in msg) (cols.data ??= []).push(Buffer.from(msg.data).toString("hex"));
   }
+  if (want.has(i)) (picked[topic] ??= {})[i] = plain(msg);
 }
 const metadata = [];
 for await (const md of reader.readMetadata()) metadata.push(md.name);
-console.log(JSON.stringify({ channels, counts, picked, metadata,
+console.log(JSON.stringify({ channels, counts, picked, columns, json, metadata,
                              statistics: { messageCount: reader.statistics.messageCount.toString() } }));
 await fh.close();
