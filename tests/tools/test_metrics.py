@@ -106,13 +106,39 @@ def test_yan_figures_match_independent_computation(dlog, metrics, require_conver
     assert "no truth log" in metrics["reference"]
 
 
-def test_oscillator_phase_is_smoother_than_the_baselines(metrics):
-    # Yan 2017 Table 1: the AO phase is continuous at stride transitions, Lenzi resets
-    for jr in metrics["joints"].values():
-        osc, lz = jr["phase"]["oscillator"].get("all"), jr["phase"]["lenzi"].get("all")
-        if osc and lz:
-            assert abs(osc["jump_max_rad"]) < 0.02
-            assert abs(osc["jump_max_rad"]) < abs(lz["jump_max_rad"])
+@pytest.fixture(scope="module")
+def synthetic_metrics(tmp_path_factory):
+    """Metrics of a generated 25 s walk (tools.synth: the emulator's curves through the C
+    estimator, deterministic for its seed): converged strides on both joints, always."""
+    from gaitsync.tools.logread import open_log
+    from gaitsync.tools.metrics import log_metrics
+    from gaitsync.tools.synth import write_synthetic
+    path = write_synthetic(tmp_path_factory.mktemp("synth_metrics"), 25.0, truth=False,
+                           seed=3)["log"]
+    return log_metrics(open_log(path))
+
+
+# A continuous phase steps by one tick's increment (omega dt: 6 rad/s x 2 ms = 0.012 rad at
+# the demo's 500 Hz, 0.006 at 1 kHz): a step 0.02 rad off that median increment is a jump.
+JUMP_MAX_RAD = 0.02
+
+
+@pytest.mark.parametrize("source", ["synthetic", "demo"])
+def test_oscillator_phase_is_smoother_than_the_baselines(source, request):
+    """Yan 2017 Table 1: the AO phase is continuous at stride transitions, Lenzi's
+    resets. On the generated walk every joint has converged strides to judge; a demo run
+    on a loaded machine may have none (then it says so: skipped, not passed)."""
+    metrics = request.getfixturevalue("synthetic_metrics" if source == "synthetic" else "metrics")
+    pairs = {name: (jr["phase"]["oscillator"].get("all"), jr["phase"]["lenzi"].get("all"))
+             for name, jr in metrics["joints"].items()}
+    judged = {name: p for name, p in pairs.items() if p[0] and p[1]}
+    if source == "synthetic":
+        assert set(judged) == set(pairs), f"no converged stride on {set(pairs) - set(judged)}"
+    elif not judged:
+        pytest.skip("this demo run had no complete converged stride (machine load)")
+    for name, (osc, lz) in judged.items():
+        assert abs(osc["jump_max_rad"]) < JUMP_MAX_RAD, name
+        assert abs(osc["jump_max_rad"]) < abs(lz["jump_max_rad"]), name
 
 
 def test_truth_metrics_and_derivatives(dlog, truth):
