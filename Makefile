@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml setup.py
 build: setup
 	$(VPY) setup.py --quiet build_ext --inplace
 
-# Regenerate the C codec from the DBC (the one command; tests/bus/test_codegen.py
+# Regenerate the C codec from the DBC (the one command; tests/bus/test_codec.py
 # checks that the committed files are what it produces).
 codec: setup
 	$(VENV)/bin/cantools generate_c_source --database-name gs_orthosis -o csrc config/orthosis.dbc

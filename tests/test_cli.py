@@ -1,11 +1,18 @@
+import re
 import subprocess
 import sys
 
 
-def test_help_lists_subcommands():
+def test_help_lists_every_subcommand_with_its_help():
+    """`gaitsync --help` lists exactly the commands of gaitsync.cli.COMMANDS, in order,
+    each with a help line: none dropped because its module failed to import (build_parser
+    skips a module that is not part of the build)."""
+    from gaitsync.cli import COMMANDS
     out = subprocess.run([sys.executable, "-m", "gaitsync.cli", "--help"],
                          capture_output=True, text=True, check=True).stdout
-    assert "COMMAND" in out
+    section = out.split("\n  COMMAND\n", 1)[1].split("\n\n", 1)[0]
+    listed = re.findall(r"(?m)^    (\S+)  +\S", section)
+    assert listed == list(COMMANDS)
 
 
 def test_unknown_command_is_an_error():
