@@ -8,6 +8,7 @@ from gaitsync.bus.budget import BudgetError, Rates, check, compute, frame_bits
 
 def test_default_config_is_the_documented_55_2_percent():
     b = check()
+    # BUS_BUDGET.md's figures, to half their last printed digit
     assert b.bits_per_tick == pytest.approx(551.7, abs=0.05)
     assert b.load == pytest.approx(0.5517, abs=1e-4)
     by_name = {r.message: r for r in b.rows}

@@ -137,7 +137,11 @@ def test_flooding_member_does_not_starve_the_others(inproc_hub):
     stats = h.stop()
     sent = int(flood_out.split("sent=")[1].split()[0])
     assert got[:-1] == [fmt(0x080, 1, bytes([i % 256])) for i in range(500)]
-    assert elapsed < 5.0
+    # the flood lasts 2 s: a sender it starved would wait that long (500 paced writes took
+    # 0.75-0.87 s beside it, measured)
+    assert elapsed < 2.0
+    # far more than the silent member's socket holds (sndbuf capped at 2 x wmem_max, about
+    # 550 datagrams of ~768 B truesize), so it overflowed (measured: 270-360 k in 2 s)
     assert sent > 10_000, flood_out
     assert last[0] == 0x081
     silent_stats = next(m for m in stats["per_member"] if m["serial"] == 2)
@@ -236,7 +240,7 @@ def test_wire_mode_arbitration_order_timing_and_load(inproc_hub):
     assert gaps[9] == pytest.approx(frame_ns, rel=0.4)   # median; timer wake-ups jitter
     stats = h.stop()
     assert stats["wire_frames"] == 20 and stats["wire_bits"] == 20 * 135
-    assert stats["wire_busy_ns"] == pytest.approx(20 * frame_ns, abs=20)
+    assert stats["wire_busy_ns"] == pytest.approx(20 * frame_ns, abs=20)   # 1 ns rounding/frame
     for bus in (rx, a, b):
         bus.close()
 
@@ -249,6 +253,7 @@ def test_wire_mode_overload_drops_and_is_counted(inproc_hub):
         time.sleep(0.2)
     stats = h.stop()
     assert stats["wire_dropped"] > 0
+    # every frame sent, dropped or still in the sender's wire queue (GS_HUB_QUEUE = 64) at stop
     assert stats["wire_frames"] + stats["wire_dropped"] + 64 >= 500
 
 
@@ -272,6 +277,8 @@ def test_cli_reports_bus_load(sock_dir):
     out = _wire_hub_report(os.path.join(sock_dir, "w.sock"), 1.6, 0.002)
     loads = [float(line.split("load ")[1].split(" %")[0]) for line in out.splitlines()
              if "load" in line]
+    # one 1.08 ms frame per ~2.1 ms (a 2 ms sleep + the write): 51 %; a loaded machine
+    # stretches the sleep (to 4 ms: 27 %), so 25 points either side
     assert loads and max(loads) == pytest.approx(100 * 1.08 / 2.1, abs=25)
 
 

@@ -190,6 +190,7 @@ def _first_bad_tick(ticks, kind, joint, t_inj, detected):
 
 
 def test_learns_then_assists(session):
+    # about 20 strides at ~0.85 Hz to learn (24 s) plus start-up: 40 s is a 1.6x margin
     assert session["timeline"]["first_assist_s"] < 40.0
     states = [t["state_name"] for t in session["log"]["ticks"]]
     assert states.index("learning") < states.index("ramp_in") < states.index("assist")
@@ -281,6 +282,8 @@ def test_hub_gone_is_a_bus_off_safe_stop(session):
     log = _read(session["out"] / "busoff" / "run.mcap")
     ev = _first_event(log["events"], ["bus_off"], tl["hub_kill_ns"])
     assert ev is not None and ev["reaction"] == "safe_stop"
+    # bus_off's bound is 1 tick from the read error; 50 ms for the kernel to close the
+    # killed hub's sockets (measured 6.7 ms for bus errors, test_faults)
     assert (ev["t_ns"] - tl["hub_kill_ns"]) * 1e-9 < 0.05
     assert tl["off_rc"] == 0
 
@@ -298,6 +301,10 @@ def test_bad_config_is_refused_before_anything_moves(tmp_path):
 def test_demo_summary_of_the_session(session):
     from gaitsync.demo import summarize
     s = summarize(session["out"])
+    # the summary's figures are there and sane, not the estimator's accuracy (that is
+    # test_demo_phase): the session walks ~75 s (~60 strides per leg) and assists between
+    # its faults (0.5 s after each re-assist at least: > 7 x 0.5 s); 45 deg is less than
+    # half the 104 deg RMS of a phase unrelated to the truth (uniform error: pi / sqrt 3)
     assert s["strides"]["l"] > 10 and s["strides"]["r"] > 10
     assert s["state_s"]["assist"] > 5.0
     for joint in ("left", "right"):

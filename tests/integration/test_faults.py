@@ -284,6 +284,8 @@ def test_bus_error_frames(run):
     t = log.ticks
     seen = t[(t["t_wake_ns"] >= t_inj) & ((t["bus_err_flags"] & GS_CAN_ERR_CONTROLLER) != 0)]
     assert len(seen) and seen["tick"][0] == ev["tick"]
+    # sent within the emulator's 10 ms control-socket poll, detected in that tick: 100 ms
+    # leaves 90 ms for a loaded host to run the emulator
     assert (ev["t_ns"] - t_inj) * 1e-9 < 0.1
     _check_reaction(log, ev, "fade")
 
@@ -345,13 +347,18 @@ def test_watchdog_pings_stop_while_the_loop_is_stalled(run):
     assert before and after, "pings before and after the stall"
     assert len(during) <= 1, f"{len(during)} pings while the loop was stalled"
     last = during[-1] if during else before[-1]
+    # 50 ms: the main thread's 10 ms drain period plus the listener's receipt on a loaded host
     assert after[0] - last >= (t1 - t0) - interval - 50_000_000, "no gap in the pings"
     assert after[0] - t1 <= 2 * interval + 50_000_000, "pings did not resume"
     # the main thread answered the control socket during the stall, with a tick
     # counter standing still; the loop ran on afterwards
     inside = [ticks for t, ticks in tl["replies"] if t0 + 20_000_000 < t < t1 - 20_000_000]
+    # polled every 20 ms over the 560 ms inside the stall: 28 replies if nothing waits, 5
+    # if each took 100 ms on a loaded host
     assert len(inside) >= 5 and len(set(inside)) == 1, inside
     assert tl["ticks_after"] > inside[0]
     ev = _event(run["log"], "overrun", t0)
+    # raised in the first tick after the stall: the SCHED_FIFO loop runs as soon as the hog
+    # leaves its CPU (10 ms: 5 ticks at 500 Hz)
     assert (ev["t_ns"] - t1) * 1e-9 < 0.01
     assert tl["rc"] == 0

@@ -147,7 +147,9 @@ def test_truth_metrics_and_derivatives(dlog, truth):
     assert m["reference"].startswith("truth")
     for j in range(dlog.n_joints):
         jr = m["joints"][dlog.joint_names[j]]
-        # the encoder angle matches a truth joint to within its quantisation + noise
+        # the encoder angle matches a truth joint: what is left is the encoder's 14-bit
+        # quantisation (0.0004 rad) and the truth's 5-tick sampling (<= 0.015 rad at the
+        # ankle's ~3 rad/s); a wrong joint, or a lag of 10 ticks, reads more than 0.03
         assert jr["truth_angle_rms_rad"] < 0.03
         al = align_truth(dlog, truth, j)
         # independent: truth velocity by np.interp at the found lag, RMSE over converged ticks

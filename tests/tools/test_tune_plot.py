@@ -37,7 +37,9 @@ def test_tune_improves_held_out_score(walks, tmp_path, capsys):
     assert len(res["folds"]) == 3
     assert all(len(f["held_out"]) == 1 for f in res["folds"])
     cv = res["cv"]
-    # held-out files were never seen by the search that produced their parameters
+    # held-out files were never seen by the search that produced their parameters; a
+    # 20 % held-out gain at least (the GaCo recordings' cross-validated gain is 43 %:
+    # 0.254 -> 0.145 rad; these walks': 61 %, 0.307 -> 0.119)
     assert cv["held_score_tuned"] < 0.8 * cv["held_score_default"]
     assert cv["held_rmse_tuned"] < cv["held_rmse_default"]
     # the file is the estimator params format, every key explicit
@@ -86,10 +88,12 @@ def test_plot_is_a_non_trivial_png(run_logs, tmp_path):
     if run_logs["truth"] is not None:
         args[3:3] = ["--truth", str(run_logs["truth"])]
     assert main(args) == 0
+    # bounds against the same figure with its 6 panels empty (axes, titles, labels only):
+    # 53 kB, 254 colours, 0.6-1.8 % non-white pixels per panel (measured)
     assert out.stat().st_size > 100_000
     img = np.asarray(Image.open(out).convert("RGB"))
     h, w, _ = img.shape
-    assert w >= 1200 and h >= 1000
+    assert w >= 1200 and h >= 1000                   # 15 x 13 in at 90 dpi: 1350 x 1170
     colours = {tuple(c) for c in img.reshape(-1, 3)[::7]}
     assert len(colours) > 500
     # every panel has ink: split in 3 x 2 and require non-white pixels in each
