@@ -38,7 +38,11 @@
  *                ignores set-points until an NMT start; error-reset code 0 is not a fault)
  * Reactions (GS_REACT_*): FADE (smooth fade to transparent, phase reference kept
  * running on the oscillators' memory for joints whose input is bad, Yan 2017 §4.3)
- * or SAFE_STOP (vent now, latched). See gs_sup_reaction(). */
+ * or SAFE_STOP (vent now, latched). Per fault (gs_sup_reaction(); "(valve)" / "(sensor)":
+ * raised for a valve node / any other node):
+ *   SAFE_STOP  RANGE FORCE BUS_OFF OP_STOP HB_LOST(valve) EMCY(valve)
+ *   FADE       STALE INVALID STUCK RATE EST_OMEGA EST_AMPL STOPPED OVERRUN BUS_ERROR TERM
+ *              HB_LOST(sensor) EMCY(sensor) */
 #ifndef GS_SUPERVISOR_H
 #define GS_SUPERVISOR_H
 

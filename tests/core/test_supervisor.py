@@ -427,3 +427,36 @@ def test_ramp_in_and_fade_out_are_raised_cosines_sample_by_sample():
     assert h.out.state == lib.GS_SUP_RAMP_IN and 0.3 < start < 0.7
     fade = _raised_cosine_run(h, [TICK] * (int(FADE_S / TICK) + 5), lib.GS_CMD_ASSIST_OFF)
     _assert_raised_cosine(fade, FADE_S, start, lib.GS_SUP_FADE_OUT, lib.GS_SUP_TRANSPARENT)
+
+
+def test_the_header_lists_every_fault_with_its_bound_and_its_reaction():
+    """README: faults, their detection bounds and reactions are listed in
+    csrc/gs_supervisor.h. Every GS_FAULT_* has a line in its bounds list and a place in
+    its reaction table, and the table is what gs_sup_reaction() does, for sensor and
+    valve nodes."""
+    import pathlib
+    import re
+    text = (pathlib.Path(__file__).resolve().parents[2] / "csrc" / "gs_supervisor.h").read_text()
+    faults = re.findall(r"(?m)^#define GS_FAULT_(\w+) \d+$", text)
+    assert len(faults) == lib.GS_N_FAULTS
+    comment = text.split("*/", 1)[0]
+    bounds = comment.split("Detection bounds", 1)[1].split("Reactions", 1)[0]
+    listed = set(re.findall(r"\b([A-Z][A-Z_]+[A-Z])\s{2,}\S", bounds))
+    assert set(faults) <= listed, set(faults) - listed
+    said, reaction = {}, None
+    for line in comment.split("Per fault", 1)[1].splitlines()[1:]:
+        m = re.match(r" \*   (SAFE_STOP|FADE) +(.*)$", line) or re.match(r" \* {14}()(\S.*)$", line)
+        if not m:
+            if said:
+                break
+            continue
+        reaction = m.group(1) or reaction           # a continued row keeps its reaction
+        for token in m.group(2).split():
+            name, _, node = token.partition("(")
+            for valve in ((0, 1) if not node else (int(node == "valve)"),)):
+                said[(name, valve)] = getattr(lib, f"GS_REACT_{reaction}")
+    for name in faults:
+        for valve in (0, 1):
+            assert (name, valve) in said, f"{name}: no reaction listed"
+            bit = getattr(lib, f"GS_FAULT_{name}")
+            assert lib.gs_sup_reaction(bit, valve) == said[(name, valve)], (name, valve)
