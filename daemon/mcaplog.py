@@ -31,7 +31,9 @@ file (``mmap``), list its top-level records in C (``gs_mcap_scan``: an hour of d
 log has ~430 k of them), decompress only the chunks holding a wanted channel (known
 from the message-index records after each chunk; a fixed-size topic's chunks by two
 threads straight into one huge-page buffer) and view the records in place. A truncated file (no summary/footer, e.g. after SIGKILL) is read as far as it
-goes and a damaged chunk ends the read there; ``ReadResult.warning`` says which.
+goes and a damaged chunk ends the read there (the CRC of every chunk decoded one by
+one is checked; the bulk path checks every record's structure); ``ReadResult.warning``
+says which.
 """
 from __future__ import annotations
 
@@ -534,8 +536,15 @@ class _Reader:
         return chunks, np.stack([channel, count]), sorted(several.items())
 
     def decompress_one(self, row: Any) -> Any:
-        return self._inflate(int(row["offset"]), int(row["data_offset"]),
-                             int(row["data_length"]), int(row["usize"]), int(row["compression"]))
+        """One chunk's records, its CRC checked (the bulk path checks each record's
+        structure in C instead: a CRC pass over an hour of ticks costs ~1 s)."""
+        rec_off = int(row["offset"])
+        out = self._inflate(rec_off, int(row["data_offset"]), int(row["data_length"]),
+                            int(row["usize"]), int(row["compression"]))
+        crc = struct.unpack_from("<I", self.buf, rec_off + _REC_HEAD + 24)[0]   # 0: none
+        if crc and zlib.crc32(out) != crc:
+            raise McapFormatError(f"{self.path}: the chunk at offset {rec_off} fails its CRC")
+        return out
 
     def _inflate(self, rec_off: int, o: int, n: int, usize: int, comp: int) -> Any:
         """A chunk's records, decompressed (a view of the file when stored plain)."""
@@ -759,7 +768,7 @@ def read_messages(path: str | os.PathLike, topics: set[str] | None = None,
     _bulk, items = _plan(r, set(), topics)
     try:
         yield from _generic(r, items, set(), topics)
-    except (struct.error, UnicodeDecodeError, McapFormatError) as exc:
+    except (struct.error, UnicodeDecodeError, json.JSONDecodeError, McapFormatError) as exc:
         res.warning = f"{r.path}: log is damaged after the last good chunk ({exc})"
     _truncation_warning(r)
 
@@ -793,7 +802,7 @@ def read_records(path: str | os.PathLike, fixed: set[str],
                 parts[topic].append((t, m))
             else:
                 others.append((topic, t, m))
-    except (struct.error, UnicodeDecodeError, McapFormatError) as exc:
+    except (struct.error, UnicodeDecodeError, json.JSONDecodeError, McapFormatError) as exc:
         res.warning = f"{r.path}: log is damaged after the last good chunk ({exc})"
     _truncation_warning(r)
     out = {}

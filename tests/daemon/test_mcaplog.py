@@ -1,5 +1,6 @@
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -159,6 +160,31 @@ def test_cdr_records_read_in_bulk_and_other_channels_skipped(tmp_path):
     # read_messages yields the raw CDR message: header + record
     raw = [m for _, _, m in read_messages(path, {"/r"})]
     assert raw[3] == CDR_LE + rows[3:4].tobytes()
+
+
+def test_reading_one_channel_never_decompresses_the_others(tmp_path):
+    """README: reading the ticks never decompresses the frames. Every chunk of the
+    unwanted channel is damaged: reading the wanted one is complete, with no warning
+    (it never opened them), while reading the damaged channel stops at its first chunk
+    with a warning (its CRC), not a traceback."""
+    import numpy as np
+
+    from gaitsync.mcaplog import read_records
+    path = tmp_path / "d.mcap"
+    rows = _cdr_log(path, 95, compression="none")
+    data = bytearray(path.read_bytes())
+    hits = [m.start() for m in re.finditer(rb'\{"x":\d', bytes(data))]   # not the schema
+    assert len(hits) == 10                              # the 10 JSON messages on /j
+    for i in hits:
+        data[i] = ord("[")                              # each /j chunk's CRC now fails
+    path.write_bytes(bytes(data))
+    res = ReadResult()
+    recs, _ = read_records(path, {"/r"}, set(), res)
+    assert res.complete and res.warning is None
+    assert np.array_equal(recs["/r"].view(rows.dtype), rows)
+    res = ReadResult()
+    assert list(read_messages(path, {"/j"}, res)) == []
+    assert res.warning and "fails its CRC" in res.warning
 
 
 def test_cdr_records_from_a_truncated_file_are_a_prefix(tmp_path):
