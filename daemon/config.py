@@ -221,9 +221,12 @@ def _validate(cfg: dict[str, Any]) -> None:
     from gaitsync.bus.protocol import NodeIds, ProtocolError
     from gaitsync.bus.url import BusUrlError, parse_url
     try:
-        parse_url(cfg["bus"]["url"])
+        scheme, _ = parse_url(cfg["bus"]["url"])
     except BusUrlError as exc:
         raise ConfigError(f"bus.url: {exc}") from None
+    if scheme == "virtual":       # this file configures the daemon, whose bus is the C core's
+        raise ConfigError(f"bus.url = {cfg['bus']['url']!r}: the C core cannot open "
+                          f"python-can's virtual bus; use unix: or socketcan:")
     try:
         for role, value in cfg["nodes"].items():
             if isinstance(value, bool) or not isinstance(value, int):

@@ -31,13 +31,8 @@ def loop_params(conf: Any) -> Any:
     """``gs_loop_params_t *`` from a validated config."""
     from gaitsync import config as cf
     from gaitsync.bus.protocol import NodeIds
-    from gaitsync.bus.url import parse_url
     p = ffi.new("gs_loop_params_t *")
-    scheme, _ = parse_url(conf["bus"]["url"])
-    if scheme == "virtual":
-        raise cf.ConfigError(f"bus.url = {conf['bus']['url']!r}: the C core cannot open "
-                             f"python-can's virtual bus; use unix: or socketcan:")
-    url = conf["bus"]["url"].encode()
+    url = conf["bus"]["url"].encode()     # a virtual: URL is refused by config validation
     p.url = url
     hz = conf["loop"]["rate_hz"]
     p.tick_ns = round(1e9 / hz)

@@ -213,8 +213,9 @@ def test_error_frames_reach_members_only_in_the_subscribed_classes(inproc_hub):
 
 def test_c_transport_errors():
     bus = lib  # noqa: F841  (keep the module loaded)
+    # README: virtual:CHANNEL is python-can's in-process bus; the C core refuses it
     for url, code in (("tcp:1.2.3.4", "GS_E_URL"), ("unix:", "GS_E_URL"),
-                      ("unix:/nonexistent/x.sock", "GS_E_IO")):
+                      ("virtual:ch0", "GS_E_URL"), ("unix:/nonexistent/x.sock", "GS_E_IO")):
         with pytest.raises(GsError, match=code):
             CBus(url)
 

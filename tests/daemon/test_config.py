@@ -71,6 +71,7 @@ def test_joint_override():
     ("[hardware]\nforce_max_n = 9000.0\n", "hardware.force_max_n", "load cell"),
     ("[bus]\ninsole_sync_divider = 1\n", "bus.insole_sync_divider", "exceeds bus.budget_limit"),
     ("[bus]\nurl = 'tcp:1.2.3.4'\n", "bus.url", "unknown transport"),
+    ("[bus]\nurl = 'virtual:ch0'\n", "bus.url", "the C core cannot open python-can's virtual bus"),
     ("[nodes]\nenc_l = 0x12\n", "nodes", "same as"),
     ("[nodes]\nknee = 3\n", "nodes", "unknown node role"),
     ("[assist]\nmode = 'magic'\n", "assist.mode", "expected one of"),
