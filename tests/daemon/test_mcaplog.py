@@ -153,6 +153,7 @@ def test_cdr_records_read_in_bulk_and_other_channels_skipped(tmp_path):
     assert res.complete and res.warning is None
     got = recs["/r"].view(rows.dtype)
     assert np.array_equal(got, rows)
+    assert not recs["/r"].data.flags.owndata       # README: ticks viewed in place, no copy
     assert np.array_equal(recs["/r"].log_time, np.arange(95) * 1000)
     assert others == []
     # /j was not wanted: its chunks were skipped unread but counted from their index

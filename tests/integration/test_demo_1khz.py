@@ -149,6 +149,9 @@ def test_assistance_is_the_push_off_profile_on_both_ankles(run):
     first = {s: int(np.flatnonzero(tk["state"] == ls.STATE_NAMES.index(s))[0])
              for s in ("learning", "ramp_in", "assist")}
     assert first["learning"] < first["ramp_in"] < first["assist"]
+    # README: after any start the daemon waits for an operator `assist on` (the demo sends it)
+    asked = [e["tick"] for e in dlog.events if e["kind"] == "command" and e["fault"] == "assist_on"]
+    assert asked and min(asked) <= int(tk["tick"][first["ramp_in"]])
     assisting = tk["state"] == ls.STATE_NAMES.index("assist")
     for j, name in enumerate(conf["assist"]["joints"]):
         peak = max(abs(v) for v in conf.joint_assist(name)["profile_nm"])

@@ -45,7 +45,8 @@ def _make_run(tmp_path_factory) -> dict:
         logs = sorted(p for p in out.rglob("*.mcap") if "truth" not in p.name)
         truths = sorted(out.rglob("*truth*.mcap"))
         assert logs, f"gaitsync demo left no daemon log in {out}: {list(out.rglob('*'))}"
-        return {"log": logs[0], "truth": truths[0] if truths else None, "kind": "demo"}
+        return {"log": logs[0], "truth": truths[0] if truths else None, "kind": "demo",
+                "out": out, "stdout": r.stdout}
     from gaitsync.tools.synth import write_synthetic
     paths = write_synthetic(out, DEMO_SECONDS, seed=3)
     return {"log": paths["log"], "truth": paths["truth"], "kind": "synthetic"}
