@@ -106,7 +106,8 @@ def test_plot_is_a_non_trivial_png(run_logs, tmp_path):
 def test_info_summarises_the_run(run_logs, dlog, capsys):
     assert main(["log", "info", str(run_logs["log"])]) == 0
     out = capsys.readouterr().out
+    # README: duration, channels, strides, states, faults, timing
     for word in ("duration", "/tick", "/can/rx", "strides", "supervisor states", "loop timing",
-                 "dropped records", "sha256"):
+                 "faults and commands", "dropped records", "sha256"):
         assert word in out
     assert f"{len(dlog.ticks)} ticks" in out
