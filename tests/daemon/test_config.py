@@ -49,7 +49,20 @@ def test_sha256_is_the_config_files_own(tmp_path, newline):
 
 
 def test_empty_file_is_all_defaults():
-    assert cf.loads("")["assist"]["joints"] == ["left", "right"]
+    """README: every key optional; the loop runs at 1 kHz by default. The example says
+    "what is left out takes the default shown here": so it is, but for the keys it marks
+    as the example's own (the ankle's pull_sign and push-off profile, the estimator's
+    presets)."""
+    conf, example = cf.loads(""), cf.load(EXAMPLE)
+    assert conf["assist"]["joints"] == ["left", "right"]
+    assert conf["loop"]["rate_hz"] == 1000
+    for table in ("bus", "loop", "hardware", "supervisor", "logging", "control"):
+        assert conf[table] == example[table], table
+    own = {"pull_sign", "profile_nm", "left", "right"}      # left/right: resolved per joint
+    assert {k: v for k, v in conf["assist"].items() if k not in own} == \
+        {k: v for k, v in example["assist"].items() if k not in own}
+    text = EXAMPLE.read_text()
+    assert "pull_sign = -1.0" in text and "default +1" in text
 
 
 def test_joint_override():

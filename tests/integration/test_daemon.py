@@ -342,3 +342,27 @@ def test_replay_of_the_logged_inputs_is_bit_exact(session):
         assert np.array_equal(got, want), f"joint {j}: replay differs"
         got = np.array([out[i].theta_hat for i in range(0, n, 7)])
         assert np.array_equal(got, recs[f"joints.{j}.theta_hat_rad"][::7])
+
+
+def test_a_joint_with_bad_input_runs_on_the_oscillators_memory(session):
+    """README: the oscillators keep the phase running on their memory for joints whose
+    input is bad (Yan 2017 §4.3). After the stuck encoder is detected, the loop feeds that
+    joint's estimator no angle (NaN) while the encoder still reads, the other joint keeps
+    its input, and the phase runs on: every step forward, at the learned frequency
+    (mean step within 10 % of omega dt: the oscillator free-runs at omega, the heel-strike
+    correction of Yan eq. 10 adds a few % at most)."""
+    import numpy as np
+    node, ftype, expect, _reaction, _bound, t_inj = next(
+        f for f in session["timeline"]["faults"] if f[1] == "stuck")
+    ev = _first_event(session["log"]["events"], [expect], t_inj)
+    tk = session["log"]["dlog"].ticks
+    j = JOINT_OF[node]
+    win = tk[(tk["t_wake_ns"] > ev["t_ns"]) & (tk["t_wake_ns"] <= ev["t_ns"] + 200_000_000)]
+    assert len(win) > 50
+    assert np.all(np.isnan(win[f"joints.{j}.fed_angle_rad"]))
+    assert np.all(np.isfinite(win[f"joints.{j}.meas_angle_rad"]))
+    assert np.all(np.isfinite(win[f"joints.{1 - j}.fed_angle_rad"]))
+    step = np.diff(np.unwrap(win[f"joints.{j}.phase_rad"]))
+    assert np.all(step > 0)
+    expected = (win[f"joints.{j}.omega_rad_s"] * win["dt_s"])[1:]
+    assert abs(step.mean() / expected.mean() - 1) < 0.10
