@@ -30,6 +30,9 @@ RATE_HZ = 1000
 TICK_NS = 1_000_000
 STOP_S = 0.040
 PHASE_US = 250
+# a loop started in the test runner itself must not mlockall it (MCL_FUTURE would lock
+# every later allocation of the whole suite); test_loop_rt_setup checks mlockall in a child
+IN_PROCESS = "lock_memory = false\n"
 
 # The loop in a process of its own, so that SIGSTOP stops its RT thread and nothing
 # else. It prints "running" once the thread ticks, runs for argv[3] seconds, then
@@ -123,7 +126,7 @@ def test_rt_cpu_holds_only_the_rt_thread(hub):
     helper = threading.Thread(target=stop.wait)      # a thread started before the loop
     helper.start()
     conf = cf.loads(f'[bus]\nurl = "unix:{hub}"\n[logging]\ndir = "/tmp"\n'
-                    f'[loop]\ncpu = {cpu}\n')
+                    f'[loop]\ncpu = {cpu}\n{IN_PROCESS}')
     loop = RtLoop(conf)
     try:
         loop.start()
@@ -202,7 +205,7 @@ def test_pm_qos_request_is_held_until_close_and_released_then(hub):
     /proc/self/fd) and the target is what it was before, unless another process holds
     a request of its own (the machine is shared; cyclictest holds one)."""
     conf = cf.loads(f'[bus]\nurl = "unix:{hub}"\n[logging]\ndir = "/tmp"\n'
-                    f'[loop]\ncpu_dma_latency_us = 0\n')
+                    f'[loop]\ncpu_dma_latency_us = 0\n{IN_PROCESS}')
     before = _cpu_latency_target()
     assert _pm_qos_fds() == []
     loop = RtLoop(conf)
