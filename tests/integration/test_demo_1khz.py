@@ -134,7 +134,10 @@ def test_every_ramp_in_and_fade_in_the_log_is_a_raised_cosine(run):
                 assert p[-1] + dt[b] / duration >= 1.0
                 assert scale[b] == (1.0 if which == ramp_in else 0.0)
                 checked[name] += 1
-    assert checked["ramp_in"] >= 1 and checked["fade_out"] >= 1, checked
+    # the demo's first ramp-in, and the SIGTERM fade when it came while assisting
+    assert checked["ramp_in"] >= 1, checked
+    if run["last_status"].get("state") in ("ramp_in", "assist"):
+        assert checked["fade_out"] >= 1, checked
 
 
 def test_assistance_is_the_push_off_profile_on_both_ankles(run):

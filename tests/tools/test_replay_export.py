@@ -81,21 +81,16 @@ def _assert_csv_is_the_log(log_path, tmp_path):
     assert checked == len(tk) * len(header)
 
 
-def test_csv_export_is_every_value_of_the_log(run_logs, tmp_path):
-    _assert_csv_is_the_log(run_logs["log"], tmp_path)
+def test_csv_export_is_every_value_of_the_log(demo_1khz, tmp_path):
+    """The daemon-written log of the 1 kHz demo run: ~28 k ticks, more rows than the
+    exporter formats in one block (20 k)."""
+    _assert_csv_is_the_log(demo_1khz["log"], tmp_path)
 
 
 def test_csv_export_keeps_the_doubles_that_print_badly(run_logs, dlog, tmp_path, rewrite):
     """Values a demo never logs: -0.0, subnormals, infinities, the largest double, NaN,
-    0.1 + 0.2 (17 digits needed), and the largest integers of their fields; the log's
-    ticks twice over (more rows than the exporter formats in one block)."""
-    first = dlog.ticks
-    n = len(first)
-    ticks = np.empty(2 * n, first.dtype)        # the record's layout, padding included
-    ticks[:n], ticks[n:] = first, first
-    span = int(first["t_sched_ns"][-1]) - int(first["t_sched_ns"][0]) + 1_000_000
-    ticks["t_sched_ns"][n:] += span
-    ticks["tick"][n:] += int(first["tick"][-1]) + 1
+    0.1 + 0.2 (17 digits needed), and the largest integers of their fields."""
+    ticks = dlog.ticks[:500].copy()
     edge = [-0.0, 5e-324, -2.2250738585072014e-308, math.inf, -math.inf,
             1.7976931348623157e308, math.nan, 0.1 + 0.2]
     for j, name in enumerate(("joints.0.phase_rad", "scale", "joints.0.tau_cmd_nm")):
