@@ -8,7 +8,7 @@ import signal
 import time
 
 __all__ = ["threads", "status", "kib", "sched", "blocked_signals", "blockable_signals",
-           "unlocked_mappings", "busy_ns", "sigkill_after_a_chunk"]
+           "unlocked_mappings", "switch_ins", "state", "sigkill_after_a_chunk"]
 
 SCHED_FIFO = 1      # the policy field of /proc/PID/task/TID/stat (sched.h)
 
@@ -78,12 +78,17 @@ def unlocked_mappings(pid: int | str) -> list[str]:
     return out
 
 
-def busy_ns(pid: int | str, tid: int | str | None = None) -> int:
-    """Nanoseconds a thread (default: the main thread) has spent on a CPU or waiting for
-    one (/proc/PID/task/TID/schedstat: run time + run-queue wait), i.e. not asleep."""
+def switch_ins(pid: int | str, tid: int | str | None = None) -> int:
+    """How many times the kernel has switched the thread (default: the main thread) in
+    (/proc/PID/task/TID/schedstat, third field)."""
     with open(f"/proc/{pid}/task/{tid or pid}/schedstat") as f:
-        run, wait, _ = f.read().split()
-    return int(run) + int(wait)
+        return int(f.read().split()[2])
+
+
+def state(pid: int | str, tid: int | str | None = None) -> str:
+    """The thread's state letter: R running, S sleeping (interruptible), D disk, ..."""
+    with open(f"/proc/{pid}/task/{tid or pid}/stat") as f:
+        return f.read().rsplit(")", 1)[1].split()[0]
 
 
 def sigkill_after_a_chunk(proc, path, delay_s: float, timeout_s: float = 5.0) -> dict[str, int]:
@@ -91,25 +96,40 @@ def sigkill_after_a_chunk(proc, path, delay_s: float, timeout_s: float = 5.0) ->
     only when it closes a chunk, a growth is a chunk closed), so that the kill lands
     where a writer closing its chunks later than ``delay_s`` loses more than that.
 
-    Returns ``kill_ns`` (CLOCK_MONOTONIC just before the signal), ``closed_after_ns`` (the
-    chunk was closed after this: the size seen before the growth was read then) and
-    ``busy_ns``: how long the writer's main thread ran or waited for a CPU from then to
-    the kill, i.e. was not asleep between its drains (on a loaded machine, the part of a
-    loss that is the machine's, not the writer's period)."""
-    closed_after_ns, busy_at_closed = time.monotonic_ns(), busy_ns(proc.pid)
+    Meanwhile the writer's main thread is watched in /proc: ``last_drain_ns`` is the
+    latest moment after which it was switched in and then seen asleep again, so a whole
+    pass of its loop (drain, and close the chunks if chunk_ms is up) ran after it. A
+    writer whose loop runs every P closes its chunks at most chunk_ms + P apart; on a
+    loaded machine (run-queue waits, disk waits, the VM's vCPU stolen) its loop runs
+    late, and ``kill_ns - last_drain_ns`` is how late: a SIGKILL loses at most
+    chunk_ms + (kill_ns - last_drain_ns), which is chunk_ms + P when it runs freely.
+    Returns ``kill_ns`` (CLOCK_MONOTONIC just before the signal) and ``last_drain_ns``."""
     size = os.stat(path).st_size
     t_end = time.monotonic() + timeout_s
     while True:
-        time.sleep(0.0005)
-        before_ns, busy0 = time.monotonic_ns(), busy_ns(proc.pid)
+        before_ns = time.monotonic_ns()
         if os.stat(path).st_size != size:
             break
         if time.monotonic() > t_end:
             raise AssertionError(f"{path} did not grow within {timeout_s} s ({size} bytes)")
-        closed_after_ns, busy_at_closed = before_ns, busy0
-    time.sleep(max(0.0, delay_s - (time.monotonic_ns() - closed_after_ns) * 1e-9))
-    busy = busy_ns(proc.pid) - busy_at_closed
+        closed_after_ns = before_ns                  # the chunk was closed after this
+        time.sleep(0.0005)
+    grew_ns = time.monotonic_ns()
+    samples = []                                     # (time, switch-ins, then state)
+    while True:
+        t = time.monotonic_ns()
+        samples.append((t, switch_ins(proc.pid), state(proc.pid)))
+        if t - grew_ns >= delay_s * 1e9:
+            break
+        time.sleep(0.0005)
     kill_ns = time.monotonic_ns()
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    return {"kill_ns": kill_ns, "closed_after_ns": closed_after_ns, "busy_ns": busy}
+    last = closed_after_ns                           # no later pass seen: the chunk's close
+    for i in range(len(samples) - 1, 0, -1):
+        if samples[i][2] == "S":
+            ran = [t for t, n, _ in samples[:i] if n < samples[i][1]]
+            if ran:
+                last = ran[-1]
+                break
+    return {"kill_ns": kill_ns, "last_drain_ns": last}

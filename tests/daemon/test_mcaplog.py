@@ -68,29 +68,33 @@ while True:
     time.sleep(0.001)
 """
 # the writer's drain period: it writes (and so may close a chunk) every 1 ms of sleep plus
-# the default 50 us timer slack of a SCHED_OTHER thread; its run time is in busy_ns
+# the default 50 us timer slack of a SCHED_OTHER thread
 WRITER_PERIOD_NS = 1_050_000
+# a 1.8 x chunk_ms writer closes its chunks 90 ms apart: killed 85 ms after one, it loses
+# 85 ms, this one at most 50 + 1
+KILL_AFTER_MS = CHUNK_MS + 35
 
 
 def test_sigkill_loses_at_most_chunk_ms_plus_the_drain_period(tmp_path):
-    """Killed 30 ms past chunk_ms after a chunk closed (where closing at 1.8 x chunk_ms
-    would lose 80 ms), the log reads back to at most chunk_ms + the writer's period + the
-    time the machine kept the writer busy or waiting (from /proc, 0 on an idle machine)."""
+    """Killed 35 ms past chunk_ms after a chunk closed, the log reads back to at most
+    chunk_ms + the time since the writer last made a pass of its loop: its 1 ms period
+    when it runs freely, more when the machine held it up (read from /proc)."""
     from procinfo import sigkill_after_a_chunk
     path = tmp_path / "k.mcap"
     p = subprocess.Popen([sys.executable, "-c", WRITER, str(path), str(CHUNK_MS)],
                          stdout=subprocess.PIPE)
     assert p.stdout.readline().strip() == b"started"
     time.sleep(0.2)
-    k = sigkill_after_a_chunk(p, path, delay_s=(CHUNK_MS + 30) * 1e-3)
+    k = sigkill_after_a_chunk(p, path, delay_s=KILL_AFTER_MS * 1e-3)
     res = ReadResult()
     got = list(read_messages(path, result=res))
     assert not res.complete and "truncated" in res.warning
     assert len(got) > 200 and [m["i"] for _, _, m in got] == list(range(len(got)))
     lost_ns = k["kill_ns"] - got[-1][1]
-    bound_ns = CHUNK_MS * 1_000_000 + WRITER_PERIOD_NS + k["busy_ns"]
+    late_ns = k["kill_ns"] - k["last_drain_ns"]       # >= the period; more if held up
+    bound_ns = CHUNK_MS * 1_000_000 + max(late_ns, WRITER_PERIOD_NS)
     assert lost_ns <= bound_ns, f"lost {lost_ns / 1e6:.1f} ms > {bound_ns / 1e6:.1f} ms " \
-                                f"(writer busy {k['busy_ns'] / 1e6:.1f} ms)"
+                                f"(last pass of the writer {late_ns / 1e6:.1f} ms before the kill)"
 
 
 def test_all_counts_include_filtered_topics(tmp_path):

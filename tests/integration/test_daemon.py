@@ -104,11 +104,11 @@ def session(tmp_path_factory):
         notify.close()
         timeline["notify"] = notify.texts()
 
-        # SIGKILL: a second daemon on the same bus, killed hard after 3 s, 30 ms past
-        # chunk_ms after it closed a chunk (where closing them late would lose most)
+        # SIGKILL: a second daemon on the same bus, killed hard after 3 s, 35 ms past
+        # chunk_ms after it closed a chunk (closing them at 1.8 chunk_ms would lose 85 ms)
         kill = _another_daemon(procs, out, "kill", settle_s=3.0)
         timeline["kill"] = sigkill_after_a_chunk(kill, out / "kill" / "run.mcap",
-                                                 delay_s=(CHUNK_MS + 30) * 1e-3)
+                                                 delay_s=(CHUNK_MS + 35) * 1e-3)
         os.unlink(procs.ctl)
 
         # bus-off: a third daemon loses its hub
@@ -256,11 +256,11 @@ def test_sd_notify_ready_watchdog_status_stopping(session):
 
 
 def test_sigkill_loses_at_most_chunk_ms_plus_the_drain_period(session):
-    """README: a SIGKILL loses at most logging.chunk_ms; daemon/run.py: plus the drain
-    period DRAIN_S. The last tick logged is at most one period and its own wake-up
-    latency + compute before the drain that logged it, and on a loaded machine the
-    drain thread may be kept from its next drain: the time it ran or waited for a CPU
-    (from /proc) is added."""
+    """README: a SIGKILL loses at most logging.chunk_ms plus the drain period DRAIN_S
+    (daemon/run.py). The drain period is the time since the daemon's main thread last
+    made a pass of its loop, read from /proc: DRAIN_S when the machine lets it run, more
+    when it held it up; the last tick logged is at most one period and its own wake-up
+    latency + compute older than the drain that logged it."""
     from gaitsync.run import DRAIN_S
     dlog = open_log(session["out"] / "kill" / "run.mcap")
     assert not dlog.complete and dlog.warning and "truncated" in dlog.warning
@@ -269,11 +269,12 @@ def test_sigkill_loses_at_most_chunk_ms_plus_the_drain_period(session):
     k = session["timeline"]["kill"]
     tk = dlog.ticks
     lost_ns = k["kill_ns"] - int(tk["t_sched_ns"][-1])
+    late_ns = k["kill_ns"] - k["last_drain_ns"]
     rt_ns = int((tk["latency_ns"] + tk["compute_ns"]).max())
-    bound_ns = (CHUNK_MS * 1_000_000 + int(DRAIN_S * 1e9) + 1_000_000_000 // RATE + rt_ns
-                + k["busy_ns"])
+    bound_ns = (CHUNK_MS * 1_000_000 + max(late_ns, int(DRAIN_S * 1e9))
+                + 1_000_000_000 // RATE + rt_ns)
     assert lost_ns <= bound_ns, f"{lost_ns / 1e6:.1f} ms of ticks lost > {bound_ns / 1e6:.1f}" \
-                                f" ms (drain thread busy {k['busy_ns'] / 1e6:.1f} ms)"
+                                f" ms (last drain {late_ns / 1e6:.1f} ms before the kill)"
 
 
 def test_hub_gone_is_a_bus_off_safe_stop(session):
