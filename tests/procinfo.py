@@ -91,19 +91,32 @@ def state(pid: int | str, tid: int | str | None = None) -> str:
         return f.read().rsplit(")", 1)[1].split()[0]
 
 
+def _last_pass(samples: list[tuple[int, int, str]]) -> int | None:
+    """The latest sample time after which the thread was switched in and later seen
+    asleep (S): a whole pass of its loop ran after it. None: no such pass."""
+    for i in range(len(samples) - 1, 0, -1):
+        if samples[i][2] == "S":
+            ran = [t for t, n, _ in samples[:i] if n < samples[i][1]]
+            if ran:
+                return ran[-1]
+    return None
+
+
 def sigkill_after_a_chunk(proc, path, delay_s: float, timeout_s: float = 5.0) -> dict[str, int]:
     """SIGKILL ``proc`` ``delay_s`` after its log ``path`` grew (for a writer that writes
     only when it closes a chunk, a growth is a chunk closed), so that the kill lands
     where a writer closing its chunks later than ``delay_s`` loses more than that.
 
-    Meanwhile the writer's main thread is watched in /proc: ``last_drain_ns`` is the
-    latest moment after which it was switched in and then seen asleep again, so a whole
-    pass of its loop (drain, and close the chunks if chunk_ms is up) ran after it. A
-    writer whose loop runs every P closes its chunks at most chunk_ms + P apart; on a
-    loaded machine (run-queue waits, disk waits, the VM's vCPU stolen) its loop runs
-    late, and ``kill_ns - last_drain_ns`` is how late: a SIGKILL loses at most
-    chunk_ms + (kill_ns - last_drain_ns), which is chunk_ms + P when it runs freely.
-    Returns ``kill_ns`` (CLOCK_MONOTONIC just before the signal) and ``last_drain_ns``."""
+    Meanwhile the threads that write the log (all but the RT thread) are watched in
+    /proc: ``last_drain_ns`` is the latest moment after which each of them that was
+    busy was switched in and then seen asleep again, i.e. made a whole pass of its loop
+    (drain, close the chunks if chunk_ms is up, write). A writer whose loop runs every
+    P closes its chunks at most chunk_ms + P apart; on a loaded machine (run-queue and
+    disk waits, the VM's vCPU stolen) its loop runs late, and ``kill_ns -
+    last_drain_ns`` is how late: a SIGKILL loses at most chunk_ms + (kill_ns -
+    last_drain_ns), which is chunk_ms + P when it runs freely. Returns ``kill_ns``
+    (CLOCK_MONOTONIC just before the signal) and ``last_drain_ns``."""
+    from gaitsync.rtloop import RT_THREAD_NAME
     size = os.stat(path).st_size
     t_end = time.monotonic() + timeout_s
     while True:
@@ -115,21 +128,25 @@ def sigkill_after_a_chunk(proc, path, delay_s: float, timeout_s: float = 5.0) ->
         closed_after_ns = before_ns                  # the chunk was closed after this
         time.sleep(0.0005)
     grew_ns = time.monotonic_ns()
-    samples = []                                     # (time, switch-ins, then state)
+    tids = [t for t, name in threads(proc.pid).items() if name != RT_THREAD_NAME]
+    samples: dict[int, list[tuple[int, int, str]]] = {t: [] for t in tids}
     while True:
         t = time.monotonic_ns()
-        samples.append((t, switch_ins(proc.pid), state(proc.pid)))
+        for tid in tids:                             # (time, switch-ins, then state)
+            try:
+                samples[tid].append((t, switch_ins(proc.pid, tid), state(proc.pid, tid)))
+            except OSError:                          # the thread ended
+                pass
         if t - grew_ns >= delay_s * 1e9:
             break
         time.sleep(0.0005)
     kill_ns = time.monotonic_ns()
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    last = closed_after_ns                           # no later pass seen: the chunk's close
-    for i in range(len(samples) - 1, 0, -1):
-        if samples[i][2] == "S":
-            ran = [t for t, n, _ in samples[:i] if n < samples[i][1]]
-            if ran:
-                last = ran[-1]
-                break
-    return {"kill_ns": kill_ns, "last_drain_ns": last}
+    last = kill_ns
+    for s in samples.values():
+        busy = len({n for _, n, _ in s}) > 1 or any(st != "S" for _, _, st in s)
+        if busy:                                     # an idle, sleeping thread holds nothing
+            seen = _last_pass(s)
+            last = min(last, seen if seen is not None else closed_after_ns)
+    return {"kill_ns": kill_ns, "last_drain_ns": last if last < kill_ns else closed_after_ns}
