@@ -347,24 +347,31 @@ def test_replay_of_the_logged_inputs_is_bit_exact(session):
 
 def test_a_joint_with_bad_input_runs_on_the_oscillators_memory(session):
     """README: the oscillators keep the phase running on their memory for joints whose
-    input is bad (Yan 2017 §4.3). After the stuck encoder is detected, the loop feeds that
-    joint's estimator no angle (NaN) while the encoder still reads, the other joint keeps
-    its input, and the phase runs on: every step forward, at the learned frequency
+    input is bad (Yan 2017 §4.3). Whenever a joint has an input fault (stale, invalid,
+    stuck, rate, range: gs_supervisor.c INPUT_FAULTS) the loop feeds its estimator no
+    angle (NaN) in the next tick, whatever the encoder reads; through the longest such
+    fault of the session the phase runs on, every step forward, at the learned frequency
     (mean step within 10 % of omega dt: the oscillator free-runs at omega; Yan's phase
     error compensation spreads the residual event error, <= 0.155 rad in the paper, over
-    a stride: 2.5 % of 2 pi)."""
+    a stride: 2.5 % of 2 pi), while the other joint is fed."""
     import numpy as np
-    node, ftype, expect, _reaction, _bound, t_inj = next(
-        f for f in session["timeline"]["faults"] if f[1] == "stuck")
-    ev = _first_event(session["log"]["events"], [expect], t_inj)
     tk = session["log"]["dlog"].ticks
-    j = JOINT_OF[node]
-    win = tk[(tk["t_wake_ns"] > ev["t_ns"]) & (tk["t_wake_ns"] <= ev["t_ns"] + 200_000_000)]
-    assert len(win) > 50
-    # fed nothing, also in the ticks whose sample arrived (late answers leave some missing)
-    assert np.all(np.isnan(win[f"joints.{j}.fed_angle_rad"]))
-    assert np.isfinite(win[f"joints.{j}.meas_angle_rad"]).any()
-    assert np.isfinite(win[f"joints.{1 - j}.fed_angle_rad"]).any()   # the other joint is fed
+    bits = sum(1 << ls.FAULT_NAMES.index(n) for n in ("stale", "invalid", "stuck", "rate", "range"))
+    longest = (0, np.zeros(0, np.int64))
+    for j in range(2):
+        faulty = (tk[f"joints.{j}.faults"] & bits) != 0
+        bad = faulty[:-1]                                       # the fault of tick i-1 ...
+        assert bad.sum() >= 100, f"joint {j}: {bad.sum()} ticks with an input fault"
+        fed = tk[f"joints.{j}.fed_angle_rad"][1:]               # ... decides tick i's feed
+        assert np.all(np.isnan(fed[bad])), f"joint {j}: fed an angle while its input was bad"
+        idx = np.flatnonzero(faulty)
+        for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
+            if len(run) > len(longest[1]):
+                longest = (j, run)
+    j, run = longest
+    assert len(run) >= 100, f"the longest input fault held {len(run)} ticks"
+    win = tk[run[0] + 1:run[-1] + 1]
+    assert np.isfinite(win[f"joints.{1 - j}.fed_angle_rad"]).any()      # the other is fed
     step = np.diff(np.unwrap(win[f"joints.{j}.phase_rad"]))
     assert np.all(step > 0)
     expected = (win[f"joints.{j}.omega_rad_s"] * win["dt_s"])[1:]
