@@ -75,6 +75,10 @@ typedef struct {
     uint32_t vent_mask;        /* bit j: joint j's valve vented for a tare (gs_loop_set_vent) */
 } gs_loop_status_t;
 
+/* The RT thread's name (ps -L, top -H, /proc/PID/task/TID/comm); gaitsync.rtloop
+ * RT_THREAD_NAME. */
+#define GS_LOOP_THREAD_NAME "gaitsync-rt"
+
 /* Bytes to allocate for one gs_loop_t (zeroed). */
 size_t gs_loop_sizeof(void);
 

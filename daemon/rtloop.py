@@ -21,7 +21,7 @@ from typing import Any
 from gaitsync._ffi import check, ffi, lib
 
 __all__ = ["RtLoop", "loop_params", "BATCH", "other_cpus", "keep_off_cpu",
-           "set_process_affinity", "request_cpu_latency"]
+           "set_process_affinity", "request_cpu_latency", "PM_QOS_DEVICE", "RT_THREAD_NAME"]
 
 BATCH = 512
 SIDES = {"left": 0, "right": 1}
@@ -31,13 +31,8 @@ def loop_params(conf: Any) -> Any:
     """``gs_loop_params_t *`` from a validated config."""
     from gaitsync import config as cf
     from gaitsync.bus.protocol import NodeIds
-    from gaitsync.bus.url import parse_url
     p = ffi.new("gs_loop_params_t *")
-    scheme, _ = parse_url(conf["bus"]["url"])
-    if scheme == "virtual":
-        raise cf.ConfigError(f"bus.url = {conf['bus']['url']!r}: the C core cannot open "
-                             f"python-can's virtual bus; use unix: or socketcan:")
-    url = conf["bus"]["url"].encode()
+    url = conf["bus"]["url"].encode()     # a virtual: URL is refused by config validation
     p.url = url
     hz = conf["loop"]["rate_hz"]
     p.tick_ns = round(1e9 / hz)
@@ -101,6 +96,7 @@ def keep_off_cpu(cpu: int) -> set[int] | None:
 
 
 PM_QOS_DEVICE = "/dev/cpu_dma_latency"
+RT_THREAD_NAME = "gaitsync-rt"      # the RT thread's comm (csrc/gs_loop.h GS_LOOP_THREAD_NAME)
 
 
 def request_cpu_latency(us: int, device: str = PM_QOS_DEVICE) -> tuple[Any, str | None]:
