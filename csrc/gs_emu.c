@@ -464,12 +464,15 @@ static void valve_rpdo(gs_emu_t *emu, int idx, const uint8_t *data, int len, dou
     }
     n->has_counter = 1;
     n->last_counter = counter;
-    if (n->latched || n->fault[GS_EMU_F_STUCK_VALVE] >= 0)
+    if (n->latched)
         return;
+    /* a valid set-point feeds the watchdog even while the spool is stuck (the node's
+     * electronics still hear the controller; only the spool ignores them) */
     n->rpdo_ok++;
     n->has_valid = 1;
     n->last_valid = now;
-    gs_emu_muscle_command(&emu->muscle[n->muscle], mode, (double)sp);
+    if (n->fault[GS_EMU_F_STUCK_VALVE] < 0)
+        gs_emu_muscle_command(&emu->muscle[n->muscle], mode, (double)sp);
 }
 
 /* ValveNode._trip */

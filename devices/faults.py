@@ -38,9 +38,11 @@ babbling        any          ``per_tick`` [8] extra frames each tick on ``can_id
                              [its TPDO id; valves their EMCY id], random data
 slow_valve      valves       spool time constant x ``factor`` [10]
 stuck_valve     valves       the spool freezes at ``opening`` [0: closed] in -1..1
-                             (> 0 fills, < 0 exhausts); RPDOs and the valve's own
-                             vent are ignored: the force no longer follows the
-                             command
+                             (> 0 fills, < 0 exhausts); the set-points of valid
+                             RPDOs and the valve's own vent are ignored (the
+                             RPDOs still feed its watchdog: the electronics
+                             hear the controller): the force no longer follows
+                             the command
 leak            valves       its muscle leaks ``rate_per_s`` [2.0] of its
                              pressure per second
 offset          encoders,    + ``value`` [enc 5 deg, load 20 N] on every sample

@@ -457,11 +457,14 @@ class ValveNode(Node):
             self.rpdo_bad += 1
             return
         self.last_counter = counter
-        if self.latched or "stuck_valve" in self.faults:
+        if self.latched:
             return
+        # a valid set-point feeds the watchdog even while the spool is stuck: the
+        # node's electronics still hear the controller, only the spool ignores them
         self.rpdo_ok += 1
         self.last_valid = now
-        self.act.set_command(mode, sp)
+        if "stuck_valve" not in self.faults:
+            self.act.set_command(mode, sp)
 
     def on_controller_hb(self, now: float) -> None:
         self.last_ctrl_hb = now
