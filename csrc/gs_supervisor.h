@@ -39,12 +39,13 @@
  *   SPOOF        1 tick: a frame arrived on an identifier the controller itself sends
  *                (NMT, SYNC, valve RPDO, its heartbeat or EMCY): another master on the
  *                bus, or a node spoofing the controller; the valves may follow it
- * Reactions (GS_REACT_*, gs_sup_reaction()): FADE (smooth fade to transparent, phase
- * reference kept running on the oscillators' memory for joints whose input is bad,
- * Yan 2017 §4.3) or SAFE_STOP (vent now, latched):
- *   SAFE_STOP    RANGE, FORCE, BUS_OFF, OP_STOP, SPOOF; HB_LOST and EMCY of a valve node
- *   FADE         STALE, INVALID, STUCK, RATE, EST_OMEGA, EST_AMPL, STOPPED, OVERRUN,
- *                BUS_ERROR, TERM; HB_LOST and EMCY of a sensor node */
+ * Reactions (GS_REACT_*): FADE (smooth fade to transparent, phase reference kept
+ * running on the oscillators' memory for joints whose input is bad, Yan 2017 §4.3)
+ * or SAFE_STOP (vent now, latched). Per fault (gs_sup_reaction(); "(valve)" / "(sensor)":
+ * raised for a valve node / any other node):
+ *   SAFE_STOP  RANGE FORCE BUS_OFF OP_STOP SPOOF HB_LOST(valve) EMCY(valve)
+ *   FADE       STALE INVALID STUCK RATE EST_OMEGA EST_AMPL STOPPED OVERRUN BUS_ERROR TERM
+ *              HB_LOST(sensor) EMCY(sensor) */
 #ifndef GS_SUPERVISOR_H
 #define GS_SUPERVISOR_H
 

@@ -97,6 +97,14 @@ DEFAULTS: dict[str, Any] = {
                 "frames": True, "backlog_mb": 8.0},
     "control": {"socket": "/run/gaitsync/ctl.sock", "mode": "0660", "allowed_uids": [],
                 "group": "", "operator_group": ""},
+    # sensor offsets (`gaitsync ctl tare` / `ctl zero`): the file lives in the unit's
+    # StateDirectory; offsets beyond the limits are refused (gaitsync.calibration)
+    "calibration": {"path": "/var/lib/gaitsync/calibration.toml", "load_offset_max_n": 50.0,
+                    "angle_offset_max_deg": 10.0, "window_s": 1.0, "tare_settle_s": 0.5,
+                    "tare_still_n": 2.0, "zero_still_deg": 0.5},
+    # the live view over Foxglove's WebSocket protocol (gaitsync.live)
+    "live": {"enabled": False, "host": "127.0.0.1", "port": 8765, "tick_hz": 100.0,
+             "status_hz": 2.0, "queue": 4096, "client_backlog": 1024},
 }
 
 # Keys whose value may be any of these Python types (int accepted for floats).
@@ -227,9 +235,12 @@ def _validate(cfg: dict[str, Any]) -> None:
     from gaitsync.bus.protocol import NodeIds, ProtocolError
     from gaitsync.bus.url import BusUrlError, parse_url
     try:
-        parse_url(cfg["bus"]["url"])
+        scheme, _ = parse_url(cfg["bus"]["url"])
     except BusUrlError as exc:
         raise ConfigError(f"bus.url: {exc}") from None
+    if scheme == "virtual":       # this file configures the daemon, whose bus is the C core's
+        raise ConfigError(f"bus.url = {cfg['bus']['url']!r}: the C core cannot open "
+                          f"python-can's virtual bus; use unix: or socketcan:")
     try:
         for role, value in cfg["nodes"].items():
             if isinstance(value, bool) or not isinstance(value, int):
@@ -332,6 +343,8 @@ def _validate(cfg: dict[str, Any]) -> None:
         except CtlError as exc:
             raise ConfigError(str(exc)) from None
 
+    _validate_trial(cfg)
+
     load = bus_load(cfg)
     if load > cfg["bus"]["budget_limit"]:
         raise ConfigError(
@@ -339,6 +352,35 @@ def _validate(cfg: dict[str, Any]) -> None:
             f"{100 * load:.1f} % exceeds bus.budget_limit = {100 * cfg['bus']['budget_limit']:.0f} % "
             f"(loop.rate_hz = {cfg['loop']['rate_hz']}, bus.bitrate = {cfg['bus']['bitrate']}; "
             f"see config/BUS_BUDGET.md)")
+
+
+def _validate_trial(cfg: dict[str, Any]) -> None:
+    """[calibration] and [live]."""
+    import ipaddress
+    c = cfg["calibration"]
+    if not c["path"].strip():
+        raise ConfigError("calibration.path = '': expected a path (in the unit's StateDirectory)")
+    _range(cfg, "calibration.load_offset_max_n", 0.0, LOAD_RANGE_N, lo_open=True,
+           why="the load cell's range in the DBC")
+    _range(cfg, "calibration.angle_offset_max_deg", 0.0, 30.0, lo_open=True,
+           why="a larger offset is a sensor that slipped: re-mount it")
+    _range(cfg, "calibration.window_s", 0.1, 10.0)
+    _range(cfg, "calibration.tare_settle_s", 0.0, 10.0)
+    _range(cfg, "calibration.tare_still_n", 0.0, lo_open=True)
+    _range(cfg, "calibration.zero_still_deg", 0.0, lo_open=True)
+    lv = cfg["live"]
+    if lv["host"] != "localhost":
+        try:
+            ipaddress.ip_address(lv["host"])
+        except ValueError:
+            raise ConfigError(f"live.host = {lv['host']!r}: expected an IP address or "
+                              f"\"localhost\"") from None
+    _range(cfg, "live.port", 0, 65535, why="0: any free port, printed at start")
+    _range(cfg, "live.tick_hz", 0.0, float(cfg["loop"]["rate_hz"]), lo_open=True,
+           why="at most loop.rate_hz: the ticks are decimated")
+    _range(cfg, "live.status_hz", 0.1, 10.0)
+    _range(cfg, "live.queue", 16, 1_000_000)
+    _range(cfg, "live.client_backlog", 16, 1_000_000)
 
 
 def _check_assist(scope: str, t: dict[str, Any], hw: dict[str, Any]) -> None:
@@ -415,12 +457,16 @@ def _check_emulator(given: dict[str, Any], emulator: Any) -> None:
 
 
 def load(path: str | pathlib.Path) -> Config:
-    """Read and validate a config file."""
+    """Read and validate a config file. Its text is the file's bytes decoded as UTF-8
+    (TOML's encoding) with the line ends as they are, so that ``sha256`` is the file's
+    own (``sha256sum FILE``; a text-mode read would turn CRLF into LF first)."""
     p = pathlib.Path(path)
     try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: cannot read: {exc}") from None
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 (TOML files are): byte {exc.start}") from None
     return loads(text, str(p))
 
 
@@ -526,7 +572,10 @@ def run(args: Any) -> int:
             ("level", f"{a['level']} (max {a['level_max']})"),
             ("fade / ramp", f"{conf['supervisor']['fade_s']} s / {conf['supervisor']['ramp_s']} s"),
             ("log", str(pathlib.Path(conf['logging']['dir']) / conf['logging']['file'])),
-            ("control", f"{conf['control']['socket']} mode {conf['control']['mode']}")]
+            ("control", f"{conf['control']['socket']} mode {conf['control']['mode']}"),
+            ("calibration", conf["calibration"]["path"]),
+            ("live view", (f"ws://{conf['live']['host']}:{conf['live']['port']}, /tick at "
+                           f"{conf['live']['tick_hz']:g} Hz") if conf["live"]["enabled"] else "off")]
     for k, v in rows:
         print(f"  {k:<12} {v}")
     return 0

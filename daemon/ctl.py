@@ -8,6 +8,11 @@ request, both one JSON object::
     {"cmd": "assist", "arg": "on"|"off"}   -> {"ok": true, "queued": "assist_on"}
     {"cmd": "level", "arg": 0.4}           -> {"ok": true, "level": 0.4}
     {"cmd": "stop"} / {"cmd": "reset"}     -> {"ok": true, "queued": "stop"}
+    {"cmd": "mark", "arg": "TEXT"}         -> {"ok": true, "n": 3, "tick": ..., "monotonic_ns": ...}
+    {"cmd": "tare", "arg": "all"|JOINT}    -> after the window: {"ok": true, "left": {...}}
+    {"cmd": "zero", "arg": {"joint": "left", "angle_deg": 0.0}}   -> likewise
+    {"cmd": "set", "arg": {"KEY": VALUE, ...}}   -> {"ok": true, "KEY": [old, new], "tick": ...}
+    {"cmd": "get", "arg": "KEY"|null}     -> {"ok": true, "KEY": value, ...}
     anything else                          -> {"ok": false, "error": "..."} (changes nothing)
 
 Least privilege, by peer credentials (SO_PEERCRED, SO_PEERGROUPS) on top of the file
@@ -16,11 +21,12 @@ mode. A peer is *admitted* when it is root, the daemon's own uid, in
 or ``control.operator_group``; any other peer gets one error reply naming its uid and
 is disconnected. Each command in ``COMMANDS`` declares one permission:
 
-- ``observe`` (``status``): any admitted peer;
+- ``observe`` (``status``, ``get``, ``mark``: they read, or annotate the log): any
+  admitted peer;
 - ``stop``: any admitted peer -- a stop is always accepted (it only makes things safer);
-- ``operate`` (``assist``, ``level``, ``reset``: they move the orthosis or change what
-  it does): root, the daemon's uid, ``control.allowed_uids`` and members of
-  ``control.operator_group``.
+- ``operate`` (``assist``, ``level``, ``reset``, ``tare``, ``zero``, ``set``: they move
+  the orthosis or change what it does): root, the daemon's uid,
+  ``control.allowed_uids`` and members of ``control.operator_group``.
 
 Commands reach the RT loop through atomics and take effect on its next tick; the
 supervisor may still refuse ``assist on`` (e.g. in safe stop: ``reset`` first), which
@@ -37,9 +43,13 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 __all__ = ["CtlServer", "request", "parse_words", "register", "run", "CtlError", "COMMANDS",
-           "Command", "Access", "Peer", "OBSERVE", "STOP", "OPERATE", "resolve_group"]
+           "Command", "Access", "Peer", "OBSERVE", "STOP", "OPERATE", "resolve_group",
+           "Pending"]
 
-MAX_MSG = 4096
+MAX_MSG = 65536
+JOINTS = ("left", "right")
+# seconds a client waits for a reply: tare and zero answer after their window
+REPLY_TIMEOUT_S = {"tare": 20.0, "zero": 20.0, "set": 5.0}
 MAX_CLIENTS = 32            # connections served at once; more are refused (not a crash)
 SO_PEERGROUPS = getattr(socket, "SO_PEERGROUPS", 59)   # Linux >= 4.13
 
@@ -50,6 +60,14 @@ PERMISSIONS = (OBSERVE, STOP, OPERATE)
 
 class CtlError(ValueError):
     """A malformed or refused control request."""
+
+
+class Pending:
+    """A reply that comes later: ``poll()`` returns None until it is ready (tare, zero,
+    set: they answer once the RT loop has done them)."""
+
+    def __init__(self, poll: Callable[[], dict[str, Any] | None]):
+        self.poll = poll
 
 
 def _no_arg(cmd: str) -> Callable[[list[str]], Any]:
@@ -97,6 +115,78 @@ def _check_level(arg: Any, level_max: float) -> Any:
     return arg
 
 
+def _parse_mark(rest: list[str]) -> Any:
+    return " ".join(rest)
+
+
+def _check_mark(arg: Any, level_max: float) -> Any:
+    if not (arg is None or isinstance(arg, str)):
+        raise CtlError("mark takes a text")
+    return arg
+
+
+def _parse_tare(rest: list[str]) -> Any:
+    if len(rest) > 1 or (rest and rest[0] not in (*JOINTS, "all")):
+        raise CtlError(f"tare takes one of {', '.join(JOINTS)} or all, got {' '.join(rest)!r}")
+    return rest[0] if rest else "all"
+
+
+def _check_tare(arg: Any, level_max: float) -> Any:
+    if arg not in (*JOINTS, "all", None):
+        raise CtlError(f"tare takes one of {', '.join(JOINTS)} or all")
+    return arg
+
+
+def _parse_zero(rest: list[str]) -> Any:
+    if not rest or rest[0] not in JOINTS:
+        raise CtlError(f"zero needs a joint ({' or '.join(JOINTS)}), e.g. 'zero left --angle 0'")
+    arg: dict[str, Any] = {"joint": rest[0], "angle_deg": 0.0}
+    more = rest[1:]
+    if more:
+        if len(more) != 2 or more[0] != "--angle":
+            raise CtlError(f"zero {rest[0]}: expected '--angle DEG', got {' '.join(more)!r}")
+        try:
+            arg["angle_deg"] = float(more[1])
+        except ValueError:
+            raise CtlError(f"zero --angle {more[1]!r}: not a number") from None
+    return arg
+
+
+def _check_zero(arg: Any, level_max: float) -> Any:
+    if not isinstance(arg, dict) or arg.get("joint") not in JOINTS or \
+            set(arg) - {"joint", "angle_deg"}:
+        raise CtlError("zero needs arg {\"joint\": \"left\"|\"right\", \"angle_deg\": DEG}")
+    a = arg.get("angle_deg", 0.0)
+    if isinstance(a, bool) or not isinstance(a, (int, float)) or a != a:
+        raise CtlError("zero: angle_deg must be a number")
+    return arg
+
+
+def _parse_set(rest: list[str]) -> Any:
+    if not rest or len(rest) % 2:
+        raise CtlError("set needs KEY VALUE pairs, e.g. 'set assist.mode impedance'")
+    from gaitsync.settings import parse_value
+    return {k: parse_value(v) for k, v in zip(rest[::2], rest[1::2])}
+
+
+def _check_set(arg: Any, level_max: float) -> Any:
+    if not isinstance(arg, dict) or not arg or not all(isinstance(k, str) for k in arg):
+        raise CtlError("set needs arg {\"KEY\": VALUE, ...}")
+    return arg
+
+
+def _parse_get(rest: list[str]) -> Any:
+    if len(rest) > 1:
+        raise CtlError(f"get takes at most one KEY, got {' '.join(rest)!r}")
+    return rest[0] if rest else None
+
+
+def _check_get(arg: Any, level_max: float) -> Any:
+    if not (arg is None or isinstance(arg, str)):
+        raise CtlError("get takes a key")
+    return arg
+
+
 @dataclass(frozen=True)
 class Command:
     """One control command: who may send it, its CLI words and its request check."""
@@ -122,6 +212,23 @@ COMMANDS: dict[str, Command] = {
     "reset": Command(OPERATE, "reset",
                      "clear a safe stop and the latched faults (back to waiting)",
                      _no_arg("reset"), _check_no_arg("reset")),
+    "mark": Command(OBSERVE, "mark [TEXT]",
+                    "a timestamped mark (tick, CLOCK_MONOTONIC, CLOCK_REALTIME) in the log "
+                    "and the live view, e.g. to line the data up with motion capture",
+                    _parse_mark, _check_mark),
+    "tare": Command(OPERATE, "tare [JOINT|all]",
+                    "vent the valves, average each load cell over calibration.window_s, "
+                    "store the offset (not while assisting; the signal must be still)",
+                    _parse_tare, _check_tare),
+    "zero": Command(OPERATE, "zero JOINT [--angle DEG]",
+                    "the encoder reads DEG (default 0) at the posture held now",
+                    _parse_zero, _check_zero),
+    "set": Command(OPERATE, "set KEY VALUE ...",
+                   "change parameters between conditions, bumplessly (validated as "
+                   "`gaitsync config check`; `get` lists the settable keys)",
+                   _parse_set, _check_set),
+    "get": Command(OBSERVE, "get [KEY]", "the value in force (every settable key without KEY)",
+                   _parse_get, _check_get),
 }
 assert all(c.permission in PERMISSIONS for c in COMMANDS.values())
 
@@ -138,7 +245,7 @@ def parse_words(words: list[str]) -> dict[str, Any]:
     if cmd not in COMMANDS:
         raise CtlError(f"unknown command {cmd!r} ({_usage()})")
     arg = COMMANDS[cmd].parse(rest)
-    return {"cmd": cmd} if arg is None else {"cmd": cmd, "arg": arg}
+    return {"cmd": cmd} if arg is None and cmd != "get" else {"cmd": cmd, "arg": arg}
 
 
 def validate(req: Any, level_max: float) -> dict[str, Any]:
@@ -254,7 +361,9 @@ class CtlServer:
         self.level_max = level_max
         self.access = access or Access(os.getuid())
         self.clients: list[tuple[socket.socket, Peer, str | None]] = []   # refusal or None
+        self.pending: list[tuple[socket.socket, Pending]] = []
         self.refused = 0          # connections refused (peer not admitted, or too many)
+        self.handler_errors = 0   # requests whose handler raised (a bug: reported, not fatal)
         try:
             os.unlink(path)
         except FileNotFoundError:
@@ -292,9 +401,33 @@ class CtlServer:
             req = validate(req, self.level_max)
             if not self.access.may(peer, COMMANDS[req["cmd"]].permission):
                 raise CtlError(self.access.refusal(peer, req["cmd"]))
-            self._reply(conn, {"ok": True, **self.handler(req)})
+            try:
+                reply = self.handler(req)
+            except CtlError:
+                raise
+            except Exception as exc:   # noqa: BLE001 - a handler's bug must not end the daemon
+                self.handler_errors += 1
+                import traceback
+                traceback.print_exc()
+                raise CtlError(f"{req['cmd']}: internal error ({type(exc).__name__}: {exc}); "
+                               f"nothing was changed by this request") from None
+            if isinstance(reply, Pending):
+                self.pending.append((conn, reply))
+                return
+            self._reply(conn, {"ok": True, **reply})
         except CtlError as exc:
             self._reply(conn, {"ok": False, "error": str(exc)})
+
+    def _poll_pending(self) -> None:
+        for item in list(self.pending):
+            conn, pend = item
+            try:
+                reply = pend.poll()
+            except CtlError as exc:
+                reply = {"ok": False, "error": str(exc)}
+            if reply is not None:
+                self.pending.remove(item)
+                self._reply(conn, reply if "ok" in reply else {"ok": True, **reply})
 
     def _admit(self, conn: socket.socket) -> None:
         """Serve a new connection, or refuse it: a refused peer is answered with the
@@ -320,6 +453,7 @@ class CtlServer:
         self.clients.append((conn, peer, why))
 
     def poll(self) -> None:
+        self._poll_pending()
         self._serve_clients()         # first: who hung up frees its place
         while True:
             try:
@@ -332,8 +466,11 @@ class CtlServer:
         self._serve_clients()
 
     def _serve_clients(self) -> None:
+        busy = {id(c) for c, _ in self.pending}
         for client in list(self.clients):
             conn, peer, why = client
+            if id(conn) in busy:              # one request at a time per connection
+                continue
             try:
                 data = conn.recv(MAX_MSG)
             except (BlockingIOError, InterruptedError):
@@ -358,10 +495,11 @@ class CtlServer:
             pass
 
 
-def request(path: str, req: dict[str, Any], timeout: float = 2.0) -> dict[str, Any]:
-    """Send one request to a running daemon and return its reply."""
+def request(path: str, req: dict[str, Any], timeout: float | None = None) -> dict[str, Any]:
+    """Send one request to a running daemon and return its reply (tare and zero reply
+    after their window: their default timeout is longer)."""
     s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-    s.settimeout(timeout)
+    s.settimeout(timeout if timeout is not None else REPLY_TIMEOUT_S.get(req.get("cmd"), 2.0))
     try:
         s.connect(path)
         try:
@@ -386,6 +524,10 @@ examples:
   gaitsync ctl status
   gaitsync ctl --socket /tmp/gs/ctl.sock assist on
   gaitsync ctl --config /etc/gaitsync/gaitsync.toml level 0.4
+  gaitsync ctl mark "condition B start"
+  gaitsync ctl tare all; gaitsync ctl zero left --angle 0
+  gaitsync ctl set assist.mode impedance assist.kp_stance -1.5
+  gaitsync ctl get assist.mode
 """)
 
 
@@ -425,10 +567,11 @@ def run(args: Any) -> int:
         raise CliError(f"{path}: {exc}") from None
     if not reply.get("ok"):
         raise CliError(reply.get("error", "request refused"))
-    if req["cmd"] == "status":
+    if req["cmd"] in ("status", "get", "tare", "zero", "set", "mark"):
+        width = max([16] + [len(k) + 1 for k in reply])
         for k, v in reply.items():
             if k != "ok":
-                print(f"{k:<16} {v}")
+                print(f"{k:<{width}} {json.dumps(v) if isinstance(v, (list, dict)) else v}")
     else:
         print(" ".join(f"{k}={v}" for k, v in reply.items() if k != "ok"))
     return 0

@@ -80,7 +80,7 @@ def test_every_command_declares_one_permission():
     orthosis or change what it does need ``operate``."""
     assert all(c.permission in PERMISSIONS for c in COMMANDS.values())
     assert {n for n, c in COMMANDS.items() if c.permission == OPERATE} == \
-        {"assist", "level", "reset"}
+        {"assist", "level", "reset", "tare", "zero", "set"}
     assert COMMANDS["stop"].permission == STOP and COMMANDS["status"].permission == OBSERVE
 
 
@@ -167,3 +167,20 @@ def test_too_many_connections_are_refused_not_fatal(server):
     srv.poll()
     assert srv.clients == []
     assert _ask(srv, b'{"cmd": "status"}')["ok"] is True
+
+
+def test_a_handler_that_raises_is_an_error_reply_not_the_end(tmp_path):
+    """A bug in a command's handler (an exception) answers that request with a one-line
+    error and is counted; the server, and so the daemon, goes on."""
+    def handler(req):
+        if req["cmd"] == "level":
+            raise KeyError("arg")
+        return {"done": 1}
+    srv = CtlServer(str(tmp_path / "ctl.sock"), 0o660, None, handler, level_max=0.8)
+    try:
+        reply = _ask(srv, b'{"cmd": "level", "arg": 0.5}')
+        assert reply["ok"] is False and "internal error (KeyError" in reply["error"]
+        assert srv.handler_errors == 1
+        assert _ask(srv, b'{"cmd": "status"}') == {"ok": True, "done": 1}
+    finally:
+        srv.close()

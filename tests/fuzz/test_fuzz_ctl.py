@@ -99,6 +99,19 @@ def _sent_is_valid(payload: bytes) -> dict | None:
         ok = isinstance(arg, (int, float)) and not isinstance(arg, bool) and \
             arg == arg and 0.0 <= arg <= LEVEL_MAX
         return req if ok else None
+    if cmd in ("mark", "get"):
+        return req if arg is None or isinstance(arg, str) else None
+    if cmd == "tare":
+        return req if arg in ("left", "right", "all", None) else None
+    if cmd == "zero":
+        a = arg.get("angle_deg", 0.0) if isinstance(arg, dict) else None
+        ok = isinstance(arg, dict) and arg.get("joint") in ("left", "right") and \
+            not set(arg) - {"joint", "angle_deg"} and isinstance(a, (int, float)) and \
+            not isinstance(a, bool) and a == a
+        return req if ok else None
+    if cmd == "set":
+        ok = isinstance(arg, dict) and arg and all(isinstance(k, str) for k in arg)
+        return req if ok else None
     return None
 
 
@@ -110,7 +123,7 @@ def _sent_is_valid(payload: bytes) -> dict | None:
 @example(b"[" * 5000)
 def test_any_request_gets_one_clear_reply(daemon, payload):
     want = _sent_is_valid(payload)
-    if want is not None and want["cmd"] in ("stop", "reset", "assist"):
+    if want is not None and want["cmd"] in ("stop", "reset", "assist", "tare", "zero", "set"):
         return                    # valid state changes are the daemon's tests', not fuzz
     reply = _ask(daemon["path"], payload)
     assert isinstance(reply, dict) and isinstance(reply.get("ok"), bool), reply
@@ -135,3 +148,13 @@ def test_idle_connections_and_the_daemon_after_the_fuzz(daemon):
     st = _ask(daemon["path"], b'{"cmd": "status"}')
     assert st["ok"] and st["level_target"] == daemon["level"]
     assert st["state"] in ("starting", "waiting")
+
+
+def test_regression_tare_without_an_argument(daemon):
+    """Found by this harness: {"cmd": "tare"} (well formed: all joints) raised KeyError
+    in the daemon's handler, which ended the daemon (SIGSEGV with the RT loop still
+    running). It is answered now, and the daemon runs on."""
+    reply = _ask(daemon["path"], b'{"cmd": "tare"}')
+    assert isinstance(reply.get("ok"), bool) and (reply["ok"] or "\n" not in reply["error"])
+    assert daemon["proc"].poll() is None
+    assert _ask(daemon["path"], b'{"cmd": "status"}')["ok"]

@@ -1,7 +1,6 @@
 """The daemon with real processes over the userspace bus: hub (gaitsync bus), the
 emulated orthosis (gaitsync emulate, constant 3.4 km/h walking, live fault commands)
-and gaitsync run, at 500 Hz (the Python emulator cannot answer every 1 ms reliably
-on this shared machine; the C loop itself runs 1 kHz in the benches).
+and gaitsync run, at 500 Hz (rig.RATE) with the example config's safety bounds.
 
 One session, in order: learn then assist (ramp-in within 25 s of start: about 20
 strides at ~0.85 Hz); then each fault is injected live while assisting, must be
@@ -9,7 +8,8 @@ detected within its bound (wall clock, CLOCK_MONOTONIC in both processes, plus
 30 ms for the emulator's command polling), faded smoothly (|dtau/dt| <= the torque
 slew limit, torque 0 within fade_s of the detection) or safe-stopped (valves vented
 in the same tick); SIGTERM fades out and exits 0; a SIGKILLed daemon leaves a log
-that reads back with at most 100 ms lost; the hub going away is a bus-off safe stop.
+that reads back with at most chunk_ms + the drain period lost; the hub going away is a
+bus-off safe stop.
 """
 from __future__ import annotations
 
@@ -22,9 +22,12 @@ import time
 
 import pytest
 
+from gaitsync import config as cf
 from gaitsync import logschema as ls
 from gaitsync.demo import Processes, gaitsync_cmd, write_config
 from gaitsync.tools.logread import open_log
+
+from procinfo import sigkill_after_a_chunk
 
 from .rig import FADE_S, RAMP_S, RATE, SLEW, NotifyListener
 from .rig import status as _status
@@ -32,24 +35,21 @@ from .rig import wait_assist as _wait_assist
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
-# missed deadlines in a row -> overrun fault: on this shared machine the SCHED_FIFO loop
-# is sometimes stalled for up to ~35 ms (17 ticks at 500 Hz) by other work; these tests
-# are not about that (test_faults.py injects a stall on purpose)
-OVERRUN_TICKS = 50
-# wall-clock slack: the emulator polls its control socket every 10 ms and, being Python
-# on a shared machine, its answers lag the SYNC by up to tens of ms
+# wall-clock slack: the emulator polls its control socket every 10 ms, and a host stall
+# (the daemon's loop was stalled up to 38 ms in 40 s demos on this shared machine) can
+# delay a detection by as much
 SLACK_S = 0.060
-# first bad sample -> detection, in ticks (the supervisor's bounds at RATE)
-TICK_BOUNDS = {"stuck": round(0.300 * RATE) + 1, "invalid": 3, "stale": round(0.050 * RATE),
-               "range": 2}
+# first bad sample -> detection, in ticks (the example config's supervisor bounds)
+TICK_BOUNDS = {"stuck": round(0.300 * RATE) + 1, "invalid": 3, "stale": 5, "range": 2}
 JOINT_OF = {"enc_l": 0, "enc_r": 1}
+CHUNK_MS = 50            # logging.chunk_ms of the example config
 
 # (node, type, params, expected fault, reaction, bound in s). Faults seen in the
 # samples are also checked in ticks from the first bad sample in the daemon's own log.
 FAULTS = [
     ("enc_l", "stuck", "", "stuck", "fade", 0.300),
     ("enc_r", "invalid", "", "invalid", "fade", 3 / RATE),
-    ("enc_l", "silence", "", "stale", "fade", 0.050),
+    ("enc_l", "silence", "", "stale", "fade", 5 / RATE),
     ("enc_r", "out_of_range", "", "range", "safe_stop", 2 / RATE),
     ("valve_r", "heartbeat_loss", "", "hb_lost", "safe_stop", 0.300 + 0.100),
     # standing still is STOPPED (not STUCK: a still joint's encoder reads a constant),
@@ -74,8 +74,7 @@ def session(tmp_path_factory):
     timeline = {"faults": []}
     notify = NotifyListener()
     procs = Processes(out, "nominal", seed=2, rate_hz=RATE,
-                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S),
-                                 "overrun_ticks": str(OVERRUN_TICKS)},
+                      overrides={"ramp_s": str(RAMP_S), "fade_s": str(FADE_S)},
                       daemon_env={"NOTIFY_SOCKET": str(notify.path),
                                   "WATCHDOG_USEC": "200000"})
     with procs:
@@ -99,11 +98,11 @@ def session(tmp_path_factory):
         notify.close()
         timeline["notify"] = notify.texts()
 
-        # SIGKILL: a second daemon on the same bus, killed hard after 3 s
+        # SIGKILL: a second daemon on the same bus, killed hard after 3 s, 35 ms past
+        # chunk_ms after it closed a chunk (closing them at 1.8 chunk_ms would lose 85 ms)
         kill = _another_daemon(procs, out, "kill", settle_s=3.0)
-        timeline["kill_ns"] = time.monotonic_ns()
-        kill.send_signal(signal.SIGKILL)
-        kill.wait()
+        timeline["kill"] = sigkill_after_a_chunk(kill, out / "kill" / "run.mcap",
+                                                 delay_s=(CHUNK_MS + 35) * 1e-3)
         os.unlink(procs.ctl)
 
         # bus-off: a third daemon loses its hub
@@ -185,6 +184,7 @@ def _first_bad_tick(ticks, kind, joint, t_inj, detected):
 
 
 def test_learns_then_assists(session):
+    # about 20 strides at ~0.85 Hz to learn (24 s) plus start-up: 40 s is a 1.6x margin
     assert session["timeline"]["first_assist_s"] < 40.0
     states = [t["state_name"] for t in session["log"]["ticks"]]
     assert states.index("learning") < states.index("ramp_in") < states.index("assist")
@@ -249,12 +249,26 @@ def test_sd_notify_ready_watchdog_status_stopping(session):
     assert "STOPPING=1" in msgs
 
 
-def test_sigkill_loses_at_most_100_ms(session):
+def test_sigkill_loses_at_most_chunk_ms_plus_the_drain_period(session):
+    """README: a SIGKILL loses at most logging.chunk_ms plus the drain period DRAIN_S
+    (daemon/run.py). The drain period is the time since the daemon's main thread last
+    made a pass of its loop, read from /proc: DRAIN_S when the machine lets it run, more
+    when it held it up; the last tick logged is at most one period and its own wake-up
+    latency + compute older than the drain that logged it."""
+    from gaitsync.run import DRAIN_S
     dlog = open_log(session["out"] / "kill" / "run.mcap")
     assert not dlog.complete and dlog.warning and "truncated" in dlog.warning
     assert len(dlog.ticks)
-    lost = (session["timeline"]["kill_ns"] - int(dlog.ticks["t_wake_ns"][-1])) * 1e-9
-    assert lost <= 0.100, f"{lost * 1e3:.0f} ms of ticks lost"
+    assert cf.loads(dlog.metadata["config"]["toml"])["logging"]["chunk_ms"] == CHUNK_MS
+    k = session["timeline"]["kill"]
+    tk = dlog.ticks
+    lost_ns = k["kill_ns"] - int(tk["t_sched_ns"][-1])
+    late_ns = k["kill_ns"] - k["last_drain_ns"]
+    rt_ns = int((tk["latency_ns"] + tk["compute_ns"]).max())
+    bound_ns = (CHUNK_MS * 1_000_000 + max(late_ns, int(DRAIN_S * 1e9))
+                + 1_000_000_000 // RATE + rt_ns)
+    assert lost_ns <= bound_ns, f"{lost_ns / 1e6:.1f} ms of ticks lost > {bound_ns / 1e6:.1f}" \
+                                f" ms (last drain {late_ns / 1e6:.1f} ms before the kill)"
 
 
 def test_hub_gone_is_a_bus_off_safe_stop(session):
@@ -263,6 +277,8 @@ def test_hub_gone_is_a_bus_off_safe_stop(session):
     log = _read(session["out"] / "busoff" / "run.mcap")
     ev = _first_event(log["events"], ["bus_off"], tl["hub_kill_ns"])
     assert ev is not None and ev["reaction"] == "safe_stop"
+    # bus_off's bound is 1 tick from the read error; 50 ms for the kernel to close the
+    # killed hub's sockets (measured 6.7 ms for bus errors, test_faults)
     assert (ev["t_ns"] - tl["hub_kill_ns"]) * 1e-9 < 0.05
     assert tl["off_rc"] == 0
 
@@ -280,6 +296,10 @@ def test_bad_config_is_refused_before_anything_moves(tmp_path):
 def test_demo_summary_of_the_session(session):
     from gaitsync.demo import summarize
     s = summarize(session["out"])
+    # the summary's figures are there and sane, not the estimator's accuracy (that is
+    # test_demo_phase): the session walks ~75 s (~60 strides per leg) and assists between
+    # its faults (0.5 s after each re-assist at least: > 7 x 0.5 s); 45 deg is less than
+    # half the 104 deg RMS of a phase unrelated to the truth (uniform error: pi / sqrt 3)
     assert s["strides"]["l"] > 10 and s["strides"]["r"] > 10
     assert s["state_s"]["assist"] > 5.0
     for joint in ("left", "right"):
@@ -317,3 +337,36 @@ def test_replay_of_the_logged_inputs_is_bit_exact(session):
         assert np.array_equal(got, want), f"joint {j}: replay differs"
         got = np.array([out[i].theta_hat for i in range(0, n, 7)])
         assert np.array_equal(got, recs[f"joints.{j}.theta_hat_rad"][::7])
+
+
+def test_a_joint_with_bad_input_runs_on_the_oscillators_memory(session):
+    """README: the oscillators keep the phase running on their memory for joints whose
+    input is bad (Yan 2017 §4.3). Whenever a joint has an input fault (stale, invalid,
+    stuck, rate, range: gs_supervisor.c INPUT_FAULTS) the loop feeds its estimator no
+    angle (NaN) in the next tick, whatever the encoder reads; through the longest such
+    fault of the session the phase runs on, every step forward, at the learned frequency
+    (mean step within 10 % of omega dt: the oscillator free-runs at omega; Yan's phase
+    error compensation spreads the residual event error, <= 0.155 rad in the paper, over
+    a stride: 2.5 % of 2 pi), while the other joint is fed."""
+    import numpy as np
+    tk = session["log"]["dlog"].ticks
+    bits = sum(1 << ls.FAULT_NAMES.index(n) for n in ("stale", "invalid", "stuck", "rate", "range"))
+    longest = (0, np.zeros(0, np.int64))
+    for j in range(2):
+        faulty = (tk[f"joints.{j}.faults"] & bits) != 0
+        bad = faulty[:-1]                                       # the fault of tick i-1 ...
+        assert bad.sum() >= 100, f"joint {j}: {bad.sum()} ticks with an input fault"
+        fed = tk[f"joints.{j}.fed_angle_rad"][1:]               # ... decides tick i's feed
+        assert np.all(np.isnan(fed[bad])), f"joint {j}: fed an angle while its input was bad"
+        idx = np.flatnonzero(faulty)
+        for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
+            if len(run) > len(longest[1]):
+                longest = (j, run)
+    j, run = longest
+    assert len(run) >= 100, f"the longest input fault held {len(run)} ticks"
+    win = tk[run[0] + 1:run[-1] + 1]
+    assert np.isfinite(win[f"joints.{1 - j}.fed_angle_rad"]).any()      # the other is fed
+    step = np.diff(np.unwrap(win[f"joints.{j}.phase_rad"]))
+    assert np.all(step > 0)
+    expected = (win[f"joints.{j}.omega_rad_s"] * win["dt_s"])[1:]
+    assert abs(step.mean() / expected.mean() - 1) < 0.10
