@@ -44,6 +44,7 @@ struct gs_loop {
     uint32_t emcy_code;                   /* the last such EMCY's error code */
     uint32_t spoof_rx;                    /* frames received this tick on our own ids */
     int bus_gone;                         /* the hub went away: rejoin every GS_LOOP_REJOIN_NS */
+    int32_t prev_state;                   /* supervisor state of the previous tick */
     uint64_t rejoin_ns;                   /* when the last rejoin was tried, CLOCK_MONOTONIC ns */
     uint64_t index;                       /* index of the next tick */
     uint64_t executed_n;                  /* ticks executed */
@@ -431,9 +432,15 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     if (L->index % (uint64_t)p->hb_period_ticks == 0 &&
         gs_protocol_encode_heartbeat(&L->proto, GS_NMT_STATE_OPERATIONAL, &f) == GS_OK)
         send_frame(L, &f);
-    if (L->sout.state == GS_SUP_WAITING && L->index % (uint64_t)p->nmt_period_ticks == 0 &&
+    /* NMT START while waiting for the nodes: at once on entering (an operator reset after
+     * a safe stop: a valve that vented itself ignores set-points until it is started
+     * again, and the wait may end before the next period), then every period */
+    int entered = L->sout.state == GS_SUP_WAITING && L->prev_state != GS_SUP_WAITING;
+    if (L->sout.state == GS_SUP_WAITING &&
+        (entered || L->index % (uint64_t)p->nmt_period_ticks == 0) &&
         gs_protocol_encode_nmt(&L->proto, GS_NMT_START, 0, &f) == GS_OK)
         send_frame(L, &f);
+    L->prev_state = L->sout.state;
 
     /* 6. record */
     rec->sync_counter = L->sync_counter;

@@ -163,3 +163,25 @@ def test_the_loop_rejoins_a_hub_that_came_back(tmp_path):
         loop.close()
         hub.send_signal(signal.SIGTERM)
         hub.wait(10)
+
+
+def test_an_operator_reset_sends_nmt_start_at_once(hub):
+    """After a safe stop, a reset returns to waiting: NMT START goes out in that very tick
+    (a valve that vented itself takes no set-point until started again, and waiting for
+    the nodes' heartbeats can end before the next 0.5 s period), not at the next
+    multiple of the period."""
+    node = GaitsyncBus(channel=str(hub))
+    proto = Protocol()
+    loop = _loop(hub)
+    try:
+        lib.gs_loop_run_ticks(loop.ptr, 3)                    # waiting: NMT START at tick 0
+        loop.command(lib.GS_CMD_STOP)
+        lib.gs_loop_run_ticks(loop.ptr, 134)                  # safe stop, off the period
+        _drain(node, proto)
+        loop.command(lib.GS_CMD_RESET)
+        lib.gs_loop_run_ticks(loop.ptr, 2)                    # ticks 137, 138: waiting
+        names = [n for n, _ in _drain(node, proto)]
+        assert "NMT" in names, names
+    finally:
+        loop.close()
+        node.shutdown()
