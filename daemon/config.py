@@ -572,7 +572,10 @@ def run(args: Any) -> int:
             ("level", f"{a['level']} (max {a['level_max']})"),
             ("fade / ramp", f"{conf['supervisor']['fade_s']} s / {conf['supervisor']['ramp_s']} s"),
             ("log", str(pathlib.Path(conf['logging']['dir']) / conf['logging']['file'])),
-            ("control", f"{conf['control']['socket']} mode {conf['control']['mode']}"),
+            ("control", f"{conf['control']['socket']} mode {conf['control']['mode']}"
+                        + (f", group {conf['control']['group']}" if conf['control']['group'] else "")
+                        + (f", operators {conf['control']['operator_group']}"
+                           if conf['control']['operator_group'] else "")),
             ("calibration", conf["calibration"]["path"]),
             ("live view", (f"ws://{conf['live']['host']}:{conf['live']['port']}, /tick at "
                            f"{conf['live']['tick_hz']:g} Hz") if conf["live"]["enabled"] else "off")]
