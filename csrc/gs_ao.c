@@ -254,6 +254,18 @@ void gs_ao_step(gs_ao_t *s, double theta, double dt, gs_ao_out_t *out)
     if (out) gs_ao_output(s, out);
 }
 
+void gs_ao_step_offset(gs_ao_t *s, double theta, double dt, gs_ao_out_t *out)
+{
+    double F = 0.0;
+    if (isfinite(theta) && dt > 0.0 && isfinite(dt) && dt <= s->p.dt_max) {
+        F = theta - s->theta_hat;                             /* eq 5 of the current state */
+        s->alpha0 += dt * s->p.eta * F;                       /* eq 4 */
+    }
+    gs_ao_step(s, NAN, dt, out);                              /* phases advance at i omega */
+    s->err = F;
+    if (out) out->err = F;
+}
+
 void gs_ao_step_bilateral(gs_ao_t *s, double theta_l, double theta_r, double dt,
                           gs_ao_out_t *out_l, gs_ao_out_t *out_r)
 {
@@ -305,6 +317,58 @@ void gs_ao_step_bilateral(gs_ao_t *s, double theta_l, double theta_r, double dt,
         out_r->ddtheta_hat = ddthr;
         out_r->phi1 = gs_wrap_2pi(s->phi[0] + GS_PI);
     }
+}
+
+/* |x/n - 1| < tol for the integer n nearest x >= 2, else 0 */
+static int near_int(double x)
+{
+    const double n = floor(x + 0.5);
+    return (n >= 2.0 && fabs(x / n - 1.0) < 0.15) ? (int)n : 0;
+}
+
+int gs_ao_reseed(gs_ao_t *s, double omega, double phi1_hint)
+{
+    const int K = s->p.harmonics;
+    if (!(omega > 0.0) || !isfinite(omega) || !(s->omega > 0.0)) return 0;
+    const double r = omega / s->omega;
+    int code = 1;
+    double al[GS_MAX_HARMONICS] = {0}, ph[GS_MAX_HARMONICS] = {0};
+    int n;
+    if ((n = near_int(r)) != 0 && n <= K && fabs(s->alpha[n - 1]) >= fabs(s->alpha[0])) {
+        /* sub-harmonic (the signal's fundamental is what harmonic n carries): j <- j*n */
+        for (int j = 1; j * n <= K; j++) {
+            al[j - 1] = s->alpha[j * n - 1];
+            ph[j - 1] = s->phi[j * n - 1];
+        }
+        code = n;
+    } else if ((n = near_int(1.0 / r)) != 0) {         /* harmonic: j*n <- j */
+        const double base = s->phi[0];
+        double best = 0.0, bd = 1e9;
+        for (int m = 0; m < n; m++) {                  /* n phi1' = phi1 (mod 2 pi) */
+            const double c = gs_wrap_2pi((base + GS_TWO_PI * m) / n);
+            const double d = fabs(gs_wrap_pi(c - phi1_hint));
+            if (d < bd) { bd = d; best = c; }
+        }
+        for (int i = 1; i <= K; i++) ph[i - 1] = gs_wrap_2pi(i * best);
+        for (int j = 1; j * n <= K; j++) {
+            al[j * n - 1] = s->alpha[j - 1];
+            ph[j * n - 1] = s->phi[j - 1];
+        }
+        code = -n;
+    }
+    if (code != 1) {
+        for (int i = 0; i < K; i++) {
+            s->alpha[i] = al[i];
+            s->phi[i] = ph[i];
+            s->sphi[i] = sin(ph[i]);
+            s->cphi[i] = cos(ph[i]);
+        }
+    }
+    s->omega = omega;
+    clamp_omega(s);
+    s->domega = 0.0;
+    refresh(s);
+    return code;
 }
 
 int gs_ao_run(gs_ao_t *s, const double *theta, const double *dt_arr, double dt, size_t n,

@@ -67,11 +67,24 @@ void gs_ao_reset(gs_ao_t *s);
  * a non-finite theta free-runs the oscillators (phases advance at i*omega, nothing learnt).
  * Outputs (eq 5, Ronsse eq 6) are computed from the updated state. */
 void gs_ao_step(gs_ao_t *s, double theta, double dt, gs_ao_out_t *out);
+/* A step that learns the offset alone (eq 4) and free-runs the rest (F = 0 in eqs 1-3):
+ * for a wearer standing still (gs_gait), so what the pool learnt of the gait is kept. */
+void gs_ao_step_offset(gs_ao_t *s, double theta, double dt, gs_ao_out_t *out);
 /* Bilateral fusion, Yan eqs 12-16: one pool learns left (theta_l) and right (theta_r),
  * right = left shifted by i*pi per harmonic; phases follow eq 1 with the left error.
  * out_r gets the right-side reconstruction (eq 13). Either input may be NaN. */
 void gs_ao_step_bilateral(gs_ao_t *s, double theta_l, double theta_r, double dt,
                           gs_ao_out_t *out_l, gs_ao_out_t *out_r);
+/* Re-seed the pool on the fundamental omega (rad/s) measured elsewhere (stride times between
+ * gait events), keeping what it learnt. With r = omega / s->omega near an integer n >= 2
+ * (|r/n - 1| < 0.15) and harmonic n carrying more than harmonic 1, the pool sat on a
+ * sub-harmonic: harmonic j takes harmonic j*n's amplitude and phase (the signal's
+ * fundamental was on harmonic n), the rest are cleared.
+ * With 1/r near n >= 2 it sat on a harmonic: harmonic j*n takes harmonic j's, the others are
+ * cleared, and phase 1 is the root of phi_n / n nearest phi1_hint (rad). Otherwise only
+ * omega changes. omega is clamped to the band; the offset is kept. Returns n (1: omega only,
+ * n >= 2: sub-harmonic remap, -n: harmonic remap). */
+int gs_ao_reseed(gs_ao_t *s, double omega, double phi1_hint);
 /* Evaluate outputs from the current state without stepping. */
 void gs_ao_output(const gs_ao_t *s, gs_ao_out_t *out);
 /* Batch: n steps; out may be NULL (only the final state is kept). dt_arr may be NULL (dt used). */

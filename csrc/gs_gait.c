@@ -4,19 +4,24 @@
 #include <math.h>
 #include <string.h>
 
+#include "gs_math.h"
+
 static void common(gs_gait_params_t *p)
 {
     gs_kernel_params_lintzen(&p->kernel);
-    gs_phase_params_yan(&p->phase);
+    gs_phase_params_default(&p->phase);
     gs_kalman_params_default(&p->kalman);
     p->use_kernel = 1;
     p->estimate_from_kernel = 0;
     p->input_max = 1e6;
     p->amp_min = 0.02;
-    p->conv_err_ratio = 0.3;
+    p->conv_err_ratio = 0.5;
     p->conv_tau_s = 1.0;
     p->invalid_max = 50;
     p->clamp_reset_s = 2.0;
+    p->still_ratio = 0.15;
+    p->reseed_ratio = 1.3;
+    p->conv_freq_tol = 0.15;
 }
 
 void gs_gait_params_default(gs_gait_params_t *p)
@@ -24,6 +29,18 @@ void gs_gait_params_default(gs_gait_params_t *p)
     memset(p, 0, sizeof *p);
     gs_ao_params_yan_hip(&p->ao);
     common(p);
+    /* the project's hip-peak default (preset gaitsync-hip): Yan's structure with the gains
+     * chosen on generated walks (daemon/bench/matrix.py search_defaults, training seeds),
+     * validated on the matrix's seeds and the recordings (README) */
+    p->ao.harmonics = 5;
+    p->ao.nu_phi = 10.8;
+    p->ao.nu_omega = 13.3;
+    p->ao.eta = 0.75;
+    p->ao.amp_floor = 0.15;
+    p->phase.kp = 0.83;
+    p->phase.beta = 0.27;
+    p->phase.lock_tol_rad = 0.3;
+    p->conv_tau_s = 0.5;
 }
 
 void gs_gait_params_full(gs_gait_params_t *p)
@@ -40,6 +57,9 @@ int gs_gait_init(gs_gait_t *s, const gs_gait_params_t *p)
         || !isfinite(p->amp_min) || !(p->conv_err_ratio > 0.0) || !isfinite(p->conv_err_ratio)
         || !(p->conv_tau_s > 0.0) || !isfinite(p->conv_tau_s)
         || !(p->clamp_reset_s >= 0.0) || !isfinite(p->clamp_reset_s)
+        || !(p->still_ratio >= 0.0 && p->still_ratio < 1.0)
+        || !(p->reseed_ratio == 0.0 || (p->reseed_ratio > 1.0 && isfinite(p->reseed_ratio)))
+        || !(p->conv_freq_tol > 0.0 && isfinite(p->conv_freq_tol))
         || (p->use_kernel != 0 && p->use_kernel != 1)
         || (p->estimate_from_kernel != 0 && p->estimate_from_kernel != 1))
         return GS_E_PARAM;
@@ -64,10 +84,65 @@ void gs_gait_reset(gs_gait_t *s)
     s->invalid_run = 0;
     s->clamp_s = 0.0;
     s->ao_resets = 0;
+    s->act_mean = 0.0;
+    s->act_var = 0.0;
+    s->act_init = 0;
+    s->still = 0;
+    s->seed_pending = 1;
+    s->reseeds = 0;
     memset(&s->last, 0, sizeof s->last);
     s->last.theta = NAN;
     s->last.ev = NAN;
     s->last.t_event = -1.0;
+}
+
+/* Standing detector (header): exponential mean and variance of the input over half a
+ * period; standing below still_ratio * max(sum |alpha_i|, amp_min), walking above twice. */
+static void update_still(gs_gait_t *s, double th, double dt)
+{
+    if (!s->act_init) {
+        s->act_mean = th;
+        s->act_var = 0.0;
+        s->act_init = 1;
+    }
+    double k = dt / (0.25 * GS_TWO_PI / s->ao.omega);
+    if (k > 1.0) k = 1.0;
+    const double d = th - s->act_mean;
+    s->act_mean += k * d;
+    s->act_var += k * (d * d - s->act_var);
+    if (!(s->p.still_ratio > 0.0)) {
+        s->still = 0;
+        return;
+    }
+    /* relative to what the pool learnt, at most 2 amp_min (a pool that learnt garbage, or a
+     * huge stride, must not call walking standing); nothing learnt yet: amp_min */
+    double ref = s->ao.amp_sum >= s->p.amp_min ? s->p.still_ratio * s->ao.amp_sum
+                                               : s->p.amp_min;
+    if (ref > 2.0 * s->p.amp_min) ref = 2.0 * s->p.amp_min;
+    const double rms = sqrt(s->act_var);
+    if (s->still) {
+        if (rms > 2.0 * ref) {
+            s->still = 0;
+            s->seed_pending = 1;                 /* walking again: maybe another cadence */
+        }
+    } else if (rms < ref) {
+        s->still = 1;
+    }
+}
+
+/* Re-seed the oscillators on the events' stride period (header). */
+static void reseed(gs_gait_t *s, const gs_phase_out_t *ph)
+{
+    const double w = GS_TWO_PI / ph->stride_s;
+    const double target = gs_wrap_2pi(w * (ph->t - ph->t_det));   /* 0 at the detection */
+    const int code = gs_ao_reseed(&s->ao, w, gs_wrap_2pi(target - s->phase.phi_e));
+    if (code == 1) {
+        gs_phase_relearn(&s->phase);                                /* no jump */
+    } else if (code != 0) {
+        gs_phase_set_phi_e(&s->phase, gs_wrap_pi(target - s->ao.phi[0]));
+        if (s->p.use_kernel) gs_kernel_reset(&s->kernel);
+    }
+    s->reseeds++;
 }
 
 int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t *out)
@@ -84,10 +159,18 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     const double th = valid ? theta : NAN;
     if (!valid) { st |= GS_GAIT_ST_INVALID; s->invalid_run++; } else s->invalid_run = 0;
     if (dt > s->ao.p.dt_max) st |= GS_GAIT_ST_DT_GAP;
+    if (valid) update_still(s, th, dt);
+    /* heel strikes also know a stop: no contact for 1.5 of the events' strides */
+    if (s->p.still_ratio > 0.0 && s->p.phase.event_mode == GS_EVENT_HEEL_STRIKE
+        && s->last.stride_s > 0.0 && s->phase.t_det >= 0.0 && !s->still
+        && s->phase.t + dt - s->phase.t_det > 1.5 * s->last.stride_s)
+        s->still = 1;
+    if (s->still) st |= GS_GAIT_ST_STILL;
 
     gs_ao_out_t a;
-    gs_ao_step(&s->ao, th, dt, &a);                                   /* Yan eqs 1-5 */
-    const int ao_learnt = valid && !(st & GS_GAIT_ST_DT_GAP);
+    if (s->still) gs_ao_step_offset(&s->ao, th, dt, &a);             /* eq 4 alone */
+    else gs_ao_step(&s->ao, th, dt, &a);                              /* Yan eqs 1-5 */
+    const int ao_learnt = valid && !s->still && !(st & GS_GAIT_ST_DT_GAP);
     if (ao_learnt) {                                                  /* err_rms */
         double k = dt / s->p.conv_tau_s;
         if (k > 1.0) k = 1.0;
@@ -132,6 +215,10 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
 
     gs_phase_out_t ph;
     gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, a.alpha1, th, ev, dt, &ph); /* Yan 6-11 */
+    if (ph.detected && s->still) {                    /* steps again: walking */
+        s->still = 0;
+        s->seed_pending = 1;
+    }
     o->phase = ph.phase;
     o->phi_e = ph.phi_e;
     o->pe_tilde = ph.pe_tilde;
@@ -152,6 +239,18 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     o->kalman_vel = kl.vel;
     o->kalman_acc = kl.acc;
 
+    const int freq_ok = ph.stride_ok
+                        && fabs(GS_TWO_PI / a.omega / ph.stride_s - 1.0) <= s->p.conv_freq_tol;
+    if (ph.detected && ph.stride_ok && s->p.reseed_ratio > 0.0 && !s->still) {
+        const double r = GS_TWO_PI / a.omega / ph.stride_s;
+        /* a start or a restart takes the events' stride unless omega already agrees */
+        const double lim = s->seed_pending ? 1.05 : s->p.reseed_ratio;
+        if (r >= lim || r <= 1.0 / lim) {
+            reseed(s, &ph);
+            st |= GS_GAIT_ST_RESEED;
+        }
+        s->seed_pending = 0;
+    }
     const int at_clamp = !(a.omega > s->ao.p.omega_min && a.omega < s->ao.p.omega_max);
     if (at_clamp) st |= GS_GAIT_ST_OMEGA_CLAMP;
     s->clamp_s = at_clamp ? s->clamp_s + dt : (s->clamp_s > dt ? s->clamp_s - dt : 0.0);
@@ -170,9 +269,13 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     o->invalid_run = s->invalid_run;
     o->status = st;
     o->ao_resets = s->ao_resets;
-    o->converged = s->invalid_run < s->p.invalid_max && !at_clamp && !amp_low
+    o->stride_s = ph.stride_s;
+    o->still = s->still;
+    o->reseeds = s->reseeds;
+    o->converged = s->invalid_run < s->p.invalid_max && !at_clamp && !amp_low && !s->still
+                   && !(st & GS_GAIT_ST_RESEED)
                    && o->err_rms <= s->p.conv_err_ratio * a.amp_sum
-                   && (s->p.phase.event_mode == GS_EVENT_NONE || ph.locked);
+                   && (s->p.phase.event_mode == GS_EVENT_NONE || (ph.locked && freq_ok));
     if (out) *out = *o;
     return GS_OK;
 }

@@ -13,10 +13,37 @@
  * (|phase at the last two events| < phase.lock_tol_rad and the next event is not overdue by
  * phase.miss_periods stride periods).
  *
+ * With an event mode, converged also needs the oscillators' period 2 pi/omega within
+ * conv_freq_tol of the events' own stride period (gs_phase: the median of the last three
+ * intervals between detections, consistent): a pool locked on a harmonic or sub-harmonic
+ * of the gait reconstructs the signal well and can even be "locked" at every n-th event,
+ * but its period is not the stride's. And not while the wearer stands (below).
+ *
+ * Standing (still_ratio > 0): the RMS of the input around its mean (exponential, time
+ * constant a quarter period) below still_ratio * sum |alpha_i|, at most 2 amp_min (a pool
+ * that learnt garbage must not call walking standing), means the wearer stands (status
+ * GS_GAIT_ST_STILL, still); with nothing learnt yet (sum |alpha_i| < amp_min, a cold start)
+ * below amp_min. With heel strikes, no contact for 1.5 of the events' strides is a stop too
+ * (faster than the RMS at a short stand; a hip still sways). The wearer walks again above twice that RMS,
+ * or at the next detection. While standing the oscillators
+ * learn only their offset (eq 4, gs_ao_step_offset: the standing pose) and the kernel
+ * filter nothing; phases free-run, and the gait's frequency and shape are kept for the next
+ * steps (Yan 4.3: the AOs keep a reference from the previous cycles).
+ *
+ * Wrong harmonic (reseed_ratio > 0): at a detection, when the events' stride period is
+ * consistent and 2 pi/omega differs from it by a factor of reseed_ratio or more (after a
+ * reset or a stand, the first time: by more than 5 %, since the old cadence need not be the
+ * new one), the pool is
+ * re-seeded on the events' fundamental (gs_ao_reseed: harmonics re-mapped for a harmonic or
+ * sub-harmonic lock, else omega alone); after a re-map the phase is re-anchored on the events
+ * (0 at the last detection, advancing at the events' period) and the kernel filter cleared;
+ * either way the next event is learnt with phase.kp_first (after a re-map the lock counts
+ * again from there; status GS_GAIT_ST_RESEED, reseeds).
+ *
  * Recovery: an oscillator pool whose omega sits at omega_min or omega_max for clamp_reset_s
- * (time at a clamp counts up, time off it counts down) -- locked to a sub-harmonic after a
- * disturbance, or drifting while the wearer stands -- is re-seeded: phases, amplitudes and
- * omega back to init, the offset alpha0 kept (status GS_GAIT_ST_AO_RESET, ao_resets).
+ * (time at a clamp counts up, time off it counts down) -- drifting while nothing is learnt
+ * yet -- is re-seeded: phases, amplitudes and omega back to init, the offset alpha0 kept
+ * (status GS_GAIT_ST_AO_RESET, ao_resets).
  *
  * Supervisor signals: omega (band), alpha1 / amp_sum (collapse), status bits, converged.
  */
@@ -38,6 +65,8 @@
 #define GS_GAIT_ST_DT_GAP 8       /* dt > ao.dt_max: a gap, oscillators free-ran */
 #define GS_GAIT_ST_BAD_DT 16      /* dt not finite or <= 0: nothing was stepped */
 #define GS_GAIT_ST_AO_RESET 32    /* omega sat at a clamp for clamp_reset_s: oscillators re-seeded */
+#define GS_GAIT_ST_STILL 64       /* the wearer stands: the oscillators do not learn */
+#define GS_GAIT_ST_RESEED 128     /* omega disagreed with the events' stride: re-seeded on it */
 
 typedef struct {
     gs_ao_params_t ao;            /* adaptive oscillators */
@@ -52,6 +81,9 @@ typedef struct {
     double conv_tau_s;            /* time constant of err_rms, s */
     unsigned invalid_max;         /* converged needs fewer invalid samples in a row, samples */
     double clamp_reset_s;         /* omega at a clamp this long re-seeds the oscillators (keeps the offset), s (0: never) */
+    double still_ratio;           /* standing below this input RMS / amplitude (header), 1 (0: never) */
+    double reseed_ratio;          /* re-seed when 2 pi/omega and the events' stride differ by this factor (header), 1 (0: never) */
+    double conv_freq_tol;         /* converged needs |2 pi/omega / events' stride - 1| <= this (event modes), 1 */
 } gs_gait_params_t;
 
 typedef struct {
@@ -94,6 +126,9 @@ typedef struct {
     unsigned invalid_run;         /* invalid samples in a row, samples */
     unsigned status;              /* GS_GAIT_ST_* bits of this tick */
     unsigned ao_resets;           /* oscillator re-seeds so far (divergence recoveries), 1 */
+    double stride_s;              /* the events' stride period (gs_phase), s (0: not known) */
+    int still;                    /* the wearer stands: oscillators not learning (header), 1 */
+    unsigned reseeds;             /* re-seeds on the events' stride so far (header), 1 */
 } gs_gait_out_t;
 
 typedef struct {
@@ -107,10 +142,18 @@ typedef struct {
     unsigned invalid_run;         /* invalid samples in a row, samples */
     double clamp_s;               /* leaky time omega has been sitting at a clamp, s */
     unsigned ao_resets;           /* oscillator re-seeds so far, 1 */
+    double act_mean;              /* standing detector: exponential mean of the input, signal unit */
+    double act_var;               /* and of its squared deviation, signal unit^2 */
+    int act_init;                 /* act_mean seeded, 1 */
+    int still;                    /* the wearer stands (header), 1 */
+    int seed_pending;             /* started or walking again: the next consistent stride re-seeds omega unless within 5 %, 1 */
+    unsigned reseeds;             /* re-seeds on the events' stride so far, 1 */
     gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
 } gs_gait_t;
 
-/* Defaults: Yan hip AO (K=3) with Lintzen kernel filter (N=90 h=144), Yan phase (peaks). */
+/* Defaults (preset gaitsync-hip): Yan's hip AO structure (normalised error) with K=5 and the
+ * gains chosen on generated walks, Lintzen kernel filter (N=90 h=144), the project's phase
+ * (gs_phase_params_default: fitted peaks, events' gate) and recovery mechanisms. */
 void gs_gait_params_default(gs_gait_params_t *p);
 /* The full hip pipeline of the benchmarks: Lintzen AO (K=10, nu=17) + kernel N=90 h=144. */
 void gs_gait_params_full(gs_gait_params_t *p);
