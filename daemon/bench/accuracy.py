@@ -124,7 +124,7 @@ def phase_study(params=None, segment_s: float = 120.0, seed: int = 1, warmup: in
     from gaitsync.signals import hip_treadmill
 
     sig = hip_treadmill(segment_s=segment_s, seed=seed)
-    params = params or EstimatorParams(TUNED)
+    params = params or EstimatorParams()
     out = GaitEstimator(params).run(sig.theta, dt=sig.dt)
     return phase_metrics(sig, out, warmup)
 
@@ -134,15 +134,24 @@ def add_arguments(parser) -> None:
                         help="constant-speed segment duration (Yan: 120 s)")
     parser.add_argument("--seeds", type=int, default=3, help="signal seeds (median reported)")
     parser.add_argument("--params", default=None,
-                        help="estimator TOML (default: config/estimator.hip-tuned.toml)")
+                        help="estimator TOML (default: the default, preset gaitsync-hip)")
+    from gaitsync.bench import matrix, realdata
+    matrix.add_arguments(parser)
+    realdata.add_arguments(parser)
 
 
 def run(args) -> int:
     from gaitsync.cli import CliError
     from gaitsync.params import EstimatorParams, ParamError
 
+    if args.matrix:
+        from gaitsync.bench import matrix
+        return matrix.run(args)
+    if args.real:
+        from gaitsync.bench import realdata
+        return realdata.run(args)
     try:
-        params = EstimatorParams.from_toml(args.params or TUNED_PARAMS)
+        params = EstimatorParams.from_toml(args.params) if args.params else EstimatorParams()
     except ParamError as exc:
         raise CliError(str(exc)) from None
     runs = [phase_study(params, args.segment_s, seed) for seed in range(1, args.seeds + 1)]
@@ -154,7 +163,7 @@ def run(args) -> int:
                           f"segments of {args.segment_s:g} s with 10 s ramps, 10 s stand; 1 % "
                           f"CV strides, 14-bit quantisation, noise 2e-4 rad, 1 kHz; "
                           f"{args.seeds} seeds (median); params "
-                          f"{args.params or TUNED_PARAMS.name}"}
+                          f"{args.params or 'gaitsync-hip (the default)'}"}
     for name in ("phase", "phase_lenzi", "phase_ferris"):
         key = {"phase": "ao", "phase_lenzi": "lenzi", "phase_ferris": "ferris"}[name]
         result[f"{key}_rmse_constant_rad"] = med(lambda r: r[name]["rmse_constant_rad"])
