@@ -45,12 +45,39 @@ def register(subparsers) -> None:
     p.add_argument("--event-col", metavar="E", default=None,
                    help="heel-strike signal column (default: the signal column)")
     p.add_argument("--params", metavar="PARAMS.toml", default=None,
-                   help="estimator parameters (see config/estimator.example.toml)")
+                   help="estimator parameters (see config/estimator.example.toml); applied "
+                        "on top of --preset")
+    p.add_argument("--preset", metavar="NAME", default=None,
+                   help="a named configuration: the papers' (yan2017-hip, yan2017-vgrf, "
+                        "ronsse2013, lintzen) or the defaults per input (gaitsync-hip, "
+                        "gaitsync-vgrf, gaitsync-heel-strike). Without it and --params: "
+                        "gaitsync-hip for peaks; for heel strikes gaitsync-vgrf when the "
+                        "event column is the signal column, else gaitsync-heel-strike")
     p.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
                    help="tick rate the samples are held at (default 1000)")
     p.add_argument("--all-columns", action="store_true", help="write every output field")
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv", help="output CSV")
     p.set_defaults(func=run)
+
+
+def params_with_preset(preset: str | None, params_path: str | None):
+    """EstimatorParams of a named preset with a params file's tables on top (either may be
+    None). ParamError naming the preset or the file's key."""
+    from gaitsync.params import PRESETS, EstimatorParams, ParamError
+    from gaitsync.tomlfile import read_toml
+    if preset is not None and preset not in PRESETS:
+        raise ParamError(f"--preset {preset}: unknown (known: {', '.join(PRESETS)})")
+    table: dict = {}
+    if params_path is not None:
+        path = pathlib.Path(params_path)
+        table = read_toml(path, "params", ParamError)
+        if preset is not None and "preset" not in table:
+            table = {"preset": preset, **table}
+        try:
+            return EstimatorParams(table)
+        except ParamError as exc:
+            raise ParamError(f"{path}: {exc}") from None
+    return EstimatorParams({"preset": preset} if preset else {})
 
 
 def read_columns(path: pathlib.Path, names: list[str]) -> dict[str, list[float]]:
@@ -127,8 +154,15 @@ def run(args) -> int:
     if not (math.isfinite(args.rate) and 1.0 <= args.rate <= 100000.0):
         raise CliError(f"--rate: must be within 1..100000 Hz, got {args.rate:g}")
     path = pathlib.Path(args.input)
+    preset = args.preset
+    if preset is None and args.params is None:
+        if args.event == "heel-strike":
+            same = args.event_col is None or args.event_col == args.signal_col
+            preset = "gaitsync-vgrf" if same else "gaitsync-heel-strike"
+        else:
+            preset = "gaitsync-hip"
     try:
-        params = EstimatorParams.from_toml(args.params) if args.params else EstimatorParams()
+        params = params_with_preset(preset, args.params)
         if args.event:
             params = params.replace(**{"phase.event": args.event})
     except ParamError as exc:

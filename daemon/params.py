@@ -95,10 +95,32 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "peak_hyst": Key("float", "a peak is taken once the signal fell this far below its "
                          "running maximum, signal unit (0: first decrease, as in the paper)",
                          0.0, 1e6),
+        "fit_periods": Key("float", "half-width of the cubic fitted around each peak, stride "
+                           "periods (its maximum times the event; 0: the paper's running "
+                           "maximum with peak_hyst)", 0.0, 0.25),
+        "window_hyst": Key("float", "the peak window closes below alpha0 + (beta - this) "
+                           "|alpha1| (one detection per hump, csrc/gs_phase.h)", 0.0, 1.0),
         "kp": Key("float", "phase error learning gain k_p (Yan eq 10)", 0.0, 2.0, lo_open=True),
+        "max_rate": Key("float", "the learnt phase error follows eq 10 at most this fast, rad/s "
+                        "(a large correction is spread, not a jump; 0: eq 10 as printed)", 0.0,
+                        1e3),
+        "kp_first": Key("float", "k_p for the first event after the lock was lost (a start, "
+                        "a stop, a re-seed)", 0.0, 2.0, lo_open=True),
         "hs_on": Key("float", "heel strike: contact when the event signal reaches this, "
                      "signal unit (N for insoles)", -1e9, 1e9),
         "hs_off": Key("float", "heel strike: contact ends below this (<= hs_on)", -1e9, 1e9),
+        "hs_relative": Key("bool", "hs_on and hs_off are above the tracked swing baseline "
+                           "(an insole offset drift moves them); false: absolute (the paper)"),
+        "hs_debounce": Key("int", "a contact needs this many samples in a row above hs_on "
+                           "(1: the paper)", 1, 8),
+        "hs_fit_samples": Key("int", "heel strike: samples at or above hs_on in the line "
+                              "followed back to initial contact (1: the two around the "
+                              "crossing)", 1, 7),
+        "gate_events": Key("bool", "the rho gate's period is the shortest of 2 pi/omega and "
+                           "the events' stride times (csrc/gs_phase.h); false: 2 pi/omega "
+                           "(the paper)"),
+        "stride_min_s": Key("float", "detections closer than this are no stride (a physical "
+                            "limit; the gate's period is at least this), s", 0.0, 10.0),
         "miss_periods": Key("float", "no event for this many periods: not locked", 1.0, 100.0),
         "lock_tol_rad": Key("float", "|phase at an event| below this counts as locked, rad",
                             0.0, math.pi, lo_open=True),
@@ -119,8 +141,17 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "conv_tau_s": Key("float", "time constant of that RMS, s", 0.0, 1e3, lo_open=True),
         "invalid_max": Key("int", "converged needs fewer invalid samples in a row", 0, 10**9),
         "clamp_reset_s": Key("float", "omega sitting at omega_min/omega_max this long re-seeds "
-                             "the oscillators (recovery from a sub-harmonic lock), s; 0 = never",
+                             "the oscillators (recovery from a drift at a clamp), s; 0 = never",
                              0.0, 1e4),
+        "still_ratio": Key("float", "standing: input RMS below this x sum |alpha_i| (the "
+                           "oscillators then keep what they learnt, csrc/gs_gait.h); 0 = never",
+                           0.0, 0.99),
+        "reseed_ratio": Key("float", "re-seed the oscillators on the events' stride period "
+                            "when 2 pi/omega differs from it by this factor (a lock on a "
+                            "harmonic or sub-harmonic); 0 = never", 0.0, 100.0),
+        "conv_freq_tol": Key("float", "converged needs 2 pi/omega within this (relative) of "
+                             "the events' stride period (event modes)", 0.0, 10.0,
+                             lo_open=True),
     },
 }
 
@@ -195,11 +226,19 @@ class EstimatorParams:
         prefix = f"{where}." if where else ""
         if not isinstance(overrides, dict):
             raise ParamError(f"{where or 'parameters'}: expected a table")
+        name = overrides.get("preset")
+        if name is not None:
+            if not isinstance(name, str) or name not in PRESETS:
+                raise ParamError(f"{prefix}preset: expected one of {', '.join(PRESETS)}, "
+                                 f"got {name!r}")
+            overrides = merge_tables(PRESETS[name],
+                                     {k: v for k, v in overrides.items() if k != "preset"})
+        self.preset = name
         checked: dict[str, dict[str, Any]] = {}
         for section, table in overrides.items():
             if section not in SCHEMA:
                 raise ParamError(f"{prefix}{section}: unknown section (known: "
-                                 f"{', '.join(SCHEMA)})")
+                                 f"preset, {', '.join(SCHEMA)})")
             if not isinstance(table, dict):
                 raise ParamError(f"{prefix}{section}: expected a table, got {table!r}")
             checked[section] = {}
@@ -233,6 +272,9 @@ class EstimatorParams:
                              f"{a.omega0:g}")
         if self._p.phase.hs_off > self._p.phase.hs_on:
             raise ParamError(f"{prefix}phase.hs_off must be <= phase.hs_on")
+        r = self._p.reseed_ratio
+        if r != 0.0 and not r > 1.0:
+            raise ParamError(f"{prefix}gait.reseed_ratio must be 0 (never) or > 1, got {r:g}")
         s = ffi.new("gs_gait_t *")
         rc = lib.gs_gait_init(s, self._p)
         if rc != 0:
@@ -321,3 +363,75 @@ def render_example(values: dict[str, dict[str, Any]] | None = None, comments: bo
             lines.append(f"{key} = {_fmt(values[section][key])}")
         lines.append("")
     return "\n".join(lines)
+
+
+# -- whole-pipeline presets ------------------------------------------------------------------
+# The papers' configurations, kept reproducible (their detector and learning rules: the
+# running maximum, absolute heel-strike thresholds, the gate on 2 pi/omega, kp at every
+# event, no standing detector, no re-seed), and the project's defaults per input kind
+# (validated with `gaitsync bench accuracy --matrix` and `--real`, see README). A preset's
+# tables are applied first; the user's keys then override them.
+PAPER_PHASE = {"rho": 0.7, "beta": 0.5, "kp": 0.5, "kp_first": 0.5, "peak_hyst": 0.003,
+               "fit_periods": 0.0, "window_hyst": 0.0, "max_rate": 0.0, "hs_relative": False,
+               "hs_debounce": 1, "hs_fit_samples": 1, "gate_events": False,
+               "stride_min_s": 0.0, "lock_tol_rad": 0.2}
+# the convergence report is the project's, not the papers': its earlier criterion
+PAPER_GAIT = {"still_ratio": 0.0, "reseed_ratio": 0.0, "conv_err_ratio": 0.3,
+              "conv_tau_s": 1.0}
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # Yan et al. 2017 (2.2.1): hip joint angle, K=3 nu_phi=nu_omega=1 eta=0.4, peaks in
+    # theta >= alpha0 + beta alpha1 (first decrease), rho=0.7, kp=0.5
+    "yan2017-hip": {"ao": {"preset": "yan_hip"},
+                    "phase": {"event": "peak", **PAPER_PHASE},
+                    "gait": PAPER_GAIT},
+    # Yan et al. 2017 (2.2.1): vGRF, K=5 nu=4 eta=1.6, heel strike when the vGRF exceeds a
+    # threshold (40/20 N hysteresis, the recordings' convention), rho=0.7, kp=0.5
+    "yan2017-vgrf": {"ao": {"preset": "yan_vgrf"},
+                     "phase": {"event": "heel-strike", "hs_on": 40.0, "hs_off": 20.0,
+                               **PAPER_PHASE},
+                     "gait": {**PAPER_GAIT, "amp_min": 20.0}},
+    # Ronsse et al. 2013: K=6 nu=6 eta=0.25 (not normalised), kernels N=90 h=36; phase events
+    # by Yan's rules
+    "ronsse2013": {"ao": {"preset": "ronsse"}, "kernel": {"preset": "ronsse"},
+                   "phase": dict(PAPER_PHASE), "gait": PAPER_GAIT},
+    # Lintzen et al.: K=10 nu=17 eta=0.25 (not normalised), kernels N=90 h=144; phase events
+    # by Yan's rules
+    "lintzen": {"ao": {"preset": "lintzen"}, "kernel": {"preset": "lintzen"},
+                "phase": dict(PAPER_PHASE), "gait": PAPER_GAIT},
+}
+
+# the project's defaults per input kind (gaitsync.bench.matrix kinds)
+KIND_PRESETS = {"hip": "gaitsync-hip", "vgrf": "gaitsync-vgrf", "ankle": "gaitsync-heel-strike"}
+# gaitsync-hip is the C default (gs_gait_params_default); the others were chosen the same way
+# (gaitsync bench accuracy --matrix --search-defaults KIND and the comparisons in README).
+PRESETS["gaitsync-hip"] = {"phase": {"event": "peak"}}
+PRESETS["gaitsync-vgrf"] = {"ao": {"preset": "yan_vgrf", "nu_phi": 12.0, "nu_omega": 12.0,
+                                   "amp_floor": 200.0},
+                            "phase": {"event": "heel-strike", "hs_on": 40.0, "hs_off": 20.0,
+                                      "kp": 0.8},
+                            "gait": {"amp_min": 20.0}}
+PRESETS["gaitsync-heel-strike"] = {"ao": {"harmonics": 6, "nu_phi": 5.0, "nu_omega": 5.0,
+                                          "eta": 1.0, "amp_floor": 0.08},
+                                   "phase": {"event": "heel-strike", "hs_on": 150.0,
+                                             "hs_off": 50.0, "kp": 0.8}}
+
+
+def merge_tables(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over``'s sections and keys on top of ``base``'s (copies, neither is changed).
+    An [ao] or [kernel] paper preset in ``over`` replaces ``base``'s section entirely."""
+    import copy
+    out = copy.deepcopy(base)
+    for sec, table in over.items():
+        if isinstance(table, dict) and isinstance(out.get(sec), dict) and "preset" not in table:
+            out[sec].update(copy.deepcopy(table))
+        else:
+            out[sec] = copy.deepcopy(table)
+    return out
+
+
+def kind_defaults(kind: str) -> dict[str, Any]:
+    """The parameter table of an input kind's default: hip (hip angle, peaks), vgrf (vertical
+    GRF to the oscillators, heel strikes from it), ankle (a joint angle to the oscillators,
+    heel strikes from an insole)."""
+    return {"preset": KIND_PRESETS[kind]}

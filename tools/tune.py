@@ -20,8 +20,8 @@ error. This command searches them automatically over one or many recordings:
   its circular mean), plus ``--jitter-weight`` x the frequency jitter (SD of omega within
   each stride over its mean, averaged over strides); the score of a set of files is the
   mean over their signals;
-- search: the starting parameters (the daemon's default preset, or Yan's vGRF AO for
-  heel strikes), then random samples (log-uniform around the start within bounds), then
+- search: the starting parameters (``--preset``, default gaitsync-hip for peaks and
+  gaitsync-vgrf for heel strikes: gaitsync.params.PRESETS), then random samples (log-uniform around the start within bounds), then
   Gaussian refinement around the best with a shrinking step; ``--budget`` evaluations per
   search, evaluated by the batch C estimator in ``--jobs`` processes; progress on stderr;
 - cross-validation: the files are split into folds (one file per fold up to
@@ -237,13 +237,19 @@ def load_signals(paths: list[str], event: str, columns: list[str] | None = None)
 
 
 # -- parameters ----------------------------------------------------------------------------
+# the named preset the search starts from (``--preset``; tune() sets it before searching)
+START_PRESET: dict[str, str | None] = {"name": None}
+
+
 def start_table(event: str) -> dict[str, Any]:
-    """The starting point: the daemon's default preset (hip peaks) or Yan's vGRF AO."""
+    """The starting point: ``--preset`` (a gaitsync.params preset) or the default for the
+    event: gaitsync-hip for peaks, gaitsync-vgrf for heel strikes. The force is fed to the
+    oscillators scaled to ~1 (see the module doc), so for heel strikes the normaliser floor
+    and the amplitude bound are the angle presets' (0.05, 0.02), not the vGRF's N."""
+    name = START_PRESET["name"] or ("gaitsync-hip" if event == "peak" else "gaitsync-vgrf")
     if event == "peak":
-        return {"phase": {"event": "peak"}}
-    # Yan's vGRF oscillators (K=5, nu=4, eta=1.6) on the force scaled to ~1 (so the
-    # normaliser floor stays the default preset's, not yan_vgrf's 50 N)
-    return {"ao": {"harmonics": 5, "nu_phi": 4.0, "nu_omega": 4.0, "eta": 1.6},
+        return {"preset": name, "phase": {"event": "peak"}}
+    return {"preset": name, "ao": {"amp_floor": 0.05}, "gait": {"amp_min": 0.02},
             "phase": {"event": "heel-strike", "hs_on": 40.0, "hs_off": 20.0}}
 
 
@@ -419,10 +425,12 @@ def folds_of(signals: list[Signal], n_folds: int) -> tuple[list[Signal], list[li
 
 def tune(paths: list[str], event: str = "peak", budget: int = 60, jobs: int | None = None,
          folds: int = 5, seed: int = 0, warmup_s: float = 10.0, jitter_weight: float = 1.0,
-         columns: list[str] | None = None, cross_validate: bool = True) -> dict[str, Any]:
+         columns: list[str] | None = None, cross_validate: bool = True,
+         preset: str | None = None) -> dict[str, Any]:
     import multiprocessing as mp
 
     from gaitsync.tools.estim import params_from_table
+    START_PRESET["name"] = preset
     signals = load_signals(paths, event, columns)
     if not signals:
         from gaitsync.cli import CliError
@@ -506,6 +514,10 @@ def register(subparsers) -> None:
     p.add_argument("--jitter-weight", type=float, default=1.0,
                    help="rad of score per unit relative omega SD within strides (default 1)")
     p.add_argument("--columns", nargs="+", help="CSV columns to use")
+    p.add_argument("--preset", default=None, metavar="NAME",
+                   help="start from this named configuration (yan2017-hip, yan2017-vgrf, "
+                        "ronsse2013, lintzen, gaitsync-hip, gaitsync-vgrf, "
+                        "gaitsync-heel-strike)")
     p.add_argument("--no-cv", action="store_true", help="skip the cross-validation")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--format", choices=["params", "config"], default="params",
@@ -521,10 +533,13 @@ def run(args) -> int:
     from gaitsync.tools.export import safe_output
     if args.budget < 2:
         raise CliError(f"--budget {args.budget}: needs at least 2 evaluations")
+    from gaitsync.params import PRESETS
+    if args.preset is not None and args.preset not in PRESETS:
+        raise CliError(f"--preset {args.preset}: unknown (known: {', '.join(PRESETS)})")
     out = safe_output(args.output, [pathlib.Path(f) for f in args.files])
     res = tune(args.files, "peak" if args.event == "peak" else "heel-strike", args.budget,
                args.jobs, args.folds, args.seed, args.warmup, args.jitter_weight, args.columns,
-               not args.no_cv)
+               not args.no_cv, args.preset)
     write_params(out, res, args.format)
     if args.json:
         print(json.dumps(res))
