@@ -1,13 +1,31 @@
-"""Independent NumPy reference of the estimator equations (tests and the estimator bench).
+"""Equation-level NumPy reference of the estimator, written from the papers (tests, bench).
 
-Written from the papers and the documented semantics in the C headers, NOT from the C code:
-it uses libm sin/cos/exp of the phases directly (no rotation recurrences, no polynomial exp),
-the paper's form of the RLS update, every kernel (no skipping), and plain matrix Kalman
-algebra. Same ordering conventions as documented in csrc/gs_*.h:
-- AO: F from the current state, explicit Euler of all equations with the old state,
-  omega clamped, outputs from the updated state; non-finite input or dt > dt_max free-runs.
-- kernel: weights seeded with the first valid sample, RLS then evaluation with new weights.
-- phase: eq 10 integrated exactly over each step, then event detection.
+It implements the papers' equations and the papers' own definitions of the gait events, and
+nothing of the C design: no detector state machine, no fitted peaks, no back-extrapolated
+heel strikes, no settled kernel weights, no convergence logic, no re-seeding. The C design
+choices are tested against generated signals with known truth instead
+(tests/estimator/test_est_design.py); here the C's paper configurations are compared with
+the equations.
+
+- ``RefAO``: Ronsse 2013 eqs 1-6, Yan 2017 eqs 1-5 (error normalised by sum |alpha_i|) and
+  eqs 12-16 (bilateral). Explicit Euler with libm sin/cos of the phases: F from the current
+  state, every equation with the old state, omega clamped to the band, outputs from the new
+  state; a non-finite sample (or dt > dt_max) learns nothing and the phases advance at i w.
+- ``RefKernel``: Ronsse eqs 7-13 / Lintzen eqs 8-11: every kernel, the RLS update as
+  printed (per-kernel inverse covariance, forgetting lambda, clamped at p_max), the weights
+  seeded with the first sample, derivatives by the exact quotient rule; the learning weights.
+- ``yan_peaks``: Yan 2.2.1: "the maximum HJA was detected when the difference between the
+  current angle and the previous angle changed from positive to negative", inside the window
+  theta >= alpha0 + beta alpha1; ``threshold_strikes``: Yan 2.1.2, "detected when the vGRF
+  overcomes a certain threshold" (the first sample at or above it).
+- ``RefPhase``: Yan eqs 6-11 given the detections: the gate t* - t_k >= rho 2 pi/omega(t*)
+  (eq 6), phi_n (eq 7), P_e (eq 8), its re-wrap (eq 9), eq 10 integrated exactly (the
+  exponential of the integral of omega from t_k) from the sample the event is known at,
+  phase = phi_n + phi_e (eq 11 with the sign that makes it 0 at events, DESIGN.md
+  section 3).
+- ``RefBaselines``: Yan 2.2.3: Lenzi omega (t - t_k); Ferris 2 pi (t - t_k) / mean of the
+  last ten strides (2 pi / omega before one is known).
+- ``RefKalman``: a chain of three integrators driven by white jerk noise, matrix algebra.
 """
 from __future__ import annotations
 
@@ -117,39 +135,40 @@ class RefAO:
                 "alpha1": float(self.alpha[0]), "amp_sum": float(np.sum(np.abs(self.alpha))),
                 "err": self.err}
 
+    def run(self, theta, dt):
+        rows = [self.step(float(x), float(dt if np.ndim(dt) == 0 else dt[k]))
+                for k, x in enumerate(theta)]
+        return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
 
 class RefKernel:
-    """Ronsse eqs 7-13 / Lintzen eqs 8-11, all kernels, exact quotient rule."""
+    """Ronsse eqs 7-13 / Lintzen eqs 8-11, all kernels, exact quotient rule, the learning
+    weights (the papers')."""
 
-    def __init__(self, N, h, lam, p0, p_max, shift, settled=False):
+    def __init__(self, N, h, lam, p0, p_max, shift):
         self.N, self.h, self.lam, self.p0, self.p_max, self.shift = N, h, lam, p0, p_max, shift
-        self.settled = settled
         self.c = TWO_PI * np.arange(N) / N
         self.reset()
 
     @classmethod
     def from_c(cls, p):
-        return cls(p.n_kernels, p.width_h, getattr(p, "lambda"), p.p0, p.p_max, p.shift_rad,
-                   bool(p.settled))
+        return cls(p.n_kernels, p.width_h, getattr(p, "lambda"), p.p0, p.p_max, p.shift_rad)
 
     def reset(self):
         self.w = np.zeros(self.N)
-        self.we = np.zeros(self.N)      # settled weights: copied when the phase is opposite
         self.P = np.full(self.N, self.p0)
         self.init = False
-        self.settle_last = -1
 
     def _sums(self, phi, omega):
         d = phi - self.c
         psi = np.exp(self.h * (np.cos(d) - 1.0))                                      # eq 7
         dpsi = -psi * self.h * np.sin(d) * omega                                      # eq 10
         ddpsi = -dpsi * self.h * np.sin(d) * omega - psi * self.h * np.cos(d) * omega ** 2  # 13
-        w = self.we if self.settled else self.w
-        s0, s1 = psi.sum(), (psi * w).sum()
+        s0, s1 = psi.sum(), (psi * self.w).sum()
         if not s0 > 0:
             return 0.0, 0.0, 0.0
-        ds0, ds1 = dpsi.sum(), (dpsi * w).sum()
-        dds0, dds1 = ddpsi.sum(), (ddpsi * w).sum()
+        ds0, ds1 = dpsi.sum(), (dpsi * self.w).sum()
+        dds0, dds1 = ddpsi.sum(), (ddpsi * self.w).sum()
         v = s1 / s0
         dv = (ds1 * s0 - s1 * ds0) / s0 ** 2                                          # eq 9
         ddv = (dds1 - 2 * dv * ds0 - v * dds0) / s0
@@ -161,7 +180,6 @@ class RefKernel:
             phi = 0.0
         if valid and not self.init:
             self.w[:] = theta
-            self.we[:] = theta
             self.init = True
         if valid:
             psi = np.exp(self.h * (np.cos(phi - self.c) - 1.0))
@@ -172,139 +190,99 @@ class RefKernel:
             self.P = P
         v, dv, ddv = self._sums(phi, omega)
         q, dq, _ = self._sums(phi + self.shift, omega) if self.shift != 0 else (v, dv, ddv)
-        if self.settled:
-            # the kernel opposite the phase (and any skipped since the last tick, up to 8)
-            j = int(phi * (self.N / TWO_PI) + 0.5) % self.N
-            j = (j + self.N // 2) % self.N
-            d = 1 if self.settle_last < 0 else (j - self.settle_last) % self.N
-            if d > 8:
-                d = 1
-            for k in range(d):
-                self.we[(j - k) % self.N] = self.w[(j - k) % self.N]
-            self.settle_last = j
         return {"value": v, "dvalue": dv, "ddvalue": ddv, "q_ref": q, "dq_ref": dq}
 
 
+def yan_peaks(theta, alpha0, alpha1, beta):
+    """Sample indices of Yan's hip peaks (2.2.1): sample j-1 where the difference to the
+    previous sample turns from positive to negative, inside theta >= alpha0 + beta |alpha1|
+    (the oscillators' offset and amplitude at that sample). Reported at j, the sample that
+    shows the decrease."""
+    out = []
+    for j in range(2, len(theta)):
+        a, b, c = theta[j - 2], theta[j - 1], theta[j]
+        if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+            continue
+        if b - a > 0 and c - b < 0 and b >= alpha0[j - 1] + beta * abs(alpha1[j - 1]):
+            out.append(j)
+    return out
+
+
+def threshold_strikes(ev, threshold):
+    """Sample indices where the event signal reaches the threshold from below (Yan 2.1.2)."""
+    out = []
+    for j in range(1, len(ev)):
+        if math.isfinite(ev[j - 1]) and math.isfinite(ev[j]) and ev[j - 1] < threshold <= ev[j]:
+            out.append(j)
+    return out
+
+
 class RefPhase:
-    """Yan eqs 6-11 with the documented detector (running max, hysteresis, beta window)."""
+    """Yan eqs 6-11 over a run of the oscillators, given the detections as (sample index of
+    the decision, event time t*, phi_n at t*)."""
 
-    def __init__(self, mode, rho, beta, hyst, kp, hs_on, hs_off, miss, tol, min_amp=0.0):
-        self.mode, self.rho, self.beta, self.hyst, self.kp = mode, rho, beta, hyst, kp
-        self.min_amp = min_amp
-        self.hs_on, self.hs_off, self.miss, self.tol = hs_on, hs_off, miss, tol
-        self.t, self.t_k, self.pe_t, self.phi_e, self.eps, self.decay = 0.0, -1.0, 0.0, 0.0, 0.0, 0.0
-        self.res, self.prev_res = math.pi, math.pi
-        self.in_win, self.run = False, (0.0, 0.0, 0.0, 0.0)
-        self.contact, self.have_contact, self.events = False, False, 0
-        self.ev_last, self.ev_last_t, self.ev_prev, self.ev_prev_t = math.nan, 0.0, math.nan, 0.0
-        self.ev_base, self.t_off = math.nan, -1.0
+    def __init__(self, rho, kp):
+        self.rho, self.kp = rho, kp
 
-    @classmethod
-    def from_c(cls, p):
-        return cls(p.event_mode, p.rho, p.beta, p.peak_hyst, p.kp, p.hs_on, p.hs_off,
-                   p.miss_periods, p.lock_tol_rad, p.peak_min_amp)
-
-    def _candidate(self, te, phin, phie, omega):
-        T = TWO_PI / omega
-        if self.t_k >= 0 and te - self.t_k < self.rho * T:                             # eq 6
-            return 0
-        pe = -phin if phin < math.pi else TWO_PI - phin                                # eq 8
-        pt = pe
-        if self.events > 0:                                                            # eq 9
-            if pe > math.pi / 2 and self.pe_t < -math.pi / 2:
-                pt = pe - TWO_PI
-            elif pe < -math.pi / 2 and self.pe_t > math.pi / 2:
-                pt = pe + TWO_PI
-        self.pe_t = pt
-        self.prev_res, self.res = self.res, wrap_pi(phin + phie)
-        d = pt - phie
-        if abs(d) > math.pi:
-            d = wrap_pi(d)
-        self.eps = self.kp * d                                                         # eq 10
-        self.t_k = te
-        self.decay = math.exp(-omega * (self.t - te))
-        self.events += 1
-        return 1
-
-    def _onset(self, omega):
-        """Initial contact: the line through the last two samples back to the swing baseline,
-        bounded to [t_off, t] and to 0.1 period before the crossing."""
-        t, f2, f1, base = self.t, self.ev_last, self.ev_prev, self.ev_base
-        te = t
-        if math.isfinite(f1) and math.isfinite(base) and f1 > base and f2 > f1 \
-                and t > self.ev_prev_t:
-            te = t - (f2 - base) * (t - self.ev_prev_t) / (f2 - f1)
-        lo = max(t - 0.1 * TWO_PI / omega, self.t_off)
-        return min(lo, t) if te < lo else te
-
-    def step(self, phi1, omega, alpha0, alpha1, theta, ev, dt):
-        event = 0
-        if not (omega > 0 and math.isfinite(omega)):
-            omega = TWO_PI
-        phin = wrap2pi(phi1 if math.isfinite(phi1) else 0.0)                           # eq 7
-        if dt > 0 and math.isfinite(dt):
-            self.t += dt
-            if self.events > 0:
-                nd = self.decay * math.exp(-omega * dt)      # eq 10: phi_e' = eps w e^{-w(t-tk)}
-                self.phi_e += self.eps * (self.decay - nd)
-                self.decay = nd
-            if self.mode == 1 and math.isfinite(theta) and not abs(alpha1) < self.min_amp:
-                thr = alpha0 + self.beta * abs(alpha1)
-                fire = False
-                if theta >= thr:
-                    if not self.in_win or theta > self.run[0]:
-                        self.run = (theta, self.t, phin, self.phi_e)
-                        self.in_win = True
-                    elif theta < self.run[0] - self.hyst:
-                        fire = True
-                elif self.in_win:
-                    fire = True
-                if fire:
-                    self.in_win = False
-                    event = self._candidate(self.run[1], self.run[2], self.run[3], omega)
-            elif self.mode == 2 and math.isfinite(ev):
-                if ev != self.ev_last:                                  # a new sample
-                    self.ev_prev, self.ev_prev_t = self.ev_last, self.ev_last_t
-                    self.ev_last, self.ev_last_t = ev, self.t
-                if not self.have_contact:
-                    self.contact, self.have_contact = ev >= self.hs_on, True
-                    if not self.contact:
-                        self.ev_base = ev
-                elif not self.contact and ev >= self.hs_on:
-                    self.contact = True
-                    te = self._onset(omega)                             # initial contact
-                    event = self._candidate(te, wrap2pi(phin - omega * (self.t - te)),
-                                            self.phi_e, omega)
-                elif self.contact and ev < self.hs_off:
-                    self.contact = False
-                    self.t_off, self.ev_base = self.t, ev
-                if not self.contact and not ev >= self.ev_base:
-                    self.ev_base = ev
-        T = TWO_PI / omega
-        locked = (self.events >= 2 and abs(self.res) < self.tol and abs(self.prev_res) < self.tol
-                  and (self.t - self.t_k) < self.miss * T)
-        return {"phase": wrap2pi(phin + self.phi_e), "phi_e": self.phi_e, "pe_tilde": self.pe_t,
-                "residual": self.res, "t_event": self.t_k, "event": event,
-                "locked": int(locked), "events": self.events, "t": self.t}
+    def run(self, t, phi1, omega, detections):
+        """t: sample times (s); phi1, omega: the oscillators' per sample; detections sorted
+        by decision index. Returns phase, phi_e, the accepted (index, t_k) list."""
+        n = len(t)
+        phase, phi_e_out = np.zeros(n), np.zeros(n)
+        det = {j: (te, phin) for j, te, phin in detections}
+        t_k, pe_t, phi_e, eps, events, decay = -1.0, 0.0, 0.0, 0.0, 0, 0.0
+        accepted = []
+        for j in range(n):
+            if j > 0 and events > 0:
+                # eq 10, phi_e' = eps w e^{-int_{t_k}^t w}, integrated exactly over the step
+                nd = decay * math.exp(-omega[j] * (t[j] - t[j - 1]))
+                phi_e += eps * (decay - nd)
+                decay = nd
+            if j in det:
+                te, phin = det[j]
+                if t_k < 0 or te - t_k >= self.rho * TWO_PI / omega[j]:      # eq 6
+                    pe = -phin if phin < math.pi else TWO_PI - phin          # eq 8
+                    pt = pe
+                    if events > 0:                                           # eq 9
+                        if pe > math.pi / 2 and pe_t < -math.pi / 2:
+                            pt = pe - TWO_PI
+                        elif pe < -math.pi / 2 and pe_t > math.pi / 2:
+                            pt = pe + TWO_PI
+                    pe_t = pt
+                    d = pt - phi_e
+                    if abs(d) > math.pi:                 # the lock slipped a turn
+                        d = wrap_pi(d)
+                    eps = self.kp * d                    # epsilon_phi(t_k)
+                    t_k = te
+                    decay = math.exp(-omega[j] * (t[j] - te))  # eq 10 from t_k, known at t[j]
+                    events += 1
+                    accepted.append((j, te))
+            phin = wrap2pi(phi1[j])                                          # eq 7
+            phase[j] = wrap2pi(phin + phi_e)                                 # eq 11
+            phi_e_out[j] = phi_e
+        return phase, phi_e_out, accepted
 
 
-class RefBaseline:
-    """Lenzi and Ferris phases (Yan 2017 section 2.2.3)."""
+class RefBaselines:
+    """Lenzi and Ferris phases (Yan 2017 section 2.2.3) from accepted event times."""
 
-    def __init__(self):
-        self.strides: list[float] = []
-        self.t_k = -1.0
-
-    def step(self, t, event, t_k, omega):
-        if not (omega > 0 and math.isfinite(omega)):
-            omega = TWO_PI
-        if event:
-            if self.t_k >= 0 and t_k > self.t_k:
-                self.strides = (self.strides + [t_k - self.t_k])[-10:]
-            self.t_k = t_k
-        mean = float(np.mean(self.strides)) if self.strides else TWO_PI / omega
-        el = t - self.t_k if self.t_k >= 0 else t
-        return {"phase_lenzi": wrap2pi(omega * el), "phase_ferris": wrap2pi(TWO_PI * el / mean)}
+    @staticmethod
+    def run(t, omega, accepted):
+        n = len(t)
+        lenzi, ferris = np.zeros(n), np.zeros(n)
+        acc = dict(accepted)
+        strides: list[float] = []
+        t_k = -1.0
+        for j in range(n):
+            if j in acc:
+                if t_k >= 0 and acc[j] > t_k:
+                    strides = (strides + [acc[j] - t_k])[-10:]
+                t_k = acc[j]
+            el = t[j] - t_k if t_k >= 0 else t[j]
+            mean = float(np.mean(strides)) if strides else TWO_PI / omega[j]
+            lenzi[j] = wrap2pi(omega[j] * el)
+            ferris[j] = wrap2pi(TWO_PI * el / mean)
+        return lenzi, ferris
 
 
 class RefKalman:
@@ -337,68 +315,20 @@ class RefKalman:
         return {"kalman_pos": self.x[0], "kalman_vel": self.x[1], "kalman_acc": self.x[2]}
 
 
-class RefGait:
-    """The gs_gait pipeline (csrc/gs_gait.h) on top of the reference parts."""
-
-    def __init__(self, p):
-        """p: a gs_gait_params_t cdata (read only)."""
-        self.p = p
-        self.ao = RefAO.from_c(p.ao)
-        self.kernel = RefKernel.from_c(p.kernel) if p.use_kernel else None
-        self.phase = RefPhase.from_c(p.phase)
-        self.base = RefBaseline()
-        self.kalman = RefKalman(p.kalman.q, p.kalman.r, p.kalman.p0)
-        self.err2 = 0.0
-        self.invalid_run = 0
-        self.clamp_s = 0.0
-
-    def step(self, theta, ev, dt):
-        p = self.p
-        valid = math.isfinite(theta) and abs(theta) <= p.input_max
-        th = theta if valid else math.nan
-        self.invalid_run = 0 if valid else self.invalid_run + 1
-        a = self.ao.step(th, dt)
-        learnt = valid and dt <= p.ao.dt_max
-        if learnt:
-            k = min(dt / p.conv_tau_s, 1.0)
-            self.err2 += k * (a["err"] ** 2 - self.err2)
-        o = {"ao_theta_hat": a["theta_hat"], "ao_dtheta": a["dtheta_hat"],
-             "ao_ddtheta": a["ddtheta_hat"], "omega": a["omega"], "phi1": a["phi1"],
-             "alpha0": a["alpha0"], "alpha1": a["alpha1"], "amp_sum": a["amp_sum"],
-             "err": a["err"], "err_rms": math.sqrt(self.err2)}
-        if self.kernel is not None:
-            kf = self.kernel.step(th if learnt else math.nan, a["phi1"], a["omega"])
-            o.update(kf_value=kf["value"], kf_dvalue=kf["dvalue"], kf_ddvalue=kf["ddvalue"],
-                     q_ref=kf["q_ref"], dq_ref=kf["dq_ref"])
-        else:
-            o.update(kf_value=0.0, kf_dvalue=0.0, kf_ddvalue=0.0, q_ref=a["theta_hat"],
-                     dq_ref=a["dtheta_hat"])
-        src = "kf" if (self.kernel is not None and p.estimate_from_kernel) else "ao"
-        if src == "kf":
-            o.update(theta_hat=o["kf_value"], dtheta=o["kf_dvalue"], ddtheta=o["kf_ddvalue"])
-        else:
-            o.update(theta_hat=o["ao_theta_hat"], dtheta=o["ao_dtheta"], ddtheta=o["ao_ddtheta"])
-        ph = self.phase.step(a["phi1"], a["omega"], a["alpha0"], a["alpha1"], th, ev, dt)
-        o.update({k: ph[k] for k in ("phase", "phi_e", "pe_tilde", "residual", "t_event",
-                                     "event", "locked", "events", "t")})
-        o.update(self.base.step(ph["t"], ph["event"], ph["t_event"], a["omega"]))
-        o.update(self.kalman.step(th, dt))
-        at_clamp = not (p.ao.omega_min < a["omega"] < p.ao.omega_max)
-        self.clamp_s = self.clamp_s + dt if at_clamp else (self.clamp_s - dt if self.clamp_s > dt
-                                                              else 0.0)
-        if p.clamp_reset_s > 0 and self.clamp_s >= p.clamp_reset_s:   # re-seed, keep offset
-            off = self.ao.alpha0
-            self.ao.reset()
-            self.ao.alpha0 = off
-            self.clamp_s = 0.0
-        amp_low = not (abs(a["alpha1"]) >= p.amp_min)
-        o["converged"] = int(self.invalid_run < p.invalid_max and not at_clamp and not amp_low
-                             and o["err_rms"] <= p.conv_err_ratio * a["amp_sum"]
-                             and (p.phase.event_mode == 0 or ph["locked"]))
-        o["input_valid"] = int(valid)
-        return o
-
-    def run(self, theta, ev=None, dt=1e-3):
-        rows = [self.step(float(theta[k]), math.nan if ev is None else float(ev[k]),
-                          float(dt if np.ndim(dt) == 0 else dt[k])) for k in range(len(theta))]
-        return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+def paper_pipeline(theta, dt, ao_params, beta, rho, kp, ev=None, threshold=None):
+    """The papers' chain on one input: RefAO, Yan's events (peaks in theta, or threshold
+    strikes in ev), RefPhase, RefBaselines. Returns a dict of per-sample arrays."""
+    ao = RefAO.from_c(ao_params)
+    n = len(theta)
+    a = ao.run(theta, dt)
+    t = np.cumsum(np.full(n, dt) if np.ndim(dt) == 0 else np.asarray(dt))
+    if ev is None:
+        idx = yan_peaks(theta, a["alpha0"], a["alpha1"], beta)
+        dets = [(j, t[j - 1], wrap2pi(a["phi1"][j - 1])) for j in idx]
+    else:
+        idx = threshold_strikes(ev, threshold)
+        dets = [(j, t[j], wrap2pi(a["phi1"][j])) for j in idx]
+    phase, phi_e, accepted = RefPhase(rho, kp).run(t, a["phi1"], a["omega"], dets)
+    lenzi, ferris = RefBaselines.run(t, a["omega"], accepted)
+    return {**a, "t": t, "phase": phase, "phi_e": phi_e, "phase_lenzi": lenzi,
+            "phase_ferris": ferris, "accepted": accepted, "detections": dets}

@@ -28,19 +28,33 @@ def test_example_file_documents_every_key_and_is_in_sync():
     assert EstimatorParams.from_toml(EXAMPLE).values == EstimatorParams().values
 
 
-def test_defaults_are_the_papers():
-    v = EstimatorParams().values
-    assert (v["ao"]["harmonics"], v["ao"]["nu_phi"], v["ao"]["nu_omega"], v["ao"]["eta"]) == \
-        (3, 1.0, 1.0, 0.4)                                   # Yan 2017 hip
-    assert v["ao"]["normalize"] is True
-    assert (v["kernel"]["n_kernels"], v["kernel"]["width_h"], v["kernel"]["lambda"]) == \
-        (90, 144.0, 0.9995)                                  # Lintzen
-    assert (v["phase"]["rho"], v["phase"]["kp"]) == (0.7, 0.5)   # Yan
-    r = EstimatorParams({"ao": {"preset": "ronsse"}, "kernel": {"preset": "ronsse"}}).values
+def test_presets_are_the_papers():
+    y = EstimatorParams({"preset": "yan2017-hip"}).values
+    assert (y["ao"]["harmonics"], y["ao"]["nu_phi"], y["ao"]["nu_omega"], y["ao"]["eta"]) == \
+        (3, 1.0, 1.0, 0.4)                                   # Yan 2017 2.2.1, hip
+    assert y["ao"]["normalize"] is True
+    assert (y["phase"]["rho"], y["phase"]["kp"], y["phase"]["kp_first"]) == (0.7, 0.5, 0.5)
+    assert (y["phase"]["fit_periods"], y["phase"]["peak_hyst"]) == (0.0, 0.003)  # running max
+    assert (y["phase"]["gate_events"], y["gait"]["reseed_ratio"], y["gait"]["still_ratio"]) \
+        == (False, 0.0, 0.0)                                 # none of the project's additions
+    v = EstimatorParams({"preset": "yan2017-vgrf"}).values
+    assert (v["ao"]["harmonics"], v["ao"]["nu_phi"], v["ao"]["eta"]) == (5, 4.0, 1.6)
+    assert v["phase"]["event"] == "heel-strike" and v["phase"]["hs_relative"] is False
+    r = EstimatorParams({"preset": "ronsse2013"}).values
     assert (r["ao"]["harmonics"], r["ao"]["nu_phi"], r["ao"]["eta"], r["kernel"]["width_h"]) == \
         (6, 6.0, 0.25, 36.0)
-    lz = EstimatorParams({"ao": {"preset": "lintzen"}}).values["ao"]
-    assert (lz["harmonics"], lz["nu_phi"]) == (10, 17.0)
+    assert r["ao"]["normalize"] is False
+    lz = EstimatorParams({"preset": "lintzen"}).values
+    assert (lz["ao"]["harmonics"], lz["ao"]["nu_phi"], lz["kernel"]["width_h"]) == (10, 17.0, 144.0)
+    assert (lz["kernel"]["n_kernels"], lz["kernel"]["lambda"]) == (90, 0.9995)
+
+
+def test_the_default_is_the_hip_preset_and_keys_override_a_preset():
+    assert EstimatorParams().values == EstimatorParams({"preset": "gaitsync-hip"}).values
+    p = EstimatorParams({"preset": "yan2017-hip", "ao": {"eta": 2.0}})
+    assert (p["ao.eta"], p["ao.harmonics"]) == (2.0, 3)
+    with pytest.raises(ParamError, match="preset: expected one of"):
+        EstimatorParams({"preset": "yan2018"})
 
 
 @pytest.mark.parametrize("doc,msg", [
@@ -122,6 +136,22 @@ def test_estimate_insole_heel_strike_with_rate(real_data, tmp_path):
     assert 85 <= data["event"].sum() <= 105                  # 93 left heel strikes in the file
 
 
+def test_estimate_preset_and_the_default_per_event(real_data, tmp_path):
+    """--preset picks a named configuration; without one, heel strikes on the oscillators'
+    own signal (a force) get gaitsync-vgrf, whose amplitude floor is in N."""
+    outs = {}
+    for name, extra in (("paper", ["--preset", "yan2017-vgrf"]), ("default", [])):
+        outs[name] = tmp_path / f"{name}.csv"
+        rc = main(["estimate", str(real_data / "GaCo01_01.csv"), "--time-col", "time_s",
+                   "--signal-col", "Ftot_L_N", "--units", "raw", "--event", "heel-strike",
+                   *extra, "--all-columns", "-o", str(outs[name])])
+        assert rc == 0
+    a = np.genfromtxt(outs["paper"], delimiter=",", names=True)
+    b = np.genfromtxt(outs["default"], delimiter=",", names=True)
+    assert 85 <= a["event"].sum() <= 105 and 85 <= b["event"].sum() <= 105  # 93 in the file
+    assert not np.allclose(a["omega"], b["omega"])          # two configurations, really
+
+
 def run_cli(*args):
     exe = pathlib.Path(sys.executable).parent / "gaitsync"     # the console entry point
     r = subprocess.run([str(exe), "estimate", *args],
@@ -130,7 +160,7 @@ def run_cli(*args):
 
 
 @pytest.mark.parametrize("case", ["missing_col", "non_numeric", "non_monotonic", "unknown_key",
-                                  "no_file", "empty"])
+                                  "no_file", "empty", "unknown_preset"])
 def test_estimate_bad_input_is_one_clear_line(tmp_path, case):
     f = tmp_path / "in.csv"
     write_csv(f, ["t", "angle"], [[0.0, 0.1], [0.01, 0.2], [0.02, 0.15]])
@@ -152,6 +182,9 @@ def test_estimate_bad_input_is_one_clear_line(tmp_path, case):
         p.write_text("[ao]\nspeed = 3\n")
         args = [str(f), "--time-col", "t", "--signal-col", "angle", "--params", str(p)]
         expect = "ao.speed: unknown key"
+    elif case == "unknown_preset":
+        args = [str(f), "--time-col", "t", "--signal-col", "angle", "--preset", "yan2018"]
+        expect = "--preset yan2018: unknown (known: yan2017-hip"
     elif case == "no_file":
         args = [str(tmp_path / "nope.csv"), "--time-col", "t", "--signal-col", "angle"]
         expect = "cannot open"

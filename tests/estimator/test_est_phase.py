@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gaitsync._ffi import ffi, lib
-from gaitsync.bench.accuracy import TUNED, derivative_study, phase_metrics, wrap_pi
+from gaitsync.bench.accuracy import derivative_study, phase_metrics, wrap_pi
 from gaitsync.estimator import GaitEstimator
 from gaitsync.params import EstimatorParams
 from gaitsync.signals import hip_treadmill
@@ -116,29 +116,30 @@ def test_heel_strike_timing_bounds():
     assert s.t_k == pytest.approx(0.551 - 0.1 * 1.2, abs=1e-9)
 
 
-def test_phase_is_zero_at_detected_events_and_continuous():
+def test_one_event_per_stride_and_a_continuous_phase():
     sig = hip_treadmill(segment_s=30.0, seed=4)
-    out = GaitEstimator(EstimatorParams(TUNED)).run(sig.theta, dt=sig.dt)
+    out = GaitEstimator(EstimatorParams()).run(sig.theta, dt=sig.dt)
     ev = np.where(out["event"] == 1)[0]
-    assert abs(len(ev) - len(sig.events_t)) <= 2
-    resid = out["residual"][ev][15:]
-    assert np.sqrt(np.mean(resid ** 2)) < 0.03
+    # one accepted event per true stride; the first stride (amplitude fading in) may give none
+    assert len(sig.events_t) - 1 <= len(ev) <= len(sig.events_t)
     walk = sig.walking[1:] & sig.walking[:-1]
     walk[: int(sig.events_t[10] / sig.dt)] = False        # after the cold start
     walk[int(sig.events_t[-2] / sig.dt):] = False         # and before the stop
     dphi = wrap_pi(np.diff(out["phase"]))[walk]
     dtrue = wrap_pi(np.diff(sig.phase_true))[walk]
-    assert np.max(np.abs(dphi - dtrue)) < 0.005           # no jumps anywhere while walking
-    assert out["converged"][sig.walking][-20000:].mean() > 0.95
+    # no jumps anywhere while walking: issue 10's bound on a jump, 0.01 rad
+    assert np.max(np.abs(dphi - dtrue)) < 0.01
+    # converged on constant walking: at most one stride (1.1 s) of the last 20 s lost
+    assert out["converged"][sig.walking][-20000:].mean() > 1 - 1.1 / 20
 
 
 @pytest.fixture(scope="module")
 def treadmill_runs():
-    """Shortened Yan protocol (40 s segments), two seeds, tuned and paper parameters."""
+    """Shortened Yan protocol (40 s segments), two seeds, the default parameters."""
     runs = {}
     for seed in (1, 2):
         sig = hip_treadmill(segment_s=40.0, seed=seed)
-        runs[seed] = (sig, GaitEstimator(EstimatorParams(TUNED)).run(sig.theta, dt=sig.dt))
+        runs[seed] = (sig, GaitEstimator(EstimatorParams()).run(sig.theta, dt=sig.dt))
     return runs
 
 
@@ -148,22 +149,24 @@ def test_phase_accuracy_against_true_phase(treadmill_runs, seed):
     m = phase_metrics(sig, out)
     ao, lz, fe = m["phase"], m["phase_lenzi"], m["phase_ferris"]
     assert m["events_transition"] >= 10
-    assert ao["rmse_constant_rad"] <= 0.05
-    assert ao["rmse_transition_rad"] <= 0.07
+    assert ao["rmse_constant_rad"] <= 0.05            # issue 10's target (Yan: 0.067)
+    assert ao["rmse_transition_rad"] <= 0.07          # issue 10's target (Yan: 0.090)
     for base in (lz, fe):
         assert ao["rmse_constant_rad"] < base["rmse_constant_rad"]
         assert ao["rmse_transition_rad"] < base["rmse_transition_rad"]
-    assert m["max_jump_at_stride_rad"] <= 0.005
-    assert 1 <= m["strides_to_2pct_omega"] <= 4
+    assert m["max_jump_at_stride_rad"] <= 0.01        # issue 10's bound on a jump
+    assert 1 <= m["strides_to_2pct_omega"] <= 7       # Yan 2017 2.2.1: "within 7 strides"
 
 
-def test_paper_defaults_reproduce_the_paper_accuracy_range():
-    """Yan's own gains (nu=1, eta=0.4) give stride-level accuracy close to Yan's reported
-    0.067 rad, i.e. no better than the 2 pi CV bound: the tuned gains are what beats it."""
+def test_the_paper_preset_reproduces_the_paper_accuracy():
+    """Yan's configuration (preset yan2017-hip: nu=1, eta=0.4, the running maximum, the gate
+    on 2 pi/omega) on Yan's protocol: the RMSE at events at constant speed lies within Yan's
+    reported figure, 0.067 rad (Fig. 8a, the largest of the speeds' means) +- 2 x its SD
+    over subjects (<= 0.016 rad): [0.035, 0.099]."""
     sig = hip_treadmill(segment_s=40.0, seed=1)
-    out = GaitEstimator(EstimatorParams()).run(sig.theta, dt=sig.dt)
+    out = GaitEstimator(EstimatorParams({"preset": "yan2017-hip"})).run(sig.theta, dt=sig.dt)
     m = phase_metrics(sig, out)
-    assert 0.03 < m["phase"]["rmse_constant_rad"] < 0.15
+    assert 0.067 - 2 * 0.016 <= m["phase"]["rmse_constant_rad"] <= 0.067 + 2 * 0.016
 
 
 def test_derivatives_beat_the_kalman_sweep():

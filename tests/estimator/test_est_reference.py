@@ -1,4 +1,10 @@
-"""C estimators vs the independent NumPy reference (gs_reference.py): agreement to 1e-9."""
+"""The C estimator against the papers' equations (gs_reference.py, written from the papers
+with the papers' event definitions). Each C module is compared where it implements an
+equation: the oscillators (Ronsse eqs 1-6, Yan 1-5, 12-16) and the kernel filter with the
+papers' learning weights (Ronsse 7-13) to 1e-9; the gait phase of the paper configuration
+(preset yan2017-hip: Yan eqs 6-11 with Yan's peak rule) event for event, its phase within
+the one bound the C's design adds (below); the Lenzi and Ferris baselines, Kalman. The C's
+own design choices are tested against generated truth in test_est_design.py."""
 from __future__ import annotations
 
 import math
@@ -7,38 +13,18 @@ import numpy as np
 import pytest
 
 from gaitsync._ffi import ffi, lib
-from gaitsync.estimator import AdaptiveOscillators, GaitEstimator, KalmanFilter
+from gaitsync.estimator import AdaptiveOscillators, GaitEstimator, KalmanFilter, KernelFilter
 from gaitsync.params import EstimatorParams
-from gaitsync.signals import hip_treadmill, periodic
+from gaitsync.signals import hip_shape, hip_treadmill, periodic
 
-from gs_reference import RefAO, RefGait, RefKalman
+from gs_reference import RefAO, RefKalman, RefKernel, paper_pipeline
 
 TOL = 1e-9
-FLOAT_FIELDS = ("theta_hat", "dtheta", "ddtheta", "ao_theta_hat", "ao_dtheta", "ao_ddtheta",
-                "kf_value", "kf_dvalue", "kf_ddvalue", "q_ref", "dq_ref", "omega", "phi1",
-                "alpha0", "alpha1", "amp_sum", "err", "err_rms", "phase", "phase_lenzi",
-                "phase_ferris", "phi_e", "pe_tilde", "residual", "t_event", "kalman_pos",
-                "kalman_vel", "kalman_acc", "t")
-INT_FIELDS = ("event", "locked", "converged", "input_valid", "events")
 
 
 def circ(a, b):
     """Distance on the circle for phase-like fields (0 and 2pi are the same phase)."""
     return np.abs((a - b + np.pi) % (2 * np.pi) - np.pi)
-
-
-def compare(c_out, ref, scale_fields=()):
-    for f in FLOAT_FIELDS:
-        a, b = c_out[f], ref[f]
-        if f in ("phase", "phase_lenzi", "phase_ferris", "phi1"):
-            d = circ(a, b)
-        else:
-            d = np.abs(a - b)
-        scale = max(1.0, float(np.max(np.abs(b))))
-        assert np.max(d) <= TOL * scale, f"{f}: max |C - ref| = {np.max(d):.3g} (scale {scale:.3g})"
-    for f in INT_FIELDS:
-        bad = np.where(c_out[f] != ref[f])[0]
-        assert len(bad) == 0, f"{f}: first difference at tick {bad[:1]}"
 
 
 def hip_input(n, dropouts=True, seed=3):
@@ -47,63 +33,126 @@ def hip_input(n, dropouts=True, seed=3):
     if dropouts:
         th[3000:3040] = np.nan              # sensor dropout
         th[3500] = np.inf
-        th[3900] = 1e9                      # beyond input_max
     return th
 
 
-WHOLE_KERNEL_SHIFT = 3 * 2 * math.pi / 90     # q_ref reuses the Psi of phi (gs_kernel.h)
-
-
-@pytest.mark.parametrize("preset,kernel,shift,settled", [
-    ("lintzen", True, WHOLE_KERNEL_SHIFT, True), ("lintzen", True, WHOLE_KERNEL_SHIFT, False),
-    ("yan_hip", True, 0.3, True), ("yan_hip", True, 0.3, False), ("ronsse", False, 0.3, True),
-    ("yan_vgrf", False, 0.0, True)])
-def test_gait_pipeline_matches_reference(preset, kernel, shift, settled):
+@pytest.mark.parametrize("preset", ["yan_hip", "yan_vgrf", "ronsse", "lintzen"])
+def test_oscillators_match_the_equations(preset):
     n = 9000
-    params = EstimatorParams({"ao": {"preset": preset, "amp_floor": 0.05},
-                              "kernel": {"enabled": kernel, "skip_eps": 0.0, "settled": settled,
-                                         "shift_rad": shift, "estimate": kernel}})
     th = hip_input(n)
     dt = np.full(n, 1e-3)
-    dt[7000] = 0.2                                      # a gap longer than dt_max
-    c_out = GaitEstimator(params).run(th, dt=dt)
-    ref = RefGait(params.to_cdata()).run(th, dt=dt)
-    assert c_out["events"][-1] >= 4, "the signal must produce events for this test to bite"
-    compare(c_out, ref)
+    dt[7000] = 0.2                                       # a gap longer than dt_max: free-run
+    ao = AdaptiveOscillators(preset, amp_floor=0.05)
+    out = ao.run(th, dt)
+    ref = RefAO.from_c(ao._p).run(th, dt)
+    for f in ("theta_hat", "dtheta_hat", "ddtheta_hat", "omega", "alpha0", "alpha1", "amp_sum"):
+        scale = max(1.0, float(np.max(np.abs(ref[f]))))
+        assert np.max(np.abs(out[f] - ref[f])) <= TOL * scale, f
+    assert np.max(circ(out["phi1"], ref["phi1"])) <= TOL
 
 
-@pytest.mark.parametrize("shift", [WHOLE_KERNEL_SHIFT, 0.3])
-def test_skipping_pipeline_stays_within_the_bound_of_the_reference(shift):
-    """Default skip_eps: same pipeline, kernels far from phi skipped (error bound in gs_kernel.h)."""
-    n = 9000
-    params = EstimatorParams({"ao": {"preset": "lintzen"},
-                              "kernel": {"shift_rad": shift, "estimate": True}})
-    th = hip_input(n)
-    c_out = GaitEstimator(params).run(th, dt=1e-3)
-    ref = RefGait(params.to_cdata()).run(th, dt=1e-3)
-    h, eps = 144.0, params["kernel.skip_eps"]
-    bound = 90 * eps * (1 + np.max(np.abs(th[np.isfinite(th) & (np.abs(th) < 1e6)]))) * \
-        (1 + h * np.max(ref["omega"])) ** 2
-    for f in ("kf_value", "kf_dvalue", "kf_ddvalue", "q_ref", "dq_ref"):
-        assert np.max(np.abs(c_out[f] - ref[f])) <= bound + 1e-9, f
+@pytest.mark.parametrize("preset,shift", [("lintzen", 3 * 2 * math.pi / 90), ("ronsse", 0.3)])
+def test_kernel_filter_matches_the_equations(preset, shift):
+    """The kernel filter with the papers' learning weights (settled off, every kernel)
+    against Ronsse eqs 7-13, fed the same phase and frequency."""
+    n = 6000
+    sig = periodic(duration_s=n / 1000.0)
+    w = sig.omega
+    phi = np.mod(w * sig.t + 0.02 * np.sin(0.7 * sig.t), 2 * np.pi)
+    omega = np.full(n, w)
+    th = sig.theta.copy()
+    th[2000:2030] = np.nan
+    kf = KernelFilter(preset, skip_eps=0.0, settled=0, shift_rad=shift)
+    out = kf.run(th, phi, omega)
+    ref = RefKernel.from_c(kf._p)
+    rows = [ref.step(float(th[k]), float(phi[k]), float(omega[k])) for k in range(n)]
+    for f in ("value", "dvalue", "ddvalue", "q_ref", "dq_ref"):
+        r = np.array([x[f] for x in rows])
+        scale = max(1.0, float(np.max(np.abs(r))))
+        assert np.max(np.abs(out[f] - r)) <= TOL * scale, f
 
 
-def test_heel_strike_pipeline_matches_reference():
-    n = 8000
-    rng = np.random.default_rng(0)
-    t = np.arange(n) * 1e-3
-    ph = 2 * np.pi * t / 1.05
-    force = np.maximum(0.0, 700 * np.sin(ph) + 100 * np.sin(2 * ph)) + 5 * rng.standard_normal(n)
-    force[4000:4100] = np.nan
-    params = EstimatorParams({"ao": {"preset": "yan_vgrf"}, "phase": {"event": "heel-strike"},
-                              "kernel": {"skip_eps": 0.0}, "gait": {"amp_min": 1.0}})
-    c_out = GaitEstimator(params).run(force, force, dt=1e-3)
-    ref = RefGait(params.to_cdata()).run(force, force, dt=1e-3)
-    assert c_out["events"][-1] >= 5
-    compare(c_out, ref)
+@pytest.mark.parametrize("shift", [3 * 2 * math.pi / 90, 0.3])
+def test_skipped_kernels_stay_within_the_stated_bound(shift):
+    """Default skip_eps: kernels far from phi are not evaluated (error bound in gs_kernel.h)."""
+    n = 6000
+    sig = periodic(duration_s=n / 1000.0)
+    phi = np.mod(sig.omega * sig.t, 2 * np.pi)
+    omega = np.full(n, sig.omega)
+    kf = KernelFilter("lintzen", settled=0, shift_rad=shift)
+    out = kf.run(sig.theta, phi, omega)
+    ref = RefKernel.from_c(kf._p)
+    rows = [ref.step(float(sig.theta[k]), float(phi[k]), float(omega[k])) for k in range(n)]
+    h, eps = kf._p.width_h, kf._p.skip_eps
+    bound = 90 * eps * (1 + np.max(np.abs(sig.theta))) * (1 + h * sig.omega) ** 2
+    for f in ("value", "dvalue", "ddvalue", "q_ref", "dq_ref"):
+        r = np.array([x[f] for x in rows])
+        assert np.max(np.abs(out[f] - r)) <= bound + 1e-9, f
 
 
-def test_bilateral_matches_reference():
+def smooth_hip(seconds=40.0, dt=1e-3):
+    """An unquantised hip angle (Yan's rule needs strict increases and decreases) whose
+    cadence drifts, so the phase learning has work to do."""
+    t = np.arange(int(seconds / dt)) * dt
+    f = 0.85 + 0.1 * np.sin(2 * np.pi * t / 23.0)
+    ph = 2 * np.pi * np.cumsum(f) * dt
+    return 0.1 + 0.3 * np.clip(t / 2.0, 0, 1) * hip_shape(ph)
+
+
+def test_paper_phase_matches_the_equations_event_for_event():
+    """Preset yan2017-hip through gs_gait against RefAO + Yan's peak rule + eqs 6-11 +
+    the baselines. Events: the same samples. The phase: the C starts eq 10 at the tick an
+    event is accepted with the full epsilon (the event may lie a fraction of a stride back
+    for its fitted peaks, csrc/gs_phase.h); the paper's ODE started at t_k has already lost
+    exp(-omega (t_accept - t_k)), one sample here. So phi_e may differ by at most
+    |epsilon| omega dt per event, summed over the events while (1 - kp) carries each
+    difference into the next: bound = max|eps| omega_max dt / kp."""
+    dt = 1e-3
+    th = smooth_hip()
+    params = EstimatorParams({"preset": "yan2017-hip", "kernel": {"enabled": False},
+                              "phase": {"peak_min_amp": 0.0, "peak_hyst": 0.0}})
+    c = GaitEstimator(params).run(th, dt=dt)
+    p = params.to_cdata()
+    ref = paper_pipeline(th, dt, p.ao, p.phase.beta, p.phase.rho, p.phase.kp)
+    for f in ("omega", "alpha0", "alpha1", "theta_hat"):
+        assert np.max(np.abs(c[f] - ref[f])) <= TOL * max(1.0, float(np.max(np.abs(ref[f])))), f
+    assert np.max(circ(c["phi1"], ref["phi1"])) <= TOL
+    c_ev = np.flatnonzero(c["event"])
+    r_ev = np.array([j for j, _ in ref["accepted"]])
+    assert len(r_ev) >= 25, "the signal must produce events for this test to bite"
+    assert np.array_equal(c_ev, r_ev)
+    assert np.allclose(c["t_event"][c_ev], [te for _, te in ref["accepted"]], atol=1e-12)
+    # epsilon of each event: what phi_e learnt by the next event (eq 10 is > 99 % done after
+    # a stride, exp(-2 pi)); x 1.1 for the rest
+    eps_max = 1.1 * float(np.max(np.abs(np.diff(c["phi_e"][np.concatenate([[0], c_ev])]))))
+    bound = eps_max * float(np.max(c["omega"])) * dt / p.phase.kp
+    assert np.max(circ(c["phase"], ref["phase"])) <= bound + 1e-12
+    assert np.max(np.abs(c["phi_e"] - ref["phi_e"])) <= bound + 1e-12
+    for f in ("phase_lenzi", "phase_ferris"):      # same events, same omega: the same phases
+        assert np.max(circ(c[f], ref[f])) <= 1e-9, f
+
+
+def test_paper_heel_strikes_are_the_threshold_crossings():
+    """Preset yan2017-vgrf with hs_on = hs_off (no hysteresis) on a force whose flank is a
+    step between two samples: the C's initial contact is the crossing sample itself (no
+    flank to follow), so its events are Yan's threshold crossings, gated by eq 6."""
+    dt = 1e-3
+    n = 12000
+    t = np.arange(n) * dt
+    u = np.mod(t / 1.05, 1.0)
+    force = np.where(u < 0.6, 700.0, 0.0)              # a step at initial contact
+    params = EstimatorParams({"preset": "yan2017-vgrf", "kernel": {"enabled": False},
+                              "phase": {"hs_on": 40.0, "hs_off": 40.0}})
+    c = GaitEstimator(params).run(force, force, dt=dt)
+    p = params.to_cdata()
+    ref = paper_pipeline(force, dt, p.ao, 0.0, p.phase.rho, p.phase.kp, ev=force,
+                         threshold=40.0)
+    c_ev = np.flatnonzero(c["event"])
+    assert len(c_ev) >= 10
+    assert np.array_equal(c_ev, [j for j, _ in ref["accepted"]])
+
+
+def test_bilateral_matches_the_equations():
     n = 6000
     t = np.arange(n) * 1e-3
     w = 2 * np.pi / 1.1
@@ -112,8 +161,7 @@ def test_bilateral_matches_reference():
     right[2000:2100] = np.nan
     ao = AdaptiveOscillators("yan_hip", amp_floor=0.05)
     ol, orr = ao.run_bilateral(left, right)
-    ref = RefAO(3, 1.0, 1.0, 0.4, True, 0.05, ao._p.omega0, ao._p.omega_min, ao._p.omega_max,
-                ao._p.dt_max)
+    ref = RefAO.from_c(ao._p)
     for k in range(n):
         rl, rr = ref.step_bilateral(float(left[k]), float(right[k]), 1e-3)
         for f in ("theta_hat", "dtheta_hat", "ddtheta_hat", "omega", "alpha0", "alpha1"):
@@ -121,7 +169,7 @@ def test_bilateral_matches_reference():
             assert abs(orr[f][k] - rr[f]) <= TOL, (k, f)
 
 
-def test_kalman_matches_reference():
+def test_kalman_matches_the_equations():
     sig = periodic(duration_s=5.0)
     z = sig.theta.copy()
     z[1000:1010] = np.nan

@@ -7,7 +7,6 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gaitsync.bench.accuracy import TUNED
 from gaitsync.estimator import GAIT_OUT_FIELDS, GaitEstimator
 from gaitsync.params import EstimatorParams
 from gaitsync.signals import hip_shape
@@ -39,7 +38,7 @@ def converged_after(out, start, within_s):
 
 
 def test_long_standing_still_then_walking_again():
-    est = GaitEstimator(EstimatorParams(TUNED))
+    est = GaitEstimator(EstimatorParams())
     walk1 = walking(30)
     stand = np.full(int(600 / DT), walk1[-1]) + 2e-4 * np.random.default_rng(0).standard_normal(
         int(600 / DT))                                   # ten minutes standing, encoder noise
@@ -56,13 +55,13 @@ def test_long_standing_still_then_walking_again():
 
 def test_dropouts_are_skipped_without_poisoning_state():
     th = walking(60)
-    ref = GaitEstimator(EstimatorParams(TUNED)).run(th, dt=DT)
+    ref = GaitEstimator(EstimatorParams()).run(th, dt=DT)
     bad = th.copy()
     rng = np.random.default_rng(1)
     for start in rng.integers(20000, 55000, 30):
         bad[start:start + rng.integers(1, 80)] = np.nan     # up to 80 ms dropouts
     bad[30000:30500] = np.nan                              # one half-second dropout
-    out = GaitEstimator(EstimatorParams(TUNED)).run(bad, dt=DT)
+    out = GaitEstimator(EstimatorParams()).run(bad, dt=DT)
     all_finite(out)
     assert not out["input_valid"][30100] and out["invalid_run"][30100] == 101
     # the oscillators free-run through the dropout: the phase keeps advancing
@@ -74,7 +73,7 @@ def test_dropouts_are_skipped_without_poisoning_state():
 
 def test_sudden_cadence_change():
     th = np.concatenate([walking(30, period=1.1), walking(40, period=0.85, t0=30.0)])
-    out = GaitEstimator(EstimatorParams(TUNED)).run(th, dt=DT)
+    out = GaitEstimator(EstimatorParams()).run(th, dt=DT)
     all_finite(out)
     w_new = 2 * np.pi / 0.85
     k = int(30 / DT) + int(8 * 0.85 / DT)                   # 8 strides after the change
@@ -86,7 +85,7 @@ def test_offset_drift():
     n = int(120 / DT)
     drift = np.linspace(0.0, 0.35, n)                      # 20 degrees over two minutes
     th = walking(120) + drift
-    out = GaitEstimator(EstimatorParams(TUNED)).run(th, dt=DT)
+    out = GaitEstimator(EstimatorParams()).run(th, dt=DT)
     all_finite(out)
     tail = slice(-10000, None)
     assert np.max(np.abs(out["alpha0"][tail] - (drift[tail] + np.mean(hip_shape(
@@ -110,7 +109,7 @@ def test_arbitrary_garbage_stays_finite(chunks, seed):
     th = np.concatenate(parts)
     dts = np.full(len(th), DT)
     dts[rng.integers(0, len(th), 5)] = rng.choice([0.0, -1.0, np.nan, 5.0], 5)
-    est = GaitEstimator(EstimatorParams(TUNED))
+    est = GaitEstimator(EstimatorParams())
     out = est.run(th, dt=dts)
     all_finite(out)
     after = est.run(walking(40), dt=DT)                     # and it recovers afterwards

@@ -1,0 +1,139 @@
+"""Issue 10's rows, one regression test per mechanism, on generated walks with exact truth
+(gaitsync.signals.gait_input, scored by gaitsync.bench.matrix.score). Each failed on the
+main of issue 10 (740ca3a; the figures it gave are in each docstring, from
+daemon/bench/matrix.py run against that build with its defaults)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gaitsync.bench.matrix import score
+from gaitsync.estimator import GaitEstimator
+from gaitsync.params import EstimatorParams, kind_defaults
+from gaitsync.signals import WARMUP_STRIDES, gait_input
+
+
+def run(g, table=None):
+    """The kind's default (or ``table``) over the walk; returns (score, outputs)."""
+    est = GaitEstimator(EstimatorParams(table if table is not None else kind_defaults(g.kind)))
+    n0, ev = g.n_prefix, g.ev
+    if n0:
+        est.run_final(g.theta[:n0], None if ev is None else ev[:n0], dt=g.dt)
+    out = est.run(g.theta[n0:], None if ev is None else ev[n0:], dt=g.dt)
+    return score(g, out), out
+
+
+def event_timing(g, out):
+    """Accepted events minus the nearest true event (s), over the scored strides."""
+    t_acc = out["t_event"][out["event"] == 1] - g.dt          # gs clock: sample k at (k+1) dt
+    ev = g.events_t[WARMUP_STRIDES:-2]
+    t_acc = t_acc[(t_acc > ev[0] - 0.3) & (t_acc < ev[-1] + 0.3)]
+    return np.array([ta - ev[np.argmin(np.abs(ev - ta))] for ta in t_acc])
+
+
+@pytest.mark.parametrize("rate", [100.0, 1000.0])
+def test_noisy_peaks_are_timed_at_the_true_maximum(rate):
+    """Row 1: 0.5 deg noise + 14-bit quantisation. The running maximum fired on noise up to
+    ~180 ms before the true peak (main: median -176 ms at 1 kHz, 15 of 45 events missed and
+    15 spurious per seed). Bound: 3 x the SD of the vertex of a least-squares cubic over
+    +-0.15 T through this noise at 100 Hz (0.020 rad = 4.3 ms at a 1.36 s stride, Monte
+    Carlo over 400 peaks of hip_shape), i.e. 0.06 rad of the stride."""
+    for seed in (1, 2):
+        g = gait_input("hip", rate, 0.5, "constant", "cold", seed)
+        res, out = run(g)
+        d = event_timing(g, out)
+        T = float(np.median(np.diff(g.events_t)))
+        assert res["missed"] == 0 and res["spurious"] == 0, res
+        assert np.sqrt(np.mean(d ** 2)) * 2 * np.pi / T <= 0.06, d
+
+
+def test_gate_follows_an_abrupt_cadence_step():
+    """Row 4: vGRF at 200 Hz, stride 1.55 s -> 1.05 s within two strides and back up (the
+    issue's walk). The rho*T gate on the oscillators' lagging period rejected the real
+    heel strikes after the step (main: 2 of the 2 seeds missed strikes, each a ~2 pi error
+    for a stride). Every true heel strike has an accepted event within 0.2 of a stride
+    (the matrix's match window: half of the gate's 1 - rho = 0.3 margin, with room for the
+    onset's timing), none is spurious."""
+    plan = ([(1.55, "constant")] * 14 + [(1.30, "step"), (1.05, "step")]
+            + [(1.05, "step")] * 8 + [(1.05, "constant")] * 6
+            + [(1.30, "step"), (1.55, "step")] + [(1.55, "step")] * 8
+            + [(1.55, "constant")] * 6)
+    for seed in (1, 2):
+        g = gait_input("vgrf", 200.0, 0.1, "steps", "cold", seed, plan=tuple(plan))
+        res, _ = run(g)
+        assert res["missed"] == 0 and res["spurious"] == 0, res
+
+
+@pytest.mark.parametrize("case", ["cold", "after-walking"])
+def test_no_subharmonic_lock_after_long_standing(case):
+    """Row 2: 25 min of standing (noise only) at 100 Hz, then walking. The pool locked on a
+    sub-harmonic (main: omega at 1.89 rad/s, a third of 5.65, 3 events in 90 s, never
+    converged; with 20 s of walking before the standing 2 of 3 seeds locked at 1/2 or 1/3).
+    From the 3rd stride on omega is the gait's fundamental (never below 0.6 or above 1.6
+    times it: the matrix's lock criterion, around 1/2 and 2), nothing wrong counts as
+    converged, and it converges within Yan's 7 strides."""
+    for seed in (0, 1, 2):
+        if case == "cold":
+            g = gait_input("hip", 100.0, 0.1, "constant", "cold", seed, stand_s=1500.0)
+        else:
+            g = gait_input("hip", 100.0, 0.1, "constant", "stand25m", seed)
+        res, _ = run(g)
+        assert res["lock_s"] == 0.0, (seed, res)
+        assert res["wrong_conv_s"] == 0.0, (seed, res)
+        assert 0 < res["conv_strides"] <= 7, (seed, res)     # Yan: within 7 strides
+
+
+def test_a_dropout_costs_at_most_its_stride():
+    """Row 3: twelve NaN dropouts of 20-200 ms in a noisy 1 kHz hip signal (main: RMSE at
+    events 0.75 rad). The oscillators free-run through each dropout; a missed peak costs
+    that stride (a missed event), never a 2 pi slip: every scored event after the stride
+    following a dropout has an error below 0.5 rad (the matrix's wrong-phase bound, a
+    quarter of a 2 pi slip's smallest form, pi/2 ... 2 pi)."""
+    for seed in (1, 2):
+        g = gait_input("hip", 1000.0, 0.1, "constant", "dropouts", seed)
+        res, out = run(g)
+        k = np.round(g.events_t / g.dt).astype(int) - g.n_prefix
+        err = np.abs((out["phase"][k] - g.phase_true[g.n_prefix:][k] + np.pi) % (2 * np.pi)
+                     - np.pi)
+        T = float(np.max(np.diff(g.events_t)))
+        after = np.zeros(len(k), bool)
+        for d0, d1 in g.dropouts:
+            after |= (g.events_t >= d0) & (g.events_t < d1 + T)
+        sel = ~after
+        sel[:WARMUP_STRIDES] = False
+        sel[-2:] = False
+        assert np.max(err[sel]) < 0.5, (seed, np.max(err[sel]))
+        assert res["missed"] <= len(g.dropouts), res
+        assert res["spurious"] == 0, res
+
+
+@pytest.mark.parametrize("kind", ["hip", "vgrf", "ankle"])
+def test_learning_from_the_first_step(kind):
+    """Row 7: from a cold start the estimator reports converged within 7 strides (Yan 2017
+    2.2.1: the oscillators "synchronized ... within 7 strides"; issue 10 asks 5, the matrix's
+    conv column, see README), and never on a wrong phase. After a 2 s stop it converges
+    again and never wrongly (main: stop-and-go never left learning)."""
+    for seed in (1, 2):
+        g = gait_input(kind, 1000.0, 0.1, "constant", "cold", seed)
+        res, _ = run(g)
+        assert 0 < res["conv_strides"] <= 7, (seed, res)
+        assert res["wrong_conv_s"] == 0.0, (seed, res)
+        g = gait_input(kind, 1000.0, 0.1, "constant", "stand1m", seed, stand_s=2.0)
+        res, _ = run(g)
+        assert res["conv_strides"] > 0 and res["wrong_conv_s"] == 0.0, (seed, res)
+
+
+def test_a_wrong_lock_never_counts_as_converged():
+    """The convergence check's safety: a pool held on the half frequency (omega0 = w/2, no
+    re-seed) reconstructs the signal with its 2nd harmonic and its phase error can even be
+    small at every other event, but its period is not the events' stride: never converged."""
+    g = gait_input("hip", 1000.0, 0.0, "constant", "cold", 3)
+    w = float(np.median(g.omega_true[g.omega_true > 0]))
+    # the paper gate (every other stride accepted: the phase at events looks locked)
+    table = {"preset": "gaitsync-hip", "gait": {"reseed_ratio": 0.0, "clamp_reset_s": 0.0},
+             "phase": {"gate_events": False},
+             "ao": {"omega0": w / 2, "omega_min": w / 2.6, "omega_max": w / 1.6}}
+    res, out = run(g, table)
+    late = slice(int(g.events_t[5] / g.dt) - g.n_prefix, None)
+    assert np.all(out["omega"][late] < 0.65 * w), "the pool must stay on the half frequency"
+    assert not out["converged"][late].any()
