@@ -258,7 +258,7 @@ void gs_ao_step_offset(gs_ao_t *s, double theta, double dt, gs_ao_out_t *out)
 {
     double F = 0.0;
     if (isfinite(theta) && dt > 0.0 && isfinite(dt) && dt <= s->p.dt_max) {
-        F = theta - s->theta_hat;                             /* eq 5 of the current state */
+        F = theta - s->alpha0;         /* the free-running harmonics are not the signal */
         s->alpha0 += dt * s->p.eta * F;                       /* eq 4 */
     }
     gs_ao_step(s, NAN, dt, out);                              /* phases advance at i omega */

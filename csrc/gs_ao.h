@@ -67,8 +67,9 @@ void gs_ao_reset(gs_ao_t *s);
  * a non-finite theta free-runs the oscillators (phases advance at i*omega, nothing learnt).
  * Outputs (eq 5, Ronsse eq 6) are computed from the updated state. */
 void gs_ao_step(gs_ao_t *s, double theta, double dt, gs_ao_out_t *out);
-/* A step that learns the offset alone (eq 4) and free-runs the rest (F = 0 in eqs 1-3):
- * for a wearer standing still (gs_gait), so what the pool learnt of the gait is kept. */
+/* A step that learns the offset alone (eq 4 with F = theta - alpha0: the free-running
+ * harmonics are not in the signal) and free-runs the rest (F = 0 in eqs 1-3): for a wearer
+ * standing still (gs_gait), so what the pool learnt of the gait is kept. */
 void gs_ao_step_offset(gs_ao_t *s, double theta, double dt, gs_ao_out_t *out);
 /* Bilateral fusion, Yan eqs 12-16: one pool learns left (theta_l) and right (theta_r),
  * right = left shifted by i*pi per harmonic; phases follow eq 1 with the left error.

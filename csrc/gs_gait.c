@@ -15,12 +15,12 @@ static void common(gs_gait_params_t *p)
     p->estimate_from_kernel = 0;
     p->input_max = 1e6;
     p->amp_min = 0.02;
-    p->conv_err_ratio = 0.5;
+    p->conv_err_ratio = 0.4;
     p->conv_tau_s = 1.0;
     p->invalid_max = 50;
     p->clamp_reset_s = 2.0;
     p->still_ratio = 0.15;
-    p->reseed_ratio = 1.3;
+    p->reseed_ratio = 1.2;
     p->conv_freq_tol = 0.15;
 }
 
@@ -34,7 +34,7 @@ void gs_gait_params_default(gs_gait_params_t *p)
      * validated on the matrix's seeds and the recordings (README) */
     p->ao.harmonics = 5;
     p->ao.nu_phi = 10.8;
-    p->ao.nu_omega = 13.3;
+    p->ao.nu_omega = 3.0;
     p->ao.eta = 0.75;
     p->ao.amp_floor = 0.15;
     p->phase.kp = 0.83;
@@ -214,7 +214,9 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     o->err_rms = sqrt(s->err2);
 
     gs_phase_out_t ph;
-    gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, a.alpha1, th, ev, dt, &ph); /* Yan 6-11 */
+    /* standing gives no peaks (sway is no stride); a contact still tells the first step */
+    const double th_ev = s->still && s->p.phase.event_mode == GS_EVENT_PEAK ? NAN : th;
+    gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, a.alpha1, th_ev, ev, dt, &ph); /* 6-11 */
     if (ph.detected && s->still) {                    /* steps again: walking */
         s->still = 0;
         s->seed_pending = 1;

@@ -28,7 +28,8 @@
  * or at the next detection. While standing the oscillators
  * learn only their offset (eq 4, gs_ao_step_offset: the standing pose) and the kernel
  * filter nothing; phases free-run, and the gait's frequency and shape are kept for the next
- * steps (Yan 4.3: the AOs keep a reference from the previous cycles).
+ * steps (Yan 4.3: the AOs keep a reference from the previous cycles). No peak is detected
+ * while standing (sway is no stride).
  *
  * Wrong harmonic (reseed_ratio > 0): at a detection, when the events' stride period is
  * consistent and 2 pi/omega differs from it by a factor of reseed_ratio or more (after a

@@ -406,12 +406,12 @@ KIND_PRESETS = {"hip": "gaitsync-hip", "vgrf": "gaitsync-vgrf", "ankle": "gaitsy
 # gaitsync-hip is the C default (gs_gait_params_default); the others were chosen the same way
 # (gaitsync bench accuracy --matrix --search-defaults KIND and the comparisons in README).
 PRESETS["gaitsync-hip"] = {"phase": {"event": "peak"}}
-PRESETS["gaitsync-vgrf"] = {"ao": {"preset": "yan_vgrf", "nu_phi": 12.0, "nu_omega": 12.0,
+PRESETS["gaitsync-vgrf"] = {"ao": {"preset": "yan_vgrf", "nu_phi": 12.0, "nu_omega": 4.0,
                                    "amp_floor": 200.0},
                             "phase": {"event": "heel-strike", "hs_on": 40.0, "hs_off": 20.0,
                                       "kp": 0.8},
                             "gait": {"amp_min": 20.0}}
-PRESETS["gaitsync-heel-strike"] = {"ao": {"harmonics": 6, "nu_phi": 5.0, "nu_omega": 5.0,
+PRESETS["gaitsync-heel-strike"] = {"ao": {"harmonics": 6, "nu_phi": 8.0, "nu_omega": 2.5,
                                           "eta": 1.0, "amp_floor": 0.08},
                                    "phase": {"event": "heel-strike", "hs_on": 150.0,
                                              "hs_off": 50.0, "kp": 0.8}}

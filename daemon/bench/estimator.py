@@ -5,8 +5,8 @@ Workload: a 3-harmonic hip-like signal (period 1.1 s, 14-bit quantised, noise 2e
 no per-tick Python), ``--repeats`` times after a warm-up run; the figure is the median (min
 also printed). ``*_ns_per_step`` runs without storing outputs (the cost of gs_gait_step);
 ``batch_*`` stores every output struct (what replay and tuning do). The NumPy reference
-(tests/estimator/gs_reference.py, from the source tree) runs the same pipeline on fewer
-ticks. Times are CPU time of the calling thread (time.thread_time), so that other processes
+(tests/estimator/gs_reference.py, from the source tree: the papers' equations) runs the
+papers' chain (oscillators, Yan's events, eqs 6-11, the baselines) on fewer ticks. Times are CPU time of the calling thread (time.thread_time), so that other processes
 on a shared machine do not inflate them (cache and hyper-thread sharing still can). The
 extension is built with the shipped flags (-O2, no -march).
 """
@@ -74,12 +74,15 @@ def load_reference():
 
 
 def time_reference(ref, params, theta, repeats: int) -> list[float]:
+    """The equation-level reference's oscillators + events + phase + baselines (its
+    paper_pipeline) on the same input: what the C replaces."""
     out = []
-    ev = theta if params["phase.event"] == "heel-strike" else None
+    p = params.to_cdata()
+    heel = params["phase.event"] == "heel-strike"
     for _ in range(repeats):
-        g = ref.RefGait(params.to_cdata())
         t0 = time.thread_time()
-        g.run(theta, ev, 1e-3)
+        ref.paper_pipeline(theta, 1e-3, p.ao, p.phase.beta, p.phase.rho, p.phase.kp,
+                           ev=theta if heel else None, threshold=p.phase.hs_on if heel else None)
         out.append((time.thread_time() - t0) / len(theta) * 1e9)
     return out
 

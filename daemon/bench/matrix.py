@@ -17,9 +17,10 @@ Columns, over the scored walk (after its first WARMUP_STRIDES strides, before it
   transitions (-0.05 to +0.35 stride around each true event, which covers the detection
   and the start of the learning), outside the stride after a dropout (rad, max over seeds);
 - conv: strides from the walk's start until converged holds (90 % of the next 3 strides),
-  max over seeds (-1: never); wrong: seconds converged while the phase is > 0.5 rad off
-  (a wrong lock counted as converged), outside the ten strides after an abrupt step (there
-  no causal estimator can know before the next event), summed over seeds;
+  max over seeds (-1: never); wrong: seconds converged on a wrong lock (the phase at the
+  latest true event > 0.5 rad off, or omega > 25 % off), outside the ten strides after an
+  abrupt step (there no causal estimator can know before the next event), summed over
+  seeds;
 - lock: seconds after the 3rd stride with omega below 0.6 or above 1.6 times the truth (a
   harmonic or sub-harmonic lock: 1/2, 2, ...; a pool lagging a 35 % cadence step stays
   inside), summed over seeds;
@@ -117,16 +118,20 @@ def score(g: Any, out: np.ndarray) -> dict[str, Any]:
             first = lo + int(np.argmax(seg))
             res["conv_strides"] = int(np.searchsorted(k_ev, first, side="right"))
             break
-    err = np.abs(_wrap(out["phase"] - ph_true))
+    # a wrong lock: converged while the phase at the latest true event is > 0.5 rad off or
+    # omega is off by > 25 % (the phase between events may still bend while the pool learns)
+    err_ev = np.abs(_wrap(out["phase"][k_ev] - ph_true[k_ev]))
+    idx = np.clip(np.searchsorted(k_ev, np.arange(len(out)), side="right") - 1, 0, len(k_ev) - 1)
+    w_true = g.omega_true[n0:]
+    ratio = out["omega"] / np.where(w_true > 0, w_true, 1.0)
     walk = np.zeros(len(out), bool)
     walk[k_walk:k_ev[-2]] = True
     for j in np.flatnonzero(cls == "step"):
         walk[k_ev[j]:k_ev[j + 1] if j + 1 < len(k_ev) else len(walk)] = False
-    res["wrong_conv_s"] = float(np.sum(conv & walk & (err > WRONG_RAD)) * dt)
+    wrong = (err_ev[idx] > WRONG_RAD) | (w_true > 0) & (np.abs(ratio - 1) > 0.25)
+    res["wrong_conv_s"] = float(np.sum(conv & walk & wrong) * dt)
     late = np.zeros(len(out), bool)
     late[k_ev[3]:k_ev[-2]] = True
-    w_true = g.omega_true[n0:]
-    ratio = out["omega"] / np.where(w_true > 0, w_true, 1.0)
     bad_w = late & (w_true > 0) & ((ratio < LOCK_LO) | (ratio > LOCK_HI))
     res["lock_s"] = float(np.sum(bad_w) * dt)
     acc = np.flatnonzero(out["event"]) + n0

@@ -47,7 +47,7 @@ def test_long_standing_still_then_walking_again():
     all_finite(out)
     n1, n2 = len(walk1), len(walk1) + len(stand)
     assert out["converged"][n1 + int(10 / DT):n2].mean() < 0.01, "standing must not be 'converged'"
-    assert out["status"][n2 - 1] & 4, "amplitude collapse flagged while standing"
+    assert out["status"][n2 - 1] & 64, "standing flagged (csrc/gs_gait.h: still)"
     t_rec = converged_after(out, n2, 25.0)
     assert t_rec is not None and t_rec < 20.0
     assert abs(out["omega"][-1] / (2 * np.pi / 1.25) - 1) < 0.02
@@ -75,9 +75,13 @@ def test_sudden_cadence_change():
     th = np.concatenate([walking(30, period=1.1), walking(40, period=0.85, t0=30.0)])
     out = GaitEstimator(EstimatorParams()).run(th, dt=DT)
     all_finite(out)
-    w_new = 2 * np.pi / 0.85
-    k = int(30 / DT) + int(8 * 0.85 / DT)                   # 8 strides after the change
-    assert np.max(np.abs(out["omega"][k:] / w_new - 1)) < 0.03
+    # from the 4th stride after the change (the events' stride is known after three
+    # detections) the phase at the true peaks (2 pi t / 0.85 = 0 mod 2 pi) is within issue
+    # 10's bound for the strides after an abrupt step, 0.15 rad
+    peaks = np.arange(np.ceil(30 / 0.85) + 4, np.floor(70 / 0.85)) * 0.85
+    k = np.round(peaks / DT).astype(int) - 1              # gs time (k + 1) dt
+    err = np.abs((out["phase"][k] + np.pi) % (2 * np.pi) - np.pi)
+    assert np.max(err) < 0.15, err
     assert converged_after(out, int(30 / DT), 20.0) is not None
 
 
