@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gaitsync._ffi import ffi, lib
 from gaitsync.bench.matrix import score
 from gaitsync.estimator import GaitEstimator
 from gaitsync.params import EstimatorParams, kind_defaults
@@ -47,13 +48,40 @@ def test_noisy_peaks_are_timed_at_the_true_maximum(rate):
         assert np.sqrt(np.mean(d ** 2)) * 2 * np.pi / T <= 0.06, d
 
 
-def test_gate_follows_an_abrupt_cadence_step():
+def test_gate_follows_the_events_not_a_lagging_period():
+    """Row 4's mechanism, on gs_phase alone: heel strikes every 1.55 s, then 1.30 s and
+    1.05 s (a third faster within two strides), while omega still holds 1.55 s (the lag of
+    the oscillators). The gate on rho * 2 pi/omega (main, and gate_events false) rejects
+    the first strike at the new cadence: 0.7 x 1.55 = 1.085 s > 1.05 s, a stride without its
+    event; the gate on the events' stride times accepts every one."""
+    def accepted(gate_events):
+        p = ffi.new("gs_phase_params_t *")
+        lib.gs_phase_params_default(p)
+        p.event_mode, p.hs_on, p.hs_off = lib.GS_EVENT_HEEL_STRIKE, 40.0, 20.0
+        p.gate_events = gate_events
+        s = ffi.new("gs_phase_t *")
+        assert lib.gs_phase_init(s, p) == 0
+        o = ffi.new("gs_phase_out_t *")
+        onsets = np.cumsum([1.0] + [1.55] * 6 + [1.30] + [1.05] * 5)
+        w = 2 * np.pi / 1.55                                 # omega lags: the old cadence
+        for k in range(int((onsets[-1] + 0.6) / 1e-3)):
+            t = (k + 1) * 1e-3
+            # a loading flank of 4400 N/s (devices/wearer.py) held at 600 N, 0 in swing
+            f = max((min(4400.0 * (t - a), 600.0 + 10 * (t - a)) for a in onsets
+                     if a <= t < a + 0.6), default=0.0)
+            lib.gs_phase_step(s, (w * t) % (2 * np.pi), w, 0.0, 1.0, np.nan, f, 1e-3, o)
+        return s.events, len(onsets)
+    n, total = accepted(1)
+    assert n == total
+    n_paper, _ = accepted(0)
+    assert n_paper < total               # the paper's gate does drop it: the test bites
+
+
+def test_an_abrupt_cadence_step_costs_little():
     """Row 4: vGRF at 200 Hz, stride 1.55 s -> 1.05 s within two strides and back up (the
-    issue's walk). The rho*T gate on the oscillators' lagging period rejected the real
-    heel strikes after the step (main: 2 of the 2 seeds missed strikes, each a ~2 pi error
-    for a stride). Every true heel strike has an accepted event within 0.2 of a stride
-    (the matrix's match window: half of the gate's 1 - rho = 0.3 margin, with room for the
-    onset's timing), none is spurious."""
+    issue's walk; main: AO RMSE 0.22-0.24 rad over the ten strides after each step, Lenzi
+    0.23-0.25). Issue 10's bound for those strides: 0.15 rad; no true heel strike without
+    its event (within 0.2 of a stride, the matrix's match window), none spurious."""
     plan = ([(1.55, "constant")] * 14 + [(1.30, "step"), (1.05, "step")]
             + [(1.05, "step")] * 8 + [(1.05, "constant")] * 6
             + [(1.30, "step"), (1.55, "step")] + [(1.55, "step")] * 8
@@ -62,6 +90,7 @@ def test_gate_follows_an_abrupt_cadence_step():
         g = gait_input("vgrf", 200.0, 0.1, "steps", "cold", seed, plan=tuple(plan))
         res, _ = run(g)
         assert res["missed"] == 0 and res["spurious"] == 0, res
+        assert np.sqrt(res["sq"]["ao_step"] / res["n"]["ao_step"]) <= 0.15, res
 
 
 @pytest.mark.parametrize("case", ["cold", "after-walking"])

@@ -4,20 +4,17 @@ assisting both ankles, real processes over the userspace bus; 500 Hz as the othe
 tests, so a loaded machine does not turn late emulator answers into faults), its run.mcap
 read with ``open_log`` and aligned to truth.mcap by the SYNC counters (tools.metrics).
 
-Bounds (rad), from what was measured and what they must catch:
-- mean error while assisting |mean| < 0.08: the heel strike used to be timed when the
-  insole force reached hs_on = 150 N, 34 ms after initial contact plus up to one insole
-  sample, a lag of 0.15-0.20 rad (old demo: mean -0.20; this protocol's logged inputs
-  replayed through the old detector: -0.15 / -0.16); timed at initial contact
-  (csrc/gs_phase.h) this test's demo measures -0.006 to -0.016, 40 s demos at 1 kHz
-  -0.017 to -0.023;
-- RMS while assisting < 0.20 (11.5 deg): what is left is the oscillators' frequency lagging
-  each 2.5 s speed ramp and ringing for a few strides: measured 0.116-0.126 rad here (two
-  runs), 0.132-0.143 in 40 s demos at 1 kHz; the old detector on the same inputs gave
-  0.22-0.23, the old demo (20x-compressed protocol) 0.26-0.29 (16.7 deg);
+Bounds (rad), each with its basis:
+- mean error while assisting |mean| < 0.08: half the lag of a heel strike timed when the
+  insole force reaches hs_on = 150 N instead of at initial contact (34 ms plus up to one
+  insole sample at the protocol's 1.2-1.45 s strides: 0.15-0.20 rad; csrc/gs_phase.h), so
+  a detector that lags again fails;
+- RMS while assisting < 0.19: Yan 2017's RMSE at heel strikes with vGRF during speed
+  transitions, 0.124 rad, plus one SD over subjects, 0.069 (Fig. 8d): this protocol is
+  Yan's speeds with 2.5 s ramps;
 - assistance is visible: the truth torque on each ankle reaches at least 5 N m of
-  plantarflexion (the push-off profile at the demo's level 0.5 commands 15 N m), and
-  the force loop never trips the supervisor's force fault.
+  plantarflexion (a third of the 15 N m the push-off profile at the demo's level 0.5
+  commands), and the force loop never trips the supervisor's force fault.
 """
 from __future__ import annotations
 
@@ -34,7 +31,7 @@ from gaitsync.demo import gaitsync_cmd
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 RATE = 500
-SECONDS = 34          # learning ends at ~17 s (ramp-in): > 10 s of assistance
+SECONDS = 34          # ramp-in ~8-11 s after the start (README): > 15 s of assistance
 ASSIST = logschema.STATE_NAMES.index("assist")
 
 
@@ -79,10 +76,13 @@ def test_phase_error_while_assisting(demo, j):
     assert m.sum() >= 5 * RATE, f"only {m.sum() / RATE:.1f} s assisting:\n{demo['stdout']}"
     mean, rms = float(np.mean(err[m])), float(np.sqrt(np.mean(err[m] ** 2)))
     assert abs(mean) < 0.08, f"phase lags/leads the truth by {mean:+.3f} rad on average"
-    assert rms < 0.20, f"phase error RMS {rms:.3f} rad while assisting"
+    assert rms < 0.124 + 0.069, f"phase error RMS {rms:.3f} rad while assisting"
     # the demo's own summary (what a user reads, matched by time, all ticks) agrees
     name = dlog.joint_names[j]
-    assert demo["summary"]["phase_error_assist_rms_deg"][name] < math.degrees(0.25)
+    # the summary matches by time and includes the ticks the test leaves out (stalls):
+    # the same bound with the 0.06 rad a 47 ms stall's misplaced truth adds (docstring)
+    assert demo["summary"]["phase_error_assist_rms_deg"][name] < math.degrees(0.124 + 0.069
+                                                                              + 0.06)
 
 
 def test_assistance_is_visible_and_the_force_loop_follows(demo):
