@@ -160,16 +160,22 @@ def test_learning_from_the_first_step(kind):
 
 
 def test_a_wrong_lock_never_counts_as_converged():
-    """The convergence check's safety: a pool held on the half frequency (omega0 = w/2, no
-    re-seed) reconstructs the signal with its 2nd harmonic and its phase error can even be
-    small at every other event, but its period is not the events' stride: never converged."""
+    """The frequency check alone (the amplitude and reconstruction checks switched off) keeps
+    a wrong lock from counting as converged: a pool held on twice the gait's frequency
+    (omega0 = 2 w, frequency learning off, no re-seed) follows the signal's 2nd harmonic; its
+    phase advances 4 pi
+    per stride, so at every event it is back where it was and looks locked, and it is
+    wrong everywhere between them. Its period is not the events' stride."""
     g = gait_input("hip", 1000.0, 0.0, "constant", "cold", 3)
     w = float(np.median(g.omega_true[g.omega_true > 0]))
-    # the paper gate (every other stride accepted: the phase at events looks locked)
-    table = {"preset": "gaitsync-hip", "gait": {"reseed_ratio": 0.0, "clamp_reset_s": 0.0},
-             "phase": {"gate_events": False},
-             "ao": {"omega0": w / 2, "omega_min": w / 2.6, "omega_max": w / 1.6}}
+    table = {"preset": "gaitsync-hip",
+             "gait": {"reseed_ratio": 0.0, "clamp_reset_s": 0.0, "amp_min": 0.0,
+                      "conv_err_ratio": 10.0},
+             "phase": {"peak_min_amp": 0.0},
+             "ao": {"omega0": 2 * w, "omega_min": 1.6 * w, "omega_max": 2.6 * w,
+                    "nu_omega": 0.0}}
     res, out = run(g, table)
     late = slice(int(g.events_t[5] / g.dt) - g.n_prefix, None)
-    assert np.all(out["omega"][late] < 0.65 * w), "the pool must stay on the half frequency"
+    assert np.all(out["omega"][late] > 1.6 * w), "the pool must stay on the 2nd harmonic"
+    assert out["locked"][late].mean() > 0.5, "the phase at events must look locked: bites"
     assert not out["converged"][late].any()
