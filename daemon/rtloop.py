@@ -21,7 +21,7 @@ from typing import Any
 from gaitsync._ffi import check, ffi, lib
 
 __all__ = ["RtLoop", "loop_params", "BATCH", "other_cpus", "keep_off_cpu",
-           "set_process_affinity", "request_cpu_latency"]
+           "set_process_affinity", "request_cpu_latency", "PM_QOS_DEVICE", "RT_THREAD_NAME"]
 
 BATCH = 512
 SIDES = {"left": 0, "right": 1}
@@ -31,13 +31,8 @@ def loop_params(conf: Any) -> Any:
     """``gs_loop_params_t *`` from a validated config."""
     from gaitsync import config as cf
     from gaitsync.bus.protocol import NodeIds
-    from gaitsync.bus.url import parse_url
     p = ffi.new("gs_loop_params_t *")
-    scheme, _ = parse_url(conf["bus"]["url"])
-    if scheme == "virtual":
-        raise cf.ConfigError(f"bus.url = {conf['bus']['url']!r}: the C core cannot open "
-                             f"python-can's virtual bus; use unix: or socketcan:")
-    url = conf["bus"]["url"].encode()
+    url = conf["bus"]["url"].encode()     # a virtual: URL is refused by config validation
     p.url = url
     hz = conf["loop"]["rate_hz"]
     p.tick_ns = round(1e9 / hz)
@@ -64,6 +59,7 @@ def loop_params(conf: Any) -> Any:
     p.nodes.insole = ids.insole
     p.gait = cf.gait_params(conf["estimator"])[0]
     p.sup = cf.sup_params(conf)[0]
+    p.switch_fade_s = conf["supervisor"]["fade_s"]   # `ctl set` cross-fades like a fade-out
     return p
 
 
@@ -100,6 +96,7 @@ def keep_off_cpu(cpu: int) -> set[int] | None:
 
 
 PM_QOS_DEVICE = "/dev/cpu_dma_latency"
+RT_THREAD_NAME = "gaitsync-rt"      # the RT thread's comm (csrc/gs_loop.h GS_LOOP_THREAD_NAME)
 
 
 def request_cpu_latency(us: int, device: str = PM_QOS_DEVICE) -> tuple[Any, str | None]:
@@ -167,6 +164,21 @@ class RtLoop:
         if not math.isfinite(level):
             raise ValueError("level must be finite")
         lib.gs_loop_set_level(self.ptr, float(level))
+
+    def set_offsets(self, joint: int, angle_offset_rad: float, force_offset_n: float) -> None:
+        """Calibration offsets of a joint, from the next tick on."""
+        lib.gs_loop_set_offsets(self.ptr, joint, float(angle_offset_rad), float(force_offset_n))
+
+    def set_vent(self, mask: int) -> None:
+        """Vent these joints' valves for a tare (bit j; 0 ends it)."""
+        lib.gs_loop_set_vent(self.ptr, mask)
+
+    def set_params(self, mask: int, assist: list[Any], gait: Any) -> int:
+        """Post a runtime parameter change (gs_loop_set_params); returns its gs_err_t."""
+        arr = ffi.new("gs_assist_params_t[]", max(1, len(assist)))
+        for j, p in enumerate(assist):
+            arr[j] = p[0]
+        return lib.gs_loop_set_params(self.ptr, mask, arr, gait if gait is not None else ffi.NULL)
 
     def status(self) -> Any:
         lib.gs_loop_status(self.ptr, self._status)

@@ -36,7 +36,10 @@ that caused the tick (0 in free run). Topics:
     ``spool_{leg}`` opening [-1, 1], ``pressure_{leg}_kpa``, ``force_{leg}_n`` muscle
     force (what the load cell measures before its offset and noise),
     ``torque_{leg}_nm`` on the joint, ``dev_{leg}_rad`` deviation of the actuated
-    joint from the nominal pattern, ``vented_{leg}`` watchdog latched.
+    joint from the nominal pattern, ``vented_{leg}`` watchdog latched;
+  - sensor offsets in force: ``enc_{leg}_offset_deg`` (added to the true angle:
+    ``zero_offset_deg`` + offset_drift + offset fault) and ``load_{leg}_offset_n``
+    (added to the true force before noise: ``offset_n`` + drift + offset fault).
 - ``/truth/faults`` at each fault start and end: ``event`` ("start" | "end"),
   ``t_s, tick, id, node, type, source`` ("scenario" | "live"), ``start_s, end_s``
   (null = open), ``params``.
@@ -107,6 +110,28 @@ def _schema(title: str, fields: dict[str, str]) -> dict:
     return {"title": title, "type": "object", "properties": props}
 
 
+def open_truth_log(path: str, emu, tick_fields: dict[str, str], compression: str = "zstd"):
+    """The truth MCAP (topics and metadata: module docstring) and its channel handles
+    {"tick", "faults", "nodes"}; ``tick_fields``: /truth/tick field -> JSON type."""
+    from gaitsync.mcaplog import McapLog
+    meta = {"seed": str(emu.seed), "tick_s": repr(emu.tick_s),
+            "scenario": emu.scenario.name if emu.scenario else "",
+            "profile": emu.profile.name, "free_run": str(emu.free_run),
+            "config": json.dumps(emu.cfg, default=str)}
+    log = McapLog(path, metadata={"emulator": meta}, compression=compression)
+    ff = {"event": "string", "t_s": "number", "tick": "integer", "id": "integer",
+          "node": "string", "type": "string", "source": "string",
+          "start_s": "number", "end_s": "number", "params": "object"}
+    nf = {"event": "string", "node": "string", "t_s": "number", "tick": "integer"}
+    return log, {
+        "tick": log.channel("/truth/tick", "gaitsync.truth.Tick",
+                            _schema("truth per tick", tick_fields)),
+        "faults": log.channel("/truth/faults", "gaitsync.truth.Fault", _schema("fault", ff)),
+        "nodes": log.channel("/truth/nodes", "gaitsync.truth.NodeEvent",
+                             _schema("node event", nf)),
+    }
+
+
 class Emulator:
     """All nodes of two legs on one bus. ``run()`` until stopped; ``tick()`` for tests."""
 
@@ -166,6 +191,8 @@ class Emulator:
                                  cfg=cfg["emulator.insole"],
                                  divider=cfg["insole_sync_divider"], **common)
         self.sensors = [*self.enc, *self.load, self.insole]
+        self._offset_nodes = (*self.enc, *self.load)
+        self._offset_keys = tuple(f"{n.name}_offset_{n.unit}" for n in self._offset_nodes)
         self.nodes = {n.name: n for n in (*self.sensors, *self.valves)}
         self.by_node_id = {n.node_id: n for n in self.nodes.values()}
         self.rpdo_to_valve = {v.rpdo: v for v in self.valves}
@@ -192,12 +219,6 @@ class Emulator:
 
     # -- truth log -------------------------------------------------------------
     def _open_truth(self, path: str) -> None:
-        from gaitsync.mcaplog import McapLog
-        meta = {"seed": str(self.seed), "tick_s": repr(self.tick_s),
-                "scenario": self.scenario.name if self.scenario else "",
-                "profile": self.profile.name, "free_run": str(self.free_run),
-                "config": json.dumps(self.cfg, default=str)}
-        self.truth = McapLog(path, metadata={"emulator": meta})
         tf = {"t_s": "number", "tick": "integer", "sync": "integer"}
         tf.update({k: "number" for k in self.wearer.truth_joints()})
         tf.update({k: "number" for k in self.wearer.truth_phase()})
@@ -208,18 +229,8 @@ class Emulator:
         for keys in _ACT_KEYS:
             tf.update({k: "number" for k in keys[:-1]})
             tf[keys[-1]] = "boolean"
-        ff = {"event": "string", "t_s": "number", "tick": "integer", "id": "integer",
-              "node": "string", "type": "string", "source": "string",
-              "start_s": "number", "end_s": "number", "params": "object"}
-        nf = {"event": "string", "node": "string", "t_s": "number", "tick": "integer"}
-        self._ch = {
-            "tick": self.truth.channel("/truth/tick", "gaitsync.truth.Tick",
-                                       _schema("truth per tick", tf)),
-            "faults": self.truth.channel("/truth/faults", "gaitsync.truth.Fault",
-                                         _schema("fault", ff)),
-            "nodes": self.truth.channel("/truth/nodes", "gaitsync.truth.NodeEvent",
-                                        _schema("node event", nf)),
-        }
+        tf.update({k: "number" for k in self._offset_keys})
+        self.truth, self._ch = open_truth_log(path, self, tf)
 
     def _snapshot(self) -> dict:
         """The truth record of this tick (built now, encoded and written after flush)."""
@@ -231,6 +242,8 @@ class Emulator:
             a = self.actuators[i]
             rec.update(zip(keys, (a.command_mv, a.y, a.p_kpa, a.force_n, a.torque_nm, w.e[i],
                                   self.valves[i].latched is not None)))
+        for k, n in zip(self._offset_keys, self._offset_nodes):
+            rec[k] = n.offset_in_force()
         return rec
 
     def _write_truth(self, sync: int, rec: dict) -> None:

@@ -1,5 +1,6 @@
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -52,10 +53,11 @@ def test_rotation_by_size_repeats_channels_and_metadata(tmp_path):
     assert total == 2000
 
 
+CHUNK_MS = 50
 WRITER = r"""
 import sys, time
 from gaitsync.mcaplog import McapLog
-log = McapLog(sys.argv[1], chunk_ms=50)
+log = McapLog(sys.argv[1], chunk_ms=float(sys.argv[2]))
 ch = log.channel("/t", "gs.T", {"type": "object"})
 i = 0
 while True:
@@ -65,23 +67,34 @@ while True:
         print("started", flush=True)
     time.sleep(0.001)
 """
+# the writer's drain period: it writes (and so may close a chunk) every 1 ms of sleep plus
+# the default 50 us timer slack of a SCHED_OTHER thread
+WRITER_PERIOD_NS = 1_050_000
+# a 1.8 x chunk_ms writer closes its chunks 90 ms apart: killed 85 ms after one, it loses
+# 85 ms, this one at most 50 + 1
+KILL_AFTER_MS = CHUNK_MS + 35
 
 
-def test_sigkill_loses_at_most_chunk_time(tmp_path):
+def test_sigkill_loses_at_most_chunk_ms_plus_the_drain_period(tmp_path):
+    """Killed 35 ms past chunk_ms after a chunk closed, the log reads back to at most
+    chunk_ms + the time since the writer last made a pass of its loop: its 1 ms period
+    when it runs freely, more when the machine held it up (read from /proc)."""
+    from procinfo import sigkill_after_a_chunk
     path = tmp_path / "k.mcap"
-    p = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE)
+    p = subprocess.Popen([sys.executable, "-c", WRITER, str(path), str(CHUNK_MS)],
+                         stdout=subprocess.PIPE)
     assert p.stdout.readline().strip() == b"started"
-    time.sleep(0.5)
-    killed_at = time.monotonic_ns()
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
+    time.sleep(0.2)
+    k = sigkill_after_a_chunk(p, path, delay_s=KILL_AFTER_MS * 1e-3)
     res = ReadResult()
     got = list(read_messages(path, result=res))
     assert not res.complete and "truncated" in res.warning
-    assert len(got) > 200
-    lost_ms = (killed_at - got[-1][1]) / 1e6
-    # 50 ms chunk bound plus scheduling slack on a loaded 2-core machine
-    assert lost_ms <= 100, lost_ms
+    assert len(got) > 200 and [m["i"] for _, _, m in got] == list(range(len(got)))
+    lost_ns = k["kill_ns"] - got[-1][1]
+    late_ns = k["kill_ns"] - k["last_drain_ns"]       # >= the period; more if held up
+    bound_ns = CHUNK_MS * 1_000_000 + max(late_ns, WRITER_PERIOD_NS)
+    assert lost_ns <= bound_ns, f"lost {lost_ns / 1e6:.1f} ms > {bound_ns / 1e6:.1f} ms " \
+                                f"(last pass of the writer {late_ns / 1e6:.1f} ms before the kill)"
 
 
 def test_all_counts_include_filtered_topics(tmp_path):
@@ -144,6 +157,7 @@ def test_cdr_records_read_in_bulk_and_other_channels_skipped(tmp_path):
     assert res.complete and res.warning is None
     got = recs["/r"].view(rows.dtype)
     assert np.array_equal(got, rows)
+    assert not recs["/r"].data.flags.owndata       # README: ticks viewed in place, no copy
     assert np.array_equal(recs["/r"].log_time, np.arange(95) * 1000)
     assert others == []
     # /j was not wanted: its chunks were skipped unread but counted from their index
@@ -151,6 +165,31 @@ def test_cdr_records_read_in_bulk_and_other_channels_skipped(tmp_path):
     # read_messages yields the raw CDR message: header + record
     raw = [m for _, _, m in read_messages(path, {"/r"})]
     assert raw[3] == CDR_LE + rows[3:4].tobytes()
+
+
+def test_reading_one_channel_never_decompresses_the_others(tmp_path):
+    """README: reading the ticks never decompresses the frames. Every chunk of the
+    unwanted channel is damaged: reading the wanted one is complete, with no warning
+    (it never opened them), while reading the damaged channel stops at its first chunk
+    with a warning (its CRC), not a traceback."""
+    import numpy as np
+
+    from gaitsync.mcaplog import read_records
+    path = tmp_path / "d.mcap"
+    rows = _cdr_log(path, 95, compression="none")
+    data = bytearray(path.read_bytes())
+    hits = [m.start() for m in re.finditer(rb'\{"x":\d', bytes(data))]   # not the schema
+    assert len(hits) == 10                              # the 10 JSON messages on /j
+    for i in hits:
+        data[i] = ord("[")                              # each /j chunk's CRC now fails
+    path.write_bytes(bytes(data))
+    res = ReadResult()
+    recs, _ = read_records(path, {"/r"}, set(), res)
+    assert res.complete and res.warning is None
+    assert np.array_equal(recs["/r"].view(rows.dtype), rows)
+    res = ReadResult()
+    assert list(read_messages(path, {"/j"}, res)) == []
+    assert res.warning and "fails its CRC" in res.warning
 
 
 def test_cdr_records_from_a_truncated_file_are_a_prefix(tmp_path):
