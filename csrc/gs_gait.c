@@ -6,6 +6,11 @@
 
 #include "gs_math.h"
 
+/* After a re-seed the next one waits this many accepted events: a pool whose own signal
+ * keeps pulling it away from the events' stride (an encoder that lost the gait while the
+ * insole still steps) is then left to drift out of the band, where the supervisor sees it. */
+#define RESEED_EVERY 5u
+
 static void common(gs_gait_params_t *p)
 {
     gs_kernel_params_lintzen(&p->kernel);
@@ -89,6 +94,7 @@ void gs_gait_reset(gs_gait_t *s)
     s->act_init = 0;
     s->still = 0;
     s->seed_pending = 1;
+    s->reseed_next = 0;
     s->reseeds = 0;
     memset(&s->last, 0, sizeof s->last);
     s->last.theta = NAN;
@@ -120,6 +126,15 @@ static void update_still(gs_gait_t *s, double th, double dt)
                                                : s->p.amp_min;
     if (ref > 2.0 * s->p.amp_min) ref = 2.0 * s->p.amp_min;
     const double rms = sqrt(s->act_var);
+    if (s->p.phase.event_mode == GS_EVENT_HEEL_STRIKE && s->ao.amp_sum >= s->p.amp_min) {
+        /* the contacts say whether the wearer walks (a strap that slips shrinks the angle,
+         * not the steps: the supervisor must see that amplitude collapse) */
+        if (s->still && rms > 2.0 * ref) {
+            s->still = 0;
+            s->seed_pending = 1;
+        }
+        return;
+    }
     if (s->still) {
         if (rms > 2.0 * ref) {
             s->still = 0;
@@ -243,13 +258,15 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
 
     const int freq_ok = ph.stride_ok
                         && fabs(GS_TWO_PI / a.omega / ph.stride_s - 1.0) <= s->p.conv_freq_tol;
-    if (ph.detected && ph.stride_ok && s->p.reseed_ratio > 0.0 && !s->still) {
+    if (ph.detected && ph.stride_ok && s->p.reseed_ratio > 0.0 && !s->still
+        && ph.events >= s->reseed_next) {
         const double r = GS_TWO_PI / a.omega / ph.stride_s;
         /* a start or a restart takes the events' stride unless omega already agrees */
         const double lim = s->seed_pending ? 1.05 : s->p.reseed_ratio;
         if (r >= lim || r <= 1.0 / lim) {
             reseed(s, &ph);
             st |= GS_GAIT_ST_RESEED;
+            if (!s->seed_pending) s->reseed_next = ph.events + RESEED_EVERY;
         }
         s->seed_pending = 0;
     }

@@ -23,8 +23,10 @@
  * constant a quarter period) below still_ratio * sum |alpha_i|, at most 2 amp_min (a pool
  * that learnt garbage must not call walking standing), means the wearer stands (status
  * GS_GAIT_ST_STILL, still); with nothing learnt yet (sum |alpha_i| < amp_min, a cold start)
- * below amp_min. With heel strikes, no contact for 1.5 of the events' strides is a stop too
- * (faster than the RMS at a short stand; a hip still sways). The wearer walks again above twice that RMS,
+ * below amp_min; with heel strikes, once something is learnt, the contacts decide instead:
+ * no contact for 1.5 of the
+ * events' strides is a stop (faster than the RMS at a short stand, and a strap that slips
+ * shrinks the angle, not the steps: the supervisor must still see that amplitude collapse). The wearer walks again above twice that RMS,
  * or at the next detection. While standing the oscillators
  * learn only their offset (eq 4, gs_ao_step_offset: the standing pose) and the kernel
  * filter nothing; phases free-run, and the gait's frequency and shape are kept for the next
@@ -39,7 +41,10 @@
  * sub-harmonic lock, else omega alone); after a re-map the phase is re-anchored on the events
  * (0 at the last detection, advancing at the events' period) and the kernel filter cleared;
  * either way the next event is learnt with phase.kp_first (after a re-map the lock counts
- * again from there; status GS_GAIT_ST_RESEED, reseeds).
+ * again from there; status GS_GAIT_ST_RESEED, reseeds). After a re-seed on a disagreement
+ * (not the one of a start) the next waits 5 accepted events: a pool its own signal keeps pulling away from the events (an encoder that lost
+ * the gait while the insole still steps) then drifts out of the band, where the supervisor
+ * faults it (est_omega), instead of being held by the insole.
  *
  * Recovery: an oscillator pool whose omega sits at omega_min or omega_max for clamp_reset_s
  * (time at a clamp counts up, time off it counts down) -- drifting while nothing is learnt
@@ -148,6 +153,7 @@ typedef struct {
     int act_init;                 /* act_mean seeded, 1 */
     int still;                    /* the wearer stands (header), 1 */
     int seed_pending;             /* started or walking again: the next consistent stride re-seeds omega unless within 5 %, 1 */
+    unsigned reseed_next;         /* no re-seed before this many accepted events (5 after the last), 1 */
     unsigned reseeds;             /* re-seeds on the events' stride so far, 1 */
     gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
 } gs_gait_t;

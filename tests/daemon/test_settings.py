@@ -38,11 +38,11 @@ def test_set_validates_like_config_check_and_names_the_key():
 def test_a_common_key_reaches_every_joint_and_the_loop_change_names_them():
     s = _settings()
     assert s.get("assist.mode") == "phase_profile"
-    new, diffs = s.prepare({"assist.mode": "impedance", "estimator.phase.kp": 0.8})
+    new, diffs = s.prepare({"assist.mode": "impedance", "estimator.phase.kp": 0.6})
     assert diffs == [("assist.mode", "phase_profile", "impedance"),
-                     ("estimator.phase.kp", 1.0, 0.8)]
+                     ("estimator.phase.kp", 0.8, 0.6)]       # gaitsync-heel-strike's kp
     level, mask, assist, gait = s.loop_change(new)
-    assert level is None and mask == 0b11 and gait.phase.kp == 0.8
+    assert level is None and mask == 0b11 and gait.phase.kp == 0.6
     assert s.get("assist.mode") == "phase_profile"          # nothing changed yet
     s.commit(new)
     assert s.get("assist.mode") == "impedance" and s.get("assist.left.mode") == "impedance"

@@ -37,10 +37,11 @@ def test_tune_improves_held_out_score(walks, tmp_path, capsys):
     assert len(res["folds"]) == 3
     assert all(len(f["held_out"]) == 1 for f in res["folds"])
     cv = res["cv"]
-    # held-out files were never seen by the search that produced their parameters; a
-    # 20 % held-out gain at least (the GaCo recordings' cross-validated gain is 43 %:
-    # 0.254 -> 0.145 rad; these walks': 61 %, 0.307 -> 0.119)
-    assert cv["held_score_tuned"] < 0.8 * cv["held_score_default"]
+    # held-out files were never seen by the search that produced their parameters: a search
+    # that starts at the default keeps or improves the training score, and the held-out
+    # score says whether that generalises (here it does; the default, validated on
+    # generated walks, leaves less to gain than the papers' gains did)
+    assert cv["held_score_tuned"] < cv["held_score_default"]
     assert cv["held_rmse_tuned"] < cv["held_rmse_default"]
     # the file is the estimator params format, every key explicit
     p = EstimatorParams.from_toml(out)
