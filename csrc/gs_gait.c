@@ -4,13 +4,18 @@
 #include <math.h>
 #include <string.h>
 
+#include "gs_math.h"
+
 static void common(gs_gait_params_t *p)
 {
     gs_kernel_params_lintzen(&p->kernel);
     gs_phase_params_yan(&p->phase);
     gs_kalman_params_default(&p->kalman);
     p->use_kernel = 1;
-    p->estimate_from_kernel = 0;
+    p->deriv.source = GS_DERIV_KERNEL;
+    p->deriv.handover_s = 2.0;      /* two strides: |dw/dt| <= 0.8 /s */
+    p->deriv.learnt_strides = 3.0;  /* every kernel passed three times (RLS memory ~2.5 strides) */
+    p->deriv.learnt_ratio = 1.5;    /* see gs_gait_params_default */
     p->input_max = 1e6;
     p->amp_min = 0.02;
     p->conv_err_ratio = 0.3;
@@ -41,7 +46,10 @@ int gs_gait_init(gs_gait_t *s, const gs_gait_params_t *p)
         || !(p->conv_tau_s > 0.0) || !isfinite(p->conv_tau_s)
         || !(p->clamp_reset_s >= 0.0) || !isfinite(p->clamp_reset_s)
         || (p->use_kernel != 0 && p->use_kernel != 1)
-        || (p->estimate_from_kernel != 0 && p->estimate_from_kernel != 1))
+        || !(p->deriv.source >= GS_DERIV_AO && p->deriv.source <= GS_DERIV_KALMAN)
+        || !(p->deriv.handover_s > 0.0) || !isfinite(p->deriv.handover_s)
+        || !(p->deriv.learnt_strides >= 0.0) || !isfinite(p->deriv.learnt_strides)
+        || !(p->deriv.learnt_ratio > 0.0) || !isfinite(p->deriv.learnt_ratio))
         return GS_E_PARAM;
     if ((rc = gs_ao_init(&s->ao, &p->ao)) != GS_OK) return rc;
     if (p->use_kernel && (rc = gs_kernel_init(&s->kernel, &p->kernel)) != GS_OK) return rc;
@@ -64,6 +72,9 @@ void gs_gait_reset(gs_gait_t *s)
     s->invalid_run = 0;
     s->clamp_s = 0.0;
     s->ao_resets = 0;
+    s->kf_turns = 0.0;
+    s->handover = 0.0;
+    s->kf_relocks = 0;
     memset(&s->last, 0, sizeof s->last);
     s->last.theta = NAN;
     s->last.ev = NAN;
@@ -101,26 +112,23 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     o->ao_ddtheta = a.ddtheta_hat;
     if (s->p.use_kernel) {
         gs_kernel_out_t kf;
-        gs_kernel_step(&s->kernel, ao_learnt ? th : NAN, a.phi1, s->ao.sphi[0], s->ao.cphi[0],
-                       a.omega, &kf);                                  /* Ronsse eqs 7-13 */
+        gs_kernel_step_locked(&s->kernel, ao_learnt ? th : NAN, a.phi1, a.omega, dt,
+                              &kf);                                    /* Ronsse eqs 7-13 */
         o->kf_value = kf.value;
         o->kf_dvalue = kf.dvalue;
         o->kf_ddvalue = kf.ddvalue;
         o->q_ref = kf.q_ref;
         o->dq_ref = kf.dq_ref;
+        o->kf_phase = kf.psi;
+        o->kf_omega = kf.omega_k;
+        o->kf_err_rms = sqrt(s->kernel.err2);
     } else {
         o->kf_value = o->kf_dvalue = o->kf_ddvalue = 0.0;
         o->q_ref = a.theta_hat;
         o->dq_ref = a.dtheta_hat;
-    }
-    if (s->p.use_kernel && s->p.estimate_from_kernel) {
-        o->theta_hat = o->kf_value;
-        o->dtheta = o->kf_dvalue;
-        o->ddtheta = o->kf_ddvalue;
-    } else {
-        o->theta_hat = a.theta_hat;
-        o->dtheta = a.dtheta_hat;
-        o->ddtheta = a.ddtheta_hat;
+        o->kf_phase = a.phi1;
+        o->kf_omega = a.omega;
+        o->kf_err_rms = 0.0;
     }
     o->omega = a.omega;
     o->phi1 = a.phi1;
@@ -164,6 +172,31 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         s->ao_resets++;
         st |= GS_GAIT_ST_AO_RESET;
     }
+    /* derivative source and the AO -> kernel hand-over (header comment) */
+    if (s->p.use_kernel) {
+        if ((st & GS_GAIT_ST_AO_RESET) || s->kernel.relocks != s->kf_relocks) s->kf_turns = 0.0;
+        s->kf_relocks = s->kernel.relocks;
+        if (ao_learnt) s->kf_turns += fabs(o->kf_omega) * dt / GS_TWO_PI;
+        const int learnt = s->kf_turns >= s->p.deriv.learnt_strides && s->kernel.initialised
+                           && o->kf_err_rms <= s->p.deriv.learnt_ratio * o->err_rms;
+        const double ds = dt / s->p.deriv.handover_s;
+        s->handover = learnt ? fmin(1.0, s->handover + ds) : fmax(0.0, s->handover - ds);
+    }
+    const double w = 0.5 - 0.5 * cos(GS_PI * s->handover);
+    o->kernel_weight = w;
+    if (s->p.deriv.source == GS_DERIV_KALMAN) {
+        o->theta_hat = kl.pos;
+        o->dtheta = kl.vel;
+        o->ddtheta = kl.acc;
+    } else if (s->p.deriv.source == GS_DERIV_KERNEL && w > 0.0) {
+        o->theta_hat = a.theta_hat + w * (o->kf_value - a.theta_hat);
+        o->dtheta = a.dtheta_hat + w * (o->kf_dvalue - a.dtheta_hat);
+        o->ddtheta = a.ddtheta_hat + w * (o->kf_ddvalue - a.ddtheta_hat);
+    } else {
+        o->theta_hat = a.theta_hat;
+        o->dtheta = a.dtheta_hat;
+        o->ddtheta = a.ddtheta_hat;
+    }
     const int amp_low = !(fabs(a.alpha1) >= s->p.amp_min);
     if (amp_low) st |= GS_GAIT_ST_AMP_LOW;
     o->input_valid = valid;
@@ -188,4 +221,24 @@ int gs_gait_run(gs_gait_t *s, const double *theta, const double *ev, const doubl
             bad++;
     }
     return bad;
+}
+
+void gs_gait_predict(const gs_gait_t *s, double dphi, double *theta, double *dtheta)
+{
+    const gs_ao_t *ao = &s->ao;
+    double th = ao->alpha0, dth = 0.0;
+    for (int i = 0; i < ao->p.harmonics; i++) {            /* eq 5, Ronsse eq 6 at phi + i dphi */
+        const double k = (double)(i + 1), ph = ao->phi[i] + k * dphi;
+        th += ao->alpha[i] * sin(ph);
+        dth += ao->alpha[i] * k * ao->omega * cos(ph);
+    }
+    const double w = s->p.use_kernel ? s->last.kernel_weight : 0.0;
+    if (w > 0.0) {                                            /* Lintzen eq 11 */
+        double kv, kdv;
+        gs_kernel_lookup(&s->kernel, dphi, &kv, &kdv);
+        th += w * (kv - th);
+        dth += w * (kdv - dth);
+    }
+    if (theta) *theta = th;
+    if (dtheta) *dtheta = dth;
 }

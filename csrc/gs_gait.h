@@ -19,6 +19,16 @@
  * omega back to init, the offset alpha0 kept (status GS_GAIT_ST_AO_RESET, ao_resets).
  *
  * Supervisor signals: omega (band), alpha1 / amp_sum (collapse), status bits, converged.
+ *
+ * The estimate (theta_hat, dtheta, ddtheta; what the loop logs and assists with) comes from
+ * deriv.source: the oscillators' harmonics (eq 5, Ronsse eq 6), the model-free Kalman
+ * filter, or (GS_DERIV_KERNEL) the kernel filter once it has learnt the waveform -- its phase
+ * covered deriv.learnt_strides strides since the last (re)start and its fit error RMS is at
+ * most deriv.learnt_ratio x the oscillators' -- and the harmonics before: the estimate is
+ * (1 - w) AO + w kernel, w = (1 - cos(pi s)) / 2, the progress s moving toward 1 (learnt)
+ * or 0 at 1 / deriv.handover_s, so neither the estimate nor its derivatives step
+ * (|dw/dt| <= pi / (2 handover_s)). gs_gait_predict looks the same blend up at a phase
+ * offset (a reference or a predicted future position for the assistance).
  */
 #ifndef GS_GAIT_H
 #define GS_GAIT_H
@@ -31,6 +41,11 @@
 #include "gs_kalman.h"
 #include "gs_baseline.h"
 
+/* deriv.source: where the estimate theta_hat, dtheta, ddtheta comes from */
+#define GS_DERIV_AO 0             /* the oscillators' harmonics (eq 5, Ronsse eq 6) */
+#define GS_DERIV_KERNEL 1         /* the kernel filter once learnt, the harmonics before (hand-over) */
+#define GS_DERIV_KALMAN 2         /* the model-free Kalman filter (Ronsse section II) */
+
 /* status bits of gs_gait_out_t.status (this tick) */
 #define GS_GAIT_ST_INVALID 1      /* the input sample was invalid and skipped */
 #define GS_GAIT_ST_OMEGA_CLAMP 2  /* omega sits at omega_min or omega_max */
@@ -40,12 +55,19 @@
 #define GS_GAIT_ST_AO_RESET 32    /* omega sat at a clamp for clamp_reset_s: oscillators re-seeded */
 
 typedef struct {
+    int source;                   /* GS_DERIV_*, 1 */
+    double handover_s;            /* duration of the raised-cosine hand-over AO <-> kernel, s, > 0 */
+    double learnt_strides;        /* the kernel's phase must have covered this many strides, 1 */
+    double learnt_ratio;          /* and its fit error RMS be <= this x the oscillators' err_rms, 1 */
+} gs_deriv_params_t;
+
+typedef struct {
     gs_ao_params_t ao;            /* adaptive oscillators */
     gs_kernel_params_t kernel;    /* kernel filter (used when use_kernel) */
     gs_phase_params_t phase;      /* event detector and phase error learning */
     gs_kalman_params_t kalman;    /* Kalman baseline */
+    gs_deriv_params_t deriv;      /* source of the estimate (see header comment) */
     int use_kernel;               /* 1: run the kernel filter (kf_*, q_ref), 1 */
-    int estimate_from_kernel;     /* 1: theta_hat/dtheta/ddtheta from the kernel filter, 0: AO, 1 */
     double input_max;             /* |theta| above this is a dropout, signal unit */
     double amp_min;               /* |alpha1| below this: amplitude collapse, signal unit */
     double conv_err_ratio;        /* converged needs err_rms <= this * amp_sum, 1 */
@@ -58,7 +80,7 @@ typedef struct {
     double t;                     /* time since init (sum of dt), s */
     double theta;                 /* input sample as given, signal unit */
     double ev;                    /* event signal as given, signal unit */
-    double theta_hat;             /* estimate: kernel value if estimate_from_kernel else AO eq 5, signal unit */
+    double theta_hat;             /* the estimate (deriv.source, see header comment), signal unit */
     double dtheta;                /* its velocity, signal unit / s */
     double ddtheta;               /* its acceleration, signal unit / s^2 */
     double ao_theta_hat;          /* AO reconstruction (eq 5), signal unit */
@@ -67,6 +89,10 @@ typedef struct {
     double kf_value;              /* kernel filter value (Ronsse eq 7), signal unit */
     double kf_dvalue;             /* kernel filter velocity (exact eq 9), signal unit / s */
     double kf_ddvalue;            /* kernel filter acceleration (exact), signal unit / s^2 */
+    double kf_phase;              /* kernel filter look-up phase psi (locked, gs_kernel.h), rad */
+    double kf_omega;              /* its frequency omega_k, rad/s */
+    double kf_err_rms;            /* exponential RMS of theta - kf_value, signal unit */
+    double kernel_weight;         /* w of the hand-over: 0 oscillators, 1 kernel filter, 1 */
     double q_ref;                 /* phase-shifted reference (Lintzen eq 11), signal unit */
     double dq_ref;                /* its velocity, signal unit / s */
     double omega;                 /* fundamental frequency, rad/s */
@@ -106,6 +132,9 @@ typedef struct {
     double err2;                  /* exponential mean of F^2, signal unit^2 */
     unsigned invalid_run;         /* invalid samples in a row, samples */
     double clamp_s;               /* leaky time omega has been sitting at a clamp, s */
+    double kf_turns;              /* strides the kernel's phase covered since its last (re)start, 1 */
+    double handover;              /* hand-over progress s in [0, 1], 1 */
+    unsigned kf_relocks;          /* kernel re-locks seen, 1 */
     unsigned ao_resets;           /* oscillator re-seeds so far, 1 */
     gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
 } gs_gait_t;
@@ -127,5 +156,11 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
  * ticks with a bad dt (0 normally). */
 int gs_gait_run(gs_gait_t *s, const double *theta, const double *ev, const double *dt_arr,
                 double dt, size_t n, gs_gait_out_t *out);
+/* The estimate's waveform dphi (rad) ahead of the current phase, and its velocity: the
+ * oscillators' alpha0 + sum alpha_i sin(phi_i + i dphi) (velocity sum alpha_i i omega
+ * cos(...)) blended with the kernel filter's look-up at psi + dphi (gs_kernel_lookup) by
+ * kernel_weight. Lintzen eq 11 with dphi = Delta_phi(phi_1); a predicted future position
+ * with dphi = omega dt. Reads the state only. */
+void gs_gait_predict(const gs_gait_t *s, double dphi, double *theta, double *dtheta);
 
 #endif

@@ -10,6 +10,13 @@ void gs_kernel_params_ronsse(gs_kernel_params_t *p)
 {
     p->n_kernels = 90; p->width_h = 36.0; p->lambda = 0.9995;
     p->p0 = 1.0; p->p_max = 1.0; p->skip_eps = 1e-12; p->shift_rad = 0.0; p->settled = 1;
+    /* phase lock: omega_k wanders like the stride frequency (1.7 % CV stride to stride of
+     * 5.7 rad/s ~ 0.1 rad/s per stride: 0.1 rad^2/s^3); phi_1 counts as a measurement of
+     * 0.3 rad and omega of 1 rad/s with every sample (at 1 kHz a pull of about 1 Hz where the
+     * waveform is flat) */
+    p->lock = 1; p->lock_q_omega = 0.1; p->lock_phase_var = 0.09;
+    p->lock_omega_var = 1.0; p->lock_r_min = 1e-8; p->err_tau_s = 1.0;
+    p->lock_max_rad = GS_PI / 2.0;
 }
 
 void gs_kernel_params_lintzen(gs_kernel_params_t *p)
@@ -25,7 +32,13 @@ int gs_kernel_init(gs_kernel_t *s, const gs_kernel_params_t *p)
         || !(p->lambda > 0.0 && p->lambda <= 1.0)
         || !isfinite(p->p0) || p->p0 <= 0.0 || !isfinite(p->p_max) || p->p_max <= 0.0
         || !(p->skip_eps >= 0.0 && p->skip_eps <= 1e-6) || !isfinite(p->shift_rad)
-        || (p->settled != 0 && p->settled != 1))
+        || (p->settled != 0 && p->settled != 1) || (p->lock != 0 && p->lock != 1)
+        || !(p->lock_q_omega >= 0.0) || !isfinite(p->lock_q_omega)
+        || !(p->lock_phase_var > 0.0) || !isfinite(p->lock_phase_var)
+        || !(p->lock_omega_var > 0.0) || !isfinite(p->lock_omega_var)
+        || !(p->lock_r_min > 0.0) || !isfinite(p->lock_r_min)
+        || !(p->err_tau_s > 0.0) || !isfinite(p->err_tau_s)
+        || !(p->lock_max_rad > 0.0 && p->lock_max_rad <= GS_PI))
         return GS_E_PARAM;
     s->p = *p;
     const int N = p->n_kernels;
@@ -72,6 +85,12 @@ void gs_kernel_reset(gs_kernel_t *s)
     s->tick = 0;
     s->initialised = 0;
     s->settle_last = -1;
+    s->psi = 0.0;
+    s->omega_k = 0.0;
+    s->lp[0] = s->lp[1] = s->lp[2] = 0.0;
+    s->err2 = 0.0;
+    s->locked = 0;
+    s->relocks = 0;
 }
 
 typedef struct { double s0, s1, a0, a1, b0, b1, c0, c1; } sums_t;
@@ -235,6 +254,8 @@ static void step_core(gs_kernel_t *s, double theta, double phi, double sin_phi, 
     finish(&z, h, omega, &out->value, &out->dvalue, &out->ddvalue);
     out->psi_sum = z.s0;
     out->n_eval = cnt;
+    out->psi = phi;
+    out->omega_k = omega;
     if (msh == 0) {
         out->q_ref = out->value;
         out->dq_ref = out->dvalue;
@@ -301,6 +322,103 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
 {
     step_core(s, theta, phi, sin_phi, cos_phi, omega, out);
     if (s->p.settled) settle(s, phi);
+}
+
+/* Scalar measurement update of the lock: y = H . (psi, omega_k) + noise of variance r. */
+static void lock_update(gs_kernel_t *s, double y, double h0, double h1, double r)
+{
+    double *P = s->lp;
+    const double ph0 = P[0] * h0 + P[1] * h1, ph1 = P[1] * h0 + P[2] * h1;   /* P H' */
+    const double S = h0 * ph0 + h1 * ph1 + r;
+    if (!(S > 0.0) || !isfinite(S) || !isfinite(y)) return;
+    const double k0 = ph0 / S, k1 = ph1 / S;
+    s->psi += k0 * y;
+    s->omega_k += k1 * y;
+    P[0] -= k0 * ph0;
+    P[1] -= k0 * ph1;
+    P[2] -= k1 * ph1;
+}
+
+/* Exponential mean of the squared residual theta - value over err_tau_s; the residual. */
+static double track_err(gs_kernel_t *s, double theta, double value, double dt)
+{
+    const double res = theta - value;
+    double k = dt / s->p.err_tau_s;
+    if (k > 1.0) k = 1.0;
+    s->err2 += k * (res * res - s->err2);
+    return res;
+}
+
+void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
+                           gs_kernel_out_t *out)
+{
+    const int dt_ok = dt > 0.0 && isfinite(dt);
+    if (!s->p.lock || !isfinite(phi1) || !isfinite(omega) || !dt_ok) {
+        s->psi = phi1;
+        s->omega_k = omega;
+        s->locked = 0;
+        const int seeded = s->initialised;
+        gs_kernel_step(s, theta, phi1, sin(phi1), cos(phi1), omega, out);
+        if (isfinite(theta) && seeded && dt_ok) track_err(s, theta, out->value, dt);
+        return;
+    }
+    double *P = s->lp;
+    if (!s->locked || fabs(gs_wrap_pi(s->psi - phi1)) > s->p.lock_max_rad) {
+        if (s->locked) s->relocks++;
+        s->psi = phi1;
+        s->omega_k = omega;
+        P[0] = s->p.lock_phase_var;
+        P[1] = 0.0;
+        P[2] = s->p.lock_omega_var;
+        s->locked = 1;
+    } else {                                          /* predict: psi' = omega_k */
+        s->psi = gs_wrap_2pi(s->psi + s->omega_k * dt);
+        P[0] += dt * (2.0 * P[1] + dt * P[2]);
+        P[1] += dt * P[2];
+        P[2] += s->p.lock_q_omega * dt;
+    }
+    const double psi = s->psi, wk = s->omega_k;
+    const int seeded = s->initialised;
+    gs_kernel_step(s, theta, psi, sin(psi), cos(psi), wk, out);    /* Ronsse eqs 7-13 at psi */
+    if (isfinite(theta) && seeded) {
+        const double res = track_err(s, theta, out->value, dt);
+        if (fabs(wk) > 1e-3)                          /* theta = f(psi): H = f'(psi) */
+            lock_update(s, res, out->dvalue / wk, 0.0, s->p.lock_r_min + s->err2);
+    }
+    lock_update(s, gs_wrap_pi(phi1 - s->psi), 1.0, 0.0, s->p.lock_phase_var);
+    lock_update(s, omega - s->omega_k, 0.0, 1.0, s->p.lock_omega_var);
+    s->psi = gs_wrap_2pi(s->psi);
+    if (!(s->omega_k > 1e-3)) s->omega_k = 1e-3;      /* the phase runs forward */
+}
+
+void gs_kernel_lookup(const gs_kernel_t *s, double dphi, double *value, double *dvalue)
+{
+    const int N = s->p.n_kernels;
+    const double h = s->p.width_h, phi = gs_wrap_2pi(s->psi + dphi);
+    const double sp = sin(phi), cp = cos(phi);
+    const double *w = s->p.settled ? s->we : s->w;
+    const int m = s->half_window;
+    int lo = 0, cnt = N;
+    if (m < N) {
+        lo = nearest(phi, N) - m;
+        if (lo < 0) lo += N;
+        cnt = 2 * m + 1;
+    }
+    sums_t z = {0, 0, 0, 0, 0, 0, 0, 0};
+    for (int k = 0; k < cnt; k++) {
+        int j = lo + k;
+        if (j >= N) j -= N;
+        const double cd = cp * s->cc[j] + sp * s->sc[j];
+        const double sd = sp * s->cc[j] - cp * s->sc[j];
+        const double x = h * (cd - 1.0);
+        const double psi = x < -700.0 ? 0.0 : gs_expd_neg(x), pw = psi * w[j];
+        z.s0 += psi; z.s1 += pw;
+        z.a0 += psi * sd; z.a1 += pw * sd;
+    }
+    double v, dv, ddv;
+    finish(&z, h, s->omega_k, &v, &dv, &ddv);
+    if (value) *value = v;
+    if (dvalue) *dvalue = dv;
 }
 
 void gs_kernel_eval(const gs_kernel_t *s, double phi, double omega, double *value,

@@ -17,6 +17,22 @@
  * copy of each weight taken when the phase is opposite that kernel (its last pass complete);
  * learning itself is unchanged (Ronsse eq 8). settled = 0 evaluates as the paper does.
  *
+ * Phase lock (lock = 1, gs_kernel_step_locked): the kernel's phase psi is its own, locked
+ * to the learnt waveform. The oscillators' phase phi_1 carries the stride-to-stride timing
+ * with an error (measured on the emulated ankle with 1.7 % stride variability: sd 0.055 rad,
+ * about 10 ms) that the look-up turns into a velocity error of theta'' / omega * that error
+ * (15 % of the velocity's RMS there; 3.7 % with the true phase). An extended Kalman filter
+ * on (psi, omega_k), psi' = omega_k, omega_k a random walk (density lock_q_omega), uses
+ * per tick: the sample, theta = f(psi) + noise (H = df/dpsi, variance lock_r_min + the
+ * exponential mean of the squared residual over err_tau_s); phi_1 and omega as weak
+ * measurements of psi and omega_k (variances lock_phase_var, lock_omega_var with every
+ * sample, so their weight against the samples' does not depend on the rate), which keep the
+ * pair (psi, learnt waveform) from drifting together. The
+ * kernels learn and are evaluated at psi, the derivatives use omega_k:
+ * dtheta = f'(psi) omega_k, ddtheta = f''(psi) omega_k^2 (Ronsse eqs 9-13, omega_k' ~ 0 as
+ * Ronsse's last term of eq 13). |psi - phi_1| > lock_max_rad (oscillators re-seeded) re-locks
+ * psi = phi_1, omega_k = omega. lock = 0: psi = phi_1, omega_k = omega (the papers).
+ *
  * Reference look-up: when shift_rad is a whole number m of kernel spacings 2pi/N, the
  * kernels at phi + shift are the kernels at phi moved by m (Psi_i(phi + m 2pi/N) =
  * Psi_{i-m}(phi)), so q_ref = sum Psi_k(phi) w_{k+m} / sum Psi_k(phi) exactly, at no extra
@@ -39,6 +55,13 @@ typedef struct {
     double skip_eps;      /* kernels with Psi below this are skipped (0: none), [0, 1e-6] */
     double shift_rad;     /* phase shift a_phi of the reference look-up (Lintzen eq 12), rad */
     int settled;          /* 1: evaluate with settled weights (see above), 0: with the learning weights (paper), 1 */
+    int lock;             /* 1: phase locked to the learnt waveform (see above, gs_kernel_step_locked), 0: phi_1, 1 */
+    double lock_q_omega;  /* random-walk density of omega_k, rad^2/s^3, >= 0 */
+    double lock_phase_var; /* variance of phi_1 as a measurement of psi, per sample, rad^2, > 0 */
+    double lock_omega_var; /* variance of omega as a measurement of omega_k, per sample, rad^2/s^2, > 0 */
+    double lock_r_min;    /* floor of the sample's measurement variance, signal unit^2, > 0 */
+    double err_tau_s;     /* time constant of the residual's mean square, s, > 0 */
+    double lock_max_rad;  /* |psi - phi_1| above this re-locks to the oscillators, rad, (0, pi] */
 } gs_kernel_params_t;
 
 typedef struct {
@@ -57,6 +80,12 @@ typedef struct {
     int half_window;                      /* kernels evaluated each side of the nearest, 1 */
     int shift_kernels;                    /* shift_rad / (2pi/N) when that is an integer, else -1, 1 */
     int initialised;                      /* 1 once a first sample has seeded the weights, 1 */
+    double psi;                           /* phase of the look-up (locked, or phi_1), rad in [0, 2pi) */
+    double omega_k;                       /* frequency of the look-up (locked, or omega), rad/s */
+    double lp[3];                         /* lock covariance P_psipsi, P_psiomega, P_omegaomega */
+    double err2;                          /* exponential mean of (theta - value)^2 (locked step), signal unit^2 */
+    int locked;                           /* 1 once the lock has been seeded from phi_1, 1 */
+    unsigned relocks;                     /* re-locks to phi_1 so far, 1 */
 } gs_kernel_t;
 
 typedef struct {
@@ -67,9 +96,11 @@ typedef struct {
     double dq_ref;        /* its time derivative, signal unit / s */
     double psi_sum;       /* sum Psi_i at phi (evaluated kernels), 1 */
     int n_eval;           /* kernels evaluated this step, 1 */
+    double psi;           /* phase the kernels were evaluated at, rad in [0, 2pi) */
+    double omega_k;       /* frequency the derivatives used, rad/s */
 } gs_kernel_out_t;
 
-void gs_kernel_params_ronsse(gs_kernel_params_t *p);   /* N=90 h=36 lambda=0.9995 */
+void gs_kernel_params_ronsse(gs_kernel_params_t *p);   /* N=90 h=36 lambda=0.9995, lock on */
 void gs_kernel_params_lintzen(gs_kernel_params_t *p);  /* N=90 h=144 lambda=0.9995 */
 
 /* Validate parameters, precompute centre cos/sin and the skip window, clear state. */
@@ -81,6 +112,15 @@ void gs_kernel_reset(gs_kernel_t *s);
  * non-finite, then evaluate value and derivatives (eqs 7, 9, 10, 13) with the updated weights. */
 void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, double cos_phi,
                     double omega, gs_kernel_out_t *out);
+/* One tick with the phase lock (see above): predict (psi, omega_k) over dt (s), learn theta
+ * and evaluate at psi (gs_kernel_step), then correct psi, omega_k with theta, phi_1 (rad)
+ * and omega (rad/s). With p.lock = 0 this is gs_kernel_step at phi_1. */
+void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
+                           gs_kernel_out_t *out);
+/* The learnt waveform at the look-up phase plus dphi (rad), evaluated at the current psi and
+ * omega_k (no learning; the kernels within the skip window): value and its velocity
+ * f'(psi + dphi) omega_k (Lintzen eq 11: the same shift for position and velocity). */
+void gs_kernel_lookup(const gs_kernel_t *s, double dphi, double *value, double *dvalue);
 /* Evaluate value and derivatives at any phase without learning (all kernels, no skip). */
 void gs_kernel_eval(const gs_kernel_t *s, double phi, double omega, double *value,
                     double *dvalue, double *ddvalue);

@@ -38,6 +38,7 @@ class Key:
 
 
 EVENT_MODES = {"none": 0, "peak": 1, "heel-strike": 2}
+DERIV_SOURCES = {"ao": 0, "kernel": 1, "kalman": 2}    # GS_DERIV_*
 AO_PRESETS = ("yan_hip", "yan_vgrf", "ronsse", "lintzen")
 KERNEL_PRESETS = ("lintzen", "ronsse")
 
@@ -63,9 +64,6 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "kernel": {
         "enabled": Key("bool", "run the kernel filter (kf_* outputs and the reference q_ref)",
                        cname="use_kernel"),
-        "estimate": Key("bool", "theta_hat/dtheta/ddtheta from the kernel filter (Ronsse eqs "
-                        "7-13) instead of the oscillators (eq 5, Ronsse eq 6)",
-                        cname="estimate_from_kernel"),
         "preset": Key("choice", "paper parameter set applied first: lintzen (N=90 h=144) or "
                       "ronsse (N=90 h=36), both lambda=0.9995", choices=KERNEL_PRESETS),
         "n_kernels": Key("int", "number of kernels N", 1, int(lib.GS_MAX_KERNELS)),
@@ -81,6 +79,36 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "settled": Key("bool", "evaluate value, derivatives and q_ref with each kernel's weight "
                        "from its last complete pass (false: the learning weights, as the "
                        "papers; their in-pass update biases the derivatives, csrc/gs_kernel.h)"),
+        "lock": Key("bool", "lock the kernels' phase to the learnt waveform (an extended Kalman "
+                    "filter on phase and frequency, csrc/gs_kernel.h; false: the oscillators' "
+                    "phase, as the papers)"),
+        "lock_q_omega": Key("float", "phase lock: random-walk density of its frequency, "
+                            "rad^2/s^3", 0.0, 1e6),
+        "lock_phase_var": Key("float", "phase lock: variance of the oscillators' phase as a "
+                              "measurement of the kernels' phase, with every sample, rad^2",
+                              0.0, 1e6, lo_open=True),
+        "lock_omega_var": Key("float", "phase lock: variance of the oscillators' frequency as "
+                              "a measurement, with every sample, rad^2/s^2", 0.0, 1e6,
+                              lo_open=True),
+        "lock_r_min": Key("float", "phase lock: floor of the sample's variance, signal unit^2",
+                          0.0, 1e6, lo_open=True),
+        "err_tau_s": Key("float", "time constant of the kernel filter's fit error RMS, s",
+                         0.0, 1e3, lo_open=True),
+        "lock_max_rad": Key("float", "phase lock: a distance to the oscillators' phase above "
+                            "this re-locks to it, rad", 0.0, math.pi, lo_open=True),
+    },
+    "derivatives": {
+        "source": Key("choice", "the estimate theta_hat/dtheta/ddtheta that the loop logs and "
+                      "assists with: kernel (the kernel filter once it has learnt the waveform, "
+                      "the oscillators' harmonics before, continuous hand-over), ao (the "
+                      "harmonics, Ronsse eq 6) or kalman (the model-free Kalman filter)",
+                      choices=tuple(DERIV_SOURCES)),
+        "handover_s": Key("float", "duration of the raised-cosine hand-over between the "
+                          "harmonics and the kernel filter, s", 0.0, 100.0, lo_open=True),
+        "learnt_strides": Key("float", "the kernel filter counts as learnt once its phase "
+                              "covered this many strides ...", 0.0, 1e4),
+        "learnt_ratio": Key("float", "... and its fit error RMS is at most this times the "
+                            "oscillators'", 0.0, 100.0, lo_open=True),
     },
     "phase": {
         "event": Key("choice", "gait event: peak (maximum of the signal, hip flexion), "
@@ -124,8 +152,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
 }
 
-_SUB = {"ao": "ao", "kernel": "kernel", "phase": "phase", "kalman": "kalman", "gait": None}
-_TOP_LEVEL = {"use_kernel", "estimate_from_kernel"}  # C fields of gs_gait_params_t itself listed in other sections
+_SUB = {"ao": "ao", "kernel": "kernel", "phase": "phase", "kalman": "kalman", "gait": None,
+        "derivatives": "deriv"}
+_CHOICES = {"phase": EVENT_MODES, "derivatives": DERIV_SOURCES}   # choice keys -> C enum
+_TOP_LEVEL = {"use_kernel"}  # C fields of gs_gait_params_t itself listed in other sections
 
 
 def _cfield(section: str, key: str) -> tuple[str | None, str]:
@@ -144,8 +174,8 @@ def _read(p, section: str, key: str) -> Any:
         return bool(v)
     if spec.kind == "int":
         return int(v)
-    if spec.kind == "choice" and section == "phase":
-        return {c: n for n, c in EVENT_MODES.items()}[int(v)]
+    if spec.kind == "choice" and section in _CHOICES:
+        return {c: n for n, c in _CHOICES[section].items()}[int(v)]
     return float(v)
 
 
@@ -153,7 +183,7 @@ def _write(p, section: str, key: str, value: Any) -> None:
     sub, name = _cfield(section, key)
     spec = SCHEMA[section][key]
     if spec.kind == "choice":
-        value = EVENT_MODES[value]
+        value = _CHOICES[section][value]
     elif spec.kind == "bool":
         value = int(value)
     setattr(getattr(p, sub) if sub else p, name, value)

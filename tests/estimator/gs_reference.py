@@ -121,16 +121,20 @@ class RefAO:
 class RefKernel:
     """Ronsse eqs 7-13 / Lintzen eqs 8-11, all kernels, exact quotient rule."""
 
-    def __init__(self, N, h, lam, p0, p_max, shift, settled=False):
+    def __init__(self, N, h, lam, p0, p_max, shift, settled=False, lock=None):
         self.N, self.h, self.lam, self.p0, self.p_max, self.shift = N, h, lam, p0, p_max, shift
         self.settled = settled
+        self.lock = lock        # dict of the lock parameters (gs_kernel.h), None: no lock
         self.c = TWO_PI * np.arange(N) / N
         self.reset()
 
     @classmethod
     def from_c(cls, p):
+        lock = {k: getattr(p, k) for k in ("lock_q_omega", "lock_phase_var", "lock_omega_var",
+                                            "lock_r_min", "err_tau_s", "lock_max_rad")}
+        lock["on"] = bool(p.lock)
         return cls(p.n_kernels, p.width_h, getattr(p, "lambda"), p.p0, p.p_max, p.shift_rad,
-                   bool(p.settled))
+                   bool(p.settled), lock)
 
     def reset(self):
         self.w = np.zeros(self.N)
@@ -138,6 +142,52 @@ class RefKernel:
         self.P = np.full(self.N, self.p0)
         self.init = False
         self.settle_last = -1
+        self.psi, self.wk, self.locked, self.relocks = 0.0, 0.0, False, 0
+        self.LP = np.zeros((2, 2))
+        self.err2 = 0.0
+
+    def _kf_update(self, y, H, r):
+        """Kalman measurement update of x = (psi, omega_k): y = H x + noise of variance r."""
+        S = H @ self.LP @ H + r
+        if not (S > 0 and math.isfinite(S) and math.isfinite(y)):
+            return
+        K = self.LP @ H / S
+        self.psi += K[0] * y
+        self.wk += K[1] * y
+        self.LP = (np.eye(2) - np.outer(K, H)) @ self.LP
+
+    def step_locked(self, theta, phi1, omega, dt):
+        """The phase lock of csrc/gs_kernel.h around ``step``."""
+        L = self.lock
+        ok_dt = dt > 0 and math.isfinite(dt)
+        if not L["on"] or not math.isfinite(phi1) or not math.isfinite(omega) or not ok_dt:
+            self.psi, self.wk, self.locked = phi1, omega, False
+            seeded = self.init
+            out = self.step(theta, phi1, omega)
+            if math.isfinite(theta) and seeded and ok_dt:
+                self.err2 += min(dt / L["err_tau_s"], 1.0) * ((theta - out["value"]) ** 2 - self.err2)
+            return dict(out, psi=phi1, omega_k=omega)
+        if not self.locked or abs(wrap_pi(self.psi - phi1)) > L["lock_max_rad"]:
+            self.relocks += int(self.locked)
+            self.psi, self.wk, self.locked = phi1, omega, True
+            self.LP = np.diag([L["lock_phase_var"], L["lock_omega_var"]])
+        else:                                           # psi' = omega_k, omega_k random walk
+            F = np.array([[1.0, dt], [0.0, 1.0]])
+            self.psi = wrap2pi(self.psi + self.wk * dt)
+            self.LP = F @ self.LP @ F.T + np.diag([0.0, L["lock_q_omega"] * dt])
+        psi, wk = self.psi, self.wk
+        seeded = self.init
+        out = self.step(theta, psi, wk)
+        if math.isfinite(theta) and seeded:
+            res = theta - out["value"]
+            self.err2 += min(dt / L["err_tau_s"], 1.0) * (res * res - self.err2)
+            if abs(wk) > 1e-3:
+                self._kf_update(res, np.array([out["dvalue"] / wk, 0.0]), L["lock_r_min"] + self.err2)
+        self._kf_update(wrap_pi(phi1 - self.psi), np.array([1.0, 0.0]), L["lock_phase_var"])
+        self._kf_update(omega - self.wk, np.array([0.0, 1.0]), L["lock_omega_var"])
+        self.psi = wrap2pi(self.psi)
+        self.wk = max(self.wk, 1e-3)
+        return dict(out, psi=psi, omega_k=wk)
 
     def _sums(self, phi, omega):
         d = phi - self.c
@@ -351,6 +401,7 @@ class RefGait:
         self.err2 = 0.0
         self.invalid_run = 0
         self.clamp_s = 0.0
+        self.kf_turns, self.handover, self.kf_relocks = 0.0, 0.0, 0
 
     def step(self, theta, ev, dt):
         p = self.p
@@ -367,17 +418,14 @@ class RefGait:
              "alpha0": a["alpha0"], "alpha1": a["alpha1"], "amp_sum": a["amp_sum"],
              "err": a["err"], "err_rms": math.sqrt(self.err2)}
         if self.kernel is not None:
-            kf = self.kernel.step(th if learnt else math.nan, a["phi1"], a["omega"])
+            kf = self.kernel.step_locked(th if learnt else math.nan, a["phi1"], a["omega"], dt)
             o.update(kf_value=kf["value"], kf_dvalue=kf["dvalue"], kf_ddvalue=kf["ddvalue"],
-                     q_ref=kf["q_ref"], dq_ref=kf["dq_ref"])
+                     q_ref=kf["q_ref"], dq_ref=kf["dq_ref"], kf_phase=kf["psi"],
+                     kf_omega=kf["omega_k"], kf_err_rms=math.sqrt(self.kernel.err2))
         else:
             o.update(kf_value=0.0, kf_dvalue=0.0, kf_ddvalue=0.0, q_ref=a["theta_hat"],
-                     dq_ref=a["dtheta_hat"])
-        src = "kf" if (self.kernel is not None and p.estimate_from_kernel) else "ao"
-        if src == "kf":
-            o.update(theta_hat=o["kf_value"], dtheta=o["kf_dvalue"], ddtheta=o["kf_ddvalue"])
-        else:
-            o.update(theta_hat=o["ao_theta_hat"], dtheta=o["ao_dtheta"], ddtheta=o["ao_ddtheta"])
+                     dq_ref=a["dtheta_hat"], kf_phase=a["phi1"], kf_omega=a["omega"],
+                     kf_err_rms=0.0)
         ph = self.phase.step(a["phi1"], a["omega"], a["alpha0"], a["alpha1"], th, ev, dt)
         o.update({k: ph[k] for k in ("phase", "phi_e", "pe_tilde", "residual", "t_event",
                                      "event", "locked", "events", "t")})
@@ -386,11 +434,35 @@ class RefGait:
         at_clamp = not (p.ao.omega_min < a["omega"] < p.ao.omega_max)
         self.clamp_s = self.clamp_s + dt if at_clamp else (self.clamp_s - dt if self.clamp_s > dt
                                                               else 0.0)
+        reseeded = False
         if p.clamp_reset_s > 0 and self.clamp_s >= p.clamp_reset_s:   # re-seed, keep offset
             off = self.ao.alpha0
             self.ao.reset()
             self.ao.alpha0 = off
             self.clamp_s = 0.0
+            reseeded = True
+        # the estimate: deriv.source, AO -> kernel hand-over (csrc/gs_gait.h)
+        d = p.deriv
+        if self.kernel is not None:
+            if reseeded or self.kernel.relocks != self.kf_relocks:
+                self.kf_turns = 0.0
+            self.kf_relocks = self.kernel.relocks
+            if learnt:
+                self.kf_turns += abs(o["kf_omega"]) * dt / TWO_PI
+            ok = (self.kf_turns >= d.learnt_strides and self.kernel.init
+                  and o["kf_err_rms"] <= d.learnt_ratio * o["err_rms"])
+            step = dt / d.handover_s
+            self.handover = min(1.0, self.handover + step) if ok else max(0.0, self.handover - step)
+        w = 0.5 - 0.5 * math.cos(math.pi * self.handover)
+        o["kernel_weight"] = w
+        if d.source == 2:                               # GS_DERIV_KALMAN
+            o.update(theta_hat=o["kalman_pos"], dtheta=o["kalman_vel"], ddtheta=o["kalman_acc"])
+        elif d.source == 1 and w > 0:                   # GS_DERIV_KERNEL
+            o.update({f: o[ao] + w * (o[kf] - o[ao]) for f, ao, kf in (
+                ("theta_hat", "ao_theta_hat", "kf_value"), ("dtheta", "ao_dtheta", "kf_dvalue"),
+                ("ddtheta", "ao_ddtheta", "kf_ddvalue"))})
+        else:
+            o.update(theta_hat=o["ao_theta_hat"], dtheta=o["ao_dtheta"], ddtheta=o["ao_ddtheta"])
         amp_low = not (abs(a["alpha1"]) >= p.amp_min)
         o["converged"] = int(self.invalid_run < p.invalid_max and not at_clamp and not amp_low
                              and o["err_rms"] <= p.conv_err_ratio * a["amp_sum"]

@@ -18,7 +18,8 @@ FLOAT_FIELDS = ("theta_hat", "dtheta", "ddtheta", "ao_theta_hat", "ao_dtheta", "
                 "kf_value", "kf_dvalue", "kf_ddvalue", "q_ref", "dq_ref", "omega", "phi1",
                 "alpha0", "alpha1", "amp_sum", "err", "err_rms", "phase", "phase_lenzi",
                 "phase_ferris", "phi_e", "pe_tilde", "residual", "t_event", "kalman_pos",
-                "kalman_vel", "kalman_acc", "t")
+                "kalman_vel", "kalman_acc", "t", "kf_phase", "kf_omega", "kf_err_rms",
+                "kernel_weight")
 INT_FIELDS = ("event", "locked", "converged", "input_valid", "events")
 
 
@@ -30,7 +31,7 @@ def circ(a, b):
 def compare(c_out, ref, scale_fields=()):
     for f in FLOAT_FIELDS:
         a, b = c_out[f], ref[f]
-        if f in ("phase", "phase_lenzi", "phase_ferris", "phi1"):
+        if f in ("phase", "phase_lenzi", "phase_ferris", "phi1", "kf_phase"):
             d = circ(a, b)
         else:
             d = np.abs(a - b)
@@ -62,7 +63,8 @@ def test_gait_pipeline_matches_reference(preset, kernel, shift, settled):
     n = 9000
     params = EstimatorParams({"ao": {"preset": preset, "amp_floor": 0.05},
                               "kernel": {"enabled": kernel, "skip_eps": 0.0, "settled": settled,
-                                         "shift_rad": shift, "estimate": kernel}})
+                                         "shift_rad": shift},
+                              "derivatives": {"source": "kernel" if kernel else "ao"}})
     th = hip_input(n)
     dt = np.full(n, 1e-3)
     dt[7000] = 0.2                                      # a gap longer than dt_max
@@ -77,7 +79,7 @@ def test_skipping_pipeline_stays_within_the_bound_of_the_reference(shift):
     """Default skip_eps: same pipeline, kernels far from phi skipped (error bound in gs_kernel.h)."""
     n = 9000
     params = EstimatorParams({"ao": {"preset": "lintzen"},
-                              "kernel": {"shift_rad": shift, "estimate": True}})
+                              "kernel": {"shift_rad": shift}, "derivatives": {"source": "kernel"}})
     th = hip_input(n)
     c_out = GaitEstimator(params).run(th, dt=1e-3)
     ref = RefGait(params.to_cdata()).run(th, dt=1e-3)
