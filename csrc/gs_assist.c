@@ -20,15 +20,19 @@ int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p)
 {
     if (!a || !p)
         return GS_E_PARAM;
-    if (p->mode < GS_ASSIST_TRANSPARENT || p->mode > GS_ASSIST_OSC_IMPEDANCE)
+    if (p->mode < GS_ASSIST_TRANSPARENT || p->mode > GS_ASSIST_PREDICTIVE)
         return GS_E_PARAM;
     if (p->mode == GS_ASSIST_PHASE_PROFILE || p->mode == GS_ASSIST_OSC_IMPEDANCE) {
         if (p->table_n < 2 || p->table_n > GS_MAX_PROFILE)
             return GS_E_RANGE;
         if (!finite_table(p->profile_nm, p->table_n) || !finite_table(p->k_nm_rad, p->table_n) ||
-            !finite_table(p->b_nm_s_rad, p->table_n))
+            !finite_table(p->b_nm_s_rad, p->table_n) ||
+            !finite_table(p->shift_table_rad, p->table_n))
             return GS_E_PARAM;
     }
+    if (!isfinite(p->shift_rad) || !isfinite(p->k_pred_nm_rad) || !(p->predict_s >= 0.0) ||
+        !(p->predict_s <= 10.0))
+        return GS_E_PARAM;
     if ((p->pull_sign != 1.0 && p->pull_sign != -1.0) || !(p->tau_max_nm >= 0) ||
         !(p->tau_slew_nm_s > 0) || !(p->lever_m > 0) || !(p->pretension_n >= 0) ||
         !(p->force_max_n > p->pretension_n) || !(p->kp_mv_n >= 0) || !(p->ki_mv_n_s >= 0) ||
@@ -72,36 +76,61 @@ static int in_window(double phase, double start, double end)
     return s <= e ? (x >= s && x < e) : (x >= s || x < e);
 }
 
-/* The mode's torque at support ratio 1. */
-static double mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in)
+/* The estimate's waveform dphi ahead (gs_gait_predict), or theta_hat without an estimator. */
+static void predict(const gs_assist_input_t *in, double dphi, double *q, double *dq)
 {
+    if (in->gait) {
+        gs_gait_predict(in->gait, dphi, q, dq);
+    } else {
+        *q = in->theta_hat_rad;
+        *dq = in->dtheta_hat_rad_s;
+    }
+}
+
+double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in,
+                             double *q_ref, double *dq_ref)
+{
+    double qr = in->theta_hat_rad, dqr = in->dtheta_hat_rad_s, tau = 0.0;
+    const double q = isnan(in->angle_rad) ? in->theta_hat_rad : in->angle_rad;
     switch (p->mode) {
     case GS_ASSIST_PHASE_PROFILE:
-        return gs_assist_table(p->profile_nm, p->table_n, in->phase_rad);
+        tau = gs_assist_table(p->profile_nm, p->table_n, in->phase_rad);
+        break;
     case GS_ASSIST_IMPEDANCE: {   /* Ronsse 2013 eq 14 with kf = 1 */
         int swing = in->contact >= 0 ? in->contact == 0
                                      : in_window(in->phase_rad, p->swing_start_rad, p->swing_end_rad);
         double kc = swing ? p->kc_swing : p->kc_stance;
         double kp = swing ? p->kp_swing : p->kp_stance;
         double ka = swing ? p->ka_swing : p->ka_stance;
-        return p->weight_kg * (kc + kp * in->theta_hat_rad + ka * in->ddtheta_hat_rad_s2);
+        tau = p->weight_kg * (kc + kp * in->theta_hat_rad + ka * in->ddtheta_hat_rad_s2);
+        break;
     }
     case GS_ASSIST_OSC_IMPEDANCE: {   /* Lintzen eq 1 with kappa = 1 */
-        double q = isnan(in->angle_rad) ? in->theta_hat_rad : in->angle_rad;
+        const double dphi = p->shift_rad                                      /* eq 12 */
+                            + gs_assist_table(p->shift_table_rad, p->table_n, in->phase_rad);
+        predict(in, dphi, &qr, &dqr);                                         /* eq 11 */
         double k = gs_assist_table(p->k_nm_rad, p->table_n, in->phase_rad);
         double b = gs_assist_table(p->b_nm_s_rad, p->table_n, in->phase_rad);
-        return k * (in->q_ref_rad - q) + b * (in->dq_ref_rad_s - in->dtheta_hat_rad_s);
+        tau = k * (qr - q) + b * (dqr - in->dtheta_hat_rad_s);
+        break;
     }
+    case GS_ASSIST_PREDICTIVE:        /* Ronsse et al. 2011, model-free: position predict_s ahead */
+        predict(in, (isfinite(in->omega_rad_s) ? in->omega_rad_s : 0.0) * p->predict_s, &qr, &dqr);
+        tau = p->k_pred_nm_rad * (qr - q);
+        break;
     default:
-        return 0.0;
+        break;
     }
+    if (q_ref) *q_ref = qr;
+    if (dq_ref) *dq_ref = dqr;
+    return tau;
 }
 
 int gs_assist_step(gs_assist_t *a, const gs_assist_input_t *in, gs_assist_output_t *out)
 {
     const gs_assist_params_t *p = &a->p;
     double dt = in->dt_s > 0 ? in->dt_s : 1e-3;
-    double raw = mode_torque(p, in);
+    double raw = gs_assist_mode_torque(p, in, &out->q_ref_rad, &out->dq_ref_rad_s);
     if (!isfinite(raw))
         raw = 0.0;
     out->tau_raw_nm = raw;

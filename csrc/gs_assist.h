@@ -5,9 +5,22 @@
  *   impedance             tau = W (kc + kp theta_hat + ka theta_hat'') (Ronsse 2013 eq 14;
  *                         stance / swing gain sets chosen by insole contact, else by
  *                         the phase window [swing_start, swing_end))
- *   oscillator_impedance  tau = k(phi)(q_ref - q) + b(phi)(q_ref' - q') (Lintzen eq 1;
- *                         q measured, q' the oscillators' velocity estimate)
- * The mode torque is computed at support ratio 1 (tau_raw); the commanded torque is
+ *   oscillator_impedance  tau = k(phi)(q_ref - q) + b(phi)(q_ref' - q') (Lintzen eq 1): q
+ *                         measured, q' the estimate's velocity; q_ref, q_ref' the learnt
+ *                         waveform and its velocity Delta_phi(phi) ahead (eq 11, the same
+ *                         shift for both) with Delta_phi(phi) = shift_rad + shift_table(phi)
+ *                         (eq 12: a_phi + f(phi)); k, b and f are tables over the stride
+ *   predictive            tau = k_pred (q_pred - q): the learnt waveform omega predict_s
+ *                         ahead, i.e. the position predict_s in the future, attracting the
+ *                         measured angle with a constant stiffness (Ronsse et al. 2011's
+ *                         model-free assistance, as Lintzen section 1 describes it; it
+ *                         differs from oscillator_impedance by a horizon in time, not phase,
+ *                         so the lead shrinks as cadence slows, and by no damping or tables)
+ * phi in the tables is the gait phase (0 at the phase event, e.g. heel strike), the
+ * waveform the estimator's (gs_gait_predict: oscillators handed over to the kernel filter).
+ * gs_assist_mode_torque is a pure function of (input, params), so two modes can be
+ * evaluated side by side. The mode torque is computed at support ratio 1 (tau_raw); the
+ * commanded torque is
  * level * scale * tau_raw, made one-sided (a pneumatic muscle only pulls: torque in
  * the pull direction only), clamped to tau_max and slew-limited (|dtau/dt| <=
  * tau_slew). Muscle force set-point = pretension + tau / lever, clamped to force_max.
@@ -20,12 +33,14 @@
 #include <stdint.h>
 
 #include "gs_error.h"
+#include "gs_gait.h"
 #include "gs_limits.h"
 
 #define GS_ASSIST_TRANSPARENT 0
 #define GS_ASSIST_PHASE_PROFILE 1
 #define GS_ASSIST_IMPEDANCE 2
 #define GS_ASSIST_OSC_IMPEDANCE 3
+#define GS_ASSIST_PREDICTIVE 4
 
 typedef struct {
     int32_t mode;              /* GS_ASSIST_* */
@@ -33,6 +48,10 @@ typedef struct {
     double profile_nm[GS_MAX_PROFILE];   /* phase_profile torque table, N m */
     double k_nm_rad[GS_MAX_PROFILE];     /* oscillator_impedance stiffness k(phi), N m/rad */
     double b_nm_s_rad[GS_MAX_PROFILE];   /* oscillator_impedance damping b(phi), N m s/rad */
+    double shift_table_rad[GS_MAX_PROFILE]; /* oscillator_impedance phase modulation f(phi) (Lintzen eq 12), rad */
+    double shift_rad;          /* oscillator_impedance constant phase shift a_phi (Lintzen eq 12), rad */
+    double k_pred_nm_rad;      /* predictive: stiffness toward the predicted position, N m/rad */
+    double predict_s;          /* predictive: prediction horizon, s */
     double weight_kg;          /* impedance: wearer weight W, kg */
     double kc_stance;          /* impedance: constant gain, stance, N m/kg */
     double kp_stance;          /* impedance: position gain, stance, N m/(kg rad) */
@@ -65,8 +84,8 @@ typedef struct {
     double dtheta_hat_rad_s;   /* estimated velocity, rad/s */
     double ddtheta_hat_rad_s2; /* estimated acceleration, rad/s^2 */
     double phase_rad;          /* gait phase, rad */
-    double q_ref_rad;          /* reference angle, rad */
-    double dq_ref_rad_s;       /* reference velocity, rad/s */
+    double omega_rad_s;        /* gait frequency, rad/s */
+    const gs_gait_t *gait;     /* the estimator, read only (gs_gait_predict; NULL: the reference is theta_hat) */
     double level;              /* support ratio kappa / kf, 1 */
     double scale;              /* supervisor scale, 1 */
     int32_t vent;              /* 1: safe stop, vent the valve */
@@ -74,6 +93,8 @@ typedef struct {
 
 typedef struct {
     double tau_raw_nm;         /* mode torque at support ratio 1, N m */
+    double q_ref_rad;          /* reference (oscillator_impedance) or predicted (predictive) angle; theta_hat in the other modes, rad */
+    double dq_ref_rad_s;       /* its velocity, rad/s */
     double tau_cmd_nm;         /* commanded torque (one-sided, clamped, slew-limited), N m */
     double force_cmd_n;        /* muscle force set-point, N */
     double valve_mv;           /* valve command, mV */
@@ -95,6 +116,11 @@ int gs_assist_step(gs_assist_t *a, const gs_assist_input_t *in, gs_assist_output
 
 /* Clear torque, integrator and valve state (valve back to closed); keep params. */
 void gs_assist_reset(gs_assist_t *a);
+
+/* The mode's torque at support ratio 1 (the modes in the header comment); *q_ref, *dq_ref
+ * (may be NULL) get the reference it used. Pure: reads in and p only. */
+double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in,
+                             double *q_ref, double *dq_ref);
 
 /* Periodic linear interpolation of a uniform table over [0, 2pi) at phase. */
 double gs_assist_table(const double *table, int32_t n, double phase_rad);

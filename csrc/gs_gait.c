@@ -188,6 +188,10 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         o->theta_hat = kl.pos;
         o->dtheta = kl.vel;
         o->ddtheta = kl.acc;
+    } else if (s->p.deriv.source == GS_DERIV_KERNEL && w >= 1.0) {
+        o->theta_hat = o->kf_value;
+        o->dtheta = o->kf_dvalue;
+        o->ddtheta = o->kf_ddvalue;
     } else if (s->p.deriv.source == GS_DERIV_KERNEL && w > 0.0) {
         o->theta_hat = a.theta_hat + w * (o->kf_value - a.theta_hat);
         o->dtheta = a.dtheta_hat + w * (o->kf_dvalue - a.dtheta_hat);

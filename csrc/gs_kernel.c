@@ -377,18 +377,20 @@ void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double ome
         P[1] += dt * P[2];
         P[2] += s->p.lock_q_omega * dt;
     }
-    const double psi = s->psi, wk = s->omega_k;
-    const int seeded = s->initialised;
-    gs_kernel_step(s, theta, psi, sin(psi), cos(psi), wk, out);    /* Ronsse eqs 7-13 at psi */
-    if (isfinite(theta) && seeded) {
-        const double res = track_err(s, theta, out->value, dt);
+    const double wk = s->omega_k;
+    if (isfinite(theta) && s->initialised) {
+        double v, dv;
+        gs_kernel_lookup(s, 0.0, &v, &dv);            /* the waveform at the predicted psi */
+        const double res = track_err(s, theta, v, dt);
         if (fabs(wk) > 1e-3)                          /* theta = f(psi): H = f'(psi) */
-            lock_update(s, res, out->dvalue / wk, 0.0, s->p.lock_r_min + s->err2);
+            lock_update(s, res, dv / wk, 0.0, s->p.lock_r_min + s->err2);
     }
     lock_update(s, gs_wrap_pi(phi1 - s->psi), 1.0, 0.0, s->p.lock_phase_var);
     lock_update(s, omega - s->omega_k, 0.0, 1.0, s->p.lock_omega_var);
     s->psi = gs_wrap_2pi(s->psi);
     if (!(s->omega_k > 1e-3)) s->omega_k = 1e-3;      /* the phase runs forward */
+    const double psi = s->psi;
+    gs_kernel_step(s, theta, psi, sin(psi), cos(psi), s->omega_k, out);  /* Ronsse 7-13 at psi */
 }
 
 void gs_kernel_lookup(const gs_kernel_t *s, double dphi, double *value, double *dvalue)

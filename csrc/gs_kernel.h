@@ -112,9 +112,10 @@ void gs_kernel_reset(gs_kernel_t *s);
  * non-finite, then evaluate value and derivatives (eqs 7, 9, 10, 13) with the updated weights. */
 void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, double cos_phi,
                     double omega, gs_kernel_out_t *out);
-/* One tick with the phase lock (see above): predict (psi, omega_k) over dt (s), learn theta
- * and evaluate at psi (gs_kernel_step), then correct psi, omega_k with theta, phi_1 (rad)
- * and omega (rad/s). With p.lock = 0 this is gs_kernel_step at phi_1. */
+/* One tick with the phase lock (see above): predict (psi, omega_k) over dt (s), correct them
+ * with theta (against the waveform at the predicted psi), phi_1 (rad) and omega (rad/s), then
+ * learn theta and evaluate at the corrected psi (gs_kernel_step). With p.lock = 0 this is
+ * gs_kernel_step at phi_1. */
 void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
                            gs_kernel_out_t *out);
 /* The learnt waveform at the look-up phase plus dphi (rad), evaluated at the current psi and

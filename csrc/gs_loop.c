@@ -107,7 +107,7 @@ int gs_loop_init(gs_loop_t *L, const gs_loop_params_t *p)
     if ((rc = gs_protocol_init(&L->proto, &p->nodes)) != GS_OK)
         return rc;
     for (int j = 0; j < p->n_joints; j++) {
-        if ((rc = gs_gait_init(&L->gait[j], &p->gait)) != GS_OK)
+        if ((rc = gs_gait_init(&L->gait[j], &p->gait[j])) != GS_OK)
             return rc;
         if ((rc = gs_assist_init(&L->assist[j], &p->assist[j])) != GS_OK)
             return rc;
@@ -325,8 +325,8 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         ai.dtheta_hat_rad_s = g->dtheta;
         ai.ddtheta_hat_rad_s2 = g->ddtheta;
         ai.phase_rad = g->phase;
-        ai.q_ref_rad = g->q_ref;
-        ai.dq_ref_rad_s = g->dq_ref;
+        ai.omega_rad_s = g->omega;
+        ai.gait = &L->gait[j];
         ai.level = L->sout.level;
         ai.scale = L->sout.scale;
         ai.vent = L->sout.vent;
@@ -372,8 +372,9 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         tj->omega_rad_s = g->omega;
         tj->phase_rad = g->phase;
         tj->amplitude_rad = g->alpha1;
-        tj->q_ref_rad = g->q_ref;
-        tj->dq_ref_rad_s = g->dq_ref;
+        tj->q_ref_rad = L->aout[j].q_ref_rad;
+        tj->dq_ref_rad_s = L->aout[j].dq_ref_rad_s;
+        tj->kernel_weight = g->kernel_weight;
         tj->tau_raw_nm = L->aout[j].tau_raw_nm;
         tj->tau_cmd_nm = L->aout[j].tau_cmd_nm;
         tj->force_cmd_n = L->aout[j].force_cmd_n;

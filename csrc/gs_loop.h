@@ -45,7 +45,7 @@ typedef struct {
     uint32_t frame_ring;       /* frame ring capacity, power of two <= GS_MAX_FRAME_RING */
     uint32_t event_ring;       /* event ring capacity, power of two <= GS_MAX_EVENT_RING */
     gs_protocol_nodes_t nodes; /* node ids */
-    gs_gait_params_t gait;     /* estimator of every joint */
+    gs_gait_params_t gait[GS_MAX_JOINTS]; /* estimator per joint ([estimator] + [estimator.JOINT]) */
     gs_assist_params_t assist[GS_MAX_JOINTS]; /* assistance per joint */
     gs_sup_params_t sup;       /* supervisor */
 } gs_loop_params_t;

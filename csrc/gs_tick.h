@@ -19,20 +19,21 @@ typedef struct {
     double fed_ev;             /* event signal fed to the estimator (insole force, N; NaN none) */
     int32_t contact;           /* insole contact of this foot: 1 stance, 0 swing, -1 unknown */
     int32_t converged;         /* estimator converged flag (0/1) */
-    double theta_hat_rad;      /* estimated angle, rad */
-    double dtheta_hat_rad_s;   /* estimated angular velocity, rad/s */
-    double ddtheta_hat_rad_s2; /* estimated angular acceleration, rad/s^2 */
+    double theta_hat_rad;      /* the estimate of the angle ([estimator.derivatives] source: kernel filter handed over from the oscillators, or Kalman), rad */
+    double dtheta_hat_rad_s;   /* the estimate of the angular velocity (same source; what assistance uses), rad/s */
+    double ddtheta_hat_rad_s2; /* the estimate of the angular acceleration (same source), rad/s^2 */
     double omega_rad_s;        /* estimated gait frequency, rad/s */
     double phase_rad;          /* gait phase in [0, 2pi), rad */
     double amplitude_rad;      /* first-harmonic amplitude, rad */
-    double q_ref_rad;          /* reference angle (phase-shifted look-up), rad */
-    double dq_ref_rad_s;       /* reference angular velocity, rad/s */
+    double q_ref_rad;          /* the assistance mode's reference (Lintzen eq 11) or predicted angle, else theta_hat, rad */
+    double dq_ref_rad_s;       /* its angular velocity, rad/s */
     double tau_raw_nm;         /* assistance torque of the mode at level 1 before supervision, N m */
     double tau_cmd_nm;         /* torque commanded after level, supervisor scale and slew, N m */
     double force_cmd_n;        /* muscle force set-point of the force loop, N */
     double valve_mv;           /* valve set-point sent, mV (5000 closed) */
     int32_t valve_mode;        /* valve mode sent: 0 vent, 1 hold, 2 proportional */
     uint32_t faults;           /* GS_FAULT_* bits active on this joint */
+    double kernel_weight;      /* hand-over weight of the estimate: 0 oscillators' harmonics, 1 kernel filter */
 } gs_tick_joint_t;
 
 /* One tick of the RT loop. */

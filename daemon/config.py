@@ -37,7 +37,7 @@ class ConfigError(ValueError):
 
 
 ASSIST_MODES = {"transparent": 0, "phase_profile": 1, "impedance": 2,
-                "oscillator_impedance": 3}
+                "oscillator_impedance": 3, "predictive": 4}   # GS_ASSIST_*
 JOINT_NAMES = ("left", "right")
 
 # Hard limits of the protocol, not configurable (config/orthosis.dbc).
@@ -50,6 +50,10 @@ _ASSIST_JOINT_KEYS: dict[str, Any] = {
     "profile_nm": [0.0] * 8 + [2.0, 6.0, 12.0, 18.0, 20.0, 14.0, 4.0, 0.0],
     "k_nm_rad": [0.0] * 4 + [40.0] * 8 + [0.0] * 4,
     "b_nm_s_rad": [0.0] * 4 + [1.0] * 8 + [0.0] * 4,
+    "shift_rad": 0.63,                 # Lintzen eq 12 a_phi: the reference 10 % of a stride ahead
+    "shift_table_rad": [0.0] * 16,     # Lintzen eq 12 f(phi), over the stride like profile_nm
+    "k_pred_nm_rad": 80.0,             # predictive (Ronsse et al. 2011): stiffness
+    "predict_s": 0.1,                  # predictive: horizon
     "weight_kg": 70.0,
     "kc_stance": 0.0, "kp_stance": -1.0, "ka_stance": 0.0,
     "kc_swing": 0.0, "kp_swing": 0.0, "ka_swing": 0.0,
@@ -179,11 +183,34 @@ def _range(cfg: dict[str, Any], key: str, lo: float | None = None, hi: float | N
 
 
 # -- the estimator section: gaitsync.params (sections ao, kernel, phase, kalman, gait) --
-def gait_params(est: dict[str, Any]) -> Any:
+def joint_estimator(est: dict[str, Any], joint: str | None) -> dict[str, Any]:
+    """The [estimator] tables of one joint: the common sections overlaid, key by key, by
+    [estimator.JOINT] (e.g. ``[estimator.right.derivatives] source = "kalman"``), like
+    [assist.JOINT]; ``joint=None``: the common tables alone."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in est.items()
+           if k not in JOINT_NAMES}
+    over = est.get(joint) if joint else None
+    if over is None:
+        return out
+    if not isinstance(over, dict):
+        raise ConfigError(f"estimator.{joint}: expected a table, got {over!r}")
+    for section, table in over.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"estimator.{joint}.{section}: expected a table, got {table!r}")
+        base = out.get(section, {})
+        if not isinstance(base, dict):
+            raise ConfigError(f"estimator.{section}: expected a table, got {base!r}")
+        out[section] = {**base, **table}
+    return out
+
+
+def gait_params(est: dict[str, Any], joint: str | None = None) -> Any:
     """``gs_gait_params_t *`` from the ``[estimator]`` table (gaitsync.params' schema)."""
     from gaitsync.params import EstimatorParams, ParamError
+    table = joint_estimator(est, joint)
     try:
-        return EstimatorParams.from_dict(est, where="estimator").to_cdata()
+        return EstimatorParams.from_dict(table, where=f"estimator.{joint}" if joint and
+                                         joint in est else "estimator").to_cdata()
     except ParamError as exc:
         raise ConfigError(str(exc)) from None
 
@@ -353,8 +380,14 @@ def _check_assist(scope: str, t: dict[str, Any], hw: dict[str, Any]) -> None:
     if t["pretension_n"] >= t["force_max_n"]:
         raise ConfigError(f"{scope}.pretension_n = {t['pretension_n']:g}: must be below "
                           f"force_max_n = {t['force_max_n']:g}")
+    if not 0.0 <= t["predict_s"] <= 1.0:
+        raise ConfigError(f"{scope}.predict_s = {t['predict_s']:g}: must lie in [0, 1] s "
+                          f"(a prediction over more than a stride is no longer a prediction)")
+    if abs(t["shift_rad"]) > 2 * math.pi:
+        raise ConfigError(f"{scope}.shift_rad = {t['shift_rad']:g}: must lie within one "
+                          f"stride, [-2pi, 2pi]")
     n = len(t["profile_nm"])
-    for key in ("profile_nm", "k_nm_rad", "b_nm_s_rad"):
+    for key in ("profile_nm", "k_nm_rad", "b_nm_s_rad", "shift_table_rad"):
         if not 2 <= len(t[key]) <= 64:
             raise ConfigError(f"{scope}.{key}: needs 2..64 values, got {len(t[key])}")
         if len(t[key]) != n:
@@ -455,10 +488,11 @@ def assist_params(conf: Config, joint: str) -> Any:
     p = ffi.new("gs_assist_params_t *")
     p.mode = ASSIST_MODES[t["mode"]]
     p.table_n = len(t["profile_nm"])
-    for key in ("profile_nm", "k_nm_rad", "b_nm_s_rad"):
+    tables = ("profile_nm", "k_nm_rad", "b_nm_s_rad", "shift_table_rad")
+    for key in tables:
         getattr(p, key)[0:len(t[key])] = t[key]
     for key, value in t.items():
-        if key not in ("mode", "profile_nm", "k_nm_rad", "b_nm_s_rad"):
+        if key != "mode" and key not in tables:
             setattr(p, key, value)
     return p
 
@@ -467,9 +501,11 @@ def _check_in_c(conf: Config) -> None:
     """Run the C objects' init checks on the parameters the config produces."""
     from gaitsync._ffi import ERROR_NAMES, ffi, lib
     g = ffi.new("gs_gait_t *")
-    rc = lib.gs_gait_init(g, gait_params(conf["estimator"]))
-    if rc != lib.GS_OK:
-        raise ConfigError(f"estimator: parameters refused by gs_gait_init ({ERROR_NAMES.get(rc, rc)})")
+    for joint in [None, *conf["assist"]["joints"]]:
+        rc = lib.gs_gait_init(g, gait_params(conf["estimator"], joint))
+        if rc != lib.GS_OK:
+            raise ConfigError(f"estimator{'.' + joint if joint else ''}: parameters refused by "
+                              f"gs_gait_init ({ERROR_NAMES.get(rc, rc)})")
     s = ffi.new("gs_supervisor_t *")
     rc = lib.gs_supervisor_init(s, sup_params(conf))
     if rc != lib.GS_OK:

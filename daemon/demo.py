@@ -33,12 +33,31 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "config" / "gaitsync.toml"
 TWO_PI = 2 * math.pi
 DEMO_LEVEL = 0.5   # 15 N m push-off peak (config/gaitsync.toml profile_nm), ~3 deg at the ankle
-# The example's mode (oscillator_impedance, unshifted reference) pulls ~1 N m: the demo
-# shows the push-off profile instead, on both joints (per-joint tables overlay [assist]),
-# with a force loop that opens the valve fully for ~60 N of error (the example's 8 mV/N
-# delivers half the force; see config/gaitsync.toml).
-DEMO_ASSIST = "".join(f'[assist.{j}]\nmode = "phase_profile"\nkp_mv_n = 80.0\n'
-                      f'ki_mv_n_s = 10.0\n' for j in ("left", "right"))
+DEMO_MODE = "phase_profile"
+
+
+def demo_modes(spec: str) -> tuple[str, str]:
+    """``MODE`` (both ankles) or ``LEFT,RIGHT`` -> (left mode, right mode); ValueError
+    naming a mode that is not one of ``gaitsync.config.ASSIST_MODES``."""
+    from gaitsync.config import ASSIST_MODES
+    parts = [m.strip() for m in spec.split(",")]
+    if len(parts) not in (1, 2) or any(m not in ASSIST_MODES for m in parts):
+        bad = next((m for m in parts if m not in ASSIST_MODES), spec)
+        raise ValueError(f"--assist {spec}: {bad!r} is not a mode (expected MODE or LEFT,RIGHT "
+                         f"with modes from {', '.join(ASSIST_MODES)})")
+    return (parts[0], parts[-1])
+
+
+def demo_assist(mode: str = DEMO_MODE) -> str:
+    """The demo's [assist.left] / [assist.right] overlay: ``mode`` (one mode or LEFT,RIGHT,
+    ``demo_modes``) with the example config's tables and gains, and a force loop that opens
+    the valve fully for ~60 N of error (the example's 8 mV/N delivers half the force; see
+    config/gaitsync.toml)."""
+    return "".join(f'[assist.{j}]\nmode = "{m}"\nkp_mv_n = 80.0\nki_mv_n_s = 10.0\n'
+                   for j, m in zip(("left", "right"), demo_modes(mode)))
+
+
+DEMO_ASSIST = demo_assist()
 
 
 def gaitsync_cmd() -> list[str]:
@@ -326,6 +345,16 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
     def rms(v: list[float]) -> float:
         return math.sqrt(sum(x * x for x in v) / len(v)) if v else float("nan")
 
+    torque: dict[str, Any] = {}
+    if tpath.exists():
+        import tomllib
+
+        from gaitsync.tools.logread import open_truth
+        from gaitsync.tools.metrics import torque_figures
+        joint = tomllib.loads(metadata["config"]["toml"]).get("emulator", {}).get(
+            "encoder", {}).get("joint", "ankle")
+        tl = open_truth(tpath)
+        torque = {j: torque_figures(tl, "l" if j == "left" else "r", joint) for j in joints}
     budget = conf["bus"]["budget_limit"]
     log_bytes = sum(p.stat().st_size for p in runs)
     truth_bytes = tpath.stat().st_size if tpath.exists() else 0
@@ -336,9 +365,11 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
         "ticks": len(tk),
         "strides": {s: max(0, len({x for x in v if x is not None}) - 1) for s, v in strides.items()},
         "first_ramp_in_s": None if first_assist is None else (first_assist - int(tk["tick"][0])) * dt,
+        "modes": {j: conf.joint_assist(j)["mode"] for j in joints},
         "phase_error_assist_rms_deg": {j: math.degrees(rms(v)) for j, v in errs.items()},
         "phase_error_converged_rms_deg": {j: math.degrees(rms(v)) for j, v in errs_all.items()},
         "phase_samples_assist": {j: len(v) for j, v in errs.items()},
+        "torque": torque,
         "state_s": state_s,
         "faults": faults,
         "latency_us": {"p50": _pct(lat, 0.5), "p99": _pct(lat, 0.99), "max": lat[-1]},
@@ -365,6 +396,14 @@ def print_summary(s: dict[str, Any], out: pathlib.Path) -> None:
     print("  phase error    RMS vs truth while assisting: " +
           ", ".join(f"{j} {f(v)} deg" for j, v in pe.items()) +
           "; all converged ticks: " + ", ".join(f"{j} {f(v)} deg" for j, v in pc.items()))
+    for j, tq in s.get("torque", {}).items():
+        if tq.get("strides_assisted"):
+            print(f"  torque {j:<7} {s.get('modes', {}).get(j, '')}, {tq['strides_assisted']} "
+                  f"strides assisted: peak "
+                  f"{tq['peak_nm']:.1f} N m at {tq['peak_phase_pct']:.0f} % of the stride, work "
+                  f"+{tq['work_pos_j']:.2f} / {tq['work_neg_j']:.2f} J per stride (medians)")
+        else:
+            print(f"  torque {j:<7} none delivered")
     print("  states         " + ", ".join(f"{k} {v:.1f} s" for k, v in s["state_s"].items()))
     print("  faults         " + (", ".join(f"{k} x{v}" for k, v in s["faults"].items()) or "none"))
     lt = s["latency_us"]
@@ -381,7 +420,9 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "demo", help="hub + emulated orthosis + daemon assisting both ankles, then a summary",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
-        epilog="examples:\n  gaitsync demo\n  gaitsync demo --seconds 20 --scenario nominal "
+        epilog="examples:\n  gaitsync demo\n  gaitsync demo --assist oscillator_impedance\n"
+               "  gaitsync demo --assist oscillator_impedance,predictive   (left, right)\n"
+               "  gaitsync demo --seconds 20 --scenario nominal "
                "--out /tmp/demo\n  gaitsync emulate --list-scenarios   (scenario names)",
         formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=40.0, help="run time (default %(default)s)")
@@ -390,6 +431,10 @@ def register(subparsers: Any) -> None:
                         "with 2.5 s ramps)")
     p.add_argument("--out", default="demo-out", help="output folder (default %(default)s)")
     p.add_argument("--seed", type=int, default=1, help="emulator seed (default %(default)s)")
+    from gaitsync.config import ASSIST_MODES
+    p.add_argument("--assist", default=DEMO_MODE, metavar="MODE[,MODE]",
+                   help="assistance mode of both ankles, or LEFT,RIGHT, with the example "
+                        f"config's parameters: {', '.join(ASSIST_MODES)} (default %(default)s)")
     p.add_argument("--level", type=float, default=DEMO_LEVEL, metavar="KAPPA",
                    help="support ratio while assisting (default %(default)s: the example's "
                         "push-off profile peaks at 30 N m x KAPPA; the example config "
@@ -412,10 +457,15 @@ def run(args: Any) -> int:
     for old in list(out.glob("run*.mcap")) + [out / "truth.mcap"]:
         if old.exists():
             old.unlink()
-    print(f"gaitsync demo: hub + emulator ({args.scenario}) + daemon for {args.seconds:g} s ...",
-          flush=True)
+    mode = getattr(args, "assist", DEMO_MODE)
     try:
-        with Processes(out, args.scenario, args.seed, args.rate, extra_config=DEMO_ASSIST,
+        demo_modes(mode)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    print(f"gaitsync demo: hub + emulator ({args.scenario}) + daemon for {args.seconds:g} s, "
+          f"{mode} at level {args.level:g} ...", flush=True)
+    try:
+        with Processes(out, args.scenario, args.seed, args.rate, extra_config=demo_assist(mode),
                        overrides={"level": repr(float(args.level))}) as procs:
             drive(procs, args.seconds)
             rc = procs.stop_daemon()

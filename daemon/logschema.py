@@ -117,20 +117,25 @@ JOINT_FIELDS: list[tuple[str, str, str]] = [
     ("fed_ev", "N", "event signal fed to the estimator (insole force; NaN: none)"),
     ("contact", "", "insole contact of this foot: 1 stance, 0 swing, -1 unknown"),
     ("converged", "", "estimator converged flag"),
-    ("theta_hat_rad", "rad", "estimated angle"),
-    ("dtheta_hat_rad_s", "rad/s", "estimated angular velocity"),
-    ("ddtheta_hat_rad_s2", "rad/s^2", "estimated angular acceleration"),
+    ("theta_hat_rad", "rad", "the estimate of the angle (source per joint: [estimator."
+     "derivatives]; the kernel filter handed over from the oscillators, or Kalman)"),
+    ("dtheta_hat_rad_s", "rad/s", "the estimate of the angular velocity (same source; the one "
+     "assistance uses)"),
+    ("ddtheta_hat_rad_s2", "rad/s^2", "the estimate of the angular acceleration (same source)"),
     ("omega_rad_s", "rad/s", "estimated gait frequency"),
     ("phase_rad", "rad", "gait phase in [0, 2pi)"),
     ("amplitude_rad", "rad", "first-harmonic amplitude"),
-    ("q_ref_rad", "rad", "reference angle (phase-shifted look-up)"),
-    ("dq_ref_rad_s", "rad/s", "reference angular velocity"),
+    ("q_ref_rad", "rad", "the assistance mode's reference (Lintzen eq 11) or predicted angle; "
+     "the estimate in modes without one"),
+    ("dq_ref_rad_s", "rad/s", "its angular velocity"),
     ("tau_raw_nm", "N m", "assistance torque of the mode at level 1"),
     ("tau_cmd_nm", "N m", "torque commanded after level, scale and slew limit"),
     ("force_cmd_n", "N", "muscle force set-point of the force loop"),
     ("valve_mv", "mV", "valve set-point sent (5000 closed)"),
     ("valve_mode", "", "valve mode sent: 0 vent, 1 hold, 2 proportional"),
     ("faults", "", "fault bits active on this joint"),
+    ("kernel_weight", "", "hand-over weight of the estimate: 0 oscillators' harmonics, 1 kernel "
+     "filter"),
 ]
 
 EVENT_FIELDS: list[tuple[str, str, str, str]] = [

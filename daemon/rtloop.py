@@ -50,6 +50,7 @@ def loop_params(conf: Any) -> Any:
     for j, name in enumerate(joints):
         p.joint_side[j] = SIDES[name]
         p.assist[j] = cf.assist_params(conf, name)[0]
+        p.gait[j] = cf.gait_params(conf["estimator"], name)[0]
     p.hb_period_ticks = max(1, round(conf["bus"]["heartbeat_ms"] * hz / 1000))
     p.nmt_period_ticks = max(1, round(0.5 * hz))
     p.log_frames = int(conf["logging"]["frames"])
@@ -62,7 +63,6 @@ def loop_params(conf: Any) -> Any:
     p.nodes.load = [ids.load_l, ids.load_r]
     p.nodes.valve = [ids.valve_l, ids.valve_r]
     p.nodes.insole = ids.insole
-    p.gait = cf.gait_params(conf["estimator"])[0]
     p.sup = cf.sup_params(conf)[0]
     return p
 

@@ -36,10 +36,16 @@ def out_dtype() -> np.dtype:
 OUT_FIELDS = ("theta_hat", "dtheta", "ddtheta", "omega", "phase", "alpha1", "converged")
 
 
-def params_from_table(table: dict[str, Any]) -> Any:
-    """``gs_gait_params_t *`` from an ``[estimator]`` table (raises ConfigError)."""
+def params_from_table(table: dict[str, Any], joint: str | None = None) -> Any:
+    """``gs_gait_params_t *`` from an ``[estimator]`` table (raises ConfigError), with the
+    ``[estimator.JOINT]`` overlay of ``joint`` when given."""
     from gaitsync.config import gait_params
-    return gait_params(table)
+    return gait_params(table, joint)
+
+
+def joint_param(params: Any, j: int) -> Any:
+    """Joint j's parameters from one set for all joints or a list with one per joint."""
+    return params[j] if isinstance(params, (list, tuple)) else params
 
 
 def load_params(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
@@ -125,10 +131,12 @@ def run_joint(params: Any, theta: np.ndarray, ev: np.ndarray | None,
 
 def run_joints(params: Any, inputs: list[tuple[np.ndarray, np.ndarray | None, Any]],
                fields: Iterable[str] = OUT_FIELDS) -> list[dict[str, np.ndarray]]:
-    """``run_joint`` for each (theta, ev, dt) in parallel threads (GIL released in C)."""
+    """``run_joint`` for each (theta, ev, dt) in parallel threads (GIL released in C);
+    ``params``: one set for all, or a list with one per input."""
     fields = list(fields)
     if len(inputs) == 1:
-        return [run_joint(params, *inputs[0], fields)]
+        return [run_joint(joint_param(params, 0), *inputs[0], fields)]
     with ThreadPoolExecutor(max_workers=len(inputs)) as pool:
-        futs = [pool.submit(run_joint, params, th, ev, dt, fields) for th, ev, dt in inputs]
+        futs = [pool.submit(run_joint, joint_param(params, j), th, ev, dt, fields)
+                for j, (th, ev, dt) in enumerate(inputs)]
         return [f.result() for f in futs]

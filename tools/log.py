@@ -53,7 +53,7 @@ def _params(dlog):
     from gaitsync.cli import CliError
     from gaitsync.tools.logread import LogError
     try:
-        return dlog.estimator_params()
+        return dlog.joint_params()
     except LogError as exc:
         raise CliError(str(exc)) from None
 

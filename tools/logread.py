@@ -88,13 +88,20 @@ class DaemonLog:
             raise LogError(f"{self.path}: config metadata is not valid TOML: {exc}") from None
         return dict(doc.get("estimator", {}))
 
-    def estimator_params(self) -> Any:
+    def estimator_params(self, joint: int | None = None) -> Any:
+        """``gs_gait_params_t *`` of the logged config: of joint index ``joint`` (its
+        [estimator.JOINT] overlay applied, as the daemon ran it), else the common tables."""
         from gaitsync.config import ConfigError
         from gaitsync.tools.estim import params_from_table
+        name = self.joint_names[joint] if joint is not None else None
         try:
-            return params_from_table(self.estimator_table())
+            return params_from_table(self.estimator_table(), name)
         except ConfigError as exc:
             raise LogError(f"{self.path}: logged estimator config refused: {exc}") from None
+
+    def joint_params(self) -> list[Any]:
+        """``estimator_params`` of every joint, in joint order."""
+        return [self.estimator_params(j) for j in range(self.n_joints)]
 
 
 def _check_file(path: pathlib.Path) -> None:

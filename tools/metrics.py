@@ -24,10 +24,19 @@ C estimator, ``gs_gait_run``):
 - split by ``constant`` speed and speed ``transition`` strides when the truth log has
   ``speed_mps`` (a stride is a transition when its speed range exceeds 0.01 m/s).
 
-Derivatives (with truth): RMSE of the velocity and acceleration of the estimator's
-output (oscillator / kernel filter, as logged), the AO's own analytic derivatives
-(Ronsse eq 6) and the Kalman baseline, against the truth of the joint the encoder
-measures (found by alignment, see ``align_truth``).
+Derivatives (with truth): RMSE of the velocity and acceleration of the estimate the loop
+logged and assisted with (``estimator``: the [estimator.derivatives] source, e.g. the kernel
+filter handed over from the oscillators), the AO's own analytic derivatives (Ronsse eq 6),
+the kernel filter's (exact quotient rule of Ronsse eq 7, on its locked phase) and the
+Kalman baseline, against the truth of the joint the encoder measures (found by alignment,
+see ``align_truth``), over converged ticks and (``*_constant``) those at constant speed.
+
+Torque delivered (with truth): from the emulator's torque on the actuated joint
+(``torque_{leg}_nm``) and that joint's true velocity, per stride between the truth's phase
+events (0 at heel strike by default): the peak (the torque of largest magnitude, signed),
+the stride phase of the peak (% of the stride from the event), the positive and negative
+work (integrals of max(tau q', 0) and min(tau q', 0) over the stride, J); medians over the
+strides where the peak exceeds ``TORQUE_MIN_NM`` and the count of those strides.
 """
 from __future__ import annotations
 
@@ -43,6 +52,8 @@ TWO_PI = 2.0 * math.pi
 SPEED_RANGE_MPS = 0.01
 ALIGN_OK_RAD = 0.01   # measured vs true angle RMS above this: the truth mapping is doubtful
 N_BINS = 101
+TORQUE_MIN_NM = 1.0   # a stride counts as assisted above this peak: twice the pretension's
+                      # torque (assist.pretension_n 5 N on the 0.1 m lever = 0.5 N m)
 
 
 def wrap_pi(x: np.ndarray) -> np.ndarray:
@@ -238,7 +249,44 @@ def _replay_baselines(dlog: Any, params: Any) -> list[dict[str, np.ndarray]]:
     inputs = [(dlog.joint(j, "fed_angle_rad"), dlog.joint(j, "fed_ev"), dlog.joint(j, "fed_dt_s"))
               for j in range(dlog.n_joints)]
     return run_joints(params, inputs, ("phase_lenzi", "phase_ferris", "event", "kalman_vel",
-                                       "kalman_acc", "ao_dtheta", "ao_ddtheta", "t", "t_event"))
+                                       "kalman_acc", "ao_dtheta", "ao_ddtheta", "kf_dvalue",
+                                       "kf_ddvalue", "t", "t_event"))
+
+
+def torque_figures(truth: Any, leg: str, joint: str) -> dict[str, Any]:
+    """Torque delivered on the actuated joint of ``leg`` ('l' / 'r'), per stride of the
+    truth log (module docstring). ``joint``: the truth joint whose velocity gives the work."""
+    tau = truth.joints.get(f"torque_{leg}_nm")
+    qd = truth.joints.get(f"{joint}_{leg}_rad_s")
+    ph = truth.phase.get(f"phase_{leg}_rad")
+    if tau is None or qd is None or ph is None or len(tau) < 3:
+        return {"strides": 0}
+    t = truth.t_s
+    ph = np.where(np.isfinite(ph), ph, 0.0)
+    ev = truth_events(ph)
+    power = tau * qd
+    rows = []
+    for a, b in zip(ev[:-1], ev[1:]):
+        a, b = int(a), int(b)
+        if b - a < 3:
+            continue
+        seg = slice(a, b + 1)
+        i = a + int(np.argmax(np.abs(tau[a:b])))
+        tt = t[seg]
+        pw = power[seg]
+        rows.append((float(tau[i]), float(100.0 * (t[i] - t[a]) / (t[b] - t[a])),
+                     float(np.trapezoid(np.maximum(pw, 0.0), tt)),
+                     float(np.trapezoid(np.minimum(pw, 0.0), tt))))
+    used = [r for r in rows if abs(r[0]) >= TORQUE_MIN_NM]
+    out: dict[str, Any] = {"strides": len(rows), "strides_assisted": len(used),
+                           "peak_abs_max_nm": max((abs(r[0]) for r in rows), default=0.0)}
+    if used:
+        arr = np.array(used)
+        out.update(peak_nm=float(np.median(arr[:, 0])),
+                   peak_phase_pct=float(np.median(arr[:, 1])),
+                   work_pos_j=float(np.median(arr[:, 2])),
+                   work_neg_j=float(np.median(arr[:, 3])))
+    return out
 
 
 def detected_events(rep: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -248,6 +296,24 @@ def detected_events(rep: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]
     tk = rep["t_event"][det]
     at = np.searchsorted(rep["t"], tk - 1e-9)
     return np.minimum(at, len(rep["t"]) - 1), det
+
+
+def leg_of(j: int) -> str:
+    """Truth-log leg suffix of joint index j (the daemon's joint 0 is the left leg)."""
+    return "l" if j == 0 else "r"
+
+
+def _constant_speed(speed: np.ndarray, tick_hz: float, window_s: float = 1.0,
+                    tol_mps: float = 1e-3) -> np.ndarray:
+    """Ticks whose truth speed is unchanged within ``window_s`` either side (walking)."""
+    k = max(1, int(round(window_s * tick_hz)))
+    sp = np.where(np.isfinite(speed), speed, -1.0)
+    n = len(sp)
+    from numpy.lib.stride_tricks import sliding_window_view
+    pad = np.concatenate([np.full(k, -1.0), sp, np.full(k, -1.0)])
+    win = sliding_window_view(pad, 2 * k + 1)
+    ok = (win.max(axis=1) - win.min(axis=1) <= tol_mps) & (sp > 0)
+    return ok[:n]
 
 
 def _rmse(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
@@ -263,7 +329,7 @@ def log_metrics(dlog: Any, truth: Any = None, params: Any = None,
     reference phase (``ref``, None without truth), the events and the truth columns.
     ``require_converged=False`` scores every stride, converged or not."""
     if params is None:
-        params = dlog.estimator_params()
+        params = dlog.joint_params()
     t = dlog.t_s
     rep = _replay_baselines(dlog, params)
     result: dict[str, Any] = {
@@ -312,20 +378,27 @@ def log_metrics(dlog: Any, truth: Any = None, params: Any = None,
                 classes = np.array(classes)
             if ref is not None:
                 valid &= np.isfinite(ref)
-            mask = valid
+            masks = {"": valid}
+            if "speed" in cols:
+                masks["_constant"] = valid & _constant_speed(cols["speed"], dlog.tick_hz)
             deriv = {}
-            for suf, key, est_f, ao, kal in (
-                    ("rad_s", "velocity_rmse_rad_s", "dtheta_hat_rad_s", "ao_dtheta", "kalman_vel"),
+            for suf, key, est_f, ao, kf, kal in (
+                    ("rad_s", "velocity_rmse_rad_s", "dtheta_hat_rad_s", "ao_dtheta", "kf_dvalue",
+                     "kalman_vel"),
                     ("rad_s2", "acceleration_rmse_rad_s2", "ddtheta_hat_rad_s2", "ao_ddtheta",
-                     "kalman_acc")):
+                     "kf_ddvalue", "kalman_acc")):
                 if suf not in cols:
                     continue
                 tr = cols[suf]
-                deriv[key] = {"estimator": _rmse(dlog.joint(j, est_f), tr, mask),
-                              "ao": _rmse(r[ao], tr, mask), "kalman": _rmse(r[kal], tr, mask),
-                              "truth_rms": float(np.sqrt(np.nanmean(tr[mask] ** 2)))
-                              if mask.any() else float("nan")}
+                for tag, mask in masks.items():
+                    deriv[key + tag] = {
+                        "estimator": _rmse(dlog.joint(j, est_f), tr, mask),
+                        "ao": _rmse(r[ao], tr, mask), "kernel": _rmse(r[kf], tr, mask),
+                        "kalman": _rmse(r[kal], tr, mask),
+                        "truth_rms": float(np.sqrt(np.nanmean(tr[mask] ** 2)))
+                        if mask.any() else float("nan"), "ticks": int(mask.sum())}
             jr["derivatives"] = deriv
+            jr["torque"] = torque_figures(truth, leg_of(j), al["joint"])
         else:
             valid = conv
             events = detected_events(r)[0]
@@ -372,5 +445,16 @@ def format_metrics(m: dict[str, Any]) -> str:
                 lines.append(f"  {label:<11}(no complete converged stride)")
         for key, d in jr.get("derivatives", {}).items():
             lines.append(f"  {key}: estimator {_f(d['estimator'])}, AO {_f(d['ao'])}, "
-                         f"Kalman {_f(d['kalman'])} (truth RMS {_f(d['truth_rms'])})")
+                         f"kernel {_f(d['kernel'])}, Kalman {_f(d['kalman'])} (truth RMS "
+                         f"{_f(d['truth_rms'])}, {d['ticks']} ticks)")
+        tq = jr.get("torque")
+        if tq is not None:
+            if tq.get("strides_assisted"):
+                lines.append(f"  torque delivered: {tq['strides_assisted']} of {tq['strides']} "
+                             f"strides above {TORQUE_MIN_NM:g} N m; per stride (median) peak "
+                             f"{tq['peak_nm']:.1f} N m at {tq['peak_phase_pct']:.0f} % of the "
+                             f"stride, work +{tq['work_pos_j']:.2f} / {tq['work_neg_j']:.2f} J")
+            else:
+                lines.append(f"  torque delivered: none above {TORQUE_MIN_NM:g} N m in "
+                             f"{tq['strides']} strides")
     return "\n".join(lines)

@@ -32,6 +32,7 @@ CHECKED = {
     "phase_rad": "phase",
     "amplitude_rad": "alpha1",
     "converged": "converged",
+    "kernel_weight": "kernel_weight",
 }
 
 
@@ -59,10 +60,11 @@ def _check_joint(dlog: Any, params: Any, j: int) -> dict[str, tuple[int, int, fl
     """Replay joint j chunk by chunk and compare each chunk while it is in cache:
     {logged field: (first differing index, number of differing ticks, replayed value)}
     for the fields that differ."""
-    from gaitsync.tools.estim import run_chunks
+    from gaitsync.tools.estim import joint_param, run_chunks
     logged = {name: dlog.joint(j, name) for name in CHECKED}
     found: dict[str, tuple[int, int, float]] = {}
-    for a, b, out in run_chunks(params, dlog.joint(j, "fed_angle_rad"), dlog.joint(j, "fed_ev"),
+    for a, b, out in run_chunks(joint_param(params, j), dlog.joint(j, "fed_angle_rad"),
+                                dlog.joint(j, "fed_ev"),
                                 dlog.joint(j, "fed_dt_s")):
         for name, out_name in CHECKED.items():
             got = out[out_name]
@@ -81,7 +83,7 @@ def check(dlog: Any, params: Any = None) -> tuple[Mismatch | None, int]:
     mismatch or None, ticks compared)."""
     from concurrent.futures import ThreadPoolExecutor
     if params is None:
-        params = dlog.estimator_params()
+        params = dlog.joint_params()
     with ThreadPoolExecutor(max_workers=max(1, dlog.n_joints)) as pool:
         per_joint = list(pool.map(lambda j: _check_joint(dlog, params, j),
                                   range(dlog.n_joints)))

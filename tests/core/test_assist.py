@@ -81,21 +81,23 @@ def test_impedance_ronsse_eq14_stance_swing():
 
 def test_oscillator_impedance_lintzen_eq1():
     a = make(lib.GS_ASSIST_OSC_IMPEDANCE)
-    o = step(a, inp(phase_rad=math.pi, angle_rad=0.1, q_ref_rad=0.2, dq_ref_rad_s=1.0,
-                    dtheta_hat_rad_s=0.5))
-    assert o.tau_raw_nm == pytest.approx(200 * 0.1 + 1.0 * 0.5, abs=1e-9)
-    o = step(a, inp(phase_rad=math.pi, angle_rad=math.nan, theta_hat_rad=0.15, q_ref_rad=0.2))
-    assert o.tau_raw_nm == pytest.approx(200 * 0.05, abs=1e-9)   # NaN q -> theta_hat
+    # no estimator given: the reference is the estimate itself (tests/core/test_assist_modes.py
+    # checks the phase-shifted reference of a learnt waveform)
+    o = step(a, inp(phase_rad=math.pi, angle_rad=0.1, theta_hat_rad=0.2, dtheta_hat_rad_s=0.5))
+    assert o.tau_raw_nm == pytest.approx(200 * 0.1, abs=1e-9)
+    assert (o.q_ref_rad, o.dq_ref_rad_s) == (0.2, 0.5)
+    o = step(a, inp(phase_rad=math.pi, angle_rad=math.nan, theta_hat_rad=0.15))
+    assert o.tau_raw_nm == pytest.approx(0.0, abs=1e-12)   # NaN q -> theta_hat
 
 
 def test_one_sided_and_clamped():
     a = make(lib.GS_ASSIST_OSC_IMPEDANCE)
-    o = step(a, inp(phase_rad=math.pi, angle_rad=0.3, q_ref_rad=0.0))     # pushes: -60
+    o = step(a, inp(phase_rad=math.pi, angle_rad=0.3, theta_hat_rad=0.0))  # pushes: -60
     assert o.tau_raw_nm < 0 and o.tau_cmd_nm == 0.0 and o.force_cmd_n == 5.0
-    o = step(a, inp(phase_rad=math.pi, angle_rad=0.0, q_ref_rad=1.0))     # 200 > max
+    o = step(a, inp(phase_rad=math.pi, angle_rad=0.0, theta_hat_rad=1.0))  # 200 > max
     assert o.tau_cmd_nm == 60.0
     b = make(lib.GS_ASSIST_OSC_IMPEDANCE, pull_sign=-1.0)
-    o = step(b, inp(phase_rad=math.pi, angle_rad=0.3, q_ref_rad=0.0))
+    o = step(b, inp(phase_rad=math.pi, angle_rad=0.3, theta_hat_rad=0.0))
     assert o.tau_cmd_nm == pytest.approx(-60.0) and o.force_cmd_n == pytest.approx(605.0)
 
 

@@ -175,19 +175,19 @@ class RefKernel:
             F = np.array([[1.0, dt], [0.0, 1.0]])
             self.psi = wrap2pi(self.psi + self.wk * dt)
             self.LP = F @ self.LP @ F.T + np.diag([0.0, L["lock_q_omega"] * dt])
-        psi, wk = self.psi, self.wk
-        seeded = self.init
-        out = self.step(theta, psi, wk)
-        if math.isfinite(theta) and seeded:
-            res = theta - out["value"]
+        wk = self.wk
+        if math.isfinite(theta) and self.init:          # the waveform at the predicted psi
+            v, dv, _ = self._sums(self.psi, wk)
+            res = theta - v
             self.err2 += min(dt / L["err_tau_s"], 1.0) * (res * res - self.err2)
             if abs(wk) > 1e-3:
-                self._kf_update(res, np.array([out["dvalue"] / wk, 0.0]), L["lock_r_min"] + self.err2)
+                self._kf_update(res, np.array([dv / wk, 0.0]), L["lock_r_min"] + self.err2)
         self._kf_update(wrap_pi(phi1 - self.psi), np.array([1.0, 0.0]), L["lock_phase_var"])
         self._kf_update(omega - self.wk, np.array([0.0, 1.0]), L["lock_omega_var"])
         self.psi = wrap2pi(self.psi)
         self.wk = max(self.wk, 1e-3)
-        return dict(out, psi=psi, omega_k=wk)
+        out = self.step(theta, self.psi, self.wk)       # learn and evaluate at the new psi
+        return dict(out, psi=self.psi, omega_k=self.wk)
 
     def _sums(self, phi, omega):
         d = phi - self.c
@@ -457,7 +457,9 @@ class RefGait:
         o["kernel_weight"] = w
         if d.source == 2:                               # GS_DERIV_KALMAN
             o.update(theta_hat=o["kalman_pos"], dtheta=o["kalman_vel"], ddtheta=o["kalman_acc"])
-        elif d.source == 1 and w > 0:                   # GS_DERIV_KERNEL
+        elif d.source == 1 and w >= 1:                  # GS_DERIV_KERNEL, handed over
+            o.update(theta_hat=o["kf_value"], dtheta=o["kf_dvalue"], ddtheta=o["kf_ddvalue"])
+        elif d.source == 1 and w > 0:                   # GS_DERIV_KERNEL, handing over
             o.update({f: o[ao] + w * (o[kf] - o[ao]) for f, ao, kf in (
                 ("theta_hat", "ao_theta_hat", "kf_value"), ("dtheta", "ao_dtheta", "kf_dvalue"),
                 ("ddtheta", "ao_ddtheta", "kf_ddvalue"))})

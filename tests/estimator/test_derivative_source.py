@@ -1,0 +1,133 @@
+"""The estimate's derivatives (issue 11): the kernel filter's phase lock against an analytic
+waveform, the continuous hand-over from the oscillators' harmonics, the source per joint."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gaitsync.estimator import GaitEstimator, KernelFilter
+from gaitsync.params import EstimatorParams
+
+DT = 1e-3
+DEG = math.pi / 180.0
+
+
+def wander_signal(seconds: float = 40.0, f0: float = 0.9, cv: float = 0.017, seed: int = 0):
+    """Winter's ankle curve (the emulator's) walked with a smoothly wandering stride rate:
+    1.7 % CV per stride like the emulator's stride_cv. Exact derivatives by the chain rule:
+    q = F(p), q' = F'(p) p', q'' = F''(p) p'^2 + F'(p) p''. Returns t, q, q', q'', the true
+    phase 2 pi p and its rate."""
+    from gaitsync.devices.wearer import fourier_eval
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(round(seconds / DT))) * DT
+    knots = np.arange(0.0, seconds + 2.2, 1.1)
+    fr = np.interp(t, knots, 1.0 + cv * rng.standard_normal(len(knots)))
+    k = int(0.3 / DT)
+    win = np.hanning(2 * k + 1)
+    fr = np.convolve(np.pad(fr, k, mode="edge"), win / win.sum(), mode="valid")
+    pd = f0 * fr                                    # cycles / s
+    p = np.cumsum(pd) * DT
+    pdd = np.gradient(pd, DT)
+    u = p % 1.0
+    f1, f2 = fourier_eval("ankle", u, 1) * DEG, fourier_eval("ankle", u, 2) * DEG
+    return (t, fourier_eval("ankle", u) * DEG, f1 * pd, f2 * pd ** 2 + f1 * pdd,
+            (2 * math.pi * p) % (2 * math.pi), 2 * math.pi * pd)
+
+
+@pytest.fixture(scope="module")
+def wander():
+    return wander_signal()
+
+
+def rel_rmse(est, true, skip=20000):
+    return float(np.sqrt(np.mean((est[skip:] - true[skip:]) ** 2) / np.mean(true[skip:] ** 2)))
+
+
+def test_locked_kernel_derivatives_approach_the_true_phase_floor(wander):
+    """The look-up error comes from the phase: the same kernel filter fed the TRUE phase is the
+    floor (its smoothing bias only). Locked to its waveform, the kernel filter's derivatives
+    stay within 2x that floor whatever the oscillators' phase quality (Yan's hip oscillators,
+    nu = 1, lag the wandering strides: 3.8x the floor unlocked, measured)."""
+    t, q, qd, qdd, ph, om = wander
+    floor = KernelFilter("lintzen").run(q, ph, om)
+    fv, fa = rel_rmse(floor["dvalue"], qd), rel_rmse(floor["ddvalue"], qdd)
+    for ao in ({}, {"preset": "ronsse"}, {"preset": "lintzen"}):
+        p = EstimatorParams({"ao": ao, "phase": {"event": "none"}})
+        o = GaitEstimator(p).run(q, dt=DT)
+        assert rel_rmse(o["kf_dvalue"], qd) <= 2.0 * fv, ao
+        assert rel_rmse(o["kf_ddvalue"], qdd) <= 2.0 * fa, ao
+        adv = np.unwrap(o["kf_phase"][20000:])
+        true = np.unwrap(ph[20000:])                         # it runs at the gait's rate
+        assert abs((adv[-1] - adv[0]) / (true[-1] - true[0]) - 1.0) < 0.005
+
+
+def test_the_estimate_hands_over_continuously(wander):
+    """theta_hat, dtheta and ddtheta move from the harmonics to the kernel filter along a
+    raised cosine: |dw/dt| <= pi / (2 handover_s), equal to the AO before and to the kernel
+    after, and no per-tick change larger than the two sources' own plus the blend's."""
+    t, q, qd, qdd, ph, om = wander
+    p = EstimatorParams({"phase": {"event": "none"}})
+    o = GaitEstimator(p).run(q, dt=DT)
+    w = o["kernel_weight"]
+    T = p["derivatives.handover_s"]
+    assert w[0] == 0.0 and w[-1] == 1.0
+    inside = np.flatnonzero((w > 0) & (w < 1))
+    assert len(inside) >= 0.9 * T / DT, "the hand-over took less than handover_s: a step"
+    assert np.max(np.abs(np.diff(w))) <= math.pi / (2 * T) * DT * (1 + 1e-9)
+    a, b = inside[0], inside[-1]
+    for est, ao, kf in (("theta_hat", "ao_theta_hat", "kf_value"), ("dtheta", "ao_dtheta", "kf_dvalue"),
+                        ("ddtheta", "ao_ddtheta", "kf_ddvalue")):
+        assert np.array_equal(o[est][:a], o[ao][:a])          # the harmonics before
+        assert np.array_equal(o[est][b + 1:], o[kf][b + 1:])  # the kernel filter after
+        sl = slice(a - 1, b + 2)
+        step = np.abs(np.diff(o[est][sl]))
+        own = np.maximum(np.abs(np.diff(o[ao][sl])), np.abs(np.diff(o[kf][sl])))
+        blend = np.abs(np.diff(w[sl])) * np.abs(o[kf][sl] - o[ao][sl])[1:]
+        assert np.all(step <= own + blend + 1e-12), est
+
+
+def test_no_step_when_the_estimate_hands_back(wander):
+    """A kernel filter that fits worse than learnt_ratio x the harmonics hands the estimate
+    back along the same raised cosine. The ratio on this clean signal is 0.10-0.16 (5-95 %):
+    learnt_ratio = 0.13 makes the hand-over go both ways many times."""
+    t, q, qd, qdd, ph, om = wander
+    p = EstimatorParams({"phase": {"event": "none"}, "derivatives": {"learnt_ratio": 0.13}})
+    o = GaitEstimator(p).run(q, dt=DT)
+    w = o["kernel_weight"]
+    full = np.flatnonzero(w >= 1.0)
+    assert len(full) and w[full[0]:].min() == 0.0, "no hand-over both ways to check"
+    assert np.max(np.abs(np.diff(w))) <= math.pi / (2 * p["derivatives.handover_s"]) * DT * (1 + 1e-9)
+    for est, ao, kf in (("dtheta", "ao_dtheta", "kf_dvalue"), ("ddtheta", "ao_ddtheta", "kf_ddvalue")):
+        step = np.abs(np.diff(o[est]))
+        own = np.maximum(np.abs(np.diff(o[ao])), np.abs(np.diff(o[kf])))
+        blend = np.abs(np.diff(w)) * np.abs(o[kf] - o[ao])[1:]
+        assert np.all(step <= own + blend + 1e-12), est
+
+
+@pytest.mark.parametrize("source,field", [("ao", "ao_dtheta"), ("kalman", "kalman_vel")])
+def test_other_sources_are_the_estimate(wander, source, field):
+    q = wander[1][:8000]
+    o = GaitEstimator(EstimatorParams({"derivatives": {"source": source},
+                                       "phase": {"event": "none"}})).run(q, dt=DT)
+    assert np.array_equal(o["dtheta"], o[field])
+
+
+def test_the_config_chooses_the_source_per_joint(tmp_path):
+    from gaitsync import config as cf
+    from gaitsync.rtloop import loop_params
+    base = (pathlib_root() / "config" / "gaitsync.toml").read_text()
+    conf = cf.loads(base + '\n[estimator.right.derivatives]\nsource = "kalman"\n')
+    lp = loop_params(conf)
+    assert (lp.gait[0].deriv.source, lp.gait[1].deriv.source) == (1, 2)
+    assert lp.gait[1].kernel.n_kernels == lp.gait[0].kernel.n_kernels == 128   # rest shared
+    with pytest.raises(cf.ConfigError, match=r"estimator\.right\.derivatives\.sorce: unknown"):
+        cf.loads(base + '\n[estimator.right.derivatives]\nsorce = "kalman"\n')
+    with pytest.raises(cf.ConfigError, match=r"estimator\.right\.derivatives\.source: expected"):
+        cf.loads(base + '\n[estimator.right.derivatives]\nsource = "fast"\n')
+
+
+def pathlib_root():
+    import pathlib
+    return pathlib.Path(__file__).resolve().parents[2]
