@@ -52,7 +52,7 @@ _ASSIST_JOINT_KEYS: dict[str, Any] = {
     "b_nm_s_rad": [0.0] * 4 + [1.0] * 8 + [0.0] * 4,
     "shift_rad": 0.63,                 # Lintzen eq 12 a_phi: the reference 10 % of a stride ahead
     "shift_table_rad": [0.0] * 16,     # Lintzen eq 12 f(phi), over the stride like profile_nm
-    "k_pred_nm_rad": 80.0,             # predictive (Ronsse et al. 2011): stiffness
+    "k_pred_nm_rad": 100.0,            # predictive (Ronsse et al. 2011): stiffness
     "predict_s": 0.1,                  # predictive: horizon
     "weight_kg": 70.0,
     "kc_stance": 0.0, "kp_stance": -1.0, "ka_stance": 0.0,

@@ -3,11 +3,13 @@
 Starts the userspace CAN hub (``gaitsync bus``), the emulated orthosis walking a
 shortened Yan 2017 treadmill protocol (``gaitsync emulate``, truth log) and
 the daemon (``gaitsync run``) on one config (the example's, assisting both ankles with
-its plantarflexion push-off profile at ``--level``: 15 N m peak at the default 0.5);
+its plantarflexion push-off profile at ``--level``: 15 N m peak at the default 0.5; or any
+other mode with ``--assist MODE``, or one per ankle with ``--assist LEFT,RIGHT``);
 asks for assistance (``ctl assist on``)
 as soon as the supervisor reports the estimators converged, again after any
 fault-triggered fade; after ``--seconds`` sends SIGTERM (fade-out) and prints:
-strides, phase error against the truth, time in each supervisor state, faults,
+strides, phase error against the truth, the torque delivered per stride on each ankle
+(from the truth log: peak, its stride phase, work), time in each supervisor state, faults,
 loop timing p50/p99/max and overruns, frames, bus load against its budget, log
 size. ``OUT/run.mcap``, ``OUT/truth.mcap``, ``OUT/gaitsync.toml`` and
 ``OUT/summary.json`` stay in the output folder.

@@ -10,6 +10,8 @@ import importlib
 BENCHES = {
     "estimator": ("gaitsync.bench.estimator", "ns per step of the estimators, C vs NumPy"),
     "accuracy": ("gaitsync.bench.accuracy", "phase and derivative accuracy vs baselines"),
+    "derivatives": ("gaitsync.bench.derivatives", "velocity / acceleration on walking signals "
+                    "(also printed by accuracy)"),
     "bus": ("gaitsync.bench.bus", "userspace CAN hub throughput and latency"),
     "loop": ("gaitsync.bench.loop", "RT loop wake-up latency vs cyclictest"),
     "emulator": ("gaitsync.bench.emulator", "emulator CPU per tick and answer latency"),

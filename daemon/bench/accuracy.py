@@ -173,6 +173,8 @@ def run(args) -> int:
             result[f"kalman_q{q}_{k}"] = v
     for k in ("kalman_best_acc_mae", "kalman_best_acc_mae_lag_le_10ms", "kalman_best_vel_mae"):
         result[k] = d[k]
+    from gaitsync.bench import derivatives          # walking hip / demo ankle (issue 11)
+    result["derivatives_walking"] = derivatives.run_cases()
     if args.json:
         print(json.dumps(result, indent=1))
         return 0
@@ -194,4 +196,5 @@ def run(args) -> int:
     print(f"  best Kalman acc MAE {d['kalman_best_acc_mae']:.4f}; best with lag <= 10 ms "
           f"{d['kalman_best_acc_mae_lag_le_10ms']:.4f}; best Kalman vel MAE "
           f"{d['kalman_best_vel_mae']:.4f}")
+    derivatives.print_table(result["derivatives_walking"])
     return 0

@@ -222,6 +222,16 @@ def run_cases(cases: tuple[Case, ...] = CASES, seed: int = 1,
     return res
 
 
+def beats_kalman(res: dict[str, Any]) -> dict[str, bool]:
+    """Issue 11's criteria on one split of ``study``: the estimate's velocity and acceleration
+    MAE no worse than the best Kalman setting at any lag, lag <= 5 ms, and its acceleration
+    MAE <= 0.5 x the best Kalman setting lagging <= 10 ms."""
+    e, b = res["estimate"], res["kalman_best"]
+    return {"vel": e["vel_mae"] <= b["vel_mae"], "acc": e["acc_mae"] <= b["acc_mae"],
+            "lag": abs(e["vel_lag_ms"]) <= 5.0 and abs(e["acc_lag_ms"]) <= 5.0,
+            "acc_fast": not e["acc_mae"] > 0.5 * b["acc_mae_lag_le_10ms"]}
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="wearer and noise seed")
     parser.add_argument("--seconds", type=float, default=None,
@@ -246,8 +256,12 @@ def print_table(res: dict[str, Any]) -> None:
                       f"{e['vel_lag_ms']:7.0f} {e['acc_mae']:9.3f} {e['acc_rmse_pct']:7.1f} "
                       f"{e['acc_lag_ms']:7.0f}")
             b = r[split]["kalman_best"]
+            e = r[split]["estimate"]
             print(f"    best Kalman: vel MAE {b['vel_mae']:.4f}, acc MAE {b['acc_mae']:.3f}, "
-                  f"acc MAE lagging <= 10 ms {b['acc_mae_lag_le_10ms']:.3f}")
+                  f"acc MAE lagging <= 10 ms {b['acc_mae_lag_le_10ms']:.3f}; estimate / best: "
+                  f"vel x{e['vel_mae'] / b['vel_mae']:.2f}, acc x{e['acc_mae'] / b['acc_mae']:.2f}, "
+                  f"acc / best lagging <= 10 ms x"
+                  f"{e['acc_mae'] / b['acc_mae_lag_le_10ms']:.2f}")
 
 
 def run(args) -> int:

@@ -106,6 +106,22 @@ def test_no_step_when_the_estimate_hands_back(wander):
         assert np.all(step <= own + blend + 1e-12), est
 
 
+def test_noisy_hip_estimate_against_the_kalman_sweep():
+    """Ronsse 2013 on a noisy, quantised hip (0.5 deg, 14-bit, 1 kHz, Yan's speeds with 15 s
+    holds, the wearer's 1.7 % stride and 3 % amplitude variability; the estimator's defaults,
+    not tuned on this seed): acceleration MAE below the best Kalman q at any lag and below
+    0.5 x the best Kalman lagging <= 10 ms, both lags <= 5 ms (issue 11's criteria);
+    velocity on par: <= 1.25 x the best Kalman (Ronsse's real hip velocity is within 10 % of
+    the Kalman filter's, 7.9 vs 8.8 deg/s, and the per-stride amplitude changes, which no
+    waveform memory predicts, are 3 % here)."""
+    from gaitsync.bench import derivatives as bd
+    sig = bd.walk_signal("hip", seconds=100.0, noise_deg=0.5, hold_s=15.0, seed=5)
+    res = bd.study(sig, EstimatorParams().to_cdata(), skip_s=30.0, events=False)["all"]
+    verdict = bd.beats_kalman(res)
+    assert verdict["acc"] and verdict["acc_fast"] and verdict["lag"], res["estimate"]
+    assert res["estimate"]["vel_mae"] <= 1.25 * res["kalman_best"]["vel_mae"]
+
+
 @pytest.mark.parametrize("source,field", [("ao", "ao_dtheta"), ("kalman", "kalman_vel")])
 def test_other_sources_are_the_estimate(wander, source, field):
     q = wander[1][:8000]

@@ -2,8 +2,9 @@
 (``from demo_fixtures import ...``; not a conftest.py, whose module name ``conftest``
 would shadow other folders' ``from conftest import``), the run cached for the session.
 
-A real demo run (``gaitsync demo --seconds 30 --out DIR``: daemon + emulator over the
-userspace bus, leaving the daemon's run.mcap and the emulator's truth MCAP) when this build
+A real demo run (``gaitsync demo --seconds 30 --assist oscillator_impedance,predictive
+--out DIR``: daemon + emulator over the userspace bus, leaving the daemon's run.mcap and the
+emulator's truth MCAP; one assistance mode per ankle, ``DEMO_MODES``) when this build
 has the ``demo`` command; otherwise a synthetic log written through the same log contract
 (``gaitsync.tools.synth``: the emulator's walking curves, the C estimator, logschema's
 channels), which is also what the replay bench uses.
@@ -18,6 +19,7 @@ import sys
 import pytest
 
 DEMO_SECONDS = 30
+DEMO_MODES = ("oscillator_impedance", "predictive")   # left, right (test_torque.py)
 
 
 def _demo_available() -> bool:
@@ -38,7 +40,8 @@ def _make_run(tmp_path_factory) -> dict:
     out = tmp_path_factory.mktemp("demo")
     if _demo_available():
         r = subprocess.run([sys.executable, "-m", "gaitsync.cli", "demo", "--seconds",
-                            str(DEMO_SECONDS), "--rate", "500", "--out", str(out)],
+                            str(DEMO_SECONDS), "--rate", "500", "--assist", ",".join(DEMO_MODES),
+                            "--out", str(out)],
                            capture_output=True,
                            text=True, timeout=180)
         assert r.returncode == 0, f"gaitsync demo failed: {r.stderr[-2000:]}"
