@@ -18,19 +18,24 @@
  * learning itself is unchanged (Ronsse eq 8). settled = 0 evaluates as the paper does.
  *
  * Phase lock (lock = 1, gs_kernel_step_locked): the kernel's phase psi is its own, locked
- * to the learnt waveform. The oscillators' phase phi_1 carries the stride-to-stride timing
+ * to the learnt waveform f, with the stride's own gain and offset. The oscillators' phase phi_1 carries the stride-to-stride timing
  * with an error (measured on the emulated ankle with 1.7 % stride variability: sd 0.055 rad,
  * about 10 ms) that the look-up turns into a velocity error of theta'' / omega * that error
  * (15 % of the velocity's RMS there; 3.7 % with the true phase). An extended Kalman filter
- * on (psi, omega_k), psi' = omega_k, omega_k a random walk (density lock_q_omega), uses
- * per tick: the sample, theta = f(psi) + noise (H = df/dpsi, variance lock_r_min + the
+ * on (psi, omega_k, gain, offset), psi' = omega_k, omega_k a random walk (density
+ * lock_q_omega), gain and offset random walks (lock_q_gain, lock_q_offset) reverting to 1
+ * and 0 over lock_tau_s, uses per tick: the sample, theta = offset + m + gain (f(psi) - m)
+ * + noise (m the waveform's mean; without gain and offset, the amplitude changes from
+ * stride to stride and the kernels' smoothing would be read as phase and warp the waveform
+ * in psi: a shifted look-up of a learnt sinusoid erred by 10 % of its amplitude; variance
+ * lock_r_min + the
  * exponential mean of the squared residual over err_tau_s); phi_1 and omega as weak
  * measurements of psi and omega_k (variances lock_phase_var, lock_omega_var with every
  * sample, so their weight against the samples' does not depend on the rate), which keep the
  * pair (psi, learnt waveform) from drifting together. The
- * kernels learn and are evaluated at psi, the derivatives use omega_k:
- * dtheta = f'(psi) omega_k, ddtheta = f''(psi) omega_k^2 (Ronsse eqs 9-13, omega_k' ~ 0 as
- * Ronsse's last term of eq 13). |psi - phi_1| > lock_max_rad (oscillators re-seeded) re-locks
+ * kernels learn the samples and are evaluated at psi; the outputs are offset + m +
+ * gain (f - m), dtheta = gain f'(psi) omega_k, ddtheta = gain f''(psi) omega_k^2 (Ronsse eqs
+ * 9-13, omega_k' ~ 0 as Ronsse's last term of eq 13), and so are the look-ups. |psi - phi_1| > lock_max_rad (oscillators re-seeded) re-locks
  * psi = phi_1, omega_k = omega. lock = 0: psi = phi_1, omega_k = omega (the papers).
  *
  * Reference look-up: when shift_rad is a whole number m of kernel spacings 2pi/N, the
@@ -62,6 +67,9 @@ typedef struct {
     double lock_r_min;    /* floor of the sample's measurement variance, signal unit^2, > 0 */
     double err_tau_s;     /* time constant of the residual's mean square, s, > 0 */
     double lock_max_rad;  /* |psi - phi_1| above this re-locks to the oscillators, rad, (0, pi] */
+    double lock_q_gain;   /* random-walk density of the stride's gain, 1/s, >= 0 */
+    double lock_q_offset; /* random-walk density of the stride's offset, signal unit^2/s, >= 0 */
+    double lock_tau_s;    /* gain and offset revert to 1 and 0 with this time constant, s, > 0 */
 } gs_kernel_params_t;
 
 typedef struct {
@@ -82,7 +90,9 @@ typedef struct {
     int initialised;                      /* 1 once a first sample has seeded the weights, 1 */
     double psi;                           /* phase of the look-up (locked, or phi_1), rad in [0, 2pi) */
     double omega_k;                       /* frequency of the look-up (locked, or omega), rad/s */
-    double lp[3];                         /* lock covariance P_psipsi, P_psiomega, P_omegaomega */
+    double lp[16];                        /* lock covariance of (psi, omega_k, gain, offset), row-major */
+    double gain;                          /* lock: amplitude of this stride against the learnt waveform, 1 */
+    double offset;                        /* lock: offset of this stride, signal unit */
     double err2;                          /* exponential mean of (theta - value)^2 (locked step), signal unit^2 */
     int locked;                           /* 1 once the lock has been seeded from phi_1, 1 */
     unsigned relocks;                     /* re-locks to phi_1 so far, 1 */

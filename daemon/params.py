@@ -96,6 +96,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          0.0, 1e3, lo_open=True),
         "lock_max_rad": Key("float", "phase lock: a distance to the oscillators' phase above "
                             "this re-locks to it, rad", 0.0, math.pi, lo_open=True),
+        "lock_q_gain": Key("float", "phase lock: random-walk density of the stride's gain "
+                           "against the learnt waveform, 1/s", 0.0, 1e3),
+        "lock_q_offset": Key("float", "phase lock: random-walk density of the stride's offset, "
+                             "signal unit^2/s", 0.0, 1e6),
+        "lock_tau_s": Key("float", "phase lock: gain and offset revert to the learnt waveform's "
+                          "with this time constant, s", 0.0, 1e3, lo_open=True),
     },
     "derivatives": {
         "source": Key("choice", "the estimate theta_hat/dtheta/ddtheta that the loop logs and "

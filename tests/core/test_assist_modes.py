@@ -49,8 +49,10 @@ def inputs(g, n, phase, angle):
 
 
 def tol(dphi, rate=0.0):
-    """A x (1 % smoothing + 0.1 x the look-ahead (warp) + the rate's error), see below."""
-    return A * (0.01 + 0.1 * abs(dphi) + rate)
+    """A x (twice the kernels' smoothing of a sinusoid at h = 144, 2 (1 - exp(-1/(2h))) =
+    0.7 %, + 1 % of the look-ahead for a 1 % error of the lock's frequency + ``rate``, the
+    relative error allowed on a velocity)."""
+    return A * (0.015 + 0.01 * abs(dphi) + rate)
 
 
 def torque(p, i):
@@ -61,10 +63,8 @@ def torque(p, i):
 def test_lintzen_reference_is_the_learnt_waveform_delta_phi_ahead(learnt):
     """q_ref = A sin(W t + Delta_phi), q_ref' = A W cos(W t + Delta_phi) (eq 11: the same shift
     for both), Delta_phi = a_phi + f(phi) (eq 12) with f read at the gait phase phi: two gait
-    phases, one where the table adds 0.5 rad. Tolerance (``tol``): 1 % of A for the kernels'
-    smoothing of a sinusoid at h = 144 (2 (1 - exp(-1/(2h))) = 0.7 %), plus the lock's freedom
-    to vary its phase rate within a stride (omega_k +-10 %, which warps the learnt waveform by
-    up to 0.1 x the look-ahead and scales the velocity by up to 10 %)."""
+    phases, one where the table adds 0.5 rad. Tolerance: ``tol`` (velocities: 2 % more for
+    the lock's frequency error)."""
     n, g = learnt
     t = n * DT
     p = params(lib.GS_ASSIST_OSC_IMPEDANCE, shift_rad=0.4)
@@ -78,7 +78,7 @@ def test_lintzen_reference_is_the_learnt_waveform_delta_phi_ahead(learnt):
         i = inputs(g, n, phase, angle=0.05)
         tau, q_ref, dq_ref = torque(p, i)
         assert q_ref == pytest.approx(A * math.sin(W * t + d), abs=tol(d))
-        assert dq_ref == pytest.approx(A * W * math.cos(W * t + d), abs=tol(d, 0.1) * W)
+        assert dq_ref == pytest.approx(A * W * math.cos(W * t + d), abs=tol(d, 0.02) * W)
         assert tau == pytest.approx(100.0 * (q_ref - 0.05) + 2.0 * (dq_ref - i.dtheta_hat_rad_s),
                                     rel=1e-12)   # eq 1, kappa = 1 (level scales it in step)
 
@@ -98,14 +98,29 @@ def test_stiffness_and_damping_follow_the_gait_phase(learnt):
 
 def test_predictive_mode_attracts_to_the_position_predict_s_ahead(learnt):
     """Ronsse et al. 2011: tau = k_pred (q(t + predict_s) - q(t)); the horizon is in time, so
-    its phase lead is omega predict_s."""
+    its phase lead is omega predict_s. Checked over a quarter stride of further ticks."""
     n, g = learnt
-    t = n * DT
     p = params(lib.GS_ASSIST_PREDICTIVE, k_pred_nm_rad=80.0, predict_s=0.1)
-    i = inputs(g, n, 1.0, angle=0.05)
-    tau, q_pred, _ = torque(p, i)
-    assert q_pred == pytest.approx(A * math.sin(W * (t + 0.1)), abs=tol(W * 0.1))
-    assert tau == pytest.approx(80.0 * (q_pred - 0.05), rel=1e-12)
+    for k in range(n, n + 300, 30):
+        th = A * math.sin(W * (k + 1) * DT)
+        lib.gs_gait_step(g, th, math.nan, DT, ffi.NULL)
+        i = inputs(g, k + 1, 1.0, angle=0.05)
+        tau, q_pred, _ = torque(p, i)
+        assert q_pred == pytest.approx(A * math.sin(W * ((k + 1) * DT + 0.1)), abs=tol(W * 0.1))
+        assert tau == pytest.approx(80.0 * (q_pred - 0.05), rel=1e-12)
+        for _ in range(29):
+            k += 1
+            lib.gs_gait_step(g, A * math.sin(W * (k + 1) * DT), math.nan, DT, ffi.NULL)
+
+
+def test_the_reference_at_no_look_ahead_is_the_estimate(learnt):
+    """One waveform for the estimate and the assistance: gs_gait_predict(0) is theta_hat and
+    dtheta (here the kernel filter's, kernel_weight = 1)."""
+    n, g = learnt
+    v = ffi.new("double[2]")
+    lib.gs_gait_predict(g, 0.0, v, v + 1)
+    assert v[0] == pytest.approx(g.last.theta_hat, abs=1e-12)
+    assert v[1] == pytest.approx(g.last.dtheta, abs=1e-12)
 
 
 def test_modes_are_pure_and_can_be_evaluated_side_by_side(learnt):

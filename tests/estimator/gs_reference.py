@@ -131,7 +131,8 @@ class RefKernel:
     @classmethod
     def from_c(cls, p):
         lock = {k: getattr(p, k) for k in ("lock_q_omega", "lock_phase_var", "lock_omega_var",
-                                            "lock_r_min", "err_tau_s", "lock_max_rad")}
+                                            "lock_r_min", "err_tau_s", "lock_max_rad",
+                                            "lock_q_gain", "lock_q_offset", "lock_tau_s")}
         lock["on"] = bool(p.lock)
         return cls(p.n_kernels, p.width_h, getattr(p, "lambda"), p.p0, p.p_max, p.shift_rad,
                    bool(p.settled), lock)
@@ -143,18 +144,24 @@ class RefKernel:
         self.init = False
         self.settle_last = -1
         self.psi, self.wk, self.locked, self.relocks = 0.0, 0.0, False, 0
-        self.LP = np.zeros((2, 2))
+        self.gain, self.offset = 1.0, 0.0
+        self.LP = np.zeros((4, 4))
         self.err2 = 0.0
 
     def _kf_update(self, y, H, r):
-        """Kalman measurement update of x = (psi, omega_k): y = H x + noise of variance r."""
+        """Kalman measurement update of x = (psi, omega_k, gain, offset): y = H x + noise."""
         S = H @ self.LP @ H + r
         if not (S > 0 and math.isfinite(S) and math.isfinite(y)):
             return
         K = self.LP @ H / S
         self.psi += K[0] * y
         self.wk += K[1] * y
-        self.LP = (np.eye(2) - np.outer(K, H)) @ self.LP
+        self.gain += K[2] * y
+        self.offset += K[3] * y
+        self.LP = self.LP - np.outer(K, H @ self.LP)
+
+    def _mean(self):
+        return float(np.mean(self.we if self.settled else self.w))
 
     def step_locked(self, theta, phi1, omega, dt):
         """The phase lock of csrc/gs_kernel.h around ``step``."""
@@ -162,6 +169,7 @@ class RefKernel:
         ok_dt = dt > 0 and math.isfinite(dt)
         if not L["on"] or not math.isfinite(phi1) or not math.isfinite(omega) or not ok_dt:
             self.psi, self.wk, self.locked = phi1, omega, False
+            self.gain, self.offset = 1.0, 0.0
             seeded = self.init
             out = self.step(theta, phi1, omega)
             if math.isfinite(theta) and seeded and ok_dt:
@@ -170,23 +178,36 @@ class RefKernel:
         if not self.locked or abs(wrap_pi(self.psi - phi1)) > L["lock_max_rad"]:
             self.relocks += int(self.locked)
             self.psi, self.wk, self.locked = phi1, omega, True
-            self.LP = np.diag([L["lock_phase_var"], L["lock_omega_var"]])
-        else:                                           # psi' = omega_k, omega_k random walk
-            F = np.array([[1.0, dt], [0.0, 1.0]])
+            self.gain, self.offset = 1.0, 0.0
+            self.LP = np.diag([L["lock_phase_var"], L["lock_omega_var"],
+                               L["lock_q_gain"] * L["lock_tau_s"] / 2,
+                               L["lock_q_offset"] * L["lock_tau_s"] / 2])
+        else:               # psi' = omega_k; omega_k random walk; gain, offset revert to 1, 0
+            rho = math.exp(-dt / L["lock_tau_s"])
+            F = np.array([[1.0, dt, 0, 0], [0, 1.0, 0, 0], [0, 0, rho, 0], [0, 0, 0, rho]])
             self.psi = wrap2pi(self.psi + self.wk * dt)
-            self.LP = F @ self.LP @ F.T + np.diag([0.0, L["lock_q_omega"] * dt])
+            self.gain = 1.0 + rho * (self.gain - 1.0)
+            self.offset *= rho
+            self.LP = F @ self.LP @ F.T + np.diag([0.0, L["lock_q_omega"] * dt,
+                                                   L["lock_q_gain"] * dt, L["lock_q_offset"] * dt])
         wk = self.wk
         if math.isfinite(theta) and self.init:          # the waveform at the predicted psi
-            v, dv, _ = self._sums(self.psi, wk)
-            res = theta - v
+            f, df, _ = self._sums(self.psi, wk)
+            m = self._mean()
+            res = theta - (self.offset + m + self.gain * (f - m))
             self.err2 += min(dt / L["err_tau_s"], 1.0) * (res * res - self.err2)
             if abs(wk) > 1e-3:
-                self._kf_update(res, np.array([dv / wk, 0.0]), L["lock_r_min"] + self.err2)
-        self._kf_update(wrap_pi(phi1 - self.psi), np.array([1.0, 0.0]), L["lock_phase_var"])
-        self._kf_update(omega - self.wk, np.array([0.0, 1.0]), L["lock_omega_var"])
+                self._kf_update(res, np.array([self.gain * df / wk, 0.0, f - m, 1.0]),
+                                L["lock_r_min"] + self.err2)
+        self._kf_update(wrap_pi(phi1 - self.psi), np.array([1.0, 0, 0, 0]), L["lock_phase_var"])
+        self._kf_update(omega - self.wk, np.array([0, 1.0, 0, 0]), L["lock_omega_var"])
         self.psi = wrap2pi(self.psi)
         self.wk = max(self.wk, 1e-3)
         out = self.step(theta, self.psi, self.wk)       # learn and evaluate at the new psi
+        m, g, b = self._mean(), self.gain, self.offset
+        out = {"value": b + m + g * (out["value"] - m), "dvalue": g * out["dvalue"],
+               "ddvalue": g * out["ddvalue"], "q_ref": b + m + g * (out["q_ref"] - m),
+               "dq_ref": g * out["dq_ref"]}
         return dict(out, psi=self.psi, omega_k=self.wk)
 
     def _sums(self, phi, omega):

@@ -90,10 +90,12 @@ def test_the_estimate_hands_over_continuously(wander):
 
 def test_no_step_when_the_estimate_hands_back(wander):
     """A kernel filter that fits worse than learnt_ratio x the harmonics hands the estimate
-    back along the same raised cosine. The ratio on this clean signal is 0.10-0.16 (5-95 %):
-    learnt_ratio = 0.13 makes the hand-over go both ways many times."""
+    back along the same raised cosine. learnt_ratio set to the median of the two fits' ratio
+    on this signal makes the hand-over go both ways many times."""
     t, q, qd, qdd, ph, om = wander
-    p = EstimatorParams({"phase": {"event": "none"}, "derivatives": {"learnt_ratio": 0.13}})
+    first = GaitEstimator(EstimatorParams({"phase": {"event": "none"}})).run(q, dt=DT)
+    ratio = float(np.median((first["kf_err_rms"] / first["err_rms"])[10000:]))
+    p = EstimatorParams({"phase": {"event": "none"}, "derivatives": {"learnt_ratio": ratio}})
     o = GaitEstimator(p).run(q, dt=DT)
     w = o["kernel_weight"]
     full = np.flatnonzero(w >= 1.0)
