@@ -16,6 +16,12 @@ void gs_kernel_params_ronsse(gs_kernel_params_t *p)
      * waveform is flat) */
     p->lock = 1; p->lock_q_omega = 0.1; p->lock_phase_var = 0.09;
     p->lock_omega_var = 1.0; p->lock_r_min = 1e-8; p->err_tau_s = 1.0;
+    /* gain and offset of the current stride, reverting to the learnt waveform's over 2 s
+     * (its RLS memory, ~2.5 strides): a gain wandering by 1 % per second and an offset by
+     * 1 mrad per second (rad-scaled signals); 10x more (the emulator's 3 % amplitude CV per
+     * stride taken at face value) follows noise: velocity error 1.2x on the noisy hip
+     * (gaitsync bench derivatives, seeds 1, 2, 5) */
+    p->lock_q_gain = 1e-4; p->lock_q_offset = 1e-6; p->lock_tau_s = 2.0;
     p->lock_max_rad = GS_PI / 2.0;
 }
 
@@ -38,7 +44,10 @@ int gs_kernel_init(gs_kernel_t *s, const gs_kernel_params_t *p)
         || !(p->lock_omega_var > 0.0) || !isfinite(p->lock_omega_var)
         || !(p->lock_r_min > 0.0) || !isfinite(p->lock_r_min)
         || !(p->err_tau_s > 0.0) || !isfinite(p->err_tau_s)
-        || !(p->lock_max_rad > 0.0 && p->lock_max_rad <= GS_PI))
+        || !(p->lock_max_rad > 0.0 && p->lock_max_rad <= GS_PI)
+        || !(p->lock_q_gain >= 0.0) || !isfinite(p->lock_q_gain)
+        || !(p->lock_q_offset >= 0.0) || !isfinite(p->lock_q_offset)
+        || !(p->lock_tau_s > 0.0) || !isfinite(p->lock_tau_s))
         return GS_E_PARAM;
     s->p = *p;
     const int N = p->n_kernels;
@@ -87,7 +96,9 @@ void gs_kernel_reset(gs_kernel_t *s)
     s->settle_last = -1;
     s->psi = 0.0;
     s->omega_k = 0.0;
-    s->lp[0] = s->lp[1] = s->lp[2] = 0.0;
+    for (int i = 0; i < 16; i++) s->lp[i] = 0.0;
+    s->gain = 1.0;
+    s->offset = 0.0;
     s->err2 = 0.0;
     s->locked = 0;
     s->relocks = 0;
@@ -324,19 +335,25 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
     if (s->p.settled) settle(s, phi);
 }
 
-/* Scalar measurement update of the lock: y = H . (psi, omega_k) + noise of variance r. */
-static void lock_update(gs_kernel_t *s, double y, double h0, double h1, double r)
+/* Scalar measurement update of the lock state x = (psi, omega_k, gain, offset):
+ * y = H . x + noise of variance r (Kalman gain K = P H' / (H P H' + r), P -= K H P). */
+static void lock_update(gs_kernel_t *s, double y, const double H[4], double r)
 {
-    double *P = s->lp;
-    const double ph0 = P[0] * h0 + P[1] * h1, ph1 = P[1] * h0 + P[2] * h1;   /* P H' */
-    const double S = h0 * ph0 + h1 * ph1 + r;
+    double *P = s->lp, ph[4];
+    double S = r;
+    for (int i = 0; i < 4; i++) {
+        ph[i] = P[4 * i] * H[0] + P[4 * i + 1] * H[1] + P[4 * i + 2] * H[2] + P[4 * i + 3] * H[3];
+        S += H[i] * ph[i];
+    }
     if (!(S > 0.0) || !isfinite(S) || !isfinite(y)) return;
-    const double k0 = ph0 / S, k1 = ph1 / S;
-    s->psi += k0 * y;
-    s->omega_k += k1 * y;
-    P[0] -= k0 * ph0;
-    P[1] -= k0 * ph1;
-    P[2] -= k1 * ph1;
+    double k[4];
+    for (int i = 0; i < 4; i++) k[i] = ph[i] / S;
+    s->psi += k[0] * y;
+    s->omega_k += k[1] * y;
+    s->gain += k[2] * y;
+    s->offset += k[3] * y;
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) P[4 * i + j] -= k[i] * ph[j];
 }
 
 /* Exponential mean of the squared residual theta - value over err_tau_s; the residual. */
@@ -349,54 +366,22 @@ static double track_err(gs_kernel_t *s, double theta, double value, double dt)
     return res;
 }
 
-void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
-                           gs_kernel_out_t *out)
+/* Mean of the evaluation weights: the learnt waveform's mean over the stride. */
+static double waveform_mean(const gs_kernel_t *s)
 {
-    const int dt_ok = dt > 0.0 && isfinite(dt);
-    if (!s->p.lock || !isfinite(phi1) || !isfinite(omega) || !dt_ok) {
-        s->psi = phi1;
-        s->omega_k = omega;
-        s->locked = 0;
-        const int seeded = s->initialised;
-        gs_kernel_step(s, theta, phi1, sin(phi1), cos(phi1), omega, out);
-        if (isfinite(theta) && seeded && dt_ok) track_err(s, theta, out->value, dt);
-        return;
-    }
-    double *P = s->lp;
-    if (!s->locked || fabs(gs_wrap_pi(s->psi - phi1)) > s->p.lock_max_rad) {
-        if (s->locked) s->relocks++;
-        s->psi = phi1;
-        s->omega_k = omega;
-        P[0] = s->p.lock_phase_var;
-        P[1] = 0.0;
-        P[2] = s->p.lock_omega_var;
-        s->locked = 1;
-    } else {                                          /* predict: psi' = omega_k */
-        s->psi = gs_wrap_2pi(s->psi + s->omega_k * dt);
-        P[0] += dt * (2.0 * P[1] + dt * P[2]);
-        P[1] += dt * P[2];
-        P[2] += s->p.lock_q_omega * dt;
-    }
-    const double wk = s->omega_k;
-    if (isfinite(theta) && s->initialised) {
-        double v, dv;
-        gs_kernel_lookup(s, 0.0, &v, &dv);            /* the waveform at the predicted psi */
-        const double res = track_err(s, theta, v, dt);
-        if (fabs(wk) > 1e-3)                          /* theta = f(psi): H = f'(psi) */
-            lock_update(s, res, dv / wk, 0.0, s->p.lock_r_min + s->err2);
-    }
-    lock_update(s, gs_wrap_pi(phi1 - s->psi), 1.0, 0.0, s->p.lock_phase_var);
-    lock_update(s, omega - s->omega_k, 0.0, 1.0, s->p.lock_omega_var);
-    s->psi = gs_wrap_2pi(s->psi);
-    if (!(s->omega_k > 1e-3)) s->omega_k = 1e-3;      /* the phase runs forward */
-    const double psi = s->psi;
-    gs_kernel_step(s, theta, psi, sin(psi), cos(psi), s->omega_k, out);  /* Ronsse 7-13 at psi */
+    const double *w = s->p.settled ? s->we : s->w;
+    double m = 0.0;
+    for (int i = 0; i < s->p.n_kernels; i++) m += w[i];
+    return m / (double)s->p.n_kernels;
 }
 
-void gs_kernel_lookup(const gs_kernel_t *s, double dphi, double *value, double *dvalue)
+/* The bare learnt waveform f at phi and f' omega (settled weights, skip window). */
+static void raw_lookup(const gs_kernel_t *s, double phi, double omega, double *value,
+                       double *dvalue)
 {
     const int N = s->p.n_kernels;
-    const double h = s->p.width_h, phi = gs_wrap_2pi(s->psi + dphi);
+    const double h = s->p.width_h;
+    phi = gs_wrap_2pi(phi);
     const double sp = sin(phi), cp = cos(phi);
     const double *w = s->p.settled ? s->we : s->w;
     const int m = s->half_window;
@@ -417,10 +402,93 @@ void gs_kernel_lookup(const gs_kernel_t *s, double dphi, double *value, double *
         z.s0 += psi; z.s1 += pw;
         z.a0 += psi * sd; z.a1 += pw * sd;
     }
-    double v, dv, ddv;
-    finish(&z, h, s->omega_k, &v, &dv, &ddv);
-    if (value) *value = v;
-    if (dvalue) *dvalue = dv;
+    double ddv;
+    finish(&z, h, omega, value, dvalue, &ddv);
+}
+
+void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
+                           gs_kernel_out_t *out)
+{
+    const int dt_ok = dt > 0.0 && isfinite(dt);
+    if (!s->p.lock || !isfinite(phi1) || !isfinite(omega) || !dt_ok) {
+        s->psi = phi1;
+        s->omega_k = omega;
+        s->gain = 1.0;
+        s->offset = 0.0;
+        s->locked = 0;
+        const int seeded = s->initialised;
+        gs_kernel_step(s, theta, phi1, sin(phi1), cos(phi1), omega, out);
+        if (isfinite(theta) && seeded && dt_ok) track_err(s, theta, out->value, dt);
+        return;
+    }
+    double *P = s->lp;
+    if (!s->locked || fabs(gs_wrap_pi(s->psi - phi1)) > s->p.lock_max_rad) {
+        if (s->locked) s->relocks++;
+        s->psi = phi1;
+        s->omega_k = omega;
+        s->gain = 1.0;
+        s->offset = 0.0;
+        for (int i = 0; i < 16; i++) P[i] = 0.0;
+        P[0] = s->p.lock_phase_var;
+        P[5] = s->p.lock_omega_var;
+        P[10] = s->p.lock_q_gain * s->p.lock_tau_s / 2.0;     /* the stationary variances */
+        P[15] = s->p.lock_q_offset * s->p.lock_tau_s / 2.0;
+        s->locked = 1;
+    } else {       /* predict: psi' = omega_k, omega_k a random walk, gain and offset revert */
+        const double rho = exp(-dt / s->p.lock_tau_s);
+        s->psi = gs_wrap_2pi(s->psi + s->omega_k * dt);
+        s->gain = 1.0 + rho * (s->gain - 1.0);
+        s->offset *= rho;
+        double F[16] = {1.0, dt, 0, 0, 0, 1.0, 0, 0, 0, 0, rho, 0, 0, 0, 0, rho}, FP[16];
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) {
+                double a = 0.0;
+                for (int k = 0; k < 4; k++) a += F[4 * i + k] * P[4 * k + j];
+                FP[4 * i + j] = a;
+            }
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) {
+                double a = 0.0;
+                for (int k = 0; k < 4; k++) a += FP[4 * i + k] * F[4 * j + k];
+                P[4 * i + j] = a;
+            }
+        P[5] += s->p.lock_q_omega * dt;
+        P[10] += s->p.lock_q_gain * dt;
+        P[15] += s->p.lock_q_offset * dt;
+    }
+    const double wk = s->omega_k;
+    if (isfinite(theta) && s->initialised) {          /* theta = offset + m + gain (f - m) */
+        double f, df;
+        raw_lookup(s, s->psi, wk, &f, &df);           /* at the predicted psi */
+        const double m = waveform_mean(s);
+        const double res = track_err(s, theta, s->offset + m + s->gain * (f - m), dt);
+        if (fabs(wk) > 1e-3) {
+            const double H[4] = {s->gain * df / wk, 0.0, f - m, 1.0};
+            lock_update(s, res, H, s->p.lock_r_min + s->err2);
+        }
+    }
+    const double Hp[4] = {1.0, 0.0, 0.0, 0.0}, Hw[4] = {0.0, 1.0, 0.0, 0.0};
+    lock_update(s, gs_wrap_pi(phi1 - s->psi), Hp, s->p.lock_phase_var);
+    lock_update(s, omega - s->omega_k, Hw, s->p.lock_omega_var);
+    s->psi = gs_wrap_2pi(s->psi);
+    if (!(s->omega_k > 1e-3)) s->omega_k = 1e-3;      /* the phase runs forward */
+    const double psi = s->psi;
+    gs_kernel_step(s, theta, psi, sin(psi), cos(psi), s->omega_k, out);  /* Ronsse 7-13 at psi */
+    const double m = waveform_mean(s), g = s->gain, b = s->offset;
+    out->value = b + m + g * (out->value - m);
+    out->dvalue *= g;
+    out->ddvalue *= g;
+    out->q_ref = b + m + g * (out->q_ref - m);
+    out->dq_ref *= g;
+}
+
+void gs_kernel_lookup(const gs_kernel_t *s, double dphi, double *value, double *dvalue)
+{
+    double f, df;
+    raw_lookup(s, s->psi + dphi, s->omega_k, &f, &df);
+    const double m = waveform_mean(s);
+    if (value) *value = s->offset + m + s->gain * (f - m);
+    if (dvalue) *dvalue = s->gain * df;
 }
 
 void gs_kernel_eval(const gs_kernel_t *s, double phi, double omega, double *value,
