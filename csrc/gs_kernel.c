@@ -99,6 +99,9 @@ void gs_kernel_reset(gs_kernel_t *s)
     for (int i = 0; i < 16; i++) s->lp[i] = 0.0;
     s->gain = 1.0;
     s->offset = 0.0;
+    s->wmean = 0.0;
+    s->rho = 1.0;
+    s->rho_dt = 0.0;
     s->err2 = 0.0;
     s->locked = 0;
     s->relocks = 0;
@@ -336,24 +339,40 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
 }
 
 /* Scalar measurement update of the lock state x = (psi, omega_k, gain, offset):
- * y = H . x + noise of variance r (Kalman gain K = P H' / (H P H' + r), P -= K H P). */
-static void lock_update(gs_kernel_t *s, double y, const double H[4], double r)
+ * y = H . x + noise of variance r (Kalman gain K = P H' / (H P H' + r), P -= K H P);
+ * ph = P H' is given (for H a unit vector it is a column of P). */
+static void lock_apply(gs_kernel_t *s, double y, const double H[4], const double ph[4], double r)
 {
-    double *P = s->lp, ph[4];
-    double S = r;
-    for (int i = 0; i < 4; i++) {
-        ph[i] = P[4 * i] * H[0] + P[4 * i + 1] * H[1] + P[4 * i + 2] * H[2] + P[4 * i + 3] * H[3];
-        S += H[i] * ph[i];
-    }
+    const double S = H[0] * ph[0] + H[1] * ph[1] + H[2] * ph[2] + H[3] * ph[3] + r;
     if (!(S > 0.0) || !isfinite(S) || !isfinite(y)) return;
-    double k[4];
-    for (int i = 0; i < 4; i++) k[i] = ph[i] / S;
+    double *P = s->lp, k[4];
+    const double inv = 1.0 / S;
+    for (int i = 0; i < 4; i++) k[i] = ph[i] * inv;
     s->psi += k[0] * y;
     s->omega_k += k[1] * y;
     s->gain += k[2] * y;
     s->offset += k[3] * y;
     for (int i = 0; i < 4; i++)
         for (int j = 0; j < 4; j++) P[4 * i + j] -= k[i] * ph[j];
+}
+
+static void lock_update(gs_kernel_t *s, double y, const double H[4], double r)
+{
+    const double *P = s->lp;
+    double ph[4];
+    for (int i = 0; i < 4; i++)
+        ph[i] = P[4 * i] * H[0] + P[4 * i + 1] * H[1] + P[4 * i + 2] * H[2] + P[4 * i + 3] * H[3];
+    lock_apply(s, y, H, ph, r);
+}
+
+/* The same with H the unit vector of state i. */
+static void lock_update_axis(gs_kernel_t *s, double y, int i, double r)
+{
+    const double *P = s->lp;
+    double H[4] = {0.0, 0.0, 0.0, 0.0};
+    H[i] = 1.0;
+    const double ph[4] = {P[i], P[4 + i], P[8 + i], P[12 + i]};
+    lock_apply(s, y, H, ph, r);
 }
 
 /* Exponential mean of the squared residual theta - value over err_tau_s; the residual. */
@@ -375,14 +394,14 @@ static double waveform_mean(const gs_kernel_t *s)
     return m / (double)s->p.n_kernels;
 }
 
-/* The bare learnt waveform f at phi and f' omega (settled weights, skip window). */
-static void raw_lookup(const gs_kernel_t *s, double phi, double omega, double *value,
-                       double *dvalue)
+/* The bare learnt waveform f at phi (sin and cos given) and f' omega (settled weights, skip
+ * window; the exponentials two at a time as in step_core). */
+static void raw_lookup(const gs_kernel_t *s, double phi, double sp, double cp, double omega,
+                       double *value, double *dvalue)
 {
     const int N = s->p.n_kernels;
     const double h = s->p.width_h;
     phi = gs_wrap_2pi(phi);
-    const double sp = sin(phi), cp = cos(phi);
     const double *w = s->p.settled ? s->we : s->w;
     const int m = s->half_window;
     int lo = 0, cnt = N;
@@ -391,16 +410,33 @@ static void raw_lookup(const gs_kernel_t *s, double phi, double omega, double *v
         if (lo < 0) lo += N;
         cnt = 2 * m + 1;
     }
-    sums_t z = {0, 0, 0, 0, 0, 0, 0, 0};
+    double cdv[GS_MAX_KERNELS], sdv[GS_MAX_KERNELS], wv[GS_MAX_KERNELS];
     for (int k = 0; k < cnt; k++) {
         int j = lo + k;
         if (j >= N) j -= N;
-        const double cd = cp * s->cc[j] + sp * s->sc[j];
-        const double sd = sp * s->cc[j] - cp * s->sc[j];
-        const double x = h * (cd - 1.0);
-        const double psi = x < -700.0 ? 0.0 : gs_expd_neg(x), pw = psi * w[j];
-        z.s0 += psi; z.s1 += pw;
-        z.a0 += psi * sd; z.a1 += pw * sd;
+        cdv[k] = cp * s->cc[j] + sp * s->sc[j];
+        sdv[k] = sp * s->cc[j] - cp * s->sc[j];
+        wv[k] = w[j];
+    }
+    const gs_v2d h2 = {h, h};
+    gs_v2d v_s0 = {0, 0}, v_s1 = {0, 0}, v_a0 = {0, 0}, v_a1 = {0, 0};
+    int k = 0;
+    for (; k + 1 < cnt; k += 2) {
+        gs_v2d c2, sd2, w2;
+        memcpy(&c2, &cdv[k], sizeof c2);
+        memcpy(&sd2, &sdv[k], sizeof sd2);
+        memcpy(&w2, &wv[k], sizeof w2);
+        gs_v2d x2 = h2 * (c2 - 1.0);
+        for (int i = 0; i < 2; i++) if (x2[i] < -700.0) x2[i] = -700.0;   /* exp ~ 1e-304 */
+        const gs_v2d e2 = gs_expd_neg2(x2), pw = e2 * w2;
+        v_s0 += e2; v_s1 += pw; v_a0 += e2 * sd2; v_a1 += pw * sd2;
+    }
+    sums_t z = {v_s0[0] + v_s0[1], v_s1[0] + v_s1[1], v_a0[0] + v_a0[1], v_a1[0] + v_a1[1],
+                0, 0, 0, 0};
+    if (k < cnt) {                                    /* an odd count: the last one alone */
+        const double x = h * (cdv[k] - 1.0);
+        const double e = x < -700.0 ? 0.0 : gs_expd_neg(x), pw = e * wv[k];
+        z.s0 += e; z.s1 += pw; z.a0 += e * sdv[k]; z.a1 += pw * sdv[k];
     }
     double ddv;
     finish(&z, h, omega, value, dvalue, &ddv);
@@ -435,46 +471,50 @@ void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double ome
         P[15] = s->p.lock_q_offset * s->p.lock_tau_s / 2.0;
         s->locked = 1;
     } else {       /* predict: psi' = omega_k, omega_k a random walk, gain and offset revert */
-        const double rho = exp(-dt / s->p.lock_tau_s);
+        if (dt != s->rho_dt) { s->rho = exp(-dt / s->p.lock_tau_s); s->rho_dt = dt; }
+        const double rho = s->rho;
         s->psi = gs_wrap_2pi(s->psi + s->omega_k * dt);
         s->gain = 1.0 + rho * (s->gain - 1.0);
         s->offset *= rho;
-        double F[16] = {1.0, dt, 0, 0, 0, 1.0, 0, 0, 0, 0, rho, 0, 0, 0, 0, rho}, FP[16];
-        for (int i = 0; i < 4; i++)
-            for (int j = 0; j < 4; j++) {
-                double a = 0.0;
-                for (int k = 0; k < 4; k++) a += F[4 * i + k] * P[4 * k + j];
-                FP[4 * i + j] = a;
-            }
-        for (int i = 0; i < 4; i++)
-            for (int j = 0; j < 4; j++) {
-                double a = 0.0;
-                for (int k = 0; k < 4; k++) a += FP[4 * i + k] * F[4 * j + k];
-                P[4 * i + j] = a;
-            }
+        /* P = F P F' with F = [[1 dt 0 0][0 1 0 0][0 0 rho 0][0 0 0 rho]]: rows, then columns */
+        for (int j = 0; j < 4; j++) P[j] += dt * P[4 + j];            /* row psi += dt row omega */
+        for (int j = 0; j < 4; j++) { P[8 + j] *= rho; P[12 + j] *= rho; }
+        for (int i = 0; i < 4; i++) P[4 * i] += dt * P[4 * i + 1];    /* col psi += dt col omega */
+        for (int i = 0; i < 4; i++) { P[4 * i + 2] *= rho; P[4 * i + 3] *= rho; }
         P[5] += s->p.lock_q_omega * dt;
         P[10] += s->p.lock_q_gain * dt;
         P[15] += s->p.lock_q_offset * dt;
     }
-    const double wk = s->omega_k;
+    const double wk = s->omega_k, psi0 = s->psi;
+    const double sp0 = sin(psi0), cp0 = cos(psi0);
+    s->wmean = waveform_mean(s);                      /* m of this tick */
     if (isfinite(theta) && s->initialised) {          /* theta = offset + m + gain (f - m) */
         double f, df;
-        raw_lookup(s, s->psi, wk, &f, &df);           /* at the predicted psi */
-        const double m = waveform_mean(s);
+        raw_lookup(s, psi0, sp0, cp0, wk, &f, &df);   /* at the predicted psi */
+        const double m = s->wmean;
         const double res = track_err(s, theta, s->offset + m + s->gain * (f - m), dt);
         if (fabs(wk) > 1e-3) {
             const double H[4] = {s->gain * df / wk, 0.0, f - m, 1.0};
             lock_update(s, res, H, s->p.lock_r_min + s->err2);
         }
     }
-    const double Hp[4] = {1.0, 0.0, 0.0, 0.0}, Hw[4] = {0.0, 1.0, 0.0, 0.0};
-    lock_update(s, gs_wrap_pi(phi1 - s->psi), Hp, s->p.lock_phase_var);
-    lock_update(s, omega - s->omega_k, Hw, s->p.lock_omega_var);
+    lock_update_axis(s, gs_wrap_pi(phi1 - s->psi), 0, s->p.lock_phase_var);
+    lock_update_axis(s, omega - s->omega_k, 1, s->p.lock_omega_var);
     s->psi = gs_wrap_2pi(s->psi);
     if (!(s->omega_k > 1e-3)) s->omega_k = 1e-3;      /* the phase runs forward */
-    const double psi = s->psi;
-    gs_kernel_step(s, theta, psi, sin(psi), cos(psi), s->omega_k, out);  /* Ronsse 7-13 at psi */
-    const double m = waveform_mean(s), g = s->gain, b = s->offset;
+    const double psi = s->psi, d = gs_wrap_pi(psi - psi0);
+    double sp = 0.0, cp = 1.0;
+    if (fabs(d) <= 0.25) {                            /* rotate sin/cos by the correction */
+        double sd, cd;
+        gs_sincos_small(d, &sd, &cd);
+        sp = sp0 * cd + cp0 * sd;
+        cp = cp0 * cd - sp0 * sd;
+    } else {
+        sp = sin(psi);
+        cp = cos(psi);
+    }
+    gs_kernel_step(s, theta, psi, sp, cp, s->omega_k, out);      /* Ronsse 7-13 at psi */
+    const double m = s->wmean, g = s->gain, b = s->offset;
     out->value = b + m + g * (out->value - m);
     out->dvalue *= g;
     out->ddvalue *= g;
@@ -485,10 +525,14 @@ void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double ome
 void gs_kernel_lookup(const gs_kernel_t *s, double dphi, double *value, double *dvalue)
 {
     double f, df;
-    raw_lookup(s, s->psi + dphi, s->omega_k, &f, &df);
-    const double m = waveform_mean(s);
-    if (value) *value = s->offset + m + s->gain * (f - m);
-    if (dvalue) *dvalue = s->gain * df;
+    const double phi = s->psi + dphi;
+    raw_lookup(s, phi, sin(phi), cos(phi), s->omega_k, &f, &df);
+    if (s->p.lock && s->locked) {                     /* this stride's gain and offset */
+        f = s->offset + s->wmean + s->gain * (f - s->wmean);
+        df *= s->gain;
+    }
+    if (value) *value = f;
+    if (dvalue) *dvalue = df;
 }
 
 void gs_kernel_eval(const gs_kernel_t *s, double phi, double omega, double *value,

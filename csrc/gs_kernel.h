@@ -25,7 +25,7 @@
  * on (psi, omega_k, gain, offset), psi' = omega_k, omega_k a random walk (density
  * lock_q_omega), gain and offset random walks (lock_q_gain, lock_q_offset) reverting to 1
  * and 0 over lock_tau_s, uses per tick: the sample, theta = offset + m + gain (f(psi) - m)
- * + noise (m the waveform's mean; without gain and offset, the amplitude changes from
+ * + noise (m the mean of the evaluation weights at the start of the tick; without gain and offset, the amplitude changes from
  * stride to stride and the kernels' smoothing would be read as phase and warp the waveform
  * in psi: a shifted look-up of a learnt sinusoid erred by 10 % of its amplitude; variance
  * lock_r_min + the
@@ -93,6 +93,9 @@ typedef struct {
     double lp[16];                        /* lock covariance of (psi, omega_k, gain, offset), row-major */
     double gain;                          /* lock: amplitude of this stride against the learnt waveform, 1 */
     double offset;                        /* lock: offset of this stride, signal unit */
+    double wmean;                         /* lock: mean m of the evaluation weights at the start of the last tick, signal unit */
+    double rho;                           /* lock: exp(-rho_dt / lock_tau_s), cached, 1 */
+    double rho_dt;                        /* dt of the cached rho (0: none), s */
     double err2;                          /* exponential mean of (theta - value)^2 (locked step), signal unit^2 */
     int locked;                           /* 1 once the lock has been seeded from phi_1, 1 */
     unsigned relocks;                     /* re-locks to phi_1 so far, 1 */

@@ -156,7 +156,7 @@ def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed:
         grf = np.concatenate([[np.nan], np.round(w[f"grf_{leg}_n"][:n - 1])])
         res = run_joint(params, meas, grf, dt,
                         ("theta_hat", "dtheta", "ddtheta", "omega", "phase", "alpha1",
-                         "converged", "q_ref", "dq_ref"))
+                         "converged", "q_ref", "dq_ref", "kernel_weight"))
         f = lambda name: ls_field(j, name)  # noqa: E731
         ticks[f("meas_angle_rad")] = meas
         ticks[f("force_n")] = 5.0
@@ -172,6 +172,7 @@ def write_synthetic(out_dir: str | pathlib.Path, seconds: float = 30.0, *, seed:
         ticks[f("omega_rad_s")] = res["omega"]
         ticks[f("phase_rad")] = res["phase"]
         ticks[f("amplitude_rad")] = res["alpha1"]
+        ticks[f("kernel_weight")] = res["kernel_weight"]
         ticks[f("q_ref_rad")] = res["q_ref"]
         ticks[f("dq_ref_rad_s")] = res["dq_ref"]
         conv_any |= res["converged"].astype(bool)

@@ -191,9 +191,10 @@ class RefKernel:
             self.LP = F @ self.LP @ F.T + np.diag([0.0, L["lock_q_omega"] * dt,
                                                    L["lock_q_gain"] * dt, L["lock_q_offset"] * dt])
         wk = self.wk
+        m0 = self._mean()                               # m of this tick (before learning)
         if math.isfinite(theta) and self.init:          # the waveform at the predicted psi
             f, df, _ = self._sums(self.psi, wk)
-            m = self._mean()
+            m = m0
             res = theta - (self.offset + m + self.gain * (f - m))
             self.err2 += min(dt / L["err_tau_s"], 1.0) * (res * res - self.err2)
             if abs(wk) > 1e-3:
@@ -204,7 +205,7 @@ class RefKernel:
         self.psi = wrap2pi(self.psi)
         self.wk = max(self.wk, 1e-3)
         out = self.step(theta, self.psi, self.wk)       # learn and evaluate at the new psi
-        m, g, b = self._mean(), self.gain, self.offset
+        m, g, b = m0, self.gain, self.offset
         out = {"value": b + m + g * (out["value"] - m), "dvalue": g * out["dvalue"],
                "ddvalue": g * out["ddvalue"], "q_ref": b + m + g * (out["q_ref"] - m),
                "dq_ref": g * out["dq_ref"]}
