@@ -22,6 +22,7 @@ void gs_kernel_params_ronsse(gs_kernel_params_t *p)
      * stride taken at face value) follows noise: velocity error 1.2x on the noisy hip
      * (gaitsync bench derivatives, seeds 1, 2, 5) */
     p->lock_q_gain = 1e-4; p->lock_q_offset = 1e-6; p->lock_tau_s = 2.0;
+    p->lock_corr_s = 0.0;
     p->lock_max_rad = GS_PI / 2.0;
 }
 
@@ -47,7 +48,8 @@ int gs_kernel_init(gs_kernel_t *s, const gs_kernel_params_t *p)
         || !(p->lock_max_rad > 0.0 && p->lock_max_rad <= GS_PI)
         || !(p->lock_q_gain >= 0.0) || !isfinite(p->lock_q_gain)
         || !(p->lock_q_offset >= 0.0) || !isfinite(p->lock_q_offset)
-        || !(p->lock_tau_s > 0.0) || !isfinite(p->lock_tau_s))
+        || !(p->lock_tau_s > 0.0) || !isfinite(p->lock_tau_s)
+        || !(p->lock_corr_s >= 0.0) || !(p->lock_corr_s <= 10.0))
         return GS_E_PARAM;
     s->p = *p;
     const int N = p->n_kernels;
@@ -495,7 +497,8 @@ void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double ome
         const double res = track_err(s, theta, s->offset + m + s->gain * (f - m), dt);
         if (fabs(wk) > 1e-3) {
             const double H[4] = {s->gain * df / wk, 0.0, f - m, 1.0};
-            lock_update(s, res, H, s->p.lock_r_min + s->err2);
+            const double corr = s->p.lock_corr_s > dt ? s->p.lock_corr_s / dt : 1.0;
+            lock_update(s, res, H, s->p.lock_r_min + s->err2 * corr);
         }
     }
     lock_update_axis(s, gs_wrap_pi(phi1 - s->psi), 0, s->p.lock_phase_var);

@@ -37,6 +37,10 @@
  * gain (f - m), dtheta = gain f'(psi) omega_k, ddtheta = gain f''(psi) omega_k^2 (Ronsse eqs
  * 9-13, omega_k' ~ 0 as Ronsse's last term of eq 13), and so are the look-ups. |psi - phi_1| > lock_max_rad (oscillators re-seeded) re-locks
  * psi = phi_1, omega_k = omega. lock = 0: psi = phi_1, omega_k = omega (the papers).
+ * lock_corr_s: samples held over several ticks (a 100 Hz sensor in a 1 kHz loop) are that
+ * many fewer independent measurements; their variance counts x lock_corr_s / dt. On the
+ * real tum_walk thighs held at 1 kHz, 0.01 s (their sample period) cut the velocity MAE
+ * by 2-9 % against 0; 0 (the default) for fresh samples every tick.
  *
  * Reference look-up: when shift_rad is a whole number m of kernel spacings 2pi/N, the
  * kernels at phi + shift are the kernels at phi moved by m (Psi_i(phi + m 2pi/N) =
@@ -70,6 +74,7 @@ typedef struct {
     double lock_q_gain;   /* random-walk density of the stride's gain, 1/s, >= 0 */
     double lock_q_offset; /* random-walk density of the stride's offset, signal unit^2/s, >= 0 */
     double lock_tau_s;    /* gain and offset revert to 1 and 0 with this time constant, s, > 0 */
+    double lock_corr_s;   /* correlation time of the residual: its variance counts x lock_corr_s / dt, s, [0, 10] */
 } gs_kernel_params_t;
 
 typedef struct {

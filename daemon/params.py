@@ -102,6 +102,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              "signal unit^2/s", 0.0, 1e6),
         "lock_tau_s": Key("float", "phase lock: gain and offset revert to the learnt waveform's "
                           "with this time constant, s", 0.0, 1e3, lo_open=True),
+        "lock_corr_s": Key("float", "phase lock: correlation time of the residual (its "
+                           "variance counts x lock_corr_s / dt, the samples being that many "
+                           "fewer independent ones), s", 0.0, 10.0),
     },
     "derivatives": {
         "source": Key("choice", "the estimate theta_hat/dtheta/ddtheta that the loop logs and "

@@ -132,7 +132,8 @@ class RefKernel:
     def from_c(cls, p):
         lock = {k: getattr(p, k) for k in ("lock_q_omega", "lock_phase_var", "lock_omega_var",
                                             "lock_r_min", "err_tau_s", "lock_max_rad",
-                                            "lock_q_gain", "lock_q_offset", "lock_tau_s")}
+                                            "lock_q_gain", "lock_q_offset", "lock_tau_s",
+                                            "lock_corr_s")}
         lock["on"] = bool(p.lock)
         return cls(p.n_kernels, p.width_h, getattr(p, "lambda"), p.p0, p.p_max, p.shift_rad,
                    bool(p.settled), lock)
@@ -198,8 +199,9 @@ class RefKernel:
             res = theta - (self.offset + m + self.gain * (f - m))
             self.err2 += min(dt / L["err_tau_s"], 1.0) * (res * res - self.err2)
             if abs(wk) > 1e-3:
+                corr = L["lock_corr_s"] / dt if L["lock_corr_s"] > dt else 1.0
                 self._kf_update(res, np.array([self.gain * df / wk, 0.0, f - m, 1.0]),
-                                L["lock_r_min"] + self.err2)
+                                L["lock_r_min"] + self.err2 * corr)
         self._kf_update(wrap_pi(phi1 - self.psi), np.array([1.0, 0, 0, 0]), L["lock_phase_var"])
         self._kf_update(omega - self.wk, np.array([0, 1.0, 0, 0]), L["lock_omega_var"])
         self.psi = wrap2pi(self.psi)
