@@ -31,7 +31,8 @@ int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p)
             return GS_E_PARAM;
     }
     if (!isfinite(p->shift_rad) || !isfinite(p->k_pred_nm_rad) || !(p->predict_s >= 0.0) ||
-        !(p->predict_s <= 10.0))
+        !(p->predict_s <= 10.0) || !(p->walk_amp_zero_rad >= 0.0) ||
+        !(p->walk_amp_full_rad > p->walk_amp_zero_rad) || !isfinite(p->walk_amp_full_rad))
         return GS_E_PARAM;
     if ((p->pull_sign != 1.0 && p->pull_sign != -1.0) || !(p->tau_max_nm >= 0) ||
         !(p->tau_slew_nm_s > 0) || !(p->lever_m > 0) || !(p->pretension_n >= 0) ||
@@ -123,7 +124,11 @@ double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_
     }
     if (q_ref) *q_ref = qr;
     if (dq_ref) *dq_ref = dqr;
-    return tau;
+    /* the gait's activity (header comment): smoothstep of the first-harmonic amplitude */
+    double x = (fabs(in->amplitude_rad) - p->walk_amp_zero_rad)
+               / (p->walk_amp_full_rad - p->walk_amp_zero_rad);
+    x = isfinite(x) ? clamp(x, 0.0, 1.0) : 0.0;
+    return tau * x * x * (3.0 - 2.0 * x);
 }
 
 int gs_assist_step(gs_assist_t *a, const gs_assist_input_t *in, gs_assist_output_t *out)

@@ -16,6 +16,11 @@
  *                         model-free assistance, as Lintzen section 1 describes it; it
  *                         differs from oscillator_impedance by a horizon in time, not phase,
  *                         so the lead shrinks as cadence slows, and by no damping or tables)
+ * Every mode's torque is scaled by the gait's activity: 0 while the first-harmonic amplitude
+ * |alpha1| is below walk_amp_zero, 1 above walk_amp_full, a smoothstep between. A wearer who
+ * stops walking gets no torque from the oscillators' memory (with the reference modes that
+ * torque moved a standing ankle, which the kernel filter then learnt: a limit cycle that hid
+ * the stop from the supervisor's STOPPED detector).
  * phi in the tables is the gait phase (0 at the phase event, e.g. heel strike), the
  * waveform the estimator's (gs_gait_predict: oscillators handed over to the kernel filter).
  * gs_assist_mode_torque is a pure function of (input, params), so two modes can be
@@ -52,6 +57,8 @@ typedef struct {
     double shift_rad;          /* oscillator_impedance constant phase shift a_phi (Lintzen eq 12), rad */
     double k_pred_nm_rad;      /* predictive: stiffness toward the predicted position, N m/rad */
     double predict_s;          /* predictive: prediction horizon, s */
+    double walk_amp_zero_rad;  /* no torque below this first-harmonic amplitude, rad (signal unit) */
+    double walk_amp_full_rad;  /* full torque above this one (> walk_amp_zero), rad */
     double weight_kg;          /* impedance: wearer weight W, kg */
     double kc_stance;          /* impedance: constant gain, stance, N m/kg */
     double kp_stance;          /* impedance: position gain, stance, N m/(kg rad) */
@@ -85,6 +92,7 @@ typedef struct {
     double ddtheta_hat_rad_s2; /* estimated acceleration, rad/s^2 */
     double phase_rad;          /* gait phase, rad */
     double omega_rad_s;        /* gait frequency, rad/s */
+    double amplitude_rad;      /* gait first-harmonic amplitude |alpha1| (the estimator's), rad */
     const gs_gait_t *gait;     /* the estimator, read only (gs_gait_predict; NULL: the reference is theta_hat) */
     double level;              /* support ratio kappa / kf, 1 */
     double scale;              /* supervisor scale, 1 */

@@ -326,6 +326,7 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         ai.ddtheta_hat_rad_s2 = g->ddtheta;
         ai.phase_rad = g->phase;
         ai.omega_rad_s = g->omega;
+        ai.amplitude_rad = g->alpha1;
         ai.gait = &L->gait[j];
         ai.level = L->sout.level;
         ai.scale = L->sout.scale;

@@ -54,6 +54,8 @@ _ASSIST_JOINT_KEYS: dict[str, Any] = {
     "shift_table_rad": [0.0] * 16,     # Lintzen eq 12 f(phi), over the stride like profile_nm
     "k_pred_nm_rad": 100.0,            # predictive (Ronsse et al. 2011): stiffness
     "predict_s": 0.1,                  # predictive: horizon
+    "walk_amp_zero_deg": 2.0,          # no torque below this gait first-harmonic amplitude
+    "walk_amp_full_deg": 4.0,          # full torque above it (ankle ~6 deg, hip ~18 deg)
     "weight_kg": 70.0,
     "kc_stance": 0.0, "kp_stance": -1.0, "ka_stance": 0.0,
     "kc_swing": 0.0, "kp_swing": 0.0, "ka_swing": 0.0,
@@ -383,6 +385,9 @@ def _check_assist(scope: str, t: dict[str, Any], hw: dict[str, Any]) -> None:
     if not 0.0 <= t["predict_s"] <= 1.0:
         raise ConfigError(f"{scope}.predict_s = {t['predict_s']:g}: must lie in [0, 1] s "
                           f"(a prediction over more than a stride is no longer a prediction)")
+    if not 0.0 <= t["walk_amp_zero_deg"] < t["walk_amp_full_deg"]:
+        raise ConfigError(f"{scope}.walk_amp_full_deg = {t['walk_amp_full_deg']:g}: must be "
+                          f"above walk_amp_zero_deg = {t['walk_amp_zero_deg']:g} >= 0")
     if abs(t["shift_rad"]) > 2 * math.pi:
         raise ConfigError(f"{scope}.shift_rad = {t['shift_rad']:g}: must lie within one "
                           f"stride, [-2pi, 2pi]")
@@ -492,7 +497,9 @@ def assist_params(conf: Config, joint: str) -> Any:
     for key in tables:
         getattr(p, key)[0:len(t[key])] = t[key]
     for key, value in t.items():
-        if key != "mode" and key not in tables:
+        if key.endswith("_deg"):
+            setattr(p, key[:-4] + "_rad", math.radians(value))
+        elif key != "mode" and key not in tables:
             setattr(p, key, value)
     return p
 

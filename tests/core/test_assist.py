@@ -18,7 +18,7 @@ def params(mode, **over):
              swing_start_rad=math.pi, swing_end_rad=2 * math.pi, pull_sign=1.0,
              tau_max_nm=60.0, tau_slew_nm_s=1e6, lever_m=0.1, pretension_n=5.0,
              force_max_n=800.0, kp_mv_n=5.0, ki_mv_n_s=20.0, mv_closed=5000.0, mv_min=0.0,
-             mv_max=10000.0, mv_slew_per_s=1e7)
+             mv_max=10000.0, mv_slew_per_s=1e7, walk_amp_zero_rad=0.035, walk_amp_full_rad=0.07)
     d.update(over)
     for k, v in d.items():
         setattr(p, k, v)
@@ -36,7 +36,8 @@ def make(mode, **over):
 
 def inp(**kw):
     i = ffi.new("gs_assist_input_t *")
-    d = dict(dt_s=DT, angle_rad=0.0, force_n=0.0, contact=-1, level=1.0, scale=1.0, vent=0)
+    d = dict(dt_s=DT, angle_rad=0.0, force_n=0.0, contact=-1, level=1.0, scale=1.0, vent=0,
+             amplitude_rad=1.0)                       # walking: the gait-activity scale is 1
     d.update(kw)
     for k, v in d.items():
         setattr(i, k, v)

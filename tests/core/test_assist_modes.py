@@ -32,7 +32,8 @@ def params(mode, **over):
     p = ffi.new("gs_assist_params_t *")
     d = dict(mode=mode, table_n=N_TABLE, pull_sign=1.0, tau_max_nm=1e3, tau_slew_nm_s=1e9,
              lever_m=0.1, pretension_n=5.0, force_max_n=1e5, kp_mv_n=0.0, ki_mv_n_s=0.0,
-             mv_closed=5000.0, mv_min=0.0, mv_max=10000.0, mv_slew_per_s=1e7)
+             mv_closed=5000.0, mv_min=0.0, mv_max=10000.0, mv_slew_per_s=1e7,
+             walk_amp_zero_rad=0.035, walk_amp_full_rad=0.07)
     d.update(over)
     for k, v in d.items():
         setattr(p, k, v)
@@ -44,6 +45,7 @@ def inputs(g, n, phase, angle):
     i.dt_s, i.angle_rad, i.force_n, i.contact = DT, angle, math.nan, -1
     i.theta_hat_rad, i.dtheta_hat_rad_s = g.last.theta_hat, g.last.dtheta
     i.phase_rad, i.omega_rad_s, i.gait = phase, g.last.omega, g
+    i.amplitude_rad = g.last.alpha1
     i.level, i.scale, i.vent = 1.0, 1.0, 0
     return i
 
@@ -145,3 +147,25 @@ def test_config_refuses_a_shift_table_of_another_length():
     assert conf.joint_assist("left")["mode"] == "predictive"
     assert cf.assist_params(conf, "left").mode == lib.GS_ASSIST_PREDICTIVE
     assert np.isfinite(cf.assist_params(conf, "left").shift_rad)
+
+
+@pytest.mark.parametrize("mode", ["PHASE_PROFILE", "IMPEDANCE", "OSC_IMPEDANCE", "PREDICTIVE"])
+def test_torque_fades_with_the_gait_amplitude(learnt, mode):
+    """No torque below walk_amp_zero (a wearer who stopped), all of it above walk_amp_full,
+    a smoothstep between: continuous and monotonic in |alpha1|."""
+    n, g = learnt
+    p = params(getattr(lib, f"GS_ASSIST_{mode}"), shift_rad=0.4, k_pred_nm_rad=80.0,
+               predict_s=0.1, weight_kg=70.0, kp_stance=-1.0)
+    p.profile_nm[0:N_TABLE] = [20.0] * N_TABLE
+    p.k_nm_rad[0:N_TABLE] = [100.0] * N_TABLE
+    i = inputs(g, n, 1.0, angle=-0.2)
+    full = torque(p, i)[0]
+    assert abs(full) > 1.0
+    taus = []
+    for a in np.linspace(0.0, 0.1, 101):
+        i.amplitude_rad = -a if a > 0.05 else a          # the sign of alpha1 does not matter
+        taus.append(torque(p, i)[0] / full)
+    taus = np.array(taus)
+    amp = np.linspace(0.0, 0.1, 101)
+    assert np.all(taus[amp <= 0.035] == 0.0) and np.all(taus[amp >= 0.07] == 1.0)
+    assert np.all(np.diff(taus) >= -1e-12) and np.max(np.diff(taus)) < 0.05   # no step
