@@ -305,7 +305,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--socket", metavar="PATH", help="control socket (default: from --config)")
     p.add_argument("--config", metavar="FILE", default="/etc/gaitsync/gaitsync.toml",
                    help="config whose control.socket to use (default %(default)s)")
-    p.add_argument("words", nargs="+", metavar="COMMAND")
+    # REMAINDER: a command's own options ("zero left --angle 0") are its words, not ctl's
+    p.add_argument("words", nargs=argparse.REMAINDER, metavar="COMMAND")
     p.set_defaults(func=run)
 
 

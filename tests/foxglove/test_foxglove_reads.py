@@ -77,11 +77,13 @@ def test_foxglove_reads_every_topic_of_a_daemon_written_log(demo_1khz):
     dlog = open_log(path, frames=True)
     frames = {t: dlog.frames[t] for t in (ls.TOPIC_CAN_RX, ls.TOPIC_CAN_TX)}
     counts = {ls.TOPIC_TICK: len(dlog.ticks), **{t: len(f) for t, f in frames.items()}}
-    ours_json = {t: [m for _, _, m in read_messages(path, {t})]
-                 for t in (ls.TOPIC_EVENTS, ls.TOPIC_LOG)}
+    ours_json = {t: [m for _, _, m in read_messages(path, {t})] for t in ls.json_channels()}
     counts.update({t: len(v) for t, v in ours_json.items()})
-    assert all(counts.values()), counts          # the run logged every topic
-    idx = sorted({0, 1, min(counts.values()) // 2, min(counts.values()) - 1})
+    # the run logged every topic (marks and parameter changes need an operator: may be 0)
+    optional = {ls.TOPIC_MARKS, ls.TOPIC_PARAMS}
+    assert all(n for t, n in counts.items() if t not in optional), counts
+    n_min = min(n for t, n in counts.items() if t not in optional)
+    idx = sorted({0, 1, n_min // 2, n_min - 1})
     fox = _foxglove(node, path, idx)
     enc = {c["topic"]: (c["schemaEncoding"], c["messageEncoding"], c["schemaName"])
            for c in fox["channels"]}
@@ -89,8 +91,9 @@ def test_foxglove_reads_every_topic_of_a_daemon_written_log(demo_1khz):
                    ls.TOPIC_CAN_RX: ("ros2msg", "cdr", "gaitsync/msg/CanFrame"),
                    ls.TOPIC_CAN_TX: ("ros2msg", "cdr", "gaitsync/msg/CanFrame"),
                    **{t: ("jsonschema", "json", enc[t][2]) for t in ours_json}}
-    assert fox["counts"] == counts
-    assert set(fox["metadata"]) == {"config", "gaitsync", "tick_layout", "clock", "names"}
+    assert fox["counts"] == {t: n for t, n in counts.items() if n}   # it lists topics read
+    assert set(fox["metadata"]) == {"config", "gaitsync", "tick_layout", "clock", "names",
+                                    "calibration"}
     # every CDR message: a few columns and the CAN payloads
     cols = fox["columns"]
     for name in ("tick", "t_sched_ns", "state"):
@@ -101,7 +104,7 @@ def test_foxglove_reads_every_topic_of_a_daemon_written_log(demo_1khz):
         assert cols[topic]["data"] == [bytes(row).hex() for row in f["data"]], topic
     # every JSON message
     for topic, msgs in ours_json.items():
-        assert fox["json"][topic] == msgs, topic
+        assert fox["json"].get(topic, []) == msgs, topic
     # every field of the messages at the indexes
     for i in idx:
         m, t = fox["picked"][ls.TOPIC_TICK][str(i)], dlog.ticks[i]
