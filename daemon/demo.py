@@ -27,10 +27,11 @@ import tempfile
 import time
 from typing import Any
 
+from gaitsync.paths import shipped
+
 __all__ = ["register", "run", "summarize", "gaitsync_cmd", "write_config", "Processes"]
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
-EXAMPLE = ROOT / "config" / "gaitsync.toml"
+EXAMPLE = shipped("gaitsync.toml")
 TWO_PI = 2 * math.pi
 DEMO_LEVEL = 0.5   # 15 N m push-off peak (config/gaitsync.toml profile_nm), ~3 deg at the ankle
 # The example's mode (oscillator_impedance, unshifted reference) pulls ~1 N m: the demo

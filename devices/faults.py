@@ -86,6 +86,7 @@ from __future__ import annotations
 
 import math
 import pathlib
+from gaitsync.paths import shipped
 from gaitsync.tomlfile import read_toml
 from dataclasses import dataclass, field
 from typing import Any
@@ -95,7 +96,7 @@ from .config import NODE_NAMES, SCHEMA, ConfigError
 __all__ = ["Fault", "FaultError", "FAULT_TYPES", "Scenario", "load_scenario",
            "parse_command", "FaultSchedule", "SCENARIO_DIR", "SENSOR_DEFAULTS", "TYPE_DEFAULTS"]
 
-SCENARIO_DIR = pathlib.Path(__file__).resolve().parent.parent / "config" / "scenarios"
+SCENARIO_DIR = shipped("scenarios")
 
 SENSORS = ("enc_l", "enc_r", "load_l", "load_r", "insole")
 VALVES = ("valve_l", "valve_r")

@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import pathlib
 from collections.abc import Mapping
 from typing import Any
 
 import can
 import cantools
+
+from gaitsync.paths import shipped
 
 __all__ = [
     "DBC_PATH",
@@ -37,7 +38,7 @@ __all__ = [
     "load_dbc",
 ]
 
-DBC_PATH = pathlib.Path(__file__).resolve().parents[2] / "config" / "orthosis.dbc"
+DBC_PATH = shipped("orthosis.dbc")
 
 ROLES = ("controller", "enc_l", "enc_r", "load_l", "load_r", "valve_l", "valve_r", "insole")
 
