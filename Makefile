@@ -4,7 +4,7 @@ VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup build test demo bench clean codec test-socketcan-vm fuzz
+.PHONY: setup build test demo bench clean codec test-socketcan-vm fuzz wheel test-hil-vm
 
 setup: $(STAMP)
 
@@ -17,6 +17,11 @@ $(STAMP): pyproject.toml setup.py
 # Rebuild the C extension in place after editing csrc/ (setup does it once).
 build: setup
 	$(VPY) setup.py --quiet build_ext --inplace
+
+# The wheel a controller PC installs (README: "Install on a controller PC"), in dist/.
+wheel: setup
+	rm -f dist/gaitsync-*.whl
+	$(VPY) -m pip wheel --quiet --no-deps --no-build-isolation -w dist .
 
 # Regenerate the C codec from the DBC (the one command; tests/bus/test_codegen.py
 # checks that the committed files are what it produces).
@@ -40,6 +45,18 @@ test-socketcan-vm: build
 	bash tests/vm/run-can-vm.sh --host-root --timeout 900 $(VPY) -m pytest -q -p no:cacheprovider \
 	    tests/bus/test_socketcan_vm.py::TestFramePathNative \
 	    tests/bus/test_socketcan_vm.py::TestFramePathSocketCAN
+
+# The daemon as users run it (tests/vm/README.md, "The HIL guest"): a Debian bookworm
+# controller PC built from Debian's packages (cached in .cache/hil-vm), booted with
+# systemd on bookworm's kernel under QEMU TCG (one core, ~12 min here), gaitsync
+# installed by the README's commands from `make wheel`, the tests in tests/vm/hil and
+# the integration classes on vcan0. Ends with pytest's summary line; skips (exit 0,
+# one line why) only where QEMU or the Debian packages cannot be installed.
+test-hil-vm: wheel
+	@bash tests/vm/prepare-hil-vm.sh $(VPY); rc=$$?; \
+	if [ $$rc -eq 3 ]; then echo "make test-hil-vm: skipped: QEMU or the Debian packages cannot be installed here (prepare-hil-vm.sh said why above)"; exit 0; fi; \
+	[ $$rc -eq 0 ] || exit $$rc; \
+	bash tests/vm/run-hil-vm.sh --timeout 1800
 
 # Fuzz the CAN frame decoder longer than the suite's 20 s (corpus kept in .cache/fuzz).
 FUZZ_SECONDS ?= 300

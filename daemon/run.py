@@ -29,6 +29,13 @@ from typing import Any
 __all__ = ["Daemon", "register", "run", "sd_notify", "DRAIN_S"]
 
 DRAIN_S = 0.010
+# The RT thread's set-up before its first tick: SCHED_FIFO, then mlockall, which faults
+# in every page the process maps (~200 MB: the interpreter, numpy, the rings). Natively
+# well under a second; under QEMU TCG (tests/vm's HIL guest) it took more than the
+# 2 s that used to bound set-up and first tick together. systemd's TimeoutStartSec
+# bounds the whole start as well.
+SETUP_S = 20.0
+FIRST_TICK_S = 2.0
 
 
 class _Notifier:
@@ -174,15 +181,23 @@ class Daemon:
         conf = self.conf
         self.loop.start()
         t0 = time.monotonic()
+        while not self.loop.status().running:
+            if time.monotonic() - t0 > SETUP_S:
+                self.say("error", f"the RT thread did not finish its set-up (SCHED_FIFO, "
+                                  f"mlockall) within {SETUP_S:g} s")
+                return self._shutdown(1)
+            time.sleep(0.001)
+        t_setup = time.monotonic() - t0
         while self.loop.status().ticks == 0:
-            if time.monotonic() - t0 > 2.0:
-                self.say("error", "the RT loop did not tick within 2 s")
+            if time.monotonic() - t0 - t_setup > FIRST_TICK_S:
+                self.say("error", f"the RT loop did not tick within {FIRST_TICK_S:g} s")
                 return self._shutdown(1)
             time.sleep(0.001)
         s = self.loop.status()
         prio = conf["loop"]["priority"]
         if s.rt_ok:
-            self.say("info", f"RT loop running at {conf['loop']['rate_hz']} Hz, SCHED_FIFO priority {prio}")
+            self.say("info", f"RT loop running at {conf['loop']['rate_hz']} Hz, SCHED_FIFO priority "
+                             f"{prio} (set-up {t_setup:.2f} s)")
         else:
             self.say("warning", f"SCHED_FIFO priority {prio} not permitted "
                                 f"({os.strerror(s.rt_errno)}): RT loop runs SCHED_OTHER at "

@@ -10,7 +10,8 @@ import tempfile
 import threading
 import time
 
-__all__ = ["status", "wait_assist", "NotifyListener", "RATE", "FADE_S", "RAMP_S", "SLEW"]
+__all__ = ["status", "wait_assist", "NotifyListener", "RATE", "FADE_S", "RAMP_S", "SLEW",
+           "OverHub", "OverVcan"]
 
 # The runs' config: the example config with these overrides. 500 Hz: the Python
 # emulator cannot answer every 1 ms reliably on this shared machine (the C loop itself
@@ -76,3 +77,44 @@ class NotifyListener:
         self._thread.join()
         self._sock.close()
         shutil.rmtree(self._dir, ignore_errors=True)
+
+
+class OverHub:
+    """The transport of a test class (python-can's back2back_test.py pattern): ``BUS``
+    None is our userspace hub (``gaitsync bus`` on a unix socket, started by the test);
+    a subclass sets ``BUS = "socketcan:vcan0"`` to hold the same tests to the kernel's
+    vcan (tests/vm's HIL guest, or a host with SocketCAN). ``bus_url(sock_dir)`` starts
+    what the transport needs and returns the URL for the daemon and the emulator."""
+
+    BUS: str | None = None
+
+    def bus_url(self, sock_dir: pathlib.Path, stack) -> str:
+        import subprocess
+
+        from gaitsync.demo import gaitsync_cmd
+        if self.BUS is not None:
+            return self.BUS
+        path = sock_dir / "bus.sock"
+        hub = subprocess.Popen(gaitsync_cmd() + ["bus", "--socket", str(path)])
+
+        def stop() -> None:
+            hub.terminate()
+            hub.wait(10)
+        stack.callback(stop)
+        t0 = time.monotonic()
+        while not path.exists():
+            assert hub.poll() is None and time.monotonic() - t0 < 10, "the hub did not start"
+            time.sleep(0.02)
+        return f"unix:{path}"
+
+
+class OverVcan(OverHub):
+    """The kernel's vcan0 (skipped where there is none: this machine's kernel has no CAN;
+    ``make test-hil-vm`` runs these classes in a guest that has)."""
+
+    BUS = "socketcan:vcan0"
+
+    @staticmethod
+    def setup_class() -> None:
+        from tests.envskip import vcan0_or_skip
+        vcan0_or_skip()
