@@ -36,6 +36,18 @@ DRAIN_S = 0.010
 # bounds the whole start as well.
 SETUP_S = 20.0
 FIRST_TICK_S = 2.0
+# Start-up is a few phases that are quick on a PC (~1.5 s in all) but can each be slow
+# and still progressing: imports and the config's bus budget (cantools) from a cold
+# SD card, the log and the bus, the RT set-up. Each one done asks systemd for a fresh
+# window of this length for the next (EXTEND_TIMEOUT_USEC, sd_notify(3)): a phase that
+# hangs still fails the start. Under QEMU TCG (tests/vm's HIL guest, on a loaded
+# 2-core host) the whole start took more than the unit's TimeoutStartSec=30s.
+PHASE_S = 30.0
+
+
+def _progress() -> None:
+    """A start-up phase is done: the next one gets PHASE_S (no-op outside systemd)."""
+    sd_notify(f"EXTEND_TIMEOUT_USEC={int(PHASE_S * 1e6)}")
 
 
 class _Notifier:
@@ -181,6 +193,7 @@ class Daemon:
         conf = self.conf
         self.loop.start()
         t0 = time.monotonic()
+        _progress()
         while not self.loop.status().running:
             if time.monotonic() - t0 > SETUP_S:
                 self.say("error", f"the RT thread did not finish its set-up (SCHED_FIFO, "
@@ -275,6 +288,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: Any) -> int:
+    _progress()                      # the interpreter and the CLI are up
     from gaitsync import config as cf
     from gaitsync._ffi import GsError
     from gaitsync.cli import CliError
@@ -282,6 +296,7 @@ def run(args: Any) -> int:
         conf = cf.load(args.config)
     except cf.ConfigError as exc:
         raise CliError(str(exc)) from None
+    _progress()                      # the config is valid
     try:
         daemon = Daemon(conf)
     except GsError as exc:

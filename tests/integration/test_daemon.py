@@ -242,7 +242,9 @@ def test_sigterm_fades_out_and_exits_zero(session):
 
 def test_sd_notify_ready_watchdog_status_stopping(session):
     msgs = session["timeline"]["notify"]
-    assert msgs and msgs[0].startswith("READY=1")
+    # each start-up phase done extends systemd's start timeout (run.PHASE_S), then READY
+    extend = [m for m in msgs[:3] if m == "EXTEND_TIMEOUT_USEC=30000000"]
+    assert len(extend) == 3 and msgs[3].startswith("READY=1"), msgs[:4]
     pings = msgs.count("WATCHDOG=1")
     assert pings >= 100, f"only {pings} watchdog pings"      # every 100 ms for > 30 s
     assert any(m.startswith("STATUS=assist") for m in msgs)
