@@ -300,7 +300,11 @@ def run(args: Any) -> int:
     try:
         daemon = Daemon(conf)
     except GsError as exc:
-        raise CliError(f"bus.url = {conf['bus']['url']!r}: {exc}") from None
+        # Not the config's fault, and maybe not for long (the interface not up yet at
+        # boot, a USB adapter re-plugged): exit 1, which systemd restarts. A config
+        # error exits 2, which the unit does not restart (RestartPreventExitStatus=2).
+        print(f"gaitsync: error: bus.url = {conf['bus']['url']!r}: {exc}", file=sys.stderr)
+        return 1
     except OSError as exc:
         raise CliError(f"{exc}") from None
     return daemon.serve()

@@ -40,7 +40,8 @@ trap 'rm -rf "$WORK"' EXIT
 RUN="$WORK/run"
 mkdir -p "$RUN/wheels" "$RUN/out"
 cp -l "$CACHE"/wheels/* "$RUN/wheels/" 2>/dev/null || cp "$CACHE"/wheels/* "$RUN/wheels/"
-printf '%s\n' "$@" > "$RUN/pytest-args"
+: > "$RUN/pytest-args"
+[[ $# -eq 0 ]] || printf '%s\n' "$@" > "$RUN/pytest-args"
 
 set +e
 t0=$SECONDS

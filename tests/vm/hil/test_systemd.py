@@ -347,7 +347,7 @@ def test_sigstop_fires_the_watchdog_and_systemd_restarts_the_daemon():
     # WatchdogSec=2s, then SIGABRT (pending on a stopped process), SIGKILL after
     # TimeoutAbortSec (= TimeoutStopSec 10 s), RestartSec=2s, then READY again.
     wait_for("a restarted daemon", lambda: main_pid() not in (0, pid) and
-             show("ActiveState")["ActiveState"] == "active" and status().get("ticks"), 60)
+             show("ActiveState")["ActiveState"] == "active" and status().get("ticks"), 180)
     state["restart_s"] = time.monotonic() - t0
     state["restart_ns"] = time.time_ns()
     p = show("NRestarts")
@@ -391,6 +391,11 @@ def test_the_valves_vented_by_their_own_watchdog_meanwhile():
 
 # -- a bad config -------------------------------------------------------------------------
 def test_a_bad_config_fails_the_unit_with_its_error_and_no_restart_loop():
+    """A config error exits 2, which the unit does not restart (RestartPreventExitStatus=2):
+    one failed start, its error line in the journal. (Before, Restart=on-failure retried
+    it: StartLimitBurst=3 within StartLimitIntervalSec=60s would have stopped that on a
+    PC, but under TCG a failed start takes ~20 s, so 3 never fell in 60 s and the unit
+    restarted for ever.)"""
     sh("systemctl", "stop", UNIT, timeout=60)
     bad = pathlib.Path("/etc/gaitsync/bad.toml")
     bad.write_text(CONF.read_text().replace("hb_timeout_ms = 300", "hb_timeout_ms = 50"))
@@ -405,15 +410,14 @@ def test_a_bad_config_fails_the_unit_with_its_error_and_no_restart_loop():
     sh("systemctl", "reset-failed", UNIT, check=False)
     c = cursor()
     try:
-        r = sh("systemctl", "start", UNIT, check=False, timeout=60)
+        r = sh("systemctl", "start", UNIT, check=False, timeout=120)
         assert r.returncode != 0
-        wait_for("start-limit-hit", lambda: show("Result")["Result"] == "start-limit-hit", 60)
-        time.sleep(5.0)                     # RestartSec 2 s: a loop would have gone on
+        time.sleep(15.0)                    # RestartSec 2 s: a restart would have begun
+        p = show("ActiveState", "Result", "ExecMainStatus", "NRestarts")
+        assert (p["ActiveState"], p["Result"], p["ExecMainStatus"], p["NRestarts"]) == \
+            ("failed", "exit-code", "2", "0"), p
         text = journal(c)
-        errors = text.count("gaitsync: error: supervisor.hb_timeout_ms = 50")
-        burst = int(show("StartLimitBurst")["StartLimitBurst"])
-        assert errors == burst == 3, (errors, burst, text[-2000:])
-        assert show("ActiveState")["ActiveState"] == "failed"
+        assert text.count("gaitsync: error: supervisor.hb_timeout_ms = 50") == 1, text[-2000:]
     finally:
         shutil.rmtree(dropin)
         bad.unlink()
