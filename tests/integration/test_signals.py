@@ -34,10 +34,17 @@ class TestSignalsOverHub(OverHub):
                 time.sleep(0.02)
             time.sleep(0.5)
             d.send_signal(signal.SIGTERM)
-            time.sleep(0.002)
+            # the second once the first is taken (a signal still pending merges with the
+            # next: under QEMU TCG two SIGTERMs 2 ms apart reached the daemon as one)
+            err = ""
+            while "fading assistance out" not in err and time.monotonic() - t0 < 90:
+                line = d.stderr.readline()
+                if not line:
+                    break
+                err += line
             d.send_signal(signal.SIGTERM)
             rc = d.wait(20)
-            err = d.stderr.read()
+            err += d.stderr.read()
         assert rc == 0
         assert "second signal: immediate safe stop" in err
         dlog = open_log(tmp_path / "run.mcap")

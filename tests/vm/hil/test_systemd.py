@@ -151,14 +151,14 @@ def emulator(edited_config):
     """The emulated orthosis on vcan0 through python-can's socketcan interface, for the
     whole module (it keeps walking across daemon restarts, like the real orthosis).
 
-    At nice 10: the orthosis is other hardware, not a competitor for the controller's
-    CPU, but here it shares the guest's one vCPU, and its idle poll loop alone takes
-    ~3 % of a core natively (~50 % under TCG). At nice 0 the daemon's start-up (17 s of
-    CPU under TCG, 0.5 s natively) did not reach READY within the unit's
-    TimeoutStartSec=30s; at nice 10 the emulator gets the CPU the daemon leaves."""
+    Started once the daemon is READY (the orthosis switched on after the controller
+    booted): it shares the guest's one vCPU, and its idle poll loop alone takes ~3 % of
+    a core natively (~50 % under TCG), which the daemon's first start-up (17 s of CPU
+    under TCG, ~1.5 s natively) would otherwise share. Not niced: at nice 10 its
+    heartbeats came late (hb_lost) whenever the daemon's Python side was busy."""
     log = open(OUT / "emulator.log", "w")
     EMU_CONF.write_text(CONF.read_text() + EMU_EXTRA)     # the README's edit is step 2
-    p = subprocess.Popen(["nice", "-n", "10", "gaitsync", "emulate", "--bus", "socketcan:vcan0", "--config", str(EMU_CONF),
+    p = subprocess.Popen(["gaitsync", "emulate", "--bus", "socketcan:vcan0", "--config", str(EMU_CONF),
                           "--scenario", "nominal", "--seed", "2", "--control", EMU_CTL,
                           "--truth", str(OUT / "truth.mcap")], stdout=log, stderr=subprocess.STDOUT)
     state["emulator"] = p
@@ -191,7 +191,7 @@ def test_the_edited_config_checks_as_the_daemons_user(edited_config):
 
 
 # -- start: READY, STATUS, the RT thread and the sandbox ---------------------------------
-def test_systemctl_start_reaches_ready(emulator):
+def test_systemctl_start_reaches_ready(edited_config):
     sh("systemctl", "daemon-reload")
     state["cursor0"] = cursor()
     t0 = time.monotonic()
@@ -203,7 +203,7 @@ def test_systemctl_start_reaches_ready(emulator):
     print(f"systemctl start -> READY in {state['start_s']:.1f} s")
 
 
-def test_systemctl_status_shows_the_daemons_status_line():
+def test_systemctl_status_shows_the_daemons_status_line(emulator):
     def line():
         out = sh("systemctl", "status", UNIT, "--no-pager", check=False).stdout
         m = re.search(r'Status: "([^"]*)"', out)
