@@ -209,8 +209,8 @@ class Daemon:
         s = self.loop.status()
         prio = conf["loop"]["priority"]
         if s.rt_ok:
-            self.say("info", f"RT loop running at {conf['loop']['rate_hz']} Hz, SCHED_FIFO priority "
-                             f"{prio} (set-up {t_setup:.2f} s)")
+            self.say("info", f"RT loop running at {conf['loop']['rate_hz']} Hz, SCHED_FIFO "
+                             f"priority {prio} (set-up {t_setup:.2f} s)")
         else:
             self.say("warning", f"SCHED_FIFO priority {prio} not permitted "
                                 f"({os.strerror(s.rt_errno)}): RT loop runs SCHED_OTHER at "

@@ -158,7 +158,8 @@ def emulator(edited_config):
     heartbeats came late (hb_lost) whenever the daemon's Python side was busy."""
     log = open(OUT / "emulator.log", "w")
     EMU_CONF.write_text(CONF.read_text() + EMU_EXTRA)     # the README's edit is step 2
-    p = subprocess.Popen(["gaitsync", "emulate", "--bus", "socketcan:vcan0", "--config", str(EMU_CONF),
+    p = subprocess.Popen(["gaitsync", "emulate", "--bus", "socketcan:vcan0",
+                          "--config", str(EMU_CONF),
                           "--scenario", "nominal", "--seed", "2", "--control", EMU_CTL,
                           "--truth", str(OUT / "truth.mcap")], stdout=log, stderr=subprocess.STDOUT)
     state["emulator"] = p
