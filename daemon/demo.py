@@ -452,7 +452,7 @@ def run(args: Any) -> int:
             url = _live_url(procs)
             if url:
                 print(f"gaitsync demo: live view on {url}: in Foxglove, Open connection -> "
-                      f"Foxglove WebSocket -> {url}; layout: {ROOT / 'config' / 'foxglove-layout.json'}",
+                      f"Foxglove WebSocket -> {url}; layout: {shipped('foxglove-layout.json')}",
                       flush=True)
             drive(procs, args.seconds)
             rc = procs.stop_daemon()

@@ -45,7 +45,7 @@ def _gaitsync(site: pathlib.Path, *args: str) -> subprocess.CompletedProcess:
 def test_the_wheel_carries_every_shipped_file(unpacked_wheel):
     share = unpacked_wheel / "gaitsync" / "share"
     want = {p.relative_to(ROOT / "config") for p in (ROOT / "config").rglob("*")
-            if p.is_file() and p.suffix in (".dbc", ".toml", ".service", ".rules", ".md")}
+            if p.is_file() and p.suffix in (".dbc", ".toml", ".service", ".rules", ".json", ".md")}
     got = {p.relative_to(share) for p in share.rglob("*") if p.is_file()}
     assert want and want <= got, f"missing from the wheel: {sorted(map(str, want - got))}"
 
