@@ -88,8 +88,8 @@ static void predict(const gs_assist_input_t *in, double dphi, double *q, double 
     }
 }
 
-double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in,
-                             double *q_ref, double *dq_ref)
+double gs_assist_mode_torque_ref(const gs_assist_params_t *p, const gs_assist_input_t *in,
+                                 double *q_ref, double *dq_ref)
 {
     double qr = in->theta_hat_rad, dqr = in->dtheta_hat_rad_s, tau = 0.0;
     const double q = isnan(in->angle_rad) ? in->theta_hat_rad : in->angle_rad;
@@ -131,11 +131,33 @@ double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_
     return tau * x * x * (3.0 - 2.0 * x);
 }
 
+double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in)
+{
+    return gs_assist_mode_torque_ref(p, in, NULL, NULL);
+}
+
+static int step_core(gs_assist_t *a, const gs_assist_input_t *in, double raw,
+                     gs_assist_output_t *out);
+
 int gs_assist_step(gs_assist_t *a, const gs_assist_input_t *in, gs_assist_output_t *out)
+{
+    double raw = gs_assist_mode_torque_ref(&a->p, in, &out->q_ref_rad, &out->dq_ref_rad_s);
+    return step_core(a, in, raw, out);
+}
+
+int gs_assist_step_raw(gs_assist_t *a, const gs_assist_input_t *in, double raw,
+                       gs_assist_output_t *out)
+{
+    (void)gs_assist_mode_torque_ref(&a->p, in, &out->q_ref_rad, &out->dq_ref_rad_s);
+    return step_core(a, in, raw, out);
+}
+
+/* The commanded torque, force set-point and valve command for the mode torque raw. */
+static int step_core(gs_assist_t *a, const gs_assist_input_t *in, double raw,
+                     gs_assist_output_t *out)
 {
     const gs_assist_params_t *p = &a->p;
     double dt = in->dt_s > 0 ? in->dt_s : 1e-3;
-    double raw = gs_assist_mode_torque(p, in, &out->q_ref_rad, &out->dq_ref_rad_s);
     if (!isfinite(raw))
         raw = 0.0;
     out->tau_raw_nm = raw;

@@ -23,7 +23,7 @@
  * the stop from the supervisor's STOPPED detector).
  * phi in the tables is the gait phase (0 at the phase event, e.g. heel strike), the
  * waveform the estimator's (gs_gait_predict: oscillators handed over to the kernel filter).
- * gs_assist_mode_torque is a pure function of (input, params), so two modes can be
+ * gs_assist_mode_torque(_ref) is a pure function of (input, params), so two modes can be
  * evaluated side by side. The mode torque is computed at support ratio 1 (tau_raw); the
  * commanded torque is
  * level * scale * tau_raw, made one-sided (a pneumatic muscle only pulls: torque in
@@ -122,13 +122,21 @@ int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p);
 /* One tick (equations in the header comment). */
 int gs_assist_step(gs_assist_t *a, const gs_assist_input_t *in, gs_assist_output_t *out);
 
+/* The mode torque at support ratio 1 of params p for this input (tau_raw of a step). */
+double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in);
+
+/* One tick with the mode torque given instead of computed (the bumpless parameter
+ * switch, gs_switch.h, passes the cross-fade of two params' mode torques). */
+int gs_assist_step_raw(gs_assist_t *a, const gs_assist_input_t *in, double tau_raw_nm,
+                       gs_assist_output_t *out);
+
 /* Clear torque, integrator and valve state (valve back to closed); keep params. */
 void gs_assist_reset(gs_assist_t *a);
 
 /* The mode's torque at support ratio 1 (the modes in the header comment); *q_ref, *dq_ref
  * (may be NULL) get the reference it used. Pure: reads in and p only. */
-double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in,
-                             double *q_ref, double *dq_ref);
+double gs_assist_mode_torque_ref(const gs_assist_params_t *p, const gs_assist_input_t *in,
+                                 double *q_ref, double *dq_ref);
 
 /* Periodic linear interpolation of a uniform table over [0, 2pi) at phase. */
 double gs_assist_table(const double *table, int32_t n, double phase_rad);

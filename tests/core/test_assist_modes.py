@@ -59,7 +59,7 @@ def tol(dphi, rate=0.0):
 
 def torque(p, i):
     q, dq = ffi.new("double *"), ffi.new("double *")
-    return lib.gs_assist_mode_torque(p, i, q, dq), q[0], dq[0]
+    return lib.gs_assist_mode_torque_ref(p, i, q, dq), q[0], dq[0]
 
 
 def test_lintzen_reference_is_the_learnt_waveform_delta_phi_ahead(learnt):
