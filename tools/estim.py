@@ -36,10 +36,16 @@ def out_dtype() -> np.dtype:
 OUT_FIELDS = ("theta_hat", "dtheta", "ddtheta", "omega", "phase", "alpha1", "converged")
 
 
-def params_from_table(table: dict[str, Any]) -> Any:
-    """``gs_gait_params_t *`` from an ``[estimator]`` table (raises ConfigError)."""
+def params_from_table(table: dict[str, Any], joint: str | None = None) -> Any:
+    """``gs_gait_params_t *`` from an ``[estimator]`` table (raises ConfigError), with the
+    ``[estimator.JOINT]`` overlay of ``joint`` when given."""
     from gaitsync.config import gait_params
-    return gait_params(table)
+    return gait_params(table, joint)
+
+
+def joint_param(params: Any, j: int) -> Any:
+    """Joint j's parameters from one set for all joints or a list with one per joint."""
+    return params[j] if isinstance(params, (list, tuple)) else params
 
 
 def load_params(path: str | pathlib.Path) -> tuple[Any, dict[str, Any]]:
@@ -135,12 +141,18 @@ def run_joint(params: Any, theta: np.ndarray, ev: np.ndarray | None,
 
 def run_joints(params: Any, inputs: list[tuple[np.ndarray, np.ndarray | None, Any]],
                fields: Iterable[str] = OUT_FIELDS,
-               changes: list[tuple[int, Any]] | None = None) -> list[dict[str, np.ndarray]]:
-    """``run_joint`` for each (theta, ev, dt) in parallel threads (GIL released in C)."""
+               changes: list[Any] | None = None) -> list[dict[str, np.ndarray]]:
+    """``run_joint`` for each (theta, ev, dt) in parallel threads (GIL released in C);
+    ``params``: one set for all, or a list with one per input; ``changes`` likewise
+    (``run_joint``'s, or a list of them, one per input)."""
     fields = list(fields)
+    per_input = bool(changes) and isinstance(changes[0], list)
+
+    def ch(j: int) -> Any:
+        return changes[j] if per_input else changes
     if len(inputs) == 1:
-        return [run_joint(params, *inputs[0], fields, changes=changes)]
+        return [run_joint(joint_param(params, 0), *inputs[0], fields, changes=ch(0))]
     with ThreadPoolExecutor(max_workers=len(inputs)) as pool:
-        futs = [pool.submit(run_joint, params, th, ev, dt, fields, CHUNK, changes)
-                for th, ev, dt in inputs]
+        futs = [pool.submit(run_joint, joint_param(params, j), th, ev, dt, fields, CHUNK, ch(j))
+                for j, (th, ev, dt) in enumerate(inputs)]
         return [f.result() for f in futs]

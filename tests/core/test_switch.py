@@ -25,7 +25,7 @@ def _run(s, a, n, phase=1.0):
     raw, cmd = [], []
     out = ffi.new("gs_assist_output_t *")
     for _ in range(n):
-        assert lib.gs_switch_step(s, a, inp(phase_rad=phase, theta_hat_rad=-0.2, q_ref_rad=0.0), out) \
+        assert lib.gs_switch_step(s, a, inp(phase_rad=phase, theta_hat_rad=-0.2), out) \
             == lib.GS_OK
         raw.append(out.tau_raw_nm)
         cmd.append(out.tau_cmd_nm)

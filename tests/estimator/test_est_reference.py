@@ -90,6 +90,42 @@ def test_skipped_kernels_stay_within_the_stated_bound(shift):
         assert np.max(np.abs(out[f] - r)) <= bound + 1e-9, f
 
 
+def test_kernel_phase_lock_matches_its_reference():
+    """The phase lock (gs_kernel.h: the 4-state Kalman filter on psi, omega_k, gain, offset,
+    a gaitsync design, not a paper's) against its NumPy reference: fed an oscillator phase
+    with stride-to-stride timing error, a dropout and an amplitude change, to 1e-9."""
+    n = 8000
+    dt = 1e-3
+    t = np.arange(n) * dt
+    w = 2 * np.pi * 0.9
+    true = np.mod(w * t, 2 * np.pi)
+    phi1 = np.mod(true + 0.05 * np.sin(0.9 * t) + 0.02 * np.sin(7.1 * t), 2 * np.pi)
+    omega = np.full(n, w) + 0.05 * np.cos(0.9 * t)
+    gain = np.where(t > 5.0, 1.2, 1.0)
+    th = 0.05 + gain * (0.3 * np.sin(true) + 0.08 * np.sin(2 * true + 0.4))
+    th[2000:2030] = np.nan
+    kf = KernelFilter("lintzen", skip_eps=0.0, settled=0, lock=1)
+    ref = RefKernel.from_c(kf._p)
+    assert ref.lock["on"]
+    o = ffi.new("gs_kernel_out_t *")
+    got = {f: np.empty(n) for f in ("value", "dvalue", "ddvalue", "q_ref", "dq_ref", "psi",
+                                    "omega_k")}
+    rows = []
+    for k in range(n):
+        lib.gs_kernel_step_locked(kf.state, float(th[k]), float(phi1[k]), float(omega[k]), dt, o)
+        for f in got:
+            got[f][k] = getattr(o, f)
+        rows.append(ref.step_locked(float(th[k]), float(phi1[k]), float(omega[k]), dt))
+    assert ref.relocks == kf.state.relocks
+    for f in got:
+        r = np.array([x[f] for x in rows])
+        d = circ(got[f], r) if f == "psi" else np.abs(got[f] - r)
+        scale = max(1.0, float(np.max(np.abs(r))))
+        assert np.max(d) <= TOL * scale, f"{f}: max |C - ref| = {np.max(d):.3g}"
+    # the lock did something: its phase is not the oscillators'
+    assert np.max(circ(got["psi"][4000:], phi1[4000:])) > 0.01
+
+
 def smooth_hip(seconds=40.0, dt=1e-3):
     """An unquantised hip angle (Yan's rule needs strict increases and decreases) whose
     cadence drifts, so the phase learning has work to do."""
