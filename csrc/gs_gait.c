@@ -4,19 +4,32 @@
 #include <math.h>
 #include <string.h>
 
+#include "gs_math.h"
+
+/* After a re-seed the next one waits this many accepted events: a pool whose own signal
+ * keeps pulling it away from the events' stride (an encoder that lost the gait while the
+ * insole still steps) is then left to drift out of the band, where the supervisor sees it. */
+#define RESEED_EVERY 5u
+
 static void common(gs_gait_params_t *p)
 {
     gs_kernel_params_lintzen(&p->kernel);
-    gs_phase_params_yan(&p->phase);
+    gs_phase_params_default(&p->phase);
     gs_kalman_params_default(&p->kalman);
     p->use_kernel = 1;
-    p->estimate_from_kernel = 0;
+    p->deriv.source = GS_DERIV_KERNEL;
+    p->deriv.handover_s = 2.0;      /* two strides: |dw/dt| <= 0.8 /s */
+    p->deriv.learnt_strides = 3.0;  /* every kernel passed three times (RLS memory ~2.5 strides) */
+    p->deriv.learnt_ratio = 1.5;    /* see gs_gait_params_default */
     p->input_max = 1e6;
     p->amp_min = 0.02;
-    p->conv_err_ratio = 0.3;
+    p->conv_err_ratio = 0.4;
     p->conv_tau_s = 1.0;
     p->invalid_max = 50;
     p->clamp_reset_s = 2.0;
+    p->still_ratio = 0.15;
+    p->reseed_ratio = 1.2;
+    p->conv_freq_tol = 0.15;
 }
 
 void gs_gait_params_default(gs_gait_params_t *p)
@@ -24,6 +37,18 @@ void gs_gait_params_default(gs_gait_params_t *p)
     memset(p, 0, sizeof *p);
     gs_ao_params_yan_hip(&p->ao);
     common(p);
+    /* the project's hip-peak default (preset gaitsync-hip): Yan's structure with the gains
+     * chosen on generated walks (daemon/bench/matrix.py search_defaults, training seeds),
+     * validated on the matrix's seeds and the recordings (README) */
+    p->ao.harmonics = 5;
+    p->ao.nu_phi = 10.8;
+    p->ao.nu_omega = 3.0;
+    p->ao.eta = 0.75;
+    p->ao.amp_floor = 0.15;
+    p->phase.kp = 0.83;
+    p->phase.beta = 0.27;
+    p->phase.lock_tol_rad = 0.3;
+    p->conv_tau_s = 0.5;
 }
 
 void gs_gait_params_full(gs_gait_params_t *p)
@@ -40,8 +65,14 @@ int gs_gait_init(gs_gait_t *s, const gs_gait_params_t *p)
         || !isfinite(p->amp_min) || !(p->conv_err_ratio > 0.0) || !isfinite(p->conv_err_ratio)
         || !(p->conv_tau_s > 0.0) || !isfinite(p->conv_tau_s)
         || !(p->clamp_reset_s >= 0.0) || !isfinite(p->clamp_reset_s)
+        || !(p->still_ratio >= 0.0 && p->still_ratio < 1.0)
+        || !(p->reseed_ratio == 0.0 || (p->reseed_ratio > 1.0 && isfinite(p->reseed_ratio)))
+        || !(p->conv_freq_tol > 0.0 && isfinite(p->conv_freq_tol))
         || (p->use_kernel != 0 && p->use_kernel != 1)
-        || (p->estimate_from_kernel != 0 && p->estimate_from_kernel != 1))
+        || !(p->deriv.source >= GS_DERIV_AO && p->deriv.source <= GS_DERIV_KALMAN)
+        || !(p->deriv.handover_s > 0.0) || !isfinite(p->deriv.handover_s)
+        || !(p->deriv.learnt_strides >= 0.0) || !isfinite(p->deriv.learnt_strides)
+        || !(p->deriv.learnt_ratio > 0.0) || !isfinite(p->deriv.learnt_ratio))
         return GS_E_PARAM;
     if ((rc = gs_ao_init(&s->ao, &p->ao)) != GS_OK) return rc;
     if (p->use_kernel && (rc = gs_kernel_init(&s->kernel, &p->kernel)) != GS_OK) return rc;
@@ -64,10 +95,81 @@ void gs_gait_reset(gs_gait_t *s)
     s->invalid_run = 0;
     s->clamp_s = 0.0;
     s->ao_resets = 0;
+    s->act_mean = 0.0;
+    s->act_var = 0.0;
+    s->act_init = 0;
+    s->still = 0;
+    s->seed_pending = 1;
+    s->reseed_next = 0;
+    s->reseeds = 0;
+    s->kf_turns = 0.0;
+    s->handover = 0.0;
+    s->kf_relocks = 0;
     memset(&s->last, 0, sizeof s->last);
     s->last.theta = NAN;
     s->last.ev = NAN;
     s->last.t_event = -1.0;
+}
+
+/* Standing detector (header): exponential mean and variance of the input over half a
+ * period; standing below still_ratio * max(sum |alpha_i|, amp_min), walking above twice. */
+static void update_still(gs_gait_t *s, double th, double dt)
+{
+    if (!s->act_init) {
+        s->act_mean = th;
+        s->act_var = 0.0;
+        s->act_init = 1;
+    }
+    double k = dt / (0.25 * GS_TWO_PI / s->ao.omega);
+    if (k > 1.0) k = 1.0;
+    const double d = th - s->act_mean;
+    s->act_mean += k * d;
+    s->act_var += k * (d * d - s->act_var);
+    if (!(s->p.still_ratio > 0.0)) {
+        s->still = 0;
+        return;
+    }
+    /* relative to what the pool learnt, at most 2 amp_min (a pool that learnt garbage, or a
+     * huge stride, must not call walking standing); nothing learnt yet: amp_min */
+    double ref = s->ao.amp_sum >= s->p.amp_min ? s->p.still_ratio * s->ao.amp_sum
+                                               : s->p.amp_min;
+    if (ref > 2.0 * s->p.amp_min) ref = 2.0 * s->p.amp_min;
+    const double rms = sqrt(s->act_var);
+    if (s->p.phase.event_mode == GS_EVENT_HEEL_STRIKE && s->ao.amp_sum >= s->p.amp_min) {
+        /* the contacts say whether the wearer walks (a strap that slips shrinks the angle,
+         * not the steps: the supervisor must see that amplitude collapse) */
+        if (s->still && rms > 2.0 * ref) {
+            s->still = 0;
+            s->seed_pending = 1;
+        }
+        return;
+    }
+    if (s->still) {
+        if (rms > 2.0 * ref) {
+            s->still = 0;
+            s->seed_pending = 1;                 /* walking again: maybe another cadence */
+        }
+    } else if (rms < ref) {
+        s->still = 1;
+    }
+}
+
+/* Re-seed the oscillators on the events' stride period (header). */
+static void reseed(gs_gait_t *s, const gs_phase_out_t *ph)
+{
+    const double w = GS_TWO_PI / ph->stride_s;
+    const double target = gs_wrap_2pi(w * (ph->t - ph->t_det));   /* 0 at the detection */
+    const int code = gs_ao_reseed(&s->ao, w, gs_wrap_2pi(target - s->phase.phi_e));
+    if (code == 1) {
+        gs_phase_relearn(&s->phase);                                /* no jump */
+    } else if (code != 0) {
+        gs_phase_set_phi_e(&s->phase, gs_wrap_pi(target - s->ao.phi[0]));
+        if (s->p.use_kernel) {
+            gs_kernel_reset(&s->kernel);
+            s->kf_turns = 0.0;                  /* the kernel learns its waveform anew */
+        }
+    }
+    s->reseeds++;
 }
 
 int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t *out)
@@ -84,10 +186,18 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     const double th = valid ? theta : NAN;
     if (!valid) { st |= GS_GAIT_ST_INVALID; s->invalid_run++; } else s->invalid_run = 0;
     if (dt > s->ao.p.dt_max) st |= GS_GAIT_ST_DT_GAP;
+    if (valid) update_still(s, th, dt);
+    /* heel strikes also know a stop: no contact for 1.5 of the events' strides */
+    if (s->p.still_ratio > 0.0 && s->p.phase.event_mode == GS_EVENT_HEEL_STRIKE
+        && s->last.stride_s > 0.0 && s->phase.t_det >= 0.0 && !s->still
+        && s->phase.t + dt - s->phase.t_det > 1.5 * s->last.stride_s)
+        s->still = 1;
+    if (s->still) st |= GS_GAIT_ST_STILL;
 
     gs_ao_out_t a;
-    gs_ao_step(&s->ao, th, dt, &a);                                   /* Yan eqs 1-5 */
-    const int ao_learnt = valid && !(st & GS_GAIT_ST_DT_GAP);
+    if (s->still) gs_ao_step_offset(&s->ao, th, dt, &a);             /* eq 4 alone */
+    else gs_ao_step(&s->ao, th, dt, &a);                              /* Yan eqs 1-5 */
+    const int ao_learnt = valid && !s->still && !(st & GS_GAIT_ST_DT_GAP);
     if (ao_learnt) {                                                  /* err_rms */
         double k = dt / s->p.conv_tau_s;
         if (k > 1.0) k = 1.0;
@@ -101,26 +211,23 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     o->ao_ddtheta = a.ddtheta_hat;
     if (s->p.use_kernel) {
         gs_kernel_out_t kf;
-        gs_kernel_step(&s->kernel, ao_learnt ? th : NAN, a.phi1, s->ao.sphi[0], s->ao.cphi[0],
-                       a.omega, &kf);                                  /* Ronsse eqs 7-13 */
+        gs_kernel_step_locked(&s->kernel, ao_learnt ? th : NAN, a.phi1, a.omega, dt,
+                              &kf);                                    /* Ronsse eqs 7-13 */
         o->kf_value = kf.value;
         o->kf_dvalue = kf.dvalue;
         o->kf_ddvalue = kf.ddvalue;
         o->q_ref = kf.q_ref;
         o->dq_ref = kf.dq_ref;
+        o->kf_phase = kf.psi;
+        o->kf_omega = kf.omega_k;
+        o->kf_err_rms = sqrt(s->kernel.err2);
     } else {
         o->kf_value = o->kf_dvalue = o->kf_ddvalue = 0.0;
         o->q_ref = a.theta_hat;
         o->dq_ref = a.dtheta_hat;
-    }
-    if (s->p.use_kernel && s->p.estimate_from_kernel) {
-        o->theta_hat = o->kf_value;
-        o->dtheta = o->kf_dvalue;
-        o->ddtheta = o->kf_ddvalue;
-    } else {
-        o->theta_hat = a.theta_hat;
-        o->dtheta = a.dtheta_hat;
-        o->ddtheta = a.ddtheta_hat;
+        o->kf_phase = a.phi1;
+        o->kf_omega = a.omega;
+        o->kf_err_rms = 0.0;
     }
     o->omega = a.omega;
     o->phi1 = a.phi1;
@@ -131,7 +238,13 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     o->err_rms = sqrt(s->err2);
 
     gs_phase_out_t ph;
-    gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, a.alpha1, th, ev, dt, &ph); /* Yan 6-11 */
+    /* standing gives no peaks (sway is no stride); a contact still tells the first step */
+    const double th_ev = s->still && s->p.phase.event_mode == GS_EVENT_PEAK ? NAN : th;
+    gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, a.alpha1, th_ev, ev, dt, &ph); /* 6-11 */
+    if (ph.detected && s->still) {                    /* steps again: walking */
+        s->still = 0;
+        s->seed_pending = 1;
+    }
     o->phase = ph.phase;
     o->phi_e = ph.phi_e;
     o->pe_tilde = ph.pe_tilde;
@@ -152,6 +265,20 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     o->kalman_vel = kl.vel;
     o->kalman_acc = kl.acc;
 
+    const int freq_ok = ph.stride_ok
+                        && fabs(GS_TWO_PI / a.omega / ph.stride_s - 1.0) <= s->p.conv_freq_tol;
+    if (ph.detected && ph.stride_ok && s->p.reseed_ratio > 0.0 && !s->still
+        && ph.events >= s->reseed_next) {
+        const double r = GS_TWO_PI / a.omega / ph.stride_s;
+        /* a start or a restart takes the events' stride unless omega already agrees */
+        const double lim = s->seed_pending ? 1.05 : s->p.reseed_ratio;
+        if (r >= lim || r <= 1.0 / lim) {
+            reseed(s, &ph);
+            st |= GS_GAIT_ST_RESEED;
+            if (!s->seed_pending) s->reseed_next = ph.events + RESEED_EVERY;
+        }
+        s->seed_pending = 0;
+    }
     const int at_clamp = !(a.omega > s->ao.p.omega_min && a.omega < s->ao.p.omega_max);
     if (at_clamp) st |= GS_GAIT_ST_OMEGA_CLAMP;
     s->clamp_s = at_clamp ? s->clamp_s + dt : (s->clamp_s > dt ? s->clamp_s - dt : 0.0);
@@ -164,15 +291,48 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         s->ao_resets++;
         st |= GS_GAIT_ST_AO_RESET;
     }
+    /* derivative source and the AO -> kernel hand-over (header comment) */
+    if (s->p.use_kernel) {
+        if ((st & GS_GAIT_ST_AO_RESET) || s->kernel.relocks != s->kf_relocks) s->kf_turns = 0.0;
+        s->kf_relocks = s->kernel.relocks;
+        if (ao_learnt) s->kf_turns += fabs(o->kf_omega) * dt / GS_TWO_PI;
+        const int learnt = s->kf_turns >= s->p.deriv.learnt_strides && s->kernel.initialised
+                           && o->kf_err_rms <= s->p.deriv.learnt_ratio * o->err_rms;
+        const double ds = dt / s->p.deriv.handover_s;
+        s->handover = learnt ? fmin(1.0, s->handover + ds) : fmax(0.0, s->handover - ds);
+    }
+    const double w = 0.5 - 0.5 * cos(GS_PI * s->handover);
+    o->kernel_weight = w;
+    if (s->p.deriv.source == GS_DERIV_KALMAN) {
+        o->theta_hat = kl.pos;
+        o->dtheta = kl.vel;
+        o->ddtheta = kl.acc;
+    } else if (s->p.deriv.source == GS_DERIV_KERNEL && w >= 1.0) {
+        o->theta_hat = o->kf_value;
+        o->dtheta = o->kf_dvalue;
+        o->ddtheta = o->kf_ddvalue;
+    } else if (s->p.deriv.source == GS_DERIV_KERNEL && w > 0.0) {
+        o->theta_hat = a.theta_hat + w * (o->kf_value - a.theta_hat);
+        o->dtheta = a.dtheta_hat + w * (o->kf_dvalue - a.dtheta_hat);
+        o->ddtheta = a.ddtheta_hat + w * (o->kf_ddvalue - a.ddtheta_hat);
+    } else {
+        o->theta_hat = a.theta_hat;
+        o->dtheta = a.dtheta_hat;
+        o->ddtheta = a.ddtheta_hat;
+    }
     const int amp_low = !(fabs(a.alpha1) >= s->p.amp_min);
     if (amp_low) st |= GS_GAIT_ST_AMP_LOW;
     o->input_valid = valid;
     o->invalid_run = s->invalid_run;
     o->status = st;
     o->ao_resets = s->ao_resets;
-    o->converged = s->invalid_run < s->p.invalid_max && !at_clamp && !amp_low
+    o->stride_s = ph.stride_s;
+    o->still = s->still;
+    o->reseeds = s->reseeds;
+    o->converged = s->invalid_run < s->p.invalid_max && !at_clamp && !amp_low && !s->still
+                   && !(st & GS_GAIT_ST_RESEED)
                    && o->err_rms <= s->p.conv_err_ratio * a.amp_sum
-                   && (s->p.phase.event_mode == GS_EVENT_NONE || ph.locked);
+                   && (s->p.phase.event_mode == GS_EVENT_NONE || (ph.locked && freq_ok));
     if (out) *out = *o;
     return GS_OK;
 }
@@ -188,4 +348,24 @@ int gs_gait_run(gs_gait_t *s, const double *theta, const double *ev, const doubl
             bad++;
     }
     return bad;
+}
+
+void gs_gait_predict(const gs_gait_t *s, double dphi, double *theta, double *dtheta)
+{
+    const gs_ao_t *ao = &s->ao;
+    double th = ao->alpha0, dth = 0.0;
+    for (int i = 0; i < ao->p.harmonics; i++) {            /* eq 5, Ronsse eq 6 at phi + i dphi */
+        const double k = (double)(i + 1), ph = ao->phi[i] + k * dphi;
+        th += ao->alpha[i] * sin(ph);
+        dth += ao->alpha[i] * k * ao->omega * cos(ph);
+    }
+    const double w = s->p.use_kernel ? s->last.kernel_weight : 0.0;
+    if (w > 0.0) {                                            /* Lintzen eq 11 */
+        double kv, kdv;
+        gs_kernel_lookup(&s->kernel, dphi, &kv, &kdv);
+        th += w * (kv - th);
+        dth += w * (kdv - dth);
+    }
+    if (theta) *theta = th;
+    if (dtheta) *dtheta = dth;
 }

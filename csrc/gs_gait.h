@@ -13,12 +13,55 @@
  * (|phase at the last two events| < phase.lock_tol_rad and the next event is not overdue by
  * phase.miss_periods stride periods).
  *
+ * With an event mode, converged also needs the oscillators' period 2 pi/omega within
+ * conv_freq_tol of the events' own stride period (gs_phase: the median of the last three
+ * intervals between detections, consistent): a pool locked on a harmonic or sub-harmonic
+ * of the gait reconstructs the signal well and can even be "locked" at every n-th event,
+ * but its period is not the stride's. And not while the wearer stands (below).
+ *
+ * Standing (still_ratio > 0): the RMS of the input around its mean (exponential, time
+ * constant a quarter period) below still_ratio * sum |alpha_i|, at most 2 amp_min (a pool
+ * that learnt garbage must not call walking standing), means the wearer stands (status
+ * GS_GAIT_ST_STILL, still); with nothing learnt yet (sum |alpha_i| < amp_min, a cold start)
+ * below amp_min; with heel strikes, once something is learnt, the contacts decide instead:
+ * no contact for 1.5 of the
+ * events' strides is a stop (faster than the RMS at a short stand, and a strap that slips
+ * shrinks the angle, not the steps: the supervisor must still see that amplitude collapse). The wearer walks again above twice that RMS,
+ * or at the next detection. While standing the oscillators
+ * learn only their offset (eq 4, gs_ao_step_offset: the standing pose) and the kernel
+ * filter nothing; phases free-run, and the gait's frequency and shape are kept for the next
+ * steps (Yan 4.3: the AOs keep a reference from the previous cycles). No peak is detected
+ * while standing (sway is no stride).
+ *
+ * Wrong harmonic (reseed_ratio > 0): at a detection, when the events' stride period is
+ * consistent and 2 pi/omega differs from it by a factor of reseed_ratio or more (after a
+ * reset or a stand, the first time: by more than 5 %, since the old cadence need not be the
+ * new one), the pool is
+ * re-seeded on the events' fundamental (gs_ao_reseed: harmonics re-mapped for a harmonic or
+ * sub-harmonic lock, else omega alone); after a re-map the phase is re-anchored on the events
+ * (0 at the last detection, advancing at the events' period) and the kernel filter cleared;
+ * either way the next event is learnt with phase.kp_first (after a re-map the lock counts
+ * again from there; status GS_GAIT_ST_RESEED, reseeds). After a re-seed on a disagreement
+ * (not the one of a start) the next waits 5 accepted events: a pool its own signal keeps pulling away from the events (an encoder that lost
+ * the gait while the insole still steps) then drifts out of the band, where the supervisor
+ * faults it (est_omega), instead of being held by the insole.
+ *
  * Recovery: an oscillator pool whose omega sits at omega_min or omega_max for clamp_reset_s
- * (time at a clamp counts up, time off it counts down) -- locked to a sub-harmonic after a
- * disturbance, or drifting while the wearer stands -- is re-seeded: phases, amplitudes and
- * omega back to init, the offset alpha0 kept (status GS_GAIT_ST_AO_RESET, ao_resets).
+ * (time at a clamp counts up, time off it counts down) -- drifting while nothing is learnt
+ * yet -- is re-seeded: phases, amplitudes and omega back to init, the offset alpha0 kept
+ * (status GS_GAIT_ST_AO_RESET, ao_resets).
  *
  * Supervisor signals: omega (band), alpha1 / amp_sum (collapse), status bits, converged.
+ *
+ * The estimate (theta_hat, dtheta, ddtheta; what the loop logs and assists with) comes from
+ * deriv.source: the oscillators' harmonics (eq 5, Ronsse eq 6), the model-free Kalman
+ * filter, or (GS_DERIV_KERNEL) the kernel filter once it has learnt the waveform -- its phase
+ * covered deriv.learnt_strides strides since the last (re)start and its fit error RMS is at
+ * most deriv.learnt_ratio x the oscillators' -- and the harmonics before: the estimate is
+ * (1 - w) AO + w kernel, w = (1 - cos(pi s)) / 2, the progress s moving toward 1 (learnt)
+ * or 0 at 1 / deriv.handover_s, so neither the estimate nor its derivatives step
+ * (|dw/dt| <= pi / (2 handover_s)). gs_gait_predict looks the same blend up at a phase
+ * offset (a reference or a predicted future position for the assistance).
  */
 #ifndef GS_GAIT_H
 #define GS_GAIT_H
@@ -31,6 +74,11 @@
 #include "gs_kalman.h"
 #include "gs_baseline.h"
 
+/* deriv.source: where the estimate theta_hat, dtheta, ddtheta comes from */
+#define GS_DERIV_AO 0             /* the oscillators' harmonics (eq 5, Ronsse eq 6) */
+#define GS_DERIV_KERNEL 1         /* the kernel filter once learnt, the harmonics before (hand-over) */
+#define GS_DERIV_KALMAN 2         /* the model-free Kalman filter (Ronsse section II) */
+
 /* status bits of gs_gait_out_t.status (this tick) */
 #define GS_GAIT_ST_INVALID 1      /* the input sample was invalid and skipped */
 #define GS_GAIT_ST_OMEGA_CLAMP 2  /* omega sits at omega_min or omega_max */
@@ -38,27 +86,39 @@
 #define GS_GAIT_ST_DT_GAP 8       /* dt > ao.dt_max: a gap, oscillators free-ran */
 #define GS_GAIT_ST_BAD_DT 16      /* dt not finite or <= 0: nothing was stepped */
 #define GS_GAIT_ST_AO_RESET 32    /* omega sat at a clamp for clamp_reset_s: oscillators re-seeded */
+#define GS_GAIT_ST_STILL 64       /* the wearer stands: the oscillators do not learn */
+#define GS_GAIT_ST_RESEED 128     /* omega disagreed with the events' stride: re-seeded on it */
+
+typedef struct {
+    int source;                   /* GS_DERIV_*, 1 */
+    double handover_s;            /* duration of the raised-cosine hand-over AO <-> kernel, s, > 0 */
+    double learnt_strides;        /* the kernel's phase must have covered this many strides, 1 */
+    double learnt_ratio;          /* and its fit error RMS be <= this x the oscillators' err_rms, 1 */
+} gs_deriv_params_t;
 
 typedef struct {
     gs_ao_params_t ao;            /* adaptive oscillators */
     gs_kernel_params_t kernel;    /* kernel filter (used when use_kernel) */
     gs_phase_params_t phase;      /* event detector and phase error learning */
     gs_kalman_params_t kalman;    /* Kalman baseline */
+    gs_deriv_params_t deriv;      /* source of the estimate (see header comment) */
     int use_kernel;               /* 1: run the kernel filter (kf_*, q_ref), 1 */
-    int estimate_from_kernel;     /* 1: theta_hat/dtheta/ddtheta from the kernel filter, 0: AO, 1 */
     double input_max;             /* |theta| above this is a dropout, signal unit */
     double amp_min;               /* |alpha1| below this: amplitude collapse, signal unit */
     double conv_err_ratio;        /* converged needs err_rms <= this * amp_sum, 1 */
     double conv_tau_s;            /* time constant of err_rms, s */
     unsigned invalid_max;         /* converged needs fewer invalid samples in a row, samples */
     double clamp_reset_s;         /* omega at a clamp this long re-seeds the oscillators (keeps the offset), s (0: never) */
+    double still_ratio;           /* standing below this input RMS / amplitude (header), 1 (0: never) */
+    double reseed_ratio;          /* re-seed when 2 pi/omega and the events' stride differ by this factor (header), 1 (0: never) */
+    double conv_freq_tol;         /* converged needs |2 pi/omega / events' stride - 1| <= this (event modes), 1 */
 } gs_gait_params_t;
 
 typedef struct {
     double t;                     /* time since init (sum of dt), s */
     double theta;                 /* input sample as given, signal unit */
     double ev;                    /* event signal as given, signal unit */
-    double theta_hat;             /* estimate: kernel value if estimate_from_kernel else AO eq 5, signal unit */
+    double theta_hat;             /* the estimate (deriv.source, see header comment), signal unit */
     double dtheta;                /* its velocity, signal unit / s */
     double ddtheta;               /* its acceleration, signal unit / s^2 */
     double ao_theta_hat;          /* AO reconstruction (eq 5), signal unit */
@@ -67,6 +127,10 @@ typedef struct {
     double kf_value;              /* kernel filter value (Ronsse eq 7), signal unit */
     double kf_dvalue;             /* kernel filter velocity (exact eq 9), signal unit / s */
     double kf_ddvalue;            /* kernel filter acceleration (exact), signal unit / s^2 */
+    double kf_phase;              /* kernel filter look-up phase psi (locked, gs_kernel.h), rad */
+    double kf_omega;              /* its frequency omega_k, rad/s */
+    double kf_err_rms;            /* exponential RMS of theta - kf_value, signal unit */
+    double kernel_weight;         /* w of the hand-over: 0 oscillators, 1 kernel filter, 1 */
     double q_ref;                 /* phase-shifted reference (Lintzen eq 11), signal unit */
     double dq_ref;                /* its velocity, signal unit / s */
     double omega;                 /* fundamental frequency, rad/s */
@@ -94,6 +158,9 @@ typedef struct {
     unsigned invalid_run;         /* invalid samples in a row, samples */
     unsigned status;              /* GS_GAIT_ST_* bits of this tick */
     unsigned ao_resets;           /* oscillator re-seeds so far (divergence recoveries), 1 */
+    double stride_s;              /* the events' stride period (gs_phase), s (0: not known) */
+    int still;                    /* the wearer stands: oscillators not learning (header), 1 */
+    unsigned reseeds;             /* re-seeds on the events' stride so far (header), 1 */
 } gs_gait_out_t;
 
 typedef struct {
@@ -106,11 +173,23 @@ typedef struct {
     double err2;                  /* exponential mean of F^2, signal unit^2 */
     unsigned invalid_run;         /* invalid samples in a row, samples */
     double clamp_s;               /* leaky time omega has been sitting at a clamp, s */
+    double kf_turns;              /* strides the kernel's phase covered since its last (re)start, 1 */
+    double handover;              /* hand-over progress s in [0, 1], 1 */
+    unsigned kf_relocks;          /* kernel re-locks seen, 1 */
     unsigned ao_resets;           /* oscillator re-seeds so far, 1 */
+    double act_mean;              /* standing detector: exponential mean of the input, signal unit */
+    double act_var;               /* and of its squared deviation, signal unit^2 */
+    int act_init;                 /* act_mean seeded, 1 */
+    int still;                    /* the wearer stands (header), 1 */
+    int seed_pending;             /* started or walking again: the next consistent stride re-seeds omega unless within 5 %, 1 */
+    unsigned reseed_next;         /* no re-seed before this many accepted events (5 after the last), 1 */
+    unsigned reseeds;             /* re-seeds on the events' stride so far, 1 */
     gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
 } gs_gait_t;
 
-/* Defaults: Yan hip AO (K=3) with Lintzen kernel filter (N=90 h=144), Yan phase (peaks). */
+/* Defaults (preset gaitsync-hip): Yan's hip AO structure (normalised error) with K=5 and the
+ * gains chosen on generated walks, Lintzen kernel filter (N=90 h=144), the project's phase
+ * (gs_phase_params_default: fitted peaks, events' gate) and recovery mechanisms. */
 void gs_gait_params_default(gs_gait_params_t *p);
 /* The full hip pipeline of the benchmarks: Lintzen AO (K=10, nu=17) + kernel N=90 h=144. */
 void gs_gait_params_full(gs_gait_params_t *p);
@@ -127,5 +206,11 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
  * ticks with a bad dt (0 normally). */
 int gs_gait_run(gs_gait_t *s, const double *theta, const double *ev, const double *dt_arr,
                 double dt, size_t n, gs_gait_out_t *out);
+/* The estimate's waveform dphi (rad) ahead of the current phase, and its velocity: the
+ * oscillators' alpha0 + sum alpha_i sin(phi_i + i dphi) (velocity sum alpha_i i omega
+ * cos(...)) blended with the kernel filter's look-up at psi + dphi (gs_kernel_lookup) by
+ * kernel_weight. Lintzen eq 11 with dphi = Delta_phi(phi_1); a predicted future position
+ * with dphi = omega dt. Reads the state only. */
+void gs_gait_predict(const gs_gait_t *s, double dphi, double *theta, double *dtheta);
 
 #endif

@@ -10,6 +10,20 @@ void gs_kernel_params_ronsse(gs_kernel_params_t *p)
 {
     p->n_kernels = 90; p->width_h = 36.0; p->lambda = 0.9995;
     p->p0 = 1.0; p->p_max = 1.0; p->skip_eps = 1e-12; p->shift_rad = 0.0; p->settled = 1;
+    /* phase lock: omega_k wanders like the stride frequency (1.7 % CV stride to stride of
+     * 5.7 rad/s ~ 0.1 rad/s per stride: 0.1 rad^2/s^3); phi_1 counts as a measurement of
+     * 0.3 rad and omega of 1 rad/s with every sample (at 1 kHz a pull of about 1 Hz where the
+     * waveform is flat) */
+    p->lock = 1; p->lock_q_omega = 0.1; p->lock_phase_var = 0.09;
+    p->lock_omega_var = 1.0; p->lock_r_min = 1e-8; p->err_tau_s = 1.0;
+    /* gain and offset of the current stride, reverting to the learnt waveform's over 2 s
+     * (its RLS memory, ~2.5 strides): a gain wandering by 1 % per second and an offset by
+     * 1 mrad per second (rad-scaled signals); 10x more (the emulator's 3 % amplitude CV per
+     * stride taken at face value) follows noise: velocity error 1.2x on the noisy hip
+     * (gaitsync bench derivatives, seeds 1, 2, 5) */
+    p->lock_q_gain = 1e-4; p->lock_q_offset = 1e-6; p->lock_tau_s = 2.0;
+    p->lock_corr_s = 0.0;
+    p->lock_max_rad = GS_PI / 2.0;
 }
 
 void gs_kernel_params_lintzen(gs_kernel_params_t *p)
@@ -25,7 +39,17 @@ int gs_kernel_init(gs_kernel_t *s, const gs_kernel_params_t *p)
         || !(p->lambda > 0.0 && p->lambda <= 1.0)
         || !isfinite(p->p0) || p->p0 <= 0.0 || !isfinite(p->p_max) || p->p_max <= 0.0
         || !(p->skip_eps >= 0.0 && p->skip_eps <= 1e-6) || !isfinite(p->shift_rad)
-        || (p->settled != 0 && p->settled != 1))
+        || (p->settled != 0 && p->settled != 1) || (p->lock != 0 && p->lock != 1)
+        || !(p->lock_q_omega >= 0.0) || !isfinite(p->lock_q_omega)
+        || !(p->lock_phase_var > 0.0) || !isfinite(p->lock_phase_var)
+        || !(p->lock_omega_var > 0.0) || !isfinite(p->lock_omega_var)
+        || !(p->lock_r_min > 0.0) || !isfinite(p->lock_r_min)
+        || !(p->err_tau_s > 0.0) || !isfinite(p->err_tau_s)
+        || !(p->lock_max_rad > 0.0 && p->lock_max_rad <= GS_PI)
+        || !(p->lock_q_gain >= 0.0) || !isfinite(p->lock_q_gain)
+        || !(p->lock_q_offset >= 0.0) || !isfinite(p->lock_q_offset)
+        || !(p->lock_tau_s > 0.0) || !isfinite(p->lock_tau_s)
+        || !(p->lock_corr_s >= 0.0) || !(p->lock_corr_s <= 10.0))
         return GS_E_PARAM;
     s->p = *p;
     const int N = p->n_kernels;
@@ -72,6 +96,17 @@ void gs_kernel_reset(gs_kernel_t *s)
     s->tick = 0;
     s->initialised = 0;
     s->settle_last = -1;
+    s->psi = 0.0;
+    s->omega_k = 0.0;
+    for (int i = 0; i < 16; i++) s->lp[i] = 0.0;
+    s->gain = 1.0;
+    s->offset = 0.0;
+    s->wmean = 0.0;
+    s->rho = 1.0;
+    s->rho_dt = 0.0;
+    s->err2 = 0.0;
+    s->locked = 0;
+    s->relocks = 0;
 }
 
 typedef struct { double s0, s1, a0, a1, b0, b1, c0, c1; } sums_t;
@@ -235,6 +270,8 @@ static void step_core(gs_kernel_t *s, double theta, double phi, double sin_phi, 
     finish(&z, h, omega, &out->value, &out->dvalue, &out->ddvalue);
     out->psi_sum = z.s0;
     out->n_eval = cnt;
+    out->psi = phi;
+    out->omega_k = omega;
     if (msh == 0) {
         out->q_ref = out->value;
         out->dq_ref = out->dvalue;
@@ -301,6 +338,204 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
 {
     step_core(s, theta, phi, sin_phi, cos_phi, omega, out);
     if (s->p.settled) settle(s, phi);
+}
+
+/* Scalar measurement update of the lock state x = (psi, omega_k, gain, offset):
+ * y = H . x + noise of variance r (Kalman gain K = P H' / (H P H' + r), P -= K H P);
+ * ph = P H' is given (for H a unit vector it is a column of P). */
+static void lock_apply(gs_kernel_t *s, double y, const double H[4], const double ph[4], double r)
+{
+    const double S = H[0] * ph[0] + H[1] * ph[1] + H[2] * ph[2] + H[3] * ph[3] + r;
+    if (!(S > 0.0) || !isfinite(S) || !isfinite(y)) return;
+    double *P = s->lp, k[4];
+    const double inv = 1.0 / S;
+    for (int i = 0; i < 4; i++) k[i] = ph[i] * inv;
+    s->psi += k[0] * y;
+    s->omega_k += k[1] * y;
+    s->gain += k[2] * y;
+    s->offset += k[3] * y;
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) P[4 * i + j] -= k[i] * ph[j];
+}
+
+static void lock_update(gs_kernel_t *s, double y, const double H[4], double r)
+{
+    const double *P = s->lp;
+    double ph[4];
+    for (int i = 0; i < 4; i++)
+        ph[i] = P[4 * i] * H[0] + P[4 * i + 1] * H[1] + P[4 * i + 2] * H[2] + P[4 * i + 3] * H[3];
+    lock_apply(s, y, H, ph, r);
+}
+
+/* The same with H the unit vector of state i. */
+static void lock_update_axis(gs_kernel_t *s, double y, int i, double r)
+{
+    const double *P = s->lp;
+    double H[4] = {0.0, 0.0, 0.0, 0.0};
+    H[i] = 1.0;
+    const double ph[4] = {P[i], P[4 + i], P[8 + i], P[12 + i]};
+    lock_apply(s, y, H, ph, r);
+}
+
+/* Exponential mean of the squared residual theta - value over err_tau_s; the residual. */
+static double track_err(gs_kernel_t *s, double theta, double value, double dt)
+{
+    const double res = theta - value;
+    double k = dt / s->p.err_tau_s;
+    if (k > 1.0) k = 1.0;
+    s->err2 += k * (res * res - s->err2);
+    return res;
+}
+
+/* Mean of the evaluation weights: the learnt waveform's mean over the stride. */
+static double waveform_mean(const gs_kernel_t *s)
+{
+    const double *w = s->p.settled ? s->we : s->w;
+    double m = 0.0;
+    for (int i = 0; i < s->p.n_kernels; i++) m += w[i];
+    return m / (double)s->p.n_kernels;
+}
+
+/* The bare learnt waveform f at phi (sin and cos given) and f' omega (settled weights, skip
+ * window; the exponentials two at a time as in step_core). */
+static void raw_lookup(const gs_kernel_t *s, double phi, double sp, double cp, double omega,
+                       double *value, double *dvalue)
+{
+    const int N = s->p.n_kernels;
+    const double h = s->p.width_h;
+    phi = gs_wrap_2pi(phi);
+    const double *w = s->p.settled ? s->we : s->w;
+    const int m = s->half_window;
+    int lo = 0, cnt = N;
+    if (m < N) {
+        lo = nearest(phi, N) - m;
+        if (lo < 0) lo += N;
+        cnt = 2 * m + 1;
+    }
+    double cdv[GS_MAX_KERNELS], sdv[GS_MAX_KERNELS], wv[GS_MAX_KERNELS];
+    for (int k = 0; k < cnt; k++) {
+        int j = lo + k;
+        if (j >= N) j -= N;
+        cdv[k] = cp * s->cc[j] + sp * s->sc[j];
+        sdv[k] = sp * s->cc[j] - cp * s->sc[j];
+        wv[k] = w[j];
+    }
+    const gs_v2d h2 = {h, h};
+    gs_v2d v_s0 = {0, 0}, v_s1 = {0, 0}, v_a0 = {0, 0}, v_a1 = {0, 0};
+    int k = 0;
+    for (; k + 1 < cnt; k += 2) {
+        gs_v2d c2, sd2, w2;
+        memcpy(&c2, &cdv[k], sizeof c2);
+        memcpy(&sd2, &sdv[k], sizeof sd2);
+        memcpy(&w2, &wv[k], sizeof w2);
+        gs_v2d x2 = h2 * (c2 - 1.0);
+        for (int i = 0; i < 2; i++) if (x2[i] < -700.0) x2[i] = -700.0;   /* exp ~ 1e-304 */
+        const gs_v2d e2 = gs_expd_neg2(x2), pw = e2 * w2;
+        v_s0 += e2; v_s1 += pw; v_a0 += e2 * sd2; v_a1 += pw * sd2;
+    }
+    sums_t z = {v_s0[0] + v_s0[1], v_s1[0] + v_s1[1], v_a0[0] + v_a0[1], v_a1[0] + v_a1[1],
+                0, 0, 0, 0};
+    if (k < cnt) {                                    /* an odd count: the last one alone */
+        const double x = h * (cdv[k] - 1.0);
+        const double e = x < -700.0 ? 0.0 : gs_expd_neg(x), pw = e * wv[k];
+        z.s0 += e; z.s1 += pw; z.a0 += e * sdv[k]; z.a1 += pw * sdv[k];
+    }
+    double ddv;
+    finish(&z, h, omega, value, dvalue, &ddv);
+}
+
+void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
+                           gs_kernel_out_t *out)
+{
+    const int dt_ok = dt > 0.0 && isfinite(dt);
+    if (!s->p.lock || !isfinite(phi1) || !isfinite(omega) || !dt_ok) {
+        s->psi = phi1;
+        s->omega_k = omega;
+        s->gain = 1.0;
+        s->offset = 0.0;
+        s->locked = 0;
+        const int seeded = s->initialised;
+        gs_kernel_step(s, theta, phi1, sin(phi1), cos(phi1), omega, out);
+        if (isfinite(theta) && seeded && dt_ok) track_err(s, theta, out->value, dt);
+        return;
+    }
+    double *P = s->lp;
+    if (!s->locked || fabs(gs_wrap_pi(s->psi - phi1)) > s->p.lock_max_rad) {
+        if (s->locked) s->relocks++;
+        s->psi = phi1;
+        s->omega_k = omega;
+        s->gain = 1.0;
+        s->offset = 0.0;
+        for (int i = 0; i < 16; i++) P[i] = 0.0;
+        P[0] = s->p.lock_phase_var;
+        P[5] = s->p.lock_omega_var;
+        P[10] = s->p.lock_q_gain * s->p.lock_tau_s / 2.0;     /* the stationary variances */
+        P[15] = s->p.lock_q_offset * s->p.lock_tau_s / 2.0;
+        s->locked = 1;
+    } else {       /* predict: psi' = omega_k, omega_k a random walk, gain and offset revert */
+        if (dt != s->rho_dt) { s->rho = exp(-dt / s->p.lock_tau_s); s->rho_dt = dt; }
+        const double rho = s->rho;
+        s->psi = gs_wrap_2pi(s->psi + s->omega_k * dt);
+        s->gain = 1.0 + rho * (s->gain - 1.0);
+        s->offset *= rho;
+        /* P = F P F' with F = [[1 dt 0 0][0 1 0 0][0 0 rho 0][0 0 0 rho]]: rows, then columns */
+        for (int j = 0; j < 4; j++) P[j] += dt * P[4 + j];            /* row psi += dt row omega */
+        for (int j = 0; j < 4; j++) { P[8 + j] *= rho; P[12 + j] *= rho; }
+        for (int i = 0; i < 4; i++) P[4 * i] += dt * P[4 * i + 1];    /* col psi += dt col omega */
+        for (int i = 0; i < 4; i++) { P[4 * i + 2] *= rho; P[4 * i + 3] *= rho; }
+        P[5] += s->p.lock_q_omega * dt;
+        P[10] += s->p.lock_q_gain * dt;
+        P[15] += s->p.lock_q_offset * dt;
+    }
+    const double wk = s->omega_k, psi0 = s->psi;
+    const double sp0 = sin(psi0), cp0 = cos(psi0);
+    s->wmean = waveform_mean(s);                      /* m of this tick */
+    if (isfinite(theta) && s->initialised) {          /* theta = offset + m + gain (f - m) */
+        double f, df;
+        raw_lookup(s, psi0, sp0, cp0, wk, &f, &df);   /* at the predicted psi */
+        const double m = s->wmean;
+        const double res = track_err(s, theta, s->offset + m + s->gain * (f - m), dt);
+        if (fabs(wk) > 1e-3) {
+            const double H[4] = {s->gain * df / wk, 0.0, f - m, 1.0};
+            const double corr = s->p.lock_corr_s > dt ? s->p.lock_corr_s / dt : 1.0;
+            lock_update(s, res, H, s->p.lock_r_min + s->err2 * corr);
+        }
+    }
+    lock_update_axis(s, gs_wrap_pi(phi1 - s->psi), 0, s->p.lock_phase_var);
+    lock_update_axis(s, omega - s->omega_k, 1, s->p.lock_omega_var);
+    s->psi = gs_wrap_2pi(s->psi);
+    if (!(s->omega_k > 1e-3)) s->omega_k = 1e-3;      /* the phase runs forward */
+    const double psi = s->psi, d = gs_wrap_pi(psi - psi0);
+    double sp = 0.0, cp = 1.0;
+    if (fabs(d) <= 0.25) {                            /* rotate sin/cos by the correction */
+        double sd, cd;
+        gs_sincos_small(d, &sd, &cd);
+        sp = sp0 * cd + cp0 * sd;
+        cp = cp0 * cd - sp0 * sd;
+    } else {
+        sp = sin(psi);
+        cp = cos(psi);
+    }
+    gs_kernel_step(s, theta, psi, sp, cp, s->omega_k, out);      /* Ronsse 7-13 at psi */
+    const double m = s->wmean, g = s->gain, b = s->offset;
+    out->value = b + m + g * (out->value - m);
+    out->dvalue *= g;
+    out->ddvalue *= g;
+    out->q_ref = b + m + g * (out->q_ref - m);
+    out->dq_ref *= g;
+}
+
+void gs_kernel_lookup(const gs_kernel_t *s, double dphi, double *value, double *dvalue)
+{
+    double f, df;
+    const double phi = s->psi + dphi;
+    raw_lookup(s, phi, sin(phi), cos(phi), s->omega_k, &f, &df);
+    if (s->p.lock && s->locked) {                     /* this stride's gain and offset */
+        f = s->offset + s->wmean + s->gain * (f - s->wmean);
+        df *= s->gain;
+    }
+    if (value) *value = f;
+    if (dvalue) *dvalue = df;
 }
 
 void gs_kernel_eval(const gs_kernel_t *s, double phi, double omega, double *value,

@@ -138,7 +138,7 @@ int gs_loop_init(gs_loop_t *L, const gs_loop_params_t *p)
     if ((rc = gs_protocol_init(&L->proto, &p->nodes)) != GS_OK)
         return rc;
     for (int j = 0; j < p->n_joints; j++) {
-        if ((rc = gs_gait_init(&L->gait[j], &p->gait)) != GS_OK)
+        if ((rc = gs_gait_init(&L->gait[j], &p->gait[j])) != GS_OK)
             return rc;
         if ((rc = gs_assist_init(&L->assist[j], &p->assist[j])) != GS_OK)
             return rc;
@@ -292,9 +292,10 @@ static void take_params(gs_loop_t *L)
         if ((L->req_mask >> j) & 1u)
             gs_switch_start(&L->sw[j], &L->assist[j], &L->req_assist[j]);
     if (L->req_gait_set) {
-        for (int j = 0; j < L->p.n_joints; j++)
+        for (int j = 0; j < L->p.n_joints; j++) {
             gs_switch_gait_gains(&L->gait[j], &L->req_gait);
-        gs_switch_merge_gains(&L->p.gait, &L->req_gait);
+            gs_switch_merge_gains(&L->p.gait[j], &L->req_gait);
+        }
     }
     L->param_changes_n++;
     atomic_store_explicit(&L->a_param_tick, L->index, memory_order_relaxed);
@@ -404,8 +405,9 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         ai.dtheta_hat_rad_s = g->dtheta;
         ai.ddtheta_hat_rad_s2 = g->ddtheta;
         ai.phase_rad = g->phase;
-        ai.q_ref_rad = g->q_ref;
-        ai.dq_ref_rad_s = g->dq_ref;
+        ai.omega_rad_s = g->omega;
+        ai.amplitude_rad = g->alpha1;
+        ai.gait = &L->gait[j];
         ai.level = L->sout.level;
         ai.scale = L->sout.scale;
         ai.vent = L->sout.vent || ((vent >> j) & 1u);
@@ -461,8 +463,9 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         tj->omega_rad_s = g->omega;
         tj->phase_rad = g->phase;
         tj->amplitude_rad = g->alpha1;
-        tj->q_ref_rad = g->q_ref;
-        tj->dq_ref_rad_s = g->dq_ref;
+        tj->q_ref_rad = L->aout[j].q_ref_rad;
+        tj->dq_ref_rad_s = L->aout[j].dq_ref_rad_s;
+        tj->kernel_weight = g->kernel_weight;
         tj->tau_raw_nm = L->aout[j].tau_raw_nm;
         tj->tau_cmd_nm = L->aout[j].tau_cmd_nm;
         tj->tau_meas_nm = L->assist[j].p.pull_sign * force[j] * L->assist[j].p.lever_m;
@@ -677,12 +680,15 @@ int gs_loop_set_params(gs_loop_t *L, uint32_t joint_mask, const gs_assist_params
     if (gait) {
         /* L->p.gait holds the gains in force; the RT thread changes it only in
          * take_params, before its release of req_posted, which was acquired above */
-        gs_gait_params_t merged = L->p.gait;
-        gs_switch_merge_gains(&merged, gait);
-        gs_ao_t ao;
-        gs_phase_t ph;
-        if (gs_ao_init(&ao, &merged.ao) != GS_OK || gs_phase_init(&ph, &merged.phase) != GS_OK)
-            return GS_E_PARAM;
+        for (int j = 0; j < L->p.n_joints; j++) {       /* each joint's own tables */
+            gs_gait_params_t merged = L->p.gait[j];
+            gs_switch_merge_gains(&merged, gait);
+            gs_ao_t ao;
+            gs_phase_t ph;
+            if (gs_ao_init(&ao, &merged.ao) != GS_OK ||
+                gs_phase_init(&ph, &merged.phase) != GS_OK)
+                return GS_E_PARAM;
+        }
         L->req_gait = *gait;
     }
     L->req_mask = joint_mask;

@@ -39,6 +39,25 @@ __all__ = ["Daemon", "register", "run", "sd_notify", "DRAIN_S"]
 DRAIN_S = 0.010
 LOG_REPORT_S = 5.0      # a status line this often while logging is degraded
 LOG_CLOSE_S = 5.0       # at exit, wait this long for a stalled disk to take the log's end
+# The RT thread's set-up before its first tick: SCHED_FIFO, then mlockall, which faults
+# in every page the process maps (~200 MB: the interpreter, numpy, the rings). Natively
+# well under a second; under QEMU TCG (tests/vm's HIL guest) it took more than the
+# 2 s that used to bound set-up and first tick together. systemd's TimeoutStartSec
+# bounds the whole start as well.
+SETUP_S = 20.0
+FIRST_TICK_S = 2.0
+# Start-up is a few phases that are quick on a PC (~1.5 s in all) but can each be slow
+# and still progressing: imports and the config's bus budget (cantools) from a cold
+# SD card, the log and the bus, the RT set-up. Each one done asks systemd for a fresh
+# window of this length for the next (EXTEND_TIMEOUT_USEC, sd_notify(3)): a phase that
+# hangs still fails the start. Under QEMU TCG (tests/vm's HIL guest, on a loaded
+# 2-core host) the whole start took more than the unit's TimeoutStartSec=30s.
+PHASE_S = 30.0
+
+
+def _progress() -> None:
+    """A start-up phase is done: the next one gets PHASE_S (no-op outside systemd)."""
+    sd_notify(f"EXTEND_TIMEOUT_USEC={int(PHASE_S * 1e6)}")
 
 
 class _Notifier:
@@ -294,15 +313,24 @@ class Daemon:
         conf = self.conf
         self.loop.start()
         t0 = time.monotonic()
+        _progress()
+        while not self.loop.status().running:
+            if time.monotonic() - t0 > SETUP_S:
+                self.say("error", f"the RT thread did not finish its set-up (SCHED_FIFO, "
+                                  f"mlockall) within {SETUP_S:g} s")
+                return self._shutdown(1)
+            time.sleep(0.001)
+        t_setup = time.monotonic() - t0
         while self.loop.status().ticks == 0:
-            if time.monotonic() - t0 > 2.0:
-                self.say("error", "the RT loop did not tick within 2 s")
+            if time.monotonic() - t0 - t_setup > FIRST_TICK_S:
+                self.say("error", f"the RT loop did not tick within {FIRST_TICK_S:g} s")
                 return self._shutdown(1)
             time.sleep(0.001)
         s = self.loop.status()
         prio = conf["loop"]["priority"]
         if s.rt_ok:
-            self.say("info", f"RT loop running at {conf['loop']['rate_hz']} Hz, SCHED_FIFO priority {prio}")
+            self.say("info", f"RT loop running at {conf['loop']['rate_hz']} Hz, SCHED_FIFO "
+                             f"priority {prio} (set-up {t_setup:.2f} s)")
         else:
             self.say("warning", f"SCHED_FIFO priority {prio} not permitted "
                                 f"({os.strerror(s.rt_errno)}): RT loop runs SCHED_OTHER at "
@@ -399,6 +427,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: Any) -> int:
+    _progress()                      # the interpreter and the CLI are up
     from gaitsync import config as cf
     from gaitsync._ffi import GsError
     from gaitsync.calibration import CalibrationError
@@ -407,12 +436,17 @@ def run(args: Any) -> int:
         conf = cf.load(args.config)
     except cf.ConfigError as exc:
         raise CliError(str(exc)) from None
+    _progress()                      # the config is valid
     try:
         daemon = Daemon(conf)
     except CalibrationError as exc:
         raise CliError(f"calibration.path {exc}") from None
     except GsError as exc:
-        raise CliError(f"bus.url = {conf['bus']['url']!r}: {exc}") from None
+        # Not the config's fault, and maybe not for long (the interface not up yet at
+        # boot, a USB adapter re-plugged): exit 1, which systemd restarts. A config
+        # error exits 2, which the unit does not restart (RestartPreventExitStatus=2).
+        print(f"gaitsync: error: bus.url = {conf['bus']['url']!r}: {exc}", file=sys.stderr)
+        return 1
     except OSError as exc:
         raise CliError(f"{exc}") from None
     return daemon.serve()

@@ -90,20 +90,23 @@ class DaemonLog:
             raise LogError(f"{self.path}: config metadata is not valid TOML: {exc}") from None
         return dict(doc.get("estimator", {}))
 
-    def estimator_changes(self) -> list[tuple[int, Any]]:
+    def estimator_changes(self, joint: int | None = None) -> list[tuple[int, Any]]:
         """The estimator gains changed while running (``/daemon/params``), as
         (record index of the tick it took effect, ``gs_gait_params_t *`` with every
-        change so far) in order; [] when there were none."""
+        change so far; of joint index ``joint``: its [estimator.JOINT] overlay applied) in
+        order; [] when there were none."""
         changes = [p for p in self.params if str(p.get("key", "")).startswith("estimator.")]
         if not changes:
             return []
-        table = self.estimator_table()
+        from gaitsync.config import ConfigError, joint_estimator
+        from gaitsync.tools.estim import params_from_table
+        # the loop applies a change to every joint over its own tables
+        table = joint_estimator(self.estimator_table(),
+                                self.joint_names[joint] if joint is not None else None)
         out = []
         for p in changes:
             _, sec, key = p["key"].split(".")
             table.setdefault(sec, {})[key] = p["new"]
-            from gaitsync.config import ConfigError
-            from gaitsync.tools.estim import params_from_table
             try:
                 cdata = params_from_table(table)
             except ConfigError as exc:
@@ -124,13 +127,20 @@ class DaemonLog:
         why = "more than one mark has that text: use its number" if found else "no such mark"
         raise LogError(f"{self.path}: mark {which!r}: {why} (marks: {have})")
 
-    def estimator_params(self) -> Any:
+    def estimator_params(self, joint: int | None = None) -> Any:
+        """``gs_gait_params_t *`` of the logged config: of joint index ``joint`` (its
+        [estimator.JOINT] overlay applied, as the daemon ran it), else the common tables."""
         from gaitsync.config import ConfigError
         from gaitsync.tools.estim import params_from_table
+        name = self.joint_names[joint] if joint is not None else None
         try:
-            return params_from_table(self.estimator_table())
+            return params_from_table(self.estimator_table(), name)
         except ConfigError as exc:
             raise LogError(f"{self.path}: logged estimator config refused: {exc}") from None
+
+    def joint_params(self) -> list[Any]:
+        """``estimator_params`` of every joint, in joint order."""
+        return [self.estimator_params(j) for j in range(self.n_joints)]
 
 
 def _check_file(path: pathlib.Path) -> None:

@@ -7,7 +7,6 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gaitsync.bench.accuracy import TUNED
 from gaitsync.estimator import GAIT_OUT_FIELDS, GaitEstimator
 from gaitsync.params import EstimatorParams
 from gaitsync.signals import hip_shape
@@ -39,7 +38,7 @@ def converged_after(out, start, within_s):
 
 
 def test_long_standing_still_then_walking_again():
-    est = GaitEstimator(EstimatorParams(TUNED))
+    est = GaitEstimator(EstimatorParams())
     walk1 = walking(30)
     stand = np.full(int(600 / DT), walk1[-1]) + 2e-4 * np.random.default_rng(0).standard_normal(
         int(600 / DT))                                   # ten minutes standing, encoder noise
@@ -48,7 +47,7 @@ def test_long_standing_still_then_walking_again():
     all_finite(out)
     n1, n2 = len(walk1), len(walk1) + len(stand)
     assert out["converged"][n1 + int(10 / DT):n2].mean() < 0.01, "standing must not be 'converged'"
-    assert out["status"][n2 - 1] & 4, "amplitude collapse flagged while standing"
+    assert out["status"][n2 - 1] & 64, "standing flagged (csrc/gs_gait.h: still)"
     t_rec = converged_after(out, n2, 25.0)
     assert t_rec is not None and t_rec < 20.0
     assert abs(out["omega"][-1] / (2 * np.pi / 1.25) - 1) < 0.02
@@ -56,13 +55,13 @@ def test_long_standing_still_then_walking_again():
 
 def test_dropouts_are_skipped_without_poisoning_state():
     th = walking(60)
-    ref = GaitEstimator(EstimatorParams(TUNED)).run(th, dt=DT)
+    ref = GaitEstimator(EstimatorParams()).run(th, dt=DT)
     bad = th.copy()
     rng = np.random.default_rng(1)
     for start in rng.integers(20000, 55000, 30):
         bad[start:start + rng.integers(1, 80)] = np.nan     # up to 80 ms dropouts
     bad[30000:30500] = np.nan                              # one half-second dropout
-    out = GaitEstimator(EstimatorParams(TUNED)).run(bad, dt=DT)
+    out = GaitEstimator(EstimatorParams()).run(bad, dt=DT)
     all_finite(out)
     assert not out["input_valid"][30100] and out["invalid_run"][30100] == 101
     # the oscillators free-run through the dropout: the phase keeps advancing
@@ -74,11 +73,15 @@ def test_dropouts_are_skipped_without_poisoning_state():
 
 def test_sudden_cadence_change():
     th = np.concatenate([walking(30, period=1.1), walking(40, period=0.85, t0=30.0)])
-    out = GaitEstimator(EstimatorParams(TUNED)).run(th, dt=DT)
+    out = GaitEstimator(EstimatorParams()).run(th, dt=DT)
     all_finite(out)
-    w_new = 2 * np.pi / 0.85
-    k = int(30 / DT) + int(8 * 0.85 / DT)                   # 8 strides after the change
-    assert np.max(np.abs(out["omega"][k:] / w_new - 1)) < 0.03
+    # from the 4th stride after the change (the events' stride is known after three
+    # detections) the phase at the true peaks (2 pi t / 0.85 = 0 mod 2 pi) is within issue
+    # 10's bound for the strides after an abrupt step, 0.15 rad
+    peaks = np.arange(np.ceil(30 / 0.85) + 4, np.floor(70 / 0.85)) * 0.85
+    k = np.round(peaks / DT).astype(int) - 1              # gs time (k + 1) dt
+    err = np.abs((out["phase"][k] + np.pi) % (2 * np.pi) - np.pi)
+    assert np.max(err) < 0.15, err
     assert converged_after(out, int(30 / DT), 20.0) is not None
 
 
@@ -86,7 +89,7 @@ def test_offset_drift():
     n = int(120 / DT)
     drift = np.linspace(0.0, 0.35, n)                      # 20 degrees over two minutes
     th = walking(120) + drift
-    out = GaitEstimator(EstimatorParams(TUNED)).run(th, dt=DT)
+    out = GaitEstimator(EstimatorParams()).run(th, dt=DT)
     all_finite(out)
     tail = slice(-10000, None)
     assert np.max(np.abs(out["alpha0"][tail] - (drift[tail] + np.mean(hip_shape(
@@ -110,7 +113,7 @@ def test_arbitrary_garbage_stays_finite(chunks, seed):
     th = np.concatenate(parts)
     dts = np.full(len(th), DT)
     dts[rng.integers(0, len(th), 5)] = rng.choice([0.0, -1.0, np.nan, 5.0], 5)
-    est = GaitEstimator(EstimatorParams(TUNED))
+    est = GaitEstimator(EstimatorParams())
     out = est.run(th, dt=dts)
     all_finite(out)
     after = est.run(walking(40), dt=DT)                     # and it recovers afterwards
