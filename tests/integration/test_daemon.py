@@ -53,8 +53,10 @@ FAULTS = [
     ("enc_r", "out_of_range", "", "range", "safe_stop", 2 / RATE),
     ("valve_r", "heartbeat_loss", "", "hb_lost", "safe_stop", 0.300 + 0.100),
     # standing still is STOPPED (not STUCK: a still joint's encoder reads a constant),
-    # stop_ms after the last motion; the wearer takes 0.8 s to come to a stand
-    ("wearer", "wearer_stop", "", "stopped", "fade", 2.5 + 0.8),
+    # stop_ms after the last motion; the wearer takes 0.8 s to come to a stand, and while
+    # slowing the oscillators' amplitude can collapse below amp_min first (EST_AMPLITUDE,
+    # gs_supervisor.h: the same fade): CI saw only that one on a loaded host
+    ("wearer", "wearer_stop", "", "stopped|est_amplitude", "fade", 2.5 + 0.8),
 ]
 
 
