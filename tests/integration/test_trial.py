@@ -319,6 +319,25 @@ def test_marks_are_logged_listed_and_cut_between(trial, tmp_path):
     assert bad.returncode != 0 and "mark '7'" in bad.stderr and len(bad.stderr.splitlines()) == 1
 
 
+def _osc_impedance_torque(p, ai, q_ref, dq_ref):
+    """Lintzen eq 1 at support ratio 1 (csrc/gs_assist.h) on a logged tick: the reference
+    q_ref, q_ref' is the one the loop logged (the live estimator's look-up, eq 11, which an
+    offline replay of the log cannot call), k(phi) and b(phi) from the C tables, times the
+    gait-activity factor, which the C gives as the phase_profile torque of a table of ones."""
+    from gaitsync._ffi import ffi, lib
+    assert p.mode == lib.GS_ASSIST_OSC_IMPEDANCE
+    q = ai.theta_hat_rad if math.isnan(ai.angle_rad) else ai.angle_rad
+    k = lib.gs_assist_table(p.k_nm_rad, p.table_n, ai.phase_rad)
+    b = lib.gs_assist_table(p.b_nm_s_rad, p.table_n, ai.phase_rad)
+    ones = ffi.new("gs_assist_params_t *")
+    ffi.memmove(ones, p, ffi.sizeof("gs_assist_params_t"))
+    ones.mode = lib.GS_ASSIST_PHASE_PROFILE
+    for i in range(p.table_n):
+        ones.profile_nm[i] = 1.0
+    activity = lib.gs_assist_mode_torque(ones, ai)
+    return (k * (q_ref - q) + b * (dq_ref - ai.dtheta_hat_rad_s)) * activity
+
+
 def test_set_is_validated_logged_and_bumpless(trial):
     from gaitsync import config as cf
     from gaitsync._ffi import ffi, lib
@@ -362,9 +381,10 @@ def test_set_is_validated_logged_and_bumpless(trial):
             ai.contact = int(rec[f"joints.{j}.contact"])
             ai.theta_hat_rad, ai.dtheta_hat_rad_s = g("theta_hat_rad"), g("dtheta_hat_rad_s")
             ai.ddtheta_hat_rad_s2, ai.phase_rad = g("ddtheta_hat_rad_s2"), g("phase_rad")
-            ai.q_ref_rad, ai.dq_ref_rad_s = g("q_ref_rad"), g("dq_ref_rad_s")
+            ai.omega_rad_s, ai.amplitude_rad = g("omega_rad_s"), g("amplitude_rad")
+            ai.gait = ffi.NULL
             old.append(lib.gs_assist_mode_torque(p_old, ai))
-            new.append(lib.gs_assist_mode_torque(p_new, ai))
+            new.append(_osc_impedance_torque(p_new, ai, g("q_ref_rad"), g("dq_ref_rad_s")))
         old, new = np.array(old), np.array(new)
         raw = seg[f"joints.{j}.tau_raw_nm"]
         tsw = np.cumsum(seg["dt_s"]) - np.cumsum(seg["dt_s"])[19]   # 0 at the change tick
