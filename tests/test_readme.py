@@ -47,8 +47,12 @@ def test_every_command_line_shown_parses(line, capsys):
     argv = shlex.split(line)[1:]
     try:
         args = build_parser().parse_args(argv)
-    except SystemExit:
-        pytest.fail(f"{line!r}: {capsys.readouterr().err.strip().splitlines()[-1]}")
+    except SystemExit as exc:
+        if exc.code == 0 and "--help" in argv:          # a help line: it printed its help
+            assert "usage: gaitsync" in capsys.readouterr().out
+            return
+        err = capsys.readouterr().err.strip().splitlines()
+        pytest.fail(f"{line!r}: {err[-1] if err else f'exit {exc.code}'}")
     assert getattr(args, "func", None), f"{line!r} names no command that runs"
 
 

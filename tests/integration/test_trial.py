@@ -45,6 +45,7 @@ OVERRUN_TICKS = 50           # as test_daemon: host stalls of up to ~35 ms are n
 # encoder LSB = 360 / 2**14 deg (emulator.encoder.resolution_bits): a mean over a still
 # posture is within half of it; twice it leaves room for the sway of settling
 ZERO_TOL_DEG = 2 * 360 / 2**14
+KP_NEW = 0.6                 # estimator.phase.kp set live (the demo config's is 0.8)
 NEW_MODE = "oscillator_impedance"   # from the demo's phase_profile: both smooth in phase
 PUSH_OFF_NM = -6.0           # left commanded torque below this (peak -15 N m at level 0.5)
 
@@ -60,10 +61,12 @@ def _wait_state(procs, states, timeout):
 
 def _retry(req, request, tries=3):
     """What an operator does when a loaded machine's emulator answered too few SYNCs
-    in the window (the refusal says so): ask again."""
+    in the window, or the posture was still creeping (the refusal says which): ask again.
+    Any other refusal is final."""
     for _ in range(tries):
         reply = req(request)
-        if reply["ok"] or "valid samples" not in reply["error"]:
+        if reply["ok"] or not ("valid samples" in reply["error"]
+                               or "still settling" in reply["error"]):
             break
     return reply
 
@@ -119,8 +122,8 @@ def trial(tmp_path_factory):
                         break
                     time.sleep(0.002)
                 change = {"assist.mode": modes[(attempt + 1) % 2]}
-                if attempt == 0:
-                    change["estimator.phase.kp"] = 0.8
+                if attempt == 0:                # a gain the config does not have (the
+                    change["estimator.phase.kp"] = KP_NEW   # preset's kp is 0.8)
                 rep = req({"cmd": "set", "arg": change})
                 r["replies"].setdefault("set", rep)
                 r["replies"]["set_last"] = rep
@@ -400,7 +403,7 @@ def test_set_is_validated_logged_and_bumpless(trial):
         step = np.abs(np.diff(seg[f"joints.{j}.tau_cmd_nm"]))
         assert (step <= bound).all(), (step - bound).max()
     # the estimator gain change is applied at a logged tick: replay stays bit-exact
-    assert any(p["key"] == "estimator.phase.kp" and p["new"] == 0.8 for p in dlog.params)
+    assert any(p["key"] == "estimator.phase.kp" and p["new"] == KP_NEW for p in dlog.params)
     rp = subprocess.run(gaitsync_cmd() + ["log", "replay", str(dlog.path), "--check"],
                         capture_output=True, text=True, timeout=120)
     assert rp.returncode == 0, rp.stderr
