@@ -48,7 +48,8 @@ test-socketcan-vm: build
 
 # The daemon as users run it (tests/vm/README.md, "The HIL guest"): a Debian bookworm
 # controller PC built from Debian's packages (cached in .cache/hil-vm), booted with
-# systemd on bookworm's kernel under QEMU TCG (one core, ~12 min here), gaitsync
+# systemd on bookworm's kernel under QEMU TCG (two vCPUs, ~3 min here with the image
+# cached, +1.5 min to build it), gaitsync
 # installed by the README's commands from `make wheel`, the tests in tests/vm/hil and
 # the integration classes on vcan0. Ends with pytest's summary line; skips (exit 0,
 # one line why) only where QEMU or the Debian packages cannot be installed.

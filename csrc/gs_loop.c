@@ -434,12 +434,15 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     if (L->index % (uint64_t)p->hb_period_ticks == 0 &&
         gs_protocol_encode_heartbeat(&L->proto, GS_NMT_STATE_OPERATIONAL, &f) == GS_OK)
         send_frame(L, &f);
-    /* NMT START while waiting for the nodes: at once on entering (an operator reset after
-     * a safe stop: a valve that vented itself ignores set-points until it is started
-     * again, and the wait may end before the next period), then every period */
+    /* NMT START on the first tick, on entering waiting for the nodes, then every period
+     * while waiting: a valve that vented itself (its watchdog, while no controller ran or
+     * during a safe stop) ignores set-points until it is started again, and the wait can
+     * end in the very tick it began (the heartbeats queued while the daemon started up:
+     * a daemon restarted by systemd left waiting at tick 0 and assisted through vented
+     * valves, found by the HIL guest) */
     int entered = L->sout.state == GS_SUP_WAITING && L->prev_state != GS_SUP_WAITING;
-    if (L->sout.state == GS_SUP_WAITING &&
-        (entered || L->index % (uint64_t)p->nmt_period_ticks == 0) &&
+    if ((L->index == 0 || entered ||
+         (L->sout.state == GS_SUP_WAITING && L->index % (uint64_t)p->nmt_period_ticks == 0)) &&
         gs_protocol_encode_nmt(&L->proto, GS_NMT_START, 0, &f) == GS_OK)
         send_frame(L, &f);
     L->prev_state = L->sout.state;

@@ -140,6 +140,38 @@ static int assisting(int32_t state)
     return state == GS_SUP_RAMP_IN || state == GS_SUP_ASSIST || state == GS_SUP_FADE_OUT;
 }
 
+/* The joint moved by stop_range within the last stuck_ticks (header: STUCK): the range
+ * of its samples over the motion window's blocks. */
+static int joint_moving(const gs_sup_params_t *p, const gs_sup_joint_state_t *j)
+{
+    double lo = INFINITY, hi = -INFINITY;
+    for (int b = 0; b < GS_SUP_MOVE_BLOCKS; b++) {
+        if (j->move_cnt[b] <= 0) continue;
+        if (j->move_min[b] < lo) lo = j->move_min[b];
+        if (j->move_max[b] > hi) hi = j->move_max[b];
+    }
+    return hi - lo >= p->stop_range_rad;
+}
+
+/* One tick of the motion window, with the tick's valid angle (NaN: none). */
+static void motion_window(const gs_sup_params_t *p, gs_sup_joint_state_t *j, double v)
+{
+    /* at most stuck_ticks: two joints that stop together are both still by the time a
+     * frozen one's count reaches stuck_ticks */
+    int32_t len = p->stuck_ticks / GS_SUP_MOVE_BLOCKS;
+    if (len < 1) len = 1;
+    if (++j->move_age > len) {
+        j->move_blk = (j->move_blk + 1) % GS_SUP_MOVE_BLOCKS;
+        j->move_cnt[j->move_blk] = 0;
+        j->move_age = 1;
+    }
+    if (isnan(v)) return;
+    const int b = j->move_blk;
+    if (j->move_cnt[b] == 0 || v < j->move_min[b]) j->move_min[b] = v;
+    if (j->move_cnt[b] == 0 || v > j->move_max[b]) j->move_max[b] = v;
+    j->move_cnt[b]++;
+}
+
 /* Per-joint detectors; returns the joint's active fault bits and the offending value. */
 static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
                              const gs_sup_joint_in_t *in, double dt, int check_est,
@@ -176,6 +208,10 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
             j->have_prev = 1;
         }
     }
+    {
+        const double v = in->angle_fresh ? in->angle_rad : NAN;
+        motion_window(p, j, isfinite(v) ? v : NAN);
+    }
     j->still_run++;
     j->stuck_run++;
     if (in->force_fresh && !isnan(in->force_n)) {
@@ -187,9 +223,9 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
         j->finvalid_run++;
     }
     if (check_est) {
-        /* a joint that has not moved by stop_range for stuck_ticks holds the counts: the
-         * estimator of a still wearer is not diverging (STOPPED covers standing) */
-        int moving = j->still_run < p->stuck_ticks;
+        /* a joint that has not moved by stop_range within stuck_ticks holds the counts:
+         * the estimator of a still wearer is not diverging (STOPPED covers standing) */
+        int moving = joint_moving(p, j);
         int bad_omega = in->omega_rad_s < p->omega_min_rad_s ||
                         in->omega_rad_s > p->omega_max_rad_s || isnan(in->omega_rad_s);
         int bad_ampl = !(in->amplitude_rad >= p->amp_min_rad);
@@ -308,7 +344,7 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
     int commanding = s->state != GS_SUP_WAITING && s->state != GS_SUP_SAFE_STOP;
     uint32_t moving = 0;   /* joints that moved by stop_range within the last stuck_ticks */
     for (int k = 0; k < p->n_joints; k++)
-        if (s->j[k].still_run < p->stuck_ticks)
+        if (joint_moving(p, &s->j[k]))
             moving |= 1u << k;
     for (int k = 0; k < p->n_joints; k++) {
         double v = 0;

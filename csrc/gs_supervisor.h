@@ -14,10 +14,15 @@
  *                |force| > force_max
  *   STUCK        stuck_ticks since the angle last changed (bit-identical samples; while
  *                assisting), once another joint has moved by stop_range within the last
- *                stuck_ticks: a joint that reads a constant while every joint is still is
- *                a wearer standing (STOPPED), not a stuck sensor (a real encoder on a
- *                still joint reads a constant). With one joint: stuck_ticks alone. Missing
- *                samples count; an invalid sample or an active STALE restarts the count.
+ *                stuck_ticks (max - min of its samples over that window, kept in
+ *                GS_SUP_MOVE_BLOCKS blocks: the window is stuck_ticks or up to one block
+ *                of stuck_ticks / GS_SUP_MOVE_BLOCKS fewer):
+ *                a joint that reads a constant while every joint is still is a wearer
+ *                standing (STOPPED), not a stuck sensor (a real encoder on a still joint
+ *                reads a constant). A posture that creeps after a stop (2 deg in 2 s on
+ *                the emulated ankle) is not motion: measured over the window, not from
+ *                the last anchor. With one joint: stuck_ticks alone. Missing samples
+ *                count; an invalid sample or an active STALE restarts the count.
  *   RATE         rate_ticks consecutive samples with |change / time since the previous
  *                sample| > rate_max (a missed sample does not double the rate)
  *   EST_OMEGA    est_ticks consecutive omega outside [omega_min, omega_max] (while assisting)
@@ -187,6 +192,8 @@ typedef struct {
     gs_sup_event_t events[GS_SUP_MAX_EVENTS]; /* this tick's events */
 } gs_sup_output_t;
 
+#define GS_SUP_MOVE_BLOCKS 8
+
 typedef struct {
     double prev_angle;         /* previous valid angle, rad */
     double anchor_angle;       /* angle at the last motion, rad */
@@ -205,6 +212,12 @@ typedef struct {
     int32_t still_run;         /* ticks without motion */
     int32_t force_run;         /* consecutive force-tracking errors */
     int32_t conv_run;          /* consecutive converged-and-in-band ticks */
+    /* the motion window (STUCK, EST_*): the last stuck_ticks in GS_SUP_MOVE_BLOCKS blocks
+     * of floor(stuck_ticks / GS_SUP_MOVE_BLOCKS) ticks, the angle's min and max per block */
+    double move_min[GS_SUP_MOVE_BLOCKS], move_max[GS_SUP_MOVE_BLOCKS]; /* rad */
+    int32_t move_cnt[GS_SUP_MOVE_BLOCKS]; /* valid samples per block (0: empty) */
+    int32_t move_blk;          /* current block */
+    int32_t move_age;          /* ticks into the current block */
 } gs_sup_joint_state_t;
 
 typedef struct {

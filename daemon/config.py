@@ -54,11 +54,11 @@ _ASSIST_JOINT_KEYS: dict[str, Any] = {
     "mode": "oscillator_impedance",
     "profile_nm": [0.0] * 8 + [2.0, 6.0, 12.0, 18.0, 20.0, 14.0, 4.0, 0.0],
     # oscillator_impedance: the example's push-off tables (config/gaitsync.toml explains them)
-    "k_nm_rad": [0.0] * 6 + [25.0, 70.0, 100.0, 100.0, 50.0] + [0.0] * 5,
-    "b_nm_s_rad": [0.0] * 6 + [0.5, 1.0, 1.5, 1.5, 0.5] + [0.0] * 5,
+    "k_nm_rad": [0.0] * 6 + [30.0, 90.0, 125.0, 125.0, 60.0] + [0.0] * 5,
+    "b_nm_s_rad": [0.0] * 6 + [0.6, 1.25, 1.9, 1.9, 0.6] + [0.0] * 5,
     "shift_rad": 0.63,                 # Lintzen eq 12 a_phi: the reference 10 % of a stride ahead
     "shift_table_rad": [0.0] * 16,     # Lintzen eq 12 f(phi), over the stride like profile_nm
-    "k_pred_nm_rad": 100.0,            # predictive (Ronsse et al. 2011): stiffness
+    "k_pred_nm_rad": 125.0,            # predictive (Ronsse et al. 2011): stiffness
     "predict_s": 0.1,                  # predictive: horizon
     "walk_amp_zero_deg": 2.0,          # no torque below this gait first-harmonic amplitude
     "walk_amp_full_deg": 4.0,          # full torque above it (ankle ~6 deg, hip ~18 deg)

@@ -1,7 +1,7 @@
 """The daemon's control socket and ``gaitsync ctl``.
 
 Transport: AF_UNIX SOCK_SEQPACKET at ``control.socket``, file mode ``control.mode``,
-file group ``control.group`` (when set). One request per message, one reply per
+file group ``control.group`` (default: the daemon's own group). One request per message, one reply per
 request, both one JSON object::
 
     {"cmd": "status"}                      -> {"ok": true, "state": "assist", ...}
@@ -18,7 +18,8 @@ request, both one JSON object::
 Least privilege, by peer credentials (SO_PEERCRED, SO_PEERGROUPS) on top of the file
 mode. A peer is *admitted* when it is root, the daemon's own uid, in
 ``control.allowed_uids``, or a member (primary or supplementary) of ``control.group``
-or ``control.operator_group``; any other peer gets one error reply naming its uid and
+(default "": the daemon's own group, which the socket file has) or
+``control.operator_group``; any other peer gets one error reply naming its uid and
 is disconnected. Each command in ``COMMANDS`` declares one permission:
 
 - ``observe`` (``status``, ``get``, ``mark``: they read, or annotate the log): any
@@ -263,6 +264,22 @@ def validate(req: Any, level_max: float) -> dict[str, Any]:
 
 
 # -- who may connect, who may do what ----------------------------------------------------
+def daemon_group(name: str) -> tuple[int, str]:
+    """``control.group`` -> (gid, name); "" is the daemon's own group (its gid: the socket
+    file's group when nothing else is said; under the shipped unit the group `gaitsync`
+    whose members the README's install makes the operators' observers)."""
+    import grp
+    gid = resolve_group(name, "control.group")
+    if gid is not None:
+        return gid, name
+    gid = os.getgid()
+    try:
+        label = grp.getgrgid(gid).gr_name
+    except KeyError:
+        label = str(gid)
+    return gid, f"{label} (the daemon's group)"
+
+
 def resolve_group(name: str, key: str) -> int | None:
     """A group name or number -> gid (None for ""); CtlError naming ``key`` if unknown."""
     import grp
@@ -377,7 +394,9 @@ class CtlServer:
             os.umask(old)
         gid = self.access.group_gid if self.access.group_gid is not None \
             else self.access.operator_gid
-        if gid is not None:
+        # only when it differs: the file already has the daemon's group by default, and
+        # the shipped unit's SystemCallFilter (~@privileged) kills any chown
+        if gid is not None and os.stat(path).st_gid != gid:
             os.chown(path, -1, gid)
         os.chmod(path, mode)
         self.sock.listen(8)

@@ -90,7 +90,7 @@ class Daemon:
         from gaitsync import __version__ as version
         from gaitsync import calibration as cal
         from gaitsync import logschema as ls
-        from gaitsync.ctl import Access, CtlServer, resolve_group
+        from gaitsync.ctl import Access, CtlServer, daemon_group, resolve_group
         from gaitsync.mcaplog import McapLog
         from gaitsync.rtloop import RtLoop
         from gaitsync.settings import Settings
@@ -137,10 +137,10 @@ class Daemon:
             except LiveError as exc:      # the orthosis runs without its viewer
                 self.live_error = str(exc)
         c = conf["control"]
-        access = Access(os.getuid(), frozenset(c["allowed_uids"]),
-                        resolve_group(c["group"], "control.group"),
+        group_gid, group_name = daemon_group(c["group"])
+        access = Access(os.getuid(), frozenset(c["allowed_uids"]), group_gid,
                         resolve_group(c["operator_group"], "control.operator_group"),
-                        c["group"], c["operator_group"])
+                        group_name, c["operator_group"])
         self.ctl = CtlServer(c["socket"], int(c["mode"], 8), access, self._handle,
                              conf["assist"]["level_max"])
         self.level = conf["assist"]["level"]

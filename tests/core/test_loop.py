@@ -185,3 +185,26 @@ def test_an_operator_reset_sends_nmt_start_at_once(hub):
     finally:
         loop.close()
         node.shutdown()
+
+
+def test_a_start_whose_wait_ends_at_once_still_starts_the_nodes(hub):
+    """Every node's heartbeat already queued when the loop's first tick runs (a daemon
+    restarted while the orthosis stayed on): waiting ends in tick 0, and NMT START must
+    still go out in it, or valves that vented themselves meanwhile stay vented while the
+    new daemon assists (the HIL guest's systemctl restart)."""
+    node = GaitsyncBus(channel=str(hub))
+    proto = Protocol()
+    loop = _loop(hub)
+    try:
+        for role in ("enc_l", "enc_r", "load_l", "load_r", "valve_l", "valve_r", "insole"):
+            node.send(proto.heartbeat(role, "OPERATIONAL"))
+        time.sleep(0.1)
+        lib.gs_loop_run_ticks(loop.ptr, 1)
+        assert loop.status().state != lib.GS_SUP_WAITING, "the wait did not end at tick 0"
+        names = [n for n, _ in _drain(node, proto)]
+        assert "NMT" in names, names
+        lib.gs_loop_run_ticks(loop.ptr, 1000)                # learning: no more NMT
+        assert "NMT" not in [n for n, _ in _drain(node, proto)]
+    finally:
+        loop.close()
+        node.shutdown()

@@ -316,6 +316,31 @@ def test_a_standing_wearer_is_stopped_not_stuck():
     assert h.out.state == lib.GS_SUP_TRANSPARENT
 
 
+def test_a_posture_that_creeps_after_a_stop_is_not_motion():
+    """What CI logged (tests/integration/test_daemon.py, wearer_stop): the wearer stopped
+    with the two ankles 2 deg apart from where they last moved; both then crept back by
+    one 14-bit step (0.022 deg) every ~100-300 ms. The right ankle's creep crossed 2 deg
+    from its last anchor, which counted as "moving", and the left, bit-identical for
+    stuck_ticks between two steps, was raised STUCK (a sensor fault) instead of the wearer
+    being STOPPED. Over any stuck_ticks window neither ankle moved by stop_range."""
+    lsb = 2 * math.pi / 16384
+    h = Harness(stop_ticks=6000)
+    h.assisting()
+    inject = h.k
+    start = [h.inp.joints[j].angle_rad for j in range(2)]
+
+    def creep(h, i):
+        n = h.k - inject
+        # left: one step every 320 ticks (> stuck_ticks); right: five every 90 ticks, 4.5
+        # deg in all (past its anchor, wherever the walk left it within 2 deg)
+        i.joints[0].angle_rad = start[0] + (n // 320) * lsb
+        i.joints[1].angle_rad = start[1] + min(n // 90, 41) * 5 * lsb
+    h.mutate = creep
+    h.run(41 * 90 + 400)
+    assert h.out.state == lib.GS_SUP_ASSIST
+    assert not _faults_raised(h, lib.GS_FAULT_STUCK)
+
+
 def test_a_frozen_encoder_is_stuck_while_the_other_leg_walks_and_alone_with_one_joint():
     for n_joints in (2, 1):
         h = Harness(n_joints=n_joints)

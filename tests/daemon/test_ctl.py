@@ -184,3 +184,19 @@ def test_a_handler_that_raises_is_an_error_reply_not_the_end(tmp_path):
         assert _ask(srv, b'{"cmd": "status"}') == {"ok": True, "done": 1}
     finally:
         srv.close()
+
+
+def test_an_unset_group_is_the_daemons_own():
+    """control.group = "" admits the members of the daemon's own group (the socket file's
+    group: what the README's install gives the operators with `usermod -aG gaitsync`),
+    for observe and stop only; a config naming a group still wins."""
+    from gaitsync.ctl import Access, Peer, daemon_group
+    gid, name = daemon_group("")
+    assert gid == os.getgid() and name.endswith("(the daemon's group)")
+    assert daemon_group(str(VIEWER_GID)) == (VIEWER_GID, str(VIEWER_GID))
+    access = Access(os.getuid(), group_gid=gid, group_name=name)
+    member = Peer(pid=1, uid=STRANGER, gid=65534, groups=frozenset({65534, gid}))
+    other = Peer(pid=1, uid=STRANGER, gid=65534, groups=frozenset({65534}))
+    assert access.may(member, "observe") and access.may(member, "stop")
+    assert not access.may(member, "operate")
+    assert not access.admitted(other) and name in access.refusal(other)

@@ -209,8 +209,12 @@ def test_fault_detected_and_reacted(session, k):
     if expect in TICK_BOUNDS:
         first = _first_bad_tick(session["log"]["ticks"], expect, JOINT_OF[node], t_inj, ev["tick"])
         assert first is not None, f"{node} {ftype}: no bad sample before the detection"
-        assert ev["tick"] - first < TICK_BOUNDS[expect], \
-            f"{node} {ftype}: {ev['tick'] - first} ticks from the first bad sample"
+        # the detectors count the ticks the loop ran; a late wake-up's skipped ticks
+        # (skipped_now) are deadline misses, not samples
+        tk = session["log"]["ticks"]
+        ran = sum(1 for t in tk if first < t["tick"] <= ev["tick"])
+        assert ran < TICK_BOUNDS[expect], \
+            f"{node} {ftype}: {ran} ticks run from the first bad sample (tick {first})"
     ticks = [t for t in session["log"]["ticks"] if t["t_wake_ns"] >= ev["t_ns"] - 20_000_000]
     after = [t for t in ticks if t["t_wake_ns"] >= ev["t_ns"]]
     if reaction == "safe_stop":

@@ -35,6 +35,7 @@ import time
 import numpy as np
 import pytest
 
+from gaitsync._ffi import lib
 from gaitsync.demo import Processes
 from gaitsync.tools.logread import joint_field, open_log
 
@@ -132,6 +133,7 @@ def run(tmp_path_factory):
                         reply = procs.emulator_command(cmd)
                         assert reply.startswith("ok"), reply
                     timeline["inject"][name] = (t_inj, None)
+                    timeline.setdefault("tries", {}).setdefault(name, []).append(t_inj)
                     seen = _watch(procs, act_s)
                     procs.emulator_command("clear all")
                     timeline.setdefault("attempts", {})[name] = (attempt + 1, sorted(seen))
@@ -229,25 +231,38 @@ def test_rate_of_change(run):
     _check_reaction(log, ev, "fade")
 
 
-def _still_runs(log, j):
-    """The supervisor's still_run per tick (ticks since joint j moved by stop_range)."""
+def _moving(log, j):
+    """Per tick, whether joint j moved by stop_range within the last stuck_ticks: the
+    range of its fresh samples over the supervisor's motion window (gs_supervisor.h,
+    STUCK: GS_SUP_MOVE_BLOCKS blocks of stuck_ticks // blocks ticks, the current one
+    partial), as of the start of the tick."""
     t = log.ticks
     a = t[joint_field(j, "meas_angle_rad")]
-    out = np.zeros(len(t), dtype=np.int64)
-    anchor, still = None, 0
+    n_blk = lib.GS_SUP_MOVE_BLOCKS
+    length = max(1, STUCK_TICKS // n_blk)
+    out = np.zeros(len(t), dtype=bool)
+    lo, hi = [math.inf] * n_blk, [-math.inf] * n_blk
+    b, age = 0, 0
     for k, v in enumerate(a):
-        if not math.isnan(v) and (anchor is None or abs(v - anchor) > STOP_RANGE):
-            anchor, still = v, 0
-        still += 1
-        out[k] = still
+        out[k] = max(hi) - min(lo) >= STOP_RANGE
+        age += 1
+        if age > length:
+            b, age = (b + 1) % n_blk, 1
+            lo[b], hi[b] = math.inf, -math.inf
+        if not math.isnan(v):
+            lo[b], hi[b] = min(lo[b], v), max(hi[b], v)
     return out
 
 
 def _check_estimator_fault(run, step, joint, bad_of):
     """Detected est_ms (est_ticks) after the estimator output went out of its band
     (``bad_of(ticks)``), not counting ticks where the joint had been still (held)."""
-    log, (t_inj, _) = run["log"], run["tl"]["inject"][step]
-    ev = _event(log, step, t_inj)
+    log = run["log"]
+    # the attempt the fault came from: the last injection before it (an estimator drifted
+    # by one attempt's fault can leave its band only after that attempt's watch ended)
+    tries = run["tl"]["tries"][step]
+    ev = _event(log, step, tries[0])
+    t_inj = max(t for t in tries if t <= ev["t_ns"])
     assert (ev["joint"], ev["reaction"]) == (joint, "fade")
     t = log.ticks
     i_ev = _index(log, ev["tick"])
@@ -256,7 +271,7 @@ def _check_estimator_fault(run, step, joint, bad_of):
     while i > 0 and bad[i - 1]:
         i -= 1
     assert t["t_wake_ns"][i] >= t_inj, "already out of band before the injection"
-    moving = _still_runs(log, joint)[i:i_ev + 1] < STUCK_TICKS
+    moving = _moving(log, joint)[i:i_ev + 1]
     assert moving.sum() <= EST_TICKS, f"{moving.sum()} moving ticks out of band"
     # executed ticks (the supervisor counts those; a skipped tick is not a sample)
     assert i_ev - i <= EST_TICKS + (~moving).sum(), \

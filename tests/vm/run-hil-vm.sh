@@ -4,7 +4,8 @@
 #   tests/vm/run-hil-vm.sh [--timeout SECONDS] [--out DIR] [PYTEST ARGS...]
 #   tests/vm/run-hil-vm.sh [--timeout SECONDS] [--out DIR] --sh COMMAND    (a measurement)
 #
-# QEMU (-accel tcg, one vCPU: it takes one host core while it runs) boots bookworm's
+# QEMU (-accel tcg, two vCPUs, multi-threaded TCG: the host's two cores while it runs;
+# with one, the emulator through python-can and the daemon starved each other) boots bookworm's
 # kernel and initramfs on the cached root (snapshot=on: every run starts from the same
 # image, nothing is written back), systemd as PID 1 brings vcan0 up (systemd-networkd)
 # and starts gaitsync-hil.service, which runs tests/vm/hil/guest.sh from this clone
@@ -46,7 +47,7 @@ cp -l "$CACHE"/wheels/* "$RUN/wheels/" 2>/dev/null || cp "$CACHE"/wheels/* "$RUN
 set +e
 t0=$SECONDS
 timeout --foreground -k 10 "$TIMEOUT" qemu-system-x86_64 \
-    -accel tcg -cpu max -m 2048 -smp 1 -nodefaults -no-user-config -display none -no-reboot \
+    -accel tcg,thread=multi -cpu max -m 2048 -smp 2 -nodefaults -no-user-config -display none -no-reboot \
     -serial stdio -device isa-debug-exit,iobase=0xf4,iosize=0x04 \
     -drive "file=$CACHE/root.ext4,format=raw,if=virtio,snapshot=on" \
     -virtfs "local,path=$ROOT,mount_tag=src,security_model=none,readonly=on,multidevs=remap" \

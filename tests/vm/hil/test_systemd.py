@@ -26,6 +26,7 @@ import signal
 import subprocess
 import time
 
+import numpy as np
 import pytest
 
 if not os.environ.get("GS_IN_HIL_VM"):
@@ -155,10 +156,14 @@ def emulator(edited_config):
     booted): it shares the guest's one vCPU, and its idle poll loop alone takes ~3 % of
     a core natively (~50 % under TCG), which the daemon's first start-up (17 s of CPU
     under TCG, ~1.5 s natively) would otherwise share. Not niced: at nice 10 its
-    heartbeats came late (hb_lost) whenever the daemon's Python side was busy."""
+    heartbeats came late (hb_lost) whenever the daemon's Python side was busy. Through
+    python-can (not the C frame I/O) it needs more CPU than one TCG vCPU leaves it beside
+    the daemon (hb_lost, stale and the valves' own watchdog 10 s into learning), and at
+    SCHED_FIFO 50 it starved the daemon's main thread past WatchdogSec: the guest has two
+    vCPUs (run-hil-vm.sh)."""
     log = open(OUT / "emulator.log", "w")
     EMU_CONF.write_text(CONF.read_text() + EMU_EXTRA)     # the README's edit is step 2
-    p = subprocess.Popen(["gaitsync", "emulate", "--bus", "socketcan:vcan0",
+    p = subprocess.Popen(["gaitsync", "emulate", "--bus", "socketcan:vcan0", "--io", "python",
                           "--config", str(EMU_CONF),
                           "--scenario", "nominal", "--seed", "2", "--control", EMU_CTL,
                           "--truth", str(OUT / "truth.mcap")], stdout=log, stderr=subprocess.STDOUT)
@@ -262,6 +267,11 @@ def test_every_hardening_directive_is_in_force():
         if key == "IPAddressDeny":
             assert {"0.0.0.0/0", "::/0"} <= set(got.split()), (key, got)
             continue
+        if key == "IPAddressAllow":      # systemd shows its own expansion of the names
+            names = {"localhost": {"127.0.0.0/8", "::1/128"}, "any": {"0.0.0.0/0", "::/0"}}
+            want = set().union(*(names.get(v, {v}) for v in value.split()))
+            assert set(got.split()) == want, (key, got)
+            continue
         assert got == value, f"{key}: unit says {value!r}, the running unit has {got!r}"
     pid = main_pid()
     ps = proc_status(pid)
@@ -296,7 +306,8 @@ def test_the_control_socket_is_in_the_runtime_directory_for_the_group_only():
     r = sh("runuser", "-u", "alice", "--", "gaitsync", "ctl", "status", check=False)
     assert r.returncode == 0 and "state" in r.stdout, r.stdout + r.stderr
     r = sh("runuser", "-u", "bob", "--", "gaitsync", "ctl", "--socket", CTL, "status", check=False)
-    assert r.returncode != 0 and "Permission denied" in r.stderr, r.stdout + r.stderr
+    assert r.returncode != 0 and "permission denied by the socket file's mode" in r.stderr, \
+        r.stdout + r.stderr
 
 
 def test_the_supervisor_assists_after_ctl_assist_on():
@@ -327,8 +338,14 @@ def test_systemctl_stop_fades_out_exits_0_and_leaves_a_complete_log():
     for j in range(dlog.n_joints):
         tau = after[f"joints.{j}.tau_cmd_nm"]
         assert tau[-1] == 0.0
-    fade_end = after["t_wake_ns"][-1]
-    assert (fade_end - t_stop) * 1e-9 <= FADE_S + 0.5, (fade_end - t_stop) * 1e-9
+    # the fade in the loop's own time (the ticks' dt): fade_s from the first fade_out tick
+    # to transparent, within two ticks; wall time under TCG stretches with late ticks
+    # (measured 1.98 s from `systemctl stop` to the last tick on a 1 s fade)
+    st = after["state"]
+    k0 = int(np.argmax(st == ls.STATE_NAMES.index("fade_out")))
+    k1 = int(np.argmax(st == ls.STATE_NAMES.index("transparent")))
+    fade_s = float(np.sum(after["dt_s"][k0 + 1:k1 + 1]))
+    assert k1 > k0 and fade_s <= FADE_S + 2 * float(np.median(tk["dt_s"])), fade_s
     text = journal(state["cursor0"])
     assert "fading assistance out" in text and "Deactivated successfully" in journal(
         state["cursor0"], unit=False)
