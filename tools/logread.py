@@ -185,8 +185,11 @@ def open_log(path: str | pathlib.Path, *, frames: bool = False, topics: set[str]
             raise LogError(f"{path}: no tick_layout metadata record: cannot decode {ls.TOPIC_TICK}")
         try:
             dtype = ls.tick_dtype(res.metadata["tick_layout"])
-        except (KeyError, ValueError, TypeError) as exc:
-            raise LogError(f"{path}: bad tick_layout metadata: {exc}") from None
+        except (KeyError, ValueError, TypeError, IndexError, SyntaxError) as exc:
+            # SyntaxError: numpy parses a damaged format string such as "<f8," with ast
+            raise LogError(f"{path}: bad tick_layout metadata: "
+                           f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+                           ) from None
         try:
             ticks = recs[ls.TOPIC_TICK].view(dtype)
         except ValueError as exc:

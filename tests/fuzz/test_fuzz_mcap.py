@@ -148,6 +148,9 @@ def _examples(f):
     # made the whole log unreadable
     f = example(("length", 39, 0, 0, []))(f)
     f = example(("length", 44, 0, 0, []))(f)
+    # found: a bit flipped in the tick_layout metadata ("<f8" -> "<f8,") raised numpy's
+    # SyntaxError out of open_log
+    f = example(("flip", 0, 0, 2**63 - 1, [(156, 4)]))(f)
     return example(("cut", 0, 9, 0, []))(f)
 
 

@@ -272,9 +272,12 @@ def _check_estimator_fault(run, step, joint, bad_of):
         i -= 1
     assert t["t_wake_ns"][i] >= t_inj, "already out of band before the injection"
     moving = _moving(log, joint)[i:i_ev + 1]
-    assert moving.sum() <= EST_TICKS, f"{moving.sum()} moving ticks out of band"
+    # the motion window's blocks restart at an operator reset, so this replay's block
+    # edges can differ from the supervisor's by up to one block (stuck_ticks / blocks)
+    block = max(1, STUCK_TICKS // lib.GS_SUP_MOVE_BLOCKS)
+    assert moving.sum() <= EST_TICKS + block, f"{moving.sum()} moving ticks out of band"
     # executed ticks (the supervisor counts those; a skipped tick is not a sample)
-    assert i_ev - i <= EST_TICKS + (~moving).sum(), \
+    assert i_ev - i <= EST_TICKS + block + (~moving).sum(), \
         f"{i_ev - i} ticks out of band, {(~moving).sum()} of them still"
     _check_reaction(log, ev, "fade")
 
