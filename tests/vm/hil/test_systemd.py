@@ -119,15 +119,29 @@ def proc_status(pid: int) -> dict[str, str]:
     return dict(line.split(":\t", 1) for line in text.splitlines() if ":\t" in line)
 
 
+# the faults a stalled guest raises by itself (tests/vm/README.md, "Limits of the guest")
+HOST_STALL_FAULTS = {"overrun", "emcy", "hb_lost", "stale"}
+
+
 def assist_by_operator(timeout: float = 120.0) -> float:
     """As an operator would: `gaitsync ctl assist on` once the estimators are ready;
     seconds until the supervisor assists."""
     t0 = time.monotonic()
     asked = False
+    resets = 0
     while time.monotonic() - t0 < timeout:
         st = status()
         if st.get("state") == "assist":
             return time.monotonic() - t0
+        # a safe stop that only the guest's own stalls explain (QEMU descheduled: a
+        # 226 ms wake-up once, so overrun, the valves' watchdog EMCY, hb_lost): the
+        # operator resets, at most twice; any other latched fault ends the test
+        latched = set(st.get("faults_latched", "-").split(",")) - {"-"}
+        if st.get("state") == "safe_stop" and latched <= HOST_STALL_FAULTS and resets < 2:
+            print(f"operator: reset after a safe stop on {sorted(latched)} "
+                  f"(max wake-up latency {st.get('max_latency_us')} us)")
+            sh("gaitsync", "ctl", "reset")
+            resets += 1
         if st.get("ready") and not st.get("assist_requested") and \
                 st.get("state") in ("learning", "transparent"):
             sh("gaitsync", "ctl", "assist", "on")
