@@ -259,9 +259,8 @@ def _check_estimator_fault(run, step, joint, bad_of):
     (``bad_of(ticks)``), not counting ticks where the joint had been still (held)."""
     log = run["log"]
     # the attempt the fault came from: the last injection before it (an estimator drifted
-    # by one attempt's fault can leave its band only after that attempt's watch ended)
-    # (an attempt's drift can outlast its watch and the next attempt's injection: the
-    # attempt is the last one before the estimator left its band)
+    # by one attempt's fault can leave its band only after that attempt's watch ended,
+    # even after the next attempt's injection)
     tries = run["tl"]["tries"][step]
     ev = _event(log, step, tries[0])
     assert (ev["joint"], ev["reaction"]) == (joint, "fade")
@@ -271,9 +270,8 @@ def _check_estimator_fault(run, step, joint, bad_of):
     i = i_ev
     while i > 0 and bad[i - 1]:
         i -= 1
-    before = [x for x in tries if x <= t["t_wake_ns"][i]]
-    assert before, "already out of band before the first injection"
-    t_inj = max(before)
+    assert any(x <= t["t_wake_ns"][i] for x in tries), \
+        "already out of band before the first injection"
     moving = _moving(log, joint)[i:i_ev + 1]
     # the motion window's blocks restart at an operator reset, so this replay's block
     # edges can differ from the supervisor's by up to one block (stuck_ticks / blocks)
