@@ -44,7 +44,7 @@ struct gs_loop {
     uint32_t emcy_code;                   /* the last such EMCY's error code */
     uint32_t spoof_rx;                    /* frames received this tick on our own ids */
     int bus_gone;                         /* the hub went away: rejoin every GS_LOOP_REJOIN_NS */
-    int32_t prev_state;                   /* supervisor state of the previous tick */
+    int32_t prev_state;                   /* supervisor state of the last tick (first: WAITING) */
     uint64_t rejoin_ns;                   /* when the last rejoin was tried, CLOCK_MONOTONIC ns */
     uint64_t index;                       /* index of the next tick */
     uint64_t executed_n;                  /* ticks executed */
@@ -390,9 +390,8 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     push_events(L, t_wake);
 
     /* 4. assist (through the bumpless switch); a tare vents while not assisting */
-    int assisting = L->sout.state == GS_SUP_RAMP_IN || L->sout.state == GS_SUP_ASSIST ||
-                    L->sout.state == GS_SUP_FADE_OUT;
-    uint32_t vent = assisting ? 0 : atomic_load_explicit(&L->vent_req, memory_order_relaxed);
+    uint32_t vent = gs_sup_assisting(L->sout.state)
+                    ? 0 : atomic_load_explicit(&L->vent_req, memory_order_relaxed);
     uint32_t fading = 0;
     for (int j = 0; j < p->n_joints; j++) {
         const gs_gait_out_t *g = &L->gout[j];
@@ -434,15 +433,16 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     if (L->index % (uint64_t)p->hb_period_ticks == 0 &&
         gs_protocol_encode_heartbeat(&L->proto, GS_NMT_STATE_OPERATIONAL, &f) == GS_OK)
         send_frame(L, &f);
-    /* NMT START on the first tick, on entering waiting for the nodes, then every period
-     * while waiting: a valve that vented itself (its watchdog, while no controller ran or
-     * during a safe stop) ignores set-points until it is started again, and the wait can
-     * end in the very tick it began (the heartbeats queued while the daemon started up:
+    /* NMT START in each tick the supervisor waited for the nodes (it starts waiting, so
+     * prev_state is WAITING before the first tick): at once when the wait begins or ends,
+     * and every period during it. A valve that vented itself (its watchdog, while no
+     * controller ran or during a safe stop) ignores set-points until started again, and
+     * the wait can end in the tick it began (heartbeats queued while the daemon started:
      * a daemon restarted by systemd left waiting at tick 0 and assisted through vented
-     * valves, found by the HIL guest) */
-    int entered = L->sout.state == GS_SUP_WAITING && L->prev_state != GS_SUP_WAITING;
-    if ((L->index == 0 || entered ||
-         (L->sout.state == GS_SUP_WAITING && L->index % (uint64_t)p->nmt_period_ticks == 0)) &&
+     * valves, found by the HIL guest). */
+    int waited = L->prev_state == GS_SUP_WAITING || L->sout.state == GS_SUP_WAITING;
+    if (waited && (L->prev_state != L->sout.state ||
+                   L->index % (uint64_t)p->nmt_period_ticks == 0) &&
         gs_protocol_encode_nmt(&L->proto, GS_NMT_START, 0, &f) == GS_OK)
         send_frame(L, &f);
     L->prev_state = L->sout.state;

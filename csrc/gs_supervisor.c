@@ -135,25 +135,14 @@ static void set_state(gs_supervisor_t *s, gs_sup_output_t *out, int32_t to)
     s->state = to;
 }
 
-static int assisting(int32_t state)
+int gs_sup_assisting(int32_t state)
 {
     return state == GS_SUP_RAMP_IN || state == GS_SUP_ASSIST || state == GS_SUP_FADE_OUT;
 }
 
-/* The joint moved by stop_range within the last stuck_ticks (header: STUCK): the range
- * of its samples over the motion window's blocks. */
-static int joint_moving(const gs_sup_params_t *p, const gs_sup_joint_state_t *j)
-{
-    double lo = INFINITY, hi = -INFINITY;
-    for (int b = 0; b < GS_SUP_MOVE_BLOCKS; b++) {
-        if (j->move_cnt[b] <= 0) continue;
-        if (j->move_min[b] < lo) lo = j->move_min[b];
-        if (j->move_max[b] > hi) hi = j->move_max[b];
-    }
-    return hi - lo >= p->stop_range_rad;
-}
-
-/* One tick of the motion window, with the tick's valid angle (NaN: none). */
+/* One tick of the motion window with the tick's valid angle (NaN: none); then j->moving:
+ * the joint moved by stop_range within the last stuck_ticks (header: STUCK), the range of
+ * its samples over the window's blocks. */
 static void motion_window(const gs_sup_params_t *p, gs_sup_joint_state_t *j, double v)
 {
     /* at most stuck_ticks: two joints that stop together are both still by the time a
@@ -165,11 +154,19 @@ static void motion_window(const gs_sup_params_t *p, gs_sup_joint_state_t *j, dou
         j->move_cnt[j->move_blk] = 0;
         j->move_age = 1;
     }
-    if (isnan(v)) return;
     const int b = j->move_blk;
-    if (j->move_cnt[b] == 0 || v < j->move_min[b]) j->move_min[b] = v;
-    if (j->move_cnt[b] == 0 || v > j->move_max[b]) j->move_max[b] = v;
-    j->move_cnt[b]++;
+    if (!isnan(v)) {
+        if (j->move_cnt[b] == 0 || v < j->move_min[b]) j->move_min[b] = v;
+        if (j->move_cnt[b] == 0 || v > j->move_max[b]) j->move_max[b] = v;
+        j->move_cnt[b]++;
+    }
+    double lo = INFINITY, hi = -INFINITY;
+    for (int k = 0; k < GS_SUP_MOVE_BLOCKS; k++) {
+        if (j->move_cnt[k] <= 0) continue;
+        if (j->move_min[k] < lo) lo = j->move_min[k];
+        if (j->move_max[k] > hi) hi = j->move_max[k];
+    }
+    j->moving = hi - lo >= p->stop_range_rad;
 }
 
 /* Per-joint detectors; returns the joint's active fault bits and the offending value. */
@@ -208,10 +205,7 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
             j->have_prev = 1;
         }
     }
-    {
-        const double v = in->angle_fresh ? in->angle_rad : NAN;
-        motion_window(p, j, isfinite(v) ? v : NAN);
-    }
+    motion_window(p, j, in->angle_fresh && isfinite(in->angle_rad) ? in->angle_rad : NAN);
     j->still_run++;
     j->stuck_run++;
     if (in->force_fresh && !isnan(in->force_n)) {
@@ -225,7 +219,7 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
     if (check_est) {
         /* a joint that has not moved by stop_range within stuck_ticks holds the counts:
          * the estimator of a still wearer is not diverging (STOPPED covers standing) */
-        int moving = joint_moving(p, j);
+        int moving = j->moving;
         int bad_omega = in->omega_rad_s < p->omega_min_rad_s ||
                         in->omega_rad_s > p->omega_max_rad_s || isnan(in->omega_rad_s);
         int bad_ampl = !(in->amplitude_rad >= p->amp_min_rad);
@@ -340,11 +334,11 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
     /* Process data and estimator, per joint (not while waiting for the nodes). */
     int ready = 1;
     uint32_t jf_all = 0;
-    int check_est = assisting(s->state);
+    int check_est = gs_sup_assisting(s->state);
     int commanding = s->state != GS_SUP_WAITING && s->state != GS_SUP_SAFE_STOP;
     uint32_t moving = 0;   /* joints that moved by stop_range within the last stuck_ticks */
     for (int k = 0; k < p->n_joints; k++)
-        if (joint_moving(p, &s->j[k]))
+        if (s->j[k].moving)
             moving |= 1u << k;
     for (int k = 0; k < p->n_joints; k++) {
         double v = 0;

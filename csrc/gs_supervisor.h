@@ -218,6 +218,7 @@ typedef struct {
     int32_t move_cnt[GS_SUP_MOVE_BLOCKS]; /* valid samples per block (0: empty) */
     int32_t move_blk;          /* current block */
     int32_t move_age;          /* ticks into the current block */
+    int32_t moving;            /* the window's range >= stop_range, as of the last tick */
 } gs_sup_joint_state_t;
 
 typedef struct {
@@ -255,5 +256,8 @@ uint32_t gs_sup_reaction(uint32_t fault, int32_t valve_node);
 
 /* Detection bound of one fault bit in ticks with these params (documentation and tests). */
 int32_t gs_sup_bound_ticks(const gs_sup_params_t *p, uint32_t fault);
+
+/* 1 in the states that command torque: ramp-in, assist, fade-out. */
+int gs_sup_assisting(int32_t state);
 
 #endif
