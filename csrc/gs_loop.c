@@ -683,15 +683,9 @@ int gs_loop_set_params(gs_loop_t *L, uint32_t joint_mask, const gs_assist_params
     if (gait) {
         /* L->p.gait holds the gains in force; the RT thread changes it only in
          * take_params, before its release of req_posted, which was acquired above */
-        for (int j = 0; j < L->p.n_joints; j++) {       /* each joint's own tables */
-            gs_gait_params_t merged = L->p.gait[j];
-            gs_switch_merge_gains(&merged, gait);
-            gs_ao_t ao;
-            gs_phase_t ph;
-            if (gs_ao_init(&ao, &merged.ao) != GS_OK ||
-                gs_phase_init(&ph, &merged.phase) != GS_OK)
+        for (int j = 0; j < L->p.n_joints; j++)        /* each joint's own tables */
+            if (gs_switch_check_gains(&L->p.gait[j], gait) != GS_OK)
                 return GS_E_PARAM;
-        }
         L->req_gait = *gait;
     }
     L->req_mask = joint_mask;

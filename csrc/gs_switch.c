@@ -64,17 +64,24 @@ void gs_switch_merge_gains(gs_gait_params_t *dst, const gs_gait_params_t *src)
     dst->phase.kp = src->phase.kp;
 }
 
+int gs_switch_check_gains(const gs_gait_params_t *base, const gs_gait_params_t *p)
+{
+    gs_gait_params_t merged = *base;
+    gs_switch_merge_gains(&merged, p);
+    gs_ao_t ao;
+    gs_phase_t ph;
+    return gs_ao_init(&ao, &merged.ao) == GS_OK && gs_phase_init(&ph, &merged.phase) == GS_OK
+           ? GS_OK : GS_E_PARAM;
+}
+
 int gs_switch_gait_gains(gs_gait_t *g, const gs_gait_params_t *p)
 {
     gs_gait_params_t merged = g->p;
     merged.ao = g->ao.p;
     merged.phase = g->phase.p;
-    gs_switch_merge_gains(&merged, p);
-    gs_ao_t ao_check;
-    gs_phase_t ph_check;
-    if (gs_ao_init(&ao_check, &merged.ao) != GS_OK ||
-        gs_phase_init(&ph_check, &merged.phase) != GS_OK)
+    if (gs_switch_check_gains(&merged, p) != GS_OK)
         return GS_E_PARAM;
+    gs_switch_merge_gains(&merged, p);
     g->ao.p = merged.ao;
     g->p.ao = merged.ao;
     g->phase.p = merged.phase;

@@ -57,4 +57,8 @@ int gs_switch_gait_gains(gs_gait_t *g, const gs_gait_params_t *p);
 /* Copy those gains of src into dst (a params struct), nothing else. */
 void gs_switch_merge_gains(gs_gait_params_t *dst, const gs_gait_params_t *src);
 
+/* GS_OK if base with p's gains merged in is a valid oscillator and phase configuration,
+ * GS_E_PARAM otherwise; changes nothing. */
+int gs_switch_check_gains(const gs_gait_params_t *base, const gs_gait_params_t *p);
+
 #endif
