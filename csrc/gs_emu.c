@@ -8,6 +8,7 @@
 
 #include "gs_emu_json.h"
 #include "gs_error.h"
+#include "gs_math.h"
 
 #define SYNC_ID 0x080
 #define NMT_ID 0x000
@@ -29,8 +30,6 @@
 #define I16_INVALID (-32768)
 #define TWO_PI (2.0 * 3.141592653589793)
 
-static inline double py_max(double a, double b) { return b > a ? b : a; }
-static inline double py_min(double a, double b) { return b < a ? b : a; }
 
 static const gs_emu_fault_t *active(const gs_emu_t *emu, const gs_emu_node_t *n, int type)
 {
@@ -265,8 +264,8 @@ static void pack_i16(uint8_t *d, double value, double scale)
 /* frames.insole_raw */
 static void insole_raw(double force, double cop, int *f, int *c)
 {
-    *f = force != force ? 4095 : (int)py_min(py_max(force + 0.5, 0.0), 4094);
-    *c = cop != cop ? 1023 : (int)py_min(py_max(cop + 0.5, 0.0), 1022);
+    *f = force != force ? 4095 : (int)gs_pymin(gs_pymax(force + 0.5, 0.0), 4094);
+    *c = cop != cop ? 1023 : (int)gs_pymin(gs_pymax(cop + 0.5, 0.0), 1022);
 }
 
 /* frames.pack_insole */
@@ -339,8 +338,8 @@ static int encode(gs_emu_t *emu, gs_emu_node_t *n, double dt, uint8_t *d)
     const gs_emu_wearer_t *w = &emu->wearer;
     double fl = w->grf[0], frr = w->grf[1];
     if (n->noise) {
-        fl = fl > 0 ? py_max(0.0, fl + gs_emu_rng_gauss(&emu->rng, 0.0, n->noise)) : 0.0;
-        frr = frr > 0 ? py_max(0.0, frr + gs_emu_rng_gauss(&emu->rng, 0.0, n->noise)) : 0.0;
+        fl = fl > 0 ? gs_pymax(0.0, fl + gs_emu_rng_gauss(&emu->rng, 0.0, n->noise)) : 0.0;
+        frr = frr > 0 ? gs_pymax(0.0, frr + gs_emu_rng_gauss(&emu->rng, 0.0, n->noise)) : 0.0;
     }
     double cl = w->cop[0], cr = w->cop[1];
     if (n->n_faults) {
@@ -501,14 +500,21 @@ static void valve_check(gs_emu_t *emu, int idx, double now)
 }
 
 /* -- faults (FaultSchedule + Node.fault_started / fault_ended) ------------------------- */
-static void fault_started(gs_emu_t *emu, int fi)
+/* The truth event of a fault's start or end, at this tick. */
+static gs_emu_event_t *fault_event(gs_emu_t *emu, int kind, const gs_emu_fault_t *f)
 {
-    gs_emu_fault_t *f = &emu->faults[fi];
-    gs_emu_event_t *e = event(emu, GS_EMU_EV_FAULT_START, f->node);
+    gs_emu_event_t *e = event(emu, kind, f->node);
     e->fault = f->id;
     e->t_s = emu->t_s;
     e->tick = emu->tick;
     e->stamped = -1;       /* written at once, like the Python path; stamped in order below */
+    return e;
+}
+
+static void fault_started(gs_emu_t *emu, int fi)
+{
+    gs_emu_fault_t *f = &emu->faults[fi];
+    fault_event(emu, GS_EMU_EV_FAULT_START, f);
     if (f->node == GS_EMU_WEARER) {
         if (f->type == GS_EMU_F_WEARER_STOP)
             emu->wearer.stopped = 1;
@@ -549,12 +555,7 @@ static void fault_started(gs_emu_t *emu, int fi)
 static void fault_ended(gs_emu_t *emu, int fi)
 {
     gs_emu_fault_t *f = &emu->faults[fi];
-    gs_emu_event_t *e = event(emu, GS_EMU_EV_FAULT_END, f->node);
-    e->fault = f->id;
-    e->x = f->end_s;
-    e->t_s = emu->t_s;
-    e->tick = emu->tick;
-    e->stamped = -1;
+    fault_event(emu, GS_EMU_EV_FAULT_END, f)->x = f->end_s;
     if (f->node == GS_EMU_WEARER) {
         if (f->type == GS_EMU_F_WEARER_STOP)
             emu->wearer.stopped = 0;

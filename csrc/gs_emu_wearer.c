@@ -2,6 +2,8 @@
 #include "gs_emu_wearer.h"
 
 #include <math.h>
+
+#include "gs_math.h"
 #include <string.h>
 
 #include "gs_error.h"
@@ -14,15 +16,13 @@
 #define WINTER_TOE_OFF 0.60
 
 /* Python's max(a, b) / min(a, b): the first unless the second is strictly beyond */
-static inline double py_max(double a, double b) { return b > a ? b : a; }
-static inline double py_min(double a, double b) { return b < a ? b : a; }
 
 static double stride_frequency(double v)
 {
-    return 0.90 * pow(py_max(v, V_GAIT_MIN) / 1.2, 0.45);
+    return 0.90 * pow(gs_pymax(v, V_GAIT_MIN) / 1.2, 0.45);
 }
 
-static double stance_fraction(double v) { return 0.655 - 0.045 * py_max(v, V_GAIT_MIN); }
+static double stance_fraction(double v) { return 0.655 - 0.045 * gs_pymax(v, V_GAIT_MIN); }
 
 static double smoothstep(double x)
 {
@@ -68,7 +68,7 @@ static double factor(gs_emu_wearer_t *w, gs_emu_factors_t *tab, int64_t k, doubl
     if (tab->used[slot] && tab->key[slot] == k)
         return tab->value[slot];
     double f = cv > 0 ? 1.0 + cv * gs_emu_rng_gauss(&w->rng, 0.0, 1.0) : 1.0;
-    f = py_min(py_max(f, 1.0 - 3 * cv), 1.0 + 3 * cv);
+    f = gs_pymin(gs_pymax(f, 1.0 - 3 * cv), 1.0 + 3 * cv);
     tab->used[slot] = 1;
     tab->key[slot] = k;
     tab->value[slot] = f;
@@ -89,7 +89,7 @@ static void sample(gs_emu_wearer_t *w, double dt, double act)
     double vg = w->v_gait;
     double s = stance_fraction(vg);
     double c = (WINTER_TOE_OFF - s) * TWO_PI / sin(TWO_PI * s);
-    double bump = py_min(py_max(0.21 + 0.49 * (vg - 0.67), 0.1), 0.45);
+    double bump = gs_pymin(gs_pymax(0.21 + 0.49 * (vg - 0.67), 0.1), 0.45);
     double pd = w->pd, pdd = w->pdd;
     int have_prev = w->has_m_prev;
     for (int leg = 0; leg < GS_EMU_LEGS; leg++) {
@@ -176,10 +176,10 @@ void gs_emu_wearer_step(gs_emu_wearer_t *w, double dt, const double tau[GS_EMU_L
     w->speed = v;
     int walking = v > 0.0;
     if (walking)
-        w->v_gait = py_max(v, V_GAIT_MIN);
+        w->v_gait = gs_pymax(v, V_GAIT_MIN);
     if (dt > 0) {
         double rate = dt / ACTIVATION_TIME_S;
-        w->act_lin = walking ? py_min(1.0, w->act_lin + rate) : py_max(0.0, w->act_lin - rate);
+        w->act_lin = walking ? gs_pymin(1.0, w->act_lin + rate) : gs_pymax(0.0, w->act_lin - rate);
     }
     double act = smoothstep(w->act_lin);
     double per = blend(w, &w->period, w->p, w->stride_cv);
@@ -213,7 +213,7 @@ int gs_emu_wearer_init(gs_emu_wearer_t *w)
     w->p = w->pd = w->pdd = 0.0;
     w->profile_i = 0;
     w->speed = profile_speed(w, 0.0);
-    w->v_gait = py_max(w->speed, 1.0);
+    w->v_gait = gs_pymax(w->speed, 1.0);
     w->act_lin = w->speed > 0 ? 1.0 : 0.0;
     w->stopped = 0;
     w->has_pd_prev = 0;

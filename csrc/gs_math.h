@@ -6,6 +6,9 @@
  * gs_rot_small: sin/cos of a small angle |d| <= 0.25 rad by Taylor series (error < 1e-17),
  *   used to advance cached sin/cos of oscillator phases without libm calls.
  * gs_wrap_2pi / gs_wrap_pi: angle wrapping without fmod for the common (small) case.
+ * gs_pymax / gs_pymin: Python's max(a, b) / min(a, b) (a unless b is strictly larger /
+ *   smaller, so a NaN b never wins), for the emulator's C engine to match the Python
+ *   reference in devices/ bit for bit.
  */
 #ifndef GS_MATH_H
 #define GS_MATH_H
@@ -134,5 +137,8 @@ static inline double gs_wrap_pi(double a)
     a = gs_wrap_2pi(a);
     return a > GS_PI ? a - GS_TWO_PI : a;
 }
+
+static inline double gs_pymax(double a, double b) { return b > a ? b : a; }
+static inline double gs_pymin(double a, double b) { return b < a ? b : a; }
 
 #endif
