@@ -156,13 +156,6 @@ def run(args) -> int:
         except (OSError, AttributeError) as exc:
             print(f"gaitsync emulate: SCHED_FIFO not permitted ({exc}); normal scheduling",
                   file=sys.stderr)
-        # a real-time process does not page-fault on its way (as the daemon's RT thread):
-        # the 1 kHz demo once saw every sensor silent for 6 ms just after its start
-        import ctypes
-        libc = ctypes.CDLL(None, use_errno=True)
-        if libc.mlockall(3) != 0:                        # MCL_CURRENT | MCL_FUTURE
-            print(f"gaitsync emulate: mlockall not permitted "
-                  f"({os.strerror(ctypes.get_errno())}); memory may page", file=sys.stderr)
     stop = threading.Event()
 
     def _stop(signum, frame):
