@@ -36,6 +36,7 @@ supervisor may still refuse ``assist on`` (e.g. in safe stop: ``reset`` first), 
 from __future__ import annotations
 
 import errno
+import grp
 import json
 import os
 import socket
@@ -268,7 +269,6 @@ def daemon_group(name: str) -> tuple[int, str]:
     """``control.group`` -> (gid, name); "" is the daemon's own group (its gid: the socket
     file's group when nothing else is said; under the shipped unit the group `gaitsync`
     whose members the README's install makes the operators' observers)."""
-    import grp
     gid = resolve_group(name, "control.group")
     if gid is not None:
         return gid, name
@@ -282,7 +282,6 @@ def daemon_group(name: str) -> tuple[int, str]:
 
 def resolve_group(name: str, key: str) -> int | None:
     """A group name or number -> gid (None for ""); CtlError naming ``key`` if unknown."""
-    import grp
     if name == "":
         return None
     if name.isdigit():
