@@ -193,6 +193,10 @@ def test_an_unset_group_is_the_daemons_own():
     from gaitsync.ctl import Access, Peer, daemon_group
     gid, name = daemon_group("")
     assert gid == os.getgid() and name.endswith("(the daemon's group)")
+    # as a daemon of another uid and gid (root's gid is 0, which a constant would match)
+    from tests.envskip import root_or_skip
+    root_or_skip("a process of another uid and gid needs setuid")
+    assert as_uid(VIEWER, [VIEWER_GID], lambda: daemon_group("")[0]) == VIEWER_GID
     assert daemon_group(str(VIEWER_GID)) == (VIEWER_GID, str(VIEWER_GID))
     access = Access(os.getuid(), group_gid=gid, group_name=name)
     member = Peer(pid=1, uid=STRANGER, gid=65534, groups=frozenset({65534, gid}))
