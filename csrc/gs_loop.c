@@ -38,6 +38,8 @@ struct gs_loop {
     double angle[GS_MAX_JOINTS];          /* last decoded angle, rad */
     double force[GS_MAX_JOINTS];          /* last decoded force, N */
     double grf[2];                        /* last insole force per side, N (NaN: none yet) */
+    double prev_angle[GS_MAX_JOINTS];     /* previous finite angle sample, rad (NaN: none) */
+    double prev_age_s[GS_MAX_JOINTS];     /* its age, s (gs_sup_angle_plausible) */
     int32_t contact[2];                   /* last insole contact per side (-1: unknown) */
     uint32_t hb_op_mask;                  /* nodes last reporting OPERATIONAL */
     uint32_t emcy_mask;                   /* nodes that sent a non-zero EMCY this tick */
@@ -144,7 +146,7 @@ int gs_loop_init(gs_loop_t *L, const gs_loop_params_t *p)
             return rc;
         if ((rc = gs_switch_init(&L->sw[j], p->switch_fade_s)) != GS_OK)
             return rc;
-        L->angle[j] = L->force[j] = NAN;
+        L->angle[j] = L->force[j] = L->prev_angle[j] = NAN;
     }
     if ((rc = gs_supervisor_init(&L->sup, &p->sup)) != GS_OK)
         return rc;
@@ -345,10 +347,19 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
     /* 2. a posted parameter change takes effect before this tick's estimators */
     take_params(L);
 
-    /* estimators, fed tick k-1's process data (NaN: run on the oscillators' memory) */
+    /* estimators, fed tick k-1's process data (NaN: run on the oscillators' memory):
+     * nothing while the joint has an input fault, nor a sample the range or rate test
+     * already rejects before its run is a fault (gs_sup_angle_plausible) */
     for (int j = 0; j < p->n_joints; j++) {
         int side = p->joint_side[j];
-        double theta = L->sout.use_memory[j] ? NAN : angle[j];
+        L->prev_age_s[j] += dt;
+        const int plausible = gs_sup_angle_plausible(&p->sup, L->prev_angle[j],
+                                                     L->prev_age_s[j], angle[j]);
+        if (isfinite(angle[j])) {             /* the supervisor's RATE reference too */
+            L->prev_angle[j] = angle[j];
+            L->prev_age_s[j] = 0.0;
+        }
+        double theta = L->sout.use_memory[j] || !plausible ? NAN : angle[j];
         double ev = L->grf[side];
         gs_gait_step(&L->gait[j], theta, ev, dt, &L->gout[j]);
         gs_tick_joint_t *tj = &rec->joints[j];

@@ -140,6 +140,14 @@ int gs_sup_assisting(int32_t state)
     return state == GS_SUP_RAMP_IN || state == GS_SUP_ASSIST || state == GS_SUP_FADE_OUT;
 }
 
+int gs_sup_angle_plausible(const gs_sup_params_t *p, double prev_rad, double age_s,
+                           double angle_rad)
+{
+    if (!isfinite(angle_rad) || angle_rad < p->angle_min_rad || angle_rad > p->angle_max_rad)
+        return 0;
+    return !isfinite(prev_rad) || fabs(angle_rad - prev_rad) <= p->rate_max_rad_s * age_s;
+}
+
 /* One tick of the motion window with the tick's valid angle (NaN: none); then j->moving:
  * the joint moved by stop_range within the last stuck_ticks (header: STUCK), the range of
  * its samples over the window's blocks. */

@@ -260,4 +260,16 @@ int32_t gs_sup_bound_ticks(const gs_sup_params_t *p, uint32_t fault);
 /* 1 in the states that command torque: ramp-in, assist, fade-out. */
 int gs_sup_assisting(int32_t state);
 
+/* 1 if an angle sample is one the estimator may learn from: finite, inside
+ * [angle_min, angle_max], and at most rate_max from the previous finite sample of the
+ * joint (prev_rad, age_s before this one; NaN: none yet) -- the per-sample tests of
+ * RANGE and RATE, applied to this one sample. RANGE and RATE need range_ticks /
+ * rate_ticks such samples in a row before use_memory is set (a fault needs evidence),
+ * but each of them is already implausible: fed to the oscillators it pulls the phase by
+ * the whole error (faultcheck: 0.134 rad a tick for an encoder reading its 300-deg
+ * limit). The loop feeds the estimator NaN for them (gs_loop.c): the oscillators bridge
+ * them on their memory. */
+int gs_sup_angle_plausible(const gs_sup_params_t *p, double prev_rad, double age_s,
+                           double angle_rad);
+
 #endif

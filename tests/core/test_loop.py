@@ -101,6 +101,38 @@ def test_a_sample_between_ticks_is_fed_next_tick(hub):
         node.shutdown()
 
 
+def test_an_implausible_sample_is_not_fed_before_its_fault_is_raised(hub):
+    """RANGE and RATE need range_ticks / rate_ticks bad samples in a row before the
+    supervisor sets use_memory, but each such sample is already implausible: the loop
+    feeds the estimator NaN for it at once (gs_sup_angle_plausible: outside
+    hardware.angle_min/max_deg, or farther from the previous valid sample than
+    rate_max_deg_s allows), so it never pulls the phase (faultcheck found 0.134 rad
+    a tick from an encoder reading its 300-deg limit for the two ticks before RANGE)."""
+    node = GaitsyncBus(channel=str(hub))
+    proto = Protocol()
+    loop = _loop(hub)
+    # (angle sent before the tick, fed as decoded?): example config -45..45 deg;
+    # 1500 deg/s = 1.5 deg a tick; the way back from a wild sample is a wild rate too
+    seq = [(10.0, True), (10.5, True), (300.0, False), (300.0, False), (10.7, False),
+           (10.9, True), (20.0, False), (20.4, True), (-60.0, False), (20.6, False)]
+    try:
+        lib.gs_loop_run_ticks(loop.ptr, 1)
+        for angle, _ in seq:
+            node.send(proto.enc_tpdo("l", angle_deg=angle))
+            time.sleep(0.01)
+            lib.gs_loop_run_ticks(loop.ptr, 1)
+        buf, n = loop.pop_ticks()
+        ticks = [buf[i] for i in range(n)][1:]
+        for t, (angle, fed) in zip(ticks, seq):
+            j = t.joints[0]
+            assert j.meas_angle_rad == pytest.approx(math.radians(angle), abs=1e-3)
+            assert (j.fed_angle_rad == j.meas_angle_rad) if fed else math.isnan(j.fed_angle_rad), \
+                f"{angle} deg fed as {j.fed_angle_rad}"
+    finally:
+        loop.close()
+        node.shutdown()
+
+
 @pytest.mark.parametrize("spoof", ["sync", "valve", "controller_heartbeat", "sensor_only"])
 def test_frames_on_the_controllers_own_ids_are_a_spoof(hub, spoof):
     """Another sender on an id the controller sends (a second master, a node spoofing
