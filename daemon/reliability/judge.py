@@ -153,6 +153,17 @@ class Logs:
             return float((a + d * min(max(w, 0.0), 1.0)) % TWO_PI)
         return float(a)
 
+    def read_by(self, d: int) -> int:
+        """The end of tick d's work: a frame received before it was read by tick d
+        (the loop drains the bus after waking, so a frame can arrive after t_wake and
+        still be read in that tick)."""
+        return int(self.wake[d]) + max(0, int(self.t["compute_ns"][d]))
+
+    def tick_reading(self, t_ns: int) -> int:
+        """The tick that read a frame received at t_ns."""
+        k = self.index(t_ns)
+        return k - 1 if k > 0 and t_ns <= self.read_by(k - 1) else k
+
     def rx_of(self, can_id: int, t0: int, t1: int, length: int | None = None) -> np.ndarray:
         """Receive times (CLOCK_MONOTONIC ns) of frames with this id (and length) in
         [t0, t1]."""
@@ -241,8 +252,10 @@ def _onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
             idx = np.flatnonzero(ok)
             if len(idx) < 2:
                 return None, "no samples", None
-            tw = L.wake[lo:d + 1][idx]
-            r = np.abs(np.diff(a[idx])) / np.maximum(np.diff(tw) * 1e-9, 1e-9)
+            # the supervisor's clock: a sample's age is the sum of the ticks' dt since
+            # the previous valid one (gs_supervisor.c prev_age_s), not the wake times
+            clock = np.cumsum(t["dt_s"][lo:d + 1])[idx]
+            r = np.abs(np.diff(a[idx])) / np.maximum(np.diff(clock), 1e-9)
             bad = r > sup.rate_max_rad_s
             k = _run_start(bad, len(bad) - 1)
             if k is not None and len(bad) - k >= sup.rate_ticks:
@@ -308,9 +321,9 @@ def _onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
     if fault == "emcy":
         for n, i in c.ids.items():
             if "emcy" in i and n in c.node_bits:
-                got = L.rx_of(i["emcy"], int(L.wake[max(0, d - 2)]), int(L.wake[d]))
+                got = L.rx_of(i["emcy"], int(L.wake[max(0, d - 2)]), L.read_by(d))
                 if len(got):
-                    return L.index(int(got[0])), n, None
+                    return L.tick_reading(int(got[0])), n, None
         return None, "no EMCY frame", None
     if fault == "bus_error":
         return (d, "error flags", 1) if t["bus_err_flags"][d] & (2 | 4 | 8) else (None, "no flags", None)
@@ -318,9 +331,9 @@ def _onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
         return (d, "peer gone", 1) if t["bus_err_flags"][d] & (1 | 16) else (None, "no flags", None)
     if fault == "spoof":
         for i in c.own_ids:
-            got = L.rx_of(i, int(L.wake[max(0, d - 2)]), int(L.wake[d]))
+            got = L.rx_of(i, int(L.wake[max(0, d - 2)]), L.read_by(d))
             if len(got):
-                return L.index(int(got[0])), f"id 0x{i:03x}", None
+                return L.tick_reading(int(got[0])), f"id 0x{i:03x}", None
         return None, "no frame on our ids", None
     if fault == "overrun":
         # missed deadlines in a row: ticks skipped before each tick, plus one for a
@@ -371,10 +384,22 @@ def _emcy_code(L: Logs, ev: dict[str, Any]) -> int | None:
     d = ev["d"]
     for n, i in L.ctx.ids.items():
         if "emcy" in i:
-            data = L.rx_first_data(i["emcy"], int(L.wake[max(0, d - 2)]), int(L.wake[d]))
+            data = L.rx_first_data(i["emcy"], int(L.wake[max(0, d - 2)]), L.read_by(d))
             if data:
                 return data[0] | data[1] << 8
     return None
+
+
+def _emulator_silent(L: Logs, d: int) -> bool:
+    """Every sensor node's samples missed the stale_ticks SYNCs before tick d together:
+    the emulator's process did not answer (a fault injected into one node silences that
+    node only)."""
+    c = L.ctx
+    bits = 0
+    for n in ("enc_l", "enc_r", "load_l", "load_r"):
+        bits |= 1 << c.node_bits[n]
+    lo = max(0, d - c.sup.stale_ticks + 1)
+    return bool(np.all((L.t["missing_mask"][lo:d + 1] & bits) == bits))
 
 
 def _is_valve(L: Logs, fault: str, ev: dict[str, Any], d: int) -> bool:
@@ -383,7 +408,7 @@ def _is_valve(L: Logs, fault: str, ev: dict[str, Any], d: int) -> bool:
         return bool(c.valve_mask & (1 << int(ev["value"])))
     if fault == "emcy":
         for n in ("valve_l", "valve_r"):
-            if len(L.rx_of(c.ids[n]["emcy"], int(L.wake[max(0, d - 2)]), int(L.wake[d]))):
+            if len(L.rx_of(c.ids[n]["emcy"], int(L.wake[max(0, d - 2)]), L.read_by(d))):
                 return True
     return False
 
@@ -414,6 +439,8 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     s_names = L.state_names
     if 0 < i0 <= len(L.t) and s_names[L.t["state"][i0 - 1]] != "assist":
         why.append(f"not assisting at the injection ({s_names[L.t['state'][i0 - 1]]})")
+    if 0 < i0 <= len(L.t):
+        why += _on_the_fundamental(L, i0 - 1, inj.t_inj)
     if row.kind == "sigkill":
         return _judge_kill(inj, L, L_next, res, why)
     if i0 >= len(L.t) or i0 == 0:
@@ -457,7 +484,8 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
         if not expect & {e["fault"] for e in same_tick}:
             culprit = same_tick[0]
             code = _emcy_code(L, culprit) if culprit["fault"] == "emcy" else None
-            if culprit["fault"] == "stale" and culprit["note"] not in (row.node,):
+            if culprit["fault"] == "stale" and (culprit["note"] != row.node or
+                                                _emulator_silent(L, culprit["d"])):
                 late.append(culprit["note"])
                 why.append(f"late_answers: stale {culprit['note']} (the emulator answered "
                            f"late) before what the row expects "
@@ -570,6 +598,23 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     return res
 
 
+def _on_the_fundamental(L: Logs, k: int, t_mono: int) -> list[str]:
+    """The row starts from a walk the estimator follows: each joint's omega at tick k
+    nearer the gait's true frequency than its second harmonic or its sub-harmonic
+    (within a factor sqrt 2, the geometric midpoint). An injection into assistance timed
+    on a wrong harmonic judges the fault on a broken start (the matrix found both ankles
+    on 2x the gait after a vibrating insole, assisting for 15 s)."""
+    f = L.truth_at(t_mono, "freq_hz")
+    if not (f > 0.1):                  # the wearer stands: no gait frequency to compare
+        return []
+    out = []
+    for j, name in enumerate(L.ctx.joints):
+        ratio = float(L.jf(j, "omega_rad_s")[k]) / (TWO_PI * f)
+        if not (2 ** -0.5 < ratio < 2 ** 0.5):
+            out.append(f"estimator: {name} omega x{ratio:.2f} the gait's at the injection")
+    return out
+
+
 def _reaction(L: Logs, d: int, got: str, res: dict[str, Any]) -> list[str]:
     c, t, why = L.ctx, L.t, []
     n = len(c.joints)
@@ -595,6 +640,15 @@ def _reaction(L: Logs, d: int, got: str, res: dict[str, Any]) -> list[str]:
     if (L.wake[z] - L.wake[d]) * 1e-9 > c.fade_s + 2 * c.tick_s:
         why.append(f"fade: zero torque {res['to_zero_ms']} ms after the detection, "
                    f"fade_s {c.fade_s * 1e3:.0f} ms")
+    # a safe stop raised during the fade (another fault: the hub's BUS_OFF a few ms after
+    # its STALE) takes over: it vents and zeroes the torque in its own tick, as a safe stop
+    # must; the fade's bounds hold up to the tick before it
+    stop = np.flatnonzero(t["state"][d:z + 1] == L.state_names.index("safe_stop"))
+    if len(stop) and d + int(stop[0]) == z:
+        res["reaction"] = "fade, then safe_stop"
+        if not all(L.jf(j, "valve_mode")[z] == 0 for j in range(n)):
+            why.append("safe stop during the fade: not vented in its tick")
+        z -= 1
     w = slice(max(0, d - 10), z + 1)
     dt = t["dt_s"][w][1:]
     rates = np.abs(np.diff(tau[:, w], axis=1)) / dt
@@ -655,7 +709,7 @@ def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any
     t_back = int(L.wake[k])
     on = [c for c in cmds if c[1] == "assist_on" and c[0] <= t_back]
     reset = [c for c in cmds if c[1] == "reset" and c[0] <= t_back]
-    safe = L.state_names[t["state"][d]] == "safe_stop" or res.get("reaction") == "safe_stop"
+    safe = L.state_names[t["state"][d]] == "safe_stop" or "safe_stop" in res.get("reaction", "")
     why = []
     if not on:
         why.append("assistance came back without an operator's assist on")
