@@ -429,14 +429,49 @@ def run_walk(out: pathlib.Path, seed: int, items: list[tuple[Row, str]], lock: _
 
 def run_matrix(out: pathlib.Path, selected: list[Row], seeds: int = 1, jobs: int = 2,
                points: list[str] | None = None, base: pathlib.Path | None = None,
-               progress: Callable[[str], None] = lambda m: None) -> list[dict[str, Any]]:
-    """Every selected row at every point, for seeds 1..seeds, over ``jobs`` walks."""
-    from gaitsync.demo import EXAMPLE
+               progress: Callable[[str], None] = lambda m: None,
+               retries: int = 1) -> list[dict[str, Any]]:
+    """Every selected row at every point, for seeds 1..seeds, over ``jobs`` walks.
+
+    A row the machine spoiled (``late_answers``: the emulator answered late, the host
+    stalled the loop or a valve's watchdog, before what the row is about) is injected
+    again in a new walk, up to ``retries`` times; its row is the last attempt's, with
+    ``attempts`` and every earlier attempt's ``why`` (``retried``)."""
     points = points or list(POINTS)
+    by_name = {r.name: r for r in selected}
+    results = _matrix_pass(out, [(r, p) for r in selected for p in points], seeds, jobs,
+                           base, progress)
+    for attempt in range(2, retries + 2):
+        again = [r for r in results if r.get("late_answers")]
+        if not again:
+            break
+        progress(f"attempt {attempt}: {len(again)} row(s) the machine spoiled, injected again")
+        keep = [r for r in results if not r.get("late_answers")]
+        redo: list[dict[str, Any]] = []
+        for seed in sorted({r["seed"] for r in again}):
+            items = [(by_name[r["fault"]], r["point"]) for r in again if r["seed"] == seed]
+            redo += _matrix_pass(out / f"attempt{attempt}", items, 1, jobs, base, progress,
+                                 first_seed=seed)
+        earlier = {(r["fault"], r["point"], r["seed"]): r for r in again}
+        for r in redo:
+            prev = earlier.get((r["fault"], r["point"], r["seed"]), {})
+            r["attempts"] = prev.get("attempts", 1) + 1
+            r["retried"] = prev.get("retried", []) + [prev.get("why", "")]
+        results = keep + redo
+    order = {r.name: i for i, r in enumerate(selected)}
+    pts = {p: i for i, p in enumerate(points)}
+    results.sort(key=lambda r: (r["seed"], order.get(r["fault"], 1e9), pts.get(r["point"], 9)))
+    return results
+
+
+def _matrix_pass(out: pathlib.Path, all_items: list[tuple[Row, str]], seeds: int, jobs: int,
+                 base: pathlib.Path | None, progress: Callable[[str], None],
+                 first_seed: int = 1) -> list[dict[str, Any]]:
+    from gaitsync.demo import EXAMPLE
     lock = _Lock()
     results: list[dict[str, Any]] = []
-    for seed in range(1, seeds + 1):
-        items = [(r, p) for r in selected for p in points]
+    for seed in range(first_seed, first_seed + seeds):
+        items = list(all_items)
         # restarts and the hub's outage cost a relearning: spread them over the walks
         items.sort(key=lambda it: (it[0].restarts or it[0].kind == "hub"))
         shares: list[list[tuple[Row, str]]] = [items[k::jobs] for k in range(jobs)]
@@ -460,9 +495,6 @@ def run_matrix(out: pathlib.Path, selected: list[Row], seeds: int = 1, jobs: int
             th.join()
         for g in got:
             results += g
-    order = {r.name: i for i, r in enumerate(selected)}
-    pts = {p: i for i, p in enumerate(points)}
-    results.sort(key=lambda r: (r["seed"], order.get(r["fault"], 1e9), pts.get(r["point"], 9)))
     return results
 
 
@@ -504,6 +536,13 @@ def print_table(results: list[dict[str, Any]], file: Any = sys.stdout) -> None:
               f"{', '.join(sorted({r['fault'] for r in late}))}", file=file)
     for r in bad:
         print(f"  FAIL {r['fault']} at {r['point']} (seed {r['seed']}): {r['why']}", file=file)
+    again = [r for r in results if r.get("attempts", 1) > 1]
+    if again:
+        print(f"{len(again)} row(s) injected again after the machine came first (the earlier "
+              f"attempts' findings):", file=file)
+        for r in again:
+            print(f"  {r['fault']} at {r['point']} (seed {r['seed']}), attempt {r['attempts']} "
+                  f"{r['result']}; before: {' | '.join(r['retried'])}", file=file)
 
 
 def register(subparsers: Any) -> None:
@@ -520,6 +559,10 @@ def register(subparsers: Any) -> None:
                    help="run the matrix for emulator seeds 1..N (default 1)")
     p.add_argument("--points", default=",".join(POINTS), metavar="P[,P]",
                    help=f"points of the stride (default {','.join(POINTS)})")
+    p.add_argument("--retries", type=int, default=1, metavar="N",
+                   help="inject a row the machine spoiled (the emulator answered late, the "
+                        "host stalled the loop) again, up to N times; its earlier attempts "
+                        "are printed (default 1; 0: never)")
     p.add_argument("--jobs", type=int, default=2, metavar="N",
                    help="walks at once (default 2: this machine has 2 CPUs)")
     p.add_argument("--config", default=None, metavar="FILE",
@@ -548,6 +591,8 @@ def run(args: Any) -> int:
             raise CliError(f"--points: unknown point {p!r} (known: {', '.join(POINTS)})")
     if args.seeds < 1 or args.jobs < 1:
         raise CliError("--seeds and --jobs must be >= 1")
+    if args.retries < 0:
+        raise CliError(f"--retries {args.retries}: must be >= 0")
     base = pathlib.Path(args.config) if args.config else None
     if base is not None:
         try:
@@ -563,7 +608,8 @@ def run(args: Any) -> int:
           f"seed(s) = {n} injections over {args.jobs} walk(s) ...", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     results = run_matrix(out, selected, args.seeds, args.jobs, points, base,
-                         progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+                         progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True),
+                         retries=args.retries)
     elapsed = time.monotonic() - t0
     (out / "faultcheck.json").write_text(json.dumps(results, indent=1, default=str))
     if args.json:
