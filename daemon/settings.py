@@ -69,7 +69,8 @@ class Settings:
         when they agree, else {joint: value})."""
         conf = conf or self.conf
         if key not in SETTABLE:
-            raise SettingsError(f"{key}: not a settable key (`gaitsync ctl get` lists them)")
+            raise SettingsError(f"{key if key else repr(key)}: not a settable key "
+                                f"(`gaitsync ctl get` lists them)")
         parts = key.split(".")
         if parts[0] == "estimator":
             from gaitsync.config import gait_params

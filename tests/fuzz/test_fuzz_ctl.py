@@ -24,6 +24,7 @@ from hypothesis import strategies as st
 from gaitsync.ctl import COMMANDS, MAX_MSG
 from gaitsync.demo import EXAMPLE, gaitsync_cmd
 from gaitsync.reliability.walk import walk_config
+from gaitsync.settings import SETTABLE
 
 LEVEL_MAX = 1.0     # assist.level_max of the example config
 
@@ -78,6 +79,8 @@ requests = st.one_of(
     .map(lambda d: json.dumps(d).encode()),
     st.builds(lambda a: json.dumps({"cmd": "level", "arg": a}).encode(),
               st.one_of(st.floats(-1, 2), st.integers(-2, 2), st.text(max_size=3))),
+    st.builds(lambda k: json.dumps({"cmd": "get", "arg": k}).encode(),
+              st.sampled_from(SETTABLE + ("", "assist", "assist.level.x"))),
     st.just(b'{"cmd": "status", "arg": "' + b"x" * (MAX_MSG + 100) + b'"}'))
 
 
@@ -99,8 +102,10 @@ def _sent_is_valid(payload: bytes) -> dict | None:
         ok = isinstance(arg, (int, float)) and not isinstance(arg, bool) and \
             arg == arg and 0.0 <= arg <= LEVEL_MAX
         return req if ok else None
-    if cmd in ("mark", "get"):
+    if cmd == "mark":
         return req if arg is None or isinstance(arg, str) else None
+    if cmd == "get":                 # every key, or one the daemon says it can set
+        return req if arg is None or arg in SETTABLE else None
     if cmd == "tare":
         return req if arg in ("left", "right", "all", None) else None
     if cmd == "zero":
@@ -121,6 +126,7 @@ def _sent_is_valid(payload: bytes) -> dict | None:
 @example(b'{"cmd": "level", "arg": NaN}')
 @example(b'{"cmd": "level", "arg": 1e309}')
 @example(b"[" * 5000)
+@example(b'{"cmd":"get","arg":""}')          # make fuzz: refused, and its error said ": not ..."
 def test_any_request_gets_one_clear_reply(daemon, payload):
     want = _sent_is_valid(payload)
     if want is not None and want["cmd"] in ("stop", "reset", "assist", "tare", "zero", "set"):
@@ -130,6 +136,7 @@ def test_any_request_gets_one_clear_reply(daemon, payload):
     assert reply["ok"] == (want is not None), (payload[:200], reply)
     if not reply["ok"]:
         assert isinstance(reply["error"], str) and "\n" not in reply["error"]
+        assert not reply["error"].startswith(":"), reply["error"]     # it names what
     elif want["cmd"] == "level":
         daemon["level"] = float(want["arg"])
     assert daemon["proc"].poll() is None, "the daemon died"
