@@ -27,6 +27,10 @@ from gaitsync._ffi import lib
 from gaitsync.bus.plugin import pack_hello
 
 FRAME = struct.Struct("=IB3x8s")
+# how long the hub may take to route a frame or notice a member leave: a liveness bound,
+# not a speed figure (`make fuzz` runs at nice 19 beside a 1 kHz soak on 2 CPUs, where
+# the 2 s it was failed one example, whose replay passed)
+LIVENESS_S = 10.0
 
 
 class _Hub:
@@ -109,41 +113,50 @@ def _drain(s: socket.socket, until: bytes | None, timeout: float = 2.0) -> list[
 def test_any_member_input(hub, seq):
     h = hub.hub.hub
     g0, left0 = int(h.garbage), int(h.left)
-    listener = _member(hub.path)
-    listener.send(pack_hello([], False))
-    assert listener.recv(64)[:4] == struct.pack("<I", lib.GS_HUB_WELCOME_MAGIC)
-    fuzz = _member(hub.path)
-    sent, is_garbage = [], False
-    for kind, data in seq:
-        try:
-            fuzz.send(data)
-        except OSError:
-            break                         # disconnected for earlier garbage
-        if kind == "garbage":
-            is_garbage = True
-            break
-        if kind == "frame":
-            sent.append(data)
-    marker = _frame(0x7AB, 3, b"end")
-    probe = _member(hub.path)
-    probe.send(marker)
-    got = [d for d in _drain(listener, marker) if d != marker and len(d) == 16]
-    # frames before any garbage arrive, in order; none came after it (we stopped)
-    assert got == sent, (seq, got)
-    if is_garbage:
-        t0 = time.monotonic()
-        while int(h.garbage) == g0 and time.monotonic() - t0 < 2:
-            time.sleep(0.005)
-        assert int(h.garbage) == g0 + 1
-        fuzz.settimeout(2)
-        try:
-            while fuzz.recv(64):
-                pass                      # its queue, then EOF: it was disconnected
-        except (ConnectionResetError, TimeoutError):
-            pass
-    for s in (listener, fuzz, probe):
-        s.close()
+    socks: list[socket.socket] = []
+    try:
+        listener = _member(hub.path)
+        socks.append(listener)
+        listener.send(pack_hello([], False))
+        assert listener.recv(64)[:4] == struct.pack("<I", lib.GS_HUB_WELCOME_MAGIC)
+        fuzz = _member(hub.path)
+        socks.append(fuzz)
+        sent, is_garbage = [], False
+        for kind, data in seq:
+            try:
+                fuzz.send(data)
+            except OSError:
+                break                         # disconnected for earlier garbage
+            if kind == "garbage":
+                is_garbage = True
+                break
+            if kind == "frame":
+                sent.append(data)
+        marker = _frame(0x7AB, 3, b"end")
+        probe = _member(hub.path)
+        socks.append(probe)
+        probe.send(marker)
+        got = [d for d in _drain(listener, marker, LIVENESS_S) if d != marker and len(d) == 16]
+        # frames before any garbage arrive, in order; none came after it (we stopped)
+        assert got == sent, (seq, got)
+        if is_garbage:
+            t0 = time.monotonic()
+            while int(h.garbage) == g0 and time.monotonic() - t0 < LIVENESS_S:
+                time.sleep(0.005)
+            assert int(h.garbage) == g0 + 1
+            fuzz.settimeout(LIVENESS_S)
+            try:
+                while fuzz.recv(64):
+                    pass                      # its queue, then EOF: it was disconnected
+            except (ConnectionResetError, TimeoutError):
+                pass
+    finally:
+        # closed whatever happened: an example that failed must not leave members behind
+        # for the next ones (hypothesis replays it: 12 members seen in `make fuzz`)
+        for s in socks:
+            s.close()
     t0 = time.monotonic()
-    while int(h.left) < left0 + 3 and time.monotonic() - t0 < 2:
+    while (int(h.left) < left0 + len(socks) or int(h.n_members) > 0) and \
+            time.monotonic() - t0 < LIVENESS_S:
         time.sleep(0.005)
     assert int(h.n_members) == 0
