@@ -6,7 +6,7 @@ Faults: the rows of ``gaitsync.reliability.matrix`` that leave the processes run
 (every emulator fault, the operator's stop, a spoofer, a flood, the CPU hogs; the
 daemon's and the hub's restarts are faultcheck's and durability's, and would reset the
 memory figures), one every INJECT_EVERY_S on average (exponential gaps). An injection
-made while the daemon assisted is judged as ``gaitsync faultcheck`` judges a row (from
+made while the daemon assisted (a due fault waits up to WAIT_ASSIST_S for it) is judged as ``gaitsync faultcheck`` judges a row (from
 the logs, against csrc/gs_supervisor.h), except that assistance need not come back
 before the next one (the wearer may be standing); it must never come back on its own.
 
@@ -31,16 +31,28 @@ from .judge import Context, Injection, Logs, judge
 from .matrix import leg_of, rows
 from .walk import TWO_PI, Walk, WalkError
 
-__all__ = ["soak", "register", "run", "RSS_GROWTH_MAX_KB"]
+__all__ = ["soak", "register", "run", "life_logs", "RSS_GROWTH_MAX_KB"]
 
 INJECT_EVERY_S = 6.0        # mean time between injections
-WAIT_ASSIST_S = 5.0         # a due fault waits this long for the daemon to assist
+# a due fault waits this long for the daemon to assist: learning after a reset takes
+# ~7-15 s (the demo's first ramp-in 7-11 s); with 5 s, the first 60-minute soak injected
+# 2 of 257 faults while assisting (47 of 49 learning phases were cut short by the next
+# fault, mostly safe stops), so its reaction figures were empty
+WAIT_ASSIST_S = 60.0
 WARMUP_S = 30.0             # memory is compared from here (imports, first chunks, learning)
 RSS_EVERY_S = 10.0
 # the daemon's largest legitimate buffer is the log backlog (logging.backlog_mb, 8 MB):
 # more growth than twice that over a soak is a leak, not a buffer filling up
 RSS_GROWTH_MAX_KB = 16 * 1024
 SOAK_KINDS = ("emulator", "operator_stop", "spoof", "flood", "hog")
+
+
+def life_logs(log_dir: pathlib.Path) -> list[pathlib.Path]:
+    """A daemon life's log files in order: run.mcap, then run.0001.mcap, run.0002 ..."""
+    def order(p: pathlib.Path) -> int:
+        mid = p.name[len("run."):-len(".mcap")]
+        return int(mid) if mid.isdigit() else 0
+    return sorted(log_dir.glob("run*.mcap"), key=order)
 
 
 def _soak_rows() -> list[Any]:
@@ -133,8 +145,11 @@ def _figures(walk: Walk, injections: list[Injection], rss: list[tuple[float, dic
     from gaitsync.tools.logread import open_log
     ctx = Context.of(walk)
     truth = read_truth(walk.out / "truth.mcap")
-    lg = open_log(walk.life.log, frames=True)
-    L = Logs(lg, truth, walk.realtime_offset_ns, ctx)
+    # the life's log, rotated at logging.max_file_mb into run.0001.mcap ...: each
+    # injection is judged in the file that holds it
+    files = life_logs(walk.life.log_dir)
+    logs = [Logs(open_log(p, frames=True), truth, walk.realtime_offset_ns, ctx) for p in files]
+    lg = logs[-1].lg if logs else open_log(walk.life.log)
     judged: list[dict[str, Any]] = []
     per_fault: dict[str, dict[str, Any]] = {}
     unjustified = 0
@@ -144,6 +159,9 @@ def _figures(walk: Walk, injections: list[Injection], rss: list[tuple[float, dic
                                                 "latency_ms": []})
         f["injected"] += 1
         if inj.error or not inj.extra.get("assisting"):
+            continue
+        L = next((x for x in reversed(logs) if len(x.wake) and x.wake[0] <= inj.t_inj), None)
+        if L is None:
             continue
         r = judge(inj, L, None)
         # what a soak cannot require: the stride point (random) and assistance back
@@ -204,6 +222,9 @@ def _figures(walk: Walk, injections: list[Injection], rss: list[tuple[float, dic
     if grown:
         why.append(f"memory grew by more than {RSS_GROWTH_MAX_KB // 1024} MB: {', '.join(grown)}")
     failed = [r for r in judged if r["result"] != "PASS"]
+    if injections and not judged:
+        why.append(f"none of {len(injections)} injections came while assisting: the fault "
+                   f"reactions were not exercised")
     if failed:
         why.append(f"{len(failed)} of {len(judged)} judged injections failed")
     figures.update(ok=not why, why="; ".join(why))

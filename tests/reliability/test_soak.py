@@ -18,12 +18,23 @@ def test_one_minute_soak(tmp_path):
     assert all(f["processes_alive"].values()), f["processes_alive"]
     assert f["ring_dropped"] == {"ticks": 0, "frames": 0}
     assert not any(f["log_dropped"].values()), f["log_dropped"]
-    # learning takes ~15 s, then a fault every INJECT_EVERY_S (6 s) on average, each
-    # watched for its length and a fade: a few in the minute
-    assert f["injections"] >= 2
+    # learning takes ~15 s, then a fault every INJECT_EVERY_S (6 s) on average once the
+    # daemon assists, each watched for its length and a fade, then the relearning
+    # a due fault waits for assistance (WAIT_ASSIST_S): the reactions are exercised (the
+    # first 60-minute soak judged 0 of 257: each fault came before learning was over)
+    assert f["judged"] >= 1, f["per_fault"]
     assert f["unjustified_detections"] == 0, [r["why"] for r in f["rows"]]
     assert f["assisted_by_itself"] == 0, [r["why"] for r in f["rows"]]
     assert f["log"]["mb"] > 0 and f["log"]["files"] == 1
     for name in ("hub", "emulator", "daemon"):
         assert f["memory"][name]["end_kb"] > 0
     assert f["missed_deadlines"]["ticks"] > 50_000          # the loop ran the minute at 1 kHz
+
+
+def test_a_rotated_life_is_read_in_order(tmp_path):
+    """A long soak's log rotates (logging.max_file_mb): run.mcap, run.0001.mcap, ...,
+    every file judged (the first 60-minute soak's second file was not read)."""
+    for name in ("run.0002.mcap", "run.mcap", "run.0010.mcap", "run.0001.mcap"):
+        (tmp_path / name).write_bytes(b"")
+    assert [p.name for p in sk.life_logs(tmp_path)] == \
+        ["run.mcap", "run.0001.mcap", "run.0002.mcap", "run.0010.mcap"]
