@@ -33,6 +33,7 @@ void gs_phase_params_yan(gs_phase_params_t *p)
     p->hs_relative = 0;
     p->hs_debounce = 1;
     p->hs_fit_samples = 1;
+    p->hs_stance_s = 0.0;
     p->gate_events = 0;
     p->stride_min_s = 0.4;
     p->miss_periods = 2.0;
@@ -50,6 +51,9 @@ void gs_phase_params_default(gs_phase_params_t *p)
     p->hs_debounce = 2;
     p->hs_fit_samples = 3;
     p->gate_events = 1;
+    /* walking has double support: a stance lasts more than half its stride, and no stride
+     * is shorter than stride_min_s (header) */
+    p->hs_stance_s = 0.5 * p->stride_min_s;
 }
 
 int gs_phase_init(gs_phase_t *s, const gs_phase_params_t *p)
@@ -66,6 +70,7 @@ int gs_phase_init(gs_phase_t *s, const gs_phase_params_t *p)
         || (p->hs_relative != 0 && p->hs_relative != 1)
         || p->hs_debounce < 1 || p->hs_debounce > 8
         || p->hs_fit_samples < 1 || p->hs_fit_samples > GS_HS_FLANK - 1
+        || !(p->hs_stance_s >= 0.0 && p->hs_stance_s <= 10.0)
         || (p->gate_events != 0 && p->gate_events != 1)
         || !(p->stride_min_s >= 0.0 && p->stride_min_s <= 10.0)
         || !(p->miss_periods >= 1.0 && isfinite(p->miss_periods))
@@ -129,6 +134,9 @@ void gs_phase_reset(gs_phase_t *s)
     s->sw_sum = 0.0;
     s->sw_n = 0;
     s->t_off = -1.0;
+    s->hs_pending = 0;
+    s->hs_te = 0.0;
+    s->hs_t_cross = 0.0;
     s->t_det = -1.0;
     for (int i = 0; i < GS_PHASE_STRIDES; i++) s->det_iv[i] = 0.0;
     s->n_det_iv = 0;
@@ -521,18 +529,25 @@ static int heel_step(gs_phase_t *s, double ev, double omega, double *te)
         if (s->above >= need) {
             const double base = s->p.hs_relative && isfinite(s->base) ? s->base : s->ev_base;
             const int first = s->fl_n > s->p.hs_fit_samples ? 1 : 0;  /* the crossing sample */
-            *te = hs_onset_time(s, omega, base, s->fl_t[first]);
+            s->hs_te = hs_onset_time(s, omega, base, s->fl_t[first]);
+            s->hs_t_cross = s->fl_t[first];
+            s->hs_pending = 1;               /* a heel strike once it is a stance (header) */
             s->contact = 1;
             s->above = 0;
             if (s->p.hs_relative && s->sw_n >= 2) s->base = s->sw_sum / s->sw_n;
-            fire = 1;
         }
     } else if (s->contact && ev < off) {
+        s->hs_pending = 0;                   /* unloaded before hs_stance_s: no stance */
         s->contact = 0;
         s->t_off = s->t;
         s->ev_base = ev;
         s->sw_sum = 0.0;
         s->sw_n = 0;
+    }
+    if (s->contact && s->hs_pending && s->t - s->hs_t_cross >= s->p.hs_stance_s) {
+        *te = s->hs_te;
+        s->hs_pending = 0;
+        fire = 1;
     }
     if (!s->contact) {
         if (ev < on && fresh) s->above = 0;              /* a spike: no contact */

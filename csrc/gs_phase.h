@@ -33,6 +33,15 @@
  *   estimate is bounded to [last contact end, crossing time] and to at most 0.1 period
  *   before the crossing (the loading flank ends at the first vGRF peak, ~12 % of the
  *   stride).
+ *   With hs_stance_s > 0 a contact is a heel strike only once it has stayed loaded (at or
+ *   above hs_off) for hs_stance_s from its crossing: a stance, not a transient. Walking
+ *   always has double support, so each stance lasts more than half its stride (Winter 2009,
+ *   ch. 4: ~60 %), and no stride is shorter than stride_min_s: the default is
+ *   stride_min_s / 2 = 0.2 s. A load that comes and goes faster (an insole or its mount
+ *   vibrating: a 4 Hz lobe lasts at most 0.125 s; a tap, a cable jerk) gives no detection, so
+ *   a vibration in swing cannot put a second "heel strike" into a stride. The event keeps
+ *   its initial-contact time (the phase error is taken from the phi_n history), only its
+ *   acceptance waits.
  * Gate (eq 6): a detection at t* is accepted when t* - t_k >= rho * T_g. With gate_events,
  * T_g is the shortest of what the oscillators and the events say: 2 pi / omega, the median
  * of the last three intervals between detections (accepted or not) and the last accepted
@@ -91,6 +100,7 @@ typedef struct {
     int hs_relative;       /* 1: hs_on/hs_off above the tracked swing baseline, 0: absolute (the paper) */
     int hs_debounce;       /* distinct samples in a row above hs_on for a contact, 1 (the paper)..8 */
     int hs_fit_samples;    /* samples at or above hs_on in the onset line (header), 1..GS_HS_FLANK-1 */
+    double hs_stance_s;    /* heel strike: the contact must stay loaded (at or above hs_off) this long to be a stance (header), s (0: fires at the crossing, the paper) */
     int gate_events;       /* 1: the eq 6 period is the shortest of the oscillators' and the events' (header), 0: 2 pi/omega (the paper) */
     double stride_min_s;   /* no stride is shorter (a physical limit): closer detections are rejected and give no interval, and T_g is at least this, s */
     double miss_periods;   /* no event for this many periods T -> not locked, periods */
@@ -146,6 +156,9 @@ typedef struct {
     double sw_sum;         /* sum of this swing's samples near its minimum, signal unit */
     int sw_n;              /* their count, 1 */
     double t_off;          /* time contact last ended, s (-1: not seen) */
+    int hs_pending;        /* a contact's onset is timed (hs_te) and waits for hs_stance_s of load, 1 */
+    double hs_te;          /* its initial-contact time, s */
+    double hs_t_cross;     /* its threshold crossing, s */
     /* events */
     double t_det;          /* time of the last detection (accepted or not), s (-1: none) */
     double det_iv[GS_PHASE_STRIDES]; /* last intervals between detections (ring), s */

@@ -153,6 +153,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "hs_fit_samples": Key("int", "heel strike: samples at or above hs_on in the line "
                               "followed back to initial contact (1: the two around the "
                               "crossing)", 1, 7),
+        "hs_stance_s": Key("float", "heel strike: the contact must stay loaded (at or above "
+                           "hs_off) this long from its crossing to count (a stance, not a "
+                           "vibration or a tap; csrc/gs_phase.h), s (0: at the crossing, the "
+                           "paper)", 0.0, 10.0),
         "gate_events": Key("bool", "the rho gate's period is the shortest of 2 pi/omega and "
                            "the events' stride times (csrc/gs_phase.h); false: 2 pi/omega "
                            "(the paper)"),
@@ -412,7 +416,7 @@ def render_example(values: dict[str, dict[str, Any]] | None = None, comments: bo
 # tables are applied first; the user's keys then override them.
 PAPER_PHASE = {"rho": 0.7, "beta": 0.5, "kp": 0.5, "kp_first": 0.5, "peak_hyst": 0.003,
                "fit_periods": 0.0, "window_hyst": 0.0, "max_rate": 0.0, "hs_relative": False,
-               "hs_debounce": 1, "hs_fit_samples": 1, "gate_events": False,
+               "hs_debounce": 1, "hs_fit_samples": 1, "hs_stance_s": 0.0, "gate_events": False,
                "stride_min_s": 0.0, "lock_tol_rad": 0.2}
 # the convergence report is the project's, not the papers': its earlier criterion
 PAPER_GAIT = {"still_ratio": 0.0, "reseed_ratio": 0.0, "conv_err_ratio": 0.3,

@@ -1,0 +1,82 @@
+"""A vibrating insole (the emulator's fault ``vibration`` on the insole node: + amplitude
+sin(2 pi f t) on the GRF, devices/faults.py) and what it must not do to the ankle's gait
+estimator (issue 10: an event detector never fires twice per stride; no harmonic lock; a
+wrong lock never counts as converged). The walks are gaitsync.signals.gait_input's ankle
+rows (Winter's ankle angle to the oscillators, heel strikes from the 100 Hz insole), the
+vibration added to the insole samples like the emulator does, 14-bit ADC over 0..2000 N."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gaitsync._ffi import ffi, lib
+from gaitsync.bench.matrix import MATCH_STRIDES
+from gaitsync.estimator import GaitEstimator
+from gaitsync.params import EstimatorParams, kind_defaults
+from gaitsync.signals import FORCE_LSB_N, INSOLE_MAX_HZ, gait_input
+
+VIB_S = 5.0          # the fault matrix's vibration: 5 s
+VIB_AT = 20.0        # s after the first step: converged long before (conv within 7 strides)
+
+
+def vibrating(g, amp_n, freq_hz, t0, dur=VIB_S):
+    """g's insole force with amp_n sin(2 pi freq_hz (t - t0)) on its samples in [t0, t0+dur)."""
+    ev = g.ev.copy()
+    n = len(ev)
+    t = np.arange(n) * g.dt
+    step = max(1, int(round(g.rate_hz / INSOLE_MAX_HZ)))
+    ts = t[(np.arange(n) // step) * step]                   # the insole's own sample times
+    on = (ts >= t0) & (ts < t0 + dur)
+    v = ev[on] + amp_n * np.sin(2 * math.pi * freq_hz * (ts[on] - t0))
+    ev[on] = np.clip(np.round(v / FORCE_LSB_N) * FORCE_LSB_N, 0.0, 2000.0)
+    return ev
+
+
+def run_vibrating(seed, amp_n, freq_hz):
+    g = gait_input("ankle", 1000.0, 0.1, "constant", "cold", seed)
+    t0 = float(g.events_t[0]) + VIB_AT
+    ev = vibrating(g, amp_n, freq_hz, t0)
+    est = GaitEstimator(EstimatorParams(kind_defaults("ankle")))
+    n0 = g.n_prefix
+    est.run_final(g.theta[:n0], ev[:n0], dt=g.dt)
+    out = est.run(g.theta[n0:], ev[n0:], dt=g.dt)
+    t = (np.arange(len(out)) + n0) * g.dt
+    return g, out, t, t0
+
+
+def spurious_events(g, out, t_from):
+    """Accepted events from t_from on without a true heel strike within MATCH_STRIDES of a
+    stride (the matrix's criterion)."""
+    t_acc = out["t_event"][out["event"] == 1] - g.dt        # gs clock: sample k at (k+1) dt
+    t_acc = t_acc[(t_acc >= t_from) & (t_acc < g.events_t[-2])]
+    T = float(np.median(np.diff(g.events_t)))
+    return [float(ta) for ta in t_acc
+            if np.min(np.abs(g.events_t - ta)) > MATCH_STRIDES * T]
+
+
+@pytest.mark.parametrize("freq_hz", [3.0, 4.0, 6.0])
+def test_a_vibrating_insole_puts_no_heel_strike_in_swing(freq_hz):
+    """500 N at 3-6 Hz: every lobe of the vibration in swing rose through hs_on and, once
+    0.4 s after the last detection, counted as a heel strike; its interval (~half a stride)
+    then shrank the gate and re-seeded the pool on twice the gait's frequency (main, 4 Hz:
+    seed 3 omega 2.0x truth for 6 s, phase RMSE 1.7 rad during the vibration; seed 1 at
+    800 N 2.0-2.6x for 18 s). A lobe loads the insole for at most half a vibration period
+    (<= 0.17 s at 3 Hz), a stance for more than half a stride (walking: double support):
+    no accepted event without a true heel strike, omega within 25 % of the truth (the
+    matrix's wrong-lock bound) from the vibration on, and the phase at the true heel
+    strikes within 0.5 rad (the matrix's wrong-phase bound) from two strides after it."""
+    for seed in (1, 2, 3):
+        g, out, t, t0 = run_vibrating(seed, 500.0, freq_hz)
+        assert spurious_events(g, out, t0) == [], (seed, freq_hz)
+        w = g.omega_true[g.n_prefix:]
+        sel = (t >= t0) & (w > 0)
+        ratio = out["omega"][sel] / w[sel]
+        assert np.all(np.abs(ratio - 1) <= 0.25), (seed, ratio.min(), ratio.max())
+        T = float(np.median(np.diff(g.events_t)))
+        evs = g.events_t[(g.events_t > t0 + VIB_S + 2 * T) & (g.events_t < g.events_t[-2])]
+        k = np.round(evs / g.dt).astype(int) - g.n_prefix
+        err = np.abs((out["phase"][k] - g.phase_true[g.n_prefix:][k] + np.pi) % (2 * np.pi)
+                     - np.pi)
+        assert np.max(err) < 0.5, (seed, err)
