@@ -220,7 +220,11 @@ static int candidate(gs_phase_t *s, double te, double phin, double omega)
         const double iv = te - s->t_det;
         int ok;
         const double m = event_stride(s, &ok);
-        if (iv >= s->p.miss_periods * (m > T ? m : T)) {
+        /* a stop (header): the last accepted stride counts too, or a pool on a harmonic
+         * (T = stride / n, n >= miss_periods) makes every stride a stop */
+        double ref = m > T ? m : T;
+        if (s->acc_iv > ref) ref = s->acc_iv;
+        if (iv >= s->p.miss_periods * ref) {
             s->n_det_iv = 0;                          /* after a stop: a new walk */
             s->det_head = 0;
         } else {

@@ -48,7 +48,13 @@
  * stride; so real events are not rejected while omega still holds an old cadence, and a
  * spurious detection (rejected) does not move the gate by itself. Without it T_g = 2pi/omega
  * (the paper). Either way T_g >= stride_min_s, and detections closer than stride_min_s to
- * the previous one are rejected and give no interval (noise peaks while standing). The median of the last three detection intervals is also reported as the
+ * the previous one are rejected and give no interval (noise peaks while standing). An
+ * interval of miss_periods times the longest of 2 pi/omega, the events' median stride and
+ * the last accepted stride is a stop: no interval, the history is cleared (a new walk). The
+ * accepted stride is in it because a pool locked on a harmonic (2 pi/omega = stride / n,
+ * n >= miss_periods) would make every real stride look like a stop and erase the stride
+ * history that is to reveal the lock (a vibrating insole left the ankle pool at 2x for
+ * 15 s that way). The median of the last three detection intervals is also reported as the
  * events' own stride period (stride_s, with stride_ok when the three agree within 20 %,
  * or the first two do): gs_gait compares it with the oscillators' to find a lock on the
  * wrong harmonic.

@@ -80,3 +80,32 @@ def test_a_vibrating_insole_puts_no_heel_strike_in_swing(freq_hz):
         err = np.abs((out["phase"][k] - g.phase_true[g.n_prefix:][k] + np.pi) % (2 * np.pi)
                      - np.pi)
         assert np.max(err) < 0.5, (seed, err)
+
+
+def test_real_strides_are_no_stops_to_a_pool_on_a_harmonic():
+    """After the vibration the pool sat on 2x the gait's frequency, and the real heel
+    strikes, 1.23 s apart, came back. gs_phase took every one of those intervals for a stop
+    (a new walk: the stride history cleared), since it was miss_periods = 2 pool periods
+    (2 x 2 pi/omega < 1.23 s) or more: the events' stride stayed unknown (main: stride_s 0
+    for 12 s of walking), so gs_gait could not see the wrong harmonic and re-seed. On
+    gs_phase alone, heel strikes every 1.2 s while omega holds 2.1x their frequency: the
+    events' stride is known and consistent from the third interval on, at 1.2 s."""
+    p = ffi.new("gs_phase_params_t *")
+    lib.gs_phase_params_default(p)
+    p.event_mode, p.hs_on, p.hs_off = lib.GS_EVENT_HEEL_STRIKE, 40.0, 20.0
+    s = ffi.new("gs_phase_t *")
+    assert lib.gs_phase_init(s, p) == 0
+    o = ffi.new("gs_phase_out_t *")
+    T = 1.2
+    onsets = 1.0 + T * np.arange(10)
+    w = 2.1 * 2 * np.pi / T                # the pool on the 2nd harmonic (main's: 2.0-2.2x)
+    seen = []
+    for k in range(int((onsets[-1] + 0.8) / 1e-3)):
+        t = (k + 1) * 1e-3
+        f = max((min(4400.0 * (t - a), 600.0) for a in onsets if a <= t < a + 0.7),
+                default=0.0)                                 # a 0.7 s stance at 600 N
+        lib.gs_phase_step(s, (w * t) % (2 * np.pi), w, 0.0, 1.0, np.nan, f, 1e-3, o)
+        if o.detected:
+            seen.append((o.stride_ok, o.stride_s))
+    assert len(seen) == len(onsets)
+    assert all(ok and abs(st - T) < 0.01 for ok, st in seen[3:]), seen
