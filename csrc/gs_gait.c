@@ -10,6 +10,10 @@
  * keeps pulling it away from the events' stride (an encoder that lost the gait while the
  * insole still steps) is then left to drift out of the band, where the supervisor sees it. */
 #define RESEED_EVERY 5u
+/* A re-seed is refused when the angle's NMD at the events' stride is above this (header):
+ * autocorrelation 1/2, halfway between a lag where the signal repeats (0) and one where it
+ * is uncorrelated (1). */
+#define GS_GAIT_LAG_NMD_MAX 0.5
 
 static void common(gs_gait_params_t *p)
 {
@@ -102,6 +106,11 @@ void gs_gait_reset(gs_gait_t *s)
     s->seed_pending = 1;
     s->reseed_next = 0;
     s->reseeds = 0;
+    s->reseed_refused = 0;
+    for (int i = 0; i < GS_GAIT_LAG_N; i++) s->lag_x[i] = NAN;
+    s->lag_head = 0;
+    s->lag_count = 0;
+    s->lag_t = 0.0;
     s->kf_turns = 0.0;
     s->handover = 0.0;
     s->kf_relocks = 0;
@@ -154,6 +163,52 @@ static void update_still(gs_gait_t *s, double th, double dt)
     }
 }
 
+/* The input history for the periodicity check: one sample every GS_GAIT_LAG_DT (the last
+ * valid input, NaN while invalid). */
+static void lag_add(gs_gait_t *s, double th, double dt)
+{
+    s->lag_t += dt;
+    int k = 0;
+    while (s->lag_t + 1e-9 >= GS_GAIT_LAG_DT && k++ < GS_GAIT_LAG_N) {
+        s->lag_x[s->lag_head] = th;
+        s->lag_head = (s->lag_head + 1) % GS_GAIT_LAG_N;
+        if (s->lag_count < GS_GAIT_LAG_N) s->lag_count++;
+        s->lag_t -= GS_GAIT_LAG_DT;
+    }
+    if (s->lag_t + 1e-9 >= GS_GAIT_LAG_DT) s->lag_t = 0.0;   /* a gap longer than the ring */
+}
+
+/* NMD(tau) over the last win seconds (header); NaN without the history or variance. */
+static double lag_nmd(const gs_gait_t *s, double tau, double win)
+{
+    const int L = (int)lround(tau / GS_GAIT_LAG_DT), N = (int)lround(win / GS_GAIT_LAG_DT);
+    if (L < 1 || N < 2 || L + N > s->lag_count) return NAN;
+    double d2 = 0.0, sx = 0.0, sxx = 0.0;
+    int n = 0;
+    for (int i = 1; i <= N; i++) {
+        const double a = s->lag_x[(s->lag_head - i + GS_GAIT_LAG_N) % GS_GAIT_LAG_N];
+        const double b = s->lag_x[(s->lag_head - i - L + 2 * GS_GAIT_LAG_N) % GS_GAIT_LAG_N];
+        if (!isfinite(a) || !isfinite(b)) continue;
+        d2 += (a - b) * (a - b);
+        sx += a + b;
+        sxx += a * a + b * b;
+        n++;
+    }
+    if (n < N / 2) return NAN;
+    const double mean = sx / (2 * n), var = sxx / (2 * n) - mean * mean;
+    if (!(var > 0.0)) return NAN;
+    return d2 / n / (2.0 * var);
+}
+
+/* The angle repeats at the events' stride, or there is no evidence it does not (header). */
+static int angle_agrees(const gs_gait_t *s, double stride, double period)
+{
+    const double win = stride > period ? stride : period;
+    const double at_stride = lag_nmd(s, stride, win), at_period = lag_nmd(s, period, win);
+    if (!isfinite(at_stride) || !isfinite(at_period)) return 1;
+    return !(at_stride > GS_GAIT_LAG_NMD_MAX && at_stride > at_period);
+}
+
 /* Re-seed the oscillators on the events' stride period (header). */
 static void reseed(gs_gait_t *s, const gs_phase_out_t *ph)
 {
@@ -187,6 +242,7 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     if (!valid) { st |= GS_GAIT_ST_INVALID; s->invalid_run++; } else s->invalid_run = 0;
     if (dt > s->ao.p.dt_max) st |= GS_GAIT_ST_DT_GAP;
     if (valid) update_still(s, th, dt);
+    lag_add(s, th, dt);
     /* heel strikes also know a stop: no contact for 1.5 of the events' strides */
     if (s->p.still_ratio > 0.0 && s->p.phase.event_mode == GS_EVENT_HEEL_STRIKE
         && s->last.stride_s > 0.0 && s->phase.t_det >= 0.0 && !s->still
@@ -272,7 +328,10 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         const double r = GS_TWO_PI / a.omega / ph.stride_s;
         /* a start or a restart takes the events' stride unless omega already agrees */
         const double lim = s->seed_pending ? 1.05 : s->p.reseed_ratio;
-        if (r >= lim || r <= 1.0 / lim) {
+        if ((r >= lim || r <= 1.0 / lim)
+            && !angle_agrees(s, ph.stride_s, GS_TWO_PI / a.omega)) {
+            s->reseed_refused++;
+        } else if (r >= lim || r <= 1.0 / lim) {
             reseed(s, &ph);
             st |= GS_GAIT_ST_RESEED;
             if (!s->seed_pending) s->reseed_next = ph.events + RESEED_EVERY;

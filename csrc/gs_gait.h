@@ -45,6 +45,21 @@
  * (not the one of a start) the next waits 5 accepted events: a pool its own signal keeps pulling away from the events (an encoder that lost
  * the gait while the insole still steps) then drifts out of the band, where the supervisor
  * faults it (est_omega), instead of being held by the insole.
+ * A re-seed must agree with the angle's own periodicity: the input is kept at GS_GAIT_LAG_DT
+ * (GS_GAIT_LAG_N samples, 10 s: two of the longest periods omega_min allows) and its
+ * normalised mean squared difference at lag tau over the last max(stride, 2 pi/omega),
+ * NMD(tau) = mean (theta(t) - theta(t - tau))^2 / (2 var theta), is ~0 at a lag where the
+ * signal repeats (noise and stride-to-stride variability; gait_input walks at 0.1-0.5 deg:
+ * median 0.01, at most 0.08 in Yan's ramps, up to 0.66 over an abrupt 35 % cadence step),
+ * ~1 where it is uncorrelated (the ankle angle at half its stride, 0.85-1.03: its first and
+ * second harmonics are about as large), ~2 in anti-phase (the hip at half its stride,
+ * 1.83-1.93). The re-seed is refused when NMD at the events' stride exceeds
+ * GS_GAIT_LAG_NMD_MAX = 0.5 (autocorrelation below 1/2: halfway between repeating and
+ * uncorrelated) and exceeds NMD at the pool's own period: the events then fire more often than the
+ * angle repeats (an insole vibrating in swing, a chattering cable) and the pool, not
+ * the events, has the gait's fundamental (converged stays off: the periods disagree). With
+ * less history than the two lags need, or a flat input, there is no evidence against it and
+ * the re-seed goes ahead as before.
  *
  * Recovery: an oscillator pool whose omega sits at omega_min or omega_max for clamp_reset_s
  * (time at a clamp counts up, time off it counts down) -- drifting while nothing is learnt
@@ -88,6 +103,9 @@
 #define GS_GAIT_ST_AO_RESET 32    /* omega sat at a clamp for clamp_reset_s: oscillators re-seeded */
 #define GS_GAIT_ST_STILL 64       /* the wearer stands: the oscillators do not learn */
 #define GS_GAIT_ST_RESEED 128     /* omega disagreed with the events' stride: re-seeded on it */
+
+#define GS_GAIT_LAG_N 1024        /* input history for the periodicity check (header), samples */
+#define GS_GAIT_LAG_DT 0.01       /* its sample interval, s (100 Hz: the 6th harmonic of a 1 s stride 16x over) */
 
 typedef struct {
     int source;                   /* GS_DERIV_*, 1 */
@@ -184,6 +202,11 @@ typedef struct {
     int seed_pending;             /* started or walking again: the next consistent stride re-seeds omega unless within 5 %, 1 */
     unsigned reseed_next;         /* no re-seed before this many accepted events (5 after the last), 1 */
     unsigned reseeds;             /* re-seeds on the events' stride so far, 1 */
+    unsigned reseed_refused;      /* re-seeds refused: the angle does not repeat at the events' stride (header), 1 */
+    double lag_x[GS_GAIT_LAG_N];  /* input history every GS_GAIT_LAG_DT (ring; NaN: invalid), signal unit */
+    int lag_head;                 /* next slot of lag_x, 1 */
+    int lag_count;                /* valid entries of lag_x, 1 */
+    double lag_t;                 /* time since the last lag_x sample, s */
     gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
 } gs_gait_t;
 

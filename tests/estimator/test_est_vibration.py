@@ -109,3 +109,29 @@ def test_real_strides_are_no_stops_to_a_pool_on_a_harmonic():
             seen.append((o.stride_ok, o.stride_s))
     assert len(seen) == len(onsets)
     assert all(ok and abs(st - T) < 0.01 for ok, st in seen[3:]), seen
+
+
+@pytest.mark.parametrize("amp_n", [500.0, 800.0])
+def test_a_slow_vibration_does_not_re_seed_the_pool_on_a_harmonic(amp_n):
+    """At 2 Hz a lobe of the vibration loads the insole for ~0.23 s, as long as the
+    shortest stance, so swing lobes still count as heel strikes and the events' stride is
+    about half the gait's. gs_gait re-seeded the pool on it (main: seed 3 at 500 N omega
+    2.0x truth for 6 s, seed 1 at 800 N 2.0-2.6x for 17 s), remapping its harmonics as if
+    it had sat on a sub-harmonic: the ankle's 2nd harmonic is as large as its 1st, so
+    gs_ao_reseed's amplitude test cannot tell. The angle can: it does not repeat at half
+    its stride (NMD ~1 there, ~0.01 at the stride), so the re-seed is refused. Omega stays
+    within 25 % of the truth (the matrix's wrong-lock bound) from the vibration on, and the
+    phase at the true heel strikes is within 0.5 rad from three strides after it (issue
+    10: the fundamental within 3 strides)."""
+    for seed in (1, 2, 3):
+        g, out, t, t0 = run_vibrating(seed, amp_n, 2.0)
+        w = g.omega_true[g.n_prefix:]
+        sel = (t >= t0) & (w > 0)
+        ratio = out["omega"][sel] / w[sel]
+        assert np.all(np.abs(ratio - 1) <= 0.25), (seed, ratio.min(), ratio.max())
+        T = float(np.median(np.diff(g.events_t)))
+        evs = g.events_t[(g.events_t > t0 + VIB_S + 3 * T) & (g.events_t < g.events_t[-2])]
+        k = np.round(evs / g.dt).astype(int) - g.n_prefix
+        err = np.abs((out["phase"][k] - g.phase_true[g.n_prefix:][k] + np.pi) % (2 * np.pi)
+                     - np.pi)
+        assert np.max(err) < 0.5, (seed, err)
