@@ -98,6 +98,7 @@ void gs_phase_reset(gs_phase_t *s)
     for (int i = 0; i < GS_PHASE_HIST; i++) {
         s->hist_t[i] = 0.0;
         s->hist_p[i] = 0.0;
+        s->hist_e[i] = 0.0;
     }
     s->hist_head = 0;
     s->hist_count = 0;
@@ -206,6 +207,8 @@ static double gate_period(const gs_phase_t *s, double omega)
     return T > s->p.stride_min_s ? T : s->p.stride_min_s;
 }
 
+static double phie_at(const gs_phase_t *s, double te);
+
 /* A detection at time te with phi_n = phin there; returns 1 if accepted (eqs 6, 8-10). */
 static int candidate(gs_phase_t *s, double te, double phin, double omega)
 {
@@ -249,7 +252,7 @@ static int candidate(gs_phase_t *s, double te, double phin, double omega)
     s->first_pending = 0;
     s->pe_tilde = pt;
     s->prev_residual = s->residual;
-    s->residual = gs_wrap_pi(phin + s->phi_e);
+    s->residual = gs_wrap_pi(phin + phie_at(s, te));  /* the output phase at te (header) */
     s->phi_e_eq10 = s->phi_e;              /* what is still to be applied is in the new eps */
     double d = pt - s->phi_e;
     if (d > GS_PI || d < -GS_PI) d = gs_wrap_pi(d);  /* recovery if the lock slipped a turn */
@@ -400,6 +403,27 @@ static void hist_add(gs_phase_t *s, double phin, double omega)
     }
     s->hist_t[s->hist_head] = s->t;                   /* the newest point follows the tick */
     s->hist_p[s->hist_head] = s->phin_acc;
+    s->hist_e[s->hist_head] = s->phi_e;
+}
+
+/* phi_e at time te <= t from the history (linear between its points; before its oldest
+ * point: the oldest). */
+static double phie_at(const gs_phase_t *s, double te)
+{
+    int i = s->hist_head;
+    double t1 = s->hist_t[i], e1 = s->hist_e[i];
+    if (s->hist_count == 0) return s->phi_e;
+    for (int k = 1; k < s->hist_count; k++) {
+        const int j = (s->hist_head - k + GS_PHASE_HIST) % GS_PHASE_HIST;
+        const double t0 = s->hist_t[j], e0 = s->hist_e[j];
+        if (t0 <= te) {
+            const double f = t1 > t0 ? (te - t0) / (t1 - t0) : 1.0;
+            return e0 + f * gs_wrap_pi(e1 - e0);
+        }
+        t1 = t0;
+        e1 = e0;
+    }
+    return e1;
 }
 
 /* phi_n at time te <= t from the history (linear between its points; before its oldest

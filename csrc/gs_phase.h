@@ -63,7 +63,9 @@
  * history of phi_n (GS_PHASE_HIST points T/256 apart, linear between them): the oscillator
  * phase does not advance at omega alone (eq 1's correction term), so extrapolating back
  * from the detecting tick at omega would be off by up to a few tenths of a radian while
- * the pool learns.
+ * the pool learns. The same history holds phi_e: the residual at a detection (what `locked`
+ * judges) is the output phase at the event's own time, phi_n + phi_e there, not with the
+ * phi_e of the accepting tick (which has learnt for a further hs_stance_s or W since).
  * Phase (eqs 7-11): phi_n = phi_1 mod 2pi (eq 7); the phase error at the event (eq 8),
  * re-wrapped (eq 9), is learnt by eq 10 from the tick the event is accepted (integrated
  * exactly over each step for the current omega; the event itself may lie up to W before,
@@ -129,6 +131,7 @@ typedef struct {
     double phin_acc;       /* phi_n unwrapped (sum of the wrapped increments), rad */
     double hist_t[GS_PHASE_HIST];  /* phi_n history: times, s */
     double hist_p[GS_PHASE_HIST];  /* and unwrapped phi_n, rad */
+    double hist_e[GS_PHASE_HIST];  /* and phi_e, rad */
     int hist_head;         /* newest entry, 1 */
     int hist_count;        /* entries, 1 */
     /* peak detector */

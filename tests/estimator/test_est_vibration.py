@@ -135,3 +135,44 @@ def test_a_slow_vibration_does_not_re_seed_the_pool_on_a_harmonic(amp_n):
         err = np.abs((out["phase"][k] - g.phase_true[g.n_prefix:][k] + np.pi) % (2 * np.pi)
                      - np.pi)
         assert np.max(err) < 0.5, (seed, err)
+
+
+def test_the_residual_at_an_event_is_the_phase_at_its_own_time():
+    """A heel strike is accepted after its initial contact (the flank's samples, now also
+    hs_stance_s), and phi_e moves meanwhile while an earlier correction is still being
+    spread (max_rate). The residual that `locked` judges took phi_n at the event but phi_e
+    of the accepting tick: with the stance wait up to 0.2 rad off, enough to call a wrong
+    phase locked (ankle, 100 Hz, 0.3 deg, after 25 min standing, seed 3: converged with
+    the phase 0.75 rad off at a true event). On gs_phase alone, a pool 30 % fast (phi_e
+    always catching up at max_rate = 1 rad/s) and a 100 Hz insole: at every accepted event
+    the residual is the output phase at the event's time, within 0.01 rad (main: off by
+    the 30 ms of three insole samples at 1 rad/s)."""
+    p = ffi.new("gs_phase_params_t *")
+    lib.gs_phase_params_default(p)
+    p.event_mode, p.hs_on, p.hs_off = lib.GS_EVENT_HEEL_STRIKE, 40.0, 20.0
+    s = ffi.new("gs_phase_t *")
+    assert lib.gs_phase_init(s, p) == 0
+    o = ffi.new("gs_phase_out_t *")
+    T, dt = 1.2, 1e-3
+    onsets = 1.0 + T * np.arange(12)
+    w = 1.3 * 2 * np.pi / T
+    n = int((onsets[-1] + 0.8) / dt)
+    ts = (np.arange(n) + 1) * dt
+    phase = np.zeros(n)
+    checks = []
+    f = 0.0
+    for k in range(n):
+        t = ts[k]
+        if k % 10 == 0:                                      # a 100 Hz insole, held
+            f = max((min(4400.0 * (t - a), 600.0) for a in onsets if a <= t < a + 0.7),
+                    default=0.0)
+        lib.gs_phase_step(s, (w * t) % (2 * np.pi), w, 0.0, 1.0, np.nan, f, dt, o)
+        phase[k] = o.phase
+        if o.event:
+            checks.append((k, o.t_k, o.residual))
+    assert len(checks) >= 8
+    un = np.unwrap(phase)
+    for k, t_k, res in checks[1:]:
+        at = np.interp(t_k, ts[:k + 1], un[:k + 1])
+        d = (res - at + np.pi) % (2 * np.pi) - np.pi
+        assert abs(d) < 0.01, (t_k, res, at, d)
