@@ -33,6 +33,7 @@ void gs_phase_params_yan(gs_phase_params_t *p)
     p->hs_relative = 0;
     p->hs_debounce = 1;
     p->hs_fit_samples = 1;
+    p->hs_stance_s = 0.0;
     p->gate_events = 0;
     p->stride_min_s = 0.4;
     p->miss_periods = 2.0;
@@ -50,6 +51,9 @@ void gs_phase_params_default(gs_phase_params_t *p)
     p->hs_debounce = 2;
     p->hs_fit_samples = 3;
     p->gate_events = 1;
+    /* walking has double support: a stance lasts more than half its stride, and no stride
+     * is shorter than stride_min_s (header) */
+    p->hs_stance_s = 0.5 * p->stride_min_s;
 }
 
 int gs_phase_init(gs_phase_t *s, const gs_phase_params_t *p)
@@ -66,6 +70,7 @@ int gs_phase_init(gs_phase_t *s, const gs_phase_params_t *p)
         || (p->hs_relative != 0 && p->hs_relative != 1)
         || p->hs_debounce < 1 || p->hs_debounce > 8
         || p->hs_fit_samples < 1 || p->hs_fit_samples > GS_HS_FLANK - 1
+        || !(p->hs_stance_s >= 0.0 && p->hs_stance_s <= 10.0)
         || (p->gate_events != 0 && p->gate_events != 1)
         || !(p->stride_min_s >= 0.0 && p->stride_min_s <= 10.0)
         || !(p->miss_periods >= 1.0 && isfinite(p->miss_periods))
@@ -93,6 +98,7 @@ void gs_phase_reset(gs_phase_t *s)
     for (int i = 0; i < GS_PHASE_HIST; i++) {
         s->hist_t[i] = 0.0;
         s->hist_p[i] = 0.0;
+        s->hist_e[i] = 0.0;
     }
     s->hist_head = 0;
     s->hist_count = 0;
@@ -129,6 +135,9 @@ void gs_phase_reset(gs_phase_t *s)
     s->sw_sum = 0.0;
     s->sw_n = 0;
     s->t_off = -1.0;
+    s->hs_pending = 0;
+    s->hs_te = 0.0;
+    s->hs_t_cross = 0.0;
     s->t_det = -1.0;
     for (int i = 0; i < GS_PHASE_STRIDES; i++) s->det_iv[i] = 0.0;
     s->n_det_iv = 0;
@@ -198,6 +207,8 @@ static double gate_period(const gs_phase_t *s, double omega)
     return T > s->p.stride_min_s ? T : s->p.stride_min_s;
 }
 
+static double phie_at(const gs_phase_t *s, double te);
+
 /* A detection at time te with phi_n = phin there; returns 1 if accepted (eqs 6, 8-10). */
 static int candidate(gs_phase_t *s, double te, double phin, double omega)
 {
@@ -212,7 +223,11 @@ static int candidate(gs_phase_t *s, double te, double phin, double omega)
         const double iv = te - s->t_det;
         int ok;
         const double m = event_stride(s, &ok);
-        if (iv >= s->p.miss_periods * (m > T ? m : T)) {
+        /* a stop (header): the last accepted stride counts too, or a pool on a harmonic
+         * (T = stride / n, n >= miss_periods) makes every stride a stop */
+        double ref = m > T ? m : T;
+        if (s->acc_iv > ref) ref = s->acc_iv;
+        if (iv >= s->p.miss_periods * ref) {
             s->n_det_iv = 0;                          /* after a stop: a new walk */
             s->det_head = 0;
         } else {
@@ -237,7 +252,7 @@ static int candidate(gs_phase_t *s, double te, double phin, double omega)
     s->first_pending = 0;
     s->pe_tilde = pt;
     s->prev_residual = s->residual;
-    s->residual = gs_wrap_pi(phin + s->phi_e);
+    s->residual = gs_wrap_pi(phin + phie_at(s, te));  /* the output phase at te (header) */
     s->phi_e_eq10 = s->phi_e;              /* what is still to be applied is in the new eps */
     double d = pt - s->phi_e;
     if (d > GS_PI || d < -GS_PI) d = gs_wrap_pi(d);  /* recovery if the lock slipped a turn */
@@ -388,6 +403,27 @@ static void hist_add(gs_phase_t *s, double phin, double omega)
     }
     s->hist_t[s->hist_head] = s->t;                   /* the newest point follows the tick */
     s->hist_p[s->hist_head] = s->phin_acc;
+    s->hist_e[s->hist_head] = s->phi_e;
+}
+
+/* phi_e at time te <= t from the history (linear between its points; before its oldest
+ * point: the oldest). */
+static double phie_at(const gs_phase_t *s, double te)
+{
+    int i = s->hist_head;
+    double t1 = s->hist_t[i], e1 = s->hist_e[i];
+    if (s->hist_count == 0) return s->phi_e;
+    for (int k = 1; k < s->hist_count; k++) {
+        const int j = (s->hist_head - k + GS_PHASE_HIST) % GS_PHASE_HIST;
+        const double t0 = s->hist_t[j], e0 = s->hist_e[j];
+        if (t0 <= te) {
+            const double f = t1 > t0 ? (te - t0) / (t1 - t0) : 1.0;
+            return e0 + f * gs_wrap_pi(e1 - e0);
+        }
+        t1 = t0;
+        e1 = e0;
+    }
+    return e1;
 }
 
 /* phi_n at time te <= t from the history (linear between its points; before its oldest
@@ -521,18 +557,25 @@ static int heel_step(gs_phase_t *s, double ev, double omega, double *te)
         if (s->above >= need) {
             const double base = s->p.hs_relative && isfinite(s->base) ? s->base : s->ev_base;
             const int first = s->fl_n > s->p.hs_fit_samples ? 1 : 0;  /* the crossing sample */
-            *te = hs_onset_time(s, omega, base, s->fl_t[first]);
+            s->hs_te = hs_onset_time(s, omega, base, s->fl_t[first]);
+            s->hs_t_cross = s->fl_t[first];
+            s->hs_pending = 1;               /* a heel strike once it is a stance (header) */
             s->contact = 1;
             s->above = 0;
             if (s->p.hs_relative && s->sw_n >= 2) s->base = s->sw_sum / s->sw_n;
-            fire = 1;
         }
     } else if (s->contact && ev < off) {
+        s->hs_pending = 0;                   /* unloaded before hs_stance_s: no stance */
         s->contact = 0;
         s->t_off = s->t;
         s->ev_base = ev;
         s->sw_sum = 0.0;
         s->sw_n = 0;
+    }
+    if (s->contact && s->hs_pending && s->t - s->hs_t_cross >= s->p.hs_stance_s) {
+        *te = s->hs_te;
+        s->hs_pending = 0;
+        fire = 1;
     }
     if (!s->contact) {
         if (ev < on && fresh) s->above = 0;              /* a spike: no contact */

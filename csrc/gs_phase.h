@@ -33,13 +33,28 @@
  *   estimate is bounded to [last contact end, crossing time] and to at most 0.1 period
  *   before the crossing (the loading flank ends at the first vGRF peak, ~12 % of the
  *   stride).
+ *   With hs_stance_s > 0 a contact is a heel strike only once it has stayed loaded (at or
+ *   above hs_off) for hs_stance_s from its crossing: a stance, not a transient. Walking
+ *   always has double support, so each stance lasts more than half its stride (Winter 2009,
+ *   ch. 4: ~60 %), and no stride is shorter than stride_min_s: the default is
+ *   stride_min_s / 2 = 0.2 s. A load that comes and goes faster (an insole or its mount
+ *   vibrating: a 4 Hz lobe lasts at most 0.125 s; a tap, a cable jerk) gives no detection, so
+ *   a vibration in swing cannot put a second "heel strike" into a stride. The event keeps
+ *   its initial-contact time (the phase error is taken from the phi_n history), only its
+ *   acceptance waits.
  * Gate (eq 6): a detection at t* is accepted when t* - t_k >= rho * T_g. With gate_events,
  * T_g is the shortest of what the oscillators and the events say: 2 pi / omega, the median
  * of the last three intervals between detections (accepted or not) and the last accepted
  * stride; so real events are not rejected while omega still holds an old cadence, and a
  * spurious detection (rejected) does not move the gate by itself. Without it T_g = 2pi/omega
  * (the paper). Either way T_g >= stride_min_s, and detections closer than stride_min_s to
- * the previous one are rejected and give no interval (noise peaks while standing). The median of the last three detection intervals is also reported as the
+ * the previous one are rejected and give no interval (noise peaks while standing). An
+ * interval of miss_periods times the longest of 2 pi/omega, the events' median stride and
+ * the last accepted stride is a stop: no interval, the history is cleared (a new walk). The
+ * accepted stride is in it because a pool locked on a harmonic (2 pi/omega = stride / n,
+ * n >= miss_periods) would make every real stride look like a stop and erase the stride
+ * history that is to reveal the lock (a vibrating insole left the ankle pool at 2x for
+ * 15 s that way). The median of the last three detection intervals is also reported as the
  * events' own stride period (stride_s, with stride_ok when the three agree within 20 %,
  * or the first two do): gs_gait compares it with the oscillators' to find a lock on the
  * wrong harmonic.
@@ -48,7 +63,9 @@
  * history of phi_n (GS_PHASE_HIST points T/256 apart, linear between them): the oscillator
  * phase does not advance at omega alone (eq 1's correction term), so extrapolating back
  * from the detecting tick at omega would be off by up to a few tenths of a radian while
- * the pool learns.
+ * the pool learns. The same history holds phi_e: the residual at a detection (what `locked`
+ * judges) is the output phase at the event's own time, phi_n + phi_e there, not with the
+ * phi_e of the accepting tick (which has learnt for a further hs_stance_s or W since).
  * Phase (eqs 7-11): phi_n = phi_1 mod 2pi (eq 7); the phase error at the event (eq 8),
  * re-wrapped (eq 9), is learnt by eq 10 from the tick the event is accepted (integrated
  * exactly over each step for the current omega; the event itself may lie up to W before,
@@ -91,6 +108,7 @@ typedef struct {
     int hs_relative;       /* 1: hs_on/hs_off above the tracked swing baseline, 0: absolute (the paper) */
     int hs_debounce;       /* distinct samples in a row above hs_on for a contact, 1 (the paper)..8 */
     int hs_fit_samples;    /* samples at or above hs_on in the onset line (header), 1..GS_HS_FLANK-1 */
+    double hs_stance_s;    /* heel strike: the contact must stay loaded (at or above hs_off) this long to be a stance (header), s (0: fires at the crossing, the paper) */
     int gate_events;       /* 1: the eq 6 period is the shortest of the oscillators' and the events' (header), 0: 2 pi/omega (the paper) */
     double stride_min_s;   /* no stride is shorter (a physical limit): closer detections are rejected and give no interval, and T_g is at least this, s */
     double miss_periods;   /* no event for this many periods T -> not locked, periods */
@@ -113,6 +131,7 @@ typedef struct {
     double phin_acc;       /* phi_n unwrapped (sum of the wrapped increments), rad */
     double hist_t[GS_PHASE_HIST];  /* phi_n history: times, s */
     double hist_p[GS_PHASE_HIST];  /* and unwrapped phi_n, rad */
+    double hist_e[GS_PHASE_HIST];  /* and phi_e, rad */
     int hist_head;         /* newest entry, 1 */
     int hist_count;        /* entries, 1 */
     /* peak detector */
@@ -146,6 +165,9 @@ typedef struct {
     double sw_sum;         /* sum of this swing's samples near its minimum, signal unit */
     int sw_n;              /* their count, 1 */
     double t_off;          /* time contact last ended, s (-1: not seen) */
+    int hs_pending;        /* a contact's onset is timed (hs_te) and waits for hs_stance_s of load, 1 */
+    double hs_te;          /* its initial-contact time, s */
+    double hs_t_cross;     /* its threshold crossing, s */
     /* events */
     double t_det;          /* time of the last detection (accepted or not), s (-1: none) */
     double det_iv[GS_PHASE_STRIDES]; /* last intervals between detections (ring), s */
