@@ -252,10 +252,13 @@ def _onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
             idx = np.flatnonzero(ok)
             if len(idx) < 2:
                 return None, "no samples", None
-            # the supervisor's clock: a sample's age is the sum of the ticks' dt since
-            # the previous valid one (gs_supervisor.c prev_age_s), not the wake times
-            clock = np.cumsum(t["dt_s"][lo:d + 1])[idx]
-            r = np.abs(np.diff(a[idx])) / np.maximum(np.diff(clock), 1e-9)
+            # the supervisor's clock: a sample's age is the ticks' dt added up from 0 since
+            # the previous valid one (gs_supervisor.c prev_age_s), not the wake times, and
+            # added in the same order: an encoder step of exactly rate_max x dt (1.5 deg
+            # at 1 kHz) is decided by the last bit (a cumulative sum's difference is not)
+            dts = t["dt_s"][lo:d + 1].tolist()
+            age = np.array([sum(dts[p + 1:q + 1]) for p, q in zip(idx[:-1], idx[1:])])
+            r = np.abs(np.diff(a[idx])) / np.maximum(age, 1e-9)
             bad = r > sup.rate_max_rad_s
             k = _run_start(bad, len(bad) - 1)
             if k is not None and len(bad) - k >= sup.rate_ticks:
@@ -290,7 +293,7 @@ def _onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
         amp = np.abs(L.jf(j, "amplitude_rad")[lo:d + 1])
         bad = ((w < sup.omega_min_rad_s) | (w > sup.omega_max_rad_s) | np.isnan(w)) \
             if fault == "est_omega" else ~(amp >= sup.amp_min_rad)
-        moving = _still_runs(L, j, lo, d + 1) < sup.stuck_ticks
+        moving = _moving(L, j, lo, d + 1)
         k = _run_start(bad, len(bad) - 1)
         if k is None:
             return None, "estimator in band", None
@@ -376,6 +379,36 @@ def _still_runs(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
             anchor, have, still = v, True, 0
         still += 1
         out[k] = still
+    return out
+
+
+def _moving(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
+    """The supervisor's j->moving of joint j for ticks lo..hi-1, from lo on (a start of
+    the supervisor: _last_reset): the range of the valid angles over the last
+    stuck_ticks, kept as GS_SUP_MOVE_BLOCKS blocks of floor(stuck_ticks / blocks) ticks
+    (gs_supervisor.c motion_window, the same blocks: the window's length varies by up to
+    one block, and the judge must count the ticks the C counted)."""
+    blocks = 8                                   # GS_SUP_MOVE_BLOCKS
+    n = max(1, L.ctx.sup.stuck_ticks // blocks)
+    rng = L.ctx.sup.stop_range_rad
+    a = L.jf(j, "meas_angle_rad")[lo:hi]
+    out = np.zeros(len(a), bool)
+    mn, mx, cnt = [0.0] * blocks, [0.0] * blocks, [0] * blocks
+    blk, age = 0, 0
+    for k, v in enumerate(a.tolist()):
+        age += 1
+        if age > n:
+            blk = (blk + 1) % blocks
+            cnt[blk] = 0
+            age = 1
+        if v == v:
+            if cnt[blk] == 0 or v < mn[blk]:
+                mn[blk] = v
+            if cnt[blk] == 0 or v > mx[blk]:
+                mx[blk] = v
+            cnt[blk] += 1
+        filled = [i for i in range(blocks) if cnt[i] > 0]
+        out[k] = bool(filled) and max(mx[i] for i in filled) - min(mn[i] for i in filled) >= rng
     return out
 
 

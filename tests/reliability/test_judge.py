@@ -145,3 +145,46 @@ def test_an_injection_into_a_walk_on_a_wrong_harmonic_is_said():
         [f"estimator: {L.ctx.joints[1]} omega x2.07 the gait's at the injection"]
     L.truth_mono = None                                    # no truth: nothing to say
     assert jd._on_the_fundamental(L, 50, int(L.wake[50])) == []
+
+
+def test_the_motion_window_is_the_supervisors():
+    """EST_* count only the ticks the joint moved (the range over the last stuck_ticks,
+    gs_supervisor.c motion_window in blocks): the judge replays the same window and
+    agrees with the C supervisor's own j->moving tick for tick, through walking, a stop
+    with a creeping posture, dropouts and walking again (main's judge replayed the old
+    anchor rule and timed an est_amplitude 283 ms against its 201 ms bound)."""
+    from gaitsync._ffi import ffi, lib
+    ctx = _ctx()
+    p = ctx.sup
+    s = ffi.new("gs_supervisor_t *")
+    assert lib.gs_supervisor_init(s, ffi.addressof(p)) == lib.GS_OK
+    inp, out = ffi.new("gs_sup_input_t *"), ffi.new("gs_sup_output_t *")
+    n = 6000
+    k = np.arange(n)
+    lsb = 2 * math.pi / 16384
+    walk = 0.2 * np.sin(2 * math.pi * 0.9 * k * 1e-3)
+    angle = np.where(k < 2000, walk, walk[1999] + ((k - 2000) // 137) * lsb)  # stop, creep
+    angle = np.where(k >= 4500, 0.2 * np.sin(2 * math.pi * 0.9 * (k - 4500) * 1e-3) + angle[4499], angle)
+    angle[(k % 97) < 3] = np.nan                                              # dropouts
+    got = []
+    for i in range(n):
+        inp.dt_s = p.tick_s
+        # the nodes come up in tick 1 (the supervisor looks at no sample while waiting)
+        inp.hb_rx_mask = inp.hb_op_mask = (1 << p.n_nodes) - 1 if i else 0
+        inp.insole_fresh = 1
+        for j in range(p.n_joints):
+            ji = inp.joints[j]
+            ji.angle_rad = angle[i] if j == 0 else walk[i]
+            ji.angle_fresh = int(angle[i] == angle[i]) if j == 0 else 1
+            ji.force_fresh, ji.omega_rad_s, ji.amplitude_rad = 1, 2 * math.pi * 0.9, 0.2
+        assert lib.gs_supervisor_step(s, inp, out) == lib.GS_OK
+        got.append((int(out.state), bool(s.j[0].moving)))
+    L = _logs(n)
+    L.t["joints.0.meas_angle_rad"] = angle
+    L.t["state"] = [st for st, _ in got]
+    lo = jd._last_reset(L, n - 1)
+    assert lo == 2
+    want = np.array([m for _, m in got])[lo:]
+    mine = jd._moving(L, 0, lo, n)
+    assert want[:2000].any() and not want[3500:4400].any() and want[-500:].any()
+    assert np.array_equal(mine, want), np.flatnonzero(mine != want)[:10]
