@@ -24,6 +24,8 @@ CFLAGS = ["-std=c11", "-Wall", "-Wextra", "-Werror", "-O2", "-D_GNU_SOURCE"]
 PRELUDE = """
 typedef uint32_t canid_t;
 struct can_frame { canid_t can_id; uint8_t len; uint8_t data[8]; ...; };
+typedef struct { ...; } pthread_mutex_t;
+typedef int... pthread_t;
 """
 
 _INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"', re.M)

@@ -2,7 +2,9 @@
  * reference it follows (devices/nodes.py, devices/emulator.py, devices/faults.py). */
 #include "gs_emu.h"
 
+#include <errno.h>
 #include <math.h>
+#include <signal.h>
 #include <string.h>
 #include <time.h>
 
@@ -42,8 +44,7 @@ static gs_emu_event_t *event(gs_emu_t *emu, int kind, int node)
 {
     if (emu->n_events >= GS_EMU_MAX_EVENTS) {
         emu->events_dropped++;
-        static gs_emu_event_t sink;
-        return &sink;
+        return &emu->event_sink;
     }
     gs_emu_event_t *e = &emu->events[emu->n_events++];
     memset(e, 0, sizeof *e);
@@ -52,7 +53,7 @@ static gs_emu_event_t *event(gs_emu_t *emu, int kind, int node)
     return e;
 }
 
-void gs_emu_stamp_events(gs_emu_t *emu)
+static void stamp_events(gs_emu_t *emu)
 {
     for (int i = emu->n_stamped; i < emu->n_events; i++) {
         if (emu->events[i].stamped != -1) {    /* fault events keep their own time */
@@ -64,7 +65,7 @@ void gs_emu_stamp_events(gs_emu_t *emu)
     emu->n_stamped = emu->n_events;
 }
 
-void gs_emu_events_consumed(gs_emu_t *emu, int n)
+static void events_consumed(gs_emu_t *emu, int n)
 {
     if (n <= 0)
         return;
@@ -155,13 +156,13 @@ static void boot(gs_emu_t *emu, int idx, double now)
     n->next_hb = now + emu->hb_period_s;
 }
 
-void gs_emu_boot(gs_emu_t *emu, double now)
+static void boot_all(gs_emu_t *emu, double now)
 {
     for (int i = 0; i < emu->n_nodes; i++) {
         boot(emu, i, now);
         emu->nodes[i].next_hb = now + emu->hb_period_s * (double)(i + 1) / (double)emu->n_nodes;
     }
-    gs_emu_stamp_events(emu);
+    stamp_events(emu);
 }
 
 /* Node.nmt, with ValveNode's re-enable */
@@ -580,7 +581,7 @@ static void fault_ended(gs_emu_t *emu, int fi)
     }
 }
 
-int gs_emu_fault_add(gs_emu_t *emu, const gs_emu_fault_t *f)
+static int fault_add(gs_emu_t *emu, const gs_emu_fault_t *f)
 {
     if (emu->n_faults >= GS_EMU_MAX_FAULTS || f->type < 0 || f->type >= GS_EMU_N_FAULT_TYPES ||
         f->node < GS_EMU_WEARER || f->node >= emu->n_nodes)
@@ -599,7 +600,7 @@ int gs_emu_fault_add(gs_emu_t *emu, const gs_emu_fault_t *f)
     return fi;
 }
 
-void gs_emu_fault_update(gs_emu_t *emu)
+static void fault_update(gs_emu_t *emu)
 {
     double t = emu->t_s;
     int started[GS_EMU_MAX_FAULTS], n_started = 0;
@@ -634,7 +635,7 @@ void gs_emu_fault_update(gs_emu_t *emu)
         fault_ended(emu, ended[i]);
 }
 
-void gs_emu_fault_clear(gs_emu_t *emu, int node)
+static void fault_clear(gs_emu_t *emu, int node)
 {
     int ended[GS_EMU_MAX_FAULTS], n_ended = 0, keep = 0;
     for (int i = 0; i < emu->n_active; i++) {
@@ -752,19 +753,19 @@ static void truth_record(gs_emu_t *emu, int sync)
     emu->truth_used += r->len;
 }
 
-void gs_emu_truth_consumed(gs_emu_t *emu)
+static void truth_consumed(gs_emu_t *emu)
 {
     emu->n_truth = 0;
     emu->truth_used = 0;
 }
 
 /* -- the tick (Emulator.tick / on_sync / handle / housekeeping) --------------------------- */
-void gs_emu_tick(gs_emu_t *emu, int sync)
+static void tick_once(gs_emu_t *emu, int sync)
 {
     double dt = emu->tick_s;
     emu->tick++;
     emu->t_s = (double)emu->tick * dt;
-    gs_emu_fault_update(emu);
+    fault_update(emu);
     gs_emu_wearer_t *w = &emu->wearer;
     double tau[GS_EMU_LEGS][GS_EMU_JOINTS];
     uint8_t have[GS_EMU_LEGS][GS_EMU_JOINTS];
@@ -789,7 +790,7 @@ void gs_emu_tick(gs_emu_t *emu, int sync)
             babble(emu, i);
     if (emu->truth_every > 0 && emu->tick % emu->truth_every == 0)
         truth_record(emu, sync);
-    gs_emu_stamp_events(emu);
+    stamp_events(emu);
 }
 
 static void on_sync(gs_emu_t *emu, int counter)
@@ -806,10 +807,10 @@ static void on_sync(gs_emu_t *emu, int counter)
     emu->has_last_sync = 1;
     emu->last_sync = counter;
     for (int i = 0; i < n; i++)
-        gs_emu_tick(emu, counter);
+        tick_once(emu, counter);
 }
 
-void gs_emu_handle(gs_emu_t *emu, uint32_t can_id, const uint8_t *data, int len, double now)
+static void handle_frame(gs_emu_t *emu, uint32_t can_id, const uint8_t *data, int len, double now)
 {
     emu->rx++;
     if (can_id == SYNC_ID) {
@@ -840,11 +841,11 @@ void gs_emu_handle(gs_emu_t *emu, uint32_t can_id, const uint8_t *data, int len,
         for (int i = 0; i < emu->n_nodes; i++)
             if (target == 0 || emu->nodes[i].node_id == target)
                 nmt(emu, i, cmd, now);
-        gs_emu_stamp_events(emu);
+        stamp_events(emu);
     }
 }
 
-void gs_emu_housekeeping(gs_emu_t *emu, double now)
+static void housekeeping(gs_emu_t *emu, double now)
 {
     for (int i = 0; i < emu->n_nodes; i++)
         if (emu->nodes[i].kind == GS_EMU_VALVE)
@@ -852,12 +853,14 @@ void gs_emu_housekeeping(gs_emu_t *emu, double now)
     for (int i = 0; i < emu->n_nodes; i++)
         if (now >= emu->nodes[i].next_hb)
             heartbeat(emu, &emu->nodes[i], now);
-    gs_emu_stamp_events(emu);
+    stamp_events(emu);
 }
 
 /* -- set-up -------------------------------------------------------------------------------- */
 int gs_emu_init(gs_emu_t *emu)
 {
+    if (emu->lock_ready && emu->serve_state != 0)
+        return GS_E_STATE;
     if (!(emu->tick_s > 0) || emu->n_nodes < 1 || emu->n_nodes > GS_EMU_MAX_NODES ||
         emu->n_muscles < 0 || emu->n_muscles > GS_EMU_MAX_MUSCLES ||
         emu->n_truth_fields < 0 || emu->n_truth_fields > GS_EMU_MAX_TRUTH_FIELDS)
@@ -907,11 +910,28 @@ int gs_emu_init(gs_emu_t *emu)
     emu->truth_used = 0;
     emu->n_sync = emu->sync_gaps = emu->send_errors = emu->sent = emu->rx = 0;
     emu->foreign_sync = emu->out_dropped = emu->events_dropped = emu->truth_dropped = 0;
+    if (!emu->lock_ready) {
+        /* priority inheritance: with the serve thread at SCHED_FIFO (--rt-priority), a
+         * Python thread holding the lock for its few-us copy runs at the thread's
+         * priority until it lets go, instead of being preempted while holding it */
+        pthread_mutexattr_t a;
+        if (pthread_mutexattr_init(&a))
+            return GS_E_IO;
+        pthread_mutexattr_setprotocol(&a, PTHREAD_PRIO_INHERIT);
+        int rc = pthread_mutex_init(&emu->lock, &a);
+        pthread_mutexattr_destroy(&a);
+        if (rc) {
+            errno = rc;
+            return GS_E_IO;
+        }
+        emu->lock_ready = 1;
+    }
+    emu->serve_state = emu->serve_stop = emu->serve_rc = 0;
     return GS_OK;
 }
 
 /* -- frame I/O ------------------------------------------------------------------------------ */
-int gs_emu_flush(gs_emu_t *emu, gs_can_bus_t *bus)
+static int flush_out(gs_emu_t *emu, gs_can_bus_t *bus)
 {
     struct can_frame f[64];
     int sent = 0;
@@ -959,35 +979,48 @@ static double next_due(const gs_emu_t *emu)
 
 #define RX_BATCH 64
 
-int gs_emu_serve(gs_emu_t *emu, gs_can_bus_t *bus, uint64_t until_ns, int64_t max_ticks)
+/* The serve loop, with emu->lock held except while it waits on the bus. threaded: the
+ * serve thread's (runs until serve_stop; never returns for Python), else gs_emu_serve's
+ * slice (returns when events or truth records wait for Python). */
+static int serve_loop(gs_emu_t *emu, gs_can_bus_t *bus, uint64_t until_ns, int64_t max_ticks,
+                      int threaded)
 {
     gs_can_rx_t rx[RX_BATCH];
-    int rc = emu->n_out ? gs_emu_flush(emu, bus) : 0;
-    if (rc < 0)
-        return rc;
+    int rc = 0;
+    pthread_mutex_lock(&emu->lock);
+    if (emu->n_out && (rc = flush_out(emu, bus)) < 0)
+        goto out;
     for (;;) {
         uint64_t now_ns = gs_can_now_ns();
         double now = mono_s(now_ns);
-        if (now_ns >= until_ns || (max_ticks >= 0 && emu->tick >= max_ticks))
-            return 0;
-        if (emu->n_stamped > 0 || emu->n_truth >= GS_EMU_TRUTH_RECORDS / 2 ||
-            emu->truth_used >= GS_EMU_TRUTH_BYTES / 2)
-            return 0;                          /* Python writes them to the truth log */
+        rc = 0;
+        if (now_ns >= until_ns || (max_ticks >= 0 && emu->tick >= max_ticks) ||
+            emu->serve_stop)
+            goto out;
+        if (!threaded && (emu->n_stamped > 0 || emu->n_truth >= GS_EMU_TRUTH_RECORDS / 2 ||
+                          emu->truth_used >= GS_EMU_TRUTH_BYTES / 2))
+            goto out;                          /* Python writes them to the truth log */
         double wake = mono_s(until_ns);
         double due = next_due(emu);
         if (due < wake)
             wake = due;
         if (emu->free_run && emu->next_tick_s < wake)
             wake = emu->next_tick_s;
+        if (threaded && wake > now + GS_EMU_SERVE_POLL_NS * 1e-9)
+            wake = now + GS_EMU_SERVE_POLL_NS * 1e-9;     /* look at serve_stop again */
         if (wake > now) {
+            pthread_mutex_unlock(&emu->lock);
             rc = gs_can_wait(bus, (int64_t)((wake - now) * 1e9) + 1);
+            pthread_mutex_lock(&emu->lock);
             if (rc < 0)
-                return rc;
+                goto out;
         }
         for (;;) {
             int n = gs_can_read_batch(bus, rx, RX_BATCH);
-            if (n < 0)
-                return n;
+            if (n < 0) {
+                rc = n;
+                goto out;
+            }
             if (n == 0)
                 break;
             now = mono_s(gs_can_now_ns());
@@ -996,23 +1029,179 @@ int gs_emu_serve(gs_emu_t *emu, gs_can_bus_t *bus, uint64_t until_ns, int64_t ma
                 if (id & CAN_RTR_FLAG)
                     continue;
                 id &= (id & CAN_EFF_FLAG) ? CAN_EFF_MASK : CAN_SFF_MASK;
-                gs_emu_handle(emu, id, rx[i].frame.data, rx[i].frame.len, now);
+                handle_frame(emu, id, rx[i].frame.data, rx[i].frame.len, now);
             }
-            if (emu->n_out && (rc = gs_emu_flush(emu, bus)) < 0)
-                return rc;
+            if (emu->n_out && (rc = flush_out(emu, bus)) < 0)
+                goto out;
             if (n < RX_BATCH)
                 break;
         }
         now = mono_s(gs_can_now_ns());
         if (emu->free_run && now >= emu->next_tick_s) {
-            gs_emu_tick(emu, 0);
+            tick_once(emu, 0);
             emu->next_tick_s += emu->tick_s;
             if (emu->next_tick_s < now - 0.1)
                 emu->next_tick_s = now + emu->tick_s;
         }
         if (now >= next_due(emu))
-            gs_emu_housekeeping(emu, now);
-        if (emu->n_out && (rc = gs_emu_flush(emu, bus)) < 0)
-            return rc;
+            housekeeping(emu, now);
+        if (emu->n_out && (rc = flush_out(emu, bus)) < 0)
+            goto out;
     }
+out:
+    pthread_mutex_unlock(&emu->lock);
+    return rc < 0 ? rc : 0;
+}
+
+int gs_emu_serve(gs_emu_t *emu, gs_can_bus_t *bus, uint64_t until_ns, int64_t max_ticks)
+{
+    if (emu->serve_state != 0)
+        return GS_E_STATE;
+    return serve_loop(emu, bus, until_ns, max_ticks, 0);
+}
+
+/* -- the serve thread ------------------------------------------------------------------------- */
+static void *serve_thread(void *arg)
+{
+    gs_emu_t *emu = arg;
+    int rc = serve_loop(emu, emu->serve_bus, UINT64_MAX, emu->serve_max_ticks, 1);
+    pthread_mutex_lock(&emu->lock);
+    emu->serve_rc = rc;
+    emu->serve_state = 2;
+    pthread_mutex_unlock(&emu->lock);
+    return NULL;
+}
+
+int gs_emu_serve_start(gs_emu_t *emu, gs_can_bus_t *bus, int64_t max_ticks)
+{
+    if (!emu->lock_ready || emu->serve_state != 0)
+        return GS_E_STATE;
+    emu->serve_bus = bus;
+    emu->serve_max_ticks = max_ticks;
+    emu->serve_stop = 0;
+    emu->serve_rc = 0;
+    emu->serve_state = 1;
+    /* signals stay with Python's main thread: the new thread starts with all blocked */
+    sigset_t all, old;
+    sigfillset(&all);
+    pthread_sigmask(SIG_SETMASK, &all, &old);
+    int rc = pthread_create(&emu->serve_thread, NULL, serve_thread, emu);
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+    if (rc) {
+        emu->serve_state = 0;
+        errno = rc;
+        return GS_E_IO;
+    }
+    return GS_OK;
+}
+
+int gs_emu_serve_running(gs_emu_t *emu)
+{
+    pthread_mutex_lock(&emu->lock);
+    int running = emu->serve_state == 1;
+    pthread_mutex_unlock(&emu->lock);
+    return running;
+}
+
+int gs_emu_serve_stop(gs_emu_t *emu)
+{
+    if (!emu->lock_ready || emu->serve_state == 0)   /* only this caller sets it non-zero */
+        return GS_OK;
+    pthread_mutex_lock(&emu->lock);
+    emu->serve_stop = 1;
+    pthread_mutex_unlock(&emu->lock);
+    pthread_join(emu->serve_thread, NULL);
+    emu->serve_state = 0;
+    emu->serve_stop = 0;
+    return emu->serve_rc;
+}
+
+/* -- Python's entry points: each takes the lock --------------------------------------------- */
+static void status(const gs_emu_t *emu, gs_emu_status_t *st)
+{
+    const gs_emu_wearer_t *w = &emu->wearer;
+    st->t_s = emu->t_s;
+    st->tick = emu->tick;
+    st->n_sync = emu->n_sync;
+    st->sync_gaps = emu->sync_gaps;
+    st->send_errors = emu->send_errors;
+    st->sent = emu->sent;
+    st->rx = emu->rx;
+    st->foreign_sync = emu->foreign_sync;
+    st->out_dropped = emu->out_dropped;
+    st->events_dropped = emu->events_dropped;
+    st->truth_dropped = emu->truth_dropped;
+    for (int leg = 0; leg < GS_EMU_LEGS; leg++)
+        st->phase_rad[leg] = w->phase[leg];
+    st->freq_hz = w->pd;
+    st->stance = w->stance;
+    st->walking = w->act_lin > 0.0;
+    st->serve_state = emu->serve_state;
+}
+
+void gs_emu_status(gs_emu_t *emu, gs_emu_status_t *out)
+{
+    pthread_mutex_lock(&emu->lock);
+    status(emu, out);
+    pthread_mutex_unlock(&emu->lock);
+}
+
+void gs_emu_take(gs_emu_t *emu, gs_emu_take_t *out)
+{
+    pthread_mutex_lock(&emu->lock);
+    int n = emu->n_stamped;
+    memcpy(out->events, emu->events, (size_t)n * sizeof emu->events[0]);
+    out->n_events = n;
+    events_consumed(emu, n);
+    out->n_truth = emu->n_truth;
+    out->truth_used = emu->truth_used;
+    memcpy(out->truth, emu->truth, (size_t)emu->n_truth * sizeof emu->truth[0]);
+    memcpy(out->truth_buf, emu->truth_buf, emu->truth_used);
+    truth_consumed(emu);
+    status(emu, &out->status);
+    pthread_mutex_unlock(&emu->lock);
+}
+
+#define LOCKED(call)                        \
+    do {                                    \
+        pthread_mutex_lock(&emu->lock);     \
+        call;                               \
+        pthread_mutex_unlock(&emu->lock);   \
+    } while (0)
+
+void gs_emu_boot(gs_emu_t *emu, double now_s) { LOCKED(boot_all(emu, now_s)); }
+
+void gs_emu_handle(gs_emu_t *emu, uint32_t can_id, const uint8_t *data, int len, double now_s)
+{
+    LOCKED(handle_frame(emu, can_id, data, len, now_s));
+}
+
+void gs_emu_tick(gs_emu_t *emu, int sync) { LOCKED(tick_once(emu, sync)); }
+
+void gs_emu_housekeeping(gs_emu_t *emu, double now_s) { LOCKED(housekeeping(emu, now_s)); }
+
+int gs_emu_fault_add(gs_emu_t *emu, const gs_emu_fault_t *f)
+{
+    int rc;
+    LOCKED(rc = fault_add(emu, f));
+    return rc;
+}
+
+void gs_emu_fault_update(gs_emu_t *emu) { LOCKED(fault_update(emu)); }
+
+void gs_emu_fault_clear(gs_emu_t *emu, int node) { LOCKED(fault_clear(emu, node)); }
+
+void gs_emu_stamp_events(gs_emu_t *emu) { LOCKED(stamp_events(emu)); }
+
+void gs_emu_events_consumed(gs_emu_t *emu, int n) { LOCKED(events_consumed(emu, n)); }
+
+void gs_emu_truth_consumed(gs_emu_t *emu) { LOCKED(truth_consumed(emu)); }
+
+int gs_emu_flush(gs_emu_t *emu, gs_can_bus_t *bus)
+{
+    pthread_mutex_lock(&emu->lock);
+    /* while the serve thread runs, it owns the bus and the outbox */
+    int rc = emu->serve_state == 1 ? GS_E_STATE : flush_out(emu, bus);
+    pthread_mutex_unlock(&emu->lock);
+    return rc;
 }

@@ -14,15 +14,27 @@
  * the events and truth records into the truth MCAP, and either
  * - calls gs_emu_handle / gs_emu_tick / gs_emu_housekeeping and sends the outbox
  *   itself (any python-can bus), or
- * - lets gs_emu_serve run the loop on a gs_can bus (unix: hub, socketcan:) for a
- *   slice of wall time: wait, read every pending frame, handle them, send every
- *   answer, heartbeats and watchdogs each millisecond, free-run ticks.
+ * - lets the serve loop run on a gs_can bus (unix: hub, socketcan:): wait, read every
+ *   pending frame, handle them, send every answer, heartbeats and watchdogs each
+ *   millisecond, free-run ticks. Either for a slice of wall time in the caller's
+ *   thread (gs_emu_serve), or continuously in a thread of its own
+ *   (gs_emu_serve_start / gs_emu_serve_stop), so that answers never wait for Python:
+ *   Python then takes the events, truth records and counters with gs_emu_take every
+ *   few milliseconds and writes the truth MCAP without holding anything.
+ * Locking: the engine's lock (emu->lock) guards everything in gs_emu_t. Every public
+ * function below takes it itself, except gs_emu_init (before anything else) and the
+ * serve functions (which take it around each batch of frames and release it while they
+ * wait on the bus). So Python can add, clear and start faults, take the truth and read
+ * the status while the serve thread runs; it never holds the lock across a return to
+ * Python (which could wait for the GIL). What the serve thread owns while it runs: the
+ * bus (no gs_can_* call on it from elsewhere) and the outbox (no gs_emu_flush).
  * Times: now_s = CLOCK_MONOTONIC seconds (Python's time.monotonic); t_s = tick x
  * tick_s (emulator time).
  */
 #ifndef GS_EMU_H
 #define GS_EMU_H
 
+#include <pthread.h>
 #include <stdint.h>
 
 #include "gs_can.h"
@@ -40,7 +52,8 @@
 #define GS_EMU_TRUTH_RECORDS 512
 #define GS_EMU_MAX_TRUTH_FIELDS 192
 #define GS_EMU_KEY_MAX 40
-#define GS_EMU_MCAP_HEAD 31            /* MCAP Message record header before each truth JSON */
+#define GS_EMU_MCAP_HEAD 31
+#define GS_EMU_SERVE_POLL_NS 5000000   /* the serve thread looks at its stop flag this often */            /* MCAP Message record header before each truth JSON */
 
 /* node kinds */
 #define GS_EMU_ENCODER 1
@@ -239,10 +252,47 @@ typedef struct {
     /* counters (Emulator.stats) */
     uint64_t n_sync, sync_gaps, send_errors, sent, rx, foreign_sync;
     uint64_t out_dropped, events_dropped, truth_dropped;
+    gs_emu_event_t event_sink;     /* where an event goes when events[] is full */
+    /* the serve thread (gs_emu_serve_start) */
+    pthread_mutex_t lock;          /* guards all of the above (priority inheritance) */
+    int32_t lock_ready;            /* 1: lock initialised (gs_emu_init) */
+    int32_t serve_state;           /* 0 none, 1 running, 2 ended (rc in serve_rc), to be joined */
+    int32_t serve_stop;            /* 1: asked to end (gs_emu_serve_stop) */
+    int32_t serve_rc;              /* what the serve loop returned: 0 or a gs_err_t */
+    int64_t serve_max_ticks;       /* the thread ends when tick reaches it (< 0: no limit) */
+    gs_can_bus_t *serve_bus;       /* the bus it serves (its own while it runs) */
+    pthread_t serve_thread;
 } gs_emu_t;
 
+/* The counters and the state Python reports (stats, the `truth` command), one
+ * consistent copy (gs_emu_status). */
+typedef struct {
+    double t_s;                    /* emulator time [s] */
+    int64_t tick;
+    uint64_t n_sync, sync_gaps, send_errors, sent, rx, foreign_sync;
+    uint64_t out_dropped, events_dropped, truth_dropped;
+    double phase_rad[GS_EMU_LEGS]; /* the wearer's gait phase per leg [rad] */
+    double freq_hz;                /* its stride frequency [Hz] */
+    double stance;                 /* stance fraction */
+    int32_t walking;               /* 1: walking */
+    int32_t serve_state;           /* as gs_emu_t.serve_state */
+} gs_emu_status_t;
+
+/* What gs_emu_take copies out for Python (a Python-owned buffer): the stamped events,
+ * the truth records and the status, consumed in the engine. */
+typedef struct {
+    int32_t n_events;
+    gs_emu_event_t events[GS_EMU_MAX_EVENTS];
+    int32_t n_truth;
+    uint32_t truth_used;           /* bytes of truth_buf in use */
+    gs_emu_truth_rec_t truth[GS_EMU_TRUTH_RECORDS];
+    char truth_buf[GS_EMU_TRUTH_BYTES];
+    gs_emu_status_t status;
+} gs_emu_take_t;
+
 /* After the parameters (nodes, muscles, wearer, truth fields) are set: checks them,
- * initialises the wearer and the muscles and clears the state. GS_OK or GS_E_PARAM. */
+ * initialises the wearer, the muscles and the lock and clears the state. GS_OK,
+ * GS_E_PARAM, or GS_E_STATE while the serve thread runs. */
 int gs_emu_init(gs_emu_t *emu);
 /* Power on every node (boot-up heartbeat, NMT state) and stagger the heartbeats. */
 void gs_emu_boot(gs_emu_t *emu, double now_s);
@@ -265,11 +315,30 @@ void gs_emu_stamp_events(gs_emu_t *emu);
 void gs_emu_events_consumed(gs_emu_t *emu, int n);
 void gs_emu_truth_consumed(gs_emu_t *emu);
 /* Send the outbox on bus (all of it, in order); returns frames sent or a gs_err_t
- * (GS_E_CLOSED, GS_E_IO) when the bus failed. */
+ * (GS_E_CLOSED, GS_E_IO) when the bus failed, GS_E_STATE while the serve thread runs. */
 int gs_emu_flush(gs_emu_t *emu, gs_can_bus_t *bus);
 /* Serve bus until CLOCK_MONOTONIC until_ns, or earlier when events or truth records
- * wait for Python, or tick reaches max_ticks (< 0: no limit). Returns 0, or a gs_err_t
- * from the bus (the hub went away: GS_E_CLOSED). */
+ * wait for Python, or tick reaches max_ticks (< 0: no limit), in the caller's thread.
+ * Returns 0, or a gs_err_t from the bus (the hub went away: GS_E_CLOSED), GS_E_STATE
+ * while the serve thread runs. */
 int gs_emu_serve(gs_emu_t *emu, gs_can_bus_t *bus, uint64_t until_ns, int64_t max_ticks);
+/* Start the serve loop in a thread of its own (all signals blocked in it; its
+ * scheduling policy is the caller's, e.g. SCHED_FIFO after --rt-priority): it serves
+ * bus until gs_emu_serve_stop, until tick reaches max_ticks (< 0: no limit), or until
+ * the bus fails (then it ends with that gs_err_t: GS_E_CLOSED when the hub went away).
+ * It never waits for Python: events or truth records that do not fit are dropped and
+ * counted. GS_OK, GS_E_STATE (already started), GS_E_IO (pthread_create; errno). */
+int gs_emu_serve_start(gs_emu_t *emu, gs_can_bus_t *bus, int64_t max_ticks);
+/* 1 while the serve thread runs, 0 when it has ended or was never started. */
+int gs_emu_serve_running(gs_emu_t *emu);
+/* Ask the serve thread to end (it sees that within GS_EMU_SERVE_POLL_NS), join it and
+ * return what its loop returned (0 when stopped, or the bus's gs_err_t); GS_OK when
+ * none was started. */
+int gs_emu_serve_stop(gs_emu_t *emu);
+/* Copy the stamped events, the truth records and the status into out and mark them
+ * consumed, under the lock (a few us); Python writes them out afterwards. */
+void gs_emu_take(gs_emu_t *emu, gs_emu_take_t *out);
+/* The status alone. */
+void gs_emu_status(gs_emu_t *emu, gs_emu_status_t *out);
 
 #endif
