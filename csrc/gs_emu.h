@@ -47,9 +47,13 @@
 #define GS_EMU_MAX_FAULTS 512
 #define GS_EMU_MAX_LATE 128            /* late fault: TPDOs held per node */
 #define GS_EMU_OUTBOX 4096             /* frames queued between two sends */
-#define GS_EMU_MAX_EVENTS 1024
-#define GS_EMU_TRUTH_BYTES 524288      /* truth records buffered for Python (~1 kB each at 7 nodes) */
-#define GS_EMU_TRUTH_RECORDS 512
+#define GS_EMU_MAX_EVENTS 4096
+/* truth records buffered for Python, 1.1 kB each at 7 nodes, 3.4 kB at 32, one a tick
+ * by default: 2 s of them at 7 nodes, 1.2 s at 32, well over Python's worst lateness
+ * (the serve thread does not wait for Python; a record that does not fit is dropped
+ * and counted: truth_dropped) */
+#define GS_EMU_TRUTH_BYTES 4194304
+#define GS_EMU_TRUTH_RECORDS 2048
 #define GS_EMU_MAX_TRUTH_FIELDS 192
 #define GS_EMU_KEY_MAX 40
 #define GS_EMU_MCAP_HEAD 31
