@@ -8,10 +8,13 @@ C: wearer, muscles, every node and fault, the truth record (the same JSON bytes)
 Python keeps the slow paths: the fault schedule's Fault objects and live commands
 (``command``), the truth MCAP (records and events drained from C), the control socket.
 
-Frame I/O: on a ``unix:`` or ``socketcan:`` URL ``run`` hands the loop to
-``gs_emu_serve`` (C reads every pending frame, handles them, sends every answer,
-heartbeats and watchdogs each millisecond) and comes back to Python every
-``SLICE_S`` for the control socket and the truth log. On any other python-can bus
+Frame I/O: on a ``unix:`` or ``socketcan:`` URL ``run`` hands the loop to a C thread
+(``gs_emu_serve_start``: it reads every pending frame, handles them, sends every
+answer, heartbeats and watchdogs each millisecond, and never waits for Python or the
+GIL); Python wakes every ``SLICE_S``, takes the events and truth records out
+(``gs_emu_take``, a copy under the engine's lock) and writes the truth log, and polls
+the control socket. Live commands go through C calls that take the lock themselves.
+On any other python-can bus
 (``can.BusABC``, e.g. the kernel's vcan0 through python-can's own ``socketcan``
 interface, or ``virtual:``) the Python loop of the reference receives and sends
 through the bus, and each frame is handled in C. The same seed gives the same frames
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import math
 import random
+import threading
 import time
 from typing import Any
 
@@ -38,7 +42,7 @@ from .wearer import _TABLES, JOINTS, ROM_GAIN, STAND_POSE_DEG, WINTER_FOURIER
 __all__ = ["NodeEngine", "C_FAULT_TYPES"]
 
 REJOIN_S = 0.1            # the hub went away: try one at the same path this often
-SLICE_S = 0.01          # gs_emu_serve returns to Python this often (control socket: 10 ms)
+SLICE_S = 0.01            # Python takes the truth and polls the control socket this often
 
 # the C engine's fault numbers (gs_emu.h GS_EMU_F_*), in FAULT_TYPES order
 C_FAULT_TYPES = tuple(FAULT_TYPES)
@@ -133,6 +137,9 @@ class NodeEngine:
         self.joint_index = ref.joint_index
         self._ref_schedule = ref.schedule
         self.c = ffi.new("gs_emu_t *")
+        self._out = ffi.new("gs_emu_take_t *")       # gs_emu_take copies into it
+        self._drain_lock = threading.Lock()          # _out and the MCAP writer: one user
+        self._serving = False                        # the C serve thread runs
         self._keep: list[Any] = []
         self._build(ref)
         self.faults: dict[int, Fault] = {}
@@ -244,15 +251,24 @@ class NodeEngine:
                                     "itemsize": ffi.sizeof("gs_emu_truth_rec_t")})
 
     def _drain(self) -> None:
-        """Write the engine's stamped events and its truth records to the truth log."""
-        c, ffi = self.c, self._ffi
-        n = c.n_stamped
+        """Write the engine's stamped events and its truth records to the truth log:
+        taken out in one C call (a copy under the engine's lock), written without it."""
+        c = self.c
+        if not self._serving and not (c.n_stamped or c.n_truth):
+            return                        # (nothing can come in meanwhile: no thread)
+        with self._drain_lock:            # run()'s thread, and command() from another
+            self._write_taken()
+
+    def _write_taken(self) -> None:
+        ffi, out = self._ffi, self._out
+        self._lib.gs_emu_take(self.c, out)
+        n = out.n_events
         if n:
             if self.truth is not None:
                 now = time.time_ns()
                 names = self.layout.names
                 for i in range(n):
-                    e = c.events[i]
+                    e = out.events[i]
                     if e.kind in (6, 7):
                         f = self.faults[e.fault]
                         if e.kind == 7:
@@ -277,19 +293,16 @@ class NodeEngine:
                                       "tick": e.tick, **ev})
             else:
                 for i in range(n):
-                    e = c.events[i]
+                    e = out.events[i]
                     if e.kind == 7:
                         self.faults[e.fault].end_s = e.x
-            self._lib.gs_emu_events_consumed(c, n)
-        if c.n_truth:
-            if self.truth is not None:
-                import numpy as np
-                recs = np.frombuffer(ffi.buffer(c.truth, c.n_truth * self._rec_size),
-                                     self._rec_dtype)
-                self.truth.write_message_records(self._ch["tick"], recs["log_time_ns"],
-                                                 ffi.buffer(c.truth_buf, c.truth_used)[:],
-                                                 recs["offset"])
-            self._lib.gs_emu_truth_consumed(c)
+        if out.n_truth and self.truth is not None:
+            import numpy as np
+            recs = np.frombuffer(ffi.buffer(out.truth, out.n_truth * self._rec_size),
+                                 self._rec_dtype)
+            self.truth.write_message_records(self._ch["tick"], recs["log_time_ns"],
+                                             ffi.buffer(out.truth_buf, out.truth_used)[:],
+                                             recs["offset"])
 
     # -- faults --------------------------------------------------------------------------------
     def _add(self, fault: Fault, fid: int | None = None) -> Fault:
@@ -320,9 +333,9 @@ class NodeEngine:
         """A live command (see faults.py), or ``truth`` (the true gait state now, as
         Emulator.command). Returns 'ok ...' or 'error: ...'."""
         if line.strip() == "truth":
-            w = self.c.wearer
-            return truth_reply(self.t, self.tick_count, w.phase[0], w.phase[1], w.pd, w.stance,
-                               w.act_lin > 0.0)
+            st = self._status()
+            return truth_reply(st.t_s, st.tick, st.phase_rad[0], st.phase_rad[1], st.freq_hz,
+                               st.stance, bool(st.walking))
         try:
             kind, arg = parse_command(line, self.t)
             if kind == "fault" and arg.node not in self.layout.names and arg.node != "wearer":
@@ -347,20 +360,29 @@ class NodeEngine:
     _poll_control = Emulator._poll_control
 
     # -- the tick ------------------------------------------------------------------------------
+    def _status(self):
+        """The engine's counters and state, one consistent copy (under its lock)."""
+        st = self._ffi.new("gs_emu_status_t *")
+        self._lib.gs_emu_status(self.c, st)
+        return st
+
     @property
     def t(self) -> float:
-        return self.c.t_s
+        return self._status().t_s
 
     @property
     def tick_count(self) -> int:
-        return self.c.tick
+        return self._status().tick
 
     @property
     def stats(self) -> dict[str, int]:
-        c = self.c
-        return {"sync": c.n_sync, "sync_gaps": c.sync_gaps, "send_errors": c.send_errors,
-                "sent": c.sent, "rx": c.rx, "foreign_sync": c.foreign_sync,
-                **self.stats_extra}
+        """Emulator.stats, and what the engine dropped because a buffer was full
+        (truth records, events, queued frames: 0 unless Python fell behind by > 1 s)."""
+        st = self._status()
+        return {"sync": st.n_sync, "sync_gaps": st.sync_gaps, "send_errors": st.send_errors,
+                "sent": st.sent, "rx": st.rx, "foreign_sync": st.foreign_sync,
+                "truth_dropped": st.truth_dropped, "events_dropped": st.events_dropped,
+                "out_dropped": st.out_dropped, **self.stats_extra}
 
     def tick(self, sync: int = 0) -> None:
         self._lib.gs_emu_tick(self.c, sync)
@@ -447,10 +469,12 @@ class NodeEngine:
         away_since = None
         try:
             while True:
+                if away_since is None and not self._serving:
+                    if lib.gs_emu_serve_start(c, cbus, limit) != 0:
+                        raise OSError(self._ffi.errno, "gs_emu_serve_start: no thread")
+                    self._serving = True
                 now = time.monotonic()
                 if now >= t_end or (stop is not None and stop.is_set()):
-                    break
-                if max_ticks is not None and c.tick >= max_ticks:
                     break
                 if away_since is not None:
                     # the hub went away: the nodes carry on (heartbeats, the valves'
@@ -467,18 +491,32 @@ class NodeEngine:
                         self._poll_control()
                     time.sleep(0.001)
                     continue
-                until = min(now + SLICE_S, t_end)
-                rc = lib.gs_emu_serve(c, cbus, int(until * 1e9), limit)
+                # the C thread answers meanwhile; this thread may be late (GIL, GC, the
+                # MCAP writer): the truth waits in the engine's buffers (> 1 s of it)
+                wait = min(SLICE_S, t_end - now)
+                if stop is not None:
+                    stop.wait(wait)
+                else:
+                    time.sleep(wait)
+                self._drain()
+                if self._control is not None:
+                    self._poll_control()
+                if self._status().serve_state == 1:
+                    continue
+                rc = lib.gs_emu_serve_stop(c)          # it ended by itself: why?
+                self._serving = False
                 self._drain()
                 if rc == lib.GS_E_CLOSED and rejoin:
-                    away_since = now
+                    away_since = time.monotonic()
                     continue
                 if rc < 0:
                     what = "the hub went away" if rc == lib.GS_E_CLOSED else ERROR_NAMES.get(rc)
                     raise can.CanOperationError(f"{what} ({ERROR_NAMES.get(rc, rc)})")
-                if self._control is not None:
-                    self._poll_control()
+                break                                  # max_ticks reached
         finally:
+            if self._serving:
+                lib.gs_emu_serve_stop(c)
+                self._serving = False
             lib.gs_emu_flush(c, cbus)
             self._drain()
         return dict(self.stats, ticks=self.tick_count, t_s=self.t)
