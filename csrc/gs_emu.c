@@ -910,6 +910,8 @@ int gs_emu_init(gs_emu_t *emu)
     emu->truth_used = 0;
     emu->n_sync = emu->sync_gaps = emu->send_errors = emu->sent = emu->rx = 0;
     emu->foreign_sync = emu->out_dropped = emu->events_dropped = emu->truth_dropped = 0;
+    emu->sync_late = 0;
+    emu->sync_lag_max_s = 0.0;
     if (!emu->lock_ready) {
         /* priority inheritance: with the serve thread at SCHED_FIFO (--rt-priority), a
          * Python thread holding the lock for its few-us copy runs at the thread's
@@ -979,6 +981,23 @@ static double next_due(const gs_emu_t *emu)
 
 #define RX_BATCH 64
 
+/* The SYNCs of a batch just answered: how long after reaching the socket (its receive
+ * stamp), counted when over a tick (the emulator's own part of a late answer). */
+static void sync_lag(gs_emu_t *emu, const gs_can_rx_t *rx, int n, uint64_t sent_ns)
+{
+    for (int i = 0; i < n; i++) {
+        uint32_t id = rx[i].frame.can_id;
+        if ((id & (CAN_RTR_FLAG | CAN_EFF_FLAG)) || (id & CAN_SFF_MASK) != SYNC_ID ||
+            rx[i].t_ns > sent_ns)
+            continue;
+        double lag = (double)(sent_ns - rx[i].t_ns) * 1e-9;
+        if (lag > emu->tick_s)
+            emu->sync_late++;
+        if (lag > emu->sync_lag_max_s)
+            emu->sync_lag_max_s = lag;
+    }
+}
+
 /* The serve loop, with emu->lock held except while it waits on the bus. threaded: the
  * serve thread's (runs until serve_stop; never returns for Python), else gs_emu_serve's
  * slice (returns when events or truth records wait for Python). */
@@ -1024,15 +1043,20 @@ static int serve_loop(gs_emu_t *emu, gs_can_bus_t *bus, uint64_t until_ns, int64
             if (n == 0)
                 break;
             now = mono_s(gs_can_now_ns());
+            uint64_t first_sync_ns = 0;
             for (int i = 0; i < n; i++) {
                 uint32_t id = rx[i].frame.can_id;
                 if (id & CAN_RTR_FLAG)
                     continue;
                 id &= (id & CAN_EFF_FLAG) ? CAN_EFF_MASK : CAN_SFF_MASK;
+                if (id == SYNC_ID && !first_sync_ns)
+                    first_sync_ns = rx[i].t_ns;
                 handle_frame(emu, id, rx[i].frame.data, rx[i].frame.len, now);
             }
             if (emu->n_out && (rc = flush_out(emu, bus)) < 0)
                 goto out;
+            if (first_sync_ns)
+                sync_lag(emu, rx, n, gs_can_now_ns());
             if (n < RX_BATCH)
                 break;
         }
@@ -1131,6 +1155,8 @@ static void status(const gs_emu_t *emu, gs_emu_status_t *st)
     st->out_dropped = emu->out_dropped;
     st->events_dropped = emu->events_dropped;
     st->truth_dropped = emu->truth_dropped;
+    st->sync_late = emu->sync_late;
+    st->sync_lag_max_s = emu->sync_lag_max_s;
     for (int leg = 0; leg < GS_EMU_LEGS; leg++)
         st->phase_rad[leg] = w->phase[leg];
     st->freq_hz = w->pd;

@@ -256,6 +256,8 @@ typedef struct {
     /* counters (Emulator.stats) */
     uint64_t n_sync, sync_gaps, send_errors, sent, rx, foreign_sync;
     uint64_t out_dropped, events_dropped, truth_dropped;
+    uint64_t sync_late;            /* SYNCs answered > tick_s after they reached the bus socket */
+    double sync_lag_max_s;         /* the longest of those lags (serve loop) [s] */
     gs_emu_event_t event_sink;     /* where an event goes when events[] is full */
     /* the serve thread (gs_emu_serve_start) */
     pthread_mutex_t lock;          /* guards all of the above (priority inheritance) */
@@ -275,6 +277,8 @@ typedef struct {
     int64_t tick;
     uint64_t n_sync, sync_gaps, send_errors, sent, rx, foreign_sync;
     uint64_t out_dropped, events_dropped, truth_dropped;
+    uint64_t sync_late;
+    double sync_lag_max_s;
     double phase_rad[GS_EMU_LEGS]; /* the wearer's gait phase per leg [rad] */
     double freq_hz;                /* its stride frequency [Hz] */
     double stance;                 /* stance fraction */

@@ -377,12 +377,15 @@ class NodeEngine:
     @property
     def stats(self) -> dict[str, int]:
         """Emulator.stats, and what the engine dropped because a buffer was full
-        (truth records, events, queued frames: 0 unless Python fell behind by > 1 s)."""
+        (truth records, events, queued frames: 0 unless Python fell behind by > 1 s),
+        and the SYNCs it answered over a tick after they reached its bus socket (C
+        frame I/O: the emulator's own part of late answers) with the longest lag."""
         st = self._status()
         return {"sync": st.n_sync, "sync_gaps": st.sync_gaps, "send_errors": st.send_errors,
                 "sent": st.sent, "rx": st.rx, "foreign_sync": st.foreign_sync,
                 "truth_dropped": st.truth_dropped, "events_dropped": st.events_dropped,
-                "out_dropped": st.out_dropped, **self.stats_extra}
+                "out_dropped": st.out_dropped, "sync_late": st.sync_late,
+                "sync_lag_max_us": round(st.sync_lag_max_s * 1e6), **self.stats_extra}
 
     def tick(self, sync: int = 0) -> None:
         self._lib.gs_emu_tick(self.c, sync)

@@ -231,3 +231,28 @@ def test_python_holding_the_gil_does_not_delay_the_answers(hub, tmp_path):
     assert len(late) <= len(during) // 20, sorted(late, key=lambda x: x or 1)
     assert all(lat is not None and lat < 0.005 for lat in during), max(during, key=lambda x: x or 1)
     assert stats["truth_dropped"] == 0
+
+
+def test_sync_lag_counts_the_emulators_own_lateness(hub):
+    """SYNCs that wait 5 ms in the emulator's socket before it serves them count as
+    answered late by the emulator itself (sync_late, sync_lag_max_us), measured from
+    their receive stamp: how the bench's missing answers split between the emulator
+    and the rest (hub, SYNC source, host)."""
+    emu = NodeEngine(None, None, seed=1)
+    emu.open_bus(f"unix:{hub}")
+    lib, bus = emu._lib, open_bus(f"unix:{hub}")
+    try:
+        bus.send(_msg(fr.NMT_ID, bytes((fr.NMT_START, 0))))
+        for k in (1, 2, 3):
+            bus.send(_msg(fr.SYNC_ID, bytes((k,))))
+        time.sleep(0.005)
+        t_end = time.monotonic() + 0.02
+        while time.monotonic() < t_end:              # the slice returns for the events
+            lib.gs_emu_serve(emu.c, emu._cbus, int(t_end * 1e9), -1)
+            emu._drain()
+    finally:
+        bus.shutdown()
+        emu.close()
+    st = emu.stats
+    assert st["sync"] == 3 and st["sync_late"] == 3
+    assert 5000 <= st["sync_lag_max_us"] < 1e6
