@@ -256,3 +256,19 @@ def test_sync_lag_counts_the_emulators_own_lateness(hub):
     st = emu.stats
     assert st["sync"] == 3 and st["sync_late"] == 3
     assert 5000 <= st["sync_lag_max_us"] < 1e6
+
+
+def test_serve_thread_ends_at_max_ticks(hub):
+    """run(max_ticks=N) on the C thread (free run: it ticks on the wall clock): the
+    thread stops itself at tick N and run() returns, nothing served past it."""
+    emu = NodeEngine(None, None, seed=1, free_run=True)
+    emu.open_bus(f"unix:{hub}")
+    result: dict = {}
+    th = threading.Thread(target=lambda: result.update(emu.run(max_ticks=300)), daemon=True)
+    th.start()
+    th.join(10)
+    assert not th.is_alive(), "run(max_ticks=300) did not return"
+    assert result["ticks"] == 300
+    time.sleep(0.05)
+    assert emu.tick_count == 300
+    emu.close()
