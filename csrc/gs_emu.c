@@ -4,6 +4,7 @@
 
 #include <errno.h>
 #include <math.h>
+#include <sched.h>
 #include <signal.h>
 #include <string.h>
 #include <time.h>
@@ -1096,10 +1097,12 @@ static void *serve_thread(void *arg)
     return NULL;
 }
 
-int gs_emu_serve_start(gs_emu_t *emu, gs_can_bus_t *bus, int64_t max_ticks)
+int gs_emu_serve_start(gs_emu_t *emu, gs_can_bus_t *bus, int64_t max_ticks, int rt_priority)
 {
     if (!emu->lock_ready || emu->serve_state != 0)
         return GS_E_STATE;
+    if (rt_priority < 0 || rt_priority > 99)
+        return GS_E_PARAM;
     emu->serve_bus = bus;
     emu->serve_max_ticks = max_ticks;
     emu->serve_stop = 0;
@@ -1115,6 +1118,12 @@ int gs_emu_serve_start(gs_emu_t *emu, gs_can_bus_t *bus, int64_t max_ticks)
         emu->serve_state = 0;
         errno = rc;
         return GS_E_IO;
+    }
+    emu->serve_fifo = 0;
+    if (rt_priority > 0) {           /* EPERM without CAP_SYS_NICE / RLIMIT_RTPRIO: as is */
+        struct sched_param sp = {.sched_priority = rt_priority};
+        if (pthread_setschedparam(emu->serve_thread, SCHED_FIFO, &sp) == 0)
+            emu->serve_fifo = rt_priority;
     }
     return GS_OK;
 }

@@ -266,6 +266,7 @@ typedef struct {
     int32_t serve_stop;            /* 1: asked to end (gs_emu_serve_stop) */
     int32_t serve_rc;              /* what the serve loop returned: 0 or a gs_err_t */
     int64_t serve_max_ticks;       /* the thread ends when tick reaches it (< 0: no limit) */
+    int32_t serve_fifo;            /* the thread's SCHED_FIFO priority, 0: the caller's policy */
     gs_can_bus_t *serve_bus;       /* the bus it serves (its own while it runs) */
     pthread_t serve_thread;
 } gs_emu_t;
@@ -330,13 +331,16 @@ int gs_emu_flush(gs_emu_t *emu, gs_can_bus_t *bus);
  * Returns 0, or a gs_err_t from the bus (the hub went away: GS_E_CLOSED), GS_E_STATE
  * while the serve thread runs. */
 int gs_emu_serve(gs_emu_t *emu, gs_can_bus_t *bus, uint64_t until_ns, int64_t max_ticks);
-/* Start the serve loop in a thread of its own (all signals blocked in it; its
- * scheduling policy is the caller's, e.g. SCHED_FIFO after --rt-priority): it serves
+/* Start the serve loop in a thread of its own (all signals blocked in it): it serves
  * bus until gs_emu_serve_stop, until tick reaches max_ticks (< 0: no limit), or until
  * the bus fails (then it ends with that gs_err_t: GS_E_CLOSED when the hub went away).
  * It never waits for Python: events or truth records that do not fit are dropped and
- * counted. GS_OK, GS_E_STATE (already started), GS_E_IO (pthread_create; errno). */
-int gs_emu_serve_start(gs_emu_t *emu, gs_can_bus_t *bus, int64_t max_ticks);
+ * counted. rt_priority 1..99: the thread alone runs SCHED_FIFO at it (the nodes are
+ * hardware nobody delays; Python's thread stays below them), when permitted, else it
+ * keeps the caller's policy (serve_fifo says which); 0: the caller's policy. GS_OK,
+ * GS_E_PARAM (rt_priority), GS_E_STATE (already started), GS_E_IO (pthread_create;
+ * errno). */
+int gs_emu_serve_start(gs_emu_t *emu, gs_can_bus_t *bus, int64_t max_ticks, int rt_priority);
 /* 1 while the serve thread runs, 0 when it has ended or was never started. */
 int gs_emu_serve_running(gs_emu_t *emu);
 /* Ask the serve thread to end (it sees that within GS_EMU_SERVE_POLL_NS), join it and

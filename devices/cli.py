@@ -147,10 +147,15 @@ def run(args) -> int:
         except Exception as exc:  # python-can / our plugin: one line naming the URL
             raise CliError(f"--bus {args.bus}: cannot open ({exc})") from None
     emu.bus = bus
-    if args.rt_priority:
+    if args.rt_priority and not 1 <= args.rt_priority <= 99:
+        raise CliError("--rt-priority: expected 1..99")
+    if args.rt_priority and c_io:
+        # only the C thread that answers the SYNCs: at one SCHED_FIFO priority with it,
+        # Python's thread (the truth MCAP, the control socket) would hold off the answers
+        # on a shared CPU for as long as it writes (FIFO threads do not preempt equals)
+        emu.rt_priority = args.rt_priority
+    elif args.rt_priority:
         import os
-        if not 1 <= args.rt_priority <= 99:
-            raise CliError("--rt-priority: expected 1..99")
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
         except (OSError, AttributeError) as exc:
@@ -180,6 +185,9 @@ def run(args) -> int:
             stats = emu.run(duration_s=args.duration, stop=stop)
         except can.CanError as exc:  # e.g. the hub went away: one line, truth kept
             raise CliError(f"--bus {args.bus}: {exc}") from None
+        finally:
+            if getattr(emu, "rt_note", None):
+                print(f"gaitsync emulate: {emu.rt_note}", file=sys.stderr)
     finally:
         emu.close()       # (the C engine's own bus too)
         if bus is not None:

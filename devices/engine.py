@@ -140,6 +140,8 @@ class NodeEngine:
         self._out = ffi.new("gs_emu_take_t *")       # gs_emu_take copies into it
         self._drain_lock = threading.Lock()          # _out and the MCAP writer: one user
         self._serving = False                        # the C serve thread runs
+        self.rt_priority = 0          # the serve thread's SCHED_FIFO priority (0: none)
+        self.rt_note: str | None = None              # why it is not, when refused
         self._keep: list[Any] = []
         self._build(ref)
         self.faults: dict[int, Fault] = {}
@@ -473,9 +475,12 @@ class NodeEngine:
         try:
             while True:
                 if away_since is None and not self._serving:
-                    if lib.gs_emu_serve_start(c, cbus, limit) != 0:
+                    if lib.gs_emu_serve_start(c, cbus, limit, self.rt_priority) != 0:
                         raise OSError(self._ffi.errno, "gs_emu_serve_start: no thread")
                     self._serving = True
+                    if self.rt_priority and not c.serve_fifo:
+                        self.rt_note = (f"SCHED_FIFO {self.rt_priority} not permitted for "
+                                        "the serve thread; normal scheduling")
                 now = time.monotonic()
                 if now >= t_end or (stop is not None and stop.is_set()):
                     break

@@ -20,6 +20,8 @@ from gaitsync.devices.config import validate_config
 from gaitsync.devices.engine import NodeEngine
 from gaitsync.mcaplog import read_messages
 
+from envskip import fifo_or_skip
+from procinfo import SCHED_FIFO, blockable_signals, blocked_signals, sched, threads
 from test_emu_engine import _compressed
 from test_emu_process import PY, wait_path
 
@@ -276,3 +278,28 @@ def test_serve_thread_ends_at_max_ticks(hub):
     assert emu.tick_count == 300
     emu.close()
 
+
+def test_rt_priority_is_the_serve_threads_alone(hub, tmp_path):
+    """gaitsync emulate --rt-priority N on the hub: the thread that answers SYNCs runs
+    SCHED_FIFO N with every signal blocked; Python's main thread stays under normal
+    scheduling (at one FIFO priority with the serve thread it would hold off the
+    answers on a shared CPU while it writes the truth MCAP)."""
+    fifo_or_skip()
+    ctl = str(tmp_path / "emu.ctl")
+    p = subprocess.Popen(PY + ["emulate", "--bus", f"unix:{hub}", "--free-run",
+                               "--rt-priority", "7", "--control", ctl,
+                               "--truth", str(tmp_path / "truth.mcap")],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_path(ctl, p, "emulator")
+        time.sleep(0.2)
+        pols = {tid: sched(p.pid, tid) for tid in threads(p.pid)}
+        fifo = [tid for tid, s in pols.items() if s == (SCHED_FIFO, 7)]
+        assert len(fifo) == 1, pols
+        assert pols[p.pid][0] != SCHED_FIFO, pols
+        assert blocked_signals(p.pid, fifo[0]) >= blockable_signals()
+    finally:
+        p.terminate()
+        err = p.communicate(timeout=10)[1]
+    assert p.returncode == 0, err
+    assert "not permitted" not in err
