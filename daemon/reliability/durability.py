@@ -321,11 +321,12 @@ def disk_full(out: pathlib.Path, size_mb: float = 4.0, full_s: float = 3.0,
     try:
         d = _Daemon(out, log_dir)
         base = _watch(d, baseline_s)
-        with open(filler, "wb") as f:           # the disk fills up ...
+        # the disk fills up ... (unbuffered: a buffered file's close flushes its rest into
+        # the full disk and raises ENOSPC out of the check, as `gaitsync durability` did)
+        with open(filler, "wb", buffering=0) as f:
             try:
                 while True:
                     f.write(b"\0" * (1 << 16))
-                    f.flush()
             except OSError:
                 pass
         # ... but for a page or so: the next chunk is written in part before ENOSPC (the
