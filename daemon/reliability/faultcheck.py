@@ -21,7 +21,7 @@ import threading
 import time
 from typing import Any, Callable
 
-from .judge import Context, Injection, Logs, judge
+from .judge import Context, Injection, Logs, judge, observed_until
 from .matrix import POINTS, Row, leg_of, point_fraction, rows
 from .walk import EMU_POLL_S, Walk, WalkError
 
@@ -266,6 +266,12 @@ def inject(walk: Walk, row: Row, point: str, seed: int, lock: _Lock) -> Injectio
         lock.release(row.exclusive)
         if member is not None:
             member.shutdown()
+    # the row's observation window first (judge.observed_until): a fault detected after
+    # its injection ended (an estimator slow to leave its band) is still the row's, and
+    # the operator's next step (the walk's end, a SIGTERM) must not land in it
+    if not inj.error and inj.t_clear:
+        end = observed_until(inj.t_clear, walk.conf["supervisor"]["fade_s"])
+        time.sleep(max(0.0, (end - time.monotonic_ns()) * 1e-9))
     # the operator's script: assistance back (a restart first, for SIGTERM / SIGKILL)
     t0 = time.monotonic()
     timeout = LEARN_TIMEOUT_S if row.restarts else RECOVER_TIMEOUT_S

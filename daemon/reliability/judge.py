@@ -44,7 +44,8 @@ import numpy as np
 
 from .matrix import Row, bound_ticks, joint_of, reaction_of
 
-__all__ = ["Injection", "Context", "judge", "PHASE_JUMP_RAD", "POINT_TOL", "HOST_PATH_S"]
+__all__ = ["Injection", "Context", "judge", "observed_until", "PHASE_JUMP_RAD", "POINT_TOL",
+           "HOST_PATH_S"]
 
 TWO_PI = 2 * math.pi
 # a phase step at most a quarter of the push-off profile's 6.25 % sample spacing
@@ -61,6 +62,17 @@ HOST_PATH_S = {
 }
 # missed deadlines the host causes anyway (VM stalls of up to ~50 ms: demo.write_config)
 HOST_STALL_S = 0.050
+
+
+OBSERVE_AFTER_S = 0.5     # a row's detections are looked for until t_clear + fade_s + this
+
+
+def observed_until(t_clear_ns: int, fade_s: float) -> int:
+    """The end of a row's observation window (CLOCK_MONOTONIC ns): every fault raised
+    from the injection to here is the row's; a fault that outlasts its injection (an
+    estimator still out of band) can be detected after the fault ended. The walk's
+    operator does nothing before it (faultcheck.inject)."""
+    return t_clear_ns + int((fade_s + OBSERVE_AFTER_S) * 1e9)
 
 
 @dataclass
@@ -479,7 +491,7 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     if i0 >= len(L.t) or i0 == 0:
         res.update(result="FAIL", why="the injection is outside the daemon's log")
         return res
-    t_obs_end = inj.t_clear + int((c.fade_s + 0.5) * 1e9)
+    t_obs_end = observed_until(inj.t_clear, c.fade_s)
 
     # detections from the injection to the end of the reaction
     evs = [e for e in L.events if e["kind"] == "fault" and inj.t_inj - c.tick_s * 1e9 <= e["t_ns"]
