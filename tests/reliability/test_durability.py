@@ -31,7 +31,11 @@ def test_sigkill_at_random_moments(tmp_path):
 
 def _check_degraded(r, state):
     assert r["ok"], r["why"]
-    assert state in r["states_seen"] and r["states_seen"][-1] == "ok" or "ok" in r["states_seen"]
+    # ctl status said it while degraded; logging recovered (r["ok"] requires the final
+    # state "ok"). Whether "ok" also flickers inside the degraded window is timing (a
+    # write that fits the last page): the old check required it and failed a CI run
+    assert state in r["states_seen"], r["states_seen"]
+    assert r["recovered_after_s"] is not None
     assert r["dropped"]["ticks"] > 0 and r["dropped"]["frames"] > 0
     assert r["ticks"]["accounted"] == r["ticks"]["span"]        # every tick accounted for
     m = r["missed_deadlines"]
