@@ -56,6 +56,21 @@ def spurious_events(g, out, t_from):
             if np.min(np.abs(g.events_t - ta)) > MATCH_STRIDES * T]
 
 
+def _fundamental_and_phase_after(g, out, t, t0, strides, seed):
+    """Omega within 25 % of the truth (the matrix's wrong-lock bound) from the vibration
+    on, and the phase at the true heel strikes within 0.5 rad (its wrong-phase bound) from
+    ``strides`` strides after the vibration."""
+    w = g.omega_true[g.n_prefix:]
+    sel = (t >= t0) & (w > 0)
+    ratio = out["omega"][sel] / w[sel]
+    assert np.all(np.abs(ratio - 1) <= 0.25), (seed, ratio.min(), ratio.max())
+    T = float(np.median(np.diff(g.events_t)))
+    evs = g.events_t[(g.events_t > t0 + VIB_S + strides * T) & (g.events_t < g.events_t[-2])]
+    k = np.round(evs / g.dt).astype(int) - g.n_prefix
+    err = np.abs((out["phase"][k] - g.phase_true[g.n_prefix:][k] + np.pi) % (2 * np.pi) - np.pi)
+    assert np.max(err) < 0.5, (seed, err)
+
+
 @pytest.mark.parametrize("freq_hz", [3.0, 4.0, 6.0])
 def test_a_vibrating_insole_puts_no_heel_strike_in_swing(freq_hz):
     """500 N at 3-6 Hz: every lobe of the vibration in swing rose through hs_on and, once
@@ -70,16 +85,7 @@ def test_a_vibrating_insole_puts_no_heel_strike_in_swing(freq_hz):
     for seed in (1, 2, 3):
         g, out, t, t0 = run_vibrating(seed, 500.0, freq_hz)
         assert spurious_events(g, out, t0) == [], (seed, freq_hz)
-        w = g.omega_true[g.n_prefix:]
-        sel = (t >= t0) & (w > 0)
-        ratio = out["omega"][sel] / w[sel]
-        assert np.all(np.abs(ratio - 1) <= 0.25), (seed, ratio.min(), ratio.max())
-        T = float(np.median(np.diff(g.events_t)))
-        evs = g.events_t[(g.events_t > t0 + VIB_S + 2 * T) & (g.events_t < g.events_t[-2])]
-        k = np.round(evs / g.dt).astype(int) - g.n_prefix
-        err = np.abs((out["phase"][k] - g.phase_true[g.n_prefix:][k] + np.pi) % (2 * np.pi)
-                     - np.pi)
-        assert np.max(err) < 0.5, (seed, err)
+        _fundamental_and_phase_after(g, out, t, t0, strides=2, seed=seed)
 
 
 def test_real_strides_are_no_stops_to_a_pool_on_a_harmonic():
@@ -125,16 +131,7 @@ def test_a_slow_vibration_does_not_re_seed_the_pool_on_a_harmonic(amp_n):
     10: the fundamental within 3 strides)."""
     for seed in (1, 2, 3):
         g, out, t, t0 = run_vibrating(seed, amp_n, 2.0)
-        w = g.omega_true[g.n_prefix:]
-        sel = (t >= t0) & (w > 0)
-        ratio = out["omega"][sel] / w[sel]
-        assert np.all(np.abs(ratio - 1) <= 0.25), (seed, ratio.min(), ratio.max())
-        T = float(np.median(np.diff(g.events_t)))
-        evs = g.events_t[(g.events_t > t0 + VIB_S + 3 * T) & (g.events_t < g.events_t[-2])]
-        k = np.round(evs / g.dt).astype(int) - g.n_prefix
-        err = np.abs((out["phase"][k] - g.phase_true[g.n_prefix:][k] + np.pi) % (2 * np.pi)
-                     - np.pi)
-        assert np.max(err) < 0.5, (seed, err)
+        _fundamental_and_phase_after(g, out, t, t0, strides=3, seed=seed)
 
 
 def test_the_residual_at_an_event_is_the_phase_at_its_own_time():
