@@ -10,8 +10,11 @@ both valve RPDOs (PROPORTIONAL, a slow sine around 5000 mV, counter +1; every va
 ``--nodes N``) and every
 100th tick the controller heartbeat (OPERATIONAL); then receive until one period
 after the send (or the next deadline, if later). Latency of SYNC k = arrival of its
-last expected TPDO minus the send; "complete" = all of them within one period of the
-send. The insole gateway's frame is expected after SYNCs whose counter % 10 == 0.
+last expected TPDO minus the send, twice: as this (Python) source read it, and by the
+kernel's receive stamp (when the hub queued the frame for this socket: the answer on the
+bus, without this source's own reading time); "complete" = all of them read within one
+period of the send. The insole gateway's frame is expected after SYNCs whose counter % 10
+== 0.
 """
 from __future__ import annotations
 
@@ -49,6 +52,7 @@ def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
         while bus.recv(0) is not None:
             pass
     lat: list[float] = []
+    stamp_lat: list[float] = []       # kernel receive stamps (CLOCK_REALTIME, as python-can)
     complete = incomplete = late = missing_total = 0
     others = 0
     counter = 0
@@ -69,6 +73,7 @@ def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
         if now - deadline > period_s:
             overruns += 1
         counter = counter % 240 + 1
+        t_send_wall = time.time()
         t_send = time.monotonic()
         bus.send(msg(arbitration_id=fr.SYNC_ID, data=[counter], is_extended_id=False))
         mv = int(5000 + 2000 * math.sin(2 * math.pi * k * period_s))
@@ -84,7 +89,7 @@ def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
         # SYNC (not just before the next deadline: when this source itself runs late,
         # that would charge its own lateness to the emulator)
         window_end = max(t0 + (k + 1) * period_s, t_send + period_s)
-        last = None
+        last = last_stamp = None
         while want:
             now = time.monotonic()
             if now >= window_end:
@@ -95,30 +100,36 @@ def run_sync_source(bus: can.BusABC, ticks: int, period_s: float = 0.001, *,
             if m.arbitration_id in want:
                 want.discard(m.arbitration_id)
                 last = time.monotonic()
+                last_stamp = m.timestamp if last_stamp is None else max(last_stamp, m.timestamp)
         if k < warmup:
             continue
         if not want:
             complete += 1
             lat.append(last - t_send)
+            stamp_lat.append(last_stamp - t_send_wall)
         else:
             incomplete += 1
             missing_total += len(want)
     return {"ticks": ticks, "period_s": period_s, "complete": complete,
             "incomplete": incomplete, "missing_answers": missing_total,
-            "late_answers": late, "overruns": overruns, "latencies_s": lat}
+            "late_answers": late, "overruns": overruns, "latencies_s": lat,
+            "stamp_latencies_s": stamp_lat}
 
 
 def summarize(res: dict) -> dict:
     """Percentiles over ALL SYNCs: an incomplete answer set counts as infinitely late
     (so a p99 of inf means more than 1 % of SYNCs lacked an answer within the period)."""
     lat = sorted(res["latencies_s"] + [math.inf] * res["incomplete"])
+    stamp = sorted(res.get("stamp_latencies_s", []) + [math.inf] * res["incomplete"])
 
-    def pct(p):
-        return lat[min(len(lat) - 1, int(p / 100 * len(lat)))] * 1e6 if lat else math.nan
+    def pct(p, xs=lat):
+        return xs[min(len(xs) - 1, int(p / 100 * len(xs)))] * 1e6 if xs else math.nan
     return {"ticks": res["ticks"], "complete": res["complete"],
             "incomplete": res["incomplete"], "missing_answers": res["missing_answers"],
             "late_answers": res["late_answers"], "overruns": res["overruns"],
             "latency_p50_us": pct(50), "latency_p90_us": pct(90), "latency_p99_us": pct(99),
+            "stamp_latency_p50_us": pct(50, stamp), "stamp_latency_p90_us": pct(90, stamp),
+            "stamp_latency_p99_us": pct(99, stamp),
             "latency_max_complete_us": max(res["latencies_s"]) * 1e6
             if res["latencies_s"] else math.nan}
 

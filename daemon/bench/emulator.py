@@ -9,9 +9,12 @@ SYNC + every valve's RPDO each tick, controller heartbeat every 100 ms, as the
 controller does). Per run: ``--ticks`` SYNCs at ``--rate`` Hz. Emulator CPU = utime + stime of
 its process (from /proc) over the SYNC source's run, divided by ticks (µs/tick) and
 by wall time (% of one core). Latency = from sending SYNC to the arrival of the last
-of the four sensor TPDOs, measured in the SYNC source; an answer set is "within the
-tick" when complete within one period of its SYNC (p50/p90/p99 over all SYNCs, an
-incomplete one counting as infinitely late; max over the complete ones). Medians over
+of the four sensor TPDOs, measured in the SYNC source twice: by the kernel's receive stamp
+of that TPDO at the source's socket (the answer on the bus: what a controller's C loop
+sees, and the figure the <= 200 µs p99 target is about) and as the Python source read it
+(adds its own reading, ~15 µs a frame); an answer set is "within the tick" when read
+within one period of its SYNC (p50/p90/p99 over all SYNCs, an incomplete one counting as
+infinitely late; max over the complete ones). Medians over
 ``--repeat`` runs. With several ``--nodes`` it fits cpu = a + b x nodes (linearity: the
 worst residual).
 """
@@ -112,7 +115,8 @@ def one_run(ticks: int, rate: float, truth: bool, rt_priority: int = 0, nodes: i
     return res
 
 
-KEYS = ("cpu_us_per_tick", "cpu_percent", "latency_p50_us", "latency_p90_us",
+KEYS = ("cpu_us_per_tick", "cpu_percent", "stamp_latency_p50_us", "stamp_latency_p90_us",
+        "stamp_latency_p99_us", "latency_p50_us", "latency_p90_us",
         "latency_p99_us", "latency_max_complete_us", "within_tick_percent",
         "missing_answers", "overruns")
 
@@ -169,7 +173,10 @@ def run(args) -> int:
     for r in results:
         print(f"  {r['nodes']:2d} nodes: emulator CPU {r['cpu_us_per_tick']:7.1f} µs/tick "
               f"({r['cpu_percent']:.1f} % of one core; target <= 30 %)")
-        print(f"            answer latency p50 {r['latency_p50_us']:.0f} µs, p90 "
+        print(f"            answer latency on the bus p50 {r['stamp_latency_p50_us']:.0f} µs, "
+              f"p90 {r['stamp_latency_p90_us']:.0f} µs, p99 {r['stamp_latency_p99_us']:.0f} µs "
+              "(kernel receive stamps; target p99 <= 200 µs)")
+        print(f"            as read by the source p50 {r['latency_p50_us']:.0f} µs, p90 "
               f"{r['latency_p90_us']:.0f} µs, p99 {r['latency_p99_us']:.0f} µs, max "
               f"{r['latency_max_complete_us']:.0f} µs (inf: > 1 % of SYNCs lacked an answer "
               "within the period)")

@@ -237,8 +237,11 @@ def test_bench_emulator_runs_and_reports_its_keys():
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     for k in ("cpu_us_per_tick", "cpu_percent", "latency_p50_us", "latency_p99_us",
-              "within_tick_percent"):
+              "stamp_latency_p50_us", "stamp_latency_p99_us", "within_tick_percent"):
         assert f"emulator.{k}" in out
+    # the answer's kernel receive stamp comes after the SYNC's send and before the
+    # source read it (the two clocks: realtime for both ends of the stamped figure)
+    assert 0 < out["emulator.stamp_latency_p50_us"] <= out["emulator.latency_p50_us"]
     assert out["emulator.cpu_us_per_tick"] > 0 and "7,32 nodes" in out["workload"]
     assert [r["nodes"] for r in out["results"]] == [7, 32]
     assert out["results"][1]["within_tick_percent"] > 0      # 32 nodes answered at all
