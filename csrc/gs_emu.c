@@ -40,6 +40,13 @@ static const gs_emu_fault_t *active(const gs_emu_t *emu, const gs_emu_node_t *n,
     return i < 0 ? NULL : &emu->faults[i];
 }
 
+static int64_t realtime_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
+}
+
 /* -- events and output ---------------------------------------------------------- */
 static gs_emu_event_t *event(gs_emu_t *emu, int kind, int node)
 {
@@ -56,7 +63,9 @@ static gs_emu_event_t *event(gs_emu_t *emu, int kind, int node)
 
 static void stamp_events(gs_emu_t *emu)
 {
+    int64_t wall = emu->n_stamped < emu->n_events ? realtime_ns() : 0;
     for (int i = emu->n_stamped; i < emu->n_events; i++) {
+        emu->events[i].log_time_ns = wall;
         if (emu->events[i].stamped != -1) {    /* fault events keep their own time */
             emu->events[i].t_s = emu->t_s;
             emu->events[i].tick = emu->tick;
@@ -664,12 +673,6 @@ static void fault_clear(gs_emu_t *emu, int node)
 }
 
 /* -- truth ------------------------------------------------------------------------------ */
-static int64_t realtime_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_REALTIME, &ts);
-    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
-}
 
 static char *put_bool(char *o, int v)
 {

@@ -197,6 +197,8 @@ typedef struct {
     int64_t tick;
     uint8_t data[8];
     int32_t stamped;               /* 1: t_s / tick set (the old path's drain points) */
+    int64_t log_time_ns;           /* CLOCK_REALTIME when stamped: the truth record's log
+                                    * time (not when Python took it out, up to DRAIN_S later) */
 } gs_emu_event_t;
 
 typedef struct {

@@ -11,9 +11,9 @@ Python keeps the slow paths: the fault schedule's Fault objects and live command
 Frame I/O: on a ``unix:`` or ``socketcan:`` URL ``run`` hands the loop to a C thread
 (``gs_emu_serve_start``: it reads every pending frame, handles them, sends every
 answer, heartbeats and watchdogs each millisecond, and never waits for Python or the
-GIL); Python wakes every ``SLICE_S``, takes the events and truth records out
-(``gs_emu_take``, a copy under the engine's lock) and writes the truth log, and polls
-the control socket. Live commands go through C calls that take the lock themselves.
+GIL); Python polls the control socket every ``SLICE_S`` and every ``DRAIN_S`` takes
+the events and truth records out (``gs_emu_take``, a copy under the engine's lock; each
+event keeps the wall time C stamped it with as its log time) and writes the truth log. Live commands go through C calls that take the lock themselves.
 On any other python-can bus
 (``can.BusABC``, e.g. the kernel's vcan0 through python-can's own ``socketcan``
 interface, or ``virtual:``) the Python loop of the reference receives and sends
@@ -42,7 +42,11 @@ from .wearer import _TABLES, JOINTS, ROM_GAIN, STAND_POSE_DEG, WINTER_FOURIER
 __all__ = ["NodeEngine", "C_FAULT_TYPES"]
 
 REJOIN_S = 0.1            # the hub went away: try one at the same path this often
-SLICE_S = 0.01            # Python takes the truth and polls the control socket this often
+SLICE_S = 0.01            # Python polls the control socket this often
+DRAIN_S = 0.05            # and takes the truth out this often: each take costs ~80 µs of
+                          # Python (bench emulator --rt-priority 60, truth on: 49.5 µs
+                          # of CPU per tick at 0.01, 41.6 at 0.05); the buffers hold
+                          # 2 s at 7 nodes, 1.2 s at 32
 
 # the C engine's fault numbers (gs_emu.h GS_EMU_F_*), in FAULT_TYPES order
 C_FAULT_TYPES = tuple(FAULT_TYPES)
@@ -267,10 +271,10 @@ class NodeEngine:
         n = out.n_events
         if n:
             if self.truth is not None:
-                now = time.time_ns()
                 names = self.layout.names
                 for i in range(n):
                     e = out.events[i]
+                    now = e.log_time_ns or time.time_ns()     # when it happened
                     if e.kind in (6, 7):
                         f = self.faults[e.fault]
                         if e.kind == 7:
@@ -472,6 +476,7 @@ class NodeEngine:
         limit = -1 if max_ticks is None else max_ticks
         rejoin = self.url.startswith("unix:")
         away_since = None
+        next_drain = now + DRAIN_S
         try:
             while True:
                 if away_since is None and not self._serving:
@@ -506,7 +511,9 @@ class NodeEngine:
                     stop.wait(wait)
                 else:
                     time.sleep(wait)
-                self._drain()
+                if time.monotonic() >= next_drain:
+                    self._drain()
+                    next_drain = time.monotonic() + DRAIN_S
                 if self._control is not None:
                     self._poll_control()
                 if self._status().serve_state == 1:

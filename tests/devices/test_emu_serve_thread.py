@@ -158,6 +158,42 @@ def test_serve_thread_same_frames_and_truth_as_the_engine_driven_from_python(hub
         assert a[topic] == b[topic], topic
 
 
+def test_events_are_logged_at_their_own_time_not_when_python_took_them(hub, tmp_path):
+    """Fault starts and ends and the nodes' NMT changes carry the wall time C stamped
+    them with: each within a few ms of its tick's /truth/tick record, although Python
+    takes them out only every DRAIN_S (50 ms; the durability check times the valves'
+    vents by these log times)."""
+    from gaitsync.devices import engine
+    assert engine.DRAIN_S >= 0.04          # else this would not tell the two apart
+    s = Served(hub, config=validate_config(DOC), bus=None, seed=5,
+               truth=str(tmp_path / "truth.mcap"))
+    bus = open_bus(f"unix:{hub}")
+    cmds = {50: "fault enc_r spike duration_s=0.05 rate_hz=200",
+            170: "fault enc_l stuck duration_s=0.08", 330: "fault insole noise_burst"}
+    try:
+        t0 = time.monotonic()
+        for k in range(1, 500):
+            if k in cmds:
+                assert s.emu.command(cmds[k]).startswith("ok")
+            for can_id, data in _traffic(k):
+                bus.send(_msg(can_id, data))
+            while time.monotonic() < t0 + k * 1e-3:
+                bus.recv(max(0.0, t0 + k * 1e-3 - time.monotonic()))
+    finally:
+        bus.shutdown()
+        s.close()
+    tick_ns = {}
+    events = []
+    for topic, t_ns, m in read_messages(tmp_path / "truth.mcap"):
+        if topic == "/truth/tick":
+            tick_ns[m["tick"]] = t_ns
+        elif topic in ("/truth/faults", "/truth/nodes") and m.get("tick", 0) > 0:
+            events.append((topic, m["tick"], t_ns))
+    assert len(events) >= 5, events          # 3 starts, 2+ ends, the NMT start
+    off_ms = [abs(t_ns - tick_ns[tick]) * 1e-6 for _, tick, t_ns in events]
+    assert max(off_ms) < 5.0, list(zip(events, off_ms))
+
+
 # -- Python busy, answers on time -----------------------------------------------------------------
 
 SENDER = r"""
