@@ -50,11 +50,12 @@ EMU_CTL = "/run/hil-emulator.ctl"
 # daemon and the tests (tests/vm/README.md, "The HIL guest").
 RATE = 100
 EMU_CONF = pathlib.Path("/run/hil-emulator.toml")
-# The emulated valves' set-point watchdog (real valves: 50 ms, the emulator's default):
-# under TCG the emulator process itself stalls for more than 50 ms now and then (6.3 ms
-# of CPU per tick at best) and then finds its own unread RPDOs "late"; 200 ms, as the
-# demo allows for the same reason (daemon/demo.py write_config). The daemon's bounds
-# stay the example config's.
+# The emulated valves' set-point watchdog: 200 ms (real valves and the emulator's
+# default: 50 ms). Under TCG the guest's emulator (C engine, python-can on vcan0) and the
+# daemon are starved now and then: one run with the default 50 ms (2026-12-24, host load
+# ~5) saw RPDO silences of 52-122 ms at the valves (vent events' silent_s), 2709 SYNC gaps
+# in 23150 SYNCs, 548 loop overruns, and 5 of 15 tests failed on the vents. The daemon's
+# bounds stay the example config's.
 EMU_EXTRA = "\n[emulator]\ntruth_every = 5\n[emulator.valve]\nwatchdog_s = 0.2\n"
 CAP_SYS_NICE, CAP_IPC_LOCK = 23, 14
 FADE_S = 1.0              # supervisor.fade_s of the example config
@@ -415,7 +416,7 @@ def test_the_valves_vented_by_their_own_watchdog_meanwhile():
                 state["sigstop_ns"] <= t_ns <= state["restart_ns"]:
             vents.setdefault(msg["node"], (t_ns - state["sigstop_ns"]) * 1e-9)
     assert set(vents) >= {"valve_l", "valve_r"}, vents
-    # watchdog_s (0.05 s) after the last set-point, plus the emulator's 1 ms housekeeping
+    # watchdog_s (0.2 s, above) after the last set-point, plus the emulator's 1 ms housekeeping
     # and one guest scheduling quantum; far inside the 14 s the restart takes
     assert max(vents.values()) < 1.0, vents
     print(f"valves vented {vents} s after SIGSTOP")
