@@ -10,6 +10,7 @@
   ramp 10, 2.4 for 120, stop, stand 10: 660 s.
 - ``free(seed)``: free walking, random speeds 0.6–1.5 m/s held 8–30 s, ramps 1–4 s.
 - ``stop_and_go(seed)``: stand, walk, stand, walk ... (stands 3–8 s, walks 10–25 s).
+- ``free`` and ``stop_and_go`` go on for ``OPEN_ENDED_S`` (a day, after ``time_scale``).
   ``hold_s``, ``ramp_s`` and ``stand_s`` (config ``emulator.wearer``) change the three
   durations; a shorter protocol with the paper's order of speeds, e.g. the demo's (see
   config/scenarios/yan2017_fast.toml).
@@ -100,12 +101,20 @@ def yan2017(time_scale: float = 1.0, hold_s: float = 120.0, ramp_s: float = 10.0
     return _scaled(segs, time_scale, "yan2017")
 
 
-def free(seed: int = 0, time_scale: float = 1.0, duration_s: float = 600.0) -> SpeedProfile:
+# How long the open-ended profiles (free, stop_and_go) go on, after time_scale: longer
+# than any walk the project runs. (They ended after 600 / 300 s before the scale and the
+# wearer then stood still: a 60-minute soak on the 4x compressed stop_and_go walked for
+# its first 80 s only.)
+OPEN_ENDED_S = 24 * 3600.0
+
+
+def free(seed: int = 0, time_scale: float = 1.0,
+         duration_s: float = OPEN_ENDED_S) -> SpeedProfile:
     rng = random.Random(seed)
     v = rng.uniform(0.8, 1.3)
     segs = [(0, v)]
     total = 0.0
-    while total < duration_s:
+    while total * time_scale < duration_s:
         hold = rng.uniform(8.0, 30.0)
         ramp = rng.uniform(1.0, 4.0)
         segs += [(hold, v)]
@@ -115,12 +124,12 @@ def free(seed: int = 0, time_scale: float = 1.0, duration_s: float = 600.0) -> S
     return _scaled(segs, time_scale, "free")
 
 
-def stop_and_go(seed: int = 0, time_scale: float = 1.0, duration_s: float = 300.0,
+def stop_and_go(seed: int = 0, time_scale: float = 1.0, duration_s: float = OPEN_ENDED_S,
                 speed_mps: float = 1.0) -> SpeedProfile:
     rng = random.Random(seed)
     segs = [(0, 0.0)]
     total = 0.0
-    while total < duration_s:
+    while total * time_scale < duration_s:
         stand = rng.uniform(3.0, 8.0)
         walk = rng.uniform(10.0, 25.0)
         v = speed_mps * rng.uniform(0.85, 1.15)

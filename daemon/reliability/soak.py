@@ -45,6 +45,13 @@ RSS_EVERY_S = 10.0
 # more growth than twice that over a soak is a leak, not a buffer filling up
 RSS_GROWTH_MAX_KB = 16 * 1024
 SOAK_KINDS = ("emulator", "operator_stop", "spoof", "flood", "hog")
+# The wearer: stop_and_go at its own durations (stands 3-8 s, walks 10-25 s,
+# devices/profiles.py), not config/scenarios/stop_and_go.toml's 4x compressed one made for
+# short tests: its walks of 2.5-6 s end before learning (~11 s in the demo) is over
+WEARER = """description = "gaitsync soak: stand, walk, stand, walk ... for hours"
+[wearer]
+profile = "stop_and_go"
+"""
 
 
 def life_logs(log_dir: pathlib.Path) -> list[pathlib.Path]:
@@ -68,7 +75,10 @@ def soak(out: pathlib.Path, minutes: float, seed: int = 1, base: pathlib.Path | 
     rng = random.Random(seed)
     candidates = _soak_rows()
     rt_cpu = max(os.sched_getaffinity(0))
-    walk = Walk(out, seed=seed, scenario="stop_and_go", base=base or EXAMPLE,
+    out.mkdir(parents=True, exist_ok=True)
+    wearer = out / "soak-wearer.toml"
+    wearer.write_text(WEARER)
+    walk = Walk(out, seed=seed, scenario=str(wearer), base=base or EXAMPLE,
                 sets={"loop": {"cpu": rt_cpu}})
     t_stop = time.monotonic() + minutes * 60.0
     injections: list[Injection] = []

@@ -237,18 +237,32 @@ def test_resembles_real_insole_force(real_data, walk12):
 def test_free_and_stop_and_go_profiles():
     from gaitsync.devices.profiles import free, make_profile, stop_and_go
     f = free(seed=3)
-    ts = np.arange(0, f.duration, 0.5)
+    ts = np.arange(0, 600.0, 0.5)
     v = np.array([f.speed(t) for t in ts])
     assert 0.6 <= v.min() and v.max() <= 1.5 and len(np.unique(np.round(v, 6))) > 20
     assert [free(seed=3).speed(t) for t in ts[:50]] == list(v[:50])  # seeded
     s = stop_and_go(seed=2)
-    vs = np.array([s.speed(t) for t in np.arange(0, s.duration, 0.1)])
+    vs = np.array([s.speed(t) for t in np.arange(0, 300.0, 0.1)])
     stand = vs == 0
     assert 0.1 < stand.mean() < 0.5
     assert np.count_nonzero(np.diff(stand.astype(int)) == 1) >= 5  # stops again and again
     assert vs.max() < 1.2
     fast = make_profile("stop_and_go", time_scale=0.1, seed=2)
-    assert fast.duration == pytest.approx(0.1 * s.duration)
+    assert [fast.speed(0.1 * t) for t in (5.0, 50.0, 250.0)] == [s.speed(t) for t in
+                                                                   (5.0, 50.0, 250.0)]
     assert make_profile("constant", speed_kmh=3.6).speed(100.0) == pytest.approx(1.0)
     with pytest.raises(ValueError):
         make_profile("jog")
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.25])
+def test_open_ended_profiles_go_on_for_hours(scale):
+    """A soak walks the stop_and_go wearer for an hour or more (compressed or not): the
+    wearer keeps stopping and walking and free keeps changing speed, to the end."""
+    from gaitsync.devices.profiles import free, stop_and_go
+    hours = np.arange(4 * 3600.0, 4 * 3600.0 + 300.0, 0.1)
+    s, f = stop_and_go(seed=2, time_scale=scale), free(seed=3, time_scale=scale)
+    vs = np.array([s.speed(t) for t in hours])
+    assert 0.1 < (vs == 0).mean() < 0.5 and vs.max() > 0.8
+    vf = np.array([f.speed(t) for t in hours])
+    assert len(np.unique(np.round(vf, 6))) > 20
