@@ -27,6 +27,16 @@ from gaitsync._ffi import lib
 from gaitsync.bus.plugin import pack_hello
 
 FRAME = struct.Struct("=IB3x8s")
+CAN_ERR_FLAG, CAN_ERR_MASK = 0x20000000, 0x1FFFFFFF
+# GS_CAN_ERR_CLASSES (csrc/gs_can_transport.h): the error classes a member receives, as a
+# gs_can SocketCAN socket subscribes to them (CAN_ERR_TX_TIMEOUT | CRTL | BUSOFF | RESTARTED)
+ERR_CLASSES = 0x145
+
+
+def _delivered(raw: bytes) -> bool:
+    """Whether a member without filters receives this frame (gs_hub.h: vcan semantics)."""
+    can_id = FRAME.unpack(raw)[0]
+    return not can_id & CAN_ERR_FLAG or bool(can_id & CAN_ERR_MASK & ERR_CLASSES)
 # how long the hub may take to route a frame or notice a member leave: a liveness bound,
 # not a speed figure (`make fuzz` runs at nice 19 beside a 1 kHz soak on 2 CPUs, where
 # the 2 s it was failed one example, whose replay passed)
@@ -109,6 +119,9 @@ def _drain(s: socket.socket, until: bytes | None, timeout: float = 2.0) -> list[
 @fuzz_settings(120)
 @given(datagrams)
 @example([("garbage", b"\0" * 1000), ("frame", _frame(0x123, 2, b"ab"))])
+# an error frame of a class no member subscribes to is not delivered (found by this test:
+# the oracle expected every frame)
+@example([("frame", _frame(0x243766B8, 0, b"")), ("frame", _frame(0x20000004, 8, b"\0\4"))])
 @example([("hello", pack_hello([], True)), ("garbage", b"\x01"), ("frame", _frame(1, 1, b"x"))])
 def test_any_member_input(hub, seq):
     h = hub.hub.hub
@@ -130,7 +143,7 @@ def test_any_member_input(hub, seq):
             if kind == "garbage":
                 is_garbage = True
                 break
-            if kind == "frame":
+            if kind == "frame" and _delivered(data):
                 sent.append(data)
         marker = _frame(0x7AB, 3, b"end")
         probe = _member(hub.path)
