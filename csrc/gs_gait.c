@@ -296,7 +296,15 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     gs_phase_out_t ph;
     /* standing gives no peaks (sway is no stride); a contact still tells the first step */
     const double th_ev = s->still && s->p.phase.event_mode == GS_EVENT_PEAK ? NAN : th;
-    gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, a.alpha1, th_ev, ev, dt, &ph); /* 6-11 */
+    /* the peak window's amplitude: the pool's largest harmonic, alpha_1 of Yan's window
+     * whenever the pool has the gait's fundamental (the hip's first harmonic dominates);
+     * on a sub-harmonic (omega at 1/n of the gait) the gait sits in harmonic n and
+     * alpha_1 ~ 0: below peak_min_amp no peak would count, no event would come to reveal
+     * the lock (gs_ao_reseed) and the pool stayed there for good */
+    double peak_amp = a.alpha1;
+    for (int i = 1; i < s->ao.p.harmonics; i++)
+        if (fabs(s->ao.alpha[i]) > fabs(peak_amp)) peak_amp = s->ao.alpha[i];
+    gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, peak_amp, th_ev, ev, dt, &ph); /* 6-11 */
     if (ph.detected && s->still) {                    /* steps again: walking */
         s->still = 0;
         s->seed_pending = 1;

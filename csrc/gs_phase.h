@@ -207,7 +207,9 @@ void gs_phase_params_default(gs_phase_params_t *p);
 int gs_phase_init(gs_phase_t *s, const gs_phase_params_t *p);
 void gs_phase_reset(gs_phase_t *s);
 /* One tick of Yan eqs 6-11. phi1: oscillator phase (rad), omega (rad/s), alpha0/alpha1: offset
- * and fundamental amplitude (for the beta window), theta: the peak-detection signal,
+ * and the gait's amplitude for the beta window (Yan: the fundamental's; gs_gait passes the
+ * pool's largest harmonic, which is the fundamental's unless the pool sits on a
+ * sub-harmonic), theta: the peak-detection signal,
  * ev: heel-strike signal (NaN = none), dt (s). Non-finite theta/ev detect nothing. */
 void gs_phase_step(gs_phase_t *s, double phi1, double omega, double alpha0, double alpha1,
                    double theta, double ev, double dt, gs_phase_out_t *out);

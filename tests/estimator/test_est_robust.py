@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from gaitsync.estimator import GAIT_OUT_FIELDS, GaitEstimator
@@ -100,6 +100,12 @@ def test_offset_drift():
 @settings(max_examples=25, deadline=None)
 @given(st.lists(st.sampled_from(["nan", "inf", "-inf", "big", "zero", "noise", "walk", "step"]),
                 min_size=3, max_size=12), st.integers(0, 2**31 - 1))
+# found by this test (a helper's run, 2026-12-24): two 5 s gaps (dt = 5) in 2 s of walking
+# and 7 s of NaN left the pool at half the gait's frequency; Yan's peak window took its
+# amplitude from the pool's first harmonic (~0 there), so no peak counted, no event came
+# to reveal the lock, and 40 s of walking never converged (omega 2.89 rad/s for 5.71)
+@example(chunks=["nan", "nan", "nan", "walk", "zero", "walk", "walk", "nan", "nan", "nan",
+                 "nan", "nan"], seed=1_456_158_672)
 def test_arbitrary_garbage_stays_finite(chunks, seed):
     rng = np.random.default_rng(seed)
     parts = []
