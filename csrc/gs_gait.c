@@ -25,6 +25,7 @@ static void common(gs_gait_params_t *p)
     p->deriv.handover_s = 2.0;      /* two strides: |dw/dt| <= 0.8 /s */
     p->deriv.learnt_strides = 3.0;  /* every kernel passed three times (RLS memory ~2.5 strides) */
     p->deriv.learnt_ratio = 1.5;    /* see gs_gait_params_default */
+    p->deriv.lock_gait_phase = 0;   /* phi_1, as the papers (the heel-strike preset: 1, header) */
     p->input_max = 1e6;
     p->amp_min = 0.02;
     p->conv_err_ratio = 0.4;
@@ -76,7 +77,8 @@ int gs_gait_init(gs_gait_t *s, const gs_gait_params_t *p)
         || !(p->deriv.source >= GS_DERIV_AO && p->deriv.source <= GS_DERIV_KALMAN)
         || !(p->deriv.handover_s > 0.0) || !isfinite(p->deriv.handover_s)
         || !(p->deriv.learnt_strides >= 0.0) || !isfinite(p->deriv.learnt_strides)
-        || !(p->deriv.learnt_ratio > 0.0) || !isfinite(p->deriv.learnt_ratio))
+        || !(p->deriv.learnt_ratio > 0.0) || !isfinite(p->deriv.learnt_ratio)
+        || (p->deriv.lock_gait_phase != 0 && p->deriv.lock_gait_phase != 1))
         return GS_E_PARAM;
     if ((rc = gs_ao_init(&s->ao, &p->ao)) != GS_OK) return rc;
     if (p->use_kernel && (rc = gs_kernel_init(&s->kernel, &p->kernel)) != GS_OK) return rc;
@@ -265,9 +267,26 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     o->ao_theta_hat = a.theta_hat;
     o->ao_dtheta = a.dtheta_hat;
     o->ao_ddtheta = a.ddtheta_hat;
+    o->omega = a.omega;
+    o->phi1 = a.phi1;
+    o->alpha0 = a.alpha0;
+    o->alpha1 = a.alpha1;
+    o->amp_sum = a.amp_sum;
+    o->err = a.err;
+    o->err_rms = sqrt(s->err2);
+
+    gs_phase_out_t ph;
+    /* standing gives no peaks (sway is no stride); a contact still tells the first step */
+    const double th_ev = s->still && s->p.phase.event_mode == GS_EVENT_PEAK ? NAN : th;
+    gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, a.alpha1, th_ev, ev, dt, &ph); /* 6-11 */
+    if (ph.detected && s->still) {                    /* steps again: walking */
+        s->still = 0;
+        s->seed_pending = 1;
+    }
     if (s->p.use_kernel) {
         gs_kernel_out_t kf;
-        gs_kernel_step_locked(&s->kernel, ao_learnt ? th : NAN, a.phi1, a.omega, dt,
+        const double ref = s->p.deriv.lock_gait_phase ? ph.phase : a.phi1;    /* header */
+        gs_kernel_step_locked(&s->kernel, ao_learnt ? th : NAN, ref, a.omega, dt,
                               &kf);                                    /* Ronsse eqs 7-13 */
         o->kf_value = kf.value;
         o->kf_dvalue = kf.dvalue;
@@ -284,22 +303,6 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         o->kf_phase = a.phi1;
         o->kf_omega = a.omega;
         o->kf_err_rms = 0.0;
-    }
-    o->omega = a.omega;
-    o->phi1 = a.phi1;
-    o->alpha0 = a.alpha0;
-    o->alpha1 = a.alpha1;
-    o->amp_sum = a.amp_sum;
-    o->err = a.err;
-    o->err_rms = sqrt(s->err2);
-
-    gs_phase_out_t ph;
-    /* standing gives no peaks (sway is no stride); a contact still tells the first step */
-    const double th_ev = s->still && s->p.phase.event_mode == GS_EVENT_PEAK ? NAN : th;
-    gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, a.alpha1, th_ev, ev, dt, &ph); /* 6-11 */
-    if (ph.detected && s->still) {                    /* steps again: walking */
-        s->still = 0;
-        s->seed_pending = 1;
     }
     o->phase = ph.phase;
     o->phi_e = ph.phi_e;

@@ -77,6 +77,19 @@
  * or 0 at 1 / deriv.handover_s, so neither the estimate nor its derivatives step
  * (|dw/dt| <= pi / (2 handover_s)). gs_gait_predict looks the same blend up at a phase
  * offset (a reference or a predicted future position for the assistance).
+ *
+ * The kernel lock's reference (gs_kernel_step_locked's phi_1, a weak measurement of its
+ * phase psi): with deriv.lock_gait_phase the gait phase of this tick (Yan eq 11: phi_1 with
+ * the phase error learnt at the events, eq 10), else phi_1 itself (default, the papers; the
+ * daemon's heel-strike preset sets it, daemon/params.py). The kernel is stepped after the
+ * phase for that; neither reads the other's state (with 0, bit for bit the outputs of before). The oscillators' phase lags a
+ * cadence change and drifts until the next events correct it; the lock follows its
+ * reference within about a second, and the look-up at a late phase errs by
+ * theta'' / omega x the lag. Measured on the demo's ankle (heel-strike preset, 40 s): phi_1
+ * 0.4 rad behind the truth while the cadence rose, the estimate's velocity 38 % of its
+ * RMS in the first 7 s converged (23 % overall); with the true phase as the reference
+ * 6 % (9 %). The events' correction is what the gait phase adds: at each heel strike it is
+ * 0 to within the detector's timing (1.5 ms sd there).
  */
 #ifndef GS_GAIT_H
 #define GS_GAIT_H
@@ -112,6 +125,7 @@ typedef struct {
     double handover_s;            /* duration of the raised-cosine hand-over AO <-> kernel, s, > 0 */
     double learnt_strides;        /* the kernel's phase must have covered this many strides, 1 */
     double learnt_ratio;          /* and its fit error RMS be <= this x the oscillators' err_rms, 1 */
+    int lock_gait_phase;          /* 1: the kernel lock's reference phase is the gait phase (header), 0: phi_1, 1 */
 } gs_deriv_params_t;
 
 typedef struct {

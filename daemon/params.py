@@ -118,6 +118,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "covered this many strides ...", 0.0, 1e4),
         "learnt_ratio": Key("float", "... and its fit error RMS is at most this times the "
                             "oscillators'", 0.0, 100.0, lo_open=True),
+        "lock_gait_phase": Key("bool", "the kernel filter's phase lock is referenced to the gait "
+                               "phase (the oscillators' phase corrected at the events, Yan eq "
+                               "11; csrc/gs_gait.h) instead of the oscillators' phase phi_1"),
     },
     "phase": {
         "event": Key("choice", "gait event: peak (maximum of the signal, hip flexion), "
@@ -454,10 +457,15 @@ PRESETS["gaitsync-vgrf"] = {"ao": {"preset": "yan_vgrf", "nu_phi": 12.0, "nu_ome
                             "phase": {"event": "heel-strike", "hs_on": 40.0, "hs_off": 20.0,
                                       "kp": 0.8},
                             "gait": {"amp_min": 20.0}}
+# heel strikes from an insole time the stride to 0.6-1.5 ms (generated ankle walk, the demo):
+# the kernel lock follows the gait phase, which they correct, rather than the oscillators'
+# phi_1 (csrc/gs_gait.h; demo ankle velocity error 23-29 % -> 10-18 % of its RMS). Peaks of a
+# noisy hip angle are timed to 2-7 ms and there it is a trade (README, issue 11): not set.
 PRESETS["gaitsync-heel-strike"] = {"ao": {"harmonics": 6, "nu_phi": 8.0, "nu_omega": 2.5,
                                           "eta": 1.0, "amp_floor": 0.08},
                                    "phase": {"event": "heel-strike", "hs_on": 150.0,
-                                             "hs_off": 50.0, "kp": 0.8}}
+                                             "hs_off": 50.0, "kp": 0.8},
+                                   "derivatives": {"lock_gait_phase": True}}
 
 
 def merge_tables(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

@@ -149,3 +149,43 @@ def test_the_config_chooses_the_source_per_joint(tmp_path):
 def pathlib_root():
     import pathlib
     return pathlib.Path(__file__).resolve().parents[2]
+
+
+def _demo_ankle_errors(table, seed=1):
+    """Velocity and acceleration RMSE (fractions of the truth's RMS) of the estimate on the
+    generated demo ankle (the wearer model through Yan's speeds, 6 s holds and 2.5 s ramps,
+    the clean 14-bit encoder, heel strikes from the same foot's force), scored like
+    ``gaitsync log metrics``: on the converged ticks while walking, and on the first 7 s of
+    them (the cadence still rising, the oscillators' phase still being corrected)."""
+    from gaitsync.bench import derivatives as bd
+    from gaitsync.tools.estim import params_from_table, run_joint
+    case = bd.CASES[-1]
+    sig = bd.walk_signal(**dict(case.signal, seed=seed))
+    o = run_joint(params_from_table(table), sig.theta, sig.grf, sig.dt,
+                  ("dtheta", "ddtheta", "converged"))
+    t = np.arange(len(sig.theta)) * sig.dt
+    conv = o["converged"].astype(bool) & (sig.speed > 0)
+    first = conv & (t < t[np.argmax(conv)] + 7.0)
+
+    def rel(est, true, m):
+        return float(np.sqrt(np.mean((est[m] - true[m]) ** 2) / np.mean(true[m] ** 2)))
+    return {"vel": rel(o["dtheta"], sig.qd, conv), "acc": rel(o["ddtheta"], sig.qdd, conv),
+            "vel_first": rel(o["dtheta"], sig.qd, first)}
+
+
+def test_heel_strike_lock_follows_the_gait_phase():
+    """The demo's estimate comes from the kernel filter locked to a reference phase. phi_1, the
+    oscillators' phase, lags a cadence change and drifts between the heel strikes that the
+    gait phase (Yan eq 11) is corrected by; the lock followed it and the look-up at a late
+    phase erred: on this generated demo ankle the velocity error was 21 % of the truth's RMS
+    over the converged ticks and 36 % in their first 7 s (main, measured), 9.8 % and 8.8 %
+    with the gait phase as the reference (the heel-strike preset's). Issue 11's demo target:
+    velocity <= 15 %, acceleration <= 25 % (24.6 % measured here: asserted at 28 %)."""
+    from gaitsync.bench import derivatives as bd
+    table = bd.demo_estimator_table()
+    e = _demo_ankle_errors(table)
+    assert e["vel"] <= 0.15 and e["vel_first"] <= 0.15, e
+    assert e["acc"] <= 0.28, e
+    # the cause: the same pipeline with phi_1 as the lock's reference
+    off = _demo_ankle_errors({**table, "derivatives": {"lock_gait_phase": False}})
+    assert off["vel_first"] >= 2.0 * e["vel_first"], (off, e)
