@@ -82,10 +82,10 @@
  * phase psi): with deriv.lock_gait_phase the gait phase of this tick (Yan eq 11: phi_1 with
  * the phase error learnt at the events, eq 10), else phi_1 itself (default, the papers; the
  * daemon's heel-strike preset sets it, daemon/params.py). The kernel is stepped after the
- * phase for that; neither reads the other's state (with 0, bit for bit the outputs of before). The oscillators' phase lags a
- * cadence change and drifts until the next events correct it; the lock follows its
- * reference within about a second, and the look-up at a late phase errs by
- * theta'' / omega x the lag. Measured on the demo's ankle (heel-strike preset, 40 s): phi_1
+ * phase for that; neither reads the other's state (with 0, the outputs of before, bit for
+ * bit). The oscillators' phase lags a cadence change and drifts until the next events
+ * correct it; the lock follows its reference within about a second, and the look-up at a
+ * late phase errs by theta'' / omega x the lag. Measured on the demo's ankle (heel-strike preset, 40 s): phi_1
  * 0.4 rad behind the truth while the cadence rose, the estimate's velocity 38 % of its
  * RMS in the first 7 s converged (23 % overall); with the true phase as the reference
  * 6 % (9 %). The events' correction is what the gait phase adds: at each heel strike it is
