@@ -459,8 +459,10 @@ PRESETS["gaitsync-vgrf"] = {"ao": {"preset": "yan_vgrf", "nu_phi": 12.0, "nu_ome
                             "gait": {"amp_min": 20.0}}
 # heel strikes from an insole time the stride to 0.6-1.5 ms (generated ankle walk, the demo):
 # the kernel lock follows the gait phase, which they correct, rather than the oscillators'
-# phi_1 (csrc/gs_gait.h; demo ankle velocity error 23-29 % -> 10-18 % of its RMS). Peaks of a
-# noisy hip angle are timed to 2-7 ms and there it is a trade (README, issue 11): not set.
+# phi_1 (csrc/gs_gait.h; demo ankle velocity error 23-29 % -> 8-23 % of its RMS). Peaks of a
+# noisy hip angle are timed to 2-7 ms and there it is a trade (gaitsync bench accuracy, seeds
+# 1-3: velocity MAE 0.061-0.064 -> 0.048-0.050 rad/s at 0.1 deg, 0.075-0.076 -> 0.082-0.083
+# at 0.5 deg, 1 kHz): not set.
 PRESETS["gaitsync-heel-strike"] = {"ao": {"harmonics": 6, "nu_phi": 8.0, "nu_omega": 2.5,
                                           "eta": 1.0, "amp_floor": 0.08},
                                    "phase": {"event": "heel-strike", "hs_on": 150.0,
