@@ -396,6 +396,7 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         ji->angle_fresh = angle_fresh[j];
         ji->force_fresh = force_fresh[j];
         ji->converged = L->gout[j].converged;
+        ji->theta_hat_rad = L->gout[j].theta_hat;
     }
     gs_supervisor_step(&L->sup, in, &L->sout);
     push_events(L, t_wake);

@@ -32,6 +32,7 @@ uint32_t gs_sup_reaction(uint32_t fault, int32_t valve_node)
     case GS_FAULT_RATE:
     case GS_FAULT_EST_OMEGA:
     case GS_FAULT_EST_AMPL:
+    case GS_FAULT_EST_TRACK:
     case GS_FAULT_STOPPED:
     case GS_FAULT_OVERRUN:
     case GS_FAULT_BUS_ERROR:
@@ -55,7 +56,8 @@ int32_t gs_sup_bound_ticks(const gs_sup_params_t *p, uint32_t fault)
     case GS_FAULT_STUCK: return p->stuck_ticks + 1;   /* counted from the last change */
     case GS_FAULT_RATE: return p->rate_ticks;
     case GS_FAULT_EST_OMEGA:
-    case GS_FAULT_EST_AMPL: return p->est_ticks;
+    case GS_FAULT_EST_AMPL:
+    case GS_FAULT_EST_TRACK: return p->est_ticks;
     case GS_FAULT_STOPPED: return p->stop_ticks;
     case GS_FAULT_FORCE: return p->force_ticks;
     case GS_FAULT_OVERRUN: return p->overrun_ticks;
@@ -88,6 +90,8 @@ int gs_supervisor_init(gs_supervisor_t *s, const gs_sup_params_t *p)
         !(p->force_max_n > 0) || !(p->force_err_n > 0) ||
         !(p->omega_max_rad_s > p->omega_min_rad_s) || !(p->omega_min_rad_s >= 0) ||
         !(p->amp_min_rad >= 0) || !(p->stop_range_rad > 0))
+        return GS_E_PARAM;
+    if (p->track_window_ticks < GS_SUP_TRACK_BLOCKS || !(p->track_ratio > 0))
         return GS_E_PARAM;
     memset(s, 0, sizeof(*s));
     s->p = *p;
@@ -177,6 +181,52 @@ static void motion_window(const gs_sup_params_t *p, gs_sup_joint_state_t *j, dou
     j->moving = hi - lo >= p->stop_range_rad;
 }
 
+/* One tick of EST_TRACK's window with the tick's valid angle (NaN: none), the estimate and
+ * the amplitude; then t->ratio: the RMS of the angle's motion over the window that the
+ * estimate does not explain, over the window's smallest amplitude (at least amp_min)
+ * (header: EST_TRACK). Fewer valid pairs than half the window: no evidence, 0. */
+static void track_window(const gs_sup_params_t *p, gs_sup_track_t *t, double x, double y,
+                         double amp)
+{
+    int32_t len = p->track_window_ticks / GS_SUP_TRACK_BLOCKS;
+    if (++t->age > len) {
+        t->blk = (t->blk + 1) % GS_SUP_TRACK_BLOCKS;
+        const int b = t->blk;
+        t->sx[b] = t->sy[b] = t->sxx[b] = t->syy[b] = t->sxy[b] = 0.0;
+        t->n[b] = t->ticks[b] = 0;
+        t->age = 1;
+    }
+    const int b = t->blk;
+    if (t->ticks[b] == 0 || !(amp >= t->amp_min[b]))
+        t->amp_min[b] = isnan(amp) ? 0.0 : amp;
+    t->ticks[b]++;
+    if (isfinite(x) && isfinite(y)) {
+        t->sx[b] += x;
+        t->sy[b] += y;
+        t->sxx[b] += x * x;
+        t->syy[b] += y * y;
+        t->sxy[b] += x * y;
+        t->n[b]++;
+    }
+    double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0, a = INFINITY;
+    int32_t n = 0;
+    for (int k = 0; k < GS_SUP_TRACK_BLOCKS; k++) {
+        if (t->ticks[k] <= 0) continue;
+        sx += t->sx[k]; sy += t->sy[k];
+        sxx += t->sxx[k]; syy += t->syy[k]; sxy += t->sxy[k];
+        n += t->n[k];
+        if (t->amp_min[k] < a) a = t->amp_min[k];
+    }
+    if (a < p->amp_min_rad) a = p->amp_min_rad;
+    t->ratio = 0.0;
+    if (2 * n < p->track_window_ticks || !(a > 0))
+        return;
+    const double mx = sx / n, my = sy / n;
+    const double vx = sxx / n - mx * mx, vy = syy / n - my * my, cxy = sxy / n - mx * my;
+    double vu = cxy > 0 && vy > 0 ? vx - cxy * cxy / vy : vx;   /* unexplained, rad^2 */
+    t->ratio = sqrt(vu > 0 ? vu : 0.0) / a;
+}
+
 /* Per-joint detectors; returns the joint's active fault bits and the offending value. */
 static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
                              const gs_sup_joint_in_t *in, double dt, int check_est,
@@ -214,6 +264,8 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
         }
     }
     motion_window(p, j, in->angle_fresh && isfinite(in->angle_rad) ? in->angle_rad : NAN);
+    track_window(p, &j->track, in->angle_fresh ? in->angle_rad : NAN, in->theta_hat_rad,
+                 in->amplitude_rad);
     j->still_run++;
     j->stuck_run++;
     if (in->force_fresh && !isnan(in->force_n)) {
@@ -233,8 +285,9 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
         int bad_ampl = !(in->amplitude_rad >= p->amp_min_rad);
         j->omega_run = !bad_omega ? 0 : j->omega_run + moving;
         j->ampl_run = !bad_ampl ? 0 : j->ampl_run + moving;
+        j->track_run = !(j->track.ratio > p->track_ratio) ? 0 : j->track_run + moving;
     } else {
-        j->omega_run = j->ampl_run = 0;
+        j->omega_run = j->ampl_run = j->track_run = 0;
     }
     if (j->stale_run >= p->stale_ticks || j->fstale_run >= p->stale_ticks) { f |= GS_FAULT_STALE; *value = j->stale_run; }
     if (j->invalid_run >= p->invalid_ticks) { f |= GS_FAULT_INVALID; *value = in->angle_rad; }
@@ -245,6 +298,7 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
     if (j->rate_run >= p->rate_ticks) { f |= GS_FAULT_RATE; *value = in->angle_rad; }
     if (j->omega_run >= p->est_ticks) { f |= GS_FAULT_EST_OMEGA; *value = in->omega_rad_s; }
     if (j->ampl_run >= p->est_ticks) { f |= GS_FAULT_EST_AMPL; *value = in->amplitude_rad; }
+    if (j->track_run >= p->est_ticks) { f |= GS_FAULT_EST_TRACK; *value = j->track.ratio; }
     if (check_est && j->still_run >= p->stop_ticks) { f |= GS_FAULT_STOPPED; *value = j->still_run; }
     if (j->force_run >= p->force_ticks) { f |= GS_FAULT_FORCE; *value = in->force_n; }
 

@@ -27,9 +27,29 @@
  *                sample| > rate_max (a missed sample does not double the rate)
  *   EST_OMEGA    est_ticks consecutive omega outside [omega_min, omega_max] (while assisting)
  *   EST_AMPL     est_ticks consecutive amplitude < amp_min (while assisting)
- *                For both, ticks where the joint has not moved by stop_range within the
- *                last stuck_ticks hold the count (neither add nor reset): a still
- *                wearer's oscillator decays without diverging; that is STOPPED.
+ *   EST_TRACK    est_ticks consecutive ticks (while assisting) in which the angle does not
+ *                follow the estimate: over the last track_window_ticks (GS_SUP_TRACK_BLOCKS
+ *                blocks; up to one block fewer, as the motion window) the RMS of the
+ *                measured angle's motion that the estimate theta_hat does not explain,
+ *                sqrt(var theta - cov(theta, theta_hat)^2 / var theta_hat) (all of
+ *                var theta when the two are not positively correlated), exceeds
+ *                track_ratio x the learnt amplitude (the smallest |alpha1| over the window,
+ *                at least amp_min). The reconstruction at the joint's own phase no longer
+ *                explains how the joint moves: an encoder slipping on the cuff, a cable
+ *                that reads a sway, a joint the oscillators follow on a phase it no longer
+ *                has -- while the heel strikes can keep omega in band (EST_OMEGA) and the
+ *                angle stays large (EST_AMPL). Invariant to the angle's offset and scale
+ *                (a tare or a strap that slips to a fraction of the motion is EST_AMPL's),
+ *                and a joint that stops moves no unexplained motion (STOPPED's). The
+ *                window's smallest amplitude: an oscillator that starts learning the wrong
+ *                signal grows its alpha1 and must not hide the fault it learns. Reaction:
+ *                a fade (the assistance's phase is the estimate's; the oscillators' memory
+ *                keeps the reference running, as for EST_OMEGA). The default ratio and its
+ *                basis: config/gaitsync.toml [supervisor] track_ratio.
+ *                For EST_OMEGA, EST_AMPL and EST_TRACK, ticks where the joint has not moved
+ *                by stop_range within the last stuck_ticks hold the count (neither add nor
+ *                reset): a still wearer's oscillator decays without diverging; that is
+ *                STOPPED.
  *   STOPPED      stop_ticks without the angle moving by stop_range (while assisting)
  *   FORCE        force_ticks consecutive |force - command| > force_err while commanding
  *   OVERRUN      overrun_ticks missed deadlines in a row: ticks whose work ran past the
@@ -49,7 +69,8 @@
  * or SAFE_STOP (vent now, latched). Per fault (gs_sup_reaction(); "(valve)" / "(sensor)":
  * raised for a valve node / any other node):
  *   SAFE_STOP  RANGE FORCE BUS_OFF OP_STOP SPOOF HB_LOST(valve) EMCY(valve)
- *   FADE       STALE INVALID STUCK RATE EST_OMEGA EST_AMPL STOPPED OVERRUN BUS_ERROR TERM
+ *   FADE       STALE INVALID STUCK RATE EST_OMEGA EST_AMPL EST_TRACK STOPPED OVERRUN
+ *              BUS_ERROR TERM
  *              HB_LOST(sensor) EMCY(sensor) */
 #ifndef GS_SUPERVISOR_H
 #define GS_SUPERVISOR_H
@@ -85,7 +106,8 @@
 #define GS_FAULT_TERM 16384
 #define GS_FAULT_EMCY 32768
 #define GS_FAULT_SPOOF 65536
-#define GS_N_FAULTS 17
+#define GS_FAULT_EST_TRACK 131072
+#define GS_N_FAULTS 18
 
 #define GS_REACT_NONE 0
 #define GS_REACT_FADE 1
@@ -138,6 +160,8 @@ typedef struct {
     double omega_max_rad_s;    /* gait frequency band high, rad/s */
     double amp_min_rad;        /* smallest first-harmonic amplitude of walking, rad */
     double stop_range_rad;     /* motion below this is "not moving", rad */
+    int32_t track_window_ticks; /* window of EST_TRACK's statistic, ticks (>= GS_SUP_TRACK_BLOCKS) */
+    double track_ratio;        /* EST_TRACK: unexplained motion RMS above this x the learnt amplitude, 1 */
 } gs_sup_params_t;
 
 typedef struct {
@@ -149,6 +173,7 @@ typedef struct {
     int32_t angle_fresh;       /* 1: an angle sample arrived for the previous SYNC */
     int32_t force_fresh;       /* 1: a force sample arrived for the previous SYNC */
     int32_t converged;         /* estimator converged flag */
+    double theta_hat_rad;      /* the estimator's estimate of this tick's angle (gs_gait theta_hat), rad */
 } gs_sup_joint_in_t;
 
 typedef struct {
@@ -193,6 +218,21 @@ typedef struct {
 } gs_sup_output_t;
 
 #define GS_SUP_MOVE_BLOCKS 8
+#define GS_SUP_TRACK_BLOCKS 8
+
+/* EST_TRACK's window: per block the sums of the valid (angle, estimate) pairs and the
+ * smallest amplitude (header: EST_TRACK). */
+typedef struct {
+    double sx[GS_SUP_TRACK_BLOCKS], sy[GS_SUP_TRACK_BLOCKS];    /* sum theta, theta_hat, rad */
+    double sxx[GS_SUP_TRACK_BLOCKS], syy[GS_SUP_TRACK_BLOCKS]; /* sum theta^2, theta_hat^2, rad^2 */
+    double sxy[GS_SUP_TRACK_BLOCKS];                            /* sum theta theta_hat, rad^2 */
+    double amp_min[GS_SUP_TRACK_BLOCKS]; /* smallest amplitude in the block, rad */
+    int32_t n[GS_SUP_TRACK_BLOCKS];      /* valid pairs per block */
+    int32_t ticks[GS_SUP_TRACK_BLOCKS];  /* ticks per block (0: empty) */
+    int32_t blk;               /* current block */
+    int32_t age;               /* ticks into the current block */
+    double ratio;              /* the statistic as of the last tick (unexplained RMS / amplitude), 1 */
+} gs_sup_track_t;
 
 typedef struct {
     double prev_angle;         /* previous valid angle, rad */
@@ -219,6 +259,8 @@ typedef struct {
     int32_t move_blk;          /* current block */
     int32_t move_age;          /* ticks into the current block */
     int32_t moving;            /* the window's range >= stop_range, as of the last tick */
+    gs_sup_track_t track;      /* EST_TRACK's window */
+    int32_t track_run;         /* consecutive ticks of unexplained motion (moving ones counted) */
 } gs_sup_joint_state_t;
 
 typedef struct {

@@ -98,7 +98,8 @@ DEFAULTS: dict[str, Any] = {
                    "rate_ticks": 3, "est_ms": 200, "stop_ms": 2500, "force_ms": 300,
                    "overrun_ticks": 10, "converge_ms": 500, "rate_max_deg_s": 1500.0,
                    "force_err_n": 150.0, "omega_min_rad_s": 2.0, "omega_max_rad_s": 15.0,
-                   "amp_min_deg": 2.0, "stop_range_deg": 2.0},
+                   "amp_min_deg": 2.0, "stop_range_deg": 2.0, "track_window_ms": 1000,
+                   "track_ratio": 0.7},
     "logging": {"dir": "/var/log/gaitsync", "file": "run.mcap", "chunk_ms": 50,
                 "rotate_mb": 1024, "rotate_minutes": 60, "compression": "zstd",
                 "frames": True, "backlog_mb": 8.0},
@@ -332,6 +333,10 @@ def _validate(cfg: dict[str, Any]) -> None:
         _range(cfg, f"supervisor.{key}", 1, 100000)
     for key in ("hb_boot_ms", "stuck_ms", "est_ms", "stop_ms", "force_ms", "converge_ms"):
         _range(cfg, f"supervisor.{key}", 1, 3_600_000)
+    # EST_TRACK's window: at least one tick in each of its 8 blocks (GS_SUP_TRACK_BLOCKS)
+    _range(cfg, "supervisor.track_window_ms", 8 * 1000.0 / cfg["loop"]["rate_hz"], 60_000,
+           why="8 blocks of at least one tick each")
+    _range(cfg, "supervisor.track_ratio", 0.0, lo_open=True)
     _range(cfg, "supervisor.rate_max_deg_s", 0.0, lo_open=True)
     _range(cfg, "supervisor.force_err_n", 0.0, lo_open=True)
     _range(cfg, "supervisor.omega_min_rad_s", 0.0)
@@ -544,6 +549,8 @@ def sup_params(conf: Config) -> Any:
     p.omega_min_rad_s, p.omega_max_rad_s = s["omega_min_rad_s"], s["omega_max_rad_s"]
     p.amp_min_rad = s["amp_min_deg"] * deg
     p.stop_range_rad = s["stop_range_deg"] * deg
+    p.track_window_ticks = max(8, round(s["track_window_ms"] * ms))
+    p.track_ratio = s["track_ratio"]
     return p
 
 

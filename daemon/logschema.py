@@ -85,7 +85,7 @@ STATE_NAMES = ["waiting", "learning", "ramp_in", "assist", "fade_out", "transpar
                "safe_stop"]
 FAULT_NAMES = ["hb_lost", "stale", "invalid", "range", "stuck", "rate", "est_omega",
                "est_amplitude", "stopped", "force", "overrun", "bus_error", "bus_off",
-               "op_stop", "term", "emcy", "spoof"]
+               "op_stop", "term", "emcy", "spoof", "est_tracking"]
 EVENT_KINDS = {1: "state", 2: "fault", 3: "cleared", 4: "command", 5: "refused"}
 REACTIONS = ["none", "fade", "safe_stop"]
 COMMAND_NAMES = {1: "assist_on", 2: "assist_off", 4: "stop", 8: "reset", 16: "term"}

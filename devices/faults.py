@@ -64,7 +64,7 @@ What the daemon's supervisor makes of them (bounds in ticks: csrc/gs_supervisor.
 each checked end to end in tests/integration/): silence -> stale then hb_lost;
 heartbeat_loss -> hb_lost; stuck -> stuck; invalid -> invalid; out_of_range -> range;
 chatter -> rate (a lone spike is not: rate needs rate_ticks in a row); gain 0.2 ->
-est_amplitude; gain 0 + vibration 0.2 Hz 20 deg (enc_sway) -> est_omega; stuck_valve
+est_amplitude; gain 0 + vibration 0.2 Hz 20 deg (enc_sway) -> est_tracking; stuck_valve
 open -> force; bus_error -> bus_error; wearer_stop -> stopped (not stuck). Deadline
 overruns and a stalled loop are host faults, not the orthosis': a pinned SCHED_FIFO
 busy loop (tests/integration/fifo_hog.py) injects them.

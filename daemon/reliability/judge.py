@@ -296,15 +296,19 @@ def _onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
         if k is not None and bad[k:e + 1].sum() >= sup.force_ticks:
             return lo + k, "force not following", int(bad[k:e + 1].sum())
         return None, "no run of force errors", None
-    if fault in ("est_omega", "est_amplitude"):
+    if fault in ("est_omega", "est_amplitude", "est_tracking"):
         # the estimator's outputs of tick k-1 are the supervisor's inputs at tick k; a
         # tick where the joint had not moved by stop_range within stuck_ticks holds the
         # count (gs_supervisor.h): count the moving ones
         lo = _last_reset(L, d)
-        w = L.jf(j, "omega_rad_s")[lo:d + 1]     # what the supervisor saw in each tick
-        amp = np.abs(L.jf(j, "amplitude_rad")[lo:d + 1])
-        bad = ((w < sup.omega_min_rad_s) | (w > sup.omega_max_rad_s) | np.isnan(w)) \
-            if fault == "est_omega" else ~(amp >= sup.amp_min_rad)
+        if fault == "est_tracking":
+            # the angle's motion the estimate does not explain, over the learnt amplitude
+            bad = _track_ratios(L, j, lo, d + 1) > sup.track_ratio
+        elif fault == "est_omega":
+            w = L.jf(j, "omega_rad_s")[lo:d + 1]     # what the supervisor saw in each tick
+            bad = (w < sup.omega_min_rad_s) | (w > sup.omega_max_rad_s) | np.isnan(w)
+        else:
+            bad = ~(np.abs(L.jf(j, "amplitude_rad")[lo:d + 1]) >= sup.amp_min_rad)
         moving = _moving(L, j, lo, d + 1)
         k = _run_start(bad, len(bad) - 1)
         if k is None:
@@ -421,6 +425,59 @@ def _moving(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
             cnt[blk] += 1
         filled = [i for i in range(blocks) if cnt[i] > 0]
         out[k] = bool(filled) and max(mx[i] for i in filled) - min(mn[i] for i in filled) >= rng
+    return out
+
+
+def _track_ratios(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
+    """EST_TRACK's statistic of joint j for ticks lo..hi-1, from lo on (a start of the
+    supervisor: _last_reset): gs_supervisor.c track_window's blocks and arithmetic, in its
+    order (the same doubles: a ratio at the threshold is decided as the C decided it)."""
+    nb = 8                                       # GS_SUP_TRACK_BLOCKS
+    sup = L.ctx.sup
+    n_len = sup.track_window_ticks // nb
+    xs = L.jf(j, "meas_angle_rad")[lo:hi].tolist()
+    ys = L.jf(j, "theta_hat_rad")[lo:hi].tolist()
+    amps = np.abs(L.jf(j, "amplitude_rad")[lo:hi]).tolist()
+    sx, sy, sxx, syy, sxy = ([0.0] * nb for _ in range(5))
+    amin, cnt, ticks = [0.0] * nb, [0] * nb, [0] * nb
+    blk, age = 0, 0
+    out = np.zeros(len(xs))
+    for k, (x, y, a) in enumerate(zip(xs, ys, amps)):
+        age += 1
+        if age > n_len:
+            blk = (blk + 1) % nb
+            sx[blk] = sy[blk] = sxx[blk] = syy[blk] = sxy[blk] = 0.0
+            cnt[blk] = ticks[blk] = 0
+            age = 1
+        if ticks[blk] == 0 or not a >= amin[blk]:
+            amin[blk] = 0.0 if a != a else a
+        ticks[blk] += 1
+        if math.isfinite(x) and math.isfinite(y):
+            sx[blk] += x
+            sy[blk] += y
+            sxx[blk] += x * x
+            syy[blk] += y * y
+            sxy[blk] += x * y
+            cnt[blk] += 1
+        tx = ty = txx = tyy = txy = 0.0
+        n, amp = 0, math.inf
+        for b in range(nb):
+            if ticks[b] <= 0:
+                continue
+            tx += sx[b]
+            ty += sy[b]
+            txx += sxx[b]
+            tyy += syy[b]
+            txy += sxy[b]
+            n += cnt[b]
+            amp = min(amp, amin[b])
+        amp = max(amp, sup.amp_min_rad)
+        if 2 * n < sup.track_window_ticks or not amp > 0:
+            continue
+        mx, my = tx / n, ty / n
+        vx, vy, c = txx / n - mx * mx, tyy / n - my * my, txy / n - mx * my
+        vu = vx - c * c / vy if c > 0 and vy > 0 else vx
+        out[k] = math.sqrt(vu if vu > 0 else 0.0) / amp
     return out
 
 

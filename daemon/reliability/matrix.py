@@ -60,7 +60,8 @@ REACTIONS = {
     "range": "safe_stop", "force": "safe_stop", "bus_off": "safe_stop",
     "op_stop": "safe_stop", "spoof": "safe_stop",
     "stale": "fade", "invalid": "fade", "stuck": "fade", "rate": "fade",
-    "est_omega": "fade", "est_amplitude": "fade", "stopped": "fade", "overrun": "fade",
+    "est_omega": "fade", "est_amplitude": "fade", "est_tracking": "fade", "stopped": "fade",
+    "overrun": "fade",
     "bus_error": "fade", "term": "fade",
 }
 
@@ -79,6 +80,7 @@ def bound_ticks(sup: Any, fault: str) -> int:
          "invalid": sup.invalid_ticks, "range": sup.range_ticks,
          "stuck": sup.stuck_ticks + 1, "rate": sup.rate_ticks,
          "est_omega": sup.est_ticks, "est_amplitude": sup.est_ticks,
+         "est_tracking": sup.est_ticks,
          "stopped": sup.stop_ticks, "force": sup.force_ticks,
          "overrun": sup.overrun_ticks}
     return b.get(fault, 1)     # bus_error, bus_off, op_stop, term, emcy, spoof: 1 tick
@@ -167,7 +169,9 @@ _EXPECT: dict[tuple[str, str], tuple[str, ...] | None] = {
 }
 # the scenarios' own parameter choices that change what is expected
 _SCENARIO_EXPECT = {
-    "enc_sway": ("est_omega", "est_amplitude"),       # gain 0 + a slow sway (faults.py)
+    # gain 0 + a slow sway (faults.py): the angle no longer follows the estimate; omega
+    # dragged out of band or the amplitude collapsing are the estimator's later symptoms
+    "enc_sway": ("est_tracking", "est_omega", "est_amplitude"),
     # the spool no longer takes set-points: the valve's own watchdog vents and says so
     # (EMCY 0x8250) within 50 ms, before FORCE (force_ms) would see the muscle fill
     "valve_stuck": ("emcy", "force"),

@@ -5,7 +5,9 @@ ramp-in and fades are raised cosines, sample by sample."""
 from __future__ import annotations
 
 import math
+import pathlib
 
+import numpy as np
 import pytest
 
 from gaitsync._ffi import ffi, lib
@@ -27,7 +29,7 @@ def params(**over):
              stop_ticks=1500, force_ticks=100, overrun_ticks=5, converge_ticks=500,
              angle_min_rad=-0.8, angle_max_rad=0.8, rate_max_rad_s=20.0, force_max_n=800.0,
              force_err_n=100.0, omega_min_rad_s=2.0, omega_max_rad_s=12.0, amp_min_rad=0.05,
-             stop_range_rad=0.03)
+             stop_range_rad=0.03, track_window_ticks=1000, track_ratio=0.7)
     d.update(over)
     for k, v in d.items():
         setattr(p, k, v)
@@ -49,6 +51,7 @@ class Harness:
         self.events: list[dict] = []
         self.mutate = None
         self.t_inj = -1          # tick of a one-off injection (fault_case)
+        self.amp = 0.3           # the gait's (and the estimate's) amplitude, rad
 
     def step(self, cmd: int = 0):
         i = self.inp
@@ -63,11 +66,12 @@ class Harness:
         i.level_target = self.level
         for j in range(2):
             ji = i.joints[j]
-            ji.angle_rad = 0.3 * math.sin(OMEGA * t + j * math.pi)
+            ji.angle_rad = self.amp * math.sin(OMEGA * t + j * math.pi)
+            ji.theta_hat_rad = ji.angle_rad          # an estimate that follows the angle
             ji.force_n = 0.0
             ji.force_cmd_n = 0.0
             ji.omega_rad_s = OMEGA
-            ji.amplitude_rad = 0.3
+            ji.amplitude_rad = self.amp
             ji.angle_fresh = 1
             ji.force_fresh = 1
             ji.converged = 1
@@ -104,6 +108,8 @@ def test_bad_params_refused():
     assert lib.gs_supervisor_init(s, params(fade_s=0.0)) == lib.GS_E_PARAM
     assert lib.gs_supervisor_init(s, params(n_joints=3)) == lib.GS_E_RANGE
     assert lib.gs_supervisor_init(s, params(omega_min_rad_s=13.0)) == lib.GS_E_PARAM
+    assert lib.gs_supervisor_init(s, params(track_ratio=0.0)) == lib.GS_E_PARAM
+    assert lib.gs_supervisor_init(s, params(track_window_ticks=7)) == lib.GS_E_PARAM
 
 
 def test_waiting_learning_ramp_assist_and_smooth_ramp():
@@ -515,3 +521,174 @@ def test_an_insole_silent_before_a_reset_is_not_stale_after_it():
     stale = [e for e in h.events[n0:] if e["kind"] == lib.GS_EV_FAULT and
              e["fault"] == lib.GS_FAULT_STALE]
     assert h.out.state == lib.GS_SUP_LEARNING and not stale
+
+
+# -- EST_TRACK: the angle no longer follows the estimate ------------------------------------
+def _sway(h, i):
+    """enc_sway on joint 1: the gait is lost and the encoder reads a slow 0.2 Hz sway of 5x
+    the gait's amplitude (enc_sway: 20 deg against the emulated ankle's ~6 deg first
+    harmonic, whose harmonics and mean the pure sinusoid here lacks); the estimate goes on
+    with the gait it learnt."""
+    i.joints[1].angle_rad = 5.0 * h.amp * math.sin(2 * math.pi * 0.2 * (h.k - h.t_inj) * TICK)
+
+
+def _first_bad_tick(h, joint, start):
+    """The first supervisor tick (events' numbering) from start on whose window statistic
+    was over track_ratio, replayed from the history (Harness keeps it per tick)."""
+    for k, ratio in h.track_ratio[joint]:
+        if k >= start and ratio > h.p.track_ratio:
+            return k
+    return None
+
+
+class TrackHarness(Harness):
+    """Harness that also records joint j's EST_TRACK statistic each tick."""
+
+    def __init__(self, **over):
+        super().__init__(**over)
+        self.amp = 0.1
+        self.track_ratio = {0: [], 1: []}
+
+    def step(self, cmd: int = 0):
+        o = super().step(cmd)
+        for j in range(2):
+            self.track_ratio[j].append((self.s.tick, self.s.j[j].track.ratio))
+        return o
+
+
+def test_an_angle_that_stops_following_the_estimate_is_est_track():
+    """The encoder reads a slow sway instead of the gait while omega and the amplitude
+    stay in band (the heel strikes keep omega there: enc_sway at mid-swing on main went
+    undetected): EST_TRACK within est_ticks of the first tick its window statistic is over
+    track_ratio, a fade, the first and only estimator fault."""
+    h = TrackHarness()
+    h.assisting()
+    h.t_inj = h.k
+    h.mutate = _sway
+    h.run(h.p.track_window_ticks + int(FADE_S / TICK) + 200)
+    ev = _faults_raised(h, lib.GS_FAULT_EST_TRACK)
+    assert ev, "not detected"
+    first_bad = _first_bad_tick(h, 1, h.t_inj + 1)
+    assert first_bad is not None
+    assert 0 <= ev[0]["tick"] - first_bad < lib.gs_sup_bound_ticks(h.p, lib.GS_FAULT_EST_TRACK)
+    assert ev[0]["reaction"] == lib.GS_REACT_FADE and ev[0]["joint"] == 1
+    assert ev[0]["tick"] - h.t_inj <= h.p.track_window_ticks   # within the window: ~0.6 s
+    assert lib.gs_sup_reaction(lib.GS_FAULT_EST_TRACK, 0) == lib.GS_REACT_FADE
+    raised = {e["fault"] for e in h.events if e["kind"] == lib.GS_EV_FAULT}
+    assert raised == {lib.GS_FAULT_EST_TRACK}
+    assert h.out.state == lib.GS_SUP_TRANSPARENT and h.out.scale == 0
+
+
+@pytest.mark.parametrize("case", ["slipped_strap", "offset", "stop"])
+def test_a_scaled_offset_or_stopped_angle_is_not_est_track(case):
+    """What EST_TRACK leaves to the others: a strap that slips to 20 % of the motion
+    (EST_AMPL's, once the oscillators' amplitude follows), an encoder re-mounted 5 deg off
+    (an offset), a wearer who stops (STOPPED's: a still joint moves no unexplained motion,
+    and the run holds while it does not move)."""
+    h = TrackHarness(stop_ticks=3000)
+    h.assisting()
+    t0 = h.k
+
+    def mutate(h, i):
+        ji = i.joints[0]
+        if case == "slipped_strap":
+            ji.angle_rad = 0.2 * ji.angle_rad
+        elif case == "offset":
+            ji.angle_rad += math.radians(5)
+        else:                         # both joints: slowing for half a stride, then a tremor
+            for ji in i.joints[0:2]:
+                ji.angle_rad = 0.3 * ji.angle_rad if h.k < t0 + 500 else \
+                    0.05 + 0.0005 * math.sin(h.k)
+    h.mutate = mutate
+    h.run(2500)
+    assert not _faults_raised(h, lib.GS_FAULT_EST_TRACK)
+    assert h.out.state == lib.GS_SUP_ASSIST
+
+
+# -- generated walks through the daemon's estimator -----------------------------------------
+def _daemon_supervisor():
+    """The example config's supervisor (the insole's staleness not fed here)."""
+    from gaitsync import config as cf
+    conf = cf.load(pathlib.Path(__file__).parents[2] / "config" / "gaitsync.toml")
+    p = cf.sup_params(conf)
+    p.insole_used = 0
+    from gaitsync.params import EstimatorParams
+    est = EstimatorParams.from_dict(cf.joint_estimator(conf["estimator"], "left"))
+    return p, est
+
+
+def _supervise_walk(theta, ev, dt, sway_at=None):
+    """One generated ankle walk (gaitsync.signals.gait_input) through the daemon's
+    estimator and supervisor as the loop feeds them (both joints the same walk),
+    assistance asked for as soon as the supervisor is ready and again after a fade;
+    returns the fault events raised while assisting, with their tick, and the ticks
+    assisted."""
+    from gaitsync.estimator import GaitEstimator
+    p, est_params = _daemon_supervisor()
+    out = GaitEstimator(est_params).run(theta, ev, dt=dt)
+    s = ffi.new("gs_supervisor_t *")
+    assert lib.gs_supervisor_init(s, p) == lib.GS_OK
+    inp, o = ffi.new("gs_sup_input_t *"), ffi.new("gs_sup_output_t *")
+    nodes = (1 << p.n_nodes) - 1
+    raised, assisted = [], 0
+    omega, amp, hat, conv = (out[k].tolist() for k in ("omega", "alpha1", "theta_hat", "converged"))
+    th = theta.tolist()
+    for k in range(len(th)):
+        inp.dt_s = dt
+        inp.hb_rx_mask = nodes if k % 100 == 0 else 0
+        inp.hb_op_mask = nodes
+        inp.cmd = lib.GS_CMD_ASSIST_ON if o.ready and not o.assist_requested and \
+            o.state in (lib.GS_SUP_LEARNING, lib.GS_SUP_TRANSPARENT) else 0
+        for j in range(2):
+            ji = inp.joints[j]
+            ji.angle_rad, ji.angle_fresh = th[k], int(th[k] == th[k])
+            ji.force_n = ji.force_cmd_n = 0.0
+            ji.force_fresh = 1
+            ji.omega_rad_s, ji.amplitude_rad = omega[k], abs(amp[k])
+            ji.theta_hat_rad, ji.converged = hat[k], conv[k]
+        state = o.state
+        assisted += lib.gs_sup_assisting(state)
+        assert lib.gs_supervisor_step(s, inp, o) == lib.GS_OK
+        for e in o.events[0:o.n_events]:
+            if e.kind == lib.GS_EV_FAULT and lib.gs_sup_assisting(state):
+                raised.append((k, e.fault))
+    return raised, assisted
+
+
+@pytest.mark.parametrize("cadence,noise_deg,history,seed", [
+    ("constant", 0.3, "cold", 0), ("constant", 0.0, "stand1m", 1),
+    ("ramps", 0.3, "cold", 0), ("ramps", 0.1, "drift", 2)])
+def test_generated_walks_raise_no_estimator_fault(cadence, noise_deg, history, seed):
+    """No false positive on walks that are not a fault: the estimator matrix's ankle walks
+    (Winter's ankle, insole heel strikes, stride-to-stride variability; constant cadence
+    and Yan's speed ramps; encoder noise, an offset drift, a minute standing first), the end a
+    stop: nothing but STOPPED while assisting, through most of the walk. (At 0.5 deg of
+    noise at 1 kHz, RATE's 1500 deg/s is crossed three samples in a row now and then: the
+    emulator's encoder is noise-free; that is RATE's basis, not this test's.)"""
+    from gaitsync.signals import gait_input
+    g = gait_input("ankle", 1000.0, noise_deg, cadence, history, seed)
+    raised, assisted = _supervise_walk(g.theta, g.ev, g.dt)
+    assert all(f == lib.GS_FAULT_STOPPED for _, f in raised), raised
+    assert assisted * g.dt > 0.8 * (g.walk_end_t - g.events_t[0]) - 10.0
+
+
+@pytest.mark.parametrize("frac", [0.06, 0.5, 0.8])
+def test_generated_walk_with_enc_sway_is_est_track(frac):
+    """enc_sway on a generated walk at early stance, push-off and mid-swing: the angle reads
+    a 0.2 Hz +-20 deg sway for 5 s (gain 0), the insole keeps stepping; EST_TRACK is the
+    first fault, within 1.5 s of the injection (no other detector fired within the 5 s on
+    main at mid-swing)."""
+    from gaitsync.signals import gait_input
+    g = gait_input("ankle", 1000.0, 0.1, "constant", "cold", 1)
+    t = np.arange(len(g.theta)) * g.dt
+    k_ev = int(np.searchsorted(g.events_t, 20.0))
+    t_f = g.events_t[k_ev] + frac * (g.events_t[k_ev + 1] - g.events_t[k_ev])
+    theta = g.theta.copy()
+    sel = (t >= t_f) & (t < t_f + 5.0)
+    theta[sel] = math.radians(20) * np.sin(2 * math.pi * 0.2 * (t[sel] - t_f))
+    raised, _ = _supervise_walk(theta, g.ev, g.dt)
+    k_inj = int(np.searchsorted(t, t_f))
+    after = [(k, f) for k, f in raised if k >= k_inj]
+    assert after and after[0][1] == lib.GS_FAULT_EST_TRACK, after
+    assert (after[0][0] - k_inj) * g.dt <= 1.5
+    assert not [f for k, f in raised if k < k_inj and f != lib.GS_FAULT_STOPPED]

@@ -12,8 +12,9 @@ daemon's own log (``gaitsync.tools.logread.open_log``):
   loop's CPU for 150 ms: the loop misses 75 deadlines in a row;
 - ``force``: the right valve's spool sticks 5 % open (``stuck_valve``): the muscle fills
   whatever the command (safe stop);
-- ``est_omega``: the left encoder loses the gait (``gain`` 0) and reads a slow 0.2 Hz
-  +-20 deg sway (``vibration``): the oscillator's omega is dragged below the band;
+- ``est_tracking``: the left encoder loses the gait (``gain`` 0) and reads a slow 0.2 Hz
+  +-20 deg sway (``vibration``): the angle no longer follows the estimate (the heel
+  strikes can keep omega in band);
 - the systemd watchdog: the same hog for 600 ms; the daemon's main thread (kept on the
   other CPU) keeps running but sends no WATCHDOG=1 while the tick counter stands still.
 
@@ -54,7 +55,6 @@ RATE_MAX = 1500.0 * DEG
 RATE_TICKS = 3
 EST_TICKS = round(0.200 * RATE)
 AMP_MIN = 2.0 * DEG
-OMEGA_BAND = (2.0, 15.0)
 STOP_RANGE = 2.0 * DEG
 STUCK_TICKS = round(0.300 * RATE)
 FORCE_ERR = 150.0
@@ -69,15 +69,13 @@ STEPS = {
     "overrun": (HOG_OVERRUN_S, 1.5, "overrun", "fade"),
     "force": (["fault valve_r stuck_valve opening=0.05 duration_s=2"], 2.5, "force", "safe_stop"),
     # last: the oscillator may stay locked on a sub-harmonic of the gait afterwards
-    "est_omega": (["fault enc_l gain scale=0 duration_s=5",
-                   "fault enc_l vibration amplitude=20 freq_hz=0.2 duration_s=5"], 5.0,
-                  "est_omega", "fade"),
+    "est_tracking": (["fault enc_l gain scale=0 duration_s=5",
+                      "fault enc_l vibration amplitude=20 freq_hz=0.2 duration_s=5"], 5.0,
+                     "est_tracking", "fade"),
 }
 
 
-# the sway drags omega out of band in most runs; in some the oscillator slips first and
-# its amplitude collapses (est_amplitude, a fade as well): then the step is repeated
-ATTEMPTS = {"est_omega": 3}
+ATTEMPTS: dict[str, int] = {}
 
 
 def _watch(procs, seconds: float) -> set[str]:
@@ -163,7 +161,8 @@ def run(tmp_path_factory):
         notify.close()
     (out / "timeline.json").write_text(json.dumps({"timeline": timeline,
                                                    "notify": notify.messages}))
-    return {"log": open_log(out / "run.mcap"), "tl": timeline, "notify": notify.messages}
+    return {"log": open_log(out / "run.mcap"), "tl": timeline, "notify": notify.messages,
+            "out": out}
 
 
 def _event(log, fault, after_ns):
@@ -288,11 +287,24 @@ def test_estimator_amplitude_collapse(run):
                            lambda t: np.abs(t[joint_field(1, "amplitude_rad")]) < AMP_MIN)
 
 
-def test_estimator_omega_out_of_band(run):
+def test_angle_not_following_the_estimate(run):
+    """EST_TRACK's statistic replayed by the faultcheck judge (its replay is checked bit
+    for bit against the C in tests/reliability/test_judge.py) with the run's config."""
+    from types import SimpleNamespace
+
+    from gaitsync import config as cf
+    from gaitsync import logschema as ls
+    from gaitsync.reliability import judge as jd
+    sup = cf.sup_params(cf.load(run["out"] / "gaitsync.toml"))
+
     def bad(t):
-        w = t[joint_field(0, "omega_rad_s")]
-        return (w < OMEGA_BAND[0]) | (w > OMEGA_BAND[1])
-    _check_estimator_fault(run, "est_omega", 0, bad)
+        L = SimpleNamespace(t=t, state_names=ls.STATE_NAMES, ctx=SimpleNamespace(sup=sup),
+                            jf=lambda j, name: t[joint_field(j, name)])
+        lo = jd._last_reset(L, len(t) - 1)
+        out = np.zeros(len(t), bool)
+        out[lo:] = jd._track_ratios(L, 0, lo, len(t)) > sup.track_ratio
+        return out
+    _check_estimator_fault(run, "est_tracking", 0, bad)
 
 
 def test_bus_error_frames(run):

@@ -147,18 +147,23 @@ def test_an_injection_into_a_walk_on_a_wrong_harmonic_is_said():
     assert jd._on_the_fundamental(L, 50, int(L.wake[50])) == []
 
 
+def _supervisor():
+    """The example config's supervisor params, a supervisor on them, its input and output."""
+    from gaitsync._ffi import ffi, lib
+    p = _ctx().sup
+    s = ffi.new("gs_supervisor_t *")
+    assert lib.gs_supervisor_init(s, ffi.addressof(p)) == lib.GS_OK
+    return p, s, ffi.new("gs_sup_input_t *"), ffi.new("gs_sup_output_t *")
+
+
 def test_the_motion_window_is_the_supervisors():
     """EST_* count only the ticks the joint moved (the range over the last stuck_ticks,
     gs_supervisor.c motion_window in blocks): the judge replays the same window and
     agrees with the C supervisor's own j->moving tick for tick, through walking, a stop
     with a creeping posture, dropouts and walking again (main's judge replayed the old
     anchor rule and timed an est_amplitude 283 ms against its 201 ms bound)."""
-    from gaitsync._ffi import ffi, lib
-    ctx = _ctx()
-    p = ctx.sup
-    s = ffi.new("gs_supervisor_t *")
-    assert lib.gs_supervisor_init(s, ffi.addressof(p)) == lib.GS_OK
-    inp, out = ffi.new("gs_sup_input_t *"), ffi.new("gs_sup_output_t *")
+    from gaitsync._ffi import lib
+    p, s, inp, out = _supervisor()
     n = 6000
     k = np.arange(n)
     lsb = 2 * math.pi / 16384
@@ -188,3 +193,52 @@ def test_the_motion_window_is_the_supervisors():
     mine = jd._moving(L, 0, lo, n)
     assert want[:2000].any() and not want[3500:4400].any() and want[-500:].any()
     assert np.array_equal(mine, want), np.flatnonzero(mine != want)[:10]
+
+
+def test_the_tracking_window_is_the_supervisors():
+    """EST_TRACK's statistic (gs_supervisor.c track_window: blocks of sums, the window's
+    smallest amplitude): the judge's replay equals the C supervisor's j->track.ratio tick
+    for tick, bit for bit (a ratio at track_ratio is decided as the C decided it), through
+    walking, dropouts, a slow sway the estimate does not follow and walking again; and the
+    judge justifies the supervisor's EST_TRACK at its tick with the count it had."""
+    from gaitsync._ffi import lib
+    p, s, inp, out = _supervisor()
+    n = 9000
+    k = np.arange(n)
+    w = 2 * math.pi * 0.9
+    hat = -0.05 + 0.1 * np.sin(w * k * 1e-3) + 0.03 * np.sin(2 * w * k * 1e-3 + 0.4)
+    amp = 0.1 + 0.02 * np.sin(k * 1e-3)                      # the oscillators' |alpha1|
+    angle = hat + 0.002 * np.sin(37.0 * k)                  # follows, with a small error
+    sway = (k >= 4000) & (k < 7000)
+    angle[sway] = 0.35 * np.sin(2 * math.pi * 0.2 * (k[sway] - 4000) * 1e-3)
+    angle[(k % 211) < 4] = np.nan                                             # dropouts
+    got, ratios, events = [], [], []
+    for i in range(n):
+        inp.dt_s = p.tick_s
+        inp.hb_rx_mask = inp.hb_op_mask = (1 << p.n_nodes) - 1 if i else 0
+        inp.insole_fresh = 1
+        inp.cmd = lib.GS_CMD_ASSIST_ON if i == 1500 else 0
+        for j in range(p.n_joints):
+            ji = inp.joints[j]
+            ji.angle_rad = angle[i] if j == 0 else hat[i]
+            ji.angle_fresh = int(angle[i] == angle[i]) if j == 0 else 1
+            ji.theta_hat_rad, ji.amplitude_rad = hat[i], amp[i]
+            ji.force_fresh, ji.omega_rad_s, ji.converged = 1, w, 1
+        assert lib.gs_supervisor_step(s, inp, out) == lib.GS_OK
+        got.append(int(out.state))
+        ratios.append(s.j[0].track.ratio)
+        events += [(i, e.fault) for e in out.events[0:out.n_events] if e.kind == lib.GS_EV_FAULT]
+    L = _logs(n)
+    L.t["joints.0.meas_angle_rad"] = angle
+    L.t["joints.0.theta_hat_rad"] = hat
+    L.t["joints.0.amplitude_rad"] = amp
+    L.t["state"] = got
+    lo = jd._last_reset(L, n - 1)
+    want = np.array(ratios)[lo:]
+    mine = jd._track_ratios(L, 0, lo, n)
+    assert want[2000:4000].max() < p.track_ratio < want[4000:7000].max()
+    assert np.array_equal(mine, want), np.flatnonzero(mine != want)[:10]
+    det = [i for i, f in events if f == lib.GS_FAULT_EST_TRACK]
+    assert det and 4000 < det[0] < 5500, events
+    k0, note, count = jd.onset(L, "est_tracking", det[0], 0, "enc_l")
+    assert k0 is not None and count == p.est_ticks, (note, count)
