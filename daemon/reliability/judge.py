@@ -20,7 +20,9 @@ judge computes the columns of the faultcheck table and says PASS or why not:
   within fade_s, with |dtau/dt| <= assist.tau_slew_nm_s and |d scale/dt| <=
   pi / (2 fade_s); a safe stop vents and zeroes the torque in the same tick;
 - *overshoot*: the largest |commanded torque| from the injection to zero torque,
-  beyond the largest of the stride before, against one tick of slew;
+  beyond the largest of the stride before, against one tick of slew; where nothing
+  reacts (assistance goes on through the fault), beyond the larger of the stride before
+  and the stride after the fault (``_overshoot``);
 - *phase*: the phase of every joint stays finite and continuous (per tick within
   PHASE_JUMP_RAD of omega * dt) through the reaction, on the oscillators' memory;
 - *logged*: the fault is in /supervisor/events (and the injection in the truth log);
@@ -676,17 +678,10 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     if res["phase"] != "ok":
         why.append(f"phase: {res['phase']}")
     # overshoot (commanded torque)
-    freq = inj.truth_q.get("freq_hz", 1.0) or 1.0
-    i_prev = L.index(inj.t_inj - int(1e9 / freq))
-    prev_peak = float(np.max(np.abs(np.stack([L.jf(j, "tau_cmd_nm")[i_prev:i0]
-                                                for j in range(len(c.joints))])))) \
-        if i0 > i_prev else 0.0
-    win = slice(i0, max(i0 + 1, end + 1))
-    peak = float(np.max(np.abs(np.stack([L.jf(j, "tau_cmd_nm")[win] for j in range(len(c.joints))]))))
-    over = max(0.0, peak - prev_peak)
+    over, ref = _overshoot(inj, L, i0, end, reacted=z is not None)
     res["overshoot_nm"] = round(over, 2)
     if over > max(c.slew) * c.tick_s + 1e-9:
-        why.append(f"torque overshoot {over:.2f} N m over the stride before")
+        why.append(f"torque overshoot {over:.2f} N m over {ref}")
     # back only when it should
     if prim is not None and row.kind not in ("sigterm",):
         why += _came_back(inj, L, prim, res)
@@ -698,6 +693,38 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
         res["back"] = "never left"
     res.update(result="PASS" if not why else "FAIL", why="; ".join(why))
     return res
+
+
+def _peak_tau(L: Logs, a: int, b: int) -> float:
+    """The largest |commanded torque| of any joint over ticks a..b-1 (0 if none)."""
+    if b <= a:
+        return 0.0
+    return float(np.max(np.abs(np.stack([L.jf(j, "tau_cmd_nm")[a:b]
+                                         for j in range(len(L.ctx.joints))]))))
+
+
+def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool) -> tuple[float, str]:
+    """(the largest |commanded torque| from the injection to ``end`` beyond the reference,
+    what the reference is). A reaction (fade, safe stop) must only take torque away: the
+    reference is the stride before the injection. Without one the assistance goes on for
+    the whole fault (5 s for a gain), and its torque follows the gait stride by stride as
+    designed -- with the first-harmonic amplitude between walk_amp_zero_deg and
+    walk_amp_full_deg (a wearer who starts walking again, stop_and_go) a fault-free
+    demo's consecutive strides peaked at 5.2 then 13.8 N m -- so one stride before is
+    no bound for it: the reference is the larger of the stride before the injection and
+    the stride after the fault ended, both fault-free assistance at that gait."""
+    freq = inj.truth_q.get("freq_hz", 1.0) or 1.0
+    stride = int(1e9 / freq)
+    ref = _peak_tau(L, L.index(inj.t_inj - stride), i0)
+    what = "the stride before"
+    if not reacted:
+        a, b = L.index(inj.t_clear), L.index(inj.t_clear + stride)
+        assist = L.state_names.index("assist")
+        if b < len(L.t) and b > a and np.all(L.t["state"][a:b] == assist):
+            after = _peak_tau(L, a, b)
+            if after > ref:
+                ref, what = after, "the stride after the fault"
+    return max(0.0, _peak_tau(L, i0, max(i0 + 1, end + 1)) - ref), what
 
 
 def _on_the_fundamental(L: Logs, k: int, t_mono: int) -> list[str]:

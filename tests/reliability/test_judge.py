@@ -242,3 +242,39 @@ def test_the_tracking_window_is_the_supervisors():
     assert det and 4000 < det[0] < 5500, events
     k0, note, count = jd.onset(L, "est_tracking", det[0], 0, "enc_l")
     assert k0 is not None and count == p.est_ticks, (note, count)
+
+
+def _strides_of_torque(L: jd.Logs, peaks: list[float], stride: int) -> None:
+    """Commanded torque: one push-off a stride (a 100-tick pulse) of the given peaks."""
+    for j in range(2):
+        tau = np.zeros(len(L.t))
+        for m, pk in enumerate(peaks):
+            tau[m * stride + 400:m * stride + 500] = -pk
+        L.t[f"joints.{j}.tau_cmd_nm"] = tau
+
+
+def test_overshoot_where_nothing_reacts_is_against_the_gaits_own_assistance():
+    """The 60-minute soak failed gain@load_l for "torque overshoot 5.9 N m": nothing
+    reacts to a load cell's gain (physical row), the assistance goes on for the fault's
+    5 s, and its torque follows the gait's first-harmonic amplitude (walk_amp_zero_deg ..
+    walk_amp_full_deg): a wearer who starts walking again gets 5 then 14 N m on two
+    strides without any fault (the stop_and_go demo). Against the stride before alone
+    that is an overshoot; the stride after the fault, fault-free at the same gait, says it
+    is the assistance's own. A torque that rises only while the fault lasts still fails,
+    and a reaction (a fade) is still held to the stride before."""
+    from gaitsync.reliability.matrix import Row
+    stride = 1000                                       # 1 Hz gait, 1 kHz ticks
+    n = 12 * stride
+    L = _logs(n, freq_hz=1.0)
+    row = Row("gain@load_l", "emulator", node="load_l", physical=True, duration_s=5.0)
+    inj = jd.Injection(row, "push_off", 0.5, 1, 0, int(L.wake[3 * stride]),
+                       t_clear=int(L.wake[8 * stride]), truth_q={"freq_hz": 1.0})
+    i0, end = 3 * stride, 8 * stride
+    # a fade-in: 5, 9, 12, 14, 14, ... N m; the strides after the fault as high
+    _strides_of_torque(L, [5, 5, 5, 9, 12, 14, 14, 14, 14, 14, 14, 14], stride)
+    assert jd._overshoot(inj, L, i0, end, reacted=False) == (0.0, "the stride after the fault")
+    over, ref = jd._overshoot(inj, L, i0, end, reacted=True)
+    assert over == 9.0 and ref == "the stride before"
+    # torque up only during the fault: the assistance's own would not have done that
+    _strides_of_torque(L, [5, 5, 5, 9, 12, 14, 14, 14, 5, 5, 5, 5], stride)
+    assert jd._overshoot(inj, L, i0, end, reacted=False) == (9.0, "the stride before")
