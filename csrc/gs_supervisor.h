@@ -35,7 +35,7 @@
  *                var theta when the two are not positively correlated), exceeds
  *                track_ratio x the learnt amplitude (the smallest |alpha1| over the window,
  *                at least amp_min). The reconstruction at the joint's own phase no longer
- *                explains how the joint moves: an encoder slipping on the cuff, a cable
+ *                explains how the joint moves: an encoder loose on the cuff, a cable
  *                that reads a sway, a joint the oscillators follow on a phase it no longer
  *                has -- while the heel strikes can keep omega in band (EST_OMEGA) and the
  *                angle stays large (EST_AMPL). Invariant to the angle's offset and scale
