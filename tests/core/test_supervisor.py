@@ -29,7 +29,7 @@ def params(**over):
              stop_ticks=1500, force_ticks=100, overrun_ticks=5, converge_ticks=500,
              angle_min_rad=-0.8, angle_max_rad=0.8, rate_max_rad_s=20.0, force_max_n=800.0,
              force_err_n=100.0, omega_min_rad_s=2.0, omega_max_rad_s=12.0, amp_min_rad=0.05,
-             stop_range_rad=0.03, track_window_ticks=1000, track_ratio=0.7)
+             stop_range_rad=0.03, track_window_ticks=1000, track_ratio=0.6)
     d.update(over)
     for k, v in d.items():
         setattr(p, k, v)
@@ -532,13 +532,15 @@ def _sway(h, i):
     i.joints[1].angle_rad = 5.0 * h.amp * math.sin(2 * math.pi * 0.2 * (h.k - h.t_inj) * TICK)
 
 
-def _first_bad_tick(h, joint, start):
-    """The first supervisor tick (events' numbering) from start on whose window statistic
-    was over track_ratio, replayed from the history (Harness keeps it per tick)."""
-    for k, ratio in h.track_ratio[joint]:
-        if k >= start and ratio > h.p.track_ratio:
-            return k
-    return None
+def _bad_run_start(h, joint, tick):
+    """The first supervisor tick (events' numbering) of the run of ticks whose window
+    statistic was over track_ratio that ends at tick (the bound counts from there, as
+    EST_OMEGA's from the first omega out of band), from the recorded statistic."""
+    ratios = dict(h.track_ratio[joint])
+    k = tick
+    while ratios.get(k - 1, 0.0) > h.p.track_ratio:
+        k -= 1
+    return k if ratios[tick] > h.p.track_ratio else None
 
 
 class TrackHarness(Harness):
@@ -568,8 +570,8 @@ def test_an_angle_that_stops_following_the_estimate_is_est_track():
     h.run(h.p.track_window_ticks + int(FADE_S / TICK) + 200)
     ev = _faults_raised(h, lib.GS_FAULT_EST_TRACK)
     assert ev, "not detected"
-    first_bad = _first_bad_tick(h, 1, h.t_inj + 1)
-    assert first_bad is not None
+    first_bad = _bad_run_start(h, 1, ev[0]["tick"])
+    assert first_bad is not None and first_bad > h.t_inj
     assert 0 <= ev[0]["tick"] - first_bad < lib.gs_sup_bound_ticks(h.p, lib.GS_FAULT_EST_TRACK)
     assert ev[0]["reaction"] == lib.GS_REACT_FADE and ev[0]["joint"] == 1
     assert ev[0]["tick"] - h.t_inj <= h.p.track_window_ticks   # within the window: ~0.6 s

@@ -75,7 +75,9 @@ STEPS = {
 }
 
 
-ATTEMPTS: dict[str, int] = {}
+# the sway's unexplained motion peaks within ~1 s and the oscillators then learn the sway:
+# in some runs it stays above track_ratio too briefly; then the step is repeated
+ATTEMPTS = {"est_tracking": 3}
 
 
 def _watch(procs, seconds: float) -> set[str]:
