@@ -20,7 +20,9 @@ judge computes the columns of the faultcheck table and says PASS or why not:
   within fade_s, with |dtau/dt| <= assist.tau_slew_nm_s and |d scale/dt| <=
   pi / (2 fade_s); a safe stop vents and zeroes the torque in the same tick;
 - *overshoot*: the largest |commanded torque| from the injection to zero torque,
-  beyond the largest of the stride before, against one tick of slew;
+  beyond the largest of the stride before, against one tick of slew; where nothing
+  reacts (assistance goes on through the fault), beyond the larger of the stride before
+  and the stride after the fault (``_overshoot``);
 - *phase*: the phase of every joint stays finite and continuous (per tick within
   PHASE_JUMP_RAD of omega * dt) through the reaction, on the oscillators' memory;
 - *logged*: the fault is in /supervisor/events (and the injection in the truth log);
@@ -296,15 +298,19 @@ def _onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
         if k is not None and bad[k:e + 1].sum() >= sup.force_ticks:
             return lo + k, "force not following", int(bad[k:e + 1].sum())
         return None, "no run of force errors", None
-    if fault in ("est_omega", "est_amplitude"):
+    if fault in ("est_omega", "est_amplitude", "est_tracking"):
         # the estimator's outputs of tick k-1 are the supervisor's inputs at tick k; a
         # tick where the joint had not moved by stop_range within stuck_ticks holds the
         # count (gs_supervisor.h): count the moving ones
         lo = _last_reset(L, d)
-        w = L.jf(j, "omega_rad_s")[lo:d + 1]     # what the supervisor saw in each tick
-        amp = np.abs(L.jf(j, "amplitude_rad")[lo:d + 1])
-        bad = ((w < sup.omega_min_rad_s) | (w > sup.omega_max_rad_s) | np.isnan(w)) \
-            if fault == "est_omega" else ~(amp >= sup.amp_min_rad)
+        if fault == "est_tracking":
+            # the angle's motion the estimate does not explain, over the learnt amplitude
+            bad = _track_ratios(L, j, lo, d + 1) > sup.track_ratio
+        elif fault == "est_omega":
+            w = L.jf(j, "omega_rad_s")[lo:d + 1]     # what the supervisor saw in each tick
+            bad = (w < sup.omega_min_rad_s) | (w > sup.omega_max_rad_s) | np.isnan(w)
+        else:
+            bad = ~(np.abs(L.jf(j, "amplitude_rad")[lo:d + 1]) >= sup.amp_min_rad)
         moving = _moving(L, j, lo, d + 1)
         k = _run_start(bad, len(bad) - 1)
         if k is None:
@@ -421,6 +427,59 @@ def _moving(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
             cnt[blk] += 1
         filled = [i for i in range(blocks) if cnt[i] > 0]
         out[k] = bool(filled) and max(mx[i] for i in filled) - min(mn[i] for i in filled) >= rng
+    return out
+
+
+def _track_ratios(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
+    """EST_TRACK's statistic of joint j for ticks lo..hi-1, from lo on (a start of the
+    supervisor: _last_reset): gs_supervisor.c track_window's blocks and arithmetic, in its
+    order (the same doubles: a ratio at the threshold is decided as the C decided it)."""
+    nb = 8                                       # GS_SUP_TRACK_BLOCKS
+    sup = L.ctx.sup
+    n_len = sup.track_window_ticks // nb
+    xs = L.jf(j, "meas_angle_rad")[lo:hi].tolist()
+    ys = L.jf(j, "theta_hat_rad")[lo:hi].tolist()
+    amps = np.abs(L.jf(j, "amplitude_rad")[lo:hi]).tolist()
+    sx, sy, sxx, syy, sxy = ([0.0] * nb for _ in range(5))
+    amin, cnt, ticks = [0.0] * nb, [0] * nb, [0] * nb
+    blk, age = 0, 0
+    out = np.zeros(len(xs))
+    for k, (x, y, a) in enumerate(zip(xs, ys, amps)):
+        age += 1
+        if age > n_len:
+            blk = (blk + 1) % nb
+            sx[blk] = sy[blk] = sxx[blk] = syy[blk] = sxy[blk] = 0.0
+            cnt[blk] = ticks[blk] = 0
+            age = 1
+        if ticks[blk] == 0 or not a >= amin[blk]:
+            amin[blk] = 0.0 if a != a else a
+        ticks[blk] += 1
+        if math.isfinite(x) and math.isfinite(y):
+            sx[blk] += x
+            sy[blk] += y
+            sxx[blk] += x * x
+            syy[blk] += y * y
+            sxy[blk] += x * y
+            cnt[blk] += 1
+        tx = ty = txx = tyy = txy = 0.0
+        n, amp = 0, math.inf
+        for b in range(nb):
+            if ticks[b] <= 0:
+                continue
+            tx += sx[b]
+            ty += sy[b]
+            txx += sxx[b]
+            tyy += syy[b]
+            txy += sxy[b]
+            n += cnt[b]
+            amp = min(amp, amin[b])
+        amp = max(amp, sup.amp_min_rad)
+        if 2 * n < sup.track_window_ticks or not amp > 0:
+            continue
+        mx, my = tx / n, ty / n
+        vx, vy, c = txx / n - mx * mx, tyy / n - my * my, txy / n - mx * my
+        vu = vx - c * c / vy if c > 0 and vy > 0 else vx
+        out[k] = math.sqrt(vu if vu > 0 else 0.0) / amp
     return out
 
 
@@ -619,17 +678,10 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     if res["phase"] != "ok":
         why.append(f"phase: {res['phase']}")
     # overshoot (commanded torque)
-    freq = inj.truth_q.get("freq_hz", 1.0) or 1.0
-    i_prev = L.index(inj.t_inj - int(1e9 / freq))
-    prev_peak = float(np.max(np.abs(np.stack([L.jf(j, "tau_cmd_nm")[i_prev:i0]
-                                                for j in range(len(c.joints))])))) \
-        if i0 > i_prev else 0.0
-    win = slice(i0, max(i0 + 1, end + 1))
-    peak = float(np.max(np.abs(np.stack([L.jf(j, "tau_cmd_nm")[win] for j in range(len(c.joints))]))))
-    over = max(0.0, peak - prev_peak)
+    over, ref = _overshoot(inj, L, i0, end, reacted=z is not None)
     res["overshoot_nm"] = round(over, 2)
     if over > max(c.slew) * c.tick_s + 1e-9:
-        why.append(f"torque overshoot {over:.2f} N m over the stride before")
+        why.append(f"torque overshoot {over:.2f} N m over {ref}")
     # back only when it should
     if prim is not None and row.kind not in ("sigterm",):
         why += _came_back(inj, L, prim, res)
@@ -641,6 +693,38 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
         res["back"] = "never left"
     res.update(result="PASS" if not why else "FAIL", why="; ".join(why))
     return res
+
+
+def _peak_tau(L: Logs, a: int, b: int) -> float:
+    """The largest |commanded torque| of any joint over ticks a..b-1 (0 if none)."""
+    if b <= a:
+        return 0.0
+    return float(np.max(np.abs(np.stack([L.jf(j, "tau_cmd_nm")[a:b]
+                                         for j in range(len(L.ctx.joints))]))))
+
+
+def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool) -> tuple[float, str]:
+    """(the largest |commanded torque| from the injection to ``end`` beyond the reference,
+    what the reference is). A reaction (fade, safe stop) must only take torque away: the
+    reference is the stride before the injection. Without one the assistance goes on for
+    the whole fault (5 s for a gain), and its torque follows the gait stride by stride as
+    designed -- with the first-harmonic amplitude between walk_amp_zero_deg and
+    walk_amp_full_deg (a wearer who starts walking again, stop_and_go) a fault-free
+    demo's consecutive strides peaked at 5.2 then 13.8 N m -- so one stride before is
+    no bound for it: the reference is the larger of the stride before the injection and
+    the stride after the fault ended, both fault-free assistance at that gait."""
+    freq = inj.truth_q.get("freq_hz", 1.0) or 1.0
+    stride = int(1e9 / freq)
+    ref = _peak_tau(L, L.index(inj.t_inj - stride), i0)
+    what = "the stride before"
+    if not reacted:
+        a, b = L.index(inj.t_clear), L.index(inj.t_clear + stride)
+        assist = L.state_names.index("assist")
+        if b < len(L.t) and b > a and np.all(L.t["state"][a:b] == assist):
+            after = _peak_tau(L, a, b)
+            if after > ref:
+                ref, what = after, "the stride after the fault"
+    return max(0.0, _peak_tau(L, i0, max(i0 + 1, end + 1)) - ref), what
 
 
 def _on_the_fundamental(L: Logs, k: int, t_mono: int) -> list[str]:
