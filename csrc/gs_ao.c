@@ -371,6 +371,17 @@ int gs_ao_reseed(gs_ao_t *s, double omega, double phi1_hint)
     return code;
 }
 
+void gs_ao_shift(gs_ao_t *s, double dphi)
+{
+    if (!isfinite(dphi)) return;
+    for (int i = 0; i < s->p.harmonics; i++) {
+        s->phi[i] = gs_wrap_2pi(s->phi[i] + (double)(i + 1) * dphi);
+        s->sphi[i] = sin(s->phi[i]);
+        s->cphi[i] = cos(s->phi[i]);
+    }
+    refresh(s);
+}
+
 int gs_ao_run(gs_ao_t *s, const double *theta, const double *dt_arr, double dt, size_t n,
               gs_ao_out_t *out)
 {

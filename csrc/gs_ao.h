@@ -86,6 +86,10 @@ void gs_ao_step_bilateral(gs_ao_t *s, double theta_l, double theta_r, double dt,
  * omega changes. omega is clamped to the band; the offset is kept. Returns n (1: omega only,
  * n >= 2: sub-harmonic remap, -n: harmonic remap). */
 int gs_ao_reseed(gs_ao_t *s, double omega, double phi1_hint);
+/* Advance the pool by dphi (rad) of its fundamental: phase i by i * dphi, so the learnt
+ * waveform (amplitudes, the harmonics' relative phases) moves in time as a whole and only
+ * its timing changes (gs_gait re-anchoring the pool on a gait event). */
+void gs_ao_shift(gs_ao_t *s, double dphi);
 /* Evaluate outputs from the current state without stepping. */
 void gs_ao_output(const gs_ao_t *s, gs_ao_out_t *out);
 /* Batch: n steps; out may be NULL (only the final state is kept). dt_arr may be NULL (dt used). */

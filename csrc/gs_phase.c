@@ -143,6 +143,7 @@ void gs_phase_reset(gs_phase_t *s)
     s->n_det_iv = 0;
     s->det_head = 0;
     s->acc_iv = 0.0;
+    s->new_walk = 0;
     s->events = 0;
     s->rejected = 0;
     s->detections = 0;
@@ -152,6 +153,23 @@ void gs_phase_reset(gs_phase_t *s)
 void gs_phase_relearn(gs_phase_t *s)
 {
     s->first_pending = 1;
+}
+
+void gs_phase_shift(gs_phase_t *s, double dphi)
+{
+    if (!isfinite(dphi)) return;
+    for (int k = 0; k < s->hist_count; k++)
+        s->hist_p[(s->hist_head - k + GS_PHASE_HIST) % GS_PHASE_HIST] += dphi;
+    s->phin_acc += dphi;
+    if (isfinite(s->phin_prev)) s->phin_prev = gs_wrap_2pi(s->phin_prev + dphi);
+    s->pe_tilde -= dphi;               /* eq 9's memory: the error of the shifted phi_n */
+    s->eps = 0.0;                      /* the pool took the correction */
+    s->decay = 0.0;
+}
+
+void gs_phase_new_walk(gs_phase_t *s)
+{
+    s->new_walk = 1;
 }
 
 void gs_phase_set_phi_e(gs_phase_t *s, double phi_e)
@@ -219,7 +237,13 @@ static int candidate(gs_phase_t *s, double te, double phin, double omega)
         s->rejected++;
         return 0;
     }
-    if (s->t_det >= 0.0 && te > s->t_det) {
+    const int fresh = s->new_walk;
+    if (fresh) {                                      /* the stand is in it: no stride */
+        s->new_walk = 0;
+        s->n_det_iv = 0;                              /* a new walk */
+        s->det_head = 0;
+        s->acc_iv = 0.0;
+    } else if (s->t_det >= 0.0 && te > s->t_det) {
         const double iv = te - s->t_det;
         int ok;
         const double m = event_stride(s, &ok);
@@ -257,7 +281,7 @@ static int candidate(gs_phase_t *s, double te, double phin, double omega)
     double d = pt - s->phi_e;
     if (d > GS_PI || d < -GS_PI) d = gs_wrap_pi(d);  /* recovery if the lock slipped a turn */
     s->eps = kp * d;                                 /* epsilon_phi(t_k), eq 10 */
-    s->acc_iv = s->t_k >= 0.0 && te > s->t_k ? te - s->t_k : 0.0;
+    s->acc_iv = s->t_k >= 0.0 && te > s->t_k && !fresh ? te - s->t_k : 0.0;
     s->t_k = te;
     s->decay = 1.0;                                  /* eq 10 from the accepting tick */
     s->events++;

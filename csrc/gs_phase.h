@@ -174,6 +174,7 @@ typedef struct {
     int n_det_iv;          /* valid entries of det_iv, 1 */
     int det_head;          /* next slot of det_iv, 1 */
     double acc_iv;         /* last accepted stride t_k - t_{k-1}, s (0: none) */
+    int new_walk;          /* the wearer stood (gs_phase_new_walk): the next detection's interval is no stride, 1 */
     unsigned events;       /* accepted events so far, 1 */
     unsigned rejected;     /* detections rejected by the rho*T gate, 1 */
     unsigned detections;   /* detections so far (accepted or not), 1 */
@@ -217,5 +218,16 @@ void gs_phase_relearn(gs_phase_t *s);
  * learning in progress dropped, P~_e set to match (eq 9 continuity), the next event learnt
  * with kp_first, and the lock cleared. */
 void gs_phase_set_phi_e(gs_phase_t *s, double phi_e);
+/* The oscillators' phase phi_1 was advanced by dphi (rad) on this tick, after this tick's
+ * gs_phase_step (gs_gait re-timing the pool on the event just accepted, gs_ao_shift): the
+ * phi_n history and P~_e follow (as if the pool had been there), and the eq 10 correction
+ * of that event is dropped (the pool took it): phi_e is kept, so the output phase steps by
+ * dphi on the next tick. */
+void gs_phase_shift(gs_phase_t *s, double dphi);
+/* The wearer stood (gs_gait): at the next detection a new walk begins. The interval to it
+ * holds the stand and is no stride, and the events' stride history (the detection intervals,
+ * the last accepted stride) is cleared there (kept until then: it is the stride the stand
+ * is judged by). */
+void gs_phase_new_walk(gs_phase_t *s);
 
 #endif
