@@ -14,6 +14,11 @@
  * autocorrelation 1/2, halfway between a lag where the signal repeats (0) and one where it
  * is uncorrelated (1). */
 #define GS_GAIT_LAG_NMD_MAX 0.5
+/* The walk's first stride seeds omega when 2 pi/omega differs from it by less than this
+ * factor: the largest cadence change issue 10 names (a third within two strides, 1/(1-1/3)),
+ * and below gs_ao_reseed's harmonic re-map (n >= 2 at |r/n - 1| < 0.15, i.e. r >= 1.7):
+ * one interval re-seeds omega only, never the harmonics. */
+#define SEED_FIRST_MAX 1.5
 
 static void common(gs_gait_params_t *p)
 {
@@ -107,6 +112,14 @@ void gs_gait_reset(gs_gait_t *s)
     s->reseed_next = 0;
     s->reseeds = 0;
     s->reseed_refused = 0;
+    s->learnt = 0;
+    s->resume_pending = 0;
+    s->angle_still = 0;
+    s->rested = 0;
+    s->reanchors = 0;
+    for (int i = 0; i < GS_MAX_HARMONICS; i++) s->walk_alpha[i] = 0.0;
+    s->walk_omega = 0.0;
+    s->walk_phi_e = 0.0;
     for (int i = 0; i < GS_GAIT_LAG_N; i++) s->lag_x[i] = NAN;
     s->lag_head = 0;
     s->lag_count = 0;
@@ -144,6 +157,7 @@ static void update_still(gs_gait_t *s, double th, double dt)
                                                : s->p.amp_min;
     if (ref > 2.0 * s->p.amp_min) ref = 2.0 * s->p.amp_min;
     const double rms = sqrt(s->act_var);
+    s->angle_still = rms < ref;          /* the input itself stands (whoever decides still) */
     if (s->p.phase.event_mode == GS_EVENT_HEEL_STRIKE && s->ao.amp_sum >= s->p.amp_min) {
         /* the contacts say whether the wearer walks (a strap that slips shrinks the angle,
          * not the steps: the supervisor must see that amplitude collapse) */
@@ -218,6 +232,8 @@ static void reseed(gs_gait_t *s, const gs_phase_out_t *ph)
     if (code == 1) {
         gs_phase_relearn(&s->phase);                                /* no jump */
     } else if (code != 0) {
+        s->learnt = 0;                          /* a new waveform: no learnt phase relation */
+        s->walk_omega = 0.0;
         gs_phase_set_phi_e(&s->phase, gs_wrap_pi(target - s->ao.phi[0]));
         if (s->p.use_kernel) {
             gs_kernel_reset(&s->kernel);
@@ -249,6 +265,11 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         && s->phase.t + dt - s->phase.t_det > 1.5 * s->last.stride_s)
         s->still = 1;
     if (s->still) st |= GS_GAIT_ST_STILL;
+    if (s->angle_still) s->rested = 1;
+    if (s->still && s->rested) {     /* a stand: the input rested since the last event (header) */
+        if (!s->resume_pending) gs_phase_new_walk(&s->phase);   /* a new walk */
+        s->resume_pending = 1;
+    }
 
     gs_ao_out_t a;
     if (s->still) gs_ao_step_offset(&s->ao, th, dt, &a);             /* eq 4 alone */
@@ -301,6 +322,13 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         s->still = 0;
         s->seed_pending = 1;
     }
+    /* walking on after a stand: the pool is re-timed on the event (header) */
+    const int resuming = ph.event && s->resume_pending;     /* the first event after a stand */
+    int reanchor = resuming && s->learnt;
+    if (ph.event) {
+        s->resume_pending = 0;
+        s->rested = s->angle_still;
+    }
     o->phase = ph.phase;
     o->phi_e = ph.phi_e;
     o->pe_tilde = ph.pe_tilde;
@@ -337,6 +365,37 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
             if (!s->seed_pending) s->reseed_next = ph.events + RESEED_EVERY;
         }
         s->seed_pending = 0;
+    } else if (ph.event && s->seed_pending && s->phase.n_det_iv == 1 && ph.stride_s > 0.0
+               && s->p.reseed_ratio > 0.0 && !s->still) {
+        /* the walk's first stride: omega seeded on it (header); the first consistent stride
+         * checks again (seed_pending kept) */
+        const double r = GS_TWO_PI / a.omega / ph.stride_s;
+        const int off = s->learnt ? (r >= 1.05 || r <= 1.0 / 1.05)
+                                  : fabs(r - 1.0) > s->p.conv_freq_tol;
+        if (off && r < SEED_FIRST_MAX && r > 1.0 / SEED_FIRST_MAX
+            && angle_agrees(s, ph.stride_s, GS_TWO_PI / a.omega)) {
+            reseed(s, &ph);
+            st |= GS_GAIT_ST_RESEED;
+            if (s->learnt) reanchor = 1;
+        }
+    }
+    if (reanchor) {
+        /* the pool and phi_e as the last event that confirmed them had them (the strides
+         * of the deceleration before the stand are no gait to learn), re-timed on this
+         * event: its phase 0 (header) */
+        double d = s->phase.eps;
+        if (resuming && s->walk_omega > 0.0) {
+            for (int i = 0; i < s->ao.p.harmonics; i++) s->ao.alpha[i] = s->walk_alpha[i];
+            s->ao.omega = s->walk_omega;
+            d = gs_wrap_pi(s->phase.pe_tilde - s->walk_phi_e);
+            gs_ao_shift(&s->ao, d);
+            gs_phase_shift(&s->phase, d);
+            gs_phase_set_phi_e(&s->phase, s->walk_phi_e);
+        } else {
+            gs_ao_shift(&s->ao, d);
+            gs_phase_shift(&s->phase, d);
+        }
+        s->reanchors++;
     }
     const int at_clamp = !(a.omega > s->ao.p.omega_min && a.omega < s->ao.p.omega_max);
     if (at_clamp) st |= GS_GAIT_ST_OMEGA_CLAMP;
@@ -348,6 +407,7 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         s->ao.theta_hat = off;
         s->clamp_s = 0.0;
         s->ao_resets++;
+        s->learnt = 0;
         st |= GS_GAIT_ST_AO_RESET;
     }
     /* derivative source and the AO -> kernel hand-over (header comment) */
@@ -392,6 +452,13 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
                    && !(st & GS_GAIT_ST_RESEED)
                    && o->err_rms <= s->p.conv_err_ratio * a.amp_sum
                    && (s->p.phase.event_mode == GS_EVENT_NONE || (ph.locked && freq_ok));
+    if (o->converged) s->learnt = 1;
+    if (ph.event && s->learnt && fabs(ph.residual) < s->p.phase.lock_tol_rad && !reanchor) {
+        for (int i = 0; i < s->ao.p.harmonics; i++) s->walk_alpha[i] = s->ao.alpha[i];
+        s->walk_omega = s->ao.omega;
+        s->walk_phi_e = s->phase.phi_e_eq10 + s->phase.eps;     /* where eq 10 takes it */
+    }
+    if (st & (GS_GAIT_ST_AO_RESET)) s->walk_omega = 0.0;
     if (out) *out = *o;
     return GS_OK;
 }

@@ -61,6 +61,34 @@
  * less history than the two lags need, or a flat input, there is no evidence against it and
  * the re-seed goes ahead as before.
  *
+ * The walk's first stride (one detection interval after a start or a stand, seed_pending):
+ * omega is seeded on it already when 2 pi/omega differs from it by more than conv_freq_tol
+ * (the pool could not count as converged at that period anyway), or after a stand of a
+ * pool that had converged (learnt) by 5 %; the factor is at most SEED_FIRST_MAX = 1.5 (the
+ * largest cadence change issue 10 names, a third; below gs_ao_reseed's harmonic re-map, so
+ * one interval re-seeds omega only, never the harmonics). The first consistent stride checks
+ * again as above.
+ *
+ * Walking on after a stand (still, and the input itself rested since the last accepted
+ * event: a vibrating insole that drops the heel strikes of a walking wearer is no stand).
+ * While the wearer stands the pool free-runs: it keeps the gait's waveform and phi_e its
+ * phase relation to the events, but its timing runs on (the gait's phase stopped), and the
+ * strides of the deceleration before the stand were learnt as if they were the gait. The
+ * stand starts a new walk for gs_phase (gs_phase_new_walk: the interval holding it is no
+ * stride). At the first event after it, a pool that had converged (learnt) takes back the
+ * amplitudes, omega and phi_e of the last event that confirmed them (|residual| <
+ * lock_tol_rad) and is re-timed on the event (gs_ao_shift: all harmonics, the waveform
+ * moves as a whole; gs_phase_shift): the output phase is 0 there at once, and the pool,
+ * back in step with the input, has nothing left to correct. Learning that error into phi_e
+ * instead (Yan eq 10 with kp_first) while the pool re-synchronised itself to the input
+ * corrected the same free-run drift twice: the phase at the next event was off by about as
+ * much the other way, and a bout after a stand rarely converged. The output phase steps
+ * there (the free-running phase of a stand is no gait phase to be continuous with; while
+ * the wearer stands the amplitudes are left as the deceleration left them, so the
+ * assistance's amplitude fade and the supervisor's amplitude check see the stop). When the
+ * first stride then seeds omega, the pool is re-timed on that event too (its timing ran at
+ * the old cadence for a stride). A lock after that needs two events, as ever.
+ *
  * Recovery: an oscillator pool whose omega sits at omega_min or omega_max for clamp_reset_s
  * (time at a clamp counts up, time off it counts down) -- drifting while nothing is learnt
  * yet -- is re-seeded: phases, amplitudes and omega back to init, the offset alpha0 kept
@@ -203,6 +231,14 @@ typedef struct {
     unsigned reseed_next;         /* no re-seed before this many accepted events (5 after the last), 1 */
     unsigned reseeds;             /* re-seeds on the events' stride so far, 1 */
     unsigned reseed_refused;      /* re-seeds refused: the angle does not repeat at the events' stride (header), 1 */
+    int learnt;                   /* converged since the pool's waveform last started anew (reset, oscillator reset, harmonic re-map), 1 */
+    int angle_still;              /* the input's RMS is below the standing threshold (update_still), 1 */
+    int rested;                   /* angle_still at some tick since the last accepted event, 1 */
+    int resume_pending;           /* the wearer stood: the next accepted event re-anchors the pool (header), 1 */
+    unsigned reanchors;           /* re-anchors so far (header), 1 */
+    double walk_alpha[GS_MAX_HARMONICS]; /* the pool's amplitudes at the last event that confirmed it (header), signal unit */
+    double walk_omega;            /* and its omega then, rad/s (0: none kept) */
+    double walk_phi_e;            /* and phi_e then, rad */
     double lag_x[GS_GAIT_LAG_N];  /* input history every GS_GAIT_LAG_DT (ring; NaN: invalid), signal unit */
     int lag_head;                 /* next slot of lag_x, 1 */
     int lag_count;                /* valid entries of lag_x, 1 */
