@@ -365,18 +365,16 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
             if (!s->seed_pending) s->reseed_next = ph.events + RESEED_EVERY;
         }
         s->seed_pending = 0;
-    } else if (ph.event && s->seed_pending && s->phase.n_det_iv == 1 && ph.stride_s > 0.0
-               && s->p.reseed_ratio > 0.0 && !s->still) {
-        /* the walk's first stride: omega seeded on it (header); the first consistent stride
-         * checks again (seed_pending kept) */
+    } else if (ph.event && s->seed_pending && s->learnt && s->phase.n_det_iv == 1
+               && ph.stride_s > 0.0 && s->p.reseed_ratio > 0.0 && !s->still) {
+        /* walking on after a stand: the first stride seeds omega and re-times the pool
+         * (header); the first consistent stride checks again (seed_pending kept) */
         const double r = GS_TWO_PI / a.omega / ph.stride_s;
-        const int off = s->learnt ? (r >= 1.05 || r <= 1.0 / 1.05)
-                                  : fabs(r - 1.0) > s->p.conv_freq_tol;
-        if (off && r < SEED_FIRST_MAX && r > 1.0 / SEED_FIRST_MAX
+        if ((r >= 1.05 || r <= 1.0 / 1.05) && r < SEED_FIRST_MAX && r > 1.0 / SEED_FIRST_MAX
             && angle_agrees(s, ph.stride_s, GS_TWO_PI / a.omega)) {
             reseed(s, &ph);
             st |= GS_GAIT_ST_RESEED;
-            if (s->learnt) reanchor = 1;
+            reanchor = 1;
         }
     }
     if (reanchor) {

@@ -61,14 +61,6 @@
  * less history than the two lags need, or a flat input, there is no evidence against it and
  * the re-seed goes ahead as before.
  *
- * The walk's first stride (one detection interval after a start or a stand, seed_pending):
- * omega is seeded on it already when 2 pi/omega differs from it by more than conv_freq_tol
- * (the pool could not count as converged at that period anyway), or after a stand of a
- * pool that had converged (learnt) by 5 %; the factor is at most SEED_FIRST_MAX = 1.5 (the
- * largest cadence change issue 10 names, a third; below gs_ao_reseed's harmonic re-map, so
- * one interval re-seeds omega only, never the harmonics). The first consistent stride checks
- * again as above.
- *
  * Walking on after a stand (still, and the input itself rested since the last accepted
  * event: a vibrating insole that drops the heel strikes of a walking wearer is no stand).
  * While the wearer stands the pool free-runs: it keeps the gait's waveform and phi_e its
@@ -85,9 +77,15 @@
  * much the other way, and a bout after a stand rarely converged. The output phase steps
  * there (the free-running phase of a stand is no gait phase to be continuous with; while
  * the wearer stands the amplitudes are left as the deceleration left them, so the
- * assistance's amplitude fade and the supervisor's amplitude check see the stop). When the
- * first stride then seeds omega, the pool is re-timed on that event too (its timing ran at
- * the old cadence for a stride). A lock after that needs two events, as ever.
+ * assistance's amplitude fade and the supervisor's amplitude check see the stop). The
+ * walk's first stride (one detection interval) then seeds omega when 2 pi/omega differs from
+ * it by 5 % (as seed_pending's consistent stride would), by a factor of at most
+ * SEED_FIRST_MAX = 1.5 (the largest cadence change issue 10 names, a third; below
+ * gs_ao_reseed's harmonic re-map, so one interval re-seeds omega only, never the harmonics),
+ * and the pool is re-timed on that event too (its timing ran at the old cadence for a
+ * stride); the first consistent stride checks again. A lock after that needs two events, as
+ * ever. (At a cold start the pool's waveform is still being learnt: seeding omega on one
+ * stride there gave no faster convergence on the matrix's cold rows.)
  *
  * Recovery: an oscillator pool whose omega sits at omega_min or omega_max for clamp_reset_s
  * (time at a clamp counts up, time off it counts down) -- drifting while nothing is learnt

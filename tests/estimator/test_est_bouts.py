@@ -127,11 +127,13 @@ def test_the_second_heel_strike_after_a_stand_is_on_time():
     of the next walk the pool's timing is off by whatever it ran meanwhile. Main learnt
     that error into phi_e (kp_first) while the pool, learning again, re-synchronised itself
     to the angle: the same error corrected twice, and the output phase at the next heel
-    strike was off by about as much the other way (main, seed 1: +0.51 then -0.61, -2.07
-    then +0.61, -1.05 then +1.92 rad). Now the event's correction re-times the pool (all
-    harmonics) and phi_e keeps the relation: at the second accepted heel strike of every
-    bout after the first (cadence unchanged across the stand, so that only the re-timing is
-    judged) the output phase is within 0.3 rad (the default lock_tol_rad) of the truth."""
+    strike was off by about as much the other way (main, seed 0, the phase error at the
+    bout's first and second accepted heel strikes: -2.23 then +1.30, +2.00 then -1.34,
+    -3.05 then +1.61 rad; up to 1.61 rad at the second over seeds 0-3). Now the event's
+    correction re-times the pool (all harmonics) and phi_e keeps the relation: at the second
+    accepted heel strike of every bout after the first (cadence unchanged across the stand,
+    so that only the re-timing is judged) the output phase is within 0.3 rad (the default
+    lock_tol_rad) of the truth (now at most 0.14)."""
     for seed in (0, 1, 2, 3):
         d = walk_stop_walk("ankle", 1000.0, 0.1, seed, same_cadence=True)
         out = run(d)
