@@ -302,8 +302,12 @@ static uint32_t joint_detect(gs_supervisor_t *s, gs_sup_joint_state_t *j,
     if (check_est && j->still_run >= p->stop_ticks) { f |= GS_FAULT_STOPPED; *value = j->still_run; }
     if (j->force_run >= p->force_ticks) { f |= GS_FAULT_FORCE; *value = in->force_n; }
 
+    /* ready only as EST_* would let it assist: the angle must also follow the estimate
+     * (a "converged" estimate that does not yet explain the joint's motion ramped in and
+     * was faded EST_TRACK 0.2 s later) */
     int in_band = in->converged && in->omega_rad_s >= p->omega_min_rad_s &&
                   in->omega_rad_s <= p->omega_max_rad_s && in->amplitude_rad >= p->amp_min_rad &&
+                  !(j->track.ratio > p->track_ratio) &&
                   j->still_run < p->stop_ticks && !(f & INPUT_FAULTS);
     j->conv_run = in_band ? j->conv_run + 1 : 0;
     return f;

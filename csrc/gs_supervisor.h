@@ -150,7 +150,9 @@ typedef struct {
     int32_t stop_ticks;        /* ticks without motion -> STOPPED */
     int32_t force_ticks;       /* force-tracking errors in a row -> FORCE */
     int32_t overrun_ticks;     /* overruns in a row -> OVERRUN */
-    int32_t converge_ticks;    /* converged and in band this long -> ready to assist */
+    int32_t converge_ticks;    /* converged and in band this long -> ready to assist (in band:
+                                * omega and amplitude as EST_OMEGA / EST_AMPL want them, the
+                                * angle following the estimate as EST_TRACK wants it) */
     double angle_min_rad;      /* joint angle lower limit, rad */
     double angle_max_rad;      /* joint angle upper limit, rad */
     double rate_max_rad_s;     /* plausible angular rate bound, rad/s */

@@ -581,6 +581,25 @@ def test_an_angle_that_stops_following_the_estimate_is_est_track():
     assert h.out.state == lib.GS_SUP_TRANSPARENT and h.out.scale == 0
 
 
+def test_no_ramp_in_while_the_angle_does_not_follow_the_estimate():
+    """Ready waits for the angle to follow the estimate as EST_TRACK wants it: a
+    "converged" estimate a quarter stride off the joint (ratio 0.71 > track_ratio) is not
+    ready; once it follows (from tick 1000 on), ready comes converge_ticks later. (A
+    nominal 500 Hz walk ramped in on such an estimate and was faded EST_TRACK 0.2 s later.)"""
+    h = TrackHarness()
+
+    def off(h, i):
+        if h.k < 1000:
+            for j in range(2):
+                i.joints[j].theta_hat_rad = h.amp * math.sin(OMEGA * h.k * TICK + j * math.pi
+                                                             + math.pi / 2)
+    h.mutate = off
+    h.run(1000)
+    assert h.out.state == lib.GS_SUP_LEARNING and not h.out.ready
+    h.run(h.p.track_window_ticks + h.p.converge_ticks + 50)
+    assert h.out.ready
+
+
 @pytest.mark.parametrize("case", ["slipped_strap", "offset", "stop"])
 def test_a_scaled_offset_or_stopped_angle_is_not_est_track(case):
     """What EST_TRACK leaves to the others: a strap that slips to 20 % of the motion
