@@ -3,7 +3,7 @@ is killed, the disk fills up or the disk stalls.
 
 - ``kill``: one walk (hub + emulator + daemon); the daemon is started ``--kills``
   times and SIGKILLed at a random moment of each life (uniform in 0.1 s ..
-  ``--max-life``). Every life's log must be readable by our tools
+  ``--max-life`` after its loop's first tick). Every life's log must be readable by our tools
   (``gaitsync.tools.logread.open_log``) and by mcap's own reader (CRCs checked), lose
   at most LOSS_BOUND_S (100 ms) before the kill, and the emulated valves must vent on
   their own watchdog: within ``emulator.valve.watchdog_s`` + VENT_SLACK_S of the last
@@ -117,6 +117,16 @@ def valve_vents(truth_path: pathlib.Path, kills_real_ns: list[int]
 
 
 # -- SIGKILL at random moments ------------------------------------------------------------
+def _wait_ticking(walk: Any, timeout_s: float = 10.0) -> None:
+    """Until the new life's loop ticks: its control socket exists from the start, but the
+    loop's set-up (SCHED_FIFO, mlockall) comes after it, and a kill in between has no
+    tick to log (a suite run beside a soak killed one life 115 ms after its socket, with
+    nothing logged yet)."""
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and not walk.status().get("ticks"):
+        time.sleep(0.005)
+
+
 def kills(out: pathlib.Path, n: int = 20, seed: int = 1, max_life_s: float = 3.0,
           base: pathlib.Path | None = None, progress: Any = None) -> dict[str, Any]:
     from gaitsync.demo import EXAMPLE
@@ -129,6 +139,7 @@ def kills(out: pathlib.Path, n: int = 20, seed: int = 1, max_life_s: float = 3.0
         for k in range(n):
             if k:
                 walk.start_daemon()
+            _wait_ticking(walk)
             life_s = rng.uniform(0.1, max_life_s)
             time.sleep(life_s)
             walk.emulator_command("truth")               # the emulator answers: alive
