@@ -605,6 +605,10 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
                            f"point or controller heartbeat within its watchdog: the host or the emulator "
                            f"stalled) before what the row expects "
                            f"({' or '.join(sorted(expect)) or 'nothing'})")
+            elif culprit["fault"] == "stopped" and _wearer_stood(L, culprit["d"]):
+                # the wearer (stop_and_go) stood before the fault's own detector could act:
+                # STOPPED's fade is the right reaction, and the row says so instead
+                res["wearer_stopped"] = True
             else:
                 why.append(f"{culprit['fault']} detected, expected "
                            f"{' or '.join(sorted(expect)) or 'nothing'}")
@@ -678,7 +682,8 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     if res["phase"] != "ok":
         why.append(f"phase: {res['phase']}")
     # overshoot (commanded torque)
-    over, ref = _overshoot(inj, L, i0, end, reacted=z is not None)
+    over, ref = _overshoot(inj, L, i0, end, reacted=z is not None,
+                           d=prim["d"] if prim is not None else None)
     res["overshoot_nm"] = round(over, 2)
     if over > max(c.slew) * c.tick_s + 1e-9:
         why.append(f"torque overshoot {over:.2f} N m over {ref}")
@@ -695,6 +700,14 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     return res
 
 
+def _wearer_stood(L: Logs, d: int) -> bool:
+    """Whether the truth log says the wearer stood (walking false) at some tick of the
+    stop_ticks before tick d (STOPPED's own window)."""
+    a = max(0, d - int(L.ctx.sup.stop_ticks))
+    return any(L.truth_at(int(L.wake[k]), "walking") == 0.0
+               for k in range(a, d + 1, max(1, (d - a) // 50)))
+
+
 def _peak_tau(L: Logs, a: int, b: int) -> float:
     """The largest |commanded torque| of any joint over ticks a..b-1 (0 if none)."""
     if b <= a:
@@ -703,10 +716,15 @@ def _peak_tau(L: Logs, a: int, b: int) -> float:
                                          for j in range(len(L.ctx.joints))]))))
 
 
-def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool) -> tuple[float, str]:
-    """(the largest |commanded torque| from the injection to ``end`` beyond the reference,
-    what the reference is). A reaction (fade, safe stop) must only take torque away: the
-    reference is the stride before the injection. Without one the assistance goes on for
+def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool,
+               d: int | None = None) -> tuple[float, str]:
+    """(the largest |commanded torque| beyond the reference up to ``end``, what the
+    reference is). A reaction (fade, safe stop) must only take torque away: from the
+    detection ``d`` on, nothing above the stride before it. Until the detection the
+    assistance goes on as designed, following the gait stride by stride (a fault found
+    by STOPPED 2.5 s after the injection, in the 60-minute soak's stop_and_go walks, had
+    strides 0.4-1.9 N m above the one before the injection: 133 of 266 rows failed on
+    it); the latency figure is what judges that time. Without a reaction the assistance goes on for
     the whole fault (5 s for a gain), and its torque follows the gait stride by stride as
     designed -- with the first-harmonic amplitude between walk_amp_zero_deg and
     walk_amp_full_deg (a wearer who starts walking again, stop_and_go) a fault-free
@@ -715,6 +733,9 @@ def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool) -> tup
     the stride after the fault ended, both fault-free assistance at that gait."""
     freq = inj.truth_q.get("freq_hz", 1.0) or 1.0
     stride = int(1e9 / freq)
+    if reacted and d is not None and d > i0:
+        ref = _peak_tau(L, L.index(int(L.wake[d]) - stride), d)
+        return max(0.0, _peak_tau(L, d, max(d + 1, end + 1)) - ref), "the stride before the detection"
     ref = _peak_tau(L, L.index(inj.t_inj - stride), i0)
     what = "the stride before"
     if not reacted:

@@ -210,6 +210,7 @@ def _figures(walk: Walk, injections: list[Injection], rss: list[tuple[float, dic
         "injections": len(injections), "judged": len(judged),
         "passed": sum(r["result"] == "PASS" for r in judged),
         "late_answers": sum(bool(r.get("late_answers")) for r in judged),
+        "wearer_stopped": sum(bool(r.get("wearer_stopped")) for r in judged),
         "unjustified_detections": unjustified, "assisted_by_itself": by_itself,
         "per_fault": per_fault,
         "memory": memory, "processes_alive": alive,
@@ -246,7 +247,9 @@ def print_report(f: dict[str, Any], file: Any = sys.stdout) -> None:
     p(f"gaitsync soak: {f['minutes']} min, stop_and_go wearer, {f['injections']} faults "
       f"injected, {f['judged']} while assisting (judged), {f['passed']} passed"
       + (f", {f['late_answers']} of the failures late answers of the emulator"
-         if f["late_answers"] else ""))
+         if f["late_answers"] else "")
+      + (f"; in {f['wearer_stopped']} the wearer stood before the fault's own detector "
+         "(STOPPED faded)" if f["wearer_stopped"] else ""))
     p("  memory (RSS, kB)   " + "; ".join(
         f"{n} {m['start_kb']} -> {m['end_kb']} ({m['growth_kb']:+d}, {m['growth_kb_per_h']:+d}/h)"
         if m["growth_kb"] is not None else f"{n} -" for n, m in f["memory"].items()))

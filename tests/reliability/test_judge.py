@@ -278,3 +278,41 @@ def test_overshoot_where_nothing_reacts_is_against_the_gaits_own_assistance():
     # torque up only during the fault: the assistance's own would not have done that
     _strides_of_torque(L, [5, 5, 5, 9, 12, 14, 14, 14, 5, 5, 5, 5], stride)
     assert jd._overshoot(inj, L, i0, end, reacted=False) == (9.0, "the stride before")
+
+
+def test_a_reaction_is_held_to_the_stride_before_its_detection():
+    """A fault STOPPED finds 2.5 s after the injection (the stop_and_go wearer): until the
+    detection the assistance follows the gait, stride by stride (the 60-minute soak: 133
+    of 266 rows failed on strides 0.4-1.9 N m above the one before the injection); from
+    the detection on, the reaction must only take torque away: a push-off above the
+    stride before the detection is still an overshoot."""
+    from gaitsync.reliability.matrix import Row
+    stride = 1000
+    n = 12 * stride
+    L = _logs(n, freq_hz=1.0)
+    row = Row("wearer_stops", "emulator", node="wearer", duration_s=5.0)
+    inj = jd.Injection(row, "push_off", 0.5, 1, 0, int(L.wake[3 * stride]),
+                       t_clear=int(L.wake[9 * stride]), truth_q={"freq_hz": 1.0})
+    i0, d, end = 3 * stride, 6 * stride, 8 * stride
+    _strides_of_torque(L, [10, 10, 10, 11, 12, 13, 13, 0, 0, 0, 0, 0], stride)
+    assert jd._overshoot(inj, L, i0, end, reacted=True, d=d) == \
+        (0.0, "the stride before the detection")
+    assert jd._overshoot(inj, L, i0, end, reacted=True)[0] == 3.0   # from the injection
+    _strides_of_torque(L, [10, 10, 10, 11, 12, 13, 15, 0, 0, 0, 0, 0], stride)
+    assert jd._overshoot(inj, L, i0, end, reacted=True, d=d) == \
+        (2.0, "the stride before the detection")
+
+
+def test_stopped_first_is_the_wearers_only_when_the_truth_says_it_stood():
+    """The soak's stop_and_go wearer may stand before an injected fault's own detector
+    acts: STOPPED first is then the right reaction (the 60-minute soak counted 3 enc_sway
+    and 1 enc_gain rows as failures for it), but only where the truth says the wearer
+    stood within STOPPED's window -- a walking wearer's STOPPED stays a failure."""
+    n = 9000
+    L = _logs(n)
+    L.tr.tick["walking"] = np.ones(n)
+    d = 5000
+    assert not jd._wearer_stood(L, d)
+    L.tr.tick["walking"][d - 1500:d - 1000] = 0.0             # stood 1-1.5 s before
+    assert jd._wearer_stood(L, d)
+    assert not jd._wearer_stood(L, d - 1000 + L.ctx.sup.stop_ticks + 100)   # long before
