@@ -678,7 +678,7 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     # phase continuity through the reaction
     z = res.pop("_zero_index", None)
     end = z if z is not None else L.index(inj.t_clear)
-    res["phase"] = _phase_ok(L, max(0, i0 - 1), max(i0, end))
+    res["phase"] = _phase_ok(L, max(0, i0 - 1), min(max(i0, end), _stand_start(L, i0, end)))
     if res["phase"] != "ok":
         why.append(f"phase: {res['phase']}")
     # overshoot (commanded torque)
@@ -696,6 +696,13 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
         why += _new_life_waits(inj, L_next, res)
     elif inj.recovered_s is None and not row.expect and prim is None and not expect:
         res["back"] = "never left"
+    if why and not res["late_answers"] and row.kind != "hog" and \
+            any(e["fault"] == "overrun" for e in detected):
+        # the host stalled the RT loop during the row (OVERRUN raised): what failed may be
+        # the machine's (a fade stretched by the stalls, 1.33 s for 1 s) -- said, and
+        # injected again by faultcheck --retries
+        res["late_answers"] = True
+        why.append("late_answers: overrun during the row (the host stalled the RT loop)")
     res.update(result="PASS" if not why else "FAIL", why="; ".join(why))
     return res
 
@@ -822,6 +829,16 @@ def _no_reaction(L: Logs, i0: int, i1: int, res: dict[str, Any]) -> list[str]:
     if len(sc) and (sc.min() < 0.999 or np.any(st != L.state_names.index("assist"))):
         return [f"assistance changed without a fault (scale down to {sc.min():.2f})"]
     return []
+
+
+def _stand_start(L: Logs, i0: int, i1: int) -> int:
+    """The first tick in i0..i1 at which the truth says the wearer stands (i1 if none): a
+    stand ends the gait phase the memory carries (the next walk is re-timed on its first
+    event, csrc/gs_gait.h), so continuity is judged up to it."""
+    for k in range(i0, i1 + 1, 20):
+        if L.truth_at(int(L.wake[min(k, len(L.wake) - 1)]), "walking") == 0.0:
+            return max(i0, k - 20)
+    return i1
 
 
 def _phase_ok(L: Logs, i0: int, i1: int) -> str:

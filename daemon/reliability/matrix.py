@@ -143,7 +143,9 @@ _EXPECT: dict[tuple[str, str], tuple[str, ...] | None] = {
     ("invalid", "enc"): ("emcy", "invalid"), ("invalid", "load"): ("emcy", "invalid"),
     ("invalid", "insole"): ("emcy",),
     ("out_of_range", "enc"): ("range",), ("out_of_range", "load"): ("range",),
-    ("out_of_range", "insole"): (),          # the insole's force is not range-checked
+    # the insole's force is not range-checked: its heel strikes are lost, as with the
+    # insole's other faults, and what that does to the phase is judged from the inputs
+    ("out_of_range", "insole"): None,
     # single-sample spikes: nothing, unless two come back to back (rate_ticks in a row)
     ("spike", "enc"): None, ("spike", "load"): None, ("spike", "insole"): None,
     ("noise_burst", "enc"): ("rate",), ("noise_burst", "load"): None,
@@ -164,8 +166,9 @@ _EXPECT: dict[tuple[str, str], tuple[str, ...] | None] = {
     ("stuck_valve", "valve"): ("emcy", "force"),
     **{("bus_error", k): ("bus_error",) for k in ("enc", "load", "insole", "valve")},
     # STOPPED; or, while the wearer slows down (still moving), the oscillator's amplitude
-    # collapsing first (EST_AMPL: a fade as well)
-    ("wearer_stop", "wearer"): ("stopped", "est_amplitude"),
+    # collapsing or the joint no longer following the estimate's phase first (EST_AMPL,
+    # EST_TRACK: a fade as well)
+    ("wearer_stop", "wearer"): ("stopped", "est_amplitude", "est_tracking"),
 }
 # the scenarios' own parameter choices that change what is expected
 _SCENARIO_EXPECT = {
@@ -175,7 +178,6 @@ _SCENARIO_EXPECT = {
     # the spool no longer takes set-points: the valve's own watchdog vents and says so
     # (EMCY 0x8250) within 50 ms, before FORCE (force_ms) would see the muscle fill
     "valve_stuck": ("emcy", "force"),
-    "insole_raw_out_of_range": (),                     # raw 4095 = the invalid sentinel
 }
 # one node per kind for the type rows (the other leg's twin behaves the same)
 _TYPE_NODE = {"enc": "enc_l", "load": "load_l", "insole": "insole", "valve": "valve_r",
