@@ -304,9 +304,10 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
      * on a sub-harmonic (omega at 1/n of the gait) the gait sits in harmonic n and
      * alpha_1 ~ 0: below peak_min_amp no peak would count, no event would come to reveal
      * the lock (gs_ao_reseed) and the pool stayed there for good */
-    double peak_amp = a.alpha1;
-    for (int i = 1; i < s->ao.p.harmonics; i++)
-        if (fabs(s->ao.alpha[i]) > fabs(peak_amp)) peak_amp = s->ao.alpha[i];
+    double peak_amp = a.alpha1;                 /* (heel strikes: no peak window) */
+    if (s->p.phase.event_mode == GS_EVENT_PEAK)
+        for (int i = 1; i < s->ao.p.harmonics; i++)
+            if (fabs(s->ao.alpha[i]) > fabs(peak_amp)) peak_amp = s->ao.alpha[i];
     gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, peak_amp, th_ev, ev, dt, &ph); /* 6-11 */
     if (ph.detected && s->still) {                    /* steps again: walking */
         s->still = 0;
