@@ -710,9 +710,7 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
 def _wearer_stood(L: Logs, d: int) -> bool:
     """Whether the truth log says the wearer stood (walking false) at some tick of the
     stop_ticks before tick d (STOPPED's own window)."""
-    a = max(0, d - int(L.ctx.sup.stop_ticks))
-    return any(L.truth_at(int(L.wake[k]), "walking") == 0.0
-               for k in range(a, d + 1, max(1, (d - a) // 50)))
+    return _stand_start(L, max(0, d - int(L.ctx.sup.stop_ticks)), d) < d
 
 
 def _peak_tau(L: Logs, a: int, b: int) -> float:
