@@ -461,14 +461,21 @@ class CtlServer:
         why = None
         if not self.access.admitted(peer):
             why = self.access.refusal(peer)
-        elif sum(1 for c in self.clients if c[2] is None) >= MAX_CLIENTS:
-            why = f"too many connections ({MAX_CLIENTS}): try again"
+        elif self._served() >= MAX_CLIENTS:
+            # peers may have hung up since this poll's first pass (a client that closes
+            # its idle connections and connects again at once): free their places first
+            self._serve_clients()
+            if self._served() >= MAX_CLIENTS:
+                why = f"too many connections ({MAX_CLIENTS}): try again"
         if why is not None:
             self.refused += 1
             if len(self.clients) >= 2 * MAX_CLIENTS:
                 conn.close()
                 return
         self.clients.append((conn, peer, why))
+
+    def _served(self) -> int:
+        return sum(1 for c in self.clients if c[2] is None)
 
     def poll(self) -> None:
         self._poll_pending()

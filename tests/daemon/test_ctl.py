@@ -169,6 +169,36 @@ def test_too_many_connections_are_refused_not_fatal(server):
     assert _ask(srv, b'{"cmd": "status"}')["ok"] is True
 
 
+def test_places_freed_while_the_server_polls_are_free_for_who_connects_then(server):
+    """A client closes its idle connections and connects again at once (CI: the fuzz
+    test's 50 idle connections): when that happens between poll()'s first pass over its
+    clients and its accept, the new connection must not be refused as one too many --
+    the peers that hung up are seen before the count is made."""
+    srv, calls = server
+    from gaitsync.ctl import MAX_CLIENTS
+    idle = []
+    for _ in range(MAX_CLIENTS):
+        c = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        c.connect(srv.path)
+        idle.append(c)
+        srv.poll()
+    first_pass = srv._serve_clients
+    fresh = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+
+    def interleaved():                # the client acts right after the first pass
+        first_pass()
+        srv._serve_clients = first_pass
+        for c in idle:
+            c.close()
+        fresh.connect(srv.path)
+        fresh.send(b'{"cmd": "status"}')
+    srv._serve_clients = interleaved
+    srv.poll()
+    srv.poll()
+    assert json.loads(fresh.recv(4096)) == {"ok": True, "done": 1}
+    fresh.close()
+
+
 def test_a_handler_that_raises_is_an_error_reply_not_the_end(tmp_path):
     """A bug in a command's handler (an exception) answers that request with a one-line
     error and is counted; the server, and so the daemon, goes on."""

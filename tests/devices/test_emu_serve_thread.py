@@ -231,9 +231,11 @@ print(json.dumps({"send": sends, "lat": lat}), flush=True)
 def test_python_holding_the_gil_does_not_delay_the_answers(hub, tmp_path):
     """While this process's main thread holds the GIL for 20 ms at a time (a busy loop,
     switch interval 1 s: run()'s Python thread cannot get it), the SYNCs a controller
-    sends from another process meanwhile are answered within ~1 ms (the median; 90 % by
-    2 ms), by the C thread. (Serving in slices from Python, each slice's end waited for
-    the GIL: ~90 % of the SYNCs in the windows were answered 3 .. 16 ms late.)"""
+    sends from another process meanwhile are answered by the C thread: within ~1 ms (the
+    median), and before the window ends -- while the GIL is still held, which nothing
+    that needs it can do. (Serving in slices from Python, each slice's end waited for
+    the GIL: ~90 % of the SYNCs in the windows were answered 3 .. 16 ms late, all of
+    them after their window.)"""
     s = Served(hub, config=None, bus=None, seed=3, truth=str(tmp_path / "truth.mcap"))
     src = subprocess.Popen([sys.executable, "-c", SENDER, hub, "400"], stdout=subprocess.PIPE,
                            text=True)
@@ -261,15 +263,20 @@ def test_python_holding_the_gil_does_not_delay_the_answers(hub, tmp_path):
             src.kill()
             src.wait()
         stats = s.close()
-    during = [lat for t, lat in zip(out["send"], out["lat"])
-              if any(w0 <= t <= w1 - 0.001 for w0, w1 in windows)]
+    during = [(t, math.inf if lat is None else lat, w1)   # unanswered: infinitely late
+              for t, lat in zip(out["send"], out["lat"])
+              for w0, w1 in windows if w0 <= t <= w1 - 0.001]
     assert len(during) >= 5 * 15
-    # ~1 ms: the busy loop takes one of the host's two CPUs, the hub, the sender and the
-    # serve thread share the other with whatever else runs there (a loaded host: 5-10 %
-    # of these answers by 1.5 .. 3 ms); a SYNC unanswered counts as infinitely late
-    lat = sorted(math.inf if x is None else x for x in during)
+    lat = sorted(x for _, x, _ in during)
     assert statistics.median(lat) < 0.001, lat
-    assert sum(x < 0.002 for x in lat) >= 0.9 * len(lat), lat
+    # the busy loop takes one of the host's two CPUs; the hub, the sender and the serve
+    # thread share the other at normal priority, where this VM's scheduler leaves one of
+    # them waiting a whole 4 ms tick now and then (25 runs on a quiet host: 76 .. 100 %
+    # of these answers within 2 ms, 94 .. 100 % before their window's end). So not a
+    # latency bound here (the bench's, at the nodes' SCHED_FIFO), but who answered: an
+    # answer before the GIL came back can only be the C thread's
+    held = sum(t + x < w1 for t, x, w1 in during)
+    assert held >= 0.8 * len(during), (held, len(during), lat)
     assert lat[-1] < 0.1, lat
     assert stats["truth_dropped"] == 0
 
