@@ -297,6 +297,42 @@ def host_stalls(tk: Any, stale_ticks: int, overrun_ticks: int, dt: float) -> dic
             "node_at_stale_bound": sum(r >= stale_ticks for r in runs)}
 
 
+def walking_bouts(marks: list[tuple[int, dict[str, Any]]], ramp_in_ns: list[int],
+                  t0_ns: int) -> list[dict[str, Any]]:
+    """The wearer's walking bouts from the truth's ticks ((t_ns, tick), time order: its
+    ``walking`` flag and stride counters) and the first ramp-in in each: start (s after
+    t0_ns), length, the ramp-in's delay from the bout's start (None: not assisted in it)
+    and the heel strikes of each foot before it (a stride counter's increments)."""
+    bouts: list[dict[str, Any]] = []
+    cur: dict[str, Any] | None = None
+    last = {"l": None, "r": None}
+    for t_ns, m in marks:
+        walking = bool(m.get("walking", False))
+        if walking and cur is None:
+            cur = {"t0": t_ns, "t1": t_ns, "hs": {"l": [], "r": []}}
+            bouts.append(cur)
+        elif not walking and cur is not None:
+            cur = None
+        for side in "lr":
+            n = m.get(f"stride_{side}")
+            if cur is not None and last[side] is not None and n is not None and n != last[side]:
+                cur["hs"][side].append(t_ns)
+            last[side] = n
+        if cur is not None:
+            cur["t1"] = t_ns
+    res = []
+    for b in bouts:
+        first = next((r for r in ramp_in_ns if b["t0"] <= r <= b["t1"]), None)
+        res.append({
+            "start_s": (b["t0"] - t0_ns) * 1e-9,
+            "walk_s": (b["t1"] - b["t0"]) * 1e-9,
+            "ramp_in_after_s": None if first is None else (first - b["t0"]) * 1e-9,
+            "heel_strikes_before": None if first is None else
+            {side: sum(t < first for t in b["hs"][side]) for side in "lr"},
+            "heel_strikes": {side: len(b["hs"][side]) for side in "lr"}})
+    return res
+
+
 def summarize(out: pathlib.Path) -> dict[str, Any]:
     """Figures from OUT/run.mcap (+ rotated parts) and OUT/truth.mcap."""
     import numpy as np
@@ -342,12 +378,14 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
     real0 = int(metadata["clock"]["realtime_ns"])
     truth: dict[int, list[tuple[int, dict[str, Any]]]] = {}
     strides = {"l": set(), "r": set()}
+    walk_marks: list[tuple[int, dict[str, Any]]] = []   # (t_ns, tick) in time order
     tpath = out / "truth.mcap"
     if tpath.exists():
         for topic, t_ns, m in read_messages(tpath, {"/truth/tick"}):
             truth.setdefault(m["sync"], []).append((t_ns, m))
             strides["l"].add(m.get("stride_l"))
             strides["r"].add(m.get("stride_r"))
+            walk_marks.append((t_ns, m))
     for lst in truth.values():
         lst.sort(key=lambda x: x[0])
     joints = conf["assist"]["joints"]
@@ -399,11 +437,16 @@ def summarize(out: pathlib.Path) -> dict[str, Any]:
     truth_bytes = tpath.stat().st_size if tpath.exists() else 0
     ramp = np.flatnonzero(tk["state"] == STATE_NAMES.index("ramp_in"))
     first_assist = int(tk["tick"][ramp[0]]) if len(ramp) else None
+    starts = ramp[np.diff(np.concatenate(([-2], ramp))) > 1]     # each ramp-in's first tick
+    ramp_real = [int(tk["t_sched_ns"][i]) - mono0 + real0 for i in starts]
+    t0_real = int(tk["t_sched_ns"][0]) - mono0 + real0
+    bouts = walking_bouts(sorted(walk_marks, key=lambda x: x[0]), ramp_real, t0_real)
     return {
         "duration_s": duration,
         "ticks": len(tk),
         "strides": {s: max(0, len({x for x in v if x is not None}) - 1) for s, v in strides.items()},
         "first_ramp_in_s": None if first_assist is None else (first_assist - int(tk["tick"][0])) * dt,
+        "bouts": bouts,
         "modes": {j: conf.joint_assist(j)["mode"] for j in joints},
         "phase_error_assist_rms_deg": {j: math.degrees(rms(v)) for j, v in errs.items()},
         "phase_error_converged_rms_deg": {j: math.degrees(rms(v)) for j, v in errs_all.items()},
@@ -431,6 +474,12 @@ def print_summary(s: dict[str, Any], out: pathlib.Path) -> None:
     print(f"gaitsync demo: {s['duration_s']:.1f} s, {s['ticks']} ticks, output in {out}")
     print(f"  strides        left {s['strides']['l']}, right {s['strides']['r']}")
     print(f"  first ramp-in  {f(s['first_ramp_in_s'])} s after start")
+    for k, b in enumerate(s.get("bouts", [])):
+        hs = b["heel_strikes_before"]
+        when = ("not assisted" if hs is None else
+                f"ramp-in {b['ramp_in_after_s']:.1f} s after it began, after {hs['l']} left / "
+                f"{hs['r']} right heel strikes")
+        print(f"  walk {k + 1:<9} from {b['start_s']:.1f} s for {b['walk_s']:.1f} s: {when}")
     pe = s["phase_error_assist_rms_deg"]
     pc = s["phase_error_converged_rms_deg"]
     print("  phase error    RMS vs truth while assisting: " +
