@@ -31,7 +31,7 @@ from .judge import Context, Injection, Logs, judge
 from .matrix import leg_of, rows
 from .walk import TWO_PI, Walk, WalkError
 
-__all__ = ["soak", "register", "run", "life_logs", "RSS_GROWTH_MAX_KB"]
+__all__ = ["soak", "rejudge", "register", "run", "life_logs", "RSS_GROWTH_MAX_KB"]
 
 INJECT_EVERY_S = 6.0        # mean time between injections
 # a due fault waits this long for the daemon to assist: learning after a reset takes
@@ -118,7 +118,10 @@ def soak(out: pathlib.Path, minutes: float, seed: int = 1, base: pathlib.Path | 
         alive_end = {name: p.poll() is None for name, p in walk.procs.items()}
         final = walk.status()
         walk.end_life("sigterm")
-    return _figures(walk, injections, rss, alive_end, final or last_status, minutes)
+    from .faultcheck import WalkRecord
+    record = WalkRecord.of(walk)
+    record.save(injections)             # OUT/walk.json: `gaitsync soak --rejudge OUT`
+    return _figures(record, injections, rss, alive_end, final or last_status, minutes)
 
 
 def _inject_now(walk: Walk, row: Any, st: dict[str, Any], seed: int, hog_cls: Any
@@ -149,17 +152,24 @@ def _inject_now(walk: Walk, row: Any, st: dict[str, Any], seed: int, hog_cls: An
     return inj
 
 
-def _figures(walk: Walk, injections: list[Injection], rss: list[tuple[float, dict[str, int]]],
-             alive: dict[str, bool], final: dict[str, Any], minutes: float) -> dict[str, Any]:
+def rejudge(out: pathlib.Path) -> dict[str, Any]:
+    """Judge a soak's injections again from what it left in OUT (walk.json, the logs):
+    after a change of the judge, without walking the hour again."""
+    from .faultcheck import WalkRecord
+    record, injections = WalkRecord.load(out)
+    return _judge(record, injections)
+
+
+def _judge(record: Any, injections: list[Injection]) -> dict[str, Any]:
+    """The judged injections (those made while assisting), per fault and in all."""
     from gaitsync.devices.truth import read_truth
     from gaitsync.tools.logread import open_log
-    ctx = Context.of(walk)
-    truth = read_truth(walk.out / "truth.mcap")
+    ctx = Context.of(record)
+    truth = read_truth(record.out / "truth.mcap")
     # the life's log, rotated at logging.max_file_mb into run.0001.mcap ...: each
     # injection is judged in the file that holds it
-    files = life_logs(walk.life.log_dir)
-    logs = [Logs(open_log(p, frames=True), truth, walk.realtime_offset_ns, ctx) for p in files]
-    lg = logs[-1].lg if logs else open_log(walk.life.log)
+    files = life_logs(record.life_logs[-1].parent)
+    logs = [Logs(open_log(p, frames=True), truth, record.realtime_offset_ns, ctx) for p in files]
     judged: list[dict[str, Any]] = []
     per_fault: dict[str, dict[str, Any]] = {}
     unjustified = 0
@@ -192,6 +202,21 @@ def _figures(walk: Walk, injections: list[Injection], rss: list[tuple[float, dic
         lat = sorted(f.pop("latency_ms"))
         f["latency_ms_median"] = lat[len(lat) // 2] if lat else None
         f["latency_ms_max"] = lat[-1] if lat else None
+    return {"injections": len(injections), "judged": len(judged),
+            "passed": sum(r["result"] == "PASS" for r in judged),
+            "late_answers": sum(bool(r.get("late_answers")) for r in judged),
+            "wearer_stopped": sum(bool(r.get("wearer_stopped")) for r in judged),
+            "unjustified_detections": unjustified, "assisted_by_itself": by_itself,
+            "per_fault": per_fault, "rows": judged}
+
+
+def _figures(record: Any, injections: list[Injection], rss: list[tuple[float, dict[str, int]]],
+             alive: dict[str, bool], final: dict[str, Any], minutes: float) -> dict[str, Any]:
+    from gaitsync.tools.logread import open_log
+    j = _judge(record, injections)
+    judged = j["rows"]
+    log_dir = record.life_logs[-1].parent
+    lg = open_log(life_logs(log_dir)[-1])
     # memory: from the end of the warm-up to the end
     warm = next((r for t, r in rss if t >= WARMUP_S), rss[0][1] if rss else {})
     end = rss[-1][1] if rss else {}
@@ -204,23 +229,18 @@ def _figures(walk: Walk, injections: list[Injection], rss: list[tuple[float, dic
     for m in memory.values():
         m["growth_kb_per_h"] = None if m["growth_kb"] is None else round(m["growth_kb"] / hours)
     t = lg.ticks
-    log_bytes = sum(p.stat().st_size for p in walk.life.log_dir.glob("*.mcap"))
+    log_bytes = sum(p.stat().st_size for p in log_dir.glob("*.mcap"))
     figures = {
         "minutes": round((rss[-1][0] if rss else 0) / 60, 2), "asked_minutes": minutes,
-        "injections": len(injections), "judged": len(judged),
-        "passed": sum(r["result"] == "PASS" for r in judged),
-        "late_answers": sum(bool(r.get("late_answers")) for r in judged),
-        "wearer_stopped": sum(bool(r.get("wearer_stopped")) for r in judged),
-        "unjustified_detections": unjustified, "assisted_by_itself": by_itself,
-        "per_fault": per_fault,
+        **{k: v for k, v in j.items() if k != "rows"},
         "memory": memory, "processes_alive": alive,
         "ring_dropped": {"ticks": int(t["ring_dropped"][-1]), "frames": int(t["frames_dropped"][-1])},
         "log_dropped": {k: final.get(f"log_dropped_{k}") for k in ("ticks", "frames", "other")},
         "missed_deadlines": {"overruns": final.get("overruns"), "skipped": final.get("skipped"),
                              "ticks": final.get("ticks")},
-        "log": {"files": len(list(walk.life.log_dir.glob('*.mcap'))), "mb": round(log_bytes / 1e6, 1),
+        "log": {"files": len(list(log_dir.glob('*.mcap'))), "mb": round(log_bytes / 1e6, 1),
                 "mb_per_min": round(log_bytes / 1e6 / max(minutes, 1e-9), 2)},
-        "rows": judged, "out": str(walk.out),
+        "rows": judged, "out": str(record.out),
     }
     why = []
     if not all(alive.values()):
@@ -277,9 +297,13 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "soak", help="walk with random faults for N minutes: memory, drops, reactions",
         description=__doc__.split("\n\n")[0] if __doc__ else None,
-        epilog="examples:\n  gaitsync soak --minutes 60\n  gaitsync soak --minutes 5 --json",
+        epilog="examples:\n  gaitsync soak --minutes 60\n  gaitsync soak --minutes 5 --json\n"
+               "  gaitsync soak --rejudge soak-out",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--minutes", type=float, required=True, help="how long")
+    p.add_argument("--minutes", type=float, default=None, help="how long (required to walk)")
+    p.add_argument("--rejudge", default=None, metavar="OUT",
+                   help="judge the injections of the soak that left OUT again (its walk.json "
+                        "and logs; after a change of the judge) instead of walking")
     p.add_argument("--seed", type=int, default=1, help="faults and emulator seed (default 1)")
     p.add_argument("--config", default=None, metavar="FILE",
                    help="daemon config (default config/gaitsync.toml)")
@@ -290,8 +314,22 @@ def register(subparsers: Any) -> None:
 
 def run(args: Any) -> int:
     from gaitsync.cli import CliError
-    if not args.minutes > 0:
-        raise CliError(f"--minutes {args.minutes}: must be > 0")
+    if args.rejudge:
+        out = pathlib.Path(args.rejudge)
+        if not (out / "walk.json").is_file():
+            raise CliError(f"--rejudge {out}: no walk.json there (a soak's --out folder)")
+        j = rejudge(out)
+        if args.json:
+            print(json.dumps(j, indent=1, default=str))
+        else:
+            print(f"gaitsync soak --rejudge {out}: {j['passed']} of {j['judged']} judged "
+                  f"injections pass ({j['injections']} injected)")
+            for r in j["rows"]:
+                if r["result"] != "PASS":
+                    print(f"  FAIL {r['fault']}: {r['why']}")
+        return 0 if j["passed"] == j["judged"] else 1
+    if args.minutes is None or not args.minutes > 0:
+        raise CliError(f"--minutes {args.minutes}: must be > 0 (or --rejudge OUT)")
     out = pathlib.Path(args.out).resolve()
     if out.exists():
         shutil.rmtree(out)

@@ -29,6 +29,17 @@ def test_one_minute_soak(tmp_path):
     for name in ("hub", "emulator", "daemon"):
         assert f["memory"][name]["end_kb"] > 0
     assert f["missed_deadlines"]["ticks"] > 50_000          # the loop ran the minute at 1 kHz
+    # what it left can be judged again (after a change of the judge): the same verdicts
+    again = sk.rejudge(tmp_path / "soak")
+    assert again["injections"] == f["injections"] and again["judged"] == f["judged"]
+    assert [(r["fault"], r["result"], r["why"]) for r in again["rows"]] == \
+        [(r["fault"], r["result"], r["why"]) for r in f["rows"]]
+
+
+def test_rejudge_names_what_is_missing(tmp_path, capsys):
+    from gaitsync.cli import main
+    assert main(["soak", "--rejudge", str(tmp_path)]) == 2
+    assert "no walk.json there" in capsys.readouterr().err
 
 
 def test_a_rotated_life_is_read_in_order(tmp_path):
