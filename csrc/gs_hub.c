@@ -5,6 +5,7 @@
 
 #include <errno.h>
 #include <string.h>
+#include <stdio.h>
 #include <sys/epoll.h>
 #include <sys/eventfd.h>
 #include <sys/socket.h>
@@ -23,7 +24,29 @@
 #define TAG_LISTEN (-1)
 #define TAG_STOP (-2)
 #define TAG_TIMER (-3)
-#define DEFAULT_SNDBUF (4 * 1024 * 1024)   /* the kernel caps it at 2 x wmem_max */
+/* A member's queue by default: what the kernel gives a CAN_RAW socket, its receive buffer
+ * net.core.rmem_default (setsockopt doubles what it is given, hence the half; 212992 B on
+ * Debian: ~280 frames of ~768 B truesize, 25 ms of the demo's traffic). The queue of a member
+ * that stops reading is freed by the kernel when it closes, without a preemption point:
+ * measured on this VM's kernel (PREEMPT_DYNAMIC, voluntary), closing a full member took
+ * 6.3 ms with the 8 MiB this hub asked before (10923 frames; the faultcheck's flooding
+ * member left the emulator and the RT loop on its CPU unserved for 6-7 ms: stale), 1.8 ms
+ * with 2 MiB, 0.3 ms with this default (/tmp-free bench: tests/bus/test_hub.py's queue test
+ * bounds the frames, `gaitsync bench bus --close` prints the time). */
+#define RMEM_DEFAULT_PATH "/proc/sys/net/core/rmem_default"
+#define FALLBACK_RMEM 212992u
+
+static uint32_t default_sndbuf(void)
+{
+    unsigned long v = 0;
+    FILE *f = fopen(RMEM_DEFAULT_PATH, "r");
+    if (f) {
+        if (fscanf(f, "%lu", &v) != 1) v = 0;
+        fclose(f);
+    }
+    if (v < 4096 || v > (1ul << 30)) v = FALLBACK_RMEM;
+    return (uint32_t)(v / 2);
+}
 
 size_t gs_hub_hello_make(gs_hub_hello_t *hello, const gs_can_filter_t *filters,
                          size_t n_filters, int own_echo)
@@ -157,7 +180,7 @@ int gs_hub_init(gs_hub_t *hub, const gs_hub_params_t *params)
     hub->owner_uid = (uint32_t)geteuid();
     hub->params = *params;
     if (hub->params.sndbuf == 0)
-        hub->params.sndbuf = DEFAULT_SNDBUF;
+        hub->params.sndbuf = default_sndbuf();
     hub->next_serial = 1;
     int rc = check_path(params->path);
     if (rc != GS_OK)

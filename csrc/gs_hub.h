@@ -92,7 +92,7 @@ typedef struct {
     char path[GS_HUB_PATH_MAX];            /* socket path */
     uint32_t mode;                         /* socket file permission bits (default 0660) */
     uint32_t bitrate;                      /* wire mode bit rate, bit/s; 0 = vcan (no timing) */
-    uint32_t sndbuf;                       /* send buffer per member socket, bytes (0 = 4 MiB) */
+    uint32_t sndbuf;                       /* send buffer per member socket, bytes (0: net.core.rmem_default / 2, a CAN_RAW socket's queue; gs_hub.c) */
     int64_t group_gid;                     /* members of this group may join too; -1: nobody else */
 } gs_hub_params_t;
 

@@ -15,6 +15,11 @@ Workload, run ``--repeat`` times (medians printed):
               latency to the application, p50 / p99 (latency_*). stamp_latency_* uses
               the kernel receive stamp instead (gs_can_rx_t.t_ns: when the frame was
               queued for the receiver, before its wake-up).
+  close       a member that never reads: another writes until the hub drops for it
+              (8 x what it can queue), then it closes; the time close() takes (the
+              kernel frees its queue there, on this kernel without a preemption point:
+              whatever RT thread shares that CPU waits for it) and the frames such a
+              queue holds (another member's, read after the same fill).
 Both ends use the C transport through cffi; Python drives the loops.
 """
 from __future__ import annotations
@@ -41,10 +46,11 @@ def add_arguments(parser) -> None:
                         help="frames per latency run (default 5000)")
     parser.add_argument("--period-us", type=float, default=200.0,
                         help="send period of the latency run, µs (default 200)")
-    parser.add_argument("--window", type=int, default=2000,
+    parser.add_argument("--window", type=int, default=200,
                         help="throughput flow control: the sender stays at most this many "
-                             "frames ahead of the receiver (vcan semantics drop otherwise; "
-                             "default 2000)")
+                             "frames ahead of the receiver (vcan semantics drop otherwise: the "
+                             "hub queues ~280 for a member by default, net.core.rmem_default; "
+                             "default 200)")
     parser.add_argument("--repeat", type=int, default=3, help="runs per figure (median)")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="run hub, sender and receiver under SCHED_FIFO N when "
@@ -205,6 +211,39 @@ def _one_round(url: str, args) -> dict:
     return out
 
 
+def _close_cost(url: str, repeat: int) -> dict[str, float]:
+    """Median time to close a member whose queue the hub filled, and the frames it held."""
+    from gaitsync.bus.cbus import CBus
+
+    def fill(tx, n: int) -> None:
+        for k in range(n):
+            while tx.write(0x7F0, b"12345678") != 0:
+                time.sleep(0.0001)
+            if k % 200 == 199:
+                time.sleep(0.001)          # the hub keeps up with the writer: no drops there
+        time.sleep(0.2)
+
+    tx = CBus(url)
+    try:
+        probe = CBus(url)
+        fill(tx, 20_000)
+        held = 0
+        while probe.read(0) is not None:
+            held += 1
+        probe.close()
+        times = []
+        for _ in range(repeat):
+            silent = CBus(url)
+            fill(tx, 8 * max(held, 1))
+            t0 = time.perf_counter()
+            silent.close()
+            times.append((time.perf_counter() - t0) * 1e3)
+    finally:
+        tx.close()
+    return {"close_full_ms": statistics.median(times), "close_full_max_ms": max(times),
+            "queue_frames": held}
+
+
 def _close_quietly(fd: int) -> None:
     try:
         os.close(fd)
@@ -232,6 +271,7 @@ def run(args) -> int:
         if "hub on" not in line:
             raise CliError("bench bus: the hub did not start")
         rounds = [_one_round(f"unix:{path}", args) for _ in range(args.repeat)]
+        close = _close_cost(f"unix:{path}", args.repeat)
     finally:
         hub.terminate()
         hub.wait(10)
@@ -256,7 +296,8 @@ def run(args) -> int:
                "ratio.frames_per_s >= 0.5": result["ratio"]["frames_per_s"] >= 0.5}
     result["targets"] = targets
     if args.json:
-        flat = {"workload": result["workload"], "targets": targets}
+        flat = {"workload": result["workload"], "targets": targets,
+                **{f"close.{k}": v for k, v in close.items()}}
         for name in ("hub", "socketpair", "ratio"):
             for k, v in result[name].items():
                 flat[f"{name}.{k}"] = v
@@ -277,6 +318,9 @@ def run(args) -> int:
               f"   {'':15}{r['stamp_latency_p50_us']:>6.1f} {r['stamp_latency_p99_us']:>6.1f}")
     print(f"hub / socketpair: throughput {result['ratio']['frames_per_s']:.2f}, "
           f"p99 latency {result['ratio']['latency_p99']:.2f}")
+    print(f"a member that never reads: its queue holds {close['queue_frames']} frames; "
+          f"closing it took {close['close_full_ms']:.2f} ms (median, max "
+          f"{close['close_full_max_ms']:.2f})")
     for k, ok in targets.items():
         print(f"target {k}: {'met' if ok else 'NOT met'}")
     return 0

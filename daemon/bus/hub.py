@@ -60,8 +60,10 @@ def register(subparsers) -> None:
     p.add_argument("--report", type=float, default=0.0, metavar="SECONDS",
                    help="print a status line (members, frames, drops, load) this often")
     p.add_argument("--sndbuf", type=int, default=0, metavar="BYTES",
-                   help="send buffer per member socket (default 4 MiB, capped by the kernel; bounds frames "
-                        "queued for a slow member before the hub drops for it)")
+                   help="send buffer per member socket, as given to setsockopt (the kernel doubles "
+                        "it, capped by net.core.wmem_max; default net.core.rmem_default / 2: the "
+                        "queue of a CAN_RAW socket); bounds the frames queued for a slow member "
+                        "before the hub drops for it")
     p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="run the hub under SCHED_FIFO priority N (1..99) when permitted; "
                         "0 = normal scheduling (default)")

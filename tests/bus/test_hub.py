@@ -140,8 +140,9 @@ def test_flooding_member_does_not_starve_the_others(inproc_hub):
     # the flood lasts 2 s: a sender it starved would wait that long (500 paced writes took
     # 0.75-0.87 s beside it, measured)
     assert elapsed < 2.0
-    # far more than the silent member's socket holds (sndbuf capped at 2 x wmem_max, about
-    # 550 datagrams of ~768 B truesize), so it overflowed (measured: 270-360 k in 2 s)
+    # far more than the silent member's socket holds (a CAN_RAW socket's queue,
+    # net.core.rmem_default: ~280 datagrams of ~768 B truesize), so it overflowed
+    # (measured: 270-360 k in 2 s)
     assert sent > 10_000, flood_out
     assert last[0] == 0x081
     silent_stats = next(m for m in stats["per_member"] if m["serial"] == 2)
@@ -150,6 +151,34 @@ def test_flooding_member_does_not_starve_the_others(inproc_hub):
     assert silent.counters["rx_error_frames"] == 1
     assert silent.counters["err_flags"] & lib.GS_CAN_ERR_CONTROLLER
     assert silent.counters["rx_dropped"] == silent_stats["dropped"]
+    silent.close()
+
+
+def test_a_member_that_never_reads_holds_what_a_can_raw_socket_would(inproc_hub):
+    """vcan semantics for the queue too: by default the hub queues for a member what the
+    kernel gives a CAN_RAW socket (net.core.rmem_default bytes of ~768 B datagrams), then
+    drops for it. The bound matters beyond memory: the kernel frees a closing member's queue
+    without a preemption point -- 8 MiB of it (10923 frames) took 6.3 ms on this VM and left
+    the RT threads on that CPU waiting (the faultcheck's flood row: stale); `gaitsync bench
+    bus` prints the close time."""
+    with open("/proc/sys/net/core/rmem_default") as f:
+        rmem = int(f.read())
+    h = inproc_hub()
+    tx, silent = CBus(f"unix:{h.path}"), CBus(f"unix:{h.path}")
+    for k in range(4 * rmem // 512):           # more than any queue of rmem bytes can hold
+        while tx.write(0x7F0, b"12345678") != 0:
+            time.sleep(0.0001)
+        if k % 200 == 199:
+            time.sleep(0.001)
+    time.sleep(0.2)
+    held = 0
+    while (got := silent.read(0)) is not None:
+        held += got[0] == 0x7F0
+    stats = h.stop()
+    # a datagram charges its truesize (>= 512 B for a 16-byte frame) against the queue
+    assert 0 < held <= rmem // 512, held
+    assert next(m for m in stats["per_member"] if m["serial"] == 2)["dropped"] > 0
+    tx.close()
     silent.close()
 
 

@@ -137,7 +137,11 @@ class TestFramePathUnixHub(FramePathChecks):
 
     def run_checks(self, binary, tmp):
         sock = tmp / "hub.sock"
-        hub = subprocess.Popen([sys.executable, "-m", "gaitsync.cli", "bus", "--socket", str(sock)],
+        # the checks send bursts of up to 10,000 frames before reading: each member gets
+        # the queue the VM gives its vcan sockets (net.core.rmem_default 4 MiB,
+        # tests/vm/hil/root-hook.sh), not the hub's default (a CAN_RAW socket's 208 KiB)
+        hub = subprocess.Popen([sys.executable, "-m", "gaitsync.cli", "bus", "--socket", str(sock),
+                                "--sndbuf", str(2 * 1024 * 1024)],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
         try:
