@@ -48,6 +48,16 @@ def _drain(bus, proto):
     return got
 
 
+def _run_reading(loop, bus, proto, ticks: int, chunk: int = 50):
+    """Run ``ticks`` ticks, reading the bus every ``chunk`` of them as a node would: the
+    hub queues ~280 frames for a member (a CAN_RAW socket's queue), ~3 a tick here."""
+    got = []
+    for k in range(0, ticks, chunk):
+        lib.gs_loop_run_ticks(loop.ptr, min(chunk, ticks - k))
+        got += _drain(bus, proto)
+    return got
+
+
 def test_frames_sent_per_tick(hub):
     node = GaitsyncBus(channel=str(hub))
     proto = Protocol()
@@ -208,8 +218,7 @@ def test_an_operator_reset_sends_nmt_start_at_once(hub):
     try:
         lib.gs_loop_run_ticks(loop.ptr, 3)                    # waiting: NMT START at tick 0
         loop.command(lib.GS_CMD_STOP)
-        lib.gs_loop_run_ticks(loop.ptr, 134)                  # safe stop, off the period
-        _drain(node, proto)
+        _run_reading(loop, node, proto, 134)                  # safe stop, off the period
         loop.command(lib.GS_CMD_RESET)
         lib.gs_loop_run_ticks(loop.ptr, 2)                    # ticks 137, 138: waiting
         names = [n for n, _ in _drain(node, proto)]
@@ -235,8 +244,8 @@ def test_a_start_whose_wait_ends_at_once_still_starts_the_nodes(hub):
         assert loop.status().state != lib.GS_SUP_WAITING, "the wait did not end at tick 0"
         names = [n for n, _ in _drain(node, proto)]
         assert "NMT" in names, names
-        lib.gs_loop_run_ticks(loop.ptr, 1000)                # learning: no more NMT
-        assert "NMT" not in [n for n, _ in _drain(node, proto)]
+        got = _run_reading(loop, node, proto, 1000)          # learning: no more NMT
+        assert "NMT" not in [n for n, _ in got]
     finally:
         loop.close()
         node.shutdown()
