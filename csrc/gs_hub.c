@@ -31,8 +31,9 @@
  * measured on this VM's kernel (PREEMPT_DYNAMIC, voluntary), closing a full member took
  * 6.3 ms with the 8 MiB this hub asked before (10923 frames; the faultcheck's flooding
  * member left the emulator and the RT loop on its CPU unserved for 6-7 ms: stale), 1.8 ms
- * with 2 MiB, 0.3 ms with this default (/tmp-free bench: tests/bus/test_hub.py's queue test
- * bounds the frames, `gaitsync bench bus --close` prints the time). */
+ * with 2 MiB, 0.3 ms with this default (`gaitsync bench bus` prints it; the frames a queue
+ * holds are bounded by tests/bus/test_hub.py). A member that needs more asks the hub's
+ * --sndbuf, as a SocketCAN reader raises SO_RCVBUF. */
 #define RMEM_DEFAULT_PATH "/proc/sys/net/core/rmem_default"
 #define FALLBACK_RMEM 212992u
 
