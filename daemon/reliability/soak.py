@@ -41,9 +41,15 @@ INJECT_EVERY_S = 6.0        # mean time between injections
 WAIT_ASSIST_S = 60.0
 WARMUP_S = 30.0             # memory is compared from here (imports, first chunks, learning)
 RSS_EVERY_S = 10.0
-# the daemon's largest legitimate buffer is the log backlog (logging.backlog_mb, 8 MB):
-# more growth than twice that over a soak is a leak, not a buffer filling up
-RSS_GROWTH_MAX_KB = 16 * 1024
+# What legitimately grows: the log backlog (logging.backlog_mb, 8 MB) and each MCAP writer's
+# chunk index, kept for the file's summary: 127 B per chunk (an 86-byte record as a Python
+# bytes object and its list slot), freed when the file rotates (the daemon's
+# logging.rotate_minutes = 60, rotate_mb) -- the truth log does not rotate. Measured on the
+# 60-minute soak of 2026-12-24: the daemon +10.7 MB/h with 71773 chunks in its second file
+# (9.1 MB) at the end, the emulator +7.6 MB with 69565 truth chunks (8.8 MB). At the demo's
+# 56 chunks/s an hour of chunk index is 25.6 MB: with the backlog, 34 MB. A leak of a
+# record per tick would be 3.6 M records an hour.
+RSS_GROWTH_MAX_KB = (8 + 26) * 1024
 SOAK_KINDS = ("emulator", "operator_stop", "spoof", "flood", "hog")
 # The wearer: stop_and_go at its own durations (stands 3-8 s, walks 10-25 s,
 # devices/profiles.py), not config/scenarios/stop_and_go.toml's 4x compressed one made for
