@@ -26,7 +26,7 @@
 #define TAG_TIMER (-3)
 /* A member's queue by default: what the kernel gives a CAN_RAW socket, its receive buffer
  * net.core.rmem_default (setsockopt doubles what it is given, hence the half; 212992 B on
- * Debian: ~280 frames of ~768 B truesize, 25 ms of the demo's traffic). The queue of a member
+ * Debian: ~280 frames of ~768 B truesize, 35 ms of all the demo's traffic). The queue of a member
  * that stops reading is freed by the kernel when it closes, without a preemption point:
  * measured on this VM's kernel (PREEMPT_DYNAMIC, voluntary), closing a full member took
  * 6.3 ms with the 8 MiB this hub asked before (10923 frames; the faultcheck's flooding

@@ -211,22 +211,24 @@ def _one_round(url: str, args) -> dict:
     return out
 
 
+def fill_queues(tx, n: int) -> None:
+    """Write n frames from ``tx`` paced so that the hub keeps up with the writer (no drops
+    there): whatever is dropped, is dropped for the members that do not read."""
+    for k in range(n):
+        while tx.write(0x7F0, b"12345678") != 0:
+            time.sleep(0.0001)
+        if k % 200 == 199:
+            time.sleep(0.001)
+    time.sleep(0.2)
+
+
 def _close_cost(url: str, repeat: int) -> dict[str, float]:
     """Median time to close a member whose queue the hub filled, and the frames it held."""
     from gaitsync.bus.cbus import CBus
-
-    def fill(tx, n: int) -> None:
-        for k in range(n):
-            while tx.write(0x7F0, b"12345678") != 0:
-                time.sleep(0.0001)
-            if k % 200 == 199:
-                time.sleep(0.001)          # the hub keeps up with the writer: no drops there
-        time.sleep(0.2)
-
     tx = CBus(url)
     try:
         probe = CBus(url)
-        fill(tx, 20_000)
+        fill_queues(tx, 20_000)
         held = 0
         while probe.read(0) is not None:
             held += 1
@@ -234,7 +236,7 @@ def _close_cost(url: str, repeat: int) -> dict[str, float]:
         times = []
         for _ in range(repeat):
             silent = CBus(url)
-            fill(tx, 8 * max(held, 1))
+            fill_queues(tx, 8 * max(held, 1))
             t0 = time.perf_counter()
             silent.close()
             times.append((time.perf_counter() - t0) * 1e3)

@@ -165,12 +165,8 @@ def test_a_member_that_never_reads_holds_what_a_can_raw_socket_would(inproc_hub)
         rmem = int(f.read())
     h = inproc_hub()
     tx, silent = CBus(f"unix:{h.path}"), CBus(f"unix:{h.path}")
-    for k in range(4 * rmem // 512):           # more than any queue of rmem bytes can hold
-        while tx.write(0x7F0, b"12345678") != 0:
-            time.sleep(0.0001)
-        if k % 200 == 199:
-            time.sleep(0.001)
-    time.sleep(0.2)
+    from gaitsync.bench.bus import fill_queues
+    fill_queues(tx, 4 * rmem // 512)           # more than any queue of rmem bytes can hold
     held = 0
     while (got := silent.read(0)) is not None:
         held += got[0] == 0x7F0
