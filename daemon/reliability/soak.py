@@ -166,16 +166,22 @@ def rejudge(out: pathlib.Path) -> dict[str, Any]:
     return _judge(record, injections)
 
 
-def _judge(record: Any, injections: list[Injection]) -> dict[str, Any]:
-    """The judged injections (those made while assisting), per fault and in all."""
+def _open_logs(record: Any) -> list[Logs]:
+    """The life's log, rotated at logging.max_file_mb into run.0001.mcap ...: each
+    injection is judged in the file that holds it."""
     from gaitsync.devices.truth import read_truth
     from gaitsync.tools.logread import open_log
     ctx = Context.of(record)
     truth = read_truth(record.out / "truth.mcap")
-    # the life's log, rotated at logging.max_file_mb into run.0001.mcap ...: each
-    # injection is judged in the file that holds it
     files = life_logs(record.life_logs[-1].parent)
-    logs = [Logs(open_log(p, frames=True), truth, record.realtime_offset_ns, ctx) for p in files]
+    return [Logs(open_log(p, frames=True), truth, record.realtime_offset_ns, ctx) for p in files]
+
+
+def _judge(record: Any, injections: list[Injection],
+           logs: list[Logs] | None = None) -> dict[str, Any]:
+    """The judged injections (those made while assisting), per fault and in all."""
+    if logs is None:
+        logs = _open_logs(record)
     judged: list[dict[str, Any]] = []
     per_fault: dict[str, dict[str, Any]] = {}
     unjustified = 0
@@ -218,11 +224,11 @@ def _judge(record: Any, injections: list[Injection]) -> dict[str, Any]:
 
 def _figures(record: Any, injections: list[Injection], rss: list[tuple[float, dict[str, int]]],
              alive: dict[str, bool], final: dict[str, Any], minutes: float) -> dict[str, Any]:
-    from gaitsync.tools.logread import open_log
-    j = _judge(record, injections)
+    logs = _open_logs(record)
+    j = _judge(record, injections, logs)
     judged = j["rows"]
     log_dir = record.life_logs[-1].parent
-    lg = open_log(life_logs(log_dir)[-1])
+    lg = logs[-1].lg
     # memory: from the end of the warm-up to the end
     warm = next((r for t, r in rss if t >= WARMUP_S), rss[0][1] if rss else {})
     end = rss[-1][1] if rss else {}
