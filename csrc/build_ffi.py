@@ -78,6 +78,8 @@ ffibuilder.set_source(
     "gaitsync._core",
     "#include <linux/can.h>\n" + "\n".join(f'#include "{p.name}"' for p in cdef_headers()),
     sources=[str(p.relative_to(HERE.parent)) for p in sorted(HERE.glob("*.c"))],
+    # a header's change rebuilds (a constant changed in a header alone was not compiled in)
+    depends=[str(p.relative_to(HERE.parent)) for p in sorted(HERE.glob("*.h"))],
     include_dirs=[str(HERE.relative_to(HERE.parent))],
     extra_compile_args=CFLAGS,
     libraries=["m", "pthread"],
