@@ -16,9 +16,9 @@ static int finite_table(const double *t, int32_t n)
     return 1;
 }
 
-int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p)
+int gs_assist_check(const gs_assist_params_t *p)
 {
-    if (!a || !p)
+    if (!p)
         return GS_E_PARAM;
     if (p->mode < GS_ASSIST_TRANSPARENT || p->mode > GS_ASSIST_PREDICTIVE)
         return GS_E_PARAM;
@@ -42,6 +42,16 @@ int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p)
                                           p->kc_swing + p->kp_swing + p->ka_swing +
                                           p->swing_start_rad + p->swing_end_rad))
         return GS_E_PARAM;
+    return GS_OK;
+}
+
+int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p)
+{
+    if (!a)
+        return GS_E_PARAM;
+    int rc = gs_assist_check(p);
+    if (rc != GS_OK)
+        return rc;
     memset(a, 0, sizeof(*a));
     a->p = *p;
     gs_assist_reset(a);
@@ -53,6 +63,29 @@ void gs_assist_reset(gs_assist_t *a)
     a->tau_cmd_nm = 0.0;
     a->integ_n_s = 0.0;
     a->valve_mv = a->p.mv_closed;
+    a->hist_at = 0;
+    a->hist_n = 0;             /* the history restarts (not cleared: a vent resets every tick) */
+    a->holding = 0;
+    a->hold_nm = 0.0;
+}
+
+/* The largest |commanded torque| over the last stride before this tick (header: the
+ * fade's hold): ceil(GS_ASSIST_HOLD_STRIDES 2 pi / omega / dt) ticks, at most the history. */
+static double stride_peak(const gs_assist_t *a, double omega, double dt)
+{
+    int32_t n = a->hist_n;
+    if (isfinite(omega) && omega > 0.0) {
+        double ticks = ceil(GS_ASSIST_HOLD_STRIDES * TWO_PI / omega / dt);
+        if (ticks < n)
+            n = ticks < 1.0 ? 1 : (int32_t)ticks;
+    }
+    double peak = 0.0;
+    for (int32_t k = 1; k <= n; k++) {
+        double v = a->hist_nm[(a->hist_at - k + GS_ASSIST_HOLD_TICKS) % GS_ASSIST_HOLD_TICKS];
+        if (v > peak)
+            peak = v;
+    }
+    return peak;
 }
 
 double gs_assist_table(const double *table, int32_t n, double phase_rad)
@@ -174,10 +207,23 @@ static int step_core(gs_assist_t *a, const gs_assist_input_t *in, double raw,
     double scale = isfinite(in->scale) ? clamp(in->scale, 0.0, 1.0) : 0.0;
     /* One-sided: only the pull direction, clamped. */
     double pull = clamp(p->pull_sign * level * scale * raw, 0.0, p->tau_max_nm);
+    /* A fade holds the pull at the stride before it (header) */
+    if (in->fading && !a->holding) {
+        a->hold_nm = stride_peak(a, in->omega_rad_s, dt);
+        a->holding = 1;
+    } else if (!in->fading) {
+        a->holding = 0;
+    }
+    if (a->holding && pull > a->hold_nm)
+        pull = a->hold_nm;
     double target = p->pull_sign * pull;
     double step = p->tau_slew_nm_s * dt;
     a->tau_cmd_nm += clamp(target - a->tau_cmd_nm, -step, step);
     out->tau_cmd_nm = a->tau_cmd_nm;
+    a->hist_nm[a->hist_at] = fabs(a->tau_cmd_nm);
+    a->hist_at = (a->hist_at + 1) % GS_ASSIST_HOLD_TICKS;
+    if (a->hist_n < GS_ASSIST_HOLD_TICKS)
+        a->hist_n++;
 
     double force_cmd = clamp(p->pretension_n + fabs(a->tau_cmd_nm) / p->lever_m, 0.0, p->force_max_n);
     out->force_cmd_n = force_cmd;

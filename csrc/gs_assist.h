@@ -28,7 +28,15 @@
  * commanded torque is
  * level * scale * tau_raw, made one-sided (a pneumatic muscle only pulls: torque in
  * the pull direction only), clamped to tau_max and slew-limited (|dtau/dt| <=
- * tau_slew). Muscle force set-point = pretension + tau / lever, clamped to force_max.
+ * tau_slew). A fade never pushes harder than the stride before it: from the tick the
+ * input's fading flag rises (the supervisor's FADE_OUT), the pull is held at or below the
+ * largest |commanded torque| of the last stride before that tick (GS_ASSIST_HOLD_STRIDES
+ * x 2 pi / omega of the estimator, at most GS_ASSIST_HOLD_TICKS ticks; the whole history
+ * if omega is not in (0, inf)), until the flag falls. The fade's scale takes torque away only if what it
+ * scales does not grow: a fault's inputs can (a noisy encoder raises the gait amplitude
+ * and so the activity gate below; a wearer who stood while the oscillators ran on, a
+ * ramp-in still rising when the fault came: the 60-minute soak's stride after a detection
+ * was up to 6.3 N m above the one before). Muscle force set-point = pretension + tau / lever, clamped to force_max.
  * Valve command = closed + kp e + ki integral(e) (e = force set-point - load cell),
  * clamped to [mv_min, mv_max] with anti-windup and slew-limited. Vent: mode VENT,
  * torque and integrator cleared at once. */
@@ -46,6 +54,14 @@
 #define GS_ASSIST_IMPEDANCE 2
 #define GS_ASSIST_OSC_IMPEDANCE 3
 #define GS_ASSIST_PREDICTIVE 4
+
+/* ticks of commanded torque kept for the fade's hold: one and a half of the longest
+ * stride of the supervisor's band (omega_min 2 rad/s: 3.1 s) at 1 kHz */
+#define GS_ASSIST_HOLD_TICKS 4800
+/* the stride the hold looks back on, in strides of 2 pi / omega: the oscillator's omega
+ * lags a cadence change (#10's matrix: +-35 % within two strides), and one stride of it
+ * can miss the push-off of a stride up to that much longer; 1.5 keeps it */
+#define GS_ASSIST_HOLD_STRIDES 1.5
 
 typedef struct {
     int32_t mode;              /* GS_ASSIST_* */
@@ -97,6 +113,7 @@ typedef struct {
     double level;              /* support ratio kappa / kf, 1 */
     double scale;              /* supervisor scale, 1 */
     int32_t vent;              /* 1: safe stop, vent the valve */
+    int32_t fading;            /* 1: the supervisor fades out (FADE_OUT): hold the pull at the stride before */
 } gs_assist_input_t;
 
 typedef struct {
@@ -114,9 +131,17 @@ typedef struct {
     double tau_cmd_nm;         /* previous commanded torque, N m */
     double integ_n_s;          /* force-error integral, N s */
     double valve_mv;           /* previous valve command, mV */
+    double hist_nm[GS_ASSIST_HOLD_TICKS]; /* |commanded torque| of the last ticks (ring), N m */
+    int32_t hist_at;           /* next slot of hist_nm */
+    int32_t hist_n;            /* slots written since the last reset (<= GS_ASSIST_HOLD_TICKS) */
+    int32_t holding;           /* 1: a fade holds the pull at or below hold_nm */
+    double hold_nm;            /* the largest |commanded torque| of the stride before the fade, N m */
 } gs_assist_t;
 
-/* Validate and copy params. GS_OK, GS_E_PARAM or GS_E_RANGE (table size). */
+/* Validate params: GS_OK, GS_E_PARAM or GS_E_RANGE (table size). */
+int gs_assist_check(const gs_assist_params_t *p);
+
+/* Validate and copy params (gs_assist_check), history cleared. */
 int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p);
 
 /* One tick (equations in the header comment). */

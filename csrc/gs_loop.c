@@ -422,6 +422,7 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         ai.level = L->sout.level;
         ai.scale = L->sout.scale;
         ai.vent = L->sout.vent || ((vent >> j) & 1u);
+        ai.fading = L->sout.state == GS_SUP_FADE_OUT;
         gs_switch_step(&L->sw[j], &L->assist[j], &ai, &L->aout[j]);
         if (L->sw[j].active)
             fading |= 1u << j;
@@ -683,11 +684,10 @@ int gs_loop_set_params(gs_loop_t *L, uint32_t joint_mask, const gs_assist_params
         return GS_E_STATE;
     if (joint_mask >> L->p.n_joints)
         return GS_E_PARAM;
-    gs_assist_t a;
     for (int j = 0; j < L->p.n_joints; j++) {
         if (!((joint_mask >> j) & 1u))
             continue;
-        int rc = gs_assist_init(&a, &assist[j]);
+        int rc = gs_assist_check(&assist[j]);
         if (rc != GS_OK)
             return rc;
         L->req_assist[j] = assist[j];

@@ -19,12 +19,11 @@ int gs_switch_start(gs_switch_t *s, gs_assist_t *a, const gs_assist_params_t *to
 {
     if (s->active)
         return GS_E_STATE;
-    gs_assist_t check;
-    int rc = gs_assist_init(&check, to);
+    int rc = gs_assist_check(to);
     if (rc != GS_OK)
         return rc;
     s->from = a->p;
-    a->p = check.p;
+    a->p = *to;
     s->t_s = 0.0;
     s->active = 1;
     return GS_OK;

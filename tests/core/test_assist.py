@@ -131,3 +131,36 @@ def test_vent_clears_at_once():
     step(a, inp(phase_rad=math.pi, force_n=100.0))
     o = step(a, inp(phase_rad=math.pi, vent=1))
     assert (o.valve_mode, o.tau_cmd_nm, o.force_cmd_n, o.valve_mv) == (0, 0.0, 0.0, 0.0)
+
+
+def _stride(a, n, **kw):
+    """n ticks of a 1 s stride (omega 2 pi rad/s) from phase 0; the commanded torques."""
+    out = []
+    for k in range(n):
+        out.append(step(a, inp(phase_rad=2 * math.pi * k / 1000, omega_rad_s=2 * math.pi,
+                               **kw)).tau_cmd_nm)
+    return out
+
+
+def test_a_fade_never_pushes_harder_than_the_stride_before_it():
+    # the profile peaks at 20 N m at full gait activity, 10 at half (amplitude 0.0525 rad:
+    # smoothstep 0.5 between walk_amp_zero 0.035 and walk_amp_full 0.07)
+    a = make(lib.GS_ASSIST_PHASE_PROFILE)
+    assert max(_stride(a, 1000, amplitude_rad=1.0)) == pytest.approx(20.0)
+    for _ in range(2):
+        assert max(_stride(a, 1000, amplitude_rad=0.0525)) == pytest.approx(10.0)
+    # (the 20 N m push-off is 2.5 strides before the fade; a stride 1.5 strides before it
+    # would be held to: below)
+    # the fault's inputs raise the activity as the fade begins (scale still 1): held at the
+    # last 1.5 strides' 10 N m, not the 20 of two strides before, nor what the inputs ask
+    faded = _stride(a, 1000, amplitude_rad=1.0, fading=1)
+    assert max(faded) == pytest.approx(10.0, abs=1e-9)
+    assert faded[500] == pytest.approx(10.0, abs=1e-9)       # held, not zeroed
+    # the fade over (assistance back after the operator): the hold is gone
+    assert max(_stride(a, 1000, amplitude_rad=1.0, fading=0)) == pytest.approx(20.0)
+    # a push-off 1.5 strides before the fade is in what it holds to: its 20 N m
+    _stride(a, 1000, amplitude_rad=0.0525)
+    assert max(_stride(a, 1000, amplitude_rad=1.0, fading=1)) == pytest.approx(20.0)
+    # a vent restarts the history: a fade right after it has nothing to hold
+    step(a, inp(vent=1))
+    assert max(_stride(a, 1000, amplitude_rad=1.0, fading=1)) == 0.0
