@@ -19,8 +19,9 @@ judge computes the columns of the faultcheck table and says PASS or why not:
 - *reaction*: the event's, against ``matrix.reaction_of``; a fade reaches zero torque
   within fade_s, with |dtau/dt| <= assist.tau_slew_nm_s and |d scale/dt| <=
   pi / (2 fade_s); a safe stop vents and zeroes the torque in the same tick;
-- *overshoot*: the largest |commanded torque| from the injection to zero torque,
-  beyond the largest of the stride before, against one tick of slew; where nothing
+- *overshoot*: the largest |commanded torque| from the detection to zero torque,
+  beyond the largest of the joint's stride before (the estimator's 2 pi / omega), against
+  one tick of slew; where nothing
   reacts (assistance goes on through the fault), beyond the larger of the stride before
   and the stride after the fault (``_overshoot``);
 - *phase*: the phase of every joint stays finite and continuous (per tick within
@@ -146,6 +147,16 @@ class Logs:
         self.offset = walk_offset_ns
         self.truth_mono = truth.log_time_ns - walk_offset_ns if truth is not None else None
         self.state_names = ls.STATE_NAMES
+        # the supervisor's ticks since its last reset before this file's first tick: a
+        # log rotated into run.0001.mcap ... starts with the supervisor's windows running
+        # (follow_rotation sets it; 0: the file starts with the daemon)
+        self.sup_ticks_before = 0
+
+    def follow_rotation(self, prev: "Logs") -> None:
+        """This file continues prev's life (the log rotated): carry the supervisor's tick
+        count since its last reset, which places the windows' blocks (_block_phase)."""
+        lo = _last_reset(prev, len(prev.t) - 1)
+        self.sup_ticks_before = len(prev.t) - lo + (prev.sup_ticks_before if lo == 0 else 0)
 
     def index(self, t_ns: int) -> int:
         """First tick waking at or after t_ns."""
@@ -288,7 +299,15 @@ def _onset(L: Logs, fault: str, d: int, joint: int, node: str | None,
                 if a[q] != a[p]:
                     last_change = q
             if e - last_change >= sup.stuck_ticks - 1:
-                return lo + int(last_change) + 1, "unchanged angle", None
+                k = lo + int(last_change) + 1
+                # STUCK waits for another joint's motion (gs_supervisor.h): a joint that
+                # stood still while the others did too is timed from when it could be
+                # told from a stand (the soak's load_offset_drift: "837 ms, bound 302"
+                # for a still ankle whose other leg moved again 540 ms after it stopped)
+                m0 = _others_moving_since(L, j, d)
+                if m0 is not None:
+                    k = max(k, m0 - sup.stuck_ticks + 1)
+                return k, "unchanged angle", None
             return None, f"the angle changed {e - last_change} ticks before", None
         # force: |force - previous tick's command| > force_err on fresh samples
         cmd = L.jf(j, "force_cmd_n")[lo:d + 1]
@@ -412,7 +431,7 @@ def _moving(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
     a = L.jf(j, "meas_angle_rad")[lo:hi]
     out = np.zeros(len(a), bool)
     mn, mx, cnt = [0.0] * blocks, [0.0] * blocks, [0] * blocks
-    blk, age = 0, 0
+    blk, age = _block_phase(L, lo, n, blocks)
     for k, v in enumerate(a.tolist()):
         age += 1
         if age > n:
@@ -430,6 +449,35 @@ def _moving(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
     return out
 
 
+def _others_moving_since(L: Logs, j: int, d: int) -> int | None:
+    """The tick from which the supervisor's others_moving held for joint j up to tick d
+    (gs_supervisor.c: another joint moved by stop_range within the window, from the
+    motion windows of the tick before); None with one joint (STUCK does not wait)."""
+    others = [o for o in range(len(L.ctx.joints)) if o != j]
+    if not others or d < 1:
+        return None
+    r = _last_reset(L, d)
+    if r >= d:
+        return None
+    mv = np.zeros(d - r, bool)
+    for o in others:
+        mv |= _moving(L, o, r, d)          # ticks r .. d-1: what tick r+1 .. d looked at
+    m = _run_start(mv, len(mv) - 1)
+    return None if m is None else r + m + 1
+
+
+def _block_phase(L: Logs, lo: int, n_len: int, nb: int) -> tuple[int, int]:
+    """(block, age) of a supervisor window (blocks of n_len ticks, nb of them) before tick
+    lo: zero at a reset; where the file starts with the windows running (a rotated log,
+    lo 0), where the supervisor's tick count since its reset puts them. The blocks'
+    contents from before the file are not in it: the replay equals the C's once the
+    window has turned over (nb * n_len ticks); their order fixes the sums' rounding."""
+    c = L.sup_ticks_before if lo == 0 else 0
+    if c <= 0:
+        return 0, 0
+    return ((c - 1) // n_len) % nb, (c - 1) % n_len + 1
+
+
 def _track_ratios(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
     """EST_TRACK's statistic of joint j for ticks lo..hi-1, from lo on (a start of the
     supervisor: _last_reset): gs_supervisor.c track_window's blocks and arithmetic, in its
@@ -442,7 +490,7 @@ def _track_ratios(L: Logs, j: int, lo: int, hi: int) -> np.ndarray:
     amps = np.abs(L.jf(j, "amplitude_rad")[lo:hi]).tolist()
     sx, sy, sxx, syy, sxy = ([0.0] * nb for _ in range(5))
     amin, cnt, ticks = [0.0] * nb, [0] * nb, [0] * nb
-    blk, age = 0, 0
+    blk, age = _block_phase(L, lo, n_len, nb)
     out = np.zeros(len(xs))
     for k, (x, y, a) in enumerate(zip(xs, ys, amps)):
         age += 1
@@ -570,6 +618,7 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     for e in unjustified:
         why.append(f"{e['fault']} raised without its condition in the log ({e['note']})")
     first = detected[0] if detected else None
+    stood_at = None          # STOPPED's tick, where the wearer stood before the fault's detector
     expect = set(row.expect)
     if row.kind == "hog":
         # what a stall of this length must raise with this config: overrun once it is
@@ -609,6 +658,7 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
                 # the wearer (stop_and_go) stood before the fault's own detector could act:
                 # STOPPED's fade is the right reaction, and the row says so instead
                 res["wearer_stopped"] = True
+                stood_at = culprit["d"]
             else:
                 why.append(f"{culprit['fault']} detected, expected "
                            f"{' or '.join(sorted(expect)) or 'nothing'}")
@@ -660,7 +710,14 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
         why += _reaction(L, d, got, res)
     elif not row.expect and not expect:
         res["reaction"] = "none"
-        why += _no_reaction(L, i0, L.index(inj.t_clear), res)
+        if stood_at is None:
+            why += _no_reaction(L, i0, L.index(inj.t_clear), res)
+        else:
+            # nothing to react to until the wearer stood: then STOPPED's fade, judged as
+            # a fade (the soak's floods had failed "assistance changed without a fault")
+            why += _no_reaction(L, i0, max(i0, stood_at - 1), res)
+            res["reaction"] = "none; the wearer's stop: fade"
+            why += _reaction(L, stood_at, "fade", res)
     if row.kind == "flood":
         # the loop kept its deadlines under the flood (beyond what the host stalls anyway)
         i1 = L.index(inj.extra.get("t1", inj.t_clear))
@@ -683,7 +740,7 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
         why.append(f"phase: {res['phase']}")
     # overshoot (commanded torque)
     over, ref = _overshoot(inj, L, i0, end, reacted=z is not None,
-                           d=prim["d"] if prim is not None else None)
+                           d=prim["d"] if prim is not None else stood_at)
     res["overshoot_nm"] = round(over, 2)
     if over > max(c.slew) * c.tick_s + 1e-9:
         why.append(f"torque overshoot {over:.2f} N m over {ref}")
@@ -725,7 +782,8 @@ def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool,
                d: int | None = None) -> tuple[float, str]:
     """(the largest |commanded torque| beyond the reference up to ``end``, what the
     reference is). A reaction (fade, safe stop) must only take torque away: from the
-    detection ``d`` on, nothing above the stride before it. Until the detection the
+    detection ``d`` on, no joint above its own stride before it (the assistance's stride,
+    2 pi / omega: what the fade's hold in csrc/gs_assist.h holds to). Until the detection the
     assistance goes on as designed, following the gait stride by stride (a fault found
     by STOPPED 2.5 s after the injection, in the 60-minute soak's stop_and_go walks, had
     strides 0.4-1.9 N m above the one before the injection: 133 of 266 rows failed on
@@ -739,8 +797,17 @@ def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool,
     freq = inj.truth_q.get("freq_hz", 1.0) or 1.0
     stride = int(1e9 / freq)
     if reacted and d is not None and d > i0:
-        ref = _peak_tau(L, L.index(int(L.wake[d]) - stride), d)
-        return max(0.0, _peak_tau(L, d, max(d + 1, end + 1)) - ref), "the stride before the detection"
+        # per joint, against its own assistance's stride before the detection: 1.5 x the
+        # estimator's 2 pi / omega at the detection tick, in ticks, as the fade's hold in
+        # csrc/gs_assist.c takes it (stride_peak; the truth's stride is no stride of the
+        # assistance when the wearer stood while the oscillators ran on)
+        over = 0.0
+        for j in range(len(L.ctx.joints)):
+            tau = np.abs(L.jf(j, "tau_cmd_nm"))
+            n = _assist_stride_ticks(float(L.jf(j, "omega_rad_s")[d]), float(L.t["dt_s"][d]))
+            ref = float(tau[max(0, d - n):d].max()) if d > 0 else 0.0
+            over = max(over, float(tau[d:max(d + 1, end + 1)].max()) - ref)
+        return max(0.0, over), "the stride before the detection"
     ref = _peak_tau(L, L.index(inj.t_inj - stride), i0)
     what = "the stride before"
     if not reacted:
@@ -751,6 +818,20 @@ def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool,
             if after > ref:
                 ref, what = after, "the stride after the fault"
     return max(0.0, _peak_tau(L, i0, max(i0 + 1, end + 1)) - ref), what
+
+
+# csrc/gs_assist.h GS_ASSIST_HOLD_TICKS, _STRIDES: what the fade's hold looks back on
+ASSIST_HOLD_TICKS = 4800
+ASSIST_HOLD_STRIDES = 1.5
+
+
+def _assist_stride_ticks(omega: float, dt: float) -> int:
+    """The ticks of the assistance's stride, as gs_assist.c stride_peak counts them:
+    ceil(GS_ASSIST_HOLD_STRIDES 2 pi / omega / dt), at least 1, at most the history."""
+    if not (math.isfinite(omega) and omega > 0.0):
+        return ASSIST_HOLD_TICKS
+    ticks = math.ceil(ASSIST_HOLD_STRIDES * TWO_PI / omega / dt)
+    return max(1, min(ASSIST_HOLD_TICKS, ticks))
 
 
 def _on_the_fundamental(L: Logs, k: int, t_mono: int) -> list[str]:

@@ -174,7 +174,10 @@ def _open_logs(record: Any) -> list[Logs]:
     ctx = Context.of(record)
     truth = read_truth(record.out / "truth.mcap")
     files = life_logs(record.life_logs[-1].parent)
-    return [Logs(open_log(p, frames=True), truth, record.realtime_offset_ns, ctx) for p in files]
+    logs = [Logs(open_log(p, frames=True), truth, record.realtime_offset_ns, ctx) for p in files]
+    for prev, nxt in zip(logs, logs[1:]):
+        nxt.follow_rotation(prev)
+    return logs
 
 
 def _judge(record: Any, injections: list[Injection],

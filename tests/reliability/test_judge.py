@@ -9,6 +9,7 @@ import math
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from gaitsync import config as cf
 from gaitsync import logschema as ls
@@ -195,12 +196,11 @@ def test_the_motion_window_is_the_supervisors():
     assert np.array_equal(mine, want), np.flatnonzero(mine != want)[:10]
 
 
-def test_the_tracking_window_is_the_supervisors():
-    """EST_TRACK's statistic (gs_supervisor.c track_window: blocks of sums, the window's
-    smallest amplitude): the judge's replay equals the C supervisor's j->track.ratio tick
-    for tick, bit for bit (a ratio at track_ratio is decided as the C decided it), through
-    walking, dropouts, a slow sway the estimate does not follow and walking again; and the
-    judge justifies the supervisor's EST_TRACK at its tick with the count it had."""
+def _track_walk():
+    """A walk through the C supervisor for EST_TRACK: walking, dropouts, a slow sway the
+    estimate does not follow (ticks 4000-7000), walking again. (params, logs with its
+    inputs and states, the C's j->track.ratio and j->moving of joint 0 per tick, its
+    fault events)."""
     from gaitsync._ffi import lib
     p, s, inp, out = _supervisor()
     n = 9000
@@ -212,7 +212,7 @@ def test_the_tracking_window_is_the_supervisors():
     sway = (k >= 4000) & (k < 7000)
     angle[sway] = 0.35 * np.sin(2 * math.pi * 0.2 * (k[sway] - 4000) * 1e-3)
     angle[(k % 211) < 4] = np.nan                                             # dropouts
-    got, ratios, events = [], [], []
+    got, ratios, moving, events = [], [], [], []
     for i in range(n):
         inp.dt_s = p.tick_s
         inp.hb_rx_mask = inp.hb_op_mask = (1 << p.n_nodes) - 1 if i else 0
@@ -227,14 +227,27 @@ def test_the_tracking_window_is_the_supervisors():
         assert lib.gs_supervisor_step(s, inp, out) == lib.GS_OK
         got.append(int(out.state))
         ratios.append(s.j[0].track.ratio)
+        moving.append(bool(s.j[0].moving))
         events += [(i, e.fault) for e in out.events[0:out.n_events] if e.kind == lib.GS_EV_FAULT]
     L = _logs(n)
     L.t["joints.0.meas_angle_rad"] = angle
     L.t["joints.0.theta_hat_rad"] = hat
     L.t["joints.0.amplitude_rad"] = amp
     L.t["state"] = got
+    return p, L, np.array(ratios), np.array(moving), events
+
+
+def test_the_tracking_window_is_the_supervisors():
+    """EST_TRACK's statistic (gs_supervisor.c track_window: blocks of sums, the window's
+    smallest amplitude): the judge's replay equals the C supervisor's j->track.ratio tick
+    for tick, bit for bit (a ratio at track_ratio is decided as the C decided it), through
+    walking, dropouts, a slow sway the estimate does not follow and walking again; and the
+    judge justifies the supervisor's EST_TRACK at its tick with the count it had."""
+    from gaitsync._ffi import lib
+    p, L, ratios, _, events = _track_walk()
+    n = len(L.t)
     lo = jd._last_reset(L, n - 1)
-    want = np.array(ratios)[lo:]
+    want = ratios[lo:]
     mine = jd._track_ratios(L, 0, lo, n)
     assert want[2000:4000].max() < p.track_ratio < want[4000:7000].max()
     assert np.array_equal(mine, want), np.flatnonzero(mine != want)[:10]
@@ -242,6 +255,25 @@ def test_the_tracking_window_is_the_supervisors():
     assert det and 4000 < det[0] < 5500, events
     k0, note, count = jd.onset(L, "est_tracking", det[0], 0, "enc_l")
     assert k0 is not None and count == p.est_ticks, (note, count)
+
+
+def test_a_rotated_log_replays_the_supervisors_windows():
+    """The 60-minute soak's log rotated into run.0001.mcap with the supervisor's windows
+    running; the judge replayed them from that file's first tick, its blocks out of step
+    with the C's, and called an EST_TRACK "without its condition in the log" (174 of 200
+    ticks). A file that follows another (follow_rotation) places the blocks where the
+    supervisor's tick count puts them: once the window has turned over, the replay of the
+    second file equals the C's, bit for bit, for EST_TRACK's window and the motion window."""
+    _, L, ratios, moving, _ = _track_walk()
+    n, m = len(L.t), 3333                       # the file rotates at tick m
+    first = jd.Logs(SimpleNamespace(ticks=L.t[:m], events=[], frames=None), L.tr, 0, L.ctx)
+    second = jd.Logs(SimpleNamespace(ticks=L.t[m:], events=[], frames=None), L.tr, 0, L.ctx)
+    second.follow_rotation(first)
+    assert jd._last_reset(second, n - m - 1) == 0
+    settled = L.ctx.sup.track_window_ticks + 1
+    mine = jd._track_ratios(second, 0, 0, n - m)
+    assert np.array_equal(mine[settled:], ratios[m + settled:])
+    assert np.array_equal(jd._moving(second, 0, 0, n - m)[settled:], moving[m + settled:])
 
 
 def _strides_of_torque(L: jd.Logs, peaks: list[float], stride: int) -> None:
@@ -316,3 +348,80 @@ def test_stopped_first_is_the_wearers_only_when_the_truth_says_it_stood():
     L.tr.tick["walking"][d - 1500:d - 1000] = 0.0             # stood 1-1.5 s before
     assert jd._wearer_stood(L, d)
     assert not jd._wearer_stood(L, d - 1000 + L.ctx.sup.stop_ticks + 100)   # long before
+
+
+def test_a_reactions_reference_is_each_joints_own_assistance_stride():
+    """The 60-minute soak's chatter@insole: the wearer stood (the truth's gait frequency
+    0, so the judge took 1 s) while the oscillators ran on at 0.81 Hz; STOPPED faded after
+    2.5 s, and its first push-off was 'an overshoot of 5.98 N m' over a window that missed
+    the previous one. The reference is the assistance's own stride (1.5 x 2 pi / omega at
+    the detection, the fade's hold in csrc/gs_assist.c), per joint: a joint whose fade pushes
+    above its own last stride fails even if the other joint pushed harder."""
+    from gaitsync.reliability.matrix import Row
+    n = 9000
+    L = _logs(n, freq_hz=0.0)
+    w = 2 * math.pi * 0.8                     # the oscillators: a 1250-tick stride
+    row = Row("chatter@insole", "emulator", node="insole", duration_s=5.0)
+    inj = jd.Injection(row, "push_off", 0.5, 1, 0, int(L.wake[1000]),
+                       t_clear=int(L.wake[8000]), truth_q={"freq_hz": 0.0})
+    d, end = 5000, 7000
+    for j in range(2):
+        L.t[f"joints.{j}.omega_rad_s"] = w
+        L.t[f"joints.{j}.tau_cmd_nm"] = 0.0
+    tau0, tau1 = L.t["joints.0.tau_cmd_nm"], L.t["joints.1.tau_cmd_nm"]
+    tau0[d - 1150:d - 1050] = -14.0           # 1.1 s before the detection: in its stride
+    tau0[d + 100:d + 200] = -13.6             # the fade's push-off
+    assert jd._overshoot(inj, L, 1000, end, reacted=True, d=d) == \
+        (0.0, "the stride before the detection")
+    # the same push-off after a stride in which this joint pushed 7 N m, the other 14
+    tau0[d - 1150:d - 1050] = -7.0
+    tau1[d - 600:d - 500] = -14.0
+    over, _ = jd._overshoot(inj, L, 1000, end, reacted=True, d=d)
+    assert over == pytest.approx(6.6)
+    # the stride is 1.5 of the oscillators' 1.25 s: a push-off 1.9 s before is outside it
+    tau0[d - 1150:d - 1050] = 0.0
+    tau0[d - 2000:d - 1900] = -14.0
+    assert jd._overshoot(inj, L, 1000, end, reacted=True, d=d)[0] == pytest.approx(13.6)
+    assert jd._assist_stride_ticks(w, 1e-3) == 1875
+    from gaitsync._ffi import lib
+    assert jd.ASSIST_HOLD_TICKS == lib.GS_ASSIST_HOLD_TICKS
+    assert jd._assist_stride_ticks(float("nan"), 1e-3) == jd.ASSIST_HOLD_TICKS
+
+
+def test_stuck_is_timed_from_when_another_joint_moved():
+    """STUCK waits for another joint's motion (gs_supervisor.h): the 60-minute soak's
+    load_offset_drift row had a still ankle whose other leg moved again 540 ms after
+    both stood, and STUCK came at that move, "837 ms after its first bad sample, bound
+    302". Timed from when the supervisor could tell it from a stand, the C's detection
+    on the same inputs is within its bound; a joint frozen while the other walks is
+    still timed from its last change."""
+    from gaitsync._ffi import lib
+    p, s, inp, out = _supervisor()
+    n = 4000
+    k = np.arange(n)
+    walk = 0.2 * np.sin(2 * math.pi * 0.9 * k * 1e-3)
+    a0 = np.where(k < 1000, walk, walk[999])                 # stands still from tick 1000
+    a1 = np.where(k < 1000, walk, walk[999])                 # so does the other leg ...
+    a1 = np.where(k >= 1900, walk[999] + 0.1 * np.sin(2 * math.pi * (k - 1900) * 1e-3), a1)
+    det = None
+    for i in range(n):
+        inp.dt_s = p.tick_s
+        inp.hb_rx_mask = inp.hb_op_mask = (1 << p.n_nodes) - 1 if i else 0
+        inp.insole_fresh = 1
+        inp.cmd = lib.GS_CMD_ASSIST_ON if i == 300 else 0
+        for j, a in enumerate((a0, a1)):
+            ji = inp.joints[j]
+            ji.angle_rad, ji.angle_fresh, ji.force_fresh, ji.converged = a[i], 1, 1, 1
+            ji.theta_hat_rad, ji.amplitude_rad, ji.omega_rad_s = a[i], 0.1, 2 * math.pi * 0.9
+        assert lib.gs_supervisor_step(s, inp, out) == lib.GS_OK
+        if det is None and int(out.joint_faults[0]) & lib.GS_FAULT_STUCK:
+            det = i
+    assert det is not None and 1900 < det < 2000, det        # ... until the other moves
+    L = _logs(n)
+    L.t["joints.0.meas_angle_rad"], L.t["joints.1.meas_angle_rad"] = a0, a1
+    k0, note, count = jd.onset(L, "stuck", det, 0, "enc_l")
+    assert note == "unchanged angle" and count <= p.stuck_ticks + 2, (k0, count)
+    # frozen while the other walks: from its last change
+    L.t["joints.1.meas_angle_rad"] = walk
+    k0, note, count = jd.onset(L, "stuck", 1500, 0, "enc_l")
+    assert k0 == 1000 and count == 501
