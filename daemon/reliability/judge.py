@@ -796,7 +796,7 @@ def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool,
     the stride after the fault ended, both fault-free assistance at that gait."""
     freq = inj.truth_q.get("freq_hz", 1.0) or 1.0
     stride = int(1e9 / freq)
-    if reacted and d is not None and d > i0:
+    if reacted and d is not None and d >= i0:
         # per joint, against its own assistance's stride before the detection: 1.5 x the
         # estimator's 2 pi / omega at the detection tick, in ticks, as the fade's hold in
         # csrc/gs_assist.c takes it (stride_peak; the truth's stride is no stride of the

@@ -333,6 +333,9 @@ def test_a_reaction_is_held_to_the_stride_before_its_detection():
     _strides_of_torque(L, [10, 10, 10, 11, 12, 13, 15, 0, 0, 0, 0, 0], stride)
     assert jd._overshoot(inj, L, i0, end, reacted=True, d=d) == \
         (2.0, "the stride before the detection")
+    # detected in the injection's own tick (a CPU hog: the first tick after the stall
+    # raises OVERRUN): still against the stride before the detection
+    assert jd._overshoot(inj, L, d, end, reacted=True, d=d)[1] == "the stride before the detection"
 
 
 def test_stopped_first_is_the_wearers_only_when_the_truth_says_it_stood():
