@@ -94,7 +94,8 @@ def test_no_step_when_the_estimate_hands_back(wander):
     on this signal makes the hand-over go both ways many times."""
     t, q, qd, qdd, ph, om = wander
     first = GaitEstimator(EstimatorParams({"phase": {"event": "none"}})).run(q, dt=DT)
-    ratio = float(np.median((first["kf_err_rms"] / first["err_rms"])[10000:]))
+    # from 10 s on: before the first fits the harmonics' error is 0 (0 / 0)
+    ratio = float(np.median(first["kf_err_rms"][10000:] / first["err_rms"][10000:]))
     p = EstimatorParams({"phase": {"event": "none"}, "derivatives": {"learnt_ratio": ratio}})
     o = GaitEstimator(p).run(q, dt=DT)
     w = o["kernel_weight"]
