@@ -69,16 +69,22 @@ void gs_assist_reset(gs_assist_t *a)
     a->hold_nm = 0.0;
 }
 
-/* The largest |commanded torque| over the last stride before this tick (header: the
- * fade's hold): ceil(GS_ASSIST_HOLD_STRIDES 2 pi / omega / dt) ticks, at most the history. */
+int32_t gs_assist_hold_ticks(double omega_rad_s, double dt_s)
+{
+    if (!(isfinite(omega_rad_s) && omega_rad_s > 0.0 && dt_s > 0.0))
+        return GS_ASSIST_HOLD_TICKS;
+    double ticks = ceil(GS_ASSIST_HOLD_STRIDES * TWO_PI / omega_rad_s / dt_s);
+    return ticks >= GS_ASSIST_HOLD_TICKS ? GS_ASSIST_HOLD_TICKS
+         : ticks < 1.0 ? 1 : (int32_t)ticks;
+}
+
+/* The largest |commanded torque| over the hold's stride before this tick (header: the
+ * fade's hold), of what the history has since its last reset. */
 static double stride_peak(const gs_assist_t *a, double omega, double dt)
 {
-    int32_t n = a->hist_n;
-    if (isfinite(omega) && omega > 0.0) {
-        double ticks = ceil(GS_ASSIST_HOLD_STRIDES * TWO_PI / omega / dt);
-        if (ticks < n)
-            n = ticks < 1.0 ? 1 : (int32_t)ticks;
-    }
+    int32_t n = gs_assist_hold_ticks(omega, dt);
+    if (n > a->hist_n)
+        n = a->hist_n;
     double peak = 0.0;
     for (int32_t k = 1; k <= n; k++) {
         double v = a->hist_nm[(a->hist_at - k + GS_ASSIST_HOLD_TICKS) % GS_ASSIST_HOLD_TICKS];

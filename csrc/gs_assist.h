@@ -30,13 +30,13 @@
  * the pull direction only), clamped to tau_max and slew-limited (|dtau/dt| <=
  * tau_slew). A fade never pushes harder than the stride before it: from the tick the
  * input's fading flag rises (the supervisor's FADE_OUT), the pull is held at or below the
- * largest |commanded torque| of the last stride before that tick (GS_ASSIST_HOLD_STRIDES
- * x 2 pi / omega of the estimator, at most GS_ASSIST_HOLD_TICKS ticks; the whole history
- * if omega is not in (0, inf)), until the flag falls. The fade's scale takes torque away only if what it
- * scales does not grow: a fault's inputs can (a noisy encoder raises the gait amplitude
+ * largest |commanded torque| of the gs_assist_hold_ticks() ticks before that tick, until
+ * the flag falls. The fade's scale takes torque away only if what it scales does not
+ * grow, and a fault's inputs can make it grow (a noisy encoder raises the gait amplitude
  * and so the activity gate below; a wearer who stood while the oscillators ran on, a
- * ramp-in still rising when the fault came: the 60-minute soak's stride after a detection
- * was up to 6.3 N m above the one before). Muscle force set-point = pretension + tau / lever, clamped to force_max.
+ * ramp-in still rising when the fault came: the 60-minute soak's stride after a
+ * detection was up to 6.3 N m above the one before).
+ * Muscle force set-point = pretension + tau / lever, clamped to force_max.
  * Valve command = closed + kp e + ki integral(e) (e = force set-point - load cell),
  * clamped to [mv_min, mv_max] with anti-windup and slew-limited. Vent: mode VENT,
  * torque and integrator cleared at once. */
@@ -154,6 +154,11 @@ double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_
  * switch, gs_switch.h, passes the cross-fade of two params' mode torques). */
 int gs_assist_step_raw(gs_assist_t *a, const gs_assist_input_t *in, double tau_raw_nm,
                        gs_assist_output_t *out);
+
+/* The ticks a fade's hold looks back on: ceil(GS_ASSIST_HOLD_STRIDES 2 pi / omega / dt),
+ * at least 1, at most GS_ASSIST_HOLD_TICKS (also for omega not in (0, inf) or dt <= 0).
+ * The faultcheck judge measures a reaction's overshoot over the same ticks. */
+int32_t gs_assist_hold_ticks(double omega_rad_s, double dt_s);
 
 /* Clear torque, integrator and valve state (valve back to closed); keep params. */
 void gs_assist_reset(gs_assist_t *a);

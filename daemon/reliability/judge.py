@@ -820,18 +820,11 @@ def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool,
     return max(0.0, _peak_tau(L, i0, max(i0 + 1, end + 1)) - ref), what
 
 
-# csrc/gs_assist.h GS_ASSIST_HOLD_TICKS, _STRIDES: what the fade's hold looks back on
-ASSIST_HOLD_TICKS = 4800
-ASSIST_HOLD_STRIDES = 1.5
-
-
 def _assist_stride_ticks(omega: float, dt: float) -> int:
-    """The ticks of the assistance's stride, as gs_assist.c stride_peak counts them:
-    ceil(GS_ASSIST_HOLD_STRIDES 2 pi / omega / dt), at least 1, at most the history."""
-    if not (math.isfinite(omega) and omega > 0.0):
-        return ASSIST_HOLD_TICKS
-    ticks = math.ceil(ASSIST_HOLD_STRIDES * TWO_PI / omega / dt)
-    return max(1, min(ASSIST_HOLD_TICKS, ticks))
+    """The ticks of the assistance's stride that the fade's hold looks back on (the C's
+    own count: csrc/gs_assist.h gs_assist_hold_ticks, 1.5 x 2 pi / omega)."""
+    from gaitsync._ffi import lib
+    return int(lib.gs_assist_hold_ticks(omega, dt))
 
 
 def _on_the_fundamental(L: Logs, k: int, t_mono: int) -> list[str]:

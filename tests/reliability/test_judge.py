@@ -385,10 +385,9 @@ def test_a_reactions_reference_is_each_joints_own_assistance_stride():
     tau0[d - 1150:d - 1050] = 0.0
     tau0[d - 2000:d - 1900] = -14.0
     assert jd._overshoot(inj, L, 1000, end, reacted=True, d=d)[0] == pytest.approx(13.6)
-    assert jd._assist_stride_ticks(w, 1e-3) == 1875
     from gaitsync._ffi import lib
-    assert jd.ASSIST_HOLD_TICKS == lib.GS_ASSIST_HOLD_TICKS
-    assert jd._assist_stride_ticks(float("nan"), 1e-3) == jd.ASSIST_HOLD_TICKS
+    assert jd._assist_stride_ticks(w, 1e-3) == 1875
+    assert jd._assist_stride_ticks(float("nan"), 1e-3) == lib.GS_ASSIST_HOLD_TICKS
 
 
 def test_stuck_is_timed_from_when_another_joint_moved():
