@@ -598,7 +598,10 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     if i0 >= len(L.t) or i0 == 0:
         res.update(result="FAIL", why="the injection is outside the daemon's log")
         return res
-    t_obs_end = observed_until(inj.t_clear, c.fade_s)
+    # up to the next injection (a soak injects again once assisting: a row without a
+    # reaction may be followed within its window; the spoof after a flood was the flood's)
+    t_obs_end = min(observed_until(inj.t_clear, c.fade_s),
+                    inj.extra.get("next_t_inj", 2**63))
 
     # detections from the injection to the end of the reaction
     evs = [e for e in L.events if e["kind"] == "fault" and inj.t_inj - c.tick_s * 1e9 <= e["t_ns"]

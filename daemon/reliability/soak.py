@@ -27,7 +27,7 @@ import sys
 import time
 from typing import Any
 
-from .judge import Context, Injection, Logs, judge
+from .judge import Context, Injection, Logs, judge, observed_until
 from .matrix import leg_of, rows
 from .walk import TWO_PI, Walk, WalkError
 
@@ -116,7 +116,11 @@ def soak(out: pathlib.Path, minutes: float, seed: int = 1, base: pathlib.Path | 
                     progress(f"{(now - t_start) / 60:5.1f} min: {row.name}"
                              + (" (while assisting)" if inj.extra.get("assisting") else "")
                              + (f": {inj.error}" if inj.error else ""))
-                next_inject = time.monotonic() + rng.expovariate(1.0 / INJECT_EVERY_S)
+                # not within the last row's observation window (judge.observed_until):
+                # what is raised there is that row's
+                next_inject = max(time.monotonic() + rng.expovariate(1.0 / INJECT_EVERY_S),
+                                  observed_until(inj.t_clear, walk.conf["supervisor"]["fade_s"])
+                                  * 1e-9 if inj.t_clear else 0.0)
                 continue
             walk.operator_step(st)     # the operator's script, all along
             time.sleep(0.05)
@@ -189,7 +193,9 @@ def _judge(record: Any, injections: list[Injection],
     per_fault: dict[str, dict[str, Any]] = {}
     unjustified = 0
     by_itself = 0
-    for inj in injections:
+    for inj, nxt in zip(injections, [*injections[1:], None]):
+        if nxt is not None and nxt.t_inj:
+            inj.extra["next_t_inj"] = nxt.t_inj       # its window ends there (judge)
         f = per_fault.setdefault(inj.row.name, {"injected": 0, "judged": 0, "passed": 0,
                                                 "latency_ms": []})
         f["injected"] += 1
