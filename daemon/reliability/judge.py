@@ -566,9 +566,12 @@ def _is_valve(L: Logs, fault: str, ev: dict[str, Any], d: int) -> bool:
 
 
 # -- the judge ---------------------------------------------------------------------------------
-def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]:
+def judge(inj: Injection, L: Logs, L_next: Logs | None = None,
+          until_ns: int | None = None) -> dict[str, Any]:
     """The table row of one injection; ``L`` the log of the life injected into,
-    ``L_next`` the next life's (sigterm / sigkill)."""
+    ``L_next`` the next life's (sigterm / sigkill); ``until_ns``: the next injection, where
+    this row's observation window ends at the latest (a soak injects again once assisting:
+    the spoof after a flood was not the flood's)."""
     row, c = inj.row, L.ctx
     res: dict[str, Any] = {"fault": row.name, "point": inj.point, "seed": inj.seed,
                            "target": round(inj.target, 3), "source": row.source}
@@ -598,14 +601,7 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     if i0 >= len(L.t) or i0 == 0:
         res.update(result="FAIL", why="the injection is outside the daemon's log")
         return res
-    # up to the next injection (a soak injects again once assisting: a row without a
-    # reaction may be followed within its window; the spoof after a flood was the flood's)
-    t_obs_end = min(observed_until(inj.t_clear, c.fade_s),
-                    inj.extra.get("next_t_inj", 2**63))
-
-    # detections from the injection to the end of the reaction
-    evs = [e for e in L.events if e["kind"] == "fault" and inj.t_inj - c.tick_s * 1e9 <= e["t_ns"]
-           <= t_obs_end]
+    evs = _row_faults(L, inj, until_ns)
     detected: list[dict[str, Any]] = []
     for e in evs:
         for name in e["fault"].split(","):
@@ -767,18 +763,32 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None) -> dict[str, Any]
     return res
 
 
+def _row_faults(L: Logs, inj: Injection, until_ns: int | None = None) -> list[dict[str, Any]]:
+    """The fault events of the row's observation window: from the injection (a tick
+    early: a sample answering SYNC k is tick k+1's) to observed_until, or to the next
+    injection if that comes first."""
+    c = L.ctx
+    end = observed_until(inj.t_clear, c.fade_s)
+    if until_ns is not None:
+        end = min(end, until_ns)
+    return [e for e in L.events if e["kind"] == "fault"
+            and inj.t_inj - c.tick_s * 1e9 <= e["t_ns"] <= end]
+
+
 def _wearer_stood(L: Logs, d: int) -> bool:
     """Whether the truth log says the wearer stood (walking false) at some tick of the
     stop_ticks before tick d (STOPPED's own window)."""
     return _stand_start(L, max(0, d - int(L.ctx.sup.stop_ticks)), d) < d
 
 
-def _peak_tau(L: Logs, a: int, b: int) -> float:
-    """The largest |commanded torque| of any joint over ticks a..b-1 (0 if none)."""
+def _peak_tau(L: Logs, a: int, b: int, joints: Any = None) -> float:
+    """The largest |commanded torque| of any joint (or of ``joints``) over ticks a..b-1
+    (0 if none)."""
+    a = max(0, a)
     if b <= a:
         return 0.0
-    return float(np.max(np.abs(np.stack([L.jf(j, "tau_cmd_nm")[a:b]
-                                         for j in range(len(L.ctx.joints))]))))
+    js = range(len(L.ctx.joints)) if joints is None else joints
+    return float(np.max(np.abs(np.stack([L.jf(j, "tau_cmd_nm")[a:b] for j in js]))))
 
 
 def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool,
@@ -806,10 +816,9 @@ def _overshoot(inj: Injection, L: Logs, i0: int, end: int, reacted: bool,
         # assistance when the wearer stood while the oscillators ran on)
         over = 0.0
         for j in range(len(L.ctx.joints)):
-            tau = np.abs(L.jf(j, "tau_cmd_nm"))
             n = _assist_stride_ticks(float(L.jf(j, "omega_rad_s")[d]), float(L.t["dt_s"][d]))
-            ref = float(tau[max(0, d - n):d].max()) if d > 0 else 0.0
-            over = max(over, float(tau[d:max(d + 1, end + 1)].max()) - ref)
+            over = max(over, _peak_tau(L, d, max(d + 1, end + 1), (j,))
+                       - _peak_tau(L, d - n, d, (j,)))
         return max(0.0, over), "the stride before the detection"
     ref = _peak_tau(L, L.index(inj.t_inj - stride), i0)
     what = "the stride before"

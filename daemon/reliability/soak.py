@@ -116,11 +116,11 @@ def soak(out: pathlib.Path, minutes: float, seed: int = 1, base: pathlib.Path | 
                     progress(f"{(now - t_start) / 60:5.1f} min: {row.name}"
                              + (" (while assisting)" if inj.extra.get("assisting") else "")
                              + (f": {inj.error}" if inj.error else ""))
-                # not within the last row's observation window (judge.observed_until):
-                # what is raised there is that row's
-                next_inject = max(time.monotonic() + rng.expovariate(1.0 / INJECT_EVERY_S),
-                                  observed_until(inj.t_clear, walk.conf["supervisor"]["fade_s"])
-                                  * 1e-9 if inj.t_clear else 0.0)
+                next_inject = time.monotonic() + rng.expovariate(1.0 / INJECT_EVERY_S)
+                if inj.t_clear:
+                    # not within the row's observation window: what is raised there is its
+                    window_end_s = observed_until(inj.t_clear, walk.conf["supervisor"]["fade_s"]) * 1e-9
+                    next_inject = max(next_inject, window_end_s)
                 continue
             walk.operator_step(st)     # the operator's script, all along
             time.sleep(0.05)
@@ -194,8 +194,6 @@ def _judge(record: Any, injections: list[Injection],
     unjustified = 0
     by_itself = 0
     for inj, nxt in zip(injections, [*injections[1:], None]):
-        if nxt is not None and nxt.t_inj:
-            inj.extra["next_t_inj"] = nxt.t_inj       # its window ends there (judge)
         f = per_fault.setdefault(inj.row.name, {"injected": 0, "judged": 0, "passed": 0,
                                                 "latency_ms": []})
         f["injected"] += 1
@@ -204,7 +202,7 @@ def _judge(record: Any, injections: list[Injection],
         L = next((x for x in reversed(logs) if len(x.wake) and x.wake[0] <= inj.t_inj), None)
         if L is None:
             continue
-        r = judge(inj, L, None)
+        r = judge(inj, L, None, until_ns=nxt.t_inj if nxt is not None and nxt.t_inj else None)
         # what a soak cannot require: the stride point (random) and assistance back
         # before the next injection (the wearer may stand); the rest stands
         whys = [w for w in r.get("why", "").split("; ") if w and

@@ -427,3 +427,19 @@ def test_stuck_is_timed_from_when_another_joint_moved():
     L.t["joints.1.meas_angle_rad"] = walk
     k0, note, count = jd.onset(L, "stuck", 1500, 0, "enc_l")
     assert k0 == 1000 and count == 501
+
+
+def test_a_rows_window_ends_at_the_next_injection():
+    """The soak of seed 2 injected a spoof 0.38 s after a flood ended, inside the flood
+    row's window (t_clear + fade_s + 0.5 s): its SPOOF was counted as the flood's. A row's
+    faults are those up to the next injection when that comes first."""
+    from gaitsync.reliability.matrix import Row
+    ev = lambda t_ns, fault: {"kind": "fault", "t_ns": t_ns, "fault": fault}   # noqa: E731
+    t_clear = 10**9 + 2000 * TICK_NS
+    nxt = t_clear + 380 * TICK_NS
+    L = _logs(6000, events=[ev(t_clear - 10 * TICK_NS, "stale"),
+                            ev(nxt + 2 * TICK_NS, "spoof")])
+    inj = jd.Injection(Row("flood", "flood"), "push_off", 0.5, 1, 0, 10**9 + 1000 * TICK_NS,
+                       t_clear=t_clear)
+    assert [e["fault"] for e in jd._row_faults(L, inj)] == ["stale", "spoof"]
+    assert [e["fault"] for e in jd._row_faults(L, inj, until_ns=nxt)] == ["stale"]
