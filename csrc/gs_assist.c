@@ -32,7 +32,8 @@ int gs_assist_check(const gs_assist_params_t *p)
     }
     if (!isfinite(p->shift_rad) || !isfinite(p->k_pred_nm_rad) || !(p->predict_s >= 0.0) ||
         !(p->predict_s <= 10.0) || !(p->walk_amp_zero_rad >= 0.0) ||
-        !(p->walk_amp_full_rad > p->walk_amp_zero_rad) || !isfinite(p->walk_amp_full_rad))
+        !(p->walk_amp_full_rad > p->walk_amp_zero_rad) || !isfinite(p->walk_amp_full_rad) ||
+        !(p->stand_fade_s > 0.0) || !isfinite(p->stand_fade_s))
         return GS_E_PARAM;
     if ((p->pull_sign != 1.0 && p->pull_sign != -1.0) || !(p->tau_max_nm >= 0) ||
         !(p->tau_slew_nm_s > 0) || !(p->lever_m > 0) || !(p->pretension_n >= 0) ||
@@ -54,6 +55,7 @@ int gs_assist_init(gs_assist_t *a, const gs_assist_params_t *p)
         return rc;
     memset(a, 0, sizeof(*a));
     a->p = *p;
+    a->walking = 1.0;          /* the amplitude gate decides until the estimator says still */
     gs_assist_reset(a);
     return GS_OK;
 }
@@ -211,8 +213,13 @@ static int step_core(gs_assist_t *a, const gs_assist_input_t *in, double raw,
     }
     double level = isfinite(in->level) ? clamp(in->level, 0.0, 10.0) : 0.0;
     double scale = isfinite(in->scale) ? clamp(in->scale, 0.0, 1.0) : 0.0;
+    /* the stand gate (header): a linear ramp, applied as a smoothstep */
+    double ramp = dt / p->stand_fade_s;
+    a->walking = clamp(a->walking + clamp((in->still ? 0.0 : 1.0) - a->walking, -ramp, ramp),
+                       0.0, 1.0);
+    double gate = a->walking * a->walking * (3.0 - 2.0 * a->walking);
     /* One-sided: only the pull direction, clamped. */
-    double pull = clamp(p->pull_sign * level * scale * raw, 0.0, p->tau_max_nm);
+    double pull = clamp(p->pull_sign * level * scale * gate * raw, 0.0, p->tau_max_nm);
     /* A fade holds the pull at the stride before it (header) */
     if (in->fading && !a->holding) {
         a->hold_nm = stride_peak(a, in->omega_rad_s, dt);

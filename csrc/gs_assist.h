@@ -17,7 +17,13 @@
  *                         differs from oscillator_impedance by a horizon in time, not phase,
  *                         so the lead shrinks as cadence slows, and by no damping or tables)
  * Every mode's torque is scaled by the gait's activity: 0 while the first-harmonic amplitude
- * |alpha1| is below walk_amp_zero, 1 above walk_amp_full, a smoothstep between. A wearer who
+ * |alpha1| is below walk_amp_zero, 1 above walk_amp_full, a smoothstep between; and by the
+ * stand gate: 0 while the estimator says the wearer stands (gs_gait_out_t.still), 1 while
+ * it walks, ramped over stand_fade_s (linear, applied as a smoothstep). The estimator holds
+ * |alpha1| through a stand (its oscillators learn only their offset), so the amplitude
+ * alone kept 87 % of the torque on a standing ankle until the supervisor's STOPPED, 2.5 s
+ * into the stand, then faded it for 1 s (the 60-minute soak: push-offs of 14 N m on a
+ * wearer who stood; the estimator says still 0.6 s into a stand on generated walks). A wearer who
  * stops walking gets no torque from the oscillators' memory (with the reference modes that
  * torque moved a standing ankle, which the kernel filter then learnt: a limit cycle that hid
  * the stop from the supervisor's STOPPED detector).
@@ -75,6 +81,7 @@ typedef struct {
     double predict_s;          /* predictive: prediction horizon, s */
     double walk_amp_zero_rad;  /* no torque below this first-harmonic amplitude, rad (signal unit) */
     double walk_amp_full_rad;  /* full torque above this one (> walk_amp_zero), rad */
+    double stand_fade_s;       /* the stand gate's ramp (header), s (> 0) */
     double weight_kg;          /* impedance: wearer weight W, kg */
     double kc_stance;          /* impedance: constant gain, stance, N m/kg */
     double kp_stance;          /* impedance: position gain, stance, N m/(kg rad) */
@@ -114,6 +121,7 @@ typedef struct {
     double scale;              /* supervisor scale, 1 */
     int32_t vent;              /* 1: safe stop, vent the valve */
     int32_t fading;            /* 1: the supervisor fades out (FADE_OUT): hold the pull at the stride before */
+    int32_t still;             /* 1: the estimator says the wearer stands (gs_gait_out_t.still) */
 } gs_assist_input_t;
 
 typedef struct {
@@ -136,6 +144,7 @@ typedef struct {
     int32_t hist_n;            /* slots written since the last reset (<= GS_ASSIST_HOLD_TICKS) */
     int32_t holding;           /* 1: a fade holds the pull at or below hold_nm */
     double hold_nm;            /* the largest |commanded torque| of the stride before the fade, N m */
+    double walking;            /* the stand gate's ramp, 0 (stands) .. 1 (walks) */
 } gs_assist_t;
 
 /* Validate params: GS_OK, GS_E_PARAM or GS_E_RANGE (table size). */

@@ -423,6 +423,7 @@ static void tick_once(gs_loop_t *L, uint64_t t_sched, uint64_t t_wake, uint32_t 
         ai.scale = L->sout.scale;
         ai.vent = L->sout.vent || ((vent >> j) & 1u);
         ai.fading = L->sout.state == GS_SUP_FADE_OUT;
+        ai.still = g->still;
         gs_switch_step(&L->sw[j], &L->assist[j], &ai, &L->aout[j]);
         if (L->sw[j].active)
             fading |= 1u << j;

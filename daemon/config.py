@@ -62,6 +62,7 @@ _ASSIST_JOINT_KEYS: dict[str, Any] = {
     "predict_s": 0.1,                  # predictive: horizon
     "walk_amp_zero_deg": 2.0,          # no torque below this gait first-harmonic amplitude
     "walk_amp_full_deg": 4.0,          # full torque above it (ankle ~6 deg, hip ~18 deg)
+    "stand_fade_s": 0.5,               # the stand gate's ramp (csrc/gs_assist.h)
     "weight_kg": 70.0,
     "kc_stance": 0.0, "kp_stance": -1.0, "ka_stance": 0.0,
     "kc_swing": 0.0, "kp_swing": 0.0, "ka_swing": 0.0,
@@ -435,7 +436,7 @@ def _check_assist(scope: str, t: dict[str, Any], hw: dict[str, Any]) -> None:
                           f"[mv_min, mv_max] = [{t['mv_min']:g}, {t['mv_max']:g}]")
     if t["pull_sign"] not in (1.0, -1.0):
         raise ConfigError(f"{scope}.pull_sign = {t['pull_sign']:g}: expected 1 or -1")
-    for key in ("tau_slew_nm_s", "lever_m", "mv_slew_per_s"):
+    for key in ("tau_slew_nm_s", "lever_m", "mv_slew_per_s", "stand_fade_s"):
         if not t[key] > 0:
             raise ConfigError(f"{scope}.{key} = {t[key]:g}: must be > 0")
     for key in ("pretension_n", "kp_mv_n", "ki_mv_n_s", "weight_kg", "tau_max_nm"):

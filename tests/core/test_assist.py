@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from gaitsync._ffi import ffi, lib
@@ -18,7 +19,8 @@ def params(mode, **over):
              swing_start_rad=math.pi, swing_end_rad=2 * math.pi, pull_sign=1.0,
              tau_max_nm=60.0, tau_slew_nm_s=1e6, lever_m=0.1, pretension_n=5.0,
              force_max_n=800.0, kp_mv_n=5.0, ki_mv_n_s=20.0, mv_closed=5000.0, mv_min=0.0,
-             mv_max=10000.0, mv_slew_per_s=1e7, walk_amp_zero_rad=0.035, walk_amp_full_rad=0.07)
+             mv_max=10000.0, mv_slew_per_s=1e7, walk_amp_zero_rad=0.035, walk_amp_full_rad=0.07,
+             stand_fade_s=0.5)
     d.update(over)
     for k, v in d.items():
         setattr(p, k, v)
@@ -164,3 +166,19 @@ def test_a_fade_never_pushes_harder_than_the_stride_before_it():
     # a vent restarts the history: a fade right after it has nothing to hold
     step(a, inp(vent=1))
     assert max(_stride(a, 1000, amplitude_rad=1.0, fading=1)) == 0.0
+
+
+def test_the_stand_gate_takes_the_torque_away_smoothly_and_gives_it_back():
+    """While the estimator says the wearer stands, the torque ramps to 0 over stand_fade_s
+    (a smoothstep of a linear ramp: |d gate / dt| <= 1.5 / stand_fade_s), and back when it
+    says walking again; the amplitude gate alone held it (|alpha1| is held while still)."""
+    a = make(lib.GS_ASSIST_PHASE_PROFILE)                   # stand_fade_s 0.5
+    full = step(a, inp(phase_rad=math.pi, still=0)).tau_cmd_nm
+    assert full == pytest.approx(20.0)
+    down = [step(a, inp(phase_rad=math.pi, still=1)).tau_cmd_nm for _ in range(600)]
+    assert down[499] == pytest.approx(0.0, abs=1e-9) and max(down[500:]) == 0.0
+    assert 0.0 < down[200] < 20.0                               # on its way, not a step
+    steps = np.abs(np.diff([full, *down]))
+    assert steps.max() <= 20.0 * 1.5 * DT / 0.5 + 1e-9
+    up = [step(a, inp(phase_rad=math.pi, still=0)).tau_cmd_nm for _ in range(600)]
+    assert up[499] == pytest.approx(20.0) and np.abs(np.diff(up)).max() <= 20.0 * 1.5 * DT / 0.5 + 1e-9

@@ -91,6 +91,7 @@ def test_joint_override():
     ("[nodes]\nknee = 3\n", "nodes", "unknown node role"),
     ("[assist]\nmode = 'magic'\n", "assist.mode", "expected one of"),
     ("[assist]\nlevel = 2.0\n", "assist.level", "must be <="),
+    ("[assist]\nstand_fade_s = 0.0\n", "assist.stand_fade_s", "must be > 0"),
     ("[assist]\nk_nm_rad = [1.0, 2.0]\n", "assist.k_nm_rad", "values, profile_nm has"),
     ("[logging]\nchunk_ms = 500\n", "logging.chunk_ms", "100 ms"),
     ("[control]\nmode = '0666'\n", "control.mode", "others must have no access"),

@@ -144,3 +144,50 @@ def test_the_second_heel_strike_after_a_stand_is_on_time():
             err = (out["phase"][i] - d["phase"][i] + np.pi) % (2 * np.pi) - np.pi
             assert abs(err) < 0.3, (seed, round(float(evs[0]), 2), float(err))
 
+
+
+def test_a_standing_wearer_gets_no_torque_and_the_next_bout_does():
+    """The estimator holds |alpha1| through a stand (its oscillators learn only their
+    offset), so the assistance's amplitude gate alone kept most of the torque on a standing
+    wearer until the supervisor's STOPPED, 2.5 s into the stand (the 60-minute soak: push-offs
+    of 14 N m on a wearer who stood). The stand gate closes on the estimator's `still`. On
+    generated stop-and-go walks through the estimator and the example config's ankle profile
+    (C, gs_assist, phase_profile: its torque depends on the phase alone): no torque from
+    1.5 strides after each walk's last heel strike (the estimator's stop rule, gs_gait.h)
+    plus stand_fade_s to the stand's end, and the bout after it gets its push-offs."""
+    import math
+
+    from gaitsync import config as cf
+    from gaitsync._ffi import ffi, lib
+    from gaitsync.devices.faults import SCENARIO_DIR
+    conf = cf.load(SCENARIO_DIR.parent / "gaitsync.toml")
+    d = walk_stop_walk("ankle", 1000.0, 0.1, 1)
+    out = run(d)
+    p = cf.assist_params(conf, "left")
+    p.mode = lib.GS_ASSIST_PHASE_PROFILE
+    a = ffi.new("gs_assist_t *")
+    assert lib.gs_assist_init(a, p) == lib.GS_OK
+    i, o = ffi.new("gs_assist_input_t *"), ffi.new("gs_assist_output_t *")
+    i.dt_s, i.level, i.scale, i.contact, i.force_n, i.gait = d["dt"], 0.5, 1.0, -1, math.nan, ffi.NULL
+    tau = np.zeros(len(d["theta"]))
+    for k in range(len(tau)):
+        i.phase_rad, i.omega_rad_s = float(out["phase"][k]), float(out["omega"][k])
+        i.amplitude_rad, i.still = float(out["alpha1"][k]), int(out["still"][k])
+        assert lib.gs_assist_step(a, i, o) == lib.GS_OK
+        tau[k] = abs(o.tau_cmd_nm)
+    peak = 0.5 * max(abs(v) for v in list(p.profile_nm)[:p.table_n])   # level 0.5
+    stand = d["omega"] == 0
+    t = np.arange(len(tau)) * d["dt"]
+    checked = 0
+    for b, ev in enumerate(d["events"][:-1]):
+        s0 = int(np.flatnonzero(stand & (t > ev[-1]))[0])           # the stand after bout b
+        s1 = int(np.flatnonzero(~stand & (t > t[s0]))[0])           # the next bout begins
+        quiet = ev[-1] + 1.5 * float(np.median(np.diff(ev))) + p.stand_fade_s
+        k0 = int(np.ceil(quiet / d["dt"]))
+        if k0 < s1:
+            assert tau[k0:s1].max() == 0.0, (b, quiet, tau[k0:s1].max())
+            checked += 1
+        nxt = d["events"][b + 1]
+        after = tau[s1:int(nxt[-1] / d["dt"])]
+        assert after.max() > 0.9 * peak, (b, after.max(), peak)    # push-offs in the next bout
+    assert checked >= 3, checked
