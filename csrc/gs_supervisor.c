@@ -91,7 +91,8 @@ int gs_supervisor_init(gs_supervisor_t *s, const gs_sup_params_t *p)
         !(p->omega_max_rad_s > p->omega_min_rad_s) || !(p->omega_min_rad_s >= 0) ||
         !(p->amp_min_rad >= 0) || !(p->stop_range_rad > 0))
         return GS_E_PARAM;
-    if (p->track_window_ticks < GS_SUP_TRACK_BLOCKS || !(p->track_ratio > 0))
+    if (p->track_window_ticks < GS_SUP_TRACK_BLOCKS || !(p->track_ratio > 0) ||
+        (p->resume_after_stop != 0 && p->resume_after_stop != 1))
         return GS_E_PARAM;
     memset(s, 0, sizeof(*s));
     s->p = *p;
@@ -135,6 +136,7 @@ static void set_state(gs_supervisor_t *s, gs_sup_output_t *out, int32_t to)
         s->progress = 0.0;
     } else if (to == GS_SUP_RAMP_IN) {
         s->progress = 0.0;
+        s->resuming = 0;
     }
     s->state = to;
 }
@@ -340,6 +342,7 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
             memset(s->j, 0, sizeof s->j);
         }
         s->assist_requested = 0;
+        s->resuming = 0;
         s->faults = faults;
         prev_faults = faults;
     }
@@ -349,17 +352,21 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
         faults |= GS_FAULT_TERM;
         s->term = 1;
         s->assist_requested = 0;
+        s->resuming = 0;
     }
     if (in->cmd & GS_CMD_ASSIST_OFF) {
         push_event(out, s->tick, GS_EV_COMMAND, s->state, s->state, -1, GS_CMD_ASSIST_OFF, 0, 0);
         s->assist_requested = 0;
+        s->resuming = 0;
     }
     if (in->cmd & GS_CMD_ASSIST_ON) {
         int refuse = s->term || s->state == GS_SUP_SAFE_STOP || (faults & GS_FAULT_OP_STOP);
         push_event(out, s->tick, refuse ? GS_EV_REFUSED : GS_EV_COMMAND, s->state, s->state, -1,
                    GS_CMD_ASSIST_ON, 0, 0);
-        if (!refuse)
+        if (!refuse) {
             s->assist_requested = 1;
+            s->resuming = 0;
+        }
     }
 
     /* Heartbeats. */
@@ -473,10 +480,14 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
     if (blocking)
         ready = 0;
 
-    /* State machine. */
+    /* State machine. The wearer's stand alone keeps the operator's request (header:
+     * resume_after_stop); any other fault takes a kept request back. */
+    int stand_only = p->resume_after_stop && !(raised & ~GS_FAULT_STOPPED);
+    if (s->resuming && react != GS_REACT_NONE && !stand_only)
+        s->assist_requested = s->resuming = 0;
     if (react == GS_REACT_SAFE_STOP && (s->state != GS_SUP_WAITING || (faults & GS_FAULT_OP_STOP))) {
         set_state(s, out, GS_SUP_SAFE_STOP);
-        s->assist_requested = 0;
+        s->assist_requested = s->resuming = 0;
     }
     switch (s->state) {
     case GS_SUP_WAITING:
@@ -494,8 +505,12 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
         break;
     case GS_SUP_RAMP_IN:
     case GS_SUP_ASSIST:
-        if (react == GS_REACT_FADE)
+        if (react == GS_REACT_FADE && stand_only && s->assist_requested && !s->term)
+            s->resuming = 1;           /* the wearer stands: ramp in again once ready */
+        else if (react == GS_REACT_FADE)
             s->assist_requested = 0;   /* after a fault only the operator re-enables */
+        if (s->resuming)
+            set_state(s, out, GS_SUP_FADE_OUT);
         if (!s->assist_requested || s->term)
             set_state(s, out, GS_SUP_FADE_OUT);
         break;
@@ -549,6 +564,7 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
     out->vent = s->state == GS_SUP_SAFE_STOP;
     out->ready = ready;
     out->assist_requested = s->assist_requested;
+    out->resuming = s->resuming;
     out->faults = s->faults;
     out->faults_latched = s->faults_latched;
     return GS_OK;

@@ -71,7 +71,16 @@
  *   SAFE_STOP  RANGE FORCE BUS_OFF OP_STOP SPOOF HB_LOST(valve) EMCY(valve)
  *   FADE       STALE INVALID STUCK RATE EST_OMEGA EST_AMPL EST_TRACK STOPPED OVERRUN
  *              BUS_ERROR TERM
- *              HB_LOST(sensor) EMCY(sensor) */
+ *              HB_LOST(sensor) EMCY(sensor)
+ * After a fade only the operator's ``assist on`` asks for assistance again, except, with
+ * resume_after_stop, after the wearer's stand: a fade whose only raised fault is STOPPED
+ * keeps the operator's request (``resuming``), and the supervisor ramps in again once the
+ * estimators are ready, i.e. once the wearer walks again and the estimate has been in band
+ * for converge_ticks -- the same check an operator's ``assist on`` waits for. A stand is
+ * the wearer's choice, not the device's fault: without it a wearer who stands for
+ * longer than stop_ticks gets no assistance again until someone asks (the issue's
+ * stop-and-go walks). Any other fault raised while resuming takes the request back, as
+ * it would while assisting; the operator's commands end the resumption. */
 #ifndef GS_SUPERVISOR_H
 #define GS_SUPERVISOR_H
 
@@ -164,6 +173,7 @@ typedef struct {
     double stop_range_rad;     /* motion below this is "not moving", rad */
     int32_t track_window_ticks; /* window of EST_TRACK's statistic, ticks (>= GS_SUP_TRACK_BLOCKS) */
     double track_ratio;        /* EST_TRACK: unexplained motion RMS above this x the learnt amplitude, 1 */
+    int32_t resume_after_stop; /* 1: STOPPED's fade keeps the operator's request (header) */
 } gs_sup_params_t;
 
 typedef struct {
@@ -211,6 +221,7 @@ typedef struct {
     int32_t vent;              /* 1: valves must vent (safe stop) */
     int32_t ready;             /* 1: estimators converged by the criterion, no fault */
     int32_t assist_requested;  /* operator asked for assistance */
+    int32_t resuming;          /* 1: the request was kept through STOPPED's fade (header) */
     uint32_t faults;           /* GS_FAULT_* active (any joint or global) */
     uint32_t faults_latched;   /* GS_FAULT_* since the last reset */
     uint32_t joint_faults[GS_MAX_JOINTS]; /* GS_FAULT_* active per joint */
@@ -275,6 +286,7 @@ typedef struct {
     double progress;           /* ramp / fade progress in [0, 1] */
     double level;              /* support ratio in use, 1 */
     int32_t assist_requested;  /* operator assist on */
+    int32_t resuming;          /* the request kept through STOPPED's fade (header) */
     int32_t term;              /* SIGTERM fade requested */
     uint32_t faults;           /* active fault bits */
     uint32_t faults_latched;   /* latched fault bits */

@@ -100,7 +100,7 @@ DEFAULTS: dict[str, Any] = {
                    "overrun_ticks": 10, "converge_ms": 500, "rate_max_deg_s": 1500.0,
                    "force_err_n": 150.0, "omega_min_rad_s": 2.0, "omega_max_rad_s": 15.0,
                    "amp_min_deg": 2.0, "stop_range_deg": 2.0, "track_window_ms": 1000,
-                   "track_ratio": 0.6},
+                   "track_ratio": 0.6, "resume_after_stop": True},
     "logging": {"dir": "/var/log/gaitsync", "file": "run.mcap", "chunk_ms": 50,
                 "rotate_mb": 1024, "rotate_minutes": 60, "compression": "zstd",
                 "frames": True, "backlog_mb": 8.0},
@@ -552,6 +552,7 @@ def sup_params(conf: Config) -> Any:
     p.stop_range_rad = s["stop_range_deg"] * deg
     p.track_window_ticks = max(8, round(s["track_window_ms"] * ms))
     p.track_ratio = s["track_ratio"]
+    p.resume_after_stop = int(s["resume_after_stop"])
     return p
 
 

@@ -29,7 +29,8 @@ judge computes the columns of the faultcheck table and says PASS or why not:
 - *logged*: the fault is in /supervisor/events (and the injection in the truth log);
 - *back*: no ramp-in after the detection before an operator's ``assist on`` (after a
   safe stop: before ``reset`` and then ``assist on``), and assistance came back once
-  the operator asked.
+  the operator asked; after the wearer's stand alone (STOPPED, with
+  ``supervisor.resume_after_stop``) a ramp-in by itself, once the wearer walks again;
 
 Faults a row does not expect but the logs justify, and that come from the machine
 rather than the fault -- ``stale`` because the Python emulator answered late, an
@@ -962,6 +963,15 @@ def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any
     reset = [c for c in cmds if c[1] == "reset" and c[0] <= t_back]
     safe = L.state_names[t["state"][d]] == "safe_stop" or "safe_stop" in res.get("reaction", "")
     why = []
+    if not on and _a_stand_resumes(L, d):
+        # resume_after_stop (gs_supervisor.h): the stand's fade kept the operator's
+        # request; the ramp-in must wait for the wearer to walk again
+        res["back"] = "resumed"
+        if inj.recovered_s is not None:
+            res["back_s"] = round(inj.recovered_s, 1)
+        if not L.truth_at(t_back, "walking") > 0:
+            why.append("assistance resumed while the wearer stood")
+        return why
     if not on:
         why.append("assistance came back without an operator's assist on")
     elif safe and not (reset and reset[0][0] <= on[-1][0]):
@@ -970,6 +980,14 @@ def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any
     if inj.recovered_s is not None:
         res["back_s"] = round(inj.recovered_s, 1)
     return why
+
+
+def _a_stand_resumes(L: Logs, d: int) -> bool:
+    """Whether the fade of tick d keeps the operator's request (resume_after_stop): the
+    config has it and STOPPED is the only fault raised in that tick."""
+    raised = {name for e in L.events if e["kind"] == "fault" and L.index(int(e["t_ns"])) == d
+              for name in e["fault"].split(",")}
+    return bool(L.ctx.sup.resume_after_stop) and raised == {"stopped"}
 
 
 def _new_life_waits(inj: Injection, L_next: Logs | None, res: dict[str, Any]) -> list[str]:

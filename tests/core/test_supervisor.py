@@ -110,6 +110,7 @@ def test_bad_params_refused():
     assert lib.gs_supervisor_init(s, params(omega_min_rad_s=13.0)) == lib.GS_E_PARAM
     assert lib.gs_supervisor_init(s, params(track_ratio=0.0)) == lib.GS_E_PARAM
     assert lib.gs_supervisor_init(s, params(track_window_ticks=7)) == lib.GS_E_PARAM
+    assert lib.gs_supervisor_init(s, params(resume_after_stop=2)) == lib.GS_E_PARAM
 
 
 def test_waiting_learning_ramp_assist_and_smooth_ramp():
@@ -239,6 +240,80 @@ def test_wearer_stops_walking():
     ev = [e for e in h.events if e["fault"] == lib.GS_FAULT_STOPPED]
     assert ev and ev[0]["tick"] - inject <= 800 + 1
     assert h.out.state == lib.GS_SUP_TRANSPARENT
+
+
+def _stand(h, i):
+    for j in range(2):
+        i.joints[j].angle_rad = 0.05 + 0.001 * math.sin(h.k)   # tremor, no gait
+
+
+def _ramp_ins(h, after):
+    return [e["tick"] for e in h.events if e["kind"] == lib.GS_EV_STATE
+            and e["to"] == lib.GS_SUP_RAMP_IN and e["tick"] > after]
+
+
+def test_after_a_stand_assistance_resumes_when_the_wearer_walks():
+    """resume_after_stop (gs_supervisor.h): STOPPED's fade keeps the operator's request;
+    no ramp-in while the wearer stands (however long), one by itself once the wearer
+    walks and the estimate has been in band for converge_ticks; without the key the
+    operator has to ask again."""
+    for resume in (1, 0):
+        h = Harness(stop_ticks=800, resume_after_stop=resume)
+        h.assisting()
+        stand_at = h.k
+        h.mutate = _stand
+        h.run(800 + 3000)                             # stopped, faded, then stands on
+        assert h.out.state == lib.GS_SUP_TRANSPARENT
+        assert not _ramp_ins(h, stand_at)
+        assert h.out.assist_requested == resume and h.out.resuming == resume
+        walk_at = h.k
+        h.mutate = None
+        h.run(500 + 50)
+        back = _ramp_ins(h, walk_at)
+        if resume:
+            # converge_ticks of walking, from the first tick that moved by stop_range
+            assert back and back[0] - walk_at <= 500 + 2, back
+            assert h.out.resuming == 0
+        else:
+            assert not back
+
+
+def test_a_fault_while_resuming_takes_the_request_back():
+    """Only the wearer's stand keeps the request: a sensor fault raised after STOPPED's
+    fade (STALE), or the operator's assist off, ends the resumption; and a fade that is
+    not a stand's (EST_AMPL) never keeps it."""
+    def stale(h, i):
+        _stand(h, i)
+        i.joints[0].angle_fresh = 0
+    for during in (stale, "assist_off"):
+        h = Harness(stop_ticks=800, resume_after_stop=1)
+        h.assisting()
+        h.mutate = _stand
+        h.run(800 + 1500)
+        assert h.out.resuming == 1
+        if during == "assist_off":
+            h.step(lib.GS_CMD_ASSIST_OFF)
+        else:
+            h.mutate = during
+            h.run(20)
+        assert h.out.resuming == 0 and h.out.assist_requested == 0
+        walk_at = h.k
+        h.mutate = None
+        h.run(2000)
+        assert not _ramp_ins(h, walk_at), during
+    h = Harness(resume_after_stop=1)
+    h.assisting()
+
+    def collapse(h, i):
+        for j in range(2):
+            i.joints[j].amplitude_rad = 0.01
+    h.mutate = collapse
+    h.run(100)
+    assert h.out.state == lib.GS_SUP_FADE_OUT and h.out.assist_requested == 0
+    h.mutate = None
+    walk_at = h.k
+    h.run(2000)
+    assert not _ramp_ins(h, walk_at)
 
 
 def test_operator_stop_latches_until_reset_and_assist_needs_the_operator():

@@ -80,6 +80,7 @@ def test_joint_override():
     ("[supervisor]\nramp_s = 0.0\n", "supervisor.ramp_s", "must be > 0"),
     ("[supervisor]\nhb_timeout_ms = 100\n", "supervisor.hb_timeout_ms", "producer period"),
     ("[supervisor]\ntrack_ratio = 0.0\n", "supervisor.track_ratio", "must be > 0"),
+    ("[supervisor]\nresume_after_stop = 1\n", "supervisor.resume_after_stop", "expected true or false"),
     ("[supervisor]\ntrack_window_ms = 5\n", "supervisor.track_window_ms", "8 blocks"),
     ("[assist]\ntau_max_nm = 120.0\n", "assist.tau_max_nm", "above hardware.tau_max_nm"),
     ("[assist.left]\nforce_max_n = 5000.0\n", "assist.left.force_max_n", "above hardware"),

@@ -443,3 +443,31 @@ def test_a_rows_window_ends_at_the_next_injection():
                        t_clear=t_clear)
     assert [e["fault"] for e in jd._row_faults(L, inj)] == ["stale", "spoof"]
     assert [e["fault"] for e in jd._row_faults(L, inj, until_ns=nxt)] == ["stale"]
+
+
+def test_after_the_wearers_stand_assistance_resumes_only_once_it_walks():
+    """resume_after_stop (gs_supervisor.h): after STOPPED's fade alone a ramp-in without
+    the operator is the supervisor's own, and right only once the truth says the wearer
+    walks again; after any other fault it is still one that came back by itself."""
+    n, d, k = 9000, 3000, 7000
+    inj = SimpleNamespace(recovered_s=4.0, extra={})
+
+    def came_back(fault: str, walking_at_k: float, resume: bool = True) -> tuple[list, dict]:
+        ev = {"kind": "fault", "t_ns": 10**9 + d * TICK_NS, "fault": fault, "joint": 0,
+              "value": 0.0, "reaction": "fade"}
+        L = _logs(n, events=[ev])
+        L.ctx.sup.resume_after_stop = int(resume)
+        L.t["state"][d:k] = ST["transparent"]
+        L.t["state"][k:] = ST["ramp_in"]
+        L.tr.tick["walking"] = np.zeros(n)
+        L.tr.tick["walking"][k - 2000:] = walking_at_k
+        res: dict = {}
+        return jd._came_back(inj, L, {"d": d, "fault": fault}, res), res
+
+    why, res = came_back("stopped", 1.0)
+    assert why == [] and res["back"] == "resumed"
+    why, res = came_back("stopped", 0.0)
+    assert why == ["assistance resumed while the wearer stood"]
+    for why, res in (came_back("est_amplitude", 1.0), came_back("stopped", 1.0, resume=False)):
+        assert why == ["assistance came back without an operator's assist on"], why
+        assert res["back"] == "by itself"
