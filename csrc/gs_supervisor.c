@@ -13,6 +13,8 @@
                       GS_FAULT_RANGE)
 /* Faults whose active state is held until an operator reset. */
 #define HELD_FAULTS (GS_FAULT_OP_STOP | GS_FAULT_TERM)
+/* the estimator's own faults: while resuming they only delay the ramp-in (header) */
+#define EST_FAULTS (GS_FAULT_EST_OMEGA | GS_FAULT_EST_AMPL | GS_FAULT_EST_TRACK)
 
 uint32_t gs_sup_reaction(uint32_t fault, int32_t valve_node)
 {
@@ -481,9 +483,9 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
         ready = 0;
 
     /* State machine. The wearer's stand alone keeps the operator's request (header:
-     * resume_after_stop); any other fault takes a kept request back. */
+     * resume_after_stop); any fault but the estimator's takes a kept request back. */
     int stand_only = p->resume_after_stop && !(raised & ~GS_FAULT_STOPPED);
-    if (s->resuming && react != GS_REACT_NONE && !stand_only)
+    if (s->resuming && (raised & ~(GS_FAULT_STOPPED | EST_FAULTS)))
         s->assist_requested = s->resuming = 0;
     if (react == GS_REACT_SAFE_STOP && (s->state != GS_SUP_WAITING || (faults & GS_FAULT_OP_STOP))) {
         set_state(s, out, GS_SUP_SAFE_STOP);

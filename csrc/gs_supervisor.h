@@ -80,7 +80,11 @@
  * the wearer's choice, not the device's fault: without it a wearer who stands for
  * longer than stop_ticks gets no assistance again until someone asks (the issue's
  * stop-and-go walks). Any other fault raised while resuming takes the request back, as
- * it would while assisting; the operator's commands end the resumption. */
+ * it would while assisting, except the estimator's own (EST_OMEGA, EST_AMPL, EST_TRACK):
+ * a wearer who walks on during the stand's fade moves the joint before the estimate has
+ * caught up (faultcheck's wearer_stop rows: EST_TRACK 0.6-0.9 s into the fade, in 4 of
+ * 6), and the ramp-in waits for that estimate to be in band for converge_ticks anyway.
+ * The operator's commands end the resumption. */
 #ifndef GS_SUPERVISOR_H
 #define GS_SUPERVISOR_H
 

@@ -278,6 +278,34 @@ def test_after_a_stand_assistance_resumes_when_the_wearer_walks():
             assert not back
 
 
+def test_the_estimators_catching_up_does_not_end_the_resumption():
+    """A wearer who walks on during the stand's fade moves the joint before the estimate
+    has caught up: the estimator's own fault (EST_AMPL here; faultcheck's wearer_stop
+    rows raised EST_TRACK 0.6-0.9 s into the fade) only delays the ramp-in, which waits
+    for the estimate to be in band for converge_ticks."""
+    h = Harness(stop_ticks=800, resume_after_stop=1)
+    h.assisting()
+    h.mutate = _stand
+    h.run(800 + 100)                                  # stopped, fading
+    assert h.out.state == lib.GS_SUP_FADE_OUT and h.out.resuming == 1
+
+    def catching_up(h, i):
+        for j in range(2):
+            i.joints[j].amplitude_rad = 0.01          # walks; the estimate not yet
+    h.mutate = catching_up
+    at = h.k
+    h.run(300)
+    assert _faults_raised(h, lib.GS_FAULT_EST_AMPL, at)
+    assert h.out.resuming == 1 and h.out.assist_requested == 1
+    h.mutate = None
+    caught_up = h.k
+    h.run(1000 + 500 + 50)
+    back = _ramp_ins(h, caught_up)
+    # in band for converge_ticks, once EST_TRACK's window (1000 ticks) no longer holds
+    # the walk that the estimate did not follow
+    assert back and back[0] - caught_up <= 1000 + 500 + 2, back
+
+
 def test_a_fault_while_resuming_takes_the_request_back():
     """Only the wearer's stand keeps the request: a sensor fault raised after STOPPED's
     fade (STALE), or the operator's assist off, ends the resumption; and a fade that is
