@@ -55,9 +55,13 @@ FAULTS = [
     # standing still is STOPPED (not STUCK: a still joint's encoder reads a constant),
     # stop_ms after the last motion; the wearer takes 0.8 s to come to a stand, and while
     # slowing the oscillators' amplitude can collapse below amp_min first (EST_AMPLITUDE,
-    # gs_supervisor.h: the same fade): CI saw only that one on a loaded host
+    # gs_supervisor.h: the same fade): CI saw only that one on a loaded host. The stand
+    # lasts STAND_S: longer than both (a shorter one needs no fault: the stand gate takes
+    # the torque away, csrc/gs_assist.h)
     ("wearer", "wearer_stop", "", "stopped|est_amplitude", "fade", 2.5 + 0.8),
 ]
+FAULT_S = 3.0            # each fault's duration
+STAND_S = 5.0            # the wearer_stop's: 0.8 s to stand + stop_ms 2.5 s + the fade
 
 
 def _another_daemon(procs, out, name, settle_s):
@@ -87,10 +91,12 @@ def session(tmp_path_factory):
             _wait_assist(procs, 30.0)
             time.sleep(0.5)
             t_inj = time.monotonic_ns()
-            reply = procs.emulator_command(f"fault {node} {ftype} duration_s=3 {params}".strip())
+            dur = STAND_S if ftype == "wearer_stop" else FAULT_S
+            reply = procs.emulator_command(
+                f"fault {node} {ftype} duration_s={dur:g} {params}".strip())
             assert reply.startswith("ok"), reply
             timeline["faults"].append((node, ftype, expect, reaction, bound, t_inj))
-            time.sleep(3.5)
+            time.sleep(dur + 0.5)
             procs.emulator_command("clear all")
         _wait_assist(procs, 30.0)
         time.sleep(0.5)
@@ -229,6 +235,27 @@ def test_fault_detected_and_reacted(session, k):
     end = [t for t in after if t["t_wake_ns"] >= ev["t_ns"] + int((FADE_S + 2 / RATE) * 1e9)][0]
     assert end["state_name"] == "transparent"
     assert all(abs(j["tau_cmd_nm"]) < 1e-9 for j in end["joints"]), "not zero after fade_s"
+
+
+def test_after_the_stand_assistance_resumes_without_the_operator(session):
+    """resume_after_stop (the example config): the stand's fade keeps the operator's
+    request; the session's operator asks only when nothing is asked (rig.wait_assist), so
+    the ramp-in after the wearer walks again comes with no `assist on` between."""
+    k = [f[1] for f in FAULTS].index("wearer_stop")
+    t_inj = session["timeline"]["faults"][k][5]
+    events = session["log"]["events"]
+    stop = _first_event(events, ["stopped", "est_amplitude"], t_inj)
+    assert stop is not None, "no fade of the stand"
+    if stop["fault"] != "stopped":
+        pytest.skip(f"the stand was faded by {stop['fault']} first, whose fade needs the "
+                    "operator")
+    back = next((e for e in events if e["kind"] == "state" and e["t_ns"] > stop["t_ns"]
+                 and e["to_state"] == "ramp_in"), None)
+    assert back is not None, "no ramp-in after the stand"
+    asked = [e for e in events if e["kind"] == "command" and e["fault"] == "assist_on"
+             and stop["t_ns"] <= e["t_ns"] <= back["t_ns"]]
+    assert not asked, asked
+    assert back["t_ns"] - t_inj >= STAND_S * 1e9, "ramp-in while the wearer stood"
 
 
 def test_sigterm_fades_out_and_exits_zero(session):
