@@ -30,7 +30,7 @@ judge computes the columns of the faultcheck table and says PASS or why not:
 - *back*: no ramp-in after the detection before an operator's ``assist on`` (after a
   safe stop: before ``reset`` and then ``assist on``), and assistance came back once
   the operator asked; after the wearer's stand alone (STOPPED, with
-  ``supervisor.resume_after_stop``) a ramp-in by itself, once the wearer walks again;
+  ``supervisor.resume_after_stop``) a ramp-in by itself, once the wearer walks again.
 
 Faults a row does not expect but the logs justify, and that come from the machine
 rather than the fault -- ``stale`` because the Python emulator answered late, an
