@@ -7,6 +7,8 @@
 #define TWO_PI 6.28318530717958647692
 
 static double clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
+/* 0 at 0, 1 at 1, zero slope at both (x in [0, 1]) */
+static double smoothstep(double x) { return x * x * (3.0 - 2.0 * x); }
 
 static int finite_table(const double *t, int32_t n)
 {
@@ -169,7 +171,7 @@ double gs_assist_mode_torque_ref(const gs_assist_params_t *p, const gs_assist_in
     double x = (fabs(in->amplitude_rad) - p->walk_amp_zero_rad)
                / (p->walk_amp_full_rad - p->walk_amp_zero_rad);
     x = isfinite(x) ? clamp(x, 0.0, 1.0) : 0.0;
-    return tau * x * x * (3.0 - 2.0 * x);
+    return tau * smoothstep(x);
 }
 
 double gs_assist_mode_torque(const gs_assist_params_t *p, const gs_assist_input_t *in)
@@ -213,13 +215,12 @@ static int step_core(gs_assist_t *a, const gs_assist_input_t *in, double raw,
     }
     double level = isfinite(in->level) ? clamp(in->level, 0.0, 10.0) : 0.0;
     double scale = isfinite(in->scale) ? clamp(in->scale, 0.0, 1.0) : 0.0;
-    /* the stand gate (header): a linear ramp, applied as a smoothstep */
+    /* the stand gate (header): a linear ramp towards 0 or 1, applied as a smoothstep */
     double ramp = dt / p->stand_fade_s;
-    a->walking = clamp(a->walking + clamp((in->still ? 0.0 : 1.0) - a->walking, -ramp, ramp),
-                       0.0, 1.0);
-    double gate = a->walking * a->walking * (3.0 - 2.0 * a->walking);
+    a->walking += clamp((in->still ? 0.0 : 1.0) - a->walking, -ramp, ramp);
     /* One-sided: only the pull direction, clamped. */
-    double pull = clamp(p->pull_sign * level * scale * gate * raw, 0.0, p->tau_max_nm);
+    double pull = clamp(p->pull_sign * level * scale * smoothstep(a->walking) * raw, 0.0,
+                        p->tau_max_nm);
     /* A fade holds the pull at the stride before it (header) */
     if (in->fading && !a->holding) {
         a->hold_nm = stride_peak(a, in->omega_rad_s, dt);

@@ -482,9 +482,8 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
     if (blocking)
         ready = 0;
 
-    /* State machine. The wearer's stand alone keeps the operator's request (header:
-     * resume_after_stop); any fault but the estimator's takes a kept request back. */
-    int stand_only = p->resume_after_stop && !(raised & ~GS_FAULT_STOPPED);
+    /* State machine. A kept request (header: resume_after_stop) is taken back by any
+     * fault but the estimator's. */
     if (s->resuming && (raised & ~(GS_FAULT_STOPPED | EST_FAULTS)))
         s->assist_requested = s->resuming = 0;
     if (react == GS_REACT_SAFE_STOP && (s->state != GS_SUP_WAITING || (faults & GS_FAULT_OP_STOP))) {
@@ -507,13 +506,15 @@ int gs_supervisor_step(gs_supervisor_t *s, const gs_sup_input_t *in, gs_sup_outp
         break;
     case GS_SUP_RAMP_IN:
     case GS_SUP_ASSIST:
-        if (react == GS_REACT_FADE && stand_only && s->assist_requested && !s->term)
-            s->resuming = 1;           /* the wearer stands: ramp in again once ready */
-        else if (react == GS_REACT_FADE)
-            s->assist_requested = 0;   /* after a fault only the operator re-enables */
-        if (s->resuming)
-            set_state(s, out, GS_SUP_FADE_OUT);
-        if (!s->assist_requested || s->term)
+        if (react == GS_REACT_FADE) {
+            /* the wearer's stand alone keeps the request: ramp in again once ready;
+             * after any other fault only the operator re-enables */
+            if (p->resume_after_stop && !(raised & ~GS_FAULT_STOPPED) && s->assist_requested)
+                s->resuming = 1;
+            else
+                s->assist_requested = 0;
+        }
+        if (!s->assist_requested || s->term || s->resuming)
             set_state(s, out, GS_SUP_FADE_OUT);
         break;
     default:

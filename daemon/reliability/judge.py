@@ -746,7 +746,8 @@ def judge(inj: Injection, L: Logs, L_next: Logs | None = None,
         why.append(f"torque overshoot {over:.2f} N m over {ref}")
     # back only when it should
     if prim is not None and row.kind not in ("sigterm",):
-        why += _came_back(inj, L, prim, res)
+        raised = {e["fault"] for e in detected if e["d"] == prim["d"]}
+        why += _came_back(inj, L, prim, res, raised)
     elif row.kind == "sigterm":
         if inj.extra.get("rc") != 0:
             why.append(f"the daemon exited {inj.extra.get('rc')} after SIGTERM")
@@ -946,7 +947,11 @@ def _commands(L: Logs, after_ns: int) -> list[tuple[int, str]]:
             if e["kind"] == "command" and e["t_ns"] >= after_ns]
 
 
-def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any]) -> list[str]:
+def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any],
+               raised: set[str]) -> list[str]:
+    """Whether assistance came back as it should after the detection ``prim``; ``raised``:
+    the faults raised in its tick (STOPPED alone, with resume_after_stop, keeps the
+    operator's request: gs_supervisor.h)."""
     t, d = L.t, prim["d"]
     assisting = np.isin(t["state"][d + 1:], [L.state_names.index("ramp_in"),
                                              L.state_names.index("assist")])
@@ -963,12 +968,11 @@ def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any
     reset = [c for c in cmds if c[1] == "reset" and c[0] <= t_back]
     safe = L.state_names[t["state"][d]] == "safe_stop" or "safe_stop" in res.get("reaction", "")
     why = []
-    if not on and _a_stand_resumes(L, d):
+    if not on and L.ctx.sup.resume_after_stop and raised == {"stopped"}:
         # resume_after_stop (gs_supervisor.h): the stand's fade kept the operator's
         # request; the ramp-in must wait for the wearer to walk again
         res["back"] = "resumed"
-        if inj.recovered_s is not None:
-            res["back_s"] = round(inj.recovered_s, 1)
+        res["back_s"] = round(inj.recovered_s, 1)
         if not L.truth_at(t_back, "walking") > 0:
             why.append("assistance resumed while the wearer stood")
         return why
@@ -980,14 +984,6 @@ def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any
     if inj.recovered_s is not None:
         res["back_s"] = round(inj.recovered_s, 1)
     return why
-
-
-def _a_stand_resumes(L: Logs, d: int) -> bool:
-    """Whether the fade of tick d keeps the operator's request (resume_after_stop): the
-    config has it and STOPPED is the only fault raised in that tick."""
-    raised = {name for e in L.events if e["kind"] == "fault" and L.index(int(e["t_ns"])) == d
-              for name in e["fault"].split(",")}
-    return bool(L.ctx.sup.resume_after_stop) and raised == {"stopped"}
 
 
 def _new_life_waits(inj: Injection, L_next: Logs | None, res: dict[str, Any]) -> list[str]:

@@ -145,7 +145,6 @@ def test_the_second_heel_strike_after_a_stand_is_on_time():
             assert abs(err) < 0.3, (seed, round(float(evs[0]), 2), float(err))
 
 
-
 def test_a_standing_wearer_gets_no_torque_and_the_next_bout_does():
     """The estimator holds |alpha1| through a stand (its oscillators learn only their
     offset), so the assistance's amplitude gate alone kept most of the torque on a standing

@@ -462,7 +462,7 @@ def test_after_the_wearers_stand_assistance_resumes_only_once_it_walks():
         L.tr.tick["walking"] = np.zeros(n)
         L.tr.tick["walking"][k - 2000:] = walking_at_k
         res: dict = {}
-        return jd._came_back(inj, L, {"d": d, "fault": fault}, res), res
+        return jd._came_back(inj, L, {"d": d, "fault": fault}, res, {fault}), res
 
     why, res = came_back("stopped", 1.0)
     assert why == [] and res["back"] == "resumed"
