@@ -11,7 +11,7 @@ import threading
 import time
 
 __all__ = ["status", "wait_assist", "NotifyListener", "RATE", "FADE_S", "RAMP_S", "SLEW",
-           "OverHub", "OverVcan"]
+           "LATE_ANSWER_FAULTS", "OverHub", "OverVcan"]
 
 # The runs' config: the example config (its safety bounds too, in ticks) with these
 # overrides. 500 Hz, not the example's 1 kHz: the emulated nodes (C node engine) keep up
@@ -22,6 +22,9 @@ RATE = 500
 FADE_S = 0.5
 RAMP_S = 0.5
 SLEW = 400.0            # assist.tau_slew_nm_s of the example config
+# the faults the emulated nodes cause when they answer late (a host that holds the
+# emulator's process up): what a shared machine may raise on unfaulted walking
+LATE_ANSWER_FAULTS = {"stale", "hb_lost", "emcy", "overrun"}
 
 
 def status(procs) -> dict:

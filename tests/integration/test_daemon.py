@@ -3,9 +3,10 @@ emulated orthosis (gaitsync emulate, constant 3.4 km/h walking, live fault comma
 and gaitsync run, at 500 Hz (rig.RATE) with the example config's safety bounds.
 
 One session, in order: learn then assist (ramp-in within 25 s of start: about 20
-strides at ~0.85 Hz); then each fault is injected live while assisting, must be
-detected within its bound (wall clock, CLOCK_MONOTONIC in both processes, plus
-30 ms for the emulator's command polling), faded smoothly (|dtau/dt| <= the torque
+strides at ~0.85 Hz); then each fault is injected live into steady assistance (0.5 s of
+it; a fade before the injection is allowed only by a fault of a late node, and the row
+waits again), must be detected within its bound (wall clock, CLOCK_MONOTONIC in both
+processes, plus 30 ms for the emulator's command polling), faded smoothly (|dtau/dt| <= the torque
 slew limit, torque 0 within fade_s of the detection) or safe-stopped (valves vented
 in the same tick); SIGTERM fades out and exits 0; a SIGKILLed daemon leaves a log
 that reads back with at most chunk_ms + the drain period lost; the hub going away is a
@@ -29,7 +30,7 @@ from gaitsync.tools.logread import open_log
 
 from procinfo import sigkill_after_a_chunk
 
-from .rig import FADE_S, RAMP_S, RATE, SLEW, NotifyListener
+from .rig import FADE_S, LATE_ANSWER_FAULTS, RAMP_S, RATE, SLEW, NotifyListener
 from .rig import status as _status
 from .rig import wait_assist as _wait_assist
 
@@ -64,6 +65,22 @@ FAULT_S = 3.0            # each fault's duration
 STAND_S = 5.0            # the wearer_stop's: 0.8 s to stand + stop_ms 2.5 s + the fade
 
 
+def _steady_assist(procs, interrupted, row):
+    """Assisting, and still assisting 0.5 s later: a row's fault is injected into steady
+    assistance. A fade in those 0.5 s (CI once saw the wearer_stop row start transparent:
+    no STOPPED, the stand's 3 s of assistance missing) is kept as (row, start ns, end
+    ns) for test_steady_walking_is_interrupted_only_by_late_answers, and the row waits
+    for assistance again (at most twice)."""
+    for _ in range(3):
+        _wait_assist(procs, 30.0)
+        t0 = time.monotonic_ns()
+        time.sleep(0.5)
+        if _status(procs).get("state") == "assist":
+            return
+        interrupted.append((row, t0, time.monotonic_ns()))
+    raise AssertionError(f"{row}: assistance interrupted three times before the injection")
+
+
 def _another_daemon(procs, out, name, settle_s):
     """Start one more daemon on the session's bus, logging to out/name; let it run."""
     (out / name).mkdir()
@@ -87,9 +104,9 @@ def session(tmp_path_factory):
         t_start = time.monotonic()
         _wait_assist(procs, 40.0)
         timeline["first_assist_s"] = time.monotonic() - t_start
+        timeline["interrupted"] = []
         for node, ftype, params, expect, reaction, bound in FAULTS:
-            _wait_assist(procs, 30.0)
-            time.sleep(0.5)
+            _steady_assist(procs, timeline["interrupted"], f"{node} {ftype}")
             t_inj = time.monotonic_ns()
             dur = STAND_S if ftype == "wearer_stop" else FAULT_S
             reply = procs.emulator_command(
@@ -205,7 +222,9 @@ def test_learns_then_assists(session):
 def test_fault_detected_and_reacted(session, k):
     node, ftype, expect, reaction, bound, t_inj = session["timeline"]["faults"][k]
     ev = _first_event(session["log"]["events"], expect.split("|"), t_inj)
-    assert ev is not None, f"{node} {ftype}: no {expect} fault logged"
+    seen = [e["fault"] for e in session["log"]["events"] if e["kind"] == "fault"
+            and t_inj <= e["t_ns"] <= t_inj + int((bound + 3.0) * 1e9)]
+    assert ev is not None, f"{node} {ftype}: no {expect} fault logged (but {seen})"
     delay = (ev["t_ns"] - t_inj) * 1e-9
     assert delay <= bound + SLACK_S, f"{node} {ftype}: detected after {delay:.3f} s > {bound} s"
     assert ev["reaction"] == reaction
@@ -235,6 +254,22 @@ def test_fault_detected_and_reacted(session, k):
     end = [t for t in after if t["t_wake_ns"] >= ev["t_ns"] + int((FADE_S + 2 / RATE) * 1e9)][0]
     assert end["state_name"] == "transparent"
     assert all(abs(j["tau_cmd_nm"]) < 1e-9 for j in end["joints"]), "not zero after fade_s"
+
+
+def test_steady_walking_is_interrupted_only_by_late_answers(session, capsys):
+    """No fault of the session's unfaulted walking but those a host that holds the
+    emulator up causes (rig.LATE_ANSWER_FAULTS): a fade of steady assistance by any other
+    fault (the estimator's, FORCE, STUCK) is a false alarm on a walking wearer."""
+    events = session["log"]["events"]
+    for row, t0, t1 in session["timeline"]["interrupted"]:
+        faults = [e for e in events if e["kind"] == "fault" and t0 <= e["t_ns"] <= t1]
+        with capsys.disabled():
+            print(f"\n  daemon session: before {row}, steady assistance faded by "
+                  f"{[e['fault'] for e in faults]}; the row waited for it again")
+        assert faults, f"before {row}: assistance ended without a fault"
+        other = [e["fault"] for e in faults
+                 if not set(e["fault"].split(",")) <= LATE_ANSWER_FAULTS]
+        assert not other, f"before {row}: unfaulted walking raised {other}"
 
 
 def test_after_the_stand_assistance_resumes_without_the_operator(session):

@@ -34,12 +34,12 @@ from gaitsync.tools.logread import open_log
 
 from procinfo import SCHED_FIFO, blockable_signals
 
+from .rig import LATE_ANSWER_FAULTS
+
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 RATE = 1000
 TICK_NS = 1_000_000_000 // RATE
-# faults the emulated nodes cause when they answer late
-LATE_ANSWER_FAULTS = {"stale", "hb_lost", "emcy", "overrun"}
 # a host stall excuses those faults for the longest of their bounds after it: the
 # heartbeat timeout (example: 300 ms) plus one heartbeat period (100 ms)
 STALL_EXCUSE_NS = 400_000_000
