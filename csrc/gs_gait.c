@@ -261,11 +261,15 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     if (dt > s->ao.p.dt_max) st |= GS_GAIT_ST_DT_GAP;
     if (valid) update_still(s, th, dt);
     lag_add(s, th, dt);
-    /* heel strikes also know a stop: no contact for 1.5 of the events' strides */
+    /* heel strikes also know a stop: no contact onset for 1.5 strides after the last heel
+     * strike (header) */
     if (s->p.still_ratio > 0.0 && s->p.phase.event_mode == GS_EVENT_HEEL_STRIKE
-        && s->last.stride_s > 0.0 && s->phase.t_det >= 0.0 && !s->still
-        && s->phase.t + dt - s->phase.t_det > 1.5 * s->last.stride_s)
-        s->still = 1;
+        && s->last.stride_s > 0.0 && s->phase.t_det >= 0.0 && !s->still) {
+        const double next = s->phase.hs_pending ? s->phase.hs_te : s->phase.t + dt;
+        if (next - s->phase.t_det
+            > 1.5 * fmax(s->last.stride_s, gs_phase_longest_stride(&s->phase)))
+            s->still = 1;
+    }
     if (s->still) st |= GS_GAIT_ST_STILL;
     if (s->angle_still) s->rested = 1;
     if (s->still && s->rested) {     /* a stand: the input rested since the last event (header) */

@@ -24,10 +24,17 @@
  * that learnt garbage must not call walking standing), means the wearer stands (status
  * GS_GAIT_ST_STILL, still); with nothing learnt yet (sum |alpha_i| < amp_min, a cold start)
  * below amp_min; with heel strikes, once something is learnt, the contacts decide instead:
- * no contact for 1.5 of the
- * events' strides is a stop (faster than the RMS at a short stand, and a strap that slips
- * shrinks the angle, not the steps: the supervisor must still see that amplitude collapse). The wearer walks again above twice that RMS,
- * or at the next detection. While standing the oscillators
+ * no contact onset for 1.5 strides after the last heel strike is a stop (faster than the
+ * RMS at a short stand, and a strap that slips shrinks the angle, not the steps: the
+ * supervisor must still see that amplitude collapse). The stride is the longest of the
+ * last detection intervals and the last accepted stride (gs_phase_longest_stride), not their
+ * median, and the onset is the contact's timed initial contact (hs_te) while it waits for
+ * its stance: a wearer who slows by a third within two strides makes each stride 16 %
+ * longer, the second 54 % longer than the old cadence's median, and a heel strike is
+ * confirmed hs_stance_s after its onset -- with the median and the confirmation that
+ * slow-down read as a stand for up to 0.3 s (matrix `steps` rows: three per walk, each
+ * taking the assistance away through the stand gate). The wearer walks again above twice
+ * that RMS, or at the next detection. While standing the oscillators
  * learn only their offset (eq 4, gs_ao_step_offset: the standing pose) and the kernel
  * filter nothing; phases free-run, and the gait's frequency and shape are kept for the next
  * steps (Yan 4.3: the AOs keep a reference from the previous cycles). No peak is detected

@@ -172,6 +172,14 @@ void gs_phase_new_walk(gs_phase_t *s)
     s->new_walk = 1;
 }
 
+double gs_phase_longest_stride(const gs_phase_t *s)
+{
+    double m = s->acc_iv;
+    for (int i = 0; i < s->n_det_iv; i++)
+        if (s->det_iv[i] > m) m = s->det_iv[i];
+    return m;
+}
+
 void gs_phase_set_phi_e(gs_phase_t *s, double phi_e)
 {
     s->phi_e = phi_e;

@@ -93,6 +93,25 @@ def test_an_abrupt_cadence_step_costs_little():
         assert np.sqrt(res["sq"]["ao_step"] / res["n"]["ao_step"]) <= 0.15, res
 
 
+@pytest.mark.parametrize("kind", ["ankle", "vgrf"])
+def test_a_wearer_who_slows_down_is_not_standing(kind):
+    """Heel strikes' stop rule (csrc/gs_gait.h): no contact onset for 1.5 strides. A wearer
+    who slows by a third within two strides (the matrix's `steps`: stride x 1.16, x 1.16)
+    takes a stride 1.35 x the old cadence's; with the old cadence's median as the stride
+    and the heel strike counted at its confirmation (hs_stance_s = 0.2 s after the onset),
+    main read each such slow-down as a stand, for 0.03-0.3 s: 3 times per walk on ankle
+    seeds 0-2 at 100 Hz (the insole's rate), each cutting the assistance through the stand
+    gate (csrc/gs_assist.h: to 44 % of it after 0.27 s). Here `still` stays off from the end of the walk's
+    warm-up (the fade-in of a cold start is the RMS rule's) to its last heel strike."""
+    for seed in (0, 1, 2):
+        g = gait_input(kind, 100.0, 0.1, "steps", "cold", seed)
+        _, out = run(g)
+        t = (np.arange(len(out)) + g.n_prefix) * g.dt
+        walk = (t > g.events_t[WARMUP_STRIDES]) & (t < g.events_t[-1])
+        stood = t[walk & (out["still"] != 0)]
+        assert not len(stood), f"{kind} seed {seed}: still at {np.round(stood[[0, -1]], 2)} s"
+
+
 @pytest.mark.parametrize("case", ["cold", "after-walking"])
 def test_no_subharmonic_lock_after_long_standing(case):
     """Row 2: 25 min of standing (noise only) at 100 Hz, then walking. The pool locked on a
