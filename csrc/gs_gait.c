@@ -272,7 +272,11 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     }
     if (s->still) st |= GS_GAIT_ST_STILL;
     if (s->angle_still) s->rested = 1;
-    if (s->still && s->rested) {     /* a stand: the input rested since the last event (header) */
+    /* a stand (header): the input rested, or while still it no longer repeats at the stride */
+    if (s->still && !s->rested && !s->resume_pending && s->last.stride_s > 0.0
+        && lag_nmd(s, s->last.stride_s, s->last.stride_s) > GS_GAIT_LAG_NMD_MAX)
+        s->rested = 1;
+    if (s->still && s->rested) {
         if (!s->resume_pending) gs_phase_new_walk(&s->phase);   /* a new walk */
         s->resume_pending = 1;
     }

@@ -68,8 +68,12 @@
  * less history than the two lags need, or a flat input, there is no evidence against it and
  * the re-seed goes ahead as before.
  *
- * Walking on after a stand (still, and the input itself rested since the last accepted
- * event: a vibrating insole that drops the heel strikes of a walking wearer is no stand).
+ * Walking on after a stand (still, and since the last accepted event the input itself
+ * rested or, while still, no longer repeated at the stride: NMD at the last stride over the
+ * last stride above GS_GAIT_LAG_NMD_MAX. An insole that drops the heel strikes of a wearer
+ * who walks on, whose input still repeats, is no stand: the phase stays continuous; a turn
+ * -- an isolated stride of 1.5-3 s, the input no gait cycle of the old cadence, and never
+ * at rest -- is, and the walk after it is re-timed).
  * While the wearer stands the pool free-runs: it keeps the gait's waveform and phi_e its
  * phase relation to the events, but its timing runs on (the gait's phase stopped), and the
  * strides of the deceleration before the stand were learnt as if they were the gait. The
@@ -252,7 +256,7 @@ typedef struct {
     unsigned reseed_refused;      /* re-seeds refused: the angle does not repeat at the events' stride (header), 1 */
     int learnt;                   /* converged since the pool's waveform last started anew (reset, oscillator reset, harmonic re-map), 1 */
     int angle_still;              /* the input's RMS is below the standing threshold (update_still), 1 */
-    int rested;                   /* angle_still at some tick since the last accepted event, 1 */
+    int rested;                   /* since the last accepted event the input rested (angle_still) or, still, stopped repeating at the stride (header), 1 */
     int resume_pending;           /* the wearer stood: the next accepted event re-anchors the pool (header), 1 */
     unsigned reanchors;           /* re-anchors so far (header), 1 */
     double walk_alpha[GS_MAX_HARMONICS]; /* the pool's amplitudes at the last event that confirmed it (header), signal unit */

@@ -112,6 +112,26 @@ def test_a_wearer_who_slows_down_is_not_standing(kind):
         assert not len(stood), f"{kind} seed {seed}: still at {np.round(stood[[0, -1]], 2)} s"
 
 
+@pytest.mark.parametrize("kind", ["ankle", "vgrf"])
+def test_a_turn_re_times_the_walk(kind):
+    """A turn (the recordings' GaCo walks turn every ~25 s: isolated strides of 1.5-3 s
+    between ~1.1 s ones): one stride 2.5 x as long, the input meanwhile no gait cycle of the
+    old cadence. The heel strikes call it a stop; the walk after it is re-timed on its first
+    heel strike once the input no longer repeats at the stride (csrc/gs_gait.h), as after
+    a stand whose input rested. Main re-timed only after an input at rest, which a wearer
+    turning never gives: errors up to 1.83 rad two to six heel strikes after the turn (RMS
+    0.47-0.98 rad over them). Bound: twice issue 10's 0.15 rad for the strides after an
+    abrupt cadence step, as RMS over those five heel strikes."""
+    for seed in (1, 2, 3):
+        T = 1.1 + 0.1 * seed
+        plan = tuple([(T, "constant")] * 20 + [(2.5 * T, "constant")] + [(T, "constant")] * 10)
+        g = gait_input(kind, 100.0, 0.1, "constant", "cold", seed, plan=plan)
+        _, out = run(g)
+        err = (out["phase"] - g.phase_true[g.n_prefix:] + np.pi) % (2 * np.pi) - np.pi
+        k = np.round(g.events_t[22:27] / g.dt).astype(int)
+        assert np.sqrt(np.mean(err[k] ** 2)) <= 0.30, f"{kind} seed {seed}: {np.round(err[k], 2)}"
+
+
 @pytest.mark.parametrize("case", ["cold", "after-walking"])
 def test_no_subharmonic_lock_after_long_standing(case):
     """Row 2: 25 min of standing (noise only) at 100 Hz, then walking. The pool locked on a
