@@ -33,7 +33,7 @@
  * longer, the second 54 % longer than the old cadence's median, and a heel strike is
  * confirmed hs_stance_s after its onset -- with the median and the confirmation that
  * slow-down read as a stand for up to 0.3 s (matrix `steps` rows: three per walk, each
- * taking the assistance away through the stand gate). The wearer walks again above twice
+ * cutting the assistance through the stand gate). The wearer walks again above twice
  * that RMS, or at the next detection. While standing the oscillators
  * learn only their offset (eq 4, gs_ao_step_offset: the standing pose) and the kernel
  * filter nothing; phases free-run, and the gait's frequency and shape are kept for the next
