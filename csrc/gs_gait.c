@@ -180,8 +180,8 @@ static void update_still(gs_gait_t *s, double th, double dt)
 }
 
 /* The input history for the periodicity check: one sample every GS_GAIT_LAG_DT (the last
- * valid input, NaN while invalid). */
-static void lag_add(gs_gait_t *s, double th, double dt)
+ * valid input, NaN while invalid); returns the samples added. */
+static int lag_add(gs_gait_t *s, double th, double dt)
 {
     s->lag_t += dt;
     int k = 0;
@@ -192,6 +192,7 @@ static void lag_add(gs_gait_t *s, double th, double dt)
         s->lag_t -= GS_GAIT_LAG_DT;
     }
     if (s->lag_t + 1e-9 >= GS_GAIT_LAG_DT) s->lag_t = 0.0;   /* a gap longer than the ring */
+    return k;
 }
 
 /* NMD(tau) over the last win seconds (header); NaN without the history or variance. */
@@ -260,7 +261,7 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     if (!valid) { st |= GS_GAIT_ST_INVALID; s->invalid_run++; } else s->invalid_run = 0;
     if (dt > s->ao.p.dt_max) st |= GS_GAIT_ST_DT_GAP;
     if (valid) update_still(s, th, dt);
-    lag_add(s, th, dt);
+    const int lag_new = lag_add(s, th, dt);
     /* heel strikes also know a stop: no contact onset for 1.5 strides after the last heel
      * strike (header) */
     if (s->p.still_ratio > 0.0 && s->p.phase.event_mode == GS_EVENT_HEEL_STRIKE
@@ -272,8 +273,9 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     }
     if (s->still) st |= GS_GAIT_ST_STILL;
     if (s->angle_still) s->rested = 1;
-    /* a stand (header): the input rested, or while still it no longer repeats at the stride */
-    if (s->still && !s->rested && !s->resume_pending && s->last.stride_s > 0.0
+    /* a stand (header): the input rested, or while still it no longer repeats at the stride
+     * (checked as the history gains a sample) */
+    if (s->still && !s->rested && !s->resume_pending && lag_new && s->last.stride_s > 0.0
         && lag_nmd(s, s->last.stride_s, s->last.stride_s) > GS_GAIT_LAG_NMD_MAX)
         s->rested = 1;
     if (s->still && s->rested) {
