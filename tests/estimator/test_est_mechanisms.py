@@ -101,8 +101,9 @@ def test_a_wearer_who_slows_down_is_not_standing(kind):
     and the heel strike counted at its confirmation (hs_stance_s = 0.2 s after the onset),
     main read each such slow-down as a stand, for 0.03-0.3 s: 3 times per walk on ankle
     seeds 0-2 at 100 Hz (the insole's rate), each cutting the assistance through the stand
-    gate (csrc/gs_assist.h: to 44 % of it after 0.27 s). Here `still` stays off from the end of the walk's
-    warm-up (the fade-in of a cold start is the RMS rule's) to its last heel strike."""
+    gate (csrc/gs_assist.h: to 44 % of it after 0.27 s). Here `still` stays off from the
+    end of the walk's warm-up (the fade-in of a cold start is the RMS rule's) to its last
+    heel strike."""
     for seed in (0, 1, 2):
         g = gait_input(kind, 100.0, 0.1, "steps", "cold", seed)
         _, out = run(g)

@@ -6,8 +6,8 @@ One session, in order: learn then assist (ramp-in within 25 s of start: about 20
 strides at ~0.85 Hz); then each fault is injected live into steady assistance (0.5 s of
 it; a fade before the injection is allowed only by a fault of a late node, and the row
 waits again), must be detected within its bound (wall clock, CLOCK_MONOTONIC in both
-processes, plus 30 ms for the emulator's command polling), faded smoothly (|dtau/dt| <= the torque
-slew limit, torque 0 within fade_s of the detection) or safe-stopped (valves vented
+processes, plus 30 ms for the emulator's command polling), faded smoothly (|dtau/dt| <=
+the torque slew limit, torque 0 within fade_s of the detection) or safe-stopped (valves vented
 in the same tick); SIGTERM fades out and exits 0; a SIGKILLed daemon leaves a log
 that reads back with at most chunk_ms + the drain period lost; the hub going away is a
 bus-off safe stop.
@@ -69,10 +69,11 @@ KEEP_REQUEST = {"stopped", "est_omega", "est_amplitude", "est_tracking"}
 
 def _steady_assist(procs, interrupted, row):
     """Assisting, and still assisting 0.5 s later: a row's fault is injected into steady
-    assistance. A fade in those 0.5 s (CI once saw the wearer_stop row start transparent:
-    no STOPPED, the stand's 3 s of assistance missing) is kept as (row, start ns, end
-    ns) for test_steady_walking_is_interrupted_only_by_late_answers, and the row waits
-    for assistance again (at most twice)."""
+    assistance. A fade in those 0.5 s (CI once logged no STOPPED after the wearer_stop
+    injection and 3 s less assistance than usual: most likely that row began faded) is
+    kept as (row, start ns, end ns) for
+    test_steady_walking_is_interrupted_only_by_late_answers, and the row waits for
+    assistance again (at most twice)."""
     for _ in range(3):
         _wait_assist(procs, 30.0)
         t0 = time.monotonic_ns()
