@@ -267,15 +267,14 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     if (s->p.still_ratio > 0.0 && s->p.phase.event_mode == GS_EVENT_HEEL_STRIKE
         && s->last.stride_s > 0.0 && s->phase.t_det >= 0.0 && !s->still) {
         const double next = s->phase.hs_pending ? s->phase.hs_te : s->phase.t + dt;
-        if (next - s->phase.t_det
-            > 1.5 * fmax(s->last.stride_s, gs_phase_longest_stride(&s->phase)))
+        if (next - s->phase.t_det > 1.5 * gs_phase_longest_stride(&s->phase))
             s->still = 1;
     }
     if (s->still) st |= GS_GAIT_ST_STILL;
     if (s->angle_still) s->rested = 1;
     /* a stand (header): the input rested, or while still it no longer repeats at the stride
      * (checked as the history gains a sample) */
-    if (s->still && !s->rested && !s->resume_pending && lag_new && s->last.stride_s > 0.0
+    if (s->still && !s->rested && lag_new && s->last.stride_s > 0.0
         && lag_nmd(s, s->last.stride_s, s->last.stride_s) > GS_GAIT_LAG_NMD_MAX)
         s->rested = 1;
     if (s->still && s->rested) {

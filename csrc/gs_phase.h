@@ -233,8 +233,8 @@ void gs_phase_shift(gs_phase_t *s, double dphi);
 void gs_phase_new_walk(gs_phase_t *s);
 
 /* The longest of the last detection intervals and the last accepted stride, s (0: none):
- * the stride a wearer who slows down takes now (the events' median holds the old cadence
- * for two strides). */
+ * the stride a wearer who slows down takes now (the events' median, never longer, holds
+ * the old cadence for two strides). */
 double gs_phase_longest_stride(const gs_phase_t *s);
 
 #endif

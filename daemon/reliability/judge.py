@@ -962,6 +962,7 @@ def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any
                 f"of the operator's script"]
     if not assisting.any():
         return ["the walk recovered but this log shows no ramp-in"]
+    res["back_s"] = round(inj.recovered_s, 1)
     k = d + 1 + int(np.flatnonzero(assisting)[0])
     t_back = int(L.wake[k])
     on = [c for c in cmds if c[1] == "assist_on" and c[0] <= t_back]
@@ -972,7 +973,6 @@ def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any
         # resume_after_stop (gs_supervisor.h): the stand's fade kept the operator's
         # request; the ramp-in must wait for the wearer to walk again
         res["back"] = "resumed"
-        res["back_s"] = round(inj.recovered_s, 1)
         if not L.truth_at(t_back, "walking") > 0:
             why.append("assistance resumed while the wearer stood")
         return why
@@ -981,8 +981,6 @@ def _came_back(inj: Injection, L: Logs, prim: dict[str, Any], res: dict[str, Any
     elif safe and not (reset and reset[0][0] <= on[-1][0]):
         why.append("assistance came back after a safe stop without an operator's reset")
     res["back"] = "operator" if not why else "by itself"
-    if inj.recovered_s is not None:
-        res["back_s"] = round(inj.recovered_s, 1)
     return why
 
 
