@@ -19,6 +19,14 @@
  * and below gs_ao_reseed's harmonic re-map (n >= 2 at |r/n - 1| < 0.15, i.e. r >= 1.7):
  * one interval re-seeds omega only, never the harmonics. */
 #define SEED_FIRST_MAX 1.5
+/* lock_gait_phase (header): a stride is learnt when its interval is within this factor of the
+ * events' stride period. A missed event doubles the interval (a spurious one halves it); a
+ * cadence change by a third within two strides makes each stride at most 1.16-1.54x the
+ * events' median (gs_gait.h, the stop rule), so the slowest of those is not learnt either. */
+#define STRIDE_LEARN_RATIO 1.4
+/* samples learnt per tick once a stride ended: more than the one that arrives, so the
+ * learning catches up within a stride */
+#define STRIDE_LEARN_PER_TICK 2
 
 static void common(gs_gait_params_t *p)
 {
@@ -129,10 +137,52 @@ void gs_gait_reset(gs_gait_t *s)
     s->kf_turns = 0.0;
     s->handover = 0.0;
     s->kf_relocks = 0;
+    s->sb_n = s->sb_cur = s->sb_end = s->sb_ev_n = 0;
+    s->sb_t0 = s->sb_t1 = 0.0;
+    s->sb_ev_t = -1.0;
+    s->sb_broken = 0;
     memset(&s->last, 0, sizeof s->last);
     s->last.theta = NAN;
     s->last.ev = NAN;
     s->last.t_event = -1.0;
+}
+
+/* lock_gait_phase (header): keep this tick's sample (NaN: not to learn); at an event, the
+ * stride it ends is learnt at the time-normalised phase between its two events when its
+ * interval agrees with the events' stride and the wearer did not stand in it; learn up to
+ * STRIDE_LEARN_PER_TICK samples of it. */
+static void learn_strides(gs_gait_t *s, double x, const gs_phase_out_t *ph)
+{
+    const unsigned long long N = GS_GAIT_STRIDE_N;
+    s->sb_x[s->sb_n % N] = x;
+    s->sb_t[s->sb_n % N] = ph->t;
+    s->sb_n++;
+    const unsigned long long oldest = s->sb_n > N ? s->sb_n - N : 0;
+    if (s->still) s->sb_broken = 1;
+    if (ph->event) {
+        unsigned long long i = s->sb_n;      /* the first sample at or after the event */
+        while (i > oldest && s->sb_t[(i - 1) % N] >= ph->t_k) i--;
+        const double T = ph->t_k - s->sb_ev_t;
+        const double ref = ph->stride_s > 0.0 ? ph->stride_s : T;
+        if (s->sb_ev_t >= 0.0 && !s->sb_broken && s->sb_ev_n >= oldest && T > 0.0
+            && T <= ref * STRIDE_LEARN_RATIO && T * STRIDE_LEARN_RATIO >= ref) {
+            s->sb_cur = s->sb_ev_n;
+            s->sb_end = i;
+            s->sb_t0 = s->sb_ev_t;
+            s->sb_t1 = ph->t_k;
+        }
+        s->sb_ev_t = ph->t_k;
+        s->sb_ev_n = i;
+        s->sb_broken = s->still;
+    }
+    if (s->sb_cur < oldest) s->sb_cur = oldest;
+    if (s->sb_cur >= s->sb_end) return;
+    for (int k = 0; k < STRIDE_LEARN_PER_TICK && s->sb_cur < s->sb_end; k++, s->sb_cur++) {
+        const unsigned long long j = s->sb_cur % N;
+        gs_kernel_learn(&s->kernel, s->sb_x[j],
+                        GS_TWO_PI * (s->sb_t[j] - s->sb_t0) / (s->sb_t1 - s->sb_t0));
+    }
+    if (s->sb_cur >= s->sb_end) s->kf_turns += 1.0;          /* one more stride learnt */
 }
 
 /* Standing detector (header): exponential mean and variance of the input over half a
@@ -331,9 +381,14 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     }
     if (s->p.use_kernel) {
         gs_kernel_out_t kf;
-        const double ref = s->p.deriv.lock_gait_phase ? ph.phase : a.phi1;    /* header */
-        gs_kernel_step_locked(&s->kernel, ao_learnt ? th : NAN, ref, a.omega, dt,
-                              &kf);                                    /* Ronsse eqs 7-13 */
+        if (s->p.deriv.lock_gait_phase) {                /* in the gait phase (header) */
+            learn_strides(s, ao_learnt ? th : NAN, &ph);             /* Ronsse eq 8 */
+            gs_kernel_track(&s->kernel, ao_learnt ? th : NAN, ph.phase, a.omega, dt,
+                            &kf);                                    /* eqs 7, 9-13 */
+        } else {
+            gs_kernel_step_locked(&s->kernel, ao_learnt ? th : NAN, a.phi1, a.omega, dt,
+                                  &kf);                                /* Ronsse eqs 7-13 */
+        }
         o->kf_value = kf.value;
         o->kf_dvalue = kf.dvalue;
         o->kf_ddvalue = kf.ddvalue;
@@ -433,7 +488,8 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     if (s->p.use_kernel) {
         if ((st & GS_GAIT_ST_AO_RESET) || s->kernel.relocks != s->kf_relocks) s->kf_turns = 0.0;
         s->kf_relocks = s->kernel.relocks;
-        if (ao_learnt) s->kf_turns += fabs(o->kf_omega) * dt / GS_TWO_PI;
+        if (ao_learnt && !s->p.deriv.lock_gait_phase)     /* (else: strides learnt) */
+            s->kf_turns += fabs(o->kf_omega) * dt / GS_TWO_PI;
         const int learnt = s->kf_turns >= s->p.deriv.learnt_strides && s->kernel.initialised
                            && o->kf_err_rms <= s->p.deriv.learnt_ratio * o->err_rms;
         const double ds = dt / s->p.deriv.handover_s;

@@ -108,7 +108,8 @@
  * The estimate (theta_hat, dtheta, ddtheta; what the loop logs and assists with) comes from
  * deriv.source: the oscillators' harmonics (eq 5, Ronsse eq 6), the model-free Kalman
  * filter, or (GS_DERIV_KERNEL) the kernel filter once it has learnt the waveform -- its phase
- * covered deriv.learnt_strides strides since the last (re)start and its fit error RMS is at
+ * covered deriv.learnt_strides strides since the last (re)start (with lock_gait_phase: it
+ * learnt that many strides, below) and its fit error RMS is at
  * most deriv.learnt_ratio x the oscillators' -- and the harmonics before: the estimate is
  * (1 - w) AO + w kernel, w = (1 - cos(pi s)) / 2, the progress s moving toward 1 (learnt)
  * or 0 at 1 / deriv.handover_s, so neither the estimate nor its derivatives step
@@ -127,6 +128,16 @@
  * RMS in the first 7 s converged (23 % overall); with the true phase as the reference
  * 6 % (9 %). The events' correction is what the gait phase adds: at each heel strike it is
  * 0 to within the detector's timing (1.5 ms sd there).
+ * With lock_gait_phase the kernel also learns in the gait phase: each sample is kept
+ * (GS_GAIT_STRIDE_N) until the event that ends its stride, then learnt at the stride's
+ * time-normalised phase 2 pi (t - t_k-1) / (t_k - t_k-1) -- the gait phase as it turned out,
+ * 0 at both events -- two samples a tick (gs_kernel_learn; the lock itself only tracks,
+ * gs_kernel_track). Learnt at the lock's own psi, the waveform warps with it (gs_kernel.h):
+ * on the demo's ankle psi ran up to 0.22 rad ahead and behind the truth within each stride,
+ * the same every stride, and the velocity f'(psi) omega_k erred by 26 % of its RMS on the
+ * leg that warped most (10 % on the other). A stride is not learnt when its interval is
+ * more than STRIDE_LEARN_RATIO off the events' stride (a missed or a spurious event) or the
+ * wearer stood during it; learning lags the signal by one stride.
  */
 #ifndef GS_GAIT_H
 #define GS_GAIT_H
@@ -156,13 +167,14 @@
 
 #define GS_GAIT_LAG_N 1024        /* input history for the periodicity check (header), samples */
 #define GS_GAIT_LAG_DT 0.01       /* its sample interval, s (100 Hz: the 6th harmonic of a 1 s stride 16x over) */
+#define GS_GAIT_STRIDE_N 8192     /* samples kept to learn a stride once it ended (lock_gait_phase, header): 8.2 s at 1 kHz, two of the longest strides the oscillators' band allows (4 s) */
 
 typedef struct {
     int source;                   /* GS_DERIV_*, 1 */
     double handover_s;            /* duration of the raised-cosine hand-over AO <-> kernel, s, > 0 */
     double learnt_strides;        /* the kernel's phase must have covered this many strides, 1 */
     double learnt_ratio;          /* and its fit error RMS be <= this x the oscillators' err_rms, 1 */
-    int lock_gait_phase;          /* 1: the kernel lock's reference phase is the gait phase (header), 0: phi_1, 1 */
+    int lock_gait_phase;          /* 1: the kernel works in the gait phase: its lock's reference, and each stride learnt once it ended (header), 0: phi_1 (the papers), 1 */
 } gs_deriv_params_t;
 
 typedef struct {
@@ -266,6 +278,16 @@ typedef struct {
     int lag_head;                 /* next slot of lag_x, 1 */
     int lag_count;                /* valid entries of lag_x, 1 */
     double lag_t;                 /* time since the last lag_x sample, s */
+    double sb_x[GS_GAIT_STRIDE_N]; /* samples for the kernel to learn once their stride ended (ring; NaN: not to learn), signal unit */
+    double sb_t[GS_GAIT_STRIDE_N]; /* their times (gs_phase's), s */
+    unsigned long long sb_n;      /* samples written so far, 1 */
+    unsigned long long sb_cur;    /* next sample to learn (absolute count), 1 */
+    unsigned long long sb_end;    /* first sample after the stride being learnt, 1 */
+    double sb_t0;                 /* that stride's first event, s */
+    double sb_t1;                 /* and its last, s */
+    double sb_ev_t;               /* time of the last accepted event (-1: none), s */
+    unsigned long long sb_ev_n;   /* first sample at or after it, 1 */
+    int sb_broken;                /* the wearer stood since: the stride is not learnt, 1 */
     gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
 } gs_gait_t;
 

@@ -444,8 +444,17 @@ static void raw_lookup(const gs_kernel_t *s, double phi, double sp, double cp, d
     finish(&z, h, omega, value, dvalue, &ddv);
 }
 
-void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
-                           gs_kernel_out_t *out)
+void gs_kernel_learn(gs_kernel_t *s, double theta, double phi)
+{
+    if (!isfinite(theta) || !isfinite(phi)) return;
+    phi = gs_wrap_2pi(phi);
+    gs_kernel_out_t tmp;
+    step_core(s, theta, phi, sin(phi), cos(phi), 0.0, &tmp);        /* Ronsse eq 8 at phi */
+    if (s->p.settled) settle(s, phi);
+}
+
+static void step_locked(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
+                        int learn, gs_kernel_out_t *out)
 {
     const int dt_ok = dt > 0.0 && isfinite(dt);
     if (!s->p.lock || !isfinite(phi1) || !isfinite(omega) || !dt_ok) {
@@ -455,7 +464,10 @@ void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double ome
         s->offset = 0.0;
         s->locked = 0;
         const int seeded = s->initialised;
-        gs_kernel_step(s, theta, phi1, sin(phi1), cos(phi1), omega, out);
+        if (learn)
+            gs_kernel_step(s, theta, phi1, sin(phi1), cos(phi1), omega, out);
+        else
+            step_core(s, NAN, phi1, sin(phi1), cos(phi1), omega, out);
         if (isfinite(theta) && seeded && dt_ok) track_err(s, theta, out->value, dt);
         return;
     }
@@ -516,13 +528,28 @@ void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double ome
         sp = sin(psi);
         cp = cos(psi);
     }
-    gs_kernel_step(s, theta, psi, sp, cp, s->omega_k, out);      /* Ronsse 7-13 at psi */
+    if (learn)
+        gs_kernel_step(s, theta, psi, sp, cp, s->omega_k, out);  /* Ronsse 7-13 at psi */
+    else
+        step_core(s, NAN, psi, sp, cp, s->omega_k, out);         /* eqs 7, 9-13 only */
     const double m = s->wmean, g = s->gain, b = s->offset;
     out->value = b + m + g * (out->value - m);
     out->dvalue *= g;
     out->ddvalue *= g;
     out->q_ref = b + m + g * (out->q_ref - m);
     out->dq_ref *= g;
+}
+
+void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
+                           gs_kernel_out_t *out)
+{
+    step_locked(s, theta, phi1, omega, dt, 1, out);
+}
+
+void gs_kernel_track(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
+                     gs_kernel_out_t *out)
+{
+    step_locked(s, theta, phi1, omega, dt, 0, out);
 }
 
 void gs_kernel_lookup(const gs_kernel_t *s, double dphi, double *value, double *dvalue)

@@ -136,6 +136,18 @@ void gs_kernel_step(gs_kernel_t *s, double theta, double phi, double sin_phi, do
  * gs_kernel_step at phi_1. */
 void gs_kernel_step_locked(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
                            gs_kernel_out_t *out);
+/* gs_kernel_step_locked without learning: theta is the lock's measurement only. With
+ * gs_kernel_learn the caller chooses the phase each sample is learnt at -- the time-normalised
+ * phase between two gait events, once the stride has ended (gs_gait.h, lock_gait_phase): a
+ * waveform learnt at psi, the lock's own estimate, can warp together with psi (any smooth
+ * re-parametrisation psi -> g(psi) with f -> f o g^-1 fits the samples as well; the lock's
+ * reference holds only their mean), and then f'(psi) omega_k is not the velocity. */
+void gs_kernel_track(gs_kernel_t *s, double theta, double phi1, double omega, double dt,
+                     gs_kernel_out_t *out);
+/* Learn theta at phase phi (rad) by RLS (Ronsse eq 8; the first sample seeds the weights),
+ * settling the kernels opposite phi (settled = 1); nothing is evaluated. A non-finite theta
+ * or phi is skipped. */
+void gs_kernel_learn(gs_kernel_t *s, double theta, double phi);
 /* The learnt waveform at the look-up phase plus dphi (rad), evaluated at the current psi and
  * omega_k (no learning; the kernels within the skip window): value and its velocity
  * f'(psi + dphi) omega_k (Lintzen eq 11: the same shift for position and velocity). */

@@ -118,9 +118,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "covered this many strides ...", 0.0, 1e4),
         "learnt_ratio": Key("float", "... and its fit error RMS is at most this times the "
                             "oscillators'", 0.0, 100.0, lo_open=True),
-        "lock_gait_phase": Key("bool", "the kernel filter's phase lock is referenced to the gait "
-                               "phase (the oscillators' phase corrected at the events, Yan eq "
-                               "11; csrc/gs_gait.h) instead of the oscillators' phase phi_1"),
+        "lock_gait_phase": Key("bool", "the kernel filter works in the gait phase: its phase "
+                               "lock is referenced to it (the oscillators' phase corrected at "
+                               "the events, Yan eq 11) instead of the oscillators' phase phi_1, "
+                               "and it learns each stride once the stride ended, at its "
+                               "time-normalised phase between the two events (csrc/gs_gait.h)"),
     },
     "phase": {
         "event": Key("choice", "gait event: peak (maximum of the signal, hip flexion), "
@@ -463,8 +465,16 @@ PRESETS["gaitsync-vgrf"] = {"ao": {"preset": "yan_vgrf", "nu_phi": 12.0, "nu_ome
 # noisy hip angle are timed to 2-7 ms and there it is a trade (gaitsync bench accuracy, seeds
 # 1-3: velocity MAE 0.061-0.064 -> 0.048-0.050 rad/s at 0.1 deg, 0.075-0.076 -> 0.082-0.083
 # at 0.5 deg, 1 kHz): not set.
+# With it the kernel also learns each stride in the gait phase once the stride ended, so the
+# waveform's phase is pinned by the heel strikes themselves and the lock's reference need not
+# hold it (gs_kernel.h: learnt at psi, waveform and psi warped together, up to 0.22 rad within
+# a stride): the reference only pulls psi back as weakly as one sample in 11 of lock_phase_var
+# 0.09 did (1 rad^2). Three demo logs replayed (seeds 1-3, constant speed, % of the truth's
+# RMS): velocity 9-19 % with 0.09, 6-13 % with 1; the generated demo ankle (seeds 1-6):
+# 2.6-3.1 % after its first 7 s converged, against 2.6-6.0 % with 0.09.
 PRESETS["gaitsync-heel-strike"] = {"ao": {"harmonics": 6, "nu_phi": 8.0, "nu_omega": 2.5,
                                           "eta": 1.0, "amp_floor": 0.08},
+                                   "kernel": {"lock_phase_var": 1.0},
                                    "phase": {"event": "heel-strike", "hs_on": 150.0,
                                              "hs_off": 50.0, "kp": 0.8},
                                    "derivatives": {"lock_gait_phase": True}}

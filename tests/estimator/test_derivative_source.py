@@ -167,11 +167,13 @@ def _demo_ankle_errors(table, seed=1):
     t = np.arange(len(sig.theta)) * sig.dt
     conv = o["converged"].astype(bool) & (sig.speed > 0)
     first = conv & (t < t[np.argmax(conv)] + 7.0)
+    late = conv & ~first
 
     def rel(est, true, m):
         return float(np.sqrt(np.mean((est[m] - true[m]) ** 2) / np.mean(true[m] ** 2)))
     return {"vel": rel(o["dtheta"], sig.qd, conv), "acc": rel(o["ddtheta"], sig.qdd, conv),
-            "vel_first": rel(o["dtheta"], sig.qd, first)}
+            "vel_first": rel(o["dtheta"], sig.qd, first),
+            "vel_late": rel(o["dtheta"], sig.qd, late), "acc_late": rel(o["ddtheta"], sig.qdd, late)}
 
 
 def test_heel_strike_lock_follows_the_gait_phase():
@@ -187,6 +189,64 @@ def test_heel_strike_lock_follows_the_gait_phase():
     e = _demo_ankle_errors(table)
     assert e["vel"] <= 0.15 and e["vel_first"] <= 0.15, e
     assert e["acc"] <= 0.28, e
-    # the cause: the same pipeline with phi_1 as the lock's reference
-    off = _demo_ankle_errors({**table, "derivatives": {"lock_gait_phase": False}})
+    # the cause: the same pipeline with phi_1 as the lock's reference (at the reference's
+    # weight of then: the preset's weaker one is for a waveform the heel strikes pin)
+    off = _demo_ankle_errors({**table, "derivatives": {"lock_gait_phase": False},
+                              "kernel": {**table.get("kernel", {}), "lock_phase_var": 0.09}})
     assert off["vel_first"] >= 2.0 * e["vel_first"], (off, e)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_the_kernel_waveform_does_not_warp_with_its_lock(seed):
+    """Learnt at the lock's own phase psi, the waveform and psi can warp together: any smooth
+    re-parametrisation fits the samples as well, and the lock's reference holds only its mean.
+    On the demo's ankle psi then ran up to 0.22 rad ahead and behind the truth within each
+    stride, the same every stride, and the velocity f'(psi) omega_k erred by 8.8-13 % of its
+    RMS after the first 7 s converged (acceleration 23-29 %; generated demo ankle, seeds 1-6,
+    measured on main). The heel-strike preset learns each stride at its time-normalised phase
+    between its heel strikes once it ended: 2.6-3.1 % and 7.5-7.7 %. Bounds: half of Ronsse's
+    real-data error (about 10 % of the signal) for the velocity, half of issue 11's 25 % for
+    the acceleration -- a warp like main's fails both."""
+    from gaitsync.bench import derivatives as bd
+    e = _demo_ankle_errors(bd.demo_estimator_table(), seed=seed)
+    assert e["vel_late"] <= 0.05 and e["acc_late"] <= 0.125, e
+
+
+def _contact_walk(seconds=40.0, seed=3):
+    """The generated demo ankle (the wearer model, its own foot's vertical force) and the
+    samples where that force rises through the preset's contact threshold (heel strikes)."""
+    from gaitsync.bench import derivatives as bd
+    sig = bd.walk_signal(**dict(bd.CASES[-1].signal, seed=seed, seconds=seconds))
+    up = np.flatnonzero((sig.grf[1:] >= 150.0) & (sig.grf[:-1] < 150.0)) + 1
+    return sig.theta, sig.grf.copy(), up, sig.dt
+
+
+def _strides_learnt(q, force):
+    from gaitsync.bench import derivatives as bd
+    from gaitsync.params import EstimatorParams
+    est = GaitEstimator(EstimatorParams(bd.demo_estimator_table()))
+    turns, events = [], []
+    for i in range(len(q)):
+        o = est.step(float(q[i]), float(force[i]), DT)
+        turns.append(est._s.kf_turns)
+        events.append(o["event"])
+    return np.array(turns), np.array(events, dtype=bool)
+
+
+def test_a_stride_with_a_missed_heel_strike_is_not_learnt():
+    """Each stride is learnt once its closing heel strike is in (one more stride learnt, within
+    a stride of it). Across a missed heel strike (the foot stayed loaded through one swing)
+    the interval spans two strides or more -- the stop rule calls it a stand, and the walk
+    resumes on a later heel strike -- and learnt as one stride it would squeeze them into one:
+    it is not learnt, and learning goes on from the next whole stride."""
+    q, force, hs, dt = _contact_walk()
+    assert dt == DT and len(hs) >= 20
+    k = 14
+    force[hs[k - 1]:hs[k + 1]] = np.maximum(force[hs[k - 1]:hs[k + 1]], 400.0)   # miss hs[k]
+    turns, events = _strides_learnt(q, force)
+    stride = hs[k + 1] - hs[k]
+    after = lambda i: turns[i + stride + stride // 2]       # learnt by then, if at all
+    assert all(after(hs[i + 1]) - after(hs[i]) == 1 for i in range(k - 6, k - 1))
+    assert not events[hs[k - 1] + stride // 2:hs[k + 1]].any()              # (missed)
+    assert after(hs[k + 2]) == after(hs[k - 1]), turns[hs[k - 1]:hs[k + 4]:100]
+    assert after(hs[k + 4]) - after(hs[k + 2]) == 2
