@@ -147,6 +147,13 @@ void gs_gait_reset(gs_gait_t *s)
     s->last.t_event = -1.0;
 }
 
+/* lock_gait_phase with events: the kernel learns strides (header); without events there are
+ * none to learn, and it learns at its lock's phase as the papers' */
+static int learns_strides(const gs_gait_t *s)
+{
+    return s->p.deriv.lock_gait_phase && s->p.phase.event_mode != GS_EVENT_NONE;
+}
+
 /* lock_gait_phase (header): keep this tick's sample (NaN: not to learn); at an event, the
  * stride it ends is learnt at the time-normalised phase between its two events when its
  * interval agrees with the events' stride and the wearer did not stand in it; learn up to
@@ -381,12 +388,13 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     }
     if (s->p.use_kernel) {
         gs_kernel_out_t kf;
-        if (s->p.deriv.lock_gait_phase) {                /* in the gait phase (header) */
+        if (learns_strides(s)) {                          /* in the gait phase (header) */
             learn_strides(s, ao_learnt ? th : NAN, &ph);             /* Ronsse eq 8 */
             gs_kernel_track(&s->kernel, ao_learnt ? th : NAN, ph.phase, a.omega, dt,
                             &kf);                                    /* eqs 7, 9-13 */
         } else {
-            gs_kernel_step_locked(&s->kernel, ao_learnt ? th : NAN, a.phi1, a.omega, dt,
+            const double ref = s->p.deriv.lock_gait_phase ? ph.phase : a.phi1;
+            gs_kernel_step_locked(&s->kernel, ao_learnt ? th : NAN, ref, a.omega, dt,
                                   &kf);                                /* Ronsse eqs 7-13 */
         }
         o->kf_value = kf.value;
@@ -488,7 +496,7 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     if (s->p.use_kernel) {
         if ((st & GS_GAIT_ST_AO_RESET) || s->kernel.relocks != s->kf_relocks) s->kf_turns = 0.0;
         s->kf_relocks = s->kernel.relocks;
-        if (ao_learnt && !s->p.deriv.lock_gait_phase)     /* (else: strides learnt) */
+        if (ao_learnt && !learns_strides(s))              /* (else: strides learnt) */
             s->kf_turns += fabs(o->kf_omega) * dt / GS_TWO_PI;
         const int learnt = s->kf_turns >= s->p.deriv.learnt_strides && s->kernel.initialised
                            && o->kf_err_rms <= s->p.deriv.learnt_ratio * o->err_rms;

@@ -137,7 +137,9 @@
  * the same every stride, and the velocity f'(psi) omega_k erred by 26 % of its RMS on the
  * leg that warped most (10 % on the other). A stride is not learnt when its interval is
  * more than STRIDE_LEARN_RATIO off the events' stride (a missed or a spurious event) or the
- * wearer stood during it; learning lags the signal by one stride.
+ * wearer stood during it; learning lags the signal by one stride. Without events
+ * (phase.event_mode none) there is no stride to learn: the kernel learns at psi, the papers'
+ * way, and the lock's reference is the gait phase, phi_1 there.
  */
 #ifndef GS_GAIT_H
 #define GS_GAIT_H
