@@ -38,7 +38,7 @@ static void common(gs_gait_params_t *p)
     p->deriv.handover_s = 2.0;      /* two strides: |dw/dt| <= 0.8 /s */
     p->deriv.learnt_strides = 3.0;  /* every kernel passed three times (RLS memory ~2.5 strides) */
     p->deriv.learnt_ratio = 1.5;    /* see gs_gait_params_default */
-    p->deriv.lock_gait_phase = 0;   /* phi_1, as the papers (the heel-strike preset: 1, header) */
+    p->deriv.lock_gait_phase = 0;   /* phi_1, as the papers (the project's default: 1, header) */
     p->input_max = 1e6;
     p->amp_min = 0.02;
     p->conv_err_ratio = 0.4;
@@ -67,6 +67,14 @@ void gs_gait_params_default(gs_gait_params_t *p)
     p->phase.beta = 0.27;
     p->phase.lock_tol_rad = 0.3;
     p->conv_tau_s = 0.5;
+    /* the kernel in the gait phase (header), its lock's reference as weak as one sample in
+     * 11 of the papers' 0.09 rad^2: the events pin the waveform's phase. gaitsync bench
+     * accuracy, noisy hip (0.1 / 0.5 deg at 1 kHz, 0.5 deg at 100 Hz), seeds 1-2: velocity
+     * MAE 0.061-0.130 -> 0.022-0.079 rad/s, 0.48x / 0.36-0.37x / 0.41-0.44x the best Kalman
+     * setting's (1.35-1.36x / 0.68-0.70x / 0.68-0.71x before), acceleration lag -8 / -4 / 0 ms
+     * -> 1-2 / 1 / 0 ms; the demo's ankle (heel strikes) in the commit that made it */
+    p->deriv.lock_gait_phase = 1;
+    p->kernel.lock_phase_var = 1.0;
 }
 
 void gs_gait_params_full(gs_gait_params_t *p)

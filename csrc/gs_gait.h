@@ -118,8 +118,8 @@
  *
  * The kernel lock's reference (gs_kernel_step_locked's phi_1, a weak measurement of its
  * phase psi): with deriv.lock_gait_phase the gait phase of this tick (Yan eq 11: phi_1 with
- * the phase error learnt at the events, eq 10), else phi_1 itself (default, the papers; the
- * daemon's heel-strike preset sets it, daemon/params.py). The kernel is stepped after the
+ * the phase error learnt at the events, eq 10; the default), else phi_1 itself (the papers'
+ * presets, daemon/params.py). The kernel is stepped after the
  * phase for that; neither reads the other's state (with 0, the outputs of before, bit for
  * bit). The oscillators' phase lags a cadence change and drifts until the next events
  * correct it; the lock follows its reference within about a second, and the look-up at a

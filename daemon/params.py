@@ -426,27 +426,29 @@ PAPER_PHASE = {"rho": 0.7, "beta": 0.5, "kp": 0.5, "kp_first": 0.5, "peak_hyst":
 # the convergence report is the project's, not the papers': its earlier criterion
 PAPER_GAIT = {"still_ratio": 0.0, "reseed_ratio": 0.0, "conv_err_ratio": 0.3,
               "conv_tau_s": 1.0}
+# and their kernel filter learns at its lock's phase, referenced to phi_1 (csrc/gs_gait.h)
+PAPER_DERIV = {"lock_gait_phase": False}
 
 PRESETS: dict[str, dict[str, Any]] = {
     # Yan et al. 2017 (2.2.1): hip joint angle, K=3 nu_phi=nu_omega=1 eta=0.4, peaks in
     # theta >= alpha0 + beta alpha1 (first decrease), rho=0.7, kp=0.5
-    "yan2017-hip": {"ao": {"preset": "yan_hip"},
+    "yan2017-hip": {"ao": {"preset": "yan_hip"}, "kernel": {"preset": "lintzen"},
                     "phase": {"event": "peak", **PAPER_PHASE},
-                    "gait": PAPER_GAIT},
+                    "gait": PAPER_GAIT, "derivatives": PAPER_DERIV},
     # Yan et al. 2017 (2.2.1): vGRF, K=5 nu=4 eta=1.6, heel strike when the vGRF exceeds a
     # threshold (40/20 N hysteresis, the recordings' convention), rho=0.7, kp=0.5
-    "yan2017-vgrf": {"ao": {"preset": "yan_vgrf"},
+    "yan2017-vgrf": {"ao": {"preset": "yan_vgrf"}, "kernel": {"preset": "lintzen"},
                      "phase": {"event": "heel-strike", "hs_on": 40.0, "hs_off": 20.0,
                                **PAPER_PHASE},
-                     "gait": {**PAPER_GAIT, "amp_min": 20.0}},
+                     "gait": {**PAPER_GAIT, "amp_min": 20.0}, "derivatives": PAPER_DERIV},
     # Ronsse et al. 2013: K=6 nu=6 eta=0.25 (not normalised), kernels N=90 h=36; phase events
     # by Yan's rules
     "ronsse2013": {"ao": {"preset": "ronsse"}, "kernel": {"preset": "ronsse"},
-                   "phase": dict(PAPER_PHASE), "gait": PAPER_GAIT},
+                   "phase": dict(PAPER_PHASE), "gait": PAPER_GAIT, "derivatives": PAPER_DERIV},
     # Lintzen et al.: K=10 nu=17 eta=0.25 (not normalised), kernels N=90 h=144; phase events
     # by Yan's rules
     "lintzen": {"ao": {"preset": "lintzen"}, "kernel": {"preset": "lintzen"},
-                "phase": dict(PAPER_PHASE), "gait": PAPER_GAIT},
+                "phase": dict(PAPER_PHASE), "gait": PAPER_GAIT, "derivatives": PAPER_DERIV},
 }
 
 # the project's defaults per input kind (gaitsync.bench.matrix kinds)
@@ -459,25 +461,14 @@ PRESETS["gaitsync-vgrf"] = {"ao": {"preset": "yan_vgrf", "nu_phi": 12.0, "nu_ome
                             "phase": {"event": "heel-strike", "hs_on": 40.0, "hs_off": 20.0,
                                       "kp": 0.8},
                             "gait": {"amp_min": 20.0}}
-# heel strikes from an insole time the stride to 0.6-1.5 ms (generated ankle walk, the demo):
-# the kernel lock follows the gait phase, which they correct, rather than the oscillators'
-# phi_1 (csrc/gs_gait.h; demo ankle velocity error 23-29 % -> 8-23 % of its RMS). Peaks of a
-# noisy hip angle are timed to 2-7 ms and there it is a trade (gaitsync bench accuracy, seeds
-# 1-3: velocity MAE 0.061-0.064 -> 0.048-0.050 rad/s at 0.1 deg, 0.075-0.076 -> 0.082-0.083
-# at 0.5 deg, 1 kHz): not set.
-# With it the kernel also learns each stride in the gait phase once the stride ended, so the
-# waveform's phase is pinned by the heel strikes themselves and the lock's reference need not
-# hold it (gs_kernel.h: learnt at psi, waveform and psi warped together, up to 0.22 rad within
-# a stride): the reference only pulls psi back as weakly as one sample in 11 of lock_phase_var
-# 0.09 did (1 rad^2). Three demo logs replayed (seeds 1-3, constant speed, % of the truth's
-# RMS): velocity 9-19 % with 0.09, 6-13 % with 1; the generated demo ankle (seeds 1-6):
-# 2.6-3.1 % after its first 7 s converged, against 2.6-6.0 % with 0.09.
+# Heel strikes from an insole time the stride to 0.6-1.5 ms (generated ankle walk, the demo);
+# the kernel filter learns and looks up in the gait phase they correct (the default,
+# csrc/gs_gait.c): six demo logs replayed, 12 legs at constant speed, velocity 6.4-16.0 % of
+# its RMS (8.6-28.2 % referenced to phi_1 and learnt at its own phase).
 PRESETS["gaitsync-heel-strike"] = {"ao": {"harmonics": 6, "nu_phi": 8.0, "nu_omega": 2.5,
                                           "eta": 1.0, "amp_floor": 0.08},
-                                   "kernel": {"lock_phase_var": 1.0},
                                    "phase": {"event": "heel-strike", "hs_on": 150.0,
-                                             "hs_off": 50.0, "kp": 0.8},
-                                   "derivatives": {"lock_gait_phase": True}}
+                                             "hs_off": 50.0, "kp": 0.8}}
 
 
 def merge_tables(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

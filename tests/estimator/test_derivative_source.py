@@ -125,6 +125,26 @@ def test_noisy_hip_estimate_against_the_kalman_sweep():
     assert res["estimate"]["vel_mae"] <= 1.25 * res["kalman_best"]["vel_mae"]
 
 
+@pytest.mark.parametrize("joint,noise_deg,rate_hz", [("hip", 0.1, 1000.0), ("hip", 0.1, 100.0),
+                                                     ("ankle", 0.1, 1000.0)])
+def test_low_noise_estimate_beats_the_kalman_sweep(joint, noise_deg, rate_hz):
+    """Issue 11's criteria where the Kalman filter is at its best, a little noise (0.1 deg,
+    14-bit, the wearer model through Yan's speeds; the hip with the defaults, the ankle with
+    the demo's heel-strike preset; a seed nobody tuned on): velocity and acceleration MAE no
+    worse than the best Kalman q at any lag, both lags <= 5 ms, acceleration <= 0.5 x the best
+    Kalman lagging <= 10 ms. With the kernel learnt at its lock's phase the velocity lost here
+    (1.33-1.80 x the best Kalman's, the hip's acceleration lagging 8 ms; seeds 3-4, main);
+    learnt in the gait phase between the events, 0.40-0.74 x."""
+    from gaitsync.bench import derivatives as bd
+    from gaitsync.tools.estim import params_from_table
+    sig = bd.walk_signal(joint, noise_deg=noise_deg, rate_hz=rate_hz, seed=7)
+    p = (EstimatorParams().to_cdata() if joint == "hip"
+         else params_from_table(bd.demo_estimator_table()))
+    res = bd.study(sig, p, skip_s=30.0, events=joint == "ankle")["all"]
+    assert all(bd.beats_kalman(res).values()), (bd.beats_kalman(res), res["estimate"],
+                                                res["kalman_best"])
+
+
 @pytest.mark.parametrize("source,field", [("ao", "ao_dtheta"), ("kalman", "kalman_vel")])
 def test_other_sources_are_the_estimate(wander, source, field):
     q = wander[1][:8000]
