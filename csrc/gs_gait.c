@@ -27,6 +27,15 @@
 /* samples learnt per tick once a stride ended: more than the one that arrives, so the
  * learning catches up within a stride */
 #define STRIDE_LEARN_PER_TICK 2
+/* the phases' mean squared errors at the events are exponential over about four events:
+ * weights that follow a cadence step within the five strides issue 10 gives the learning */
+#define FUSE_EVENT_GAIN 0.25
+/* psi's correction of the phase changes by at most this rate, rad/s: 0.01 rad a step at
+ * 100 Hz, issue 10's largest jump at a stride transition */
+#define FUSE_RATE 2.0
+/* the two phases disagreeing by more than this many standard deviations of their errors at
+ * the events is no noise: the normal distribution's 3 sigma */
+#define FUSE_GATE 5.0
 
 static void common(gs_gait_params_t *p)
 {
@@ -149,6 +158,9 @@ void gs_gait_reset(gs_gait_t *s)
     s->sb_t0 = s->sb_t1 = 0.0;
     s->sb_ev_t = -1.0;
     s->sb_broken = 0;
+    s->fuse_v_gait = s->fuse_v_psi = 0.0;
+    s->fuse_k = 0.0;
+    s->fuse_u = 0.0;
     memset(&s->last, 0, sizeof s->last);
     s->last.theta = NAN;
     s->last.ev = NAN;
@@ -513,6 +525,33 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     }
     const double w = 0.5 - 0.5 * cos(GS_PI * s->handover);
     o->kernel_weight = w;
+    /* the gait phase: the oscillators' (Yan eq 11) and the kernel's locked phase psi, each
+     * weighted by the other's error at the events (header), psi's once the kernel has
+     * learnt (the estimate's hand-over weight w) */
+    if (s->p.use_kernel && learns_strides(s)) {
+        const unsigned long long N = GS_GAIT_STRIDE_N;
+        s->sb_psi[(s->sb_n - 1) % N] = o->kf_phase;        /* this tick's sample's psi */
+        if (ph.event && s->sb_ev_n < s->sb_n) {  /* both phases as they were at the event */
+            const unsigned long long i = s->sb_ev_n % N;
+            const double r_psi = gs_wrap_pi(s->sb_psi[i] - o->kf_omega * (s->sb_t[i] - ph.t_k));
+            s->fuse_v_gait += FUSE_EVENT_GAIN * (ph.residual * ph.residual - s->fuse_v_gait);
+            s->fuse_v_psi += FUSE_EVENT_GAIN * (r_psi * r_psi - s->fuse_v_psi);
+        }
+        const double vs = s->fuse_v_gait + s->fuse_v_psi;
+        const double target = vs > 0.0 ? s->fuse_v_gait / vs : 0.0;
+        const double T = ph.stride_s > 0.0 ? ph.stride_s : GS_TWO_PI / a.omega;
+        s->fuse_k += fmin(1.0, dt / T) * (target - s->fuse_k);   /* over a stride */
+        /* psi's correction of the gait phase moves at most FUSE_RATE: psi re-locking, or
+         * corrected by each sample of a 100 Hz sensor, is no jump of the phase */
+        /* a disagreement beyond FUSE_GATE sigma of the two at the events: one of them slipped
+         * since (psi off the waveform, the oscillators off the events); the gait phase, which
+         * the next event corrects, is kept */
+        const double d = gs_wrap_pi(o->kf_phase - ph.phase);
+        const double u = d * d <= FUSE_GATE * FUSE_GATE * vs ? w * s->fuse_k * d : 0.0;
+        s->fuse_u += fmax(-FUSE_RATE * dt, fmin(FUSE_RATE * dt, gs_wrap_pi(u - s->fuse_u)));
+        s->fuse_u = gs_wrap_pi(s->fuse_u);
+        o->phase = gs_wrap_2pi(ph.phase + s->fuse_u);
+    }
     if (s->p.deriv.source == GS_DERIV_KALMAN) {
         o->theta_hat = kl.pos;
         o->dtheta = kl.vel;

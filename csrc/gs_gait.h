@@ -140,6 +140,24 @@
  * wearer stood during it; learning lags the signal by one stride. Without events
  * (phase.event_mode none) there is no stride to learn: the kernel learns at psi, the papers'
  * way, and the lock's reference is the gait phase, phi_1 there.
+ *
+ * The phase output (phase): with the kernel learning strides, the gait phase of eq 11 and
+ * the kernel's psi, weighted by each one's error at the events. Eq 11 is corrected at the
+ * events only and runs on omega between them; psi is corrected by every sample against the
+ * waveform learnt in the gait phase (0 at both events of each stride). At each event both
+ * are compared with it (eq 11's residual; psi as it was at the event's time), mean squared
+ * errors v_gait and v_psi exponential over about four events (FUSE_EVENT_GAIN), and the
+ * output is gait + u, u -> w k wrap(psi - gait) with k = v_gait / (v_gait + v_psi) moving
+ * there over a stride and w the estimate's hand-over weight (psi counts once the kernel has
+ * learnt). u changes at most FUSE_RATE (a re-lock of psi, or its corrections by each sample
+ * of a 100 Hz sensor, is no jump), and falls back to 0 when the two disagree by more than
+ * FUSE_GATE sigma of sqrt(v_gait + v_psi): one of them slipped since the last event, and
+ * the gait phase is the one the next event corrects. Matrix (gaitsync bench accuracy
+ * --matrix, 1 seed, hip and ankle rows): the oscillator phase below both baselines in all
+ * 360 rows (314 with eq 11 alone), median RMSE at events at constant speed 0.038 / 0.031 rad
+ * (0.057 / 0.052), rows over issue 10's 0.05 / 0.07 bounds 155 -> 40 (hip), 114 -> 1 (ankle);
+ * the largest jump at 1 kHz 0.005 rad, at 100 Hz 0.055 (0.035: psi's corrections by each
+ * sample, rate-limited). The vGRF preset keeps phi_1 (daemon/params.py).
  */
 #ifndef GS_GAIT_H
 #define GS_GAIT_H
@@ -223,7 +241,7 @@ typedef struct {
     double amp_sum;               /* sum |alpha_i|, signal unit */
     double err;                   /* tracking error F = theta - theta_hat (AO), signal unit */
     double err_rms;               /* exponential RMS of F, signal unit */
-    double phase;                 /* gait phase in [0, 2pi), 0 at events (Yan eq 11), rad */
+    double phase;                 /* gait phase in [0, 2pi), 0 at events: Yan eq 11 and, learning strides, the kernel's psi (header), rad */
     double phase_lenzi;           /* Lenzi baseline phase, rad */
     double phase_ferris;          /* Ferris baseline phase, rad */
     double phi_e;                 /* learnt phase error (Yan eq 10), rad */
@@ -282,6 +300,7 @@ typedef struct {
     double lag_t;                 /* time since the last lag_x sample, s */
     double sb_x[GS_GAIT_STRIDE_N]; /* samples for the kernel to learn once their stride ended (ring; NaN: not to learn), signal unit */
     double sb_t[GS_GAIT_STRIDE_N]; /* their times (gs_phase's), s */
+    double sb_psi[GS_GAIT_STRIDE_N]; /* and the kernel's psi at them (lock_gait_phase, header), rad */
     unsigned long long sb_n;      /* samples written so far, 1 */
     unsigned long long sb_cur;    /* next sample to learn (absolute count), 1 */
     unsigned long long sb_end;    /* first sample after the stride being learnt, 1 */
@@ -290,6 +309,10 @@ typedef struct {
     double sb_ev_t;               /* time of the last accepted event (-1: none), s */
     unsigned long long sb_ev_n;   /* first sample at or after it, 1 */
     int sb_broken;                /* the wearer stood since: the stride is not learnt, 1 */
+    double fuse_v_gait;           /* mean squared error of the oscillators' gait phase at the events (header), rad^2 */
+    double fuse_v_psi;            /* and of the kernel's psi, rad^2 */
+    double fuse_k;                /* psi's weight in the phase output, following fuse_v_gait / (sum) over a stride, 1 */
+    double fuse_u;                /* psi's correction of the gait phase in the output (rate-limited), rad */
     gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
 } gs_gait_t;
 

@@ -460,7 +460,11 @@ PRESETS["gaitsync-vgrf"] = {"ao": {"preset": "yan_vgrf", "nu_phi": 12.0, "nu_ome
                                    "amp_floor": 200.0},
                             "phase": {"event": "heel-strike", "hs_on": 40.0, "hs_off": 20.0,
                                       "kp": 0.8},
-                            "gait": {"amp_min": 20.0}}
+                            "gait": {"amp_min": 20.0},
+                            # a force is flat through swing: its kernel lock has no phase
+                            # to follow there (matrix vGRF rows, the phase output of
+                            # csrc/gs_gait.h: after a step 0.139 -> 0.156 rad median)
+                            "derivatives": {"lock_gait_phase": False}}
 # Heel strikes from an insole time the stride to 0.6-1.5 ms (generated ankle walk, the demo);
 # the kernel filter learns and looks up in the gait phase they correct (the default,
 # csrc/gs_gait.c): six demo logs replayed, 12 legs at constant speed, velocity 6.4-16.0 % of

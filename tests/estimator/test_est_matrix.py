@@ -32,3 +32,30 @@ def test_suite_row(rows, row):
             a = r[f"ao_{c}_rad"]
             if a is not None:
                 assert a < r[f"lenzi_{c}_rad"] and a < r[f"ferris_{c}_rad"], (c, r)
+
+
+@pytest.mark.parametrize("row", [("ankle", 1000.0, 0.1, "ramps", "cold"),
+                                 ("hip", 100.0, 0.1, "ramps", "cold")],
+                         ids=lambda r: "/".join(map(str, r)))
+def test_the_phase_follows_the_learnt_waveform_between_events(row):
+    """The oscillators' gait phase (Yan eq 11) is corrected at the events only and drifts
+    between them with omega; the kernel's locked phase is corrected by every sample against
+    the waveform it learnt in the gait phase. The phase output weighs the two by each one's
+    error at the events (csrc/gs_gait.h). These rows missed issue 10's bounds with the gait
+    phase alone (constant 0.051 / 0.066 rad, main, seed 1); both must be met here, and the
+    largest jump at 1 kHz stays within its 0.01 rad."""
+    r = run_matrix([row], seeds=1, jobs=1)[0]
+    assert r["ao_constant_rad"] <= 0.05 and r["ao_transition_rad"] <= 0.07, r
+    if row[1] == 1000.0:
+        assert r["jump_rad"] <= 0.01, r
+
+
+def test_a_slipped_lock_is_not_followed():
+    """Between two events the kernel's lock can slip (here it fell 1.5 rad behind in a second
+    of a noisy hip, then re-locked); its weight comes from the events, the next of which is a
+    stride away. A disagreement with the gait phase beyond 5 sigma of their errors at the
+    events keeps the gait phase: without that, the row counted a wrong lock as converged for
+    1.0 s and its constant-speed error rose from 0.067 to 0.089 rad (measured)."""
+    r = run_matrix([("hip", 1000.0, 0.5, "ramps", "dropouts")], seeds=1, jobs=1)[0]
+    assert r["wrong_conv_s"] == 0.0, r
+    assert r["ao_constant_rad"] <= 0.07, r
