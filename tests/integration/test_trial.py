@@ -341,6 +341,15 @@ def _osc_impedance_torque(p, ai, q_ref, dq_ref):
     return (k * (q_ref - q) + b * (dq_ref - ai.dtheta_hat_rad_s)) * activity
 
 
+def _mode_torque(p, ai, q_ref, dq_ref):
+    """The mode torque of params p on a logged tick: the C black box, or for the oscillator
+    impedance Lintzen eq 1 on the logged reference (_osc_impedance_torque)."""
+    from gaitsync._ffi import lib
+    if p.mode == lib.GS_ASSIST_OSC_IMPEDANCE:
+        return _osc_impedance_torque(p, ai, q_ref, dq_ref)
+    return lib.gs_assist_mode_torque(p, ai)
+
+
 def test_set_is_validated_logged_and_bumpless(trial):
     from gaitsync import config as cf
     from gaitsync._ffi import ffi, lib
@@ -386,8 +395,9 @@ def test_set_is_validated_logged_and_bumpless(trial):
             ai.ddtheta_hat_rad_s2, ai.phase_rad = g("ddtheta_hat_rad_s2"), g("phase_rad")
             ai.omega_rad_s, ai.amplitude_rad = g("omega_rad_s"), g("amplitude_rad")
             ai.gait = ffi.NULL
-            old.append(lib.gs_assist_mode_torque(p_old, ai))
-            new.append(_osc_impedance_torque(p_new, ai, g("q_ref_rad"), g("dq_ref_rad_s")))
+            # (a retried change goes back: either side may be the oscillator impedance)
+            old.append(_mode_torque(p_old, ai, g("q_ref_rad"), g("dq_ref_rad_s")))
+            new.append(_mode_torque(p_new, ai, g("q_ref_rad"), g("dq_ref_rad_s")))
         old, new = np.array(old), np.array(new)
         raw = seg[f"joints.{j}.tau_raw_nm"]
         tsw = np.cumsum(seg["dt_s"]) - np.cumsum(seg["dt_s"])[19]   # 0 at the change tick
