@@ -30,11 +30,15 @@
 /* the phases' mean squared errors at the events are exponential over about four events:
  * weights that follow a cadence step within the five strides issue 10 gives the learning */
 #define FUSE_EVENT_GAIN 0.25
-/* psi's correction of the phase changes by at most this rate, rad/s: 0.01 rad a step at
- * 100 Hz, issue 10's largest jump at a stride transition */
+/* psi's correction of the phase changes by at most this rate, rad/s: 0.002 rad a tick at
+ * the loop's 1 kHz, under issue 10's 0.01 rad jump. Matrix (1 seed): 1 rad/s kept the
+ * 100 Hz rows' largest jump at 0.035 but let the ankle's median error in transitions rise
+ * from 0.029 to 0.045 rad (psi's corrections lagged); 3 rad/s: jumps to 0.064 at 100 Hz */
 #define FUSE_RATE 2.0
 /* the two phases disagreeing by more than this many standard deviations of their errors at
- * the events is no noise: the normal distribution's 3 sigma */
+ * the events is no noise but a slip. Matrix: the normal distribution's usual 3 also dropped
+ * psi after cadence steps, where it is the better one (ankle after a step 0.347 rad median
+ * against 0.325 with 5) */
 #define FUSE_GATE 5.0
 
 static void common(gs_gait_params_t *p)
@@ -541,11 +545,11 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         const double target = vs > 0.0 ? s->fuse_v_gait / vs : 0.0;
         const double T = ph.stride_s > 0.0 ? ph.stride_s : GS_TWO_PI / a.omega;
         s->fuse_k += fmin(1.0, dt / T) * (target - s->fuse_k);   /* over a stride */
-        /* psi's correction of the gait phase moves at most FUSE_RATE: psi re-locking, or
-         * corrected by each sample of a 100 Hz sensor, is no jump of the phase */
-        /* a disagreement beyond FUSE_GATE sigma of the two at the events: one of them slipped
-         * since (psi off the waveform, the oscillators off the events); the gait phase, which
-         * the next event corrects, is kept */
+        /* psi's correction of the gait phase moves at most FUSE_RATE (psi re-locking, or
+         * corrected by each sample of a 100 Hz sensor, is no jump of the phase); beyond
+         * FUSE_GATE sigma of the two at the events one of them slipped since (psi off the
+         * waveform, the oscillators off the events): the gait phase, which the next event
+         * corrects, is kept */
         const double d = gs_wrap_pi(o->kf_phase - ph.phase);
         const double u = d * d <= FUSE_GATE * FUSE_GATE * vs ? w * s->fuse_k * d : 0.0;
         s->fuse_u += fmax(-FUSE_RATE * dt, fmin(FUSE_RATE * dt, gs_wrap_pi(u - s->fuse_u)));
