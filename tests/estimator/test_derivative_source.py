@@ -243,7 +243,6 @@ def _contact_walk(seconds=40.0, seed=3):
 
 def _strides_learnt(q, force):
     from gaitsync.bench import derivatives as bd
-    from gaitsync.params import EstimatorParams
     est = GaitEstimator(EstimatorParams(bd.demo_estimator_table()))
     turns, events = [], []
     for i in range(len(q)):
