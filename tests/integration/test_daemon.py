@@ -84,6 +84,20 @@ def _steady_assist(procs, interrupted, row):
     raise AssertionError(f"{row}: assistance interrupted three times before the injection")
 
 
+def _spoiled_by_a_late_answer(log, expect, bound, t_inj):
+    """The row's fault was not detected within its bound, and only late answers' faults
+    (rig.LATE_ANSWER_FAULTS: a host stall) were raised in that time: the fade it began
+    leaves nothing to detect for the faults only assistance checks (STOPPED and the
+    estimator's: csrc/gs_supervisor.c, check_est; CI once saw an OVERRUN 0.2 s into the
+    wearer's stand and no STOPPED), so the row is injected again. Read from the live log:
+    its chunks close every chunk_ms, well before the row's end."""
+    t_end = t_inj + int((bound + SLACK_S) * 1e9)
+    faults = [set(e["fault"].split(",")) for e in open_log(log, need_ticks=False).events
+              if e["kind"] == "fault" and t_inj <= e["t_ns"] <= t_end]
+    return bool(faults) and all(f <= LATE_ANSWER_FAULTS - set(expect.split("|"))
+                                for f in faults)
+
+
 def _another_daemon(procs, out, name, settle_s):
     """Start one more daemon on the session's bus, logging to out/name; let it run."""
     (out / name).mkdir()
@@ -109,15 +123,21 @@ def session(tmp_path_factory):
         timeline["first_assist_s"] = time.monotonic() - t_start
         timeline["interrupted"] = []
         for node, ftype, params, expect, reaction, bound in FAULTS:
-            _steady_assist(procs, timeline["interrupted"], f"{node} {ftype}")
-            t_inj = time.monotonic_ns()
-            dur = STAND_S if ftype == "wearer_stop" else FAULT_S
-            reply = procs.emulator_command(
-                f"fault {node} {ftype} duration_s={dur:g} {params}".strip())
-            assert reply.startswith("ok"), reply
+            row = f"{node} {ftype}"
+            for _ in range(3):
+                _steady_assist(procs, timeline["interrupted"], row)
+                t_inj = time.monotonic_ns()
+                dur = STAND_S if ftype == "wearer_stop" else FAULT_S
+                reply = procs.emulator_command(
+                    f"fault {node} {ftype} duration_s={dur:g} {params}".strip())
+                assert reply.startswith("ok"), reply
+                time.sleep(dur + 0.5)
+                procs.emulator_command("clear all")
+                if not _spoiled_by_a_late_answer(out / "run.mcap", expect, bound, t_inj):
+                    break
+                timeline["interrupted"].append(
+                    (f"{row} (injected)", t_inj, t_inj + int((bound + SLACK_S) * 1e9)))
             timeline["faults"].append((node, ftype, expect, reaction, bound, t_inj))
-            time.sleep(dur + 0.5)
-            procs.emulator_command("clear all")
         _wait_assist(procs, 30.0)
         time.sleep(0.5)
         timeline["term_ns"] = time.monotonic_ns()
@@ -385,7 +405,7 @@ def test_demo_summary_of_the_session(session):
     # its faults (0.5 s after each re-assist at least: > 7 x 0.5 s); 45 deg is less than
     # half the 104 deg RMS of a phase unrelated to the truth (uniform error: pi / sqrt 3)
     assert s["strides"]["l"] > 10 and s["strides"]["r"] > 10
-    assert s["state_s"]["assist"] > 5.0
+    assert s["state_s"]["assist"] > 7 * 0.5
     for joint in ("left", "right"):
         assert s["phase_samples_assist"][joint] > 100
         assert s["phase_error_assist_rms_deg"][joint] < 45.0    # against the emulator's truth
