@@ -120,8 +120,13 @@ def proc_status(pid: int) -> dict[str, str]:
     return dict(line.split(":\t", 1) for line in text.splitlines() if ":\t" in line)
 
 
-# the faults a stalled guest raises by itself (tests/vm/README.md, "Limits of the guest")
-HOST_STALL_FAULTS = {"overrun", "emcy", "hb_lost", "stale"}
+# the faults a stalled guest raises by itself (tests/vm/README.md, "Limits of the guest").
+# FORCE too: the guest's emulator (Python, python-can) reads the bus late when starved; one
+# run (2026-12-25, host load from other jobs) had the emulated valve apply the daemon's
+# set-points about a second late, the muscle filled on an old one to 340 N against 5 N
+# commanded while the daemon already vented (truth.mcap), and the daemon safe-stopped on
+# FORCE, as it must. The force loop itself is make test's (tests/core, tests/integration).
+HOST_STALL_FAULTS = {"overrun", "emcy", "hb_lost", "stale", "force"}
 
 
 def assist_by_operator(timeout: float = 120.0) -> float:
