@@ -30,10 +30,11 @@
 /* the phases' mean squared errors at the events are exponential over about four events:
  * weights that follow a cadence step within the five strides issue 10 gives the learning */
 #define FUSE_EVENT_GAIN 0.25
-/* psi's correction of the phase changes by at most this rate, rad/s: 0.002 rad a tick at
- * the loop's 1 kHz, under issue 10's 0.01 rad jump. Matrix (1 seed): 1 rad/s kept the
- * 100 Hz rows' largest jump at 0.035 but let the ankle's median error in transitions rise
- * from 0.029 to 0.045 rad (psi's corrections lagged); 3 rad/s: jumps to 0.064 at 100 Hz */
+/* psi's correction of the phase changes by at most this rate, rad/s, along gs_follow's
+ * path (its step changes by at most GS_PHASE_KINK_MAX a tick: a plain rate limit switched
+ * from +2 to -2 rad/s between two ticks on psi's per-sample corrections, a 0.04 rad kink
+ * at 100 Hz). Matrix (1 seed, plain limit): 1 rad/s let the ankle's median error in
+ * transitions rise from 0.029 to 0.045 rad (psi's corrections lagged) */
 #define FUSE_RATE 2.0
 /* the two phases disagreeing by more than this many standard deviations of their errors at
  * the events is no noise but a slip. Matrix: the normal distribution's usual 3 also dropped
@@ -164,7 +165,7 @@ void gs_gait_reset(gs_gait_t *s)
     s->sb_broken = 0;
     s->fuse_v_gait = s->fuse_v_psi = 0.0;
     s->fuse_k = 0.0;
-    s->fuse_u = 0.0;
+    s->fuse_u = s->fuse_du = 0.0;
     memset(&s->last, 0, sizeof s->last);
     s->last.theta = NAN;
     s->last.ev = NAN;
@@ -545,14 +546,16 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         const double target = vs > 0.0 ? s->fuse_v_gait / vs : 0.0;
         const double T = ph.stride_s > 0.0 ? ph.stride_s : GS_TWO_PI / a.omega;
         s->fuse_k += fmin(1.0, dt / T) * (target - s->fuse_k);   /* over a stride */
-        /* psi's correction of the gait phase moves at most FUSE_RATE (psi re-locking, or
-         * corrected by each sample of a 100 Hz sensor, is no jump of the phase); beyond
+        /* psi's correction of the gait phase moves at most FUSE_RATE, its rate changing by
+         * a bounded step a tick (psi re-locking, or corrected by each sample of a 100 Hz
+         * sensor, is no jump of the phase); beyond
          * FUSE_GATE sigma of the two at the events one of them slipped since (psi off the
          * waveform, the oscillators off the events): the gait phase, which the next event
          * corrects, is kept */
         const double d = gs_wrap_pi(o->kf_phase - ph.phase);
         const double u = d * d <= FUSE_GATE * FUSE_GATE * vs ? w * s->fuse_k * d : 0.0;
-        s->fuse_u += fmax(-FUSE_RATE * dt, fmin(FUSE_RATE * dt, gs_wrap_pi(u - s->fuse_u)));
+        gs_follow(&s->fuse_u, &s->fuse_du, gs_wrap_pi(u - s->fuse_u), FUSE_RATE,
+                  GS_PHASE_KINK_MAX / (dt * dt), dt);
         s->fuse_u = gs_wrap_pi(s->fuse_u);
         o->phase = gs_wrap_2pi(ph.phase + s->fuse_u);
     }

@@ -312,7 +312,8 @@ typedef struct {
     double fuse_v_gait;           /* mean squared error of the oscillators' gait phase at the events (header), rad^2 */
     double fuse_v_psi;            /* and of the kernel's psi, rad^2 */
     double fuse_k;                /* psi's weight in the phase output, following fuse_v_gait / (sum) over a stride, 1 */
-    double fuse_u;                /* psi's correction of the gait phase in the output (rate-limited), rad */
+    double fuse_u;                /* psi's correction of the gait phase in the output (smoothed), rad */
+    double fuse_du;               /* its rate, rad/s */
     gs_gait_out_t last;           /* outputs of the last step, for bad-dt ticks */
 } gs_gait_t;
 

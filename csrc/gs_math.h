@@ -6,6 +6,9 @@
  * gs_rot_small: sin/cos of a small angle |d| <= 0.25 rad by Taylor series (error < 1e-17),
  *   used to advance cached sin/cos of oscillator phases without libm calls.
  * gs_wrap_2pi / gs_wrap_pi: angle wrapping without fmod for the common (small) case.
+ * gs_follow: a value that follows a target at most rate_max fast with its rate changing at
+ *   most acc_max per second (the time-optimal path of bounded acceleration: it brakes
+ *   along sqrt(2 acc |error|)), so the value's step changes by at most acc_max dt^2 a tick.
  * gs_pymax / gs_pymin: Python's max(a, b) / min(a, b) (a unless b is strictly larger /
  *   smaller, so a NaN b never wins), for the emulator's C engine to match the Python
  *   reference in devices/ bit for bit.
@@ -136,6 +139,18 @@ static inline double gs_wrap_pi(double a)
 {
     a = gs_wrap_2pi(a);
     return a > GS_PI ? a - GS_TWO_PI : a;
+}
+
+/* One tick of gs_follow (header): err is target - *x (wrapped by the caller for angles);
+ * *v is the follower's rate. */
+static inline void gs_follow(double *x, double *v, double err, double rate_max,
+                             double acc_max, double dt)
+{
+    const double want = copysign(fmin(fmin(rate_max, fabs(err) / dt),
+                                      sqrt(2.0 * acc_max * fabs(err))), err);
+    const double dv = acc_max * dt;
+    *v += fmax(-dv, fmin(dv, want - *v));
+    *x += *v * dt;
 }
 
 static inline double gs_pymax(double a, double b) { return b > a ? b : a; }
