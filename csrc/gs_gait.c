@@ -31,11 +31,17 @@
  * weights that follow a cadence step within the five strides issue 10 gives the learning */
 #define FUSE_EVENT_GAIN 0.25
 /* psi's correction of the phase changes by at most this rate, rad/s, along gs_follow's
- * path (its step changes by at most GS_PHASE_KINK_MAX a tick: a plain rate limit switched
- * from +2 to -2 rad/s between two ticks on psi's per-sample corrections, a 0.04 rad kink
- * at 100 Hz). Matrix (1 seed, plain limit): 1 rad/s let the ankle's median error in
+ * path. Matrix (1 seed, a plain rate limit): 1 rad/s let the ankle's median error in
  * transitions rise from 0.029 to 0.045 rad (psi's corrections lagged) */
 #define FUSE_RATE 2.0
+/* and its step by at most this a tick, rad: half of issue 10's 0.01 rad jump (the second
+ * difference of the phase error), the other half left to the gait phase's own. A plain
+ * rate limit switched from +2 to -2 rad/s between two ticks on psi's per-sample
+ * corrections: kinks of 0.016 rad at 200 Hz, 0.025 at 100 Hz (matrix medians, ankle). A
+ * bound on the acceleration instead (50 rad/s^2, the same 0.005 at 100 Hz) slowed psi's
+ * corrections at 1 kHz: the ankle's error in Yan's ramps rose from 0.024 to 0.031 rad
+ * (0.5 deg, seed 1) */
+#define FUSE_KINK 0.005
 /* the two phases disagreeing by more than this many standard deviations of their errors at
  * the events is no noise but a slip. Matrix: the normal distribution's usual 3 also dropped
  * psi after cadence steps, where it is the better one (ankle after a step 0.347 rad median
@@ -555,7 +561,7 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         const double d = gs_wrap_pi(o->kf_phase - ph.phase);
         const double u = d * d <= FUSE_GATE * FUSE_GATE * vs ? w * s->fuse_k * d : 0.0;
         gs_follow(&s->fuse_u, &s->fuse_du, gs_wrap_pi(u - s->fuse_u), FUSE_RATE,
-                  GS_PHASE_KINK_MAX / (dt * dt), dt);
+                  FUSE_KINK / (dt * dt), dt);
         s->fuse_u = gs_wrap_pi(s->fuse_u);
         o->phase = gs_wrap_2pi(ph.phase + s->fuse_u);
     }

@@ -149,15 +149,17 @@
  * errors v_gait and v_psi exponential over about four events (FUSE_EVENT_GAIN), and the
  * output is gait + u, u -> w k wrap(psi - gait) with k = v_gait / (v_gait + v_psi) moving
  * there over a stride and w the estimate's hand-over weight (psi counts once the kernel has
- * learnt). u changes at most FUSE_RATE (a re-lock of psi, or its corrections by each sample
- * of a 100 Hz sensor, is no jump), and falls back to 0 when the two disagree by more than
+ * learnt). u changes at most FUSE_RATE, its step by at most FUSE_KINK a tick (gs_follow: a
+ * re-lock of psi, or its corrections by each sample of a 100 Hz sensor, is no jump and no
+ * kink), and falls back to 0 when the two disagree by more than
  * FUSE_GATE sigma of sqrt(v_gait + v_psi): one of them slipped since the last event, and
  * the gait phase is the one the next event corrects. Matrix (gaitsync bench accuracy
  * --matrix, 1 seed, hip and ankle rows): the oscillator phase below both baselines in all
  * 360 rows (314 with eq 11 alone), median RMSE at events at constant speed 0.038 / 0.031 rad
  * (0.057 / 0.052), rows over issue 10's 0.05 / 0.07 bounds 155 -> 40 (hip), 114 -> 1 (ankle);
- * the largest jump at 1 kHz 0.005 rad, at 100 Hz 0.055 (0.035: psi's corrections by each
- * sample, rate-limited). The vGRF preset keeps phi_1 (daemon/params.py).
+ * the largest jump at 1 kHz 0.005 rad, at 100 Hz 0.032 (0.055 with a plain rate limit on
+ * u, 0.035 with eq 11 alone), rows of the whole matrix over issue 10's 0.01 rad jump 154 of
+ * 540 (233 with the plain limit, 119 with eq 11 alone). The vGRF preset keeps phi_1 (daemon/params.py).
  */
 #ifndef GS_GAIT_H
 #define GS_GAIT_H

@@ -87,7 +87,6 @@ void gs_phase_reset(gs_phase_t *s)
     s->t_k = -1.0;
     s->pe_tilde = 0.0;
     s->phi_e = 0.0;
-    s->phi_e_rate = 0.0;
     s->phi_e_eq10 = 0.0;
     s->eps = 0.0;
     s->decay = 0.0;
@@ -184,7 +183,6 @@ double gs_phase_longest_stride(const gs_phase_t *s)
 void gs_phase_set_phi_e(gs_phase_t *s, double phi_e)
 {
     s->phi_e = phi_e;
-    s->phi_e_rate = 0.0;
     s->phi_e_eq10 = phi_e;
     s->eps = 0.0;
     s->decay = 0.0;
@@ -636,11 +634,10 @@ void gs_phase_step(gs_phase_t *s, double phi1, double omega, double alpha0, doub
             const double nd = s->decay * gs_expd_neg(-omega * dt);
             s->phi_e_eq10 += s->eps * (s->decay - nd);
             s->decay = nd;
-            if (s->p.max_rate > 0.0)
-                gs_follow(&s->phi_e, &s->phi_e_rate, s->phi_e_eq10 - s->phi_e, s->p.max_rate,
-                          GS_PHASE_KINK_MAX / (dt * dt), dt);
-            else
-                s->phi_e = s->phi_e_eq10;
+            double d = s->phi_e_eq10 - s->phi_e;
+            const double lim = s->p.max_rate * dt;
+            if (s->p.max_rate > 0.0 && fabs(d) > lim) d = d > 0.0 ? lim : -lim;
+            s->phi_e += d;
         }
         hist_add(s, phin, omega);
         double te = 0.0, te_phin = 0.0;

@@ -74,9 +74,7 @@
  * periods, a reset, or gs_phase_set_phi_e) is learnt with kp_first. With max_rate > 0, phi_e
  * follows eq 10's trajectory at most max_rate fast (a correction of a radian is spread over
  * a second instead of landing in the first ticks: at 100 Hz eq 10's first step is
- * eps omega dt, 0.05 rad for eps = 0.8), and catches up with it, its rate changing by at
- * most GS_PHASE_KINK_MAX / dt a tick (gs_follow: no kink where the limit sets in or ends;
- * max_rate 0 is eq 10 exactly, the papers' presets). Output phase eq 11 with
+ * eps omega dt, 0.05 rad for eps = 0.8), and catches up with it. Output phase eq 11 with
  * the sign that makes it 0 at events: phase = mod(phi_n + phi_e, 2pi) (eq 8 defines
  * P_e = target - phi_n, so phi_n - phi_e as printed in eq 11 would double the error; see
  * DESIGN.md section 3).
@@ -93,13 +91,6 @@
 #define GS_PHASE_STRIDES 3      /* detection intervals kept for the events' stride period */
 #define GS_HS_FLANK 8           /* samples of the heel-strike flank line, at most */
 #define GS_PHASE_HIST 256       /* phi_n history for back-dated events: T/256 apart, a period */
-/* The phase output's corrections (phi_e at max_rate > 0, and the kernel's in gs_gait) move
- * along gs_follow's path: their step changes by at most this a tick, rad: half of issue
- * 10's 0.01 rad jump (the second difference of the phase error), the other half left to
- * the oscillators' own phase. An acceleration bound instead (50 rad/s^2: the same 0.005 at
- * 100 Hz) slowed the kernel's corrections at 1 kHz: the ankle's error in Yan's ramps rose
- * from 0.024 to 0.031 rad (matrix, 0.5 deg, seed 1) */
-#define GS_PHASE_KINK_MAX 0.005
 
 typedef struct {
     int event_mode;        /* GS_EVENT_NONE, GS_EVENT_PEAK (hip angle), GS_EVENT_HEEL_STRIKE */
@@ -130,7 +121,6 @@ typedef struct {
     double t_k;            /* time of the last accepted event, s (-1: none yet) */
     double pe_tilde;       /* re-wrapped phase error of the last event (eq 9), rad */
     double phi_e;          /* learnt phase error phi_e (eq 10, rate-limited by max_rate), rad */
-    double phi_e_rate;     /* its rate (max_rate > 0: its step changes by at most GS_PHASE_KINK_MAX a tick), rad/s */
     double phi_e_eq10;     /* phi_e as eq 10 alone would have it, rad */
     double eps;            /* epsilon_phi(t_k) = kp (Pe~ - phi_e(t_k)), rad */
     double decay;          /* exp(-omega (t - t_accept)) of eq 10, 1 */

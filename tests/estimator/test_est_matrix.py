@@ -65,11 +65,11 @@ def test_a_slipped_lock_is_not_followed():
                                  ("hip", 200.0, 0.3, "ramps", "cold")],
                          ids=lambda r: "/".join(map(str, r)))
 def test_the_phase_corrections_bend_without_kinks(row):
-    """The corrections of the phase output (the kernel's psi in the fusion, eq 10's phi_e at
-    max_rate) change their rate by a bounded step a tick (csrc/gs_phase.h,
-    GS_PHASE_KINK_MAX): a plain rate limit switched between +-2 rad/s from one tick to the
-    next on psi's per-sample corrections, jumps of 0.016 rad in these rows (main, seed 1)
-    over issue 10's 0.01 rad; the errors at the events stay within issue 10's bounds."""
+    """The kernel's correction of the phase output changes its rate by a bounded step a
+    tick (csrc/gs_gait.c, FUSE_KINK): a plain rate limit switched between +-2 rad/s from one
+    tick to the next on psi's per-sample corrections, jumps of 0.016 rad in these rows
+    (main, seed 1) over issue 10's 0.01 rad; the errors at the events stay within issue
+    10's bounds."""
     r = run_matrix([row], seeds=1, jobs=1)[0]
     assert r["jump_rad"] <= 0.01, r
     assert r["ao_constant_rad"] <= 0.05, r
