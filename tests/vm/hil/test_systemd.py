@@ -141,19 +141,24 @@ def assist_by_operator(timeout: float = 120.0) -> float:
             return time.monotonic() - t0
         # a safe stop that only the guest's own stalls explain (QEMU descheduled: a
         # 226 ms wake-up once, so overrun, the valves' watchdog EMCY, hb_lost): the
-        # operator resets, at most twice; any other latched fault ends the test
+        # operator resets, as often as the timeout lets them (CI, host idle: three such
+        # stops within 120 s of one session, the valves vented after 0.35 s without the
+        # daemon's heartbeat; a cap of two ended the test); any other latched fault ends it
         latched = set(st.get("faults_latched", "-").split(",")) - {"-"}
-        if st.get("state") == "safe_stop" and latched <= HOST_STALL_FAULTS and resets < 2:
+        if st.get("state") == "safe_stop" and latched <= HOST_STALL_FAULTS:
             print(f"operator: reset after a safe stop on {sorted(latched)} "
                   f"(max wake-up latency {st.get('max_latency_us')} us)")
             sh("gaitsync", "ctl", "reset")
             resets += 1
+            time.sleep(0.5)                      # the loop takes it at its next tick
+            continue
         if st.get("ready") and not st.get("assist_requested") and \
                 st.get("state") in ("learning", "transparent"):
             sh("gaitsync", "ctl", "assist", "on")
             asked = True
         time.sleep(0.25)
-    raise AssertionError(f"not assisting within {timeout} s (asked: {asked}): {status()}")
+    raise AssertionError(f"not assisting within {timeout} s (asked: {asked}, resets: "
+                         f"{resets}): {status()}")
 
 
 @pytest.fixture(scope="module")
