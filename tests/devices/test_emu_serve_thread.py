@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import select
 import statistics
 import subprocess
 import sys
@@ -285,7 +286,10 @@ def test_sync_lag_counts_the_emulators_own_lateness(hub):
     """SYNCs that wait 5 ms in the emulator's socket before it serves them count as
     answered late by the emulator itself (sync_late, sync_lag_max_us), measured from
     their receive stamp: how the bench's missing answers split between the emulator
-    and the rest (hub, SYNC source, host)."""
+    and the rest (hub, SYNC source, host). The 5 ms count from their arrival in the
+    emulator's socket, not from the send: a loaded host holds the hub up too (4 of 8 runs
+    beside two busy loops: the SYNCs reached the socket 3.6 ms after the send, and waited
+    1.4 ms there)."""
     emu = NodeEngine(None, None, seed=1)
     emu.open_bus(f"unix:{hub}")
     lib, bus = emu._lib, open_bus(f"unix:{hub}")
@@ -293,7 +297,9 @@ def test_sync_lag_counts_the_emulators_own_lateness(hub):
         bus.send(_msg(fr.NMT_ID, bytes((fr.NMT_START, 0))))
         for k in (1, 2, 3):
             bus.send(_msg(fr.SYNC_ID, bytes((k,))))
-        time.sleep(0.005)
+        # the first frame (NMT START) in the emulator's socket: the hub forwarded the burst
+        assert select.select([emu._cbus.fd], [], [], 5.0)[0], "the hub forwarded nothing"
+        time.sleep(0.010)
         t_end = time.monotonic() + 0.02
         while time.monotonic() < t_end:              # the slice returns for the events
             lib.gs_emu_serve(emu.c, emu._cbus, int(t_end * 1e9), -1)
