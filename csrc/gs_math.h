@@ -8,7 +8,8 @@
  * gs_wrap_2pi / gs_wrap_pi: angle wrapping without fmod for the common (small) case.
  * gs_follow: a value that follows a target at most rate_max fast with its rate changing at
  *   most acc_max per second (the time-optimal path of bounded acceleration: it brakes
- *   along sqrt(2 acc |error|)), so the value's step changes by at most acc_max dt^2 a tick.
+ *   along sqrt(2 acc |error|) and lands on the target rather than step past it), so the
+ *   value's step changes by at most acc_max dt^2 a tick.
  * gs_pymax / gs_pymin: Python's max(a, b) / min(a, b) (a unless b is strictly larger /
  *   smaller, so a NaN b never wins), for the emulator's C engine to match the Python
  *   reference in devices/ bit for bit.

@@ -84,14 +84,13 @@ def _steady_assist(procs, interrupted, row):
     raise AssertionError(f"{row}: assistance interrupted three times before the injection")
 
 
-def _spoiled_by_a_late_answer(log, expect, bound, t_inj):
+def _spoiled_by_a_late_answer(log, expect, t_inj, t_end):
     """The row's fault was not detected within its bound, and only late answers' faults
     (rig.LATE_ANSWER_FAULTS: a host stall) were raised in that time: the fade it began
     leaves nothing to detect for the faults only assistance checks (STOPPED and the
     estimator's: csrc/gs_supervisor.c, check_est; CI once saw an OVERRUN 0.2 s into the
     wearer's stand and no STOPPED), so the row is injected again. Read from the live log:
     its chunks close every chunk_ms, well before the row's end."""
-    t_end = t_inj + int((bound + SLACK_S) * 1e9)
     faults = [set(e["fault"].split(",")) for e in open_log(log, need_ticks=False).events
               if e["kind"] == "fault" and t_inj <= e["t_ns"] <= t_end]
     return bool(faults) and all(f <= LATE_ANSWER_FAULTS - set(expect.split("|"))
@@ -133,10 +132,10 @@ def session(tmp_path_factory):
                 assert reply.startswith("ok"), reply
                 time.sleep(dur + 0.5)
                 procs.emulator_command("clear all")
-                if not _spoiled_by_a_late_answer(out / "run.mcap", expect, bound, t_inj):
+                t_end = t_inj + int((bound + SLACK_S) * 1e9)   # the detection's window
+                if not _spoiled_by_a_late_answer(out / "run.mcap", expect, t_inj, t_end):
                     break
-                timeline["interrupted"].append(
-                    (f"{row} (injected)", t_inj, t_inj + int((bound + SLACK_S) * 1e9)))
+                timeline["interrupted"].append((f"{row} (injected)", t_inj, t_end))
             timeline["faults"].append((node, ftype, expect, reaction, bound, t_inj))
         _wait_assist(procs, 30.0)
         time.sleep(0.5)

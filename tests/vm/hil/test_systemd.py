@@ -143,7 +143,8 @@ def assist_by_operator(timeout: float = 120.0) -> float:
         # 226 ms wake-up once, so overrun, the valves' watchdog EMCY, hb_lost): the
         # operator resets, as often as the timeout lets them (CI, host idle: three such
         # stops within 120 s of one session, the valves vented after 0.35 s without the
-        # daemon's heartbeat; a cap of two ended the test); any other latched fault ends it
+        # daemon's heartbeat; a cap of two ended the test); a stop with any other latched
+        # fault is left alone and the timeout ends the test
         latched = set(st.get("faults_latched", "-").split(",")) - {"-"}
         if st.get("state") == "safe_stop" and latched <= HOST_STALL_FAULTS:
             print(f"operator: reset after a safe stop on {sorted(latched)} "
