@@ -19,6 +19,12 @@
  * and below gs_ao_reseed's harmonic re-map (n >= 2 at |r/n - 1| < 0.15, i.e. r >= 1.7):
  * one interval re-seeds omega only, never the harmonics. */
 #define SEED_FIRST_MAX 1.5
+/* With heel strikes, a contact held since its heel strike for this many strides (the longest
+ * of the events' recent ones) is a stand (header): no stance of walking lasts a stride. The
+ * stance is 60-65 % of a stride at walking speeds (devices/wearer.py, 62.5 % slow), about
+ * 70 % at the slowest, and a slow-down by a third within two strides makes a stride at most
+ * 1.54 / 1.16 = 1.33x the longest before it (gs_gait.h, the stop rule): 0.7 x 1.33 = 0.93. */
+#define HELD_STRIDES 1.0
 /* lock_gait_phase (header): a stride is learnt when its interval is within this factor of the
  * events' stride period. A missed event doubles the interval (a spurious one halves it); a
  * cadence change by a third within two strides makes each stride at most 1.16-1.54x the
@@ -146,6 +152,7 @@ void gs_gait_reset(gs_gait_t *s)
     s->act_var = 0.0;
     s->act_init = 0;
     s->still = 0;
+    s->held = 0;
     s->seed_pending = 1;
     s->reseed_next = 0;
     s->reseeds = 0;
@@ -354,9 +361,14 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
      * strike (header) */
     if (s->p.still_ratio > 0.0 && s->p.phase.event_mode == GS_EVENT_HEEL_STRIKE
         && s->last.stride_s > 0.0 && s->phase.t_det >= 0.0 && !s->still) {
+        const double T = gs_phase_longest_stride(&s->phase);
         const double next = s->phase.hs_pending ? s->phase.hs_te : s->phase.t + dt;
-        if (next - s->phase.t_det > 1.5 * gs_phase_longest_stride(&s->phase))
+        if (next - s->phase.t_det > 1.5 * T)
             s->still = 1;
+        /* a contact held for a stride: the wearer stands on it (header, `held`) */
+        if (s->phase.contact && s->phase.t_off < s->phase.t_det
+            && s->phase.t + dt - s->phase.t_det > HELD_STRIDES * T)
+            s->held = 1;
     }
     if (s->still) st |= GS_GAIT_ST_STILL;
     if (s->angle_still) s->rested = 1;
@@ -406,6 +418,7 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
         for (int i = 1; i < s->ao.p.harmonics; i++)
             if (fabs(s->ao.alpha[i]) > fabs(peak_amp)) peak_amp = s->ao.alpha[i];
     gs_phase_step(&s->phase, a.phi1, a.omega, a.alpha0, peak_amp, th_ev, ev, dt, &ph); /* 6-11 */
+    if (ph.detected) s->held = 0;                     /* a step: no longer held */
     if (ph.detected && s->still) {                    /* steps again: walking */
         s->still = 0;
         s->seed_pending = 1;
@@ -589,9 +602,9 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
     o->status = st;
     o->ao_resets = s->ao_resets;
     o->stride_s = ph.stride_s;
-    o->still = s->still;
+    o->still = s->still || s->held;
     o->reseeds = s->reseeds;
-    o->converged = s->invalid_run < s->p.invalid_max && !at_clamp && !amp_low && !s->still
+    o->converged = s->invalid_run < s->p.invalid_max && !at_clamp && !amp_low && !o->still
                    && !(st & GS_GAIT_ST_RESEED)
                    && o->err_rms <= s->p.conv_err_ratio * a.amp_sum
                    && (s->p.phase.event_mode == GS_EVENT_NONE || (ph.locked && freq_ok));

@@ -34,7 +34,16 @@
  * confirmed hs_stance_s after its onset -- with the median and the confirmation that
  * slow-down read as a stand for up to 0.3 s (matrix `steps` rows: three per walk, each
  * cutting the assistance through the stand gate). The wearer walks again above twice
- * that RMS, or at the next detection. While standing the oscillators
+ * that RMS, or at the next detection. Sooner than that rule, a heel strike's contact held
+ * for a stride (HELD_STRIDES: no stance of walking lasts one) says the wearer stands on
+ * it, until the next detection (held): the output's still and converged say so (the
+ * assistance's stand gate, the supervisor's ready), the oscillators' learning does not
+ * change. With the onset rule alone the gait phase ran on into a stand for half a stride
+ * and the push-off profile came there (`gaitsync demo --scenario stop_and_go`, seeds 1-3:
+ * 0.4-1.6 N m s of torque a leg on a phase more than 0.5 rad off). Learning the offset
+ * alone from there instead mis-timed the walk after a turn (whose pivot holds the foot
+ * too, the input moving on): 0.7 rad at its heel strikes (tests/estimator,
+ * test_a_turn_re_times_the_walk; the recording GaCo02_01). While standing the oscillators
  * learn only their offset (eq 4, gs_ao_step_offset: the standing pose) and the kernel
  * filter nothing; phases free-run, and the gait's frequency and shape are kept for the next
  * steps (Yan 4.3: the AOs keep a reference from the previous cycles). No peak is detected
@@ -262,7 +271,7 @@ typedef struct {
     unsigned status;              /* GS_GAIT_ST_* bits of this tick */
     unsigned ao_resets;           /* oscillator re-seeds so far (divergence recoveries), 1 */
     double stride_s;              /* the events' stride period (gs_phase), s (0: not known) */
-    int still;                    /* the wearer stands: oscillators not learning (header), 1 */
+    int still;                    /* the wearer stands (header): the oscillators' still, or a heel strike's contact held, 1 */
     unsigned reseeds;             /* re-seeds on the events' stride so far (header), 1 */
 } gs_gait_out_t;
 
@@ -284,6 +293,7 @@ typedef struct {
     double act_var;               /* and of its squared deviation, signal unit^2 */
     int act_init;                 /* act_mean seeded, 1 */
     int still;                    /* the wearer stands (header), 1 */
+    int held;                     /* a heel strike's contact held for HELD_STRIDES, until the next detection (header: the output's still, not the oscillators'), 1 */
     int seed_pending;             /* started or walking again: the next consistent stride re-seeds omega unless within 5 %, 1 */
     unsigned reseed_next;         /* no re-seed before this many accepted events (5 after the last), 1 */
     unsigned reseeds;             /* re-seeds on the events' stride so far, 1 */

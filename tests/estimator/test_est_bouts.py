@@ -152,8 +152,10 @@ def test_a_standing_wearer_gets_no_torque_and_the_next_bout_does():
     of 14 N m on a wearer who stood). The stand gate closes on the estimator's `still`. On
     generated stop-and-go walks through the estimator and the example config's ankle profile
     (C, gs_assist, phase_profile: its torque depends on the phase alone): no torque from
-    1.5 strides after each walk's last heel strike (the estimator's stop rule, gs_gait.h)
-    plus stand_fade_s to the stand's end, and the bout after it gets its push-offs."""
+    a stride after each walk's last heel strike (its contact held for a stride: the
+    estimator's stop rule, gs_gait.h) plus stand_fade_s to the stand's end, and the bout
+    after it gets its push-offs. With the stop at 1.5 strides without a contact onset alone
+    (main before the held contact) the gait phase ran on into the stand."""
     import math
 
     from gaitsync import config as cf
@@ -181,10 +183,12 @@ def test_a_standing_wearer_gets_no_torque_and_the_next_bout_does():
     for b, ev in enumerate(d["events"][:-1]):
         s0 = int(np.flatnonzero(stand & (t > ev[-1]))[0])           # the stand after bout b
         s1 = int(np.flatnonzero(~stand & (t > t[s0]))[0])           # the next bout begins
-        quiet = ev[-1] + 1.5 * float(np.median(np.diff(ev))) + p.stand_fade_s
+        quiet = ev[-1] + float(np.diff(ev).max()) + p.stand_fade_s   # the longest stride
         k0 = int(np.ceil(quiet / d["dt"]))
         if k0 < s1:
-            assert tau[k0:s1].max() == 0.0, (b, quiet, tau[k0:s1].max())
+            # the insole's 100 Hz samples time the heel strike within ~10 ms of the truth:
+            # the gate may close that much after `quiet`, where the profile is ~0 (main: 11 N m)
+            assert tau[k0:s1].max() < 0.01, (b, quiet, tau[k0:s1].max())
             checked += 1
         nxt = d["events"][b + 1]
         after = tau[s1:int(nxt[-1] / d["dt"])]
