@@ -180,6 +180,11 @@ double gs_phase_longest_stride(const gs_phase_t *s)
     return m;
 }
 
+void gs_phase_retimed(gs_phase_t *s)
+{
+    s->residual = 0.0;
+}
+
 void gs_phase_set_phi_e(gs_phase_t *s, double phi_e)
 {
     s->phi_e = phi_e;

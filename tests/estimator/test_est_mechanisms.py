@@ -219,3 +219,18 @@ def test_a_wrong_lock_never_counts_as_converged():
     assert np.all(out["omega"][late] > 1.6 * w), "the pool must stay on the 2nd harmonic"
     assert out["locked"][late].mean() > 0.5, "the phase at events must look locked: bites"
     assert not out["converged"][late].any()
+
+
+@pytest.mark.parametrize("kind,cadence", [("vgrf", "constant"), ("hip", "ramps"),
+                                          ("ankle", "steps")])
+def test_a_walk_re_timed_on_its_first_stride_locks_a_stride_sooner(kind, cadence):
+    """After a stand, a walk at another cadence: its first stride (one interval) seeds
+    omega and re-times the phase on its second event (csrc/gs_gait.h), so the phase at
+    that event is 0 by construction. The lock (two events in a row within lock_tol_rad)
+    still counted that event's error from before the re-time (the old cadence's drift over
+    the first stride) and waited for the next two: main converged at the 5th stride of
+    these walks (the matrix's stand1m rows, 1 seed: 106 of them, all kinds); now at the
+    4th, with no wrong lock."""
+    g = gait_input(kind, 200.0, 0.1, cadence, "stand1m", 1)
+    res, _ = run(g)
+    assert res["conv_strides"] <= 4 and res["wrong_conv_s"] == 0.0, res
