@@ -517,11 +517,9 @@ int gs_gait_step(gs_gait_t *s, double theta, double ev, double dt, gs_gait_out_t
             gs_ao_shift(&s->ao, d);
             gs_phase_shift(&s->phase, d);
             gs_phase_set_phi_e(&s->phase, s->walk_phi_e);
-            gs_phase_retimed(&s->phase);
         } else {
             gs_ao_shift(&s->ao, d);
             gs_phase_shift(&s->phase, d);
-            gs_phase_retimed(&s->phase);
         }
         s->reanchors++;
     }

@@ -104,11 +104,11 @@
  * gs_ao_reseed's harmonic re-map, so one interval re-seeds omega only, never the harmonics),
  * and the pool is re-timed on that event too (its timing ran at the old cadence for a
  * stride); the first consistent stride checks again. A lock after that needs two events, as
- * ever, the re-timed one counting as on time (gs_phase_retimed: its phase is 0 there by
- * construction; its error before the re-time was the old timing's, not the new one's, and
- * kept the lock a stride longer: the matrix's rows after a stand converged at the 5th
- * stride, now the 4th). The first event after the stand counts so too. (At a cold start the pool's waveform is still being learnt: seeding omega on one
- * stride there gave no faster convergence on the matrix's cold rows.)
+ * ever, the re-timed one counting as on time (gs_phase_shift moves its residual with the
+ * phase: 0 there; its error before the re-time was the old timing's, and kept the lock a
+ * stride longer: the matrix's rows after a stand converged at the 5th stride, now the 4th).
+ * (At a cold start the pool's waveform is still being learnt: seeding omega on one stride
+ * there gave no faster convergence on the matrix's cold rows.)
  *
  * Recovery: an oscillator pool whose omega sits at omega_min or omega_max for clamp_reset_s
  * (time at a clamp counts up, time off it counts down) -- drifting while nothing is learnt

@@ -163,6 +163,7 @@ void gs_phase_shift(gs_phase_t *s, double dphi)
     s->phin_acc += dphi;
     if (isfinite(s->phin_prev)) s->phin_prev = gs_wrap_2pi(s->phin_prev + dphi);
     s->pe_tilde -= dphi;               /* eq 9's memory: the error of the shifted phi_n */
+    s->residual = gs_wrap_pi(s->residual + dphi);   /* the output phase at that event too */
     s->eps = 0.0;                      /* the pool took the correction */
     s->decay = 0.0;
 }
@@ -178,11 +179,6 @@ double gs_phase_longest_stride(const gs_phase_t *s)
     for (int i = 0; i < s->n_det_iv; i++)
         if (s->det_iv[i] > m) m = s->det_iv[i];
     return m;
-}
-
-void gs_phase_retimed(gs_phase_t *s)
-{
-    s->residual = 0.0;
 }
 
 void gs_phase_set_phi_e(gs_phase_t *s, double phi_e)

@@ -220,12 +220,10 @@ void gs_phase_relearn(gs_phase_t *s);
  * learning in progress dropped, P~_e set to match (eq 9 continuity), the next event learnt
  * with kp_first, and the lock cleared. */
 void gs_phase_set_phi_e(gs_phase_t *s, double phi_e);
-/* The last event re-timed the phase (gs_gait: phase 0 at it, gs_phase_shift): its residual,
- * the output phase at it, is 0 from now on for the lock's memory of it. */
-void gs_phase_retimed(gs_phase_t *s);
 /* The oscillators' phase phi_1 was advanced by dphi (rad) on this tick, after this tick's
  * gs_phase_step (gs_gait re-timing the pool on the event just accepted, gs_ao_shift): the
- * phi_n history and P~_e follow (as if the pool had been there), and the eq 10 correction
+ * phi_n history, P~_e and that event's residual (the lock's memory of it) follow (as if
+ * the pool had been there), and the eq 10 correction
  * of that event is dropped (the pool took it): phi_e is kept, so the output phase steps by
  * dphi on the next tick. */
 void gs_phase_shift(gs_phase_t *s, double dphi);
